@@ -1,0 +1,460 @@
+"""Loading diaphragm meshes from files: NPZ bundles and ordinary surface meshes.
+
+:func:`load_mesh` reads either a bundle written by :meth:`DiaphragmMesh.save` (``.npz``)
+or any surface trimesh can read (PLY, OBJ, STL, OFF, GLB/GLTF...). A surface is turned
+into a :class:`DiaphragmMesh` in five steps, all NumPy/SciPy/trimesh (no Taichi):
+
+1. **Clean-up and checks.** Scenes are concatenated, duplicate vertices merged, only the
+   largest connected component kept, faces wound consistently and oriented outward
+   (positive signed volume about the centroid). Unusable input raises
+   :class:`MeshError` saying what is wrong and what to do: unreadable file, unknown
+   extension, empty mesh, fewer than :data:`MIN_VERTICES` vertices, NaN/Inf
+   coordinates, zero area, extents that are not millimetre-scale.
+
+2. **Sheets.** If a sidecar ``<stem>_face_is_superior.npy`` (one bool per face of the
+   file, True = superior/thoracic) lies next to the file, it is used. Otherwise the
+   faces of the thin closed shell are split into the superior and inferior sheet by
+   :func:`split_sheets`: every face is paired with the face facing it across the shell
+   (nearest centroid behind it with an opposite normal) and a labelling is found where
+   neighbouring faces agree and paired faces differ (a sparse linear solve of the
+   relaxed signed-graph problem). The global sign comes from a weak, area-weighted
+   data term: the dot product of each outward normal with the direction from a
+   reference point below and anterior to the dome centre (roughly the middle of the
+   abdominal cavity; the crura hang posteriorly, so a point straight below the centroid
+   sees them edge-on). A few majority-vote passes over face adjacency clean up.
+   Each vertex takes the majority sheet of its faces; rim vertices shared by both
+   sheets go to the top sheet. With outward orientation the top faces already point
+   cranially/outward and the bottom faces caudally (the bundle convention).
+
+3. **Regions**, a simple documented geometric rule set (:func:`label_regions`; a fuller
+   automatic labelling, e.g. from bone proximity, is later work). With ``c`` the vertex
+   centroid, ``L`` the extents, the *rim* the vertices shared by both sheets (the fold
+   where the sheets meet), and the azimuth ``theta`` measured around the vertical axis
+   through ``c`` (0 = anterior, +-90 deg = lateral, +-180 deg = posterior):
+
+   * **lumbar**: the crura tips: vertices in the medial zone (``|x - cx| < 0.15 Lx``),
+     not in the anterior 40 % of the depth, within ``lumbar_height_mm`` (20 mm) of the
+     lowest such vertex, separately on each side of ``cx`` (the right crus is longer).
+   * **sternal**: vertices within ``rim_band_mm`` of the rim, anterior (``y < cy``),
+     with ``|x - cx| < sternal_half_width_mm``.
+   * **costal**: the rest of the rim band outside the crura zone (the medial posterior
+     part, ``|x - cx| < 0.25 Lx`` and ``y > cy``), split by side (``x < cx``: patient
+     right 'R') and into ribs 7..12 by equal bins of ``|theta|`` from the sternal edge
+     to ``costal_max_angle_deg`` (rib 7 anterior ... rib 12 posterolateral).
+   * **central tendon**: the upper part (``z`` above ``tendon_height_fraction`` of the
+     height range) within ``tendon_radius_fraction * Lx`` (horizontal distance) of a
+     point between the two dome apexes, shifted anteriorly by 10 % of the depth.
+   * **muscle**: everything else.
+
+   Then labels are eroded (set to muscle) wherever a mesh edge joins two different
+   attachment groups or an attachment and the central tendon, until no such edge is
+   left, so that free muscle separates them.
+
+4. **Loaded** vertices (breath load): top-sheet, not attachment, outside the rim band
+   and above the crura zone's tips: the part under the lungs.
+
+5. **Links** between the sheets by :func:`taichi_diaphragm.mesh.linking.link_sheets`
+   (thesis Algorithm 3); the linked fraction is stored in ``meta["linked_fraction"]``.
+"""
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import spsolve
+from scipy.spatial import cKDTree
+
+from .. import regions as R
+from .bundle import BOTTOM, TOP, DiaphragmMesh, MeshError
+
+#: Fewest vertices a surface must have to be a usable diaphragm.
+MIN_VERTICES = 200
+#: Largest extent (mm) must lie in this range; the BodyParts3D frame is in millimetres.
+MIN_EXTENT_MM = 50.0
+MAX_EXTENT_MM = 1000.0
+#: Surface formats accepted (besides the .npz bundle).
+SURFACE_FORMATS = (".ply", ".obj", ".stl", ".off", ".glb", ".gltf")
+SIDECAR_SUFFIX = "_face_is_superior.npy"
+
+__all__ = [
+    "load_mesh", "save_mesh", "split_sheets", "label_regions", "SURFACE_FORMATS",
+    "MIN_VERTICES",
+]
+
+
+def save_mesh(mesh: DiaphragmMesh, path: str | os.PathLike) -> Path:
+    """Write ``mesh`` as an ``.npz`` bundle (atomic); returns the path."""
+    path = Path(path)
+    if path.suffix.lower() != ".npz":
+        raise MeshError(f"{path}: mesh bundles are saved as .npz; use a path ending in .npz")
+    return mesh.save(path)
+
+
+def load_mesh(path: str | os.PathLike, *, link: bool = True) -> DiaphragmMesh:
+    """Load a diaphragm mesh: an ``.npz`` bundle, or a surface file (see module doc).
+
+    ``link=False`` skips the inter-sheet links (for quick inspection).
+    """
+    path = Path(path)
+    ext = path.suffix.lower()
+    if not path.is_file():
+        raise MeshError(f"{path}: no such file")
+    if ext == ".npz":
+        return DiaphragmMesh.load(path)
+    if ext not in SURFACE_FORMATS:
+        raise MeshError(
+            f"{path}: unknown mesh format {ext or '(no extension)'!r}; use an .npz bundle "
+            f"or a surface in one of {', '.join(SURFACE_FORMATS)}"
+        )
+    t0 = time.perf_counter()
+    tm = _read_surface(path)
+    vertices, faces = _clean(tm, path)
+
+    sidecar = path.with_name(path.stem + SIDECAR_SUFFIX)
+    face_sup, sheet_source = None, "orientation"
+    if sidecar.is_file():
+        face_sup = _read_sidecar(sidecar, tm, vertices, faces)
+        if face_sup is not None:
+            sheet_source = f"sidecar {sidecar.name}"
+    if face_sup is None:
+        face_sup = split_sheets(vertices, faces)
+    n_sup = int(face_sup.sum())
+    if min(n_sup, len(faces) - n_sup) < 0.05 * len(faces):
+        raise MeshError(
+            f"{path}: could not find two sheets ({n_sup} of {len(faces)} faces superior); "
+            "the loader needs a thin closed shell (superior and inferior sheets joined at "
+            f"the rim) or a sidecar '{path.stem}{SIDECAR_SUFFIX}' with one bool per face"
+        )
+    sheet = _vertex_sheet(len(vertices), faces, face_sup)
+    region, loaded, info = label_regions(vertices, faces, sheet)
+
+    meta = {
+        "source": str(path), "sheet_source": sheet_source,
+        "n_superior_faces": n_sup, "n_inferior_faces": int(len(faces) - n_sup),
+        "regions": info,
+    }
+    links = np.zeros((0, 2), np.int32)
+    if link:
+        from .linking import link_sheets
+
+        links, frac = link_sheets(vertices, faces, sheet)
+        meta["linked_fraction"] = float(frac)
+    meta["load_seconds"] = round(time.perf_counter() - t0, 3)
+    return DiaphragmMesh(
+        vertices=vertices, faces=faces, sheet=sheet, region=region, loaded=loaded,
+        links=links, name=path.stem, meta=meta,
+    )
+
+
+# ---------------------------------------------------------------- reading, clean-up
+def _read_surface(path: Path):
+    import trimesh
+
+    if path.stat().st_size == 0:
+        raise MeshError(f"{path}: the file is empty; export the mesh again")
+    try:
+        obj = trimesh.load(str(path), process=False)
+    except Exception as exc:  # noqa: BLE001 - turned into a clear message
+        raise MeshError(
+            f"{path}: trimesh could not read it as {path.suffix.lower()} ({type(exc).__name__}: "
+            f"{exc}); check the file is a valid surface mesh in one of {', '.join(SURFACE_FORMATS)}"
+        ) from None
+    if isinstance(obj, trimesh.Scene):
+        geoms = [g for g in obj.dump() if isinstance(g, trimesh.Trimesh)] if obj.geometry else []
+        obj = trimesh.util.concatenate(geoms) if geoms else None
+    if not isinstance(obj, trimesh.Trimesh) or len(obj.faces) == 0 or len(obj.vertices) == 0:
+        raise MeshError(
+            f"{path}: the file holds no triangles (empty mesh or a point cloud); "
+            "a diaphragm needs a triangulated surface"
+        )
+    return obj
+
+
+def _clean(tm, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    import trimesh
+
+    v = np.asarray(tm.vertices, dtype=np.float64)
+    if not np.all(np.isfinite(v)):
+        raise MeshError(f"{path}: vertex coordinates contain NaN or Inf; repair the mesh first")
+    tm = trimesh.Trimesh(vertices=v, faces=np.asarray(tm.faces), process=False)
+    tm.merge_vertices()
+    tm.update_faces(tm.nondegenerate_faces())
+    tm.update_faces(tm.unique_faces())
+    tm.remove_unreferenced_vertices()
+    if len(tm.faces) == 0 or tm.area <= 0:
+        raise MeshError(f"{path}: the mesh is degenerate (zero surface area)")
+    # largest connected component (by faces), via SciPy (no networkx needed)
+    from scipy.sparse.csgraph import connected_components
+
+    fa = np.asarray(tm.faces, np.int64)
+    nv0 = len(tm.vertices)
+    e = np.concatenate([fa[:, [0, 1]], fa[:, [1, 2]]])
+    g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(nv0, nv0))
+    ncomp, comp = connected_components(g, directed=False)
+    if ncomp > 1:
+        fcomp = comp[fa[:, 0]]
+        keep = fcomp == np.argmax(np.bincount(fcomp))
+        tm.update_faces(keep)
+        tm.remove_unreferenced_vertices()
+    n = len(tm.vertices)
+    if n < MIN_VERTICES:
+        raise MeshError(
+            f"{path}: the mesh has only {n} vertices (largest component); a diaphragm needs "
+            f"at least {MIN_VERTICES}: use a finer mesh or subdivide it"
+        )
+    if tm.area <= 0:
+        raise MeshError(f"{path}: the mesh is degenerate (zero surface area)")
+    extent = float(np.ptp(tm.vertices, axis=0).max())
+    if not MIN_EXTENT_MM <= extent <= MAX_EXTENT_MM:
+        hint = (f"scale it by {1000.0:g} if it is in metres" if extent < MIN_EXTENT_MM
+                else "scale it down (e.g. by 0.1 if it is in tenths of mm)")
+        raise MeshError(
+            f"{path}: largest extent is {extent:.4g}, not millimetre-scale "
+            f"({MIN_EXTENT_MM:g}..{MAX_EXTENT_MM:g}); the BodyParts3D frame is in mm "
+            f"(a diaphragm spans about 250 mm): {hint}"
+        )
+    trimesh.repair.fix_winding(tm)
+    vertices = np.asarray(tm.vertices, dtype=np.float64)
+    faces = np.asarray(tm.faces, dtype=np.int64)
+    if _signed_volume(vertices, faces) < 0:
+        faces = faces[:, ::-1]
+    return np.ascontiguousarray(vertices), np.ascontiguousarray(faces, dtype=np.int32)
+
+
+def _signed_volume(v: np.ndarray, f: np.ndarray) -> float:
+    """Signed volume about the centroid (robust to small holes)."""
+    c = v.mean(axis=0)
+    a, b, d = v[f[:, 0]] - c, v[f[:, 1]] - c, v[f[:, 2]] - c
+    return float(np.einsum("ij,ij->i", a, np.cross(b, d)).sum() / 6.0)
+
+
+def _read_sidecar(sidecar: Path, tm, vertices, faces) -> np.ndarray | None:
+    """The sidecar's labels mapped onto the cleaned faces (None if it does not fit)."""
+    try:
+        lab = np.load(sidecar, allow_pickle=False)
+    except Exception as exc:  # noqa: BLE001
+        raise MeshError(f"{sidecar}: unreadable sheet sidecar ({exc}); delete or regenerate it") from None
+    lab = np.asarray(lab).reshape(-1)
+    if lab.dtype != bool or len(lab) != len(tm.faces):
+        raise MeshError(
+            f"{sidecar}: expected one bool per face of the file ({len(tm.faces)}), got "
+            f"{len(lab)} values of {lab.dtype}; delete or regenerate the sidecar"
+        )
+    # Clean-up may drop or reorder faces: match cleaned faces to the original by centroid.
+    orig_c = np.asarray(tm.vertices, np.float64)[np.asarray(tm.faces)].mean(axis=1)
+    new_c = vertices[faces].mean(axis=1)
+    dist, idx = cKDTree(orig_c).query(new_c)
+    scale = float(np.ptp(vertices, axis=0).max())
+    if np.max(dist) > 1e-6 * scale:
+        raise MeshError(f"{sidecar}: its faces do not match the mesh; delete or regenerate it")
+    return lab[idx]
+
+
+# ---------------------------------------------------------------------- sheets
+def _face_adjacency(faces: np.ndarray) -> np.ndarray:
+    """Pairs of faces sharing an edge (manifold edges only)."""
+    f = np.asarray(faces, np.int64)
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    e.sort(axis=1)
+    fid = np.tile(np.arange(len(f)), 3)
+    key = e[:, 0] * (f.max() + 1) + e[:, 1]
+    order = np.argsort(key, kind="stable")
+    key, fid = key[order], fid[order]
+    _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
+    same = np.nonzero(key[1:] == key[:-1])[0]
+    same = same[counts[inv[same]] == 2]  # edges shared by exactly two faces
+    return np.stack([fid[same], fid[same + 1]], axis=1)
+
+
+def _face_normals(v, f):
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    area2 = np.linalg.norm(n, axis=1)
+    return n / np.maximum(area2, 1e-300)[:, None], 0.5 * area2
+
+
+def split_sheets(vertices: np.ndarray, faces: np.ndarray, *, smoothing_passes: int = 5) -> np.ndarray:
+    """Bool per face, True for the superior (thoracic) sheet of an outward-oriented thin shell.
+
+    See the module docstring for the method.
+    """
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64)
+    nF = len(f)
+    n, area = _face_normals(v, f)
+    c = v[f].mean(axis=1)
+
+    # Pair each face with the face facing it across the shell.
+    k = min(24, nF)
+    ext = np.ptp(v, axis=0)
+    max_gap = 0.06 * float(ext.max())  # 15 mm for a 250 mm diaphragm
+    dd, ii = cKDTree(c).query(c, k=k)
+    disp = c[ii] - c[:, None, :]
+    behind = -np.einsum("fkj,fj->fk", disp, n)
+    facing = np.einsum("fkj,fj->fk", n[ii], n)
+    lateral = np.sqrt(np.maximum(dd ** 2 - behind ** 2, 0.0))
+    ok = (facing < -0.5) & (behind > 0) & (lateral < behind + 0.004 * ext.max()) & (dd < max_gap)
+    score = np.where(ok, dd, np.inf)
+    best = np.argmin(score, axis=1)
+    has = np.isfinite(score[np.arange(nF), best])
+    pi = np.nonzero(has)[0]
+    pj = ii[pi, best[pi]]
+
+    adj = _face_adjacency(f)
+    rows = np.concatenate([adj[:, 0], adj[:, 1], pi, pj])
+    cols = np.concatenate([adj[:, 1], adj[:, 0], pj, pi])
+    vals = np.concatenate([-np.ones(2 * len(adj)), np.ones(2 * len(pi))])
+    off = sp.coo_matrix((vals, (rows, cols)), shape=(nF, nF)).tocsr()
+    deg = np.asarray(abs(off).sum(axis=1)).ravel()
+
+    # Weak data term: reference point below and anterior of the centre (abdominal cavity).
+    cen = v.mean(axis=0)
+    ref = np.array([cen[0], cen[1] - 0.35 * ext[1], v[:, 2].min() - 0.5 * ext[2]])
+    d = c - ref
+    d /= np.maximum(np.linalg.norm(d, axis=1), 1e-300)[:, None]
+    h = np.einsum("ij,ij->i", n, d) * area / max(area.mean(), 1e-300)
+    lam = 1e-4
+    A = (off + sp.diags(deg + lam)).tocsc()
+    x = spsolve(A, lam * h)
+    lab = np.where(x > 0, 1.0, -1.0)
+    # Majority vote: adjacent faces pull to the same label, paired faces to the opposite.
+    for _ in range(smoothing_passes):
+        field = -(off @ lab)
+        new = np.where(field > 0, 1.0, np.where(field < 0, -1.0, lab))
+        if np.array_equal(new, lab):
+            break
+        lab = new
+    return lab > 0
+
+
+def _vertex_sheet(nv: int, faces: np.ndarray, face_sup: np.ndarray) -> np.ndarray:
+    """Per-vertex sheet: majority of incident faces; ties and unreferenced go to top."""
+    f = np.asarray(faces, np.int64)
+    sup = np.bincount(f.ravel(), weights=np.repeat(face_sup.astype(float), 3), minlength=nv)
+    tot = np.bincount(f.ravel(), minlength=nv)
+    return np.where(sup * 2 >= tot, TOP, BOTTOM).astype(np.int8)
+
+
+# ---------------------------------------------------------------------- regions
+def _edges(faces: np.ndarray) -> np.ndarray:
+    f = np.asarray(faces, np.int64)
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    e.sort(axis=1)
+    return np.unique(e, axis=0)
+
+
+def label_regions(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    sheet: np.ndarray,
+    *,
+    rim_band_mm: float = 8.0,
+    lumbar_height_mm: float = 20.0,
+    sternal_half_width_mm: float = 15.0,
+    costal_max_angle_deg: float = 150.0,
+    tendon_radius_fraction: float = 0.2,
+    tendon_height_fraction: float = 0.6,
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Region id per vertex, the loaded mask, and facts about the rules (module doc)."""
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64)
+    sheet = np.asarray(sheet)
+    nv = len(v)
+    ext = np.ptp(v, axis=0)
+    cen = v.mean(axis=0)
+    cx, cy = cen[0], cen[1]
+    x, y, z = v[:, 0], v[:, 1], v[:, 2]
+    dx = x - cx
+    region = np.full(nv, R.MUSCLE, np.int16)
+
+    # Rim: vertices used by faces of both sheets (the fold where the sheets meet).
+    fs = sheet[f]
+    face_top = (fs == TOP).sum(axis=1) >= 2
+    on_top = np.zeros(nv, bool)
+    on_bot = np.zeros(nv, bool)
+    on_top[f[face_top].ravel()] = True
+    on_bot[f[~face_top].ravel()] = True
+    rim = on_top & on_bot
+    crura_zone = (np.abs(dx) < 0.25 * ext[0]) & (y > v[:, 1].min() + 0.4 * ext[1])
+    rim_pts = v[rim & ~crura_zone]
+    if len(rim_pts):
+        rim_dist = cKDTree(rim_pts).query(v)[0]
+    else:
+        rim_dist = np.full(nv, np.inf)
+    band = rim_dist <= rim_band_mm
+
+    # Lumbar: crura tips, per side.
+    medial = (np.abs(dx) < 0.15 * ext[0]) & (y > v[:, 1].min() + 0.4 * ext[1])
+    lumbar = np.zeros(nv, bool)
+    for side in (dx < 0, dx >= 0):
+        sel = medial & side
+        if sel.any():
+            lumbar |= sel & (z <= z[sel].min() + lumbar_height_mm)
+
+    # Sternal: anterior midline rim.
+    sternal = band & (y < v[:, 1].min() + 0.15 * ext[1]) & (np.abs(dx) < sternal_half_width_mm)
+    sternal &= ~lumbar
+
+    # Costal: rest of the rim band outside the crura zone, by side and azimuth.
+    theta = np.degrees(np.arctan2(np.abs(dx), -(y - cy)))  # 0 anterior .. 180 posterior
+    theta0 = np.degrees(np.arctan2(sternal_half_width_mm, max(cy - v[:, 1].min(), 1e-9)))
+    costal = band & ~crura_zone & ~lumbar & ~sternal & (np.abs(dx) >= sternal_half_width_mm)
+    costal &= theta <= costal_max_angle_deg
+    bins = np.clip(((theta - theta0) / (costal_max_angle_deg - theta0) * 6).astype(int), 0, 5)
+    for s_i, side_name in enumerate(R.SIDES):
+        side = dx < 0 if side_name == "R" else dx >= 0
+        for b, rib in enumerate(R.COSTAL_RIBS):
+            region[costal & side & (bins == b)] = R.costal_region(side_name, rib)
+    region[sternal] = R.STERNAL
+    region[lumbar] = R.LUMBAR
+
+    # Central tendon: upper part near a point between the dome apexes, a bit anterior.
+    tops = []
+    for side in (dx < 0, dx >= 0):
+        sel = np.nonzero(side & (sheet == TOP) & (np.abs(dx) > 0.1 * ext[0]))[0]
+        if len(sel) == 0:
+            sel = np.nonzero(side)[0]
+        tops.append(v[sel[np.argmax(z[sel])]])
+    centre = 0.5 * (tops[0] + tops[1])
+    centre[1] -= 0.1 * ext[1]
+    rxy = np.hypot(x - centre[0], y - centre[1])
+    tendon = (rxy < tendon_radius_fraction * ext[0]) & (z > z.min() + tendon_height_fraction * ext[2])
+    tendon &= region == R.MUSCLE
+    region[tendon] = R.CENTRAL_TENDON
+
+    # Erode: no edge may join two attachment groups, or an attachment and the tendon.
+    e = _edges(f)
+    n_eroded = 0
+    for _ in range(100):
+        ra, rb = region[e[:, 0]], region[e[:, 1]]
+        att_a, att_b = R.is_attachment(ra), R.is_attachment(rb)
+        bad = (ra != rb) & ((att_a & att_b) | (att_a & (rb == R.CENTRAL_TENDON))
+                            | (att_b & (ra == R.CENTRAL_TENDON)))
+        if not bad.any():
+            break
+        a, b = e[bad, 0], e[bad, 1]
+        # the attachment vertex with the larger id gives way (the tendon never does)
+        drop_a = np.where(att_a[bad] & att_b[bad], region[a] > region[b], att_a[bad])
+        drop = np.unique(np.where(drop_a, a, b))
+        region[drop] = R.MUSCLE
+        n_eroded += len(drop)
+
+    attach = R.is_attachment(region)
+    crura_tip_z = max(z[lumbar].max(), 0) if lumbar.any() else z.min()
+    loaded = (sheet == TOP) & ~attach & (rim_dist > rim_band_mm) & (z > crura_tip_z + lumbar_height_mm)
+    loaded &= ~(crura_zone & (z < z.min() + 0.5 * ext[2]))
+
+    info = {
+        "rule": "geometric v1 (taichi_diaphragm.mesh.io.label_regions)",
+        "rim_band_mm": rim_band_mm, "lumbar_height_mm": lumbar_height_mm,
+        "sternal_half_width_mm": sternal_half_width_mm,
+        "costal_max_angle_deg": costal_max_angle_deg,
+        "tendon_radius_fraction": tendon_radius_fraction,
+        "tendon_height_fraction": tendon_height_fraction,
+        "tendon_centre": [float(t) for t in centre],
+        "n_rim_vertices": int(rim.sum()), "n_eroded": int(n_eroded),
+        "n_loaded": int(loaded.sum()),
+    }
+    return region, loaded, info

@@ -1,0 +1,170 @@
+"""Loading meshes from files: the BodyParts3D diaphragm, NPZ bundles, refusals."""
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from taichi_diaphragm import regions as R
+from taichi_diaphragm.mesh.bundle import BOTTOM, TOP, MeshError
+from taichi_diaphragm.mesh.io import load_mesh, save_mesh
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes" / "bodyparts3d"
+PLY_6K = SHARED / "diaphragm_FJ3131_6k.ply"
+SIDECAR_6K = SHARED / "diaphragm_FJ3131_6k_face_is_superior.npy"
+
+
+@pytest.fixture(scope="module")
+def bp3d():
+    return load_mesh(PLY_6K)
+
+
+@pytest.fixture(scope="module")
+def bp3d_no_sidecar(tmp_path_factory):
+    d = tmp_path_factory.mktemp("nosidecar")
+    shutil.copy(PLY_6K, d / PLY_6K.name)
+    return load_mesh(d / PLY_6K.name)
+
+
+def test_bodyparts3d_loads_with_both_sheets(bp3d):
+    m = bp3d
+    assert m.n_vertices > 5000
+    assert m.meta["sheet_source"].startswith("sidecar")
+    n_top = int((m.sheet == TOP).sum())
+    n_bot = int((m.sheet == BOTTOM).sum())
+    assert n_top > 0.3 * m.n_vertices and n_bot > 0.3 * m.n_vertices
+    assert 0 < m.loaded.sum() and not m.loaded[m.sheet == BOTTOM].any()
+    assert not R.is_attachment(m.region[m.loaded]).any()
+
+
+def test_top_faces_point_outward_and_up(bp3d):
+    m = bp3d
+    v, f = m.vertices, m.faces
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    top_face = (m.sheet[f] == TOP).all(axis=1)
+    upper = v[f].mean(axis=1)[:, 2] > np.percentile(v[:, 2], 80)
+    # on the upper domes, top faces point up, bottom faces down
+    assert np.mean(n[top_face & upper, 2] > 0) > 0.9
+    assert np.mean(n[~top_face & upper, 2] < 0) > 0.9
+
+
+def test_all_region_kinds_present(bp3d):
+    counts = np.bincount(bp3d.region, minlength=R.N_REGIONS)
+    for rid in (R.MUSCLE, R.CENTRAL_TENDON, R.STERNAL, R.LUMBAR):
+        assert counts[rid] > 0, R.REGION_NAMES[rid]
+    assert counts[list(R.COSTAL_IDS)].sum() > 0
+    # both sides carry costal attachments
+    for side in R.SIDES:
+        assert sum(counts[R.costal_region(side, r)] for r in R.COSTAL_RIBS) > 0, side
+    # lumbar at the crura tips: the lowest part of the mesh
+    z = bp3d.vertices[:, 2]
+    assert z[bp3d.region == R.LUMBAR].min() == pytest.approx(z.min())
+    assert bp3d.region[np.argmin(z)] == R.LUMBAR
+
+
+def test_attachment_groups_separated_by_muscle(bp3d):
+    e = bp3d.edges()
+    ra, rb = bp3d.region[e[:, 0]], bp3d.region[e[:, 1]]
+    att_a, att_b = R.is_attachment(ra), R.is_attachment(rb)
+    differ = ra != rb
+    assert not (differ & att_a & att_b).any()
+    assert not (att_a & (rb == R.CENTRAL_TENDON)).any()
+    assert not (att_b & (ra == R.CENTRAL_TENDON)).any()
+
+
+def test_links_reported(bp3d):
+    frac = bp3d.meta["linked_fraction"]
+    print(f"linked fraction (6k, sidecar sheets): {frac:.3f}")
+    assert frac > 0.5
+    assert len(bp3d.links) > 0
+    assert (bp3d.sheet[bp3d.links[:, 0]] == BOTTOM).all()
+    assert (bp3d.sheet[bp3d.links[:, 1]] == TOP).all()
+
+
+def test_sheet_split_without_sidecar_agrees(bp3d_no_sidecar):
+    m = bp3d_no_sidecar
+    assert m.meta["sheet_source"] == "orientation"
+    sup = np.load(SIDECAR_6K)
+    # same face order as the file (clean-up keeps it for this mesh)
+    assert len(m.faces) == len(sup)
+    # recover the face labels from vertex sheets is lossy; compare face labels directly
+    from taichi_diaphragm.mesh.io import split_sheets
+
+    lab = split_sheets(m.vertices, m.faces)
+    agree = float(np.mean(lab == sup))
+    print(f"sheet split agreement with sidecar: {agree:.4f}")
+    assert agree > 0.9
+    vs_agree = float(np.mean(m.sheet == load_mesh(PLY_6K, link=False).sheet))
+    assert vs_agree > 0.9
+    assert m.meta["linked_fraction"] > 0.5
+
+
+def test_npz_round_trip(bp3d, tmp_path):
+    p = save_mesh(bp3d, tmp_path / "d.npz")
+    m2 = load_mesh(p)
+    for name in ("vertices", "faces", "sheet", "region", "loaded", "links"):
+        np.testing.assert_array_equal(getattr(m2, name), getattr(bp3d, name))
+    assert m2.meta["linked_fraction"] == bp3d.meta["linked_fraction"]
+    with pytest.raises(MeshError, match=r"\.npz"):
+        save_mesh(bp3d, tmp_path / "d.ply")
+
+
+def test_garbage_ply(tmp_path):
+    p = tmp_path / "garbage.ply"
+    p.write_text("this is not a mesh\n" * 20)
+    with pytest.raises(MeshError, match="garbage.ply"):
+        load_mesh(p)
+
+
+def test_unknown_extension(tmp_path):
+    p = tmp_path / "mesh.xyz"
+    p.write_text("1 2 3\n")
+    with pytest.raises(MeshError, match=r"unknown mesh format.*\.ply"):
+        load_mesh(p)
+
+
+def test_tiny_mesh(tmp_path):
+    p = tmp_path / "tet.ply"
+    t = trimesh.creation.box(extents=(100, 100, 100))  # 8 vertices, mm-scale
+    t.export(p)
+    with pytest.raises(MeshError, match=r"only 8 vertices.*at least 200"):
+        load_mesh(p)
+    p2 = tmp_path / "tetra.stl"
+    tet = trimesh.Trimesh(vertices=[[0, 0, 0], [100, 0, 0], [0, 100, 0], [0, 0, 100]],
+                          faces=[[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    tet.export(p2)
+    with pytest.raises(MeshError, match="only 4 vertices"):
+        load_mesh(p2)
+
+
+def test_mesh_in_metres(tmp_path):
+    t = trimesh.load(PLY_6K, process=False)
+    t.apply_scale(0.001)
+    p = tmp_path / "metres.ply"
+    t.export(p)
+    with pytest.raises(MeshError, match=r"not millimetre-scale.*mm.*scale it by 1000"):
+        load_mesh(p)
+
+
+def test_empty_file(tmp_path):
+    p = tmp_path / "empty.ply"
+    p.write_bytes(b"")
+    with pytest.raises(MeshError, match="empty"):
+        load_mesh(p)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(MeshError, match="no such file"):
+        load_mesh(tmp_path / "nope.ply")
+
+
+def test_nan_coordinates(tmp_path):
+    t = trimesh.creation.icosphere(subdivisions=3, radius=100.0)
+    t.vertices[5] = np.nan
+    p = tmp_path / "nan.obj"
+    t.export(p)
+    with pytest.raises(MeshError, match="NaN"):
+        load_mesh(p)
