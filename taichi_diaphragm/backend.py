@@ -1,0 +1,77 @@
+"""Choosing and starting a Taichi backend. ``ti.init`` is called only from here."""
+from __future__ import annotations
+
+import glob
+import os
+
+ARCHES = ("auto", "cpu", "cuda", "vulkan", "metal", "opengl")
+PRECISIONS = ("f32", "f64")
+
+_current: dict | None = None  # {"request": arch asked for, "name": arch in use, "precision"}
+
+
+class BackendError(RuntimeError):
+    """The requested backend cannot be used; the message says what to do instead."""
+
+
+def _only_software_vulkan() -> bool:
+    """True when every Vulkan driver installed is a CPU one (lavapipe / llvmpipe)."""
+    icds = []
+    for d in ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d", "/usr/local/share/vulkan/icd.d"):
+        icds += glob.glob(os.path.join(d, "*.json"))
+    return all("lvp" in os.path.basename(p) or "swiftshader" in p for p in icds)
+
+
+def init_backend(arch: str = "auto", precision: str = "f32", quiet: bool = False) -> str:
+    """Start Taichi on ``arch`` and return the name of the backend in use.
+
+    ``auto`` takes a GPU backend that works (CUDA, then Metal, then Vulkan on a real
+    GPU; a CPU-only Vulkan such as lavapipe does not count), else the CPU. An explicit
+    GPU arch that does not work raises :class:`BackendError`. Calling it again with the
+    same arguments does nothing; with others it restarts Taichi (old fields are lost).
+    """
+    global _current
+    if arch not in ARCHES:
+        raise BackendError(f"unknown arch {arch!r}; choose one of {', '.join(ARCHES)}")
+    if precision not in PRECISIONS:
+        raise BackendError(f"unknown precision {precision!r}; choose f32 or f64")
+    if _current is not None and _current["precision"] == precision and (
+            _current["request"] == arch or _current["name"] == arch):
+        return _current["name"]
+    import taichi as ti
+
+    fp = ti.f32 if precision == "f32" else ti.f64
+    chosen = None
+    if arch == "auto":
+        candidates = [ti.cuda, ti.metal] + ([] if _only_software_vulkan() else [ti.vulkan])
+        for a in candidates:
+            try:
+                ti.init(arch=a, default_fp=fp, log_level=ti.ERROR, random_seed=0)
+            except Exception:  # noqa: BLE001
+                continue
+            if ti.lang.impl.current_cfg().arch == a:
+                chosen = a
+                break
+        if chosen is None:
+            ti.init(arch=ti.cpu, default_fp=fp, log_level=ti.ERROR, random_seed=0)
+            chosen = ti.cpu
+    else:
+        want = getattr(ti, arch)
+        try:
+            ti.init(arch=want, default_fp=fp, log_level=ti.ERROR, random_seed=0)
+        except Exception as exc:  # noqa: BLE001
+            raise BackendError(f"backend {arch!r} failed to start ({exc}); "
+                               "use --arch cpu or --arch auto") from None
+        if ti.lang.impl.current_cfg().arch != want:
+            raise BackendError(f"backend {arch!r} is not available on this machine "
+                               "(Taichi fell back to the CPU); use --arch cpu or --arch auto")
+        chosen = want
+    name = str(chosen).split(".")[-1]
+    _current = {"request": arch, "name": name, "precision": precision}
+    if not quiet:
+        print(f"taichi-diaphragm: backend {name} ({precision})", flush=True)
+    return name
+
+
+def current_backend() -> str | None:
+    return None if _current is None else _current["name"]

@@ -1,0 +1,280 @@
+"""Simulation parameters as typed dataclasses, loaded from and saved to YAML presets.
+
+Every field carries its unit, its allowed range and its meaning in ``field(metadata=...)``;
+:func:`load_preset` rejects unknown keys, wrong types and out-of-range values with the
+key's dotted path, the value, and what is allowed. A preset written by :func:`save_preset`
+loads back to identical parameters (``dataclasses`` equality).
+
+Units (see README "Units"): positions in millimetres, masses in kilograms, time in
+seconds. Then a force in millinewtons and a stiffness in N/m (= mN/mm) are consistent,
+and accelerations come out in mm/s^2.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import tempfile
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+PRESET_DIR = Path(__file__).resolve().parent.parent / "presets"
+
+
+class PresetError(ValueError):
+    """A preset that cannot be used; the message names the key and what to change."""
+
+
+def _p(default, lo=None, hi=None, unit="", doc="", choices=None, lo_open=False):
+    """A dataclass field with its range, unit and description in the metadata."""
+    return field(default=default, metadata=dict(lo=lo, hi=hi, unit=unit, doc=doc,
+                                                choices=choices, lo_open=lo_open))
+
+
+INTEGRATORS = ("verlet", "symplectic_euler", "explicit_euler")
+SPRING_MODELS = ("hooke", "basafa")
+WAVEFORMS = ("sine", "physiological")
+MODES = ("physiological", "cmv", "assisted")
+
+
+@dataclass
+class TissueParams:
+    """Material of one tissue (muscle or central tendon)."""
+
+    stiffness: float = _p(0.5, 0.0, 1e4, "N/m",
+                          "Hooke spring constant k_ij of every edge of this tissue (eq. 24)")
+    relaxations: int = _p(2, 0, 20, "iterations",
+                          "CDM relaxations per step on this tissue's edges (eqs. 45-46); "
+                          "more is stiffer (thesis Table 2: 0-20)")
+
+
+@dataclass
+class SolverParams:
+    """Numerics of the MSM -> CDM step."""
+
+    dt: float = _p(0.005, 1e-6, 0.1, "s", "time step", lo_open=True)
+    integrator: str = _p("verlet", unit="", choices=INTEGRATORS,
+                         doc="position Verlet (eqs. 42-43), symplectic Euler (eq. 41) "
+                             "or explicit Euler (for comparison only)")
+    viscosity: float = _p(0.5, 0.0, 1.0, "fraction of critical",
+                          "viscous damping gamma_ij (eq. 25) as a fraction of each "
+                          "spring's critical damping 2 sqrt(m_ij k_ij) (thesis Table 2: 0-1)")
+    spring_damping: float = _p(0.5, 0.0, 1.0, "fraction of critical",
+                               "damping along the spring delta_ij (eq. 26), as a fraction "
+                               "of critical")
+    drag: float = _p(2.0, 0.0, 1e3, "1/s",
+                     "damping of absolute velocity by the surrounding viscera, "
+                     "F = -drag m v (not in the thesis; 0 turns it off)")
+    relaxation_factor: float = _p(1.0, 0.0, 2.0, "",
+                                  "Jacobi over-relaxation omega applied to the averaged "
+                                  "CDM correction", lo_open=True)
+    spring_model: str = _p("hooke", choices=SPRING_MODELS,
+                           doc="linear Hooke springs (eq. 24) or the Basafa nonlinear "
+                               "spring (eq. 32)")
+    basafa_k2_ratio: float = _p(50.0, 0.0, 1e4, "", "Basafa k2/k1 (cubic term)")
+    basafa_limit_strain: float = _p(0.15, 0.01, 1.0, "", "Basafa strain Lc where the "
+                                    "cubic law turns linear")
+    max_strain: float = _p(2.0, 0.05, 10.0, "",
+                           "runaway detection: stop when any edge strain |L - L0| / L0 "
+                           "exceeds this (2 = an edge three times its rest length)")
+    density: float = _p(1060.0, 100.0, 5000.0, "kg/m^3",
+                        "tissue density; a vertex carries density x half the wall "
+                        "thickness x its share of its sheet's area")
+
+
+@dataclass
+class TissuesParams:
+    muscle: TissueParams = field(default_factory=lambda: TissueParams(0.5, 2))
+    tendon: TissueParams = field(default_factory=lambda: TissueParams(1.0, 5))
+
+
+@dataclass
+class AbdomenParams:
+    """What lies under the diaphragm (not in the thesis; both may be set to 0)."""
+
+    added_mass: float = _p(3.0, 0.0, 50.0, "kg",
+                           "abdominal contents moved with the diaphragm, spread over the "
+                           "free vertices by area; it dominates the inertia")
+    support_stiffness: float = _p(40.0, 0.0, 1e4, "Pa/mm",
+                                  "elastic support of the abdominal contents and wall, "
+                                  "spread over the wall: each free vertex is pulled back "
+                                  "to rest with k (A_i / 2) (x_i - x_i^rest), A_i/2 its "
+                                  "share of the wall area (half on each sheet)")
+
+
+@dataclass
+class BreathingParams:
+    """The breathing driver: one periodic drive that all components follow in phase."""
+
+    mode: str = _p("physiological", choices=MODES,
+                   doc="physiological (active), cmv (passive, ventilator) or assisted "
+                       "(a mix set by patient_fraction)")
+    patient_fraction: float = _p(0.5, 0.0, 1.0, "",
+                                 "assisted mode: share of the work done by the patient "
+                                 "(1 = physiological, 0 = CMV)")
+    period: float = _p(4.0, 0.2, 60.0, "s", "ventilation period T: one inhale plus exhale")
+    waveform: str = _p("physiological", choices=WAVEFORMS,
+                       doc="'sine': the thesis's half-sine F sin(pi t/T); 'physiological': "
+                           "cosine rise over the inspiratory time, exponential passive "
+                           "exhalation")
+    ie_ratio: float = _p(2.0, 0.25, 4.0, "E/I",
+                         "expiratory to inspiratory time (2.0 means I:E = 1:2); "
+                         "physiological waveform only")
+    breath_force: float = _p(20.0, 0.0, 600.0, "N",
+                             "peak total load on the loaded top-surface area "
+                             "(thesis Table 2: 0-600)")
+    bucket: float = _p(6.0, 0.0, 20.0, "deg",
+                       "peak bucket-handle (beta) rotation, at rib 9; other ribs scaled "
+                       "by thesis Table 1")
+    pump: float = _p(6.0, 0.0, 20.0, "deg",
+                     "peak pump-handle (alpha) rotation, at rib 9; other ribs scaled by "
+                     "thesis Table 1")
+    cmv_max_rib_angle: float = _p(2.0, 0.0, 20.0, "deg",
+                                  "cap on the ventilator's share of rib rotation "
+                                  "(thesis 8.2: at most 2 degrees in CMV)")
+    sternal_forward: float = _p(3.0, 0.0, 30.0, "mm",
+                                "peak anterior translation of the sternal attachment")
+    sternal_up: float = _p(1.5, 0.0, 30.0, "mm",
+                           "peak cranial translation of the sternal attachment")
+    instant_change: bool = _p(True, doc="apply parameter changes at once; if false, at "
+                                        "the next period boundary (thesis Table 2)")
+
+
+@dataclass
+class Params:
+    """Everything a run needs besides the mesh."""
+
+    name: str = _p("custom", doc="preset name")
+    description: str = _p("", doc="one line shown by `taichi-diaphragm presets`")
+    solver: SolverParams = field(default_factory=SolverParams)
+    tissues: TissuesParams = field(default_factory=TissuesParams)
+    abdomen: AbdomenParams = field(default_factory=AbdomenParams)
+    breathing: BreathingParams = field(default_factory=BreathingParams)
+
+    @property
+    def steps_per_breath(self) -> float:
+        """The thesis's 'ventilation period' in steps (Table 2): T / dt."""
+        return self.breathing.period / self.solver.dt
+
+
+# ---------------------------------------------------------------------- loading
+def _type_name(tp) -> str:
+    return {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(
+        tp, getattr(tp, "__name__", str(tp)))
+
+
+def _convert(path: str, tp, value, meta):
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise PresetError(f"{path}: expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+            else:
+                raise PresetError(f"{path}: expected an integer, got {value!r}")
+    elif tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise PresetError(f"{path}: expected a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise PresetError(f"{path}: expected a finite number, got {value!r}")
+    elif tp is str:
+        if not isinstance(value, str):
+            raise PresetError(f"{path}: expected a string, got {value!r}")
+    choices = meta.get("choices")
+    if choices and value not in choices:
+        raise PresetError(f"{path}: {value!r} is not one of {', '.join(choices)}")
+    lo, hi = meta.get("lo"), meta.get("hi")
+    unit = f" {meta['unit']}" if meta.get("unit") else ""
+    if lo is not None and (value < lo or (meta.get("lo_open") and value <= lo)) or (
+            hi is not None and value > hi):
+        lo_s = f"> {lo}" if meta.get("lo_open") else f">= {lo}"
+        raise PresetError(f"{path}: {value!r} is out of range; allowed {lo_s} and <= {hi}{unit}")
+    return value
+
+
+def from_dict(cls, data, path: str = ""):
+    """Build dataclass ``cls`` from a nested mapping, strictly (see module docstring)."""
+    if not isinstance(data, dict):
+        raise PresetError(f"{path or 'preset'}: expected a mapping of keys, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        where = path or "top level"
+        raise PresetError(f"{where}: unknown key(s) {', '.join(map(str, unknown))}; "
+                          f"allowed: {', '.join(fields)}")
+    kwargs = {}
+    for name, value in data.items():
+        sub = f"{path}.{name}" if path else name
+        tp = hints[name]
+        if dataclasses.is_dataclass(tp):
+            kwargs[name] = from_dict(tp, value, sub)
+        else:
+            kwargs[name] = _convert(sub, tp, value, fields[name].metadata)
+    return cls(**kwargs)
+
+
+def check(obj, path: str = "") -> None:
+    """Validate an already built dataclass (e.g. one changed by the GUI) the same way."""
+    from_dict(type(obj), to_dict(obj), path)
+
+
+def to_dict(obj) -> dict:
+    return dataclasses.asdict(obj)
+
+
+def resolve_preset(name_or_file: str | os.PathLike) -> Path:
+    """A preset name from ``presets/`` or a path to a YAML file."""
+    p = Path(name_or_file)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        if not p.is_file():
+            raise PresetError(f"preset file {p} does not exist")
+        return p
+    candidate = PRESET_DIR / f"{name_or_file}.yaml"
+    if candidate.is_file():
+        return candidate
+    names = ", ".join(list_presets()) or "(none)"
+    raise PresetError(f"no preset named {str(name_or_file)!r}; available: {names}; "
+                      "or pass a path to a .yaml file")
+
+
+def load_preset(name_or_file: str | os.PathLike) -> Params:
+    path = resolve_preset(name_or_file)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise PresetError(f"{path}: not valid YAML{where}: "
+                          f"{getattr(exc, 'problem', exc)}") from None
+    if data is None:
+        raise PresetError(f"{path}: the file is empty")
+    try:
+        return from_dict(Params, data)
+    except PresetError as exc:
+        raise PresetError(f"{path}: {exc}") from None
+
+
+def dump_preset(params: Params) -> str:
+    return yaml.safe_dump(to_dict(params), sort_keys=False)
+
+
+def save_preset(params: Params, path: str | os.PathLike) -> Path:
+    """Write ``params`` as YAML atomically; :func:`load_preset` reads it back equal."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".yaml.tmp")
+    with os.fdopen(fd, "w") as fh:
+        fh.write(dump_preset(params))
+    os.replace(tmp, path)
+    return path
+
+
+def list_presets() -> list[str]:
+    return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))

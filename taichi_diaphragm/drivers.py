@@ -1,0 +1,187 @@
+"""Breathing drivers: one periodic drive, and the per-step control it sets.
+
+All components follow the same drive d(t) in [0, 1] so their extremes coincide (thesis
+section 8.1): the load on the top surface, the rotation of every rib's costal
+attachment, and the translation of the sternal attachment. Exhalation is the same
+motion back (d falling to 0).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import regions as R
+from .config import BreathingParams
+
+#: Thesis Table 1: statistical maximum rotation of the lower ribs, degrees (beta, alpha).
+TABLE1 = {6: (9.4, 6.9), 7: (7.9, 6.6), 8: (7.9, 6.2), 9: (6.0, 6.3)}
+REFERENCE_RIB = 9  #: the thesis's 6 degrees "roughly corresponds to the 9th rib"
+
+
+def _table1_extended() -> dict[int, tuple[float, float]]:
+    """Table 1 extended to ribs 10-12 by a least-squares line through ribs 6-9.
+
+    The table stops at rib 9; the costal attachment reaches rib 12. Both angles fall
+    with rib level in the table (beta by about 1.1 degrees a rib, alpha by about 0.2),
+    as rotation falls with rib level in human CT (Wilson 1987, Beyer 2016), so the
+    linear trend is continued, floored at 1 degree for the floating ribs.
+    """
+    ribs = np.array(sorted(TABLE1))
+    beta = np.array([TABLE1[r][0] for r in ribs])
+    alpha = np.array([TABLE1[r][1] for r in ribs])
+    bfit, afit = np.polyfit(ribs, beta, 1), np.polyfit(ribs, alpha, 1)
+    out = dict(TABLE1)
+    for r in range(10, 13):
+        out[r] = (max(1.0, float(np.polyval(bfit, r))), max(1.0, float(np.polyval(afit, r))))
+    return out
+
+
+RIB_ANGLES = _table1_extended()
+
+
+def rib_scale(rib: int) -> tuple[float, float]:
+    """(beta, alpha) of ``rib`` relative to rib 9: the bucket and pump sliders set rib 9."""
+    b, a = RIB_ANGLES[rib]
+    b9, a9 = RIB_ANGLES[REFERENCE_RIB]
+    return b / b9, a / a9
+
+
+def drive(phase: float, waveform: str, ie_ratio: float = 2.0) -> float:
+    """The drive d in [0, 1] at breath phase ``phase`` in [0, 1).
+
+    - ``sine``: the thesis's F sin(pi t / T) over one period, d = sin(pi phase): it rises
+      to 1 at mid-period and falls back to 0 ("opposite forces" on exhalation).
+    - ``physiological``: inspiration over Ti = T / (1 + E/I) as a cosine rise
+      d = (1 - cos(pi s)) / 2, s = phase / ti; passive exhalation as an exponential
+      recoil with time constant Te/4, shifted and scaled to reach 0 at the period's end.
+    """
+    phase = phase % 1.0
+    if waveform == "sine":
+        return math.sin(math.pi * phase)
+    if waveform == "physiological":
+        ti = 1.0 / (1.0 + ie_ratio)
+        if phase < ti:
+            return 0.5 * (1.0 - math.cos(math.pi * phase / ti))
+        te = 1.0 - ti
+        tau = te / 4.0
+        tail = math.exp(-te / tau)
+        return (math.exp(-(phase - ti) / tau) - tail) / (1.0 - tail)
+    raise ValueError(f"unknown waveform {waveform!r}")
+
+
+def peak_phase(waveform: str, ie_ratio: float = 2.0) -> float:
+    """Phase at which the drive peaks (end of inspiration)."""
+    return 0.5 if waveform == "sine" else 1.0 / (1.0 + ie_ratio)
+
+
+@dataclass
+class Control:
+    """Per-step inputs computed from the parameters and the breath phase.
+
+    Attributes:
+        phase: breath phase in [0, 1).
+        drive: d(phase) in [0, 1].
+        load_caudal: total load pushing caudally (-Z), mN (the active contraction part).
+        load_normal: total load along the inward surface normals, mN (pressure part).
+        transforms: (N_REGIONS, 3, 4) rigid transform [R | t] per region applied to the
+            rest positions of that region's kinematic vertices (identity where free).
+        rib_angles: {region id: (beta, alpha)} in degrees, for reporting and tests.
+    """
+
+    phase: float
+    drive: float
+    load_caudal: float
+    load_normal: float
+    transforms: np.ndarray
+    rib_angles: dict
+
+
+def rotation_about(axis_point: np.ndarray, axis_dir: np.ndarray, angle_deg: float) -> np.ndarray:
+    """4x4 rigid rotation by ``angle_deg`` about the line through ``axis_point`` (Rodrigues)."""
+    k = np.asarray(axis_dir, float)
+    k = k / np.linalg.norm(k)
+    th = math.radians(angle_deg)
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    rot = np.eye(3) + math.sin(th) * kx + (1 - math.cos(th)) * (kx @ kx)
+    m = np.eye(4)
+    m[:3, :3] = rot
+    m[:3, 3] = axis_point - rot @ axis_point
+    return m
+
+
+@dataclass(frozen=True)
+class AttachmentAxes:
+    """Where each rib's costal attachment rotates (derived once from the rest mesh).
+
+    - pump handle (alpha): a transverse axis through the rib's vertebral insertion,
+      posterior at the spine, at a height that falls by one vertebra (25 mm) per rib
+      from rib 7 to rib 12; the sign makes a positive angle raise the anterior end.
+    - bucket handle (beta): an antero-posterior axis through the centre point on top of
+      the diaphragm; the sign makes a positive angle move the rib's attachment out and up.
+    """
+
+    pump_point: dict
+    pump_dir: dict
+    bucket_point: np.ndarray
+    bucket_dir: dict
+
+    @classmethod
+    def from_rest(cls, rest: np.ndarray, region: np.ndarray) -> "AttachmentAxes":
+        centre_xy = rest[:, :2].mean(axis=0)
+        near = np.linalg.norm(rest[:, :2] - centre_xy, axis=1) < 30.0
+        top_z = rest[near, 2].max() if near.any() else rest[:, 2].max()
+        bucket_point = np.array([centre_xy[0], centre_xy[1], top_z])
+        lumbar = region == R.LUMBAR
+        z_l1 = rest[lumbar, 2].min() if lumbar.any() else rest[:, 2].min()
+        z_t12 = z_l1 + 60.0  # crura tips lie about 60 mm below T12 (BodyParts3D README)
+        y_spine = rest[:, 1].max()
+        pump_point, pump_dir, bucket_dir = {}, {}, {}
+        for rid in R.COSTAL_IDS:
+            side, rib = R.costal_side_rib(rid)
+            sel = region == rid
+            if not sel.any():
+                continue
+            c = rest[sel].mean(axis=0)
+            sx = -1.0 if side == "R" else 1.0
+            p = np.array([centre_xy[0] + sx * 20.0, y_spine, z_t12 + (12 - rib) * 25.0])
+            a = np.array([1.0, 0.0, 0.0])
+            if np.cross(a, c - p)[2] < 0:  # positive angle must raise the anterior part
+                a = -a
+            b = np.array([0.0, 1.0, 0.0])
+            t = np.cross(b, c - bucket_point)
+            if t[0] * sx + t[2] < 0:  # positive angle: outwards (lateral) and upwards
+                b = -b
+            pump_point[rid], pump_dir[rid], bucket_dir[rid] = p, a, b
+        return cls(pump_point, pump_dir, bucket_point, bucket_dir)
+
+
+def compute_control(p: BreathingParams, phase: float, axes: AttachmentAxes) -> Control:
+    """The control at ``phase`` for the breathing parameters ``p``.
+
+    The patient fraction f is 1 in physiological mode, 0 in CMV, ``patient_fraction``
+    when assisted. The load F d splits into an active caudal pull f F d and a passive
+    pressure (1 - f) F d along the surface normals; a rib turns by
+    f theta + (1 - f) min(theta, cmv_max_rib_angle), theta = slider x Table 1 ratio,
+    times d; the sternal attachment translates forward and up by its maxima times d.
+    """
+    f = {"physiological": 1.0, "cmv": 0.0}.get(p.mode, p.patient_fraction)
+    d = drive(phase, p.waveform, p.ie_ratio)
+    force_mn = p.breath_force * 1e3 * d
+    tr = np.tile(np.eye(4)[:3], (R.N_REGIONS, 1, 1))
+    angles = {}
+    for rid, pdir in axes.pump_dir.items():
+        _, rib = R.costal_side_rib(rid)
+        sb, sa = rib_scale(rib)
+        beta_full, alpha_full = p.bucket * sb, p.pump * sa
+        cap = p.cmv_max_rib_angle
+        beta = d * (f * beta_full + (1 - f) * min(beta_full, cap))
+        alpha = d * (f * alpha_full + (1 - f) * min(alpha_full, cap))
+        m = rotation_about(axes.bucket_point, axes.bucket_dir[rid], beta) @ rotation_about(
+            axes.pump_point[rid], pdir, alpha)
+        tr[rid] = m[:3]
+        angles[rid] = (beta, alpha)
+    tr[R.STERNAL, :, 3] = d * np.array([0.0, -p.sternal_forward, p.sternal_up])
+    return Control(phase=phase % 1.0, drive=d, load_caudal=f * force_mn,
+                   load_normal=(1 - f) * force_mn, transforms=tr, rib_angles=angles)

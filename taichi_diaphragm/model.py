@@ -1,0 +1,156 @@
+"""The static model: topology, rest lengths, masses, tissues and loads, built in NumPy.
+
+Nothing here changes while a simulation runs (parameters that a user tunes live in
+:class:`taichi_diaphragm.config.Params`, the time-varying drive in
+:class:`taichi_diaphragm.drivers.Control`). The Taichi solver uploads these arrays once.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import regions as R
+from .mesh.bundle import BOTTOM, TOP, DiaphragmMesh, MeshError
+
+
+@dataclass(frozen=True)
+class Model:
+    """Arrays describing the diaphragm at rest (units: mm, kg).
+
+    ``edges`` are the springs and distance constraints: every mesh edge plus the
+    links between the sheets (thesis Algorithm 3). The per-vertex adjacency in CSR form
+    (``adj_ptr``, ``adj_edge``, ``adj_other``) lets each vertex gather its edge terms in
+    a fixed order, so that sums are deterministic without floating-point atomics.
+    """
+
+    rest_positions: np.ndarray   # (N, 3) float64, mm
+    faces: np.ndarray            # (F, 3) int32
+    sheet: np.ndarray            # (N,) int8
+    region: np.ndarray           # (N,) int16
+    edges: np.ndarray            # (E, 2) int32
+    rest_length: np.ndarray      # (E,) float64, mm
+    edge_tissue: np.ndarray      # (E,) int8, regions.TISSUE_*
+    edge_is_link: np.ndarray     # (E,) bool
+    volume_m3: np.ndarray        # (N,) float64: tissue volume lumped at each vertex
+    added_share: np.ndarray      # (N,) float64: area share of free vertices (sums to 1)
+    free: np.ndarray             # (N,) bool: not an attachment (dynamic)
+    support_area_m2: np.ndarray  # (N,) float64: half the vertex area (m^2) if free, else 0
+    adj_ptr: np.ndarray          # (N+1,) int32
+    adj_edge: np.ndarray         # (2E,) int32
+    adj_other: np.ndarray        # (2E,) int32
+    load_caudal: np.ndarray      # (N, 3) float64: area share x (0, 0, -1); sums to 1 in |.|
+    load_normal: np.ndarray      # (N, 3) float64: area share x (-rest normal)
+    loaded_area_mm2: float
+    thickness_mm: float
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.rest_positions)
+
+    @property
+    def n_edges(self) -> int:
+        return len(self.edges)
+
+    @property
+    def kinematic(self) -> np.ndarray:
+        return ~self.free
+
+    def masses(self, density_kg_m3: float, added_mass_kg: float):
+        """Vertex masses m_i, inverse masses w_i and per-edge reduced masses (kg).
+
+        m_i = density x (t/2) x A_i (each sheet carries half the wall) plus the vertex's
+        area share of ``added_mass_kg``, the abdominal contents that the diaphragm moves
+        with it. Attachment vertices get w_i = 0 (moved kinematically). The reduced mass
+        of edge ij is 1 / (w_i + w_j), or the free end's mass if one end is kinematic.
+        """
+        mass = density_kg_m3 * self.volume_m3 + added_mass_kg * self.added_share
+        inv = np.where(self.free, 1.0 / mass, 0.0)
+        wi, wj = inv[self.edges[:, 0]], inv[self.edges[:, 1]]
+        mi, mj = mass[self.edges[:, 0]], mass[self.edges[:, 1]]
+        edge_mass = np.where(wi + wj > 0, 1.0 / np.maximum(wi + wj, 1e-300), np.minimum(mi, mj))
+        return mass, inv, edge_mass
+
+
+def vertex_areas_and_normals(vertices: np.ndarray, faces: np.ndarray):
+    """Per-vertex area (a third of each adjacent face, mm^2) and area-weighted unit normal."""
+    tri = vertices[faces]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    face_area = 0.5 * np.linalg.norm(cross, axis=1)
+    n = len(vertices)
+    area = np.zeros(n)
+    normal = np.zeros((n, 3))
+    for k in range(3):
+        np.add.at(area, faces[:, k], face_area / 3.0)
+        np.add.at(normal, faces[:, k], cross)
+    length = np.linalg.norm(normal, axis=1, keepdims=True)
+    normal = np.divide(normal, length, out=np.zeros_like(normal), where=length > 0)
+    return area, normal
+
+
+def build_adjacency(n: int, edges: np.ndarray):
+    """CSR lists of incident edges per vertex, sorted by edge index (a fixed order)."""
+    ends = np.concatenate([edges[:, 0], edges[:, 1]])
+    other = np.concatenate([edges[:, 1], edges[:, 0]])
+    eidx = np.concatenate([np.arange(len(edges)), np.arange(len(edges))])
+    order = np.lexsort((eidx, ends))
+    ptr = np.zeros(n + 1, np.int64)
+    np.add.at(ptr, ends + 1, 1)
+    ptr = np.cumsum(ptr)
+    return ptr.astype(np.int32), eidx[order].astype(np.int32), other[order].astype(np.int32)
+
+
+def build_model(mesh: DiaphragmMesh) -> Model:
+    """Assemble the static model from a mesh bundle (masses: see :meth:`Model.masses`)."""
+    x = mesh.vertices
+    n = len(x)
+    thickness = float(mesh.meta.get("thickness_mm", 3.0))
+    mesh_edges = mesh.edges()
+    if len(mesh.links):
+        link = np.sort(mesh.links, axis=1)
+        link = np.unique(link[link[:, 0] != link[:, 1]], axis=0)
+        all_edges = np.concatenate([mesh_edges, link])
+        is_link = np.concatenate([np.zeros(len(mesh_edges), bool), np.ones(len(link), bool)])
+        all_edges, first = np.unique(all_edges, axis=0, return_index=True)
+        is_link = is_link[first]
+    else:
+        all_edges, is_link = mesh_edges, np.zeros(len(mesh_edges), bool)
+    rest = np.linalg.norm(x[all_edges[:, 0]] - x[all_edges[:, 1]], axis=1)
+    if np.any(rest <= 1e-9):
+        bad = int(np.sum(rest <= 1e-9))
+        raise MeshError(f"mesh has {bad} zero-length edges (duplicate vertices); "
+                        "merge duplicate vertices before simulating")
+
+    area, normal = vertex_areas_and_normals(x, mesh.faces)
+    if np.any(area <= 0):
+        raise MeshError(f"{int(np.sum(area <= 0))} vertices belong to no face; "
+                        "remove unreferenced vertices")
+    kinematic = R.is_attachment(mesh.region)
+    if kinematic.all():
+        raise MeshError("every vertex is an attachment: nothing is left free to move")
+    free_area = np.where(kinematic, 0.0, area)
+
+    tendon = mesh.region == R.CENTRAL_TENDON
+    tissue = np.where(tendon[all_edges[:, 0]] & tendon[all_edges[:, 1]],
+                      R.TISSUE_TENDON, R.TISSUE_MUSCLE).astype(np.int8)
+
+    loaded = mesh.loaded & (mesh.sheet == TOP) & ~kinematic
+    if not loaded.any():
+        raise MeshError("no loaded top-sheet vertices: the breath load has nowhere to act")
+    a = np.where(loaded, area, 0.0)
+    share = a / a.sum()
+    load_caudal = share[:, None] * np.array([0.0, 0.0, -1.0])
+    load_normal = share[:, None] * -normal
+    ptr, adj_e, adj_o = build_adjacency(n, all_edges)
+    return Model(
+        rest_positions=x.copy(), faces=mesh.faces.copy(), sheet=mesh.sheet.copy(),
+        region=mesh.region.copy(), edges=all_edges.astype(np.int32), rest_length=rest,
+        edge_tissue=tissue, edge_is_link=is_link,
+        volume_m3=(thickness * 0.5e-3) * (area * 1e-6), added_share=free_area / free_area.sum(),
+        free=~kinematic, support_area_m2=np.where(kinematic, 0.0, 0.5e-6 * area), adj_ptr=ptr, adj_edge=adj_e, adj_other=adj_o,
+        load_caudal=load_caudal, load_normal=load_normal,
+        loaded_area_mm2=float(a.sum()), thickness_mm=thickness,
+    )
+
+
+__all__ = ["Model", "build_model", "build_adjacency", "vertex_areas_and_normals", "TOP", "BOTTOM"]

@@ -1,0 +1,199 @@
+"""The simulation: model + state + parameters + control, stepped by the Taichi solver.
+
+Typical use (see README "Python API")::
+
+    from taichi_diaphragm import Simulation, load_preset, default_mesh
+    sim = Simulation(default_mesh(), load_preset("quiet_breathing"), arch="cpu")
+    sim.step(100)
+    x = sim.positions()          # (N, 3) mm
+    m = sim.metrics()            # dict of floats
+"""
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+
+from . import config
+from .backend import init_backend
+from .config import Params
+from .drivers import AttachmentAxes, Control, compute_control
+from .mesh.bundle import DiaphragmMesh
+from .metrics import DomeApices, measure
+from .model import build_model
+from .stability import SimulationDiverged, check_time_step
+
+HEALTH_CHECK_EVERY = 10  #: steps between NaN / runaway-strain checks (and backups)
+
+
+class Simulation:
+    """A running diaphragm simulation.
+
+    The static :class:`~taichi_diaphragm.model.Model` is built once from the mesh; the
+    state (x, x_prev, v) lives in Taichi fields; :attr:`params` may be replaced while
+    running with :meth:`set_params` (no recompilation); the per-step
+    :class:`~taichi_diaphragm.drivers.Control` comes from the breath phase.
+    """
+
+    def __init__(self, mesh: DiaphragmMesh, params: Params, arch: str = "cpu",
+                 precision: str = "f32", warn=print, quiet: bool = True):
+        config.check(params)
+        self.backend = init_backend(arch, precision, quiet=quiet)
+        from .solver import Solver  # imports taichi only once a backend is chosen
+
+        self.mesh = mesh
+        self.model = build_model(mesh)
+        self.warn = warn
+        self.stability = check_time_step(self.model, params, warn=warn)
+        self.params = copy.deepcopy(params)
+        self._pending: Params | None = None
+        self.solver = Solver(self.model)
+        self._mass_key = None
+        self._apply_masses()
+        self.axes = AttachmentAxes.from_rest(self.model.rest_positions, self.model.region)
+        self.apices = DomeApices.from_model(self.model)
+        self.step_count = 0
+        self.time = 0.0
+        self.phase = 0.0
+        self.control: Control = compute_control(self.params.breathing, 0.0, self.axes)
+        self._good = [np.empty(0)] * 3
+        self._save_good()
+
+    # ------------------------------------------------------------------ parameters
+    def set_params(self, params: Params) -> bool:
+        """Replace the parameters; returns True if they applied now.
+
+        They apply at once when ``params.breathing.instant_change`` is set, else at the
+        next period boundary (thesis Table 2, "instant change"). An unstable dt is
+        refused with :class:`~taichi_diaphragm.stability.UnstableTimeStep`.
+        """
+        config.check(params)
+        check_time_step(self.model, params, warn=self.warn)
+        params = copy.deepcopy(params)
+        if params.breathing.instant_change:
+            self._apply(params)
+            return True
+        self._pending = params
+        return False
+
+    @property
+    def pending_params(self) -> Params | None:
+        return self._pending
+
+    def _apply(self, params: Params) -> None:
+        self.params = params
+        self._pending = None
+        self.stability = check_time_step(self.model, params, warn=lambda *_: None)
+        self._apply_masses()
+
+    def _apply_masses(self) -> None:
+        key = (self.params.solver.density, self.params.abdomen.added_mass)
+        if key != self._mass_key:
+            self.mass, inv, edge = self.model.masses(*key)
+            self.solver.set_masses(self.mass, inv, edge)
+            self._mass_key = key
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` steps. Raises :class:`SimulationDiverged` (state rolled back to
+        the last good check) on NaN, Inf or a strain above ``solver.max_strain``."""
+        s = self.solver
+        for _ in range(n):
+            p = self.params
+            sp, ti_ = p.solver, p.tissues
+            dt = sp.dt
+            new_phase = self.phase + dt / p.breathing.period
+            if new_phase >= 1.0 and self._pending is not None:
+                self._apply(self._pending)
+                p, sp, ti_ = self.params, self.params.solver, self.params.tissues
+                dt = sp.dt
+            self.phase = new_phase % 1.0
+            c = compute_control(p.breathing, self.phase, self.axes)
+            self.control = c
+            s.transform.from_numpy(c.transforms)
+            s.accumulate_spring_forces(
+                ti_.muscle.stiffness, ti_.tendon.stiffness, sp.viscosity, sp.spring_damping,
+                sp.drag, 0 if sp.spring_model == "hooke" else 1, sp.basafa_k2_ratio,
+                sp.basafa_limit_strain, c.load_caudal, c.load_normal,
+                p.abdomen.support_stiffness * 1e3)  # Pa/mm x m^2 = N/mm -> mN/mm
+            {"verlet": s.integrate_verlet, "symplectic_euler": s.integrate_symplectic_euler,
+             "explicit_euler": s.integrate_explicit_euler}[sp.integrator](dt)
+            s.apply_attachment_transforms(dt)
+            self._relax(ti_.muscle.relaxations, ti_.tendon.relaxations, sp.relaxation_factor)
+            s.update_velocities(dt)
+            self.step_count += 1
+            self.time += dt
+            if self.step_count % HEALTH_CHECK_EVERY == 0:
+                self.check_health()
+
+    def _relax(self, n_muscle: int, n_tendon: int, omega: float) -> None:
+        """Python-side loop of Jacobi CDM iterations, ping-ponging two buffers."""
+        s = self.solver
+        bufs = (s.x, s.x_tmp)
+        iters = max(n_muscle, n_tendon)
+        for k in range(iters):
+            s.relax_distance_constraints(bufs[k % 2], bufs[(k + 1) % 2],
+                                         int(k < n_muscle), int(k < n_tendon), omega)
+        if iters % 2 == 1:
+            s.copy_vectors(s.x_tmp, s.x)
+
+    def check_health(self) -> None:
+        s = self.solver
+        s.measure_health()
+        strain = float(s.max_strain[None])
+        if s.bad[None] or not math.isfinite(strain) or strain > self.params.solver.max_strain:
+            what = ("non-finite positions (NaN or Inf)" if s.bad[None] or not math.isfinite(strain)
+                    else f"runaway strain {strain:.3g} > solver.max_strain "
+                         f"{self.params.solver.max_strain}")
+            bad_step, bad_time = self.step_count, self.time
+            self._restore_good()
+            raise SimulationDiverged(
+                f"simulation diverged at step {bad_step} (t = {bad_time:.4g} s): {what}. "
+                f"The state was rolled back to step {self.step_count}. {self.stability.describe()}. "
+                "Fix: lower solver.dt, raise the relaxation counts or damping, or lower the "
+                "breath force or stiffness.")
+        self._save_good()
+
+    def _save_good(self) -> None:
+        s = self.solver
+        self._good = [s.x.to_numpy(), s.x_prev.to_numpy(), s.v.to_numpy(),
+                      self.step_count, self.time, self.phase]
+
+    def _restore_good(self) -> None:
+        s = self.solver
+        x, xp, v, self.step_count, self.time, self.phase = self._good
+        s.x.from_numpy(x)
+        s.x_prev.from_numpy(xp)
+        s.v.from_numpy(v)
+
+    def reset(self) -> None:
+        """Back to rest at t = 0 (parameters kept)."""
+        self.solver.reset()
+        self.step_count, self.time, self.phase = 0, 0.0, 0.0
+        self._save_good()
+
+    # ------------------------------------------------------------------ reading
+    def positions(self) -> np.ndarray:
+        """(N, 3) float64 positions in mm, BodyParts3D frame."""
+        return self.solver.x.to_numpy().astype(np.float64)
+
+    def velocities(self) -> np.ndarray:
+        return self.solver.v.to_numpy().astype(np.float64)
+
+    @property
+    def regions(self) -> np.ndarray:
+        return self.model.region
+
+    def metrics(self) -> dict:
+        """The current measurements (see :func:`taichi_diaphragm.metrics.measure`)."""
+        m = {"step": self.step_count, "time_s": self.time, "phase": self.phase,
+             "drive": self.control.drive}
+        m.update(measure(self.model, self.apices, self.positions(), self.velocities(),
+                         self.mass))
+        return m
+
+    @property
+    def equivalent_pressure_cmH2O(self) -> float:
+        """Peak breath force over the loaded area, in cmH2O (1 cmH2O = 98.0665 Pa)."""
+        return self.params.breathing.breath_force / (self.model.loaded_area_mm2 * 1e-6) / 98.0665

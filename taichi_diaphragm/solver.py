@@ -1,0 +1,258 @@
+"""The MSM -> CDM step in Taichi: fields for the model and the state, and one kernel a pass.
+
+Per step (thesis Algorithm 1, "MSM followed by CDM"):
+
+1. ``accumulate_spring_forces``  springs (eq. 24 or 32), damping (eqs. 25-26), loads
+2. ``integrate_*``                Verlet (eq. 42), symplectic Euler (eq. 41) or explicit Euler
+3. ``apply_attachment_transforms`` rigid motion of the costal, sternal, lumbar vertices
+4. ``relax_distance_constraints`` x (max of the tissue relaxation counts), Jacobi (eqs. 45-46)
+5. ``update_velocities``          the CDM corrections enter the velocity
+
+Every per-vertex sum is a gather over the vertex's incident edges in a fixed order, so the
+same inputs give bit-identical positions on the same backend. Tunable parameters are
+kernel arguments; relaxation counts are a Python loop; nothing recompiles when they change.
+Units: mm, kg, s; forces in mN, stiffness in N/m (= mN/mm).
+"""
+
+import numpy as np
+import taichi as ti
+
+from .model import Model
+from .regions import N_REGIONS
+
+HOOKE, BASAFA = 0, 1
+
+
+@ti.func
+def hooke_force(stretch, k):
+    """Hooke's law (eq. 24): magnitude of the restoring force, -k (|x_ij| - L_ij)."""
+    return -k * stretch
+
+
+@ti.func
+def basafa_force(stretch, rest, k, k2_ratio, limit):
+    """Basafa nonlinear spring (eq. 32) on strain r = (|x_ij| - L) / L, returned as a force.
+
+    f(r) = k1 r + k2 r^3 for |r| <= Lc, (A + B (|r| - Lc)) sgn(r) beyond, with
+    A = k1 Lc + k2 Lc^3 and B = k1 + 3 k2 Lc^2; k1 = k L makes small strains match Hooke.
+    """
+    r = stretch / rest
+    k1 = k * rest
+    k2 = k2_ratio * k1
+    f = 0.0
+    if ti.abs(r) <= limit:
+        f = k1 * r + k2 * r * r * r
+    else:
+        a = k1 * limit + k2 * limit ** 3
+        b = k1 + 3.0 * k2 * limit ** 2
+        f = (a + b * (ti.abs(r) - limit)) * ti.math.sign(r)
+    return -f
+
+
+@ti.func
+def distance_correction(xij, rest, wi, wj):
+    """CDM correction of vertex i for edge ij (eqs. 45-46).
+
+    d = (|x_ij| - L_ij) / |x_ij|;  dx_i = -w_i / (w_i + w_j) d x_ij.
+    """
+    length = xij.norm()
+    d = (length - rest) / ti.max(length, 1e-12)
+    return -wi / (wi + wj) * d * xij
+
+
+@ti.data_oriented
+class Solver:
+    """Taichi fields (model + state) and the kernels of one step."""
+
+    def __init__(self, model: Model):
+        n, e = model.n_vertices, model.n_edges
+        self.n, self.e = n, e
+        vec = ti.Vector.field
+        # static model
+        self.x_rest = vec(3, float, shape=n)
+        self.inv_mass = ti.field(float, shape=n)
+        self.mass = ti.field(float, shape=n)
+        self.region = ti.field(ti.i32, shape=n)
+        self.kinematic = ti.field(ti.i32, shape=n)
+        self.load_caudal = vec(3, float, shape=n)
+        self.load_normal = vec(3, float, shape=n)
+        self.support_area = ti.field(float, shape=n)
+        self.edge_rest = ti.field(float, shape=e)
+        self.edge_tissue = ti.field(ti.i32, shape=e)
+        self.edge_mass = ti.field(float, shape=e)
+        self.adj_ptr = ti.field(ti.i32, shape=n + 1)
+        self.adj_edge = ti.field(ti.i32, shape=2 * e)
+        self.adj_other = ti.field(ti.i32, shape=2 * e)
+        # state
+        self.x = vec(3, float, shape=n)
+        self.x_prev = vec(3, float, shape=n)
+        self.v = vec(3, float, shape=n)
+        self.force = vec(3, float, shape=n)
+        self.x_pred = vec(3, float, shape=n)
+        self.x_tmp = vec(3, float, shape=n)
+        # control: one rigid transform [R | t] per region
+        self.transform = ti.Matrix.field(3, 4, float, shape=N_REGIONS)
+        # diagnostics
+        self.max_strain = ti.field(float, shape=())
+        self.bad = ti.field(ti.i32, shape=())
+        self.upload(model)
+
+    def upload(self, m: Model) -> None:
+        self.x_rest.from_numpy(m.rest_positions)
+        self.kinematic.from_numpy((~m.free).astype(np.int32))
+        self.region.from_numpy(m.region.astype(np.int32))
+        self.load_caudal.from_numpy(m.load_caudal)
+        self.load_normal.from_numpy(m.load_normal)
+        self.support_area.from_numpy(m.support_area_m2)
+        self.edge_rest.from_numpy(m.rest_length)
+        self.edge_tissue.from_numpy(m.edge_tissue.astype(np.int32))
+        self.adj_ptr.from_numpy(m.adj_ptr)
+        self.adj_edge.from_numpy(m.adj_edge)
+        self.adj_other.from_numpy(m.adj_other)
+        self.reset()
+
+    def set_masses(self, mass: np.ndarray, inv_mass: np.ndarray, edge_mass: np.ndarray) -> None:
+        """Upload masses (from :meth:`Model.masses`); no kernel recompiles."""
+        self.mass.from_numpy(mass)
+        self.inv_mass.from_numpy(inv_mass)
+        self.edge_mass.from_numpy(edge_mass)
+
+    def reset(self) -> None:
+        self.x.copy_from(self.x_rest)
+        self.x_prev.copy_from(self.x_rest)
+        self.v.fill(0.0)
+        self.force.fill(0.0)
+
+    # ------------------------------------------------------------------ kernels
+    @ti.kernel
+    def accumulate_spring_forces(self, k_muscle: float, k_tendon: float, viscosity: float,
+                                 spring_damping: float, drag: float, spring_model: ti.i32,
+                                 k2_ratio: float, limit: float, load_caudal: float,
+                                 load_normal: float, support: float):
+        """F_i = sum_j [spring (24|32) - gamma (v_i - v_j) (25) - delta (v_ij.n) n (26)]
+        + F_ext - drag m_i v_i - support A_i (x_i - x_i^rest);
+        gamma and delta are fractions of the critical 2 sqrt(m_ij k_ij)."""
+        for i in range(self.n):
+            f = load_caudal * self.load_caudal[i] + load_normal * self.load_normal[i]
+            f -= drag * self.mass[i] * self.v[i]
+            f -= support * self.support_area[i] * (self.x[i] - self.x_rest[i])
+            xi, vi = self.x[i], self.v[i]
+            for a in range(self.adj_ptr[i], self.adj_ptr[i + 1]):
+                e, j = self.adj_edge[a], self.adj_other[a]
+                k = k_muscle if self.edge_tissue[e] == 0 else k_tendon
+                xij = xi - self.x[j]
+                length = xij.norm()
+                n = xij / ti.max(length, 1e-12)
+                stretch = length - self.edge_rest[e]
+                mag = 0.0
+                if spring_model == 0:
+                    mag = hooke_force(stretch, k)
+                else:
+                    mag = basafa_force(stretch, self.edge_rest[e], k, k2_ratio, limit)
+                vij = vi - self.v[j]
+                crit = 2.0 * ti.sqrt(self.edge_mass[e] * k)
+                f += mag * n - viscosity * crit * vij - spring_damping * crit * vij.dot(n) * n
+            self.force[i] = f
+
+    @ti.kernel
+    def integrate_verlet(self, dt: float):
+        """x_{n+1} = 2 x_n - x_{n-1} + dt^2 w F_n (eq. 42); v = (x_{n+1} - x_n) / dt."""
+        for i in range(self.n):
+            if self.kinematic[i] == 0:
+                x = self.x[i]
+                x_new = 2.0 * x - self.x_prev[i] + dt * dt * self.inv_mass[i] * self.force[i]
+                self.x_prev[i] = x
+                self.x[i] = x_new
+                self.x_pred[i] = x_new
+                self.v[i] = (x_new - x) / dt
+
+    @ti.kernel
+    def integrate_symplectic_euler(self, dt: float):
+        """v_{n+1} = v_n + dt w F_n; x_{n+1} = x_n + dt v_{n+1} (eq. 41, Euler-Cromer)."""
+        for i in range(self.n):
+            if self.kinematic[i] == 0:
+                v = self.v[i] + dt * self.inv_mass[i] * self.force[i]
+                self.x_prev[i] = self.x[i]
+                self.x[i] += dt * v
+                self.x_pred[i] = self.x[i]
+                self.v[i] = v
+
+    @ti.kernel
+    def integrate_explicit_euler(self, dt: float):
+        """x_{n+1} = x_n + dt v_n; v_{n+1} = v_n + dt w F_n (explicit Euler)."""
+        for i in range(self.n):
+            if self.kinematic[i] == 0:
+                self.x_prev[i] = self.x[i]
+                self.x[i] += dt * self.v[i]
+                self.x_pred[i] = self.x[i]
+                self.v[i] += dt * self.inv_mass[i] * self.force[i]
+
+    @ti.kernel
+    def apply_attachment_transforms(self, dt: float):
+        """x_i = R_g x_i^rest + t_g for every kinematic vertex i of region g."""
+        for i in range(self.n):
+            if self.kinematic[i] != 0:
+                t = self.transform[self.region[i]]
+                p = self.x_rest[i]
+                x_new = ti.Vector([
+                    t[0, 0] * p[0] + t[0, 1] * p[1] + t[0, 2] * p[2] + t[0, 3],
+                    t[1, 0] * p[0] + t[1, 1] * p[1] + t[1, 2] * p[2] + t[1, 3],
+                    t[2, 0] * p[0] + t[2, 1] * p[1] + t[2, 2] * p[2] + t[2, 3]])
+                self.x_prev[i] = self.x[i]
+                self.v[i] = (x_new - self.x[i]) / dt
+                self.x[i] = x_new
+                self.x_pred[i] = x_new
+
+    @ti.kernel
+    def relax_distance_constraints(self, src: ti.template(), dst: ti.template(),
+                                   muscle_on: ti.i32, tendon_on: ti.i32, omega: float):
+        """One Jacobi CDM iteration: dst_i = src_i + omega/n_i sum_j dx_i(eqs. 45-46).
+
+        Every active edge computes its correction from ``src``; each free vertex averages
+        the corrections of its n_i active edges. Kinematic vertices are copied.
+        """
+        for i in range(self.n):
+            xi = src[i]
+            wi = self.inv_mass[i]
+            acc = ti.Vector([0.0, 0.0, 0.0])
+            count = 0
+            if wi > 0.0:
+                for a in range(self.adj_ptr[i], self.adj_ptr[i + 1]):
+                    e = self.adj_edge[a]
+                    tissue = self.edge_tissue[e]
+                    if (tissue == 0 and muscle_on != 0) or (tissue == 1 and tendon_on != 0):
+                        j = self.adj_other[a]
+                        acc += distance_correction(xi - src[j], self.edge_rest[e], wi,
+                                                   self.inv_mass[j])
+                        count += 1
+            if count > 0:
+                dst[i] = xi + omega / count * acc
+            else:
+                dst[i] = xi
+
+    @ti.kernel
+    def update_velocities(self, dt: float):
+        """v += (x - x_pred) / dt: a position correction is a change of velocity."""
+        for i in range(self.n):
+            if self.kinematic[i] == 0:
+                self.v[i] += (self.x[i] - self.x_pred[i]) / dt
+
+    @ti.kernel
+    def measure_health(self):
+        """Largest edge strain |L - L0| / L0 and a flag for non-finite positions."""
+        self.max_strain[None] = 0.0
+        self.bad[None] = 0
+        for i in range(self.n):
+            xi = self.x[i]
+            if not (ti.abs(xi[0]) < 1e30 and ti.abs(xi[1]) < 1e30 and ti.abs(xi[2]) < 1e30):
+                self.bad[None] = 1
+            for a in range(self.adj_ptr[i], self.adj_ptr[i + 1]):
+                e = self.adj_edge[a]
+                s = ti.abs((xi - self.x[self.adj_other[a]]).norm() - self.edge_rest[e]) \
+                    / self.edge_rest[e]
+                ti.atomic_max(self.max_strain[None], s)
+
+    @ti.kernel
+    def copy_vectors(self, src: ti.template(), dst: ti.template()):
+        for i in range(self.n):
+            dst[i] = src[i]

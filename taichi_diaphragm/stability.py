@@ -1,0 +1,90 @@
+"""Time-step stability: the thesis appendix B bound, checked before and while running."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import Params
+from .model import Model
+from .regions import TISSUE_NAMES
+
+
+class UnstableTimeStep(ValueError):
+    """dt is above the stability bound; the message gives the numbers and the fix."""
+
+
+class SimulationDiverged(RuntimeError):
+    """NaN, Inf or runaway strain was detected; the last good state was kept."""
+
+
+@dataclass(frozen=True)
+class StabilityReport:
+    """Bounds on dt for the current parameters (seconds).
+
+    ``dt_spring``: the thesis bound dt <= 2 sqrt(m/k) (appendix B) for the stiffest single
+    spring, with m the pair's reduced mass, tightened for explicit damping of ratio
+    zeta to (2/omega)(sqrt(1 + zeta^2) - zeta). Above it that spring alone is unstable.
+    ``dt_network``: the same for the assembled network, with omega^2 bounded by
+    Gershgorin's theorem, max_i 2 w_i sum_j k_ij. Below it the undamped step is stable.
+    """
+
+    dt: float
+    dt_spring: float
+    dt_network: float
+    stiffest_tissue: str
+    stiffest_k: float
+    stiffest_mass: float
+
+    def describe(self) -> str:
+        return (f"dt = {self.dt:.3g} s; stiffest spring ({self.stiffest_tissue}, "
+                f"k = {self.stiffest_k:.3g} N/m, m = {self.stiffest_mass:.3g} kg) allows "
+                f"dt <= {self.dt_spring:.3g} s; the whole network dt <= {self.dt_network:.3g} s")
+
+
+def time_step_report(model: Model, params: Params) -> StabilityReport:
+    s = params.solver
+    mass, inv_mass, edge_mass = model.masses(s.density, params.abdomen.added_mass)
+    k_t = np.array([params.tissues.muscle.stiffness, params.tissues.tendon.stiffness])
+    k = k_t[model.edge_tissue]
+    m = edge_mass
+    zeta = s.viscosity + s.spring_damping
+    with np.errstate(divide="ignore"):
+        omega = np.sqrt(k / m)
+        bound = np.where(k > 0, 2.0 / omega * (math.sqrt(1 + zeta ** 2) - zeta), np.inf)
+    worst = int(np.argmin(bound))
+    free = model.free
+    ksum = np.zeros(model.n_vertices)
+    np.add.at(ksum, model.edges[:, 0], k)
+    np.add.at(ksum, model.edges[:, 1], k)
+    lam = np.max(2.0 * ksum[free] * inv_mass[free]) if free.any() else 0.0
+    dt_net = 2.0 / math.sqrt(lam) if lam > 0 else math.inf
+    if s.drag > 0:  # explicit drag: dt drag < 2
+        dt_net = min(dt_net, 2.0 / s.drag)
+    return StabilityReport(dt=s.dt, dt_spring=float(bound[worst]), dt_network=dt_net,
+                           stiffest_tissue=TISSUE_NAMES[int(model.edge_tissue[worst])],
+                           stiffest_k=float(k[worst]), stiffest_mass=float(m[worst]))
+
+
+def check_time_step(model: Model, params: Params, warn=print) -> StabilityReport:
+    """Refuse a dt above the single-spring bound; warn above the network bound."""
+    rep = time_step_report(model, params)
+    s = params.solver
+    if s.drag * s.dt >= 2.0:
+        raise UnstableTimeStep(f"solver.drag x solver.dt = {s.drag * s.dt:.3g} >= 2 makes "
+                               f"the explicit drag unstable; lower solver.dt below "
+                               f"{2.0 / s.drag:.3g} s or solver.drag")
+    if rep.dt > rep.dt_spring:
+        k_max = rep.stiffest_k * (rep.dt_spring / rep.dt) ** 2
+        raise UnstableTimeStep(
+            f"unstable time step: {rep.describe()}. Fix: set solver.dt <= "
+            f"{0.9 * rep.dt_spring:.3g} s, or lower tissues.{rep.stiffest_tissue}.stiffness "
+            f"to <= {0.9 * k_max:.3g} N/m")
+    if rep.dt > rep.dt_network:
+        warn(f"warning: dt may be unstable for the assembled springs: {rep.describe()}; "
+             f"consider solver.dt <= {0.9 * rep.dt_network:.3g} s")
+    if s.integrator == "explicit_euler":
+        warn("warning: explicit Euler is unstable for undamped springs at any dt "
+             "(thesis appendix B); it is here for comparison only")
+    return rep
