@@ -1,0 +1,111 @@
+"""A plain NumPy implementation of one MSM -> CDM step, for checking the Taichi solver.
+
+It follows the same equations as :mod:`taichi_diaphragm.solver` written the obvious way
+(edge loops vectorised with ``np.add.at``), with none of its data layout. It is slow and
+only meant for small meshes in tests and as the benchmark baseline.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .config import Params
+from .drivers import AttachmentAxes, compute_control
+from .model import Model
+
+
+class ReferenceSimulation:
+    """State and stepping in NumPy float64, mirroring :class:`taichi_diaphragm.sim.Simulation`."""
+
+    def __init__(self, model: Model, params: Params):
+        self.model, self.params = model, params
+        self.mass, self.w, self.edge_mass = model.masses(params.solver.density,
+                                                         params.abdomen.added_mass)
+        self.x = model.rest_positions.copy()
+        self.x_prev = self.x.copy()
+        self.v = np.zeros_like(self.x)
+        self.axes = AttachmentAxes.from_rest(model.rest_positions, model.region)
+        self.phase = 0.0
+
+    def forces(self, load_caudal: float, load_normal: float) -> np.ndarray:
+        m, p = self.model, self.params
+        s = p.solver
+        i, j = m.edges[:, 0], m.edges[:, 1]
+        k = np.array([p.tissues.muscle.stiffness, p.tissues.tendon.stiffness])[m.edge_tissue]
+        xij = self.x[i] - self.x[j]
+        length = np.linalg.norm(xij, axis=1)
+        n = xij / length[:, None]
+        stretch = length - m.rest_length
+        if s.spring_model == "hooke":
+            mag = -k * stretch                                           # eq. 24
+        else:                                                            # eq. 32
+            r, k1 = stretch / m.rest_length, k * m.rest_length
+            k2, lc = s.basafa_k2_ratio * k1, s.basafa_limit_strain
+            inner = k1 * r + k2 * r ** 3
+            outer = (k1 * lc + k2 * lc ** 3 + (k1 + 3 * k2 * lc ** 2) * (np.abs(r) - lc)) * np.sign(r)
+            mag = -np.where(np.abs(r) <= lc, inner, outer)
+        vij = self.v[i] - self.v[j]
+        crit = 2.0 * np.sqrt(self.edge_mass * k)
+        fe = (mag[:, None] * n - s.viscosity * crit[:, None] * vij               # eq. 25
+              - s.spring_damping * crit[:, None] * np.sum(vij * n, axis=1)[:, None] * n)  # eq. 26
+        f = load_caudal * m.load_caudal + load_normal * m.load_normal
+        f -= s.drag * self.mass[:, None] * self.v
+        f -= p.abdomen.support_stiffness * 1e3 * m.support_area_m2[:, None] * (
+            self.x - m.rest_positions)
+        np.add.at(f, i, fe)
+        np.add.at(f, j, -fe)
+        return f
+
+    def step(self) -> None:
+        m, p = self.model, self.params
+        dt = p.solver.dt
+        self.phase = (self.phase + dt / p.breathing.period) % 1.0
+        c = compute_control(p.breathing, self.phase, self.axes)
+        f = self.forces(c.load_caudal, c.load_normal)
+        free = m.free
+        x_old = self.x.copy()
+        integ = p.solver.integrator
+        if integ == "verlet":                                            # eq. 42
+            x_new = 2 * self.x - self.x_prev + dt * dt * self.w[:, None] * f
+            v_new = (x_new - self.x) / dt
+        elif integ == "symplectic_euler":                                # eq. 41
+            v_new = self.v + dt * self.w[:, None] * f
+            x_new = self.x + dt * v_new
+        else:
+            x_new = self.x + dt * self.v
+            v_new = self.v + dt * self.w[:, None] * f
+        # attachments: x = R x_rest + t per region
+        t = c.transforms[m.region]
+        x_kin = np.einsum("nij,nj->ni", t[:, :, :3], m.rest_positions) + t[:, :, 3]
+        x_new = np.where(free[:, None], x_new, x_kin)
+        v_new = np.where(free[:, None], v_new, (x_kin - self.x) / dt)
+        self.x_prev = x_old
+        x_pred = x_new.copy()
+        x_new = self.relax(x_new, p.tissues.muscle.relaxations, p.tissues.tendon.relaxations,
+                           p.solver.relaxation_factor)
+        self.v = np.where(free[:, None], v_new + (x_new - x_pred) / dt, v_new)
+        self.x = x_new
+
+    def relax(self, x: np.ndarray, n_muscle: int, n_tendon: int, omega: float) -> np.ndarray:
+        """Jacobi CDM (eqs. 45-46), corrections averaged per vertex over its active edges."""
+        m = self.model
+        i, j = m.edges[:, 0], m.edges[:, 1]
+        wi, wj = self.w[i], self.w[j]
+        for it in range(max(n_muscle, n_tendon)):
+            active = ((m.edge_tissue == 0) & (it < n_muscle)) | ((m.edge_tissue == 1) & (it < n_tendon))
+            active &= (wi + wj) > 0
+            xij = x[i] - x[j]
+            length = np.linalg.norm(xij, axis=1)
+            d = (length - m.rest_length) / length
+            wsum = np.where(active, wi + wj, 1.0)
+            ci = np.where(active[:, None], -(wi / wsum * d)[:, None] * xij, 0.0)
+            cj = np.where(active[:, None], (wj / wsum * d)[:, None] * xij, 0.0)
+            acc = np.zeros_like(x)
+            cnt = np.zeros(len(x))
+            np.add.at(acc, i, ci)
+            np.add.at(acc, j, cj)
+            np.add.at(cnt, i, active & (wi > 0))
+            np.add.at(cnt, j, active & (wj > 0))
+            upd = (cnt > 0) & m.free
+            x = x.copy()
+            x[upd] += omega * acc[upd] / cnt[upd, None]
+        return x

@@ -1,0 +1,674 @@
+"""Offscreen rendering of the diaphragm with Taichi GGUI (Vulkan; lavapipe on CPUs).
+
+The renderer never calls ``ti.init``: the caller initialises Taichi (any arch) before
+constructing :class:`OffscreenRenderer`.  Positions are passed as NumPy arrays in
+millimetres (BodyParts3D frame: +X patient left, +Y posterior, +Z superior) every
+frame and copied into Taichi fields that are allocated once.
+
+Colour helpers (:func:`colour_by_region`, :func:`colour_by_scalar`,
+:func:`legend_for_regions`) are pure NumPy and need no Taichi and no matplotlib.
+
+``python -m taichi_diaphragm.render`` checks whether GGUI can render here.
+"""
+from __future__ import annotations
+
+import ctypes
+import glob
+import os
+import platform
+import struct
+import sys
+import tempfile
+import zlib
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from . import regions as R
+
+__all__ = [
+    "VulkanUnavailable",
+    "check_vulkan",
+    "OffscreenRenderer",
+    "VIEWS",
+    "colour_by_region",
+    "colour_by_scalar",
+    "legend_for_regions",
+    "write_png",
+]
+
+# --------------------------------------------------------------------------------------
+# Vulkan availability
+# --------------------------------------------------------------------------------------
+
+_INSTALL_HINT = (
+    "Frames are rendered with Taichi GGUI, which needs Vulkan. On Debian/Ubuntu install "
+    "a Vulkan driver and loader with\n"
+    "    sudo apt-get install mesa-vulkan-drivers libvulkan1\n"
+    "(mesa's lavapipe renders on the CPU, no GPU needed), or run without frames by "
+    "passing --no-frames."
+)
+
+
+class VulkanUnavailable(RuntimeError):
+    """GGUI cannot render here; the message says why and how to fix it."""
+
+    def __init__(self, reason: str):
+        self.reason = reason
+        super().__init__(f"Vulkan is not available: {reason}\n{_INSTALL_HINT}")
+
+
+_VULKAN_OK = False  # set once a probe window was created successfully
+
+# GGUI windows are kept referenced here: destroying (or garbage-collecting) a GGUI
+# window after two windows have coexisted in the process segfaults in Taichi 1.7.4,
+# so from then on closed windows are parked until the interpreter exits.
+_OPEN_WINDOWS: list = []
+_PARKED_WINDOWS: list = []
+_WINDOWS_COEXISTED = False
+
+
+def _icd_search_dirs() -> list[str]:
+    dirs: list[str] = []
+    xdg_config = os.environ.get("XDG_CONFIG_DIRS", "/etc/xdg")
+    xdg_data = os.environ.get("XDG_DATA_DIRS", "/usr/local/share:/usr/share")
+    home = os.path.expanduser("~")
+    for base in [
+        os.environ.get("XDG_CONFIG_HOME", os.path.join(home, ".config")),
+        *xdg_config.split(":"),
+        "/etc",
+        os.environ.get("XDG_DATA_HOME", os.path.join(home, ".local", "share")),
+        *xdg_data.split(":"),
+        "/usr/local/share",
+        "/usr/share",
+    ]:
+        if base:
+            dirs.append(os.path.join(base, "vulkan", "icd.d"))
+    return dirs
+
+
+def _quick_vulkan_problem() -> str | None:
+    """A reason Vulkan certainly cannot work (Linux only), or None if it may work."""
+    if platform.system() != "Linux":
+        return None  # macOS (MoltenVK bundled with Taichi) / Windows: just try
+    try:
+        ctypes.CDLL("libvulkan.so.1")
+    except OSError:
+        return "the Vulkan loader libvulkan.so.1 was not found"
+    for var in ("VK_DRIVER_FILES", "VK_ICD_FILENAMES"):
+        value = os.environ.get(var)
+        if value:
+            paths = [p for p in value.split(os.pathsep) if p]
+            if not any(os.path.exists(p) for p in paths):
+                return f"{var}={value!r} names no existing Vulkan driver manifest"
+            return None
+    for d in _icd_search_dirs():
+        if glob.glob(os.path.join(d, "*.json")):
+            return None
+    return "no Vulkan driver (ICD manifest in /usr/share/vulkan/icd.d) is installed"
+
+
+def check_vulkan() -> None:
+    """Raise :class:`VulkanUnavailable` if GGUI cannot create an offscreen window.
+
+    Quick checks first (loader library, driver manifests), then a tiny offscreen
+    window is created and destroyed.  Success is remembered for the process.  Taichi
+    does not need to be initialised yet.
+    """
+    global _VULKAN_OK
+    if _VULKAN_OK:
+        return
+    problem = _quick_vulkan_problem()
+    if problem is not None:
+        raise VulkanUnavailable(problem)
+    reason = None
+    try:
+        import taichi as ti
+
+        window = ti.ui.Window("taichi_diaphragm vulkan probe", (16, 16), show_window=False)
+        try:
+            window.destroy()
+        except Exception:  # noqa: BLE001 - destroying a probe may fail harmlessly
+            pass
+    except Exception as exc:  # noqa: BLE001 - any failure here means "no GGUI"
+        reason = f"GGUI could not create a window ({type(exc).__name__}: {exc})"
+    if reason is not None:
+        raise VulkanUnavailable(reason)
+    _VULKAN_OK = True
+
+
+# --------------------------------------------------------------------------------------
+# Colour helpers (pure NumPy)
+# --------------------------------------------------------------------------------------
+
+# Viridis sampled at 11 evenly spaced points; interpolated linearly.
+_VIRIDIS = np.array(
+    [
+        (0.267004, 0.004874, 0.329415),
+        (0.282623, 0.140926, 0.457517),
+        (0.253935, 0.265254, 0.529983),
+        (0.206756, 0.371758, 0.553117),
+        (0.163625, 0.471133, 0.558148),
+        (0.127568, 0.566949, 0.550556),
+        (0.134692, 0.658636, 0.517649),
+        (0.266941, 0.748751, 0.440573),
+        (0.477504, 0.821444, 0.318195),
+        (0.741388, 0.873449, 0.149561),
+        (0.993248, 0.906157, 0.143936),
+    ],
+    dtype=np.float64,
+)
+# Diverging blue-white-red, for signed quantities (e.g. displacement).
+_COOLWARM = np.array(
+    [
+        (0.230, 0.299, 0.754),
+        (0.552, 0.690, 0.996),
+        (0.865, 0.865, 0.865),
+        (0.958, 0.604, 0.483),
+        (0.706, 0.016, 0.150),
+    ],
+    dtype=np.float64,
+)
+_GREYS = np.array([(0.05, 0.05, 0.05), (0.95, 0.95, 0.95)], dtype=np.float64)
+COLOURMAPS = {"viridis": _VIRIDIS, "coolwarm": _COOLWARM, "greys": _GREYS}
+
+
+def colour_by_region(region_ids: np.ndarray) -> np.ndarray:
+    """(N, 3) float32 RGB in 0..1 from region ids, using ``regions.REGION_COLOURS``.
+
+    Unknown ids (outside 0..N_REGIONS-1) are drawn mid-grey.
+    """
+    ids = np.asarray(region_ids).astype(np.int64).reshape(-1)
+    out = np.full((len(ids), 3), 0.5, dtype=np.float32)
+    ok = (ids >= 0) & (ids < len(R.REGION_COLOURS))
+    out[ok] = R.REGION_COLOURS[ids[ok]]
+    return out
+
+
+def colour_by_scalar(
+    values: np.ndarray,
+    vmin: float | None = None,
+    vmax: float | None = None,
+    cmap: str = "viridis",
+) -> np.ndarray:
+    """(N, 3) float32 RGB from scalars with a built-in colour map.
+
+    ``vmin``/``vmax`` default to the finite min/max of ``values``; values outside are
+    clipped, NaN/Inf are drawn mid-grey.  ``cmap``: "viridis", "coolwarm" or "greys".
+    """
+    try:
+        table = COLOURMAPS[cmap]
+    except KeyError:
+        raise ValueError(f"unknown colour map {cmap!r}; choose from {sorted(COLOURMAPS)}") from None
+    v = np.asarray(values, dtype=np.float64).reshape(-1)
+    finite = np.isfinite(v)
+    if vmin is None:
+        vmin = float(v[finite].min()) if finite.any() else 0.0
+    if vmax is None:
+        vmax = float(v[finite].max()) if finite.any() else 1.0
+    span = float(vmax) - float(vmin)
+    if span > 0:
+        t = (np.where(finite, v, vmin) - vmin) / span
+    else:
+        t = np.full_like(v, 0.5)
+    t = np.clip(t, 0.0, 1.0) * (len(table) - 1)
+    i0 = np.minimum(np.floor(t).astype(np.int64), len(table) - 2)
+    f = (t - i0)[:, None]
+    out = table[i0] * (1.0 - f) + table[i0 + 1] * f
+    out[~finite] = 0.5
+    return out.astype(np.float32)
+
+
+def legend_for_regions(region_ids: np.ndarray | None = None) -> list[tuple[str, tuple[float, float, float]]]:
+    """(name, rgb) for every region, or only those present in ``region_ids``."""
+    present = None if region_ids is None else set(np.unique(np.asarray(region_ids)).tolist())
+    return [
+        (name, tuple(float(c) for c in R.REGION_COLOURS[i]))
+        for i, name in enumerate(R.REGION_NAMES)
+        if present is None or i in present
+    ]
+
+
+# --------------------------------------------------------------------------------------
+# PNG writing (no PIL needed)
+# --------------------------------------------------------------------------------------
+
+
+def _png_bytes(image: np.ndarray) -> bytes:
+    img = np.ascontiguousarray(image, dtype=np.uint8)
+    if img.ndim != 3 or img.shape[2] not in (3, 4):
+        raise ValueError(f"image must be (H, W, 3|4) uint8, got {img.shape}")
+    h, w, c = img.shape
+    raw = np.empty((h, 1 + w * c), dtype=np.uint8)
+    raw[:, 0] = 0  # filter type "None" per row
+    raw[:, 1:] = img.reshape(h, w * c)
+
+    def chunk(tag: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
+
+    colour_type = 2 if c == 3 else 6
+    ihdr = struct.pack(">IIBBBBB", w, h, 8, colour_type, 0, 0, 0)
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", ihdr)
+        + chunk(b"IDAT", zlib.compress(raw.tobytes(), 6))
+        + chunk(b"IEND", b"")
+    )
+
+
+def write_png(path: str | os.PathLike, image: np.ndarray) -> Path:
+    """Write an (H, W, 3|4) uint8 image as PNG atomically (temp file + os.replace)."""
+    path = Path(path)
+    data = _png_bytes(image)
+    folder = path.parent if str(path.parent) else Path(".")
+    folder.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    return path
+
+
+# --------------------------------------------------------------------------------------
+# Cameras
+# --------------------------------------------------------------------------------------
+
+#: view name -> (direction from the target towards the camera, image-up vector)
+VIEWS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
+    "anterior": ((0.0, -1.0, 0.0), (0.0, 0.0, 1.0)),
+    "posterior": ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
+    "left": ((1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+    "right": ((-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+    "superior": ((0.0, 0.0, 1.0), (0.0, -1.0, 0.0)),  # anterior at the top of the image
+    "inferior": ((0.0, 0.0, -1.0), (0.0, -1.0, 0.0)),
+    "oblique": ((0.55, -0.75, 0.45), (0.0, 0.0, 1.0)),  # anterior-left-superior
+}
+
+_FOV_DEG = 35.0
+
+
+def _view_basis(view) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(dir towards camera, right, up) unit vectors for a view name or direction."""
+    if isinstance(view, str):
+        try:
+            d, up = VIEWS[view]
+        except KeyError:
+            raise ValueError(f"unknown view {view!r}; choose from {sorted(VIEWS)}") from None
+    else:
+        d, up = tuple(np.asarray(view, dtype=float).reshape(3)), (0.0, 0.0, 1.0)
+    d = np.asarray(d, dtype=np.float64)
+    d = d / np.linalg.norm(d)
+    up = np.asarray(up, dtype=np.float64)
+    if abs(np.dot(d, up)) > 0.99:
+        up = np.array([0.0, -1.0, 0.0])
+    forward = -d
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    up2 = np.cross(right, forward)
+    return d, right, up2
+
+
+def _fit_camera(points: np.ndarray, view, aspect: float, fill: float):
+    """Camera (position, target, up, right) so that ``points`` fill ``fill`` of the frame."""
+    d, right, up = _view_basis(view)
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    c = 0.5 * (lo + hi)
+    q = points - c
+    x, y = q @ right, q @ up
+    # centre the projected extent (orthographic approximation), then fit in perspective
+    c = c + right * 0.5 * (x.max() + x.min()) + up * 0.5 * (y.max() + y.min())
+    q = points - c
+    x, y, z = q @ right, q @ up, q @ d
+    ty = np.tan(np.radians(_FOV_DEG) / 2.0) * fill
+    tx = ty * aspect
+    dist = max(
+        float(np.max(z + np.abs(x) / tx)),
+        float(np.max(z + np.abs(y) / ty)),
+        float(np.max(z)) + 1e-3,
+    )
+    return c + d * dist, c, up, right, dist
+
+
+# --------------------------------------------------------------------------------------
+# Renderer
+# --------------------------------------------------------------------------------------
+
+
+def _vertex_normals(p: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals (zero-area safe)."""
+    a, b, c = p[faces[:, 0]], p[faces[:, 1]], p[faces[:, 2]]
+    fn = np.cross(b - a, c - a)
+    n = np.zeros_like(p)
+    for k in range(3):
+        for j in range(3):
+            n[:, j] += np.bincount(faces[:, k], weights=fn[:, j], minlength=len(p))
+    ln = np.linalg.norm(n, axis=1, keepdims=True)
+    n /= np.where(ln > 0, ln, 1.0)
+    return n.astype(np.float32)
+
+
+class OffscreenRenderer:
+    """Renders one deforming triangle mesh (plus optional attachment markers and
+    static context meshes) to an image with Taichi GGUI, offscreen.
+
+    Args:
+        faces: (F, 3) int triangles of the rendered mesh.
+        n_vertices: number of mesh vertices (positions passed to :meth:`render`).
+        res: (width, height) in pixels.
+        show_window: show an on-screen window as well (needs a display).
+        attachment_mask: optional (N,) bool; these vertices are also drawn as small
+            spheres (see ``show_attachments``).
+        context_meshes: optional list of (vertices_mm (M, 3), faces (K, 3), rgb) static
+            meshes (bones, lungs) drawn in a muted version of ``rgb``.
+        background: RGB background colour.
+        attachment_colour: RGB of the attachment spheres; None uses the vertex colours.
+        attachment_radius: sphere radius as a fraction of the mesh's bounding radius.
+        fill: fraction of the image (the tighter axis) the mesh spans when auto-framed.
+        frame_context: include the context meshes when framing the camera (default:
+            frame the rendered mesh only).
+
+    Taichi must be initialised by the caller first.  The camera frames the mesh from
+    its current positions on every :meth:`render` unless :meth:`lock_camera` was called
+    (use that for videos so the camera does not drift with the motion).
+
+    GGUI quirks (Taichi 1.7.4 on lavapipe): the image must be read with
+    ``get_image_buffer_as_numpy`` once per frame (``window.save_image`` after it would
+    draw an empty second frame); a caption (imgui) makes GGUI write ``imgui.ini`` into
+    the current directory; and every drawn mesh/particle set leaks roughly
+    0.2-0.3 MB of host memory per frame inside GGUI (about 45 MB per 100 frames with
+    the mesh and attachment spheres); hide attachments/context to reduce it.
+    """
+
+    def __init__(
+        self,
+        faces: np.ndarray,
+        n_vertices: int,
+        res: tuple[int, int] = (960, 720),
+        show_window: bool = False,
+        attachment_mask: np.ndarray | None = None,
+        context_meshes: Sequence[tuple[np.ndarray, np.ndarray, Sequence[float]]] | None = None,
+        background: Sequence[float] = (0.13, 0.14, 0.17),
+        attachment_colour: Sequence[float] | None = (0.97, 0.97, 0.97),
+        attachment_radius: float = 0.006,
+        fill: float = 0.9,
+        frame_context: bool = False,
+    ):
+        import taichi as ti
+
+        self._ti = ti
+        faces = np.ascontiguousarray(faces, dtype=np.int32)
+        if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
+            raise ValueError(f"faces must be a non-empty (F, 3) int array, got {faces.shape}")
+        n_vertices = int(n_vertices)
+        if faces.min() < 0 or faces.max() >= n_vertices:
+            raise ValueError("faces index vertices outside 0..n_vertices-1")
+        self.faces = faces
+        self.n_vertices = n_vertices
+        self.res = (int(res[0]), int(res[1]))
+        self.background = tuple(float(c) for c in background)
+        self.attachment_colour = None if attachment_colour is None else tuple(float(c) for c in attachment_colour)
+        self.attachment_radius = float(attachment_radius)
+        self.fill = float(fill)
+        self.frame_context = bool(frame_context)
+        self.show_attachments = True
+        self.show_context = True
+        self.image: np.ndarray | None = None
+        self._gui_warm = False
+        self._locked: tuple | None = None  # (position, target, up) in mm when locked
+        self._transform: tuple[np.ndarray, float] | None = None  # (centre mm, scale mm)
+
+        check_vulkan()
+        try:
+            self.window = ti.ui.Window("taichi_diaphragm", self.res, show_window=show_window)
+        except Exception as exc:  # noqa: BLE001
+            raise VulkanUnavailable(f"GGUI could not create a window ({type(exc).__name__}: {exc})") from None
+        global _WINDOWS_COEXISTED
+        if _OPEN_WINDOWS:
+            _WINDOWS_COEXISTED = True
+        _OPEN_WINDOWS.append(self.window)
+        self.canvas = self.window.get_canvas()
+        self.scene = self.window.get_scene()
+        self.camera = ti.ui.Camera()
+        self.camera.fov(_FOV_DEG)
+
+        f32 = ti.f32
+        self._x = ti.Vector.field(3, f32, shape=n_vertices)
+        self._n = ti.Vector.field(3, f32, shape=n_vertices)
+        self._c = ti.Vector.field(3, f32, shape=n_vertices)
+        self._idx = ti.field(ti.i32, shape=faces.size)
+        self._idx.from_numpy(faces.reshape(-1))
+
+        self._att_index = np.zeros(0, dtype=np.int64)
+        self._att_x = self._att_c = None
+        if attachment_mask is not None:
+            mask = np.asarray(attachment_mask, dtype=bool).reshape(-1)
+            if mask.shape != (n_vertices,):
+                raise ValueError(f"attachment_mask must have {n_vertices} entries, got {mask.shape}")
+            self._att_index = np.flatnonzero(mask)
+            if len(self._att_index):
+                self._att_x = ti.Vector.field(3, f32, shape=len(self._att_index))
+                self._att_c = ti.Vector.field(3, f32, shape=len(self._att_index))
+
+        self._context: list = []  # (vertices mm, x field, idx field, n field, rgb)
+        self.set_context_meshes(context_meshes)
+
+    def set_context_meshes(
+        self, context_meshes: Sequence[tuple[np.ndarray, np.ndarray, Sequence[float]]] | None
+    ) -> None:
+        """Replace the static context meshes: a list of (vertices_mm, faces, rgb)."""
+        ti = self._ti
+        context = []
+        for verts, cfaces, rgb in context_meshes or ():
+            verts = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
+            cfaces = np.ascontiguousarray(cfaces, dtype=np.int32).reshape(-1, 3)
+            if len(cfaces) == 0 or cfaces.min() < 0 or cfaces.max() >= len(verts):
+                raise ValueError("context mesh faces must index its vertices")
+            rgb = np.asarray(rgb, dtype=np.float64).reshape(3)
+            muted = tuple(float(c) for c in 0.55 * rgb + 0.45 * np.array([0.6, 0.6, 0.6]))
+            xf = ti.Vector.field(3, ti.f32, shape=len(verts))
+            nf = ti.Vector.field(3, ti.f32, shape=len(verts))
+            nf.from_numpy(_vertex_normals(verts, cfaces))
+            idf = ti.field(ti.i32, shape=cfaces.size)
+            idf.from_numpy(cfaces.reshape(-1))
+            if self._transform is not None:
+                xf.from_numpy(self._normalise(verts).astype(np.float32))
+            context.append((verts, xf, idf, nf, muted))
+        self._context = context
+
+    # ---------------------------------------------------------------- camera helpers
+    def lock_camera(self, positions_mm: np.ndarray, view: str = "oblique") -> None:
+        """Fix the camera (and world transform) to frame ``positions_mm`` from ``view``."""
+        p = self._check_positions(positions_mm)
+        self._set_transform(p)
+        pn = self._framing_points(self._normalise(p))
+        pos, tgt, up, _, _ = _fit_camera(pn, view, self.res[0] / self.res[1], self.fill)
+        self._locked = (pos, tgt, up, view)
+
+    def unlock_camera(self) -> None:
+        self._locked = None
+
+    def _check_positions(self, positions_mm) -> np.ndarray:
+        p = np.asarray(positions_mm, dtype=np.float64)
+        if p.shape != (self.n_vertices, 3):
+            raise ValueError(f"positions must be ({self.n_vertices}, 3), got {p.shape}")
+        if not np.all(np.isfinite(p)):
+            raise ValueError("positions contain NaN or Inf")
+        return p
+
+    def _set_transform(self, p: np.ndarray) -> None:
+        lo, hi = p.min(axis=0), p.max(axis=0)
+        centre = 0.5 * (lo + hi)
+        scale = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-6)
+        self._transform = (centre, scale)
+        for verts, xf, _, _, _ in self._context:
+            xf.from_numpy(self._normalise(verts).astype(np.float32))
+
+    def _framing_points(self, pn: np.ndarray) -> np.ndarray:
+        if not (self.frame_context and self.show_context and self._context):
+            return pn
+        extra = []
+        for verts, _, _, _, _ in self._context:
+            step = max(1, len(verts) // 5000)
+            extra.append(self._normalise(verts[::step]))
+        return np.concatenate([pn, *extra])
+
+    def _normalise(self, p: np.ndarray) -> np.ndarray:
+        centre, scale = self._transform
+        return (p - centre) / scale
+
+    # ---------------------------------------------------------------- rendering
+    def render(
+        self,
+        positions_mm: np.ndarray,
+        colours: np.ndarray | None = None,
+        view: str | Sequence[float] = "anterior",
+        caption: str | None = None,
+    ) -> np.ndarray:
+        """Render and return an (H, W, 3) uint8 image (also kept as ``self.image``).
+
+        Args:
+            positions_mm: (N, 3) vertex positions in mm.
+            colours: (N, 3) RGB in 0..1 (e.g. :func:`colour_by_region`); None: muscle colour.
+            view: a name from :data:`VIEWS` or a direction (3,) from the mesh towards the
+                camera.  Ignored while the camera is locked.
+            caption: optional text drawn in the top-left corner.
+        """
+        if self.window is None:
+            raise RuntimeError("this renderer was closed")
+        p = self._check_positions(positions_mm)
+        if colours is None:
+            col = np.broadcast_to(R.REGION_COLOURS[R.MUSCLE], (self.n_vertices, 3))
+        else:
+            col = np.asarray(colours, dtype=np.float32)
+            if col.shape != (self.n_vertices, 3):
+                raise ValueError(f"colours must be ({self.n_vertices}, 3), got {col.shape}")
+        col = np.ascontiguousarray(np.clip(col, 0.0, 1.0), dtype=np.float32)
+
+        if self._transform is None:
+            self._set_transform(p)
+        pn = self._normalise(p)
+        aspect = self.res[0] / self.res[1]
+        if self._locked is not None:
+            pos, tgt, up, _ = self._locked
+            d = (pos - tgt) / np.linalg.norm(pos - tgt)
+            right = np.cross(-d, up)
+            right /= np.linalg.norm(right)
+            dist = float(np.linalg.norm(pos - tgt))
+        else:
+            pos, tgt, up, right, dist = _fit_camera(self._framing_points(pn), view, aspect, self.fill)
+            d = (pos - tgt) / dist
+
+        self._x.from_numpy(pn.astype(np.float32))
+        self._n.from_numpy(_vertex_normals(pn, self.faces))
+        self._c.from_numpy(col)
+
+        cam = self.camera
+        cam.position(*pos.tolist())
+        cam.lookat(*tgt.tolist())
+        cam.up(*up.tolist())
+        cam.z_near(max(dist * 0.01, 1e-3))
+        cam.z_far(dist * 10.0 + 10.0)
+
+        scene = self.scene
+        scene.set_camera(cam)
+        scene.ambient_light((0.2, 0.2, 0.2))
+        # key light: above-left of the camera; fill: below-right, weaker
+        key = tgt + 8.0 * dist * _unit(0.7 * d + 0.9 * up - 0.8 * right)
+        fill = tgt + 8.0 * dist * _unit(d - 0.5 * up + 0.8 * right)
+        scene.point_light(tuple(key.tolist()), (0.78, 0.78, 0.76))
+        scene.point_light(tuple(fill.tolist()), (0.16, 0.16, 0.18))
+
+        scene.mesh(self._x, indices=self._idx, normals=self._n, per_vertex_color=self._c, two_sided=True)
+        if self.show_context:
+            for _, xf, idf, nf, rgb in self._context:
+                scene.mesh(xf, indices=idf, normals=nf, color=rgb, two_sided=True)
+        if self.show_attachments and self._att_x is not None:
+            self._att_x.from_numpy(pn[self._att_index].astype(np.float32))
+            radius = self.attachment_radius
+            if self.attachment_colour is None:
+                self._att_c.from_numpy(col[self._att_index])
+                scene.particles(self._att_x, radius=radius, per_vertex_color=self._att_c)
+            else:
+                scene.particles(self._att_x, radius=radius, color=self.attachment_colour)
+
+        self.canvas.set_background_color(self.background)
+        self.canvas.scene(scene)
+        if caption:
+            self._draw_caption(str(caption))
+        buf = self.window.get_image_buffer_as_numpy()  # (W, H, 4) float, row 0 = bottom
+        if caption and not self._gui_warm:
+            # imgui lays windows out on their first frame and draws them from the second
+            self._gui_warm = True
+            return self.render(positions_mm, colours, view, caption)
+        img = np.flipud(np.transpose(buf[:, :, :3], (1, 0, 2)))
+        self.image = np.ascontiguousarray(np.clip(img * 255.0 + 0.5, 0, 255).astype(np.uint8))
+        return self.image
+
+    def _draw_caption(self, text: str) -> None:
+        gui = self.window.get_gui()
+        lines = text.split("\n")
+        width = min(0.98, (max(len(s) for s in lines) * 7 + 20) / self.res[0])
+        height = min(0.95, (len(lines) * 17 + 38) / self.res[1])
+        # "###" keeps the imgui window id constant while the title text changes
+        with gui.sub_window("###caption", 0.01, 0.01, width, height) as w:
+            w.text(text)
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the last rendered image as PNG, atomically. Returns the path."""
+        if self.image is None:
+            raise RuntimeError("nothing rendered yet; call render() first")
+        return write_png(path, self.image)
+
+    def close(self) -> None:
+        """Release the GGUI window (the renderer cannot be used afterwards).
+
+        The window is destroyed only if no other GGUI window ever coexisted with a
+        renderer in this process (see ``_OPEN_WINDOWS``); otherwise it is kept alive,
+        unused, until exit.
+        """
+        win = getattr(self, "window", None)
+        if win is None:
+            return
+        self.window = None
+        if win in _OPEN_WINDOWS:
+            _OPEN_WINDOWS.remove(win)
+        if _WINDOWS_COEXISTED:
+            _PARKED_WINDOWS.append(win)
+            return
+        try:
+            win.destroy()
+        except Exception:  # noqa: BLE001
+            _PARKED_WINDOWS.append(win)
+
+    def __enter__(self) -> "OffscreenRenderer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v)
+
+
+def main(argv: Iterable[str] | None = None) -> int:
+    """``python -m taichi_diaphragm.render``: say whether frames can be rendered here."""
+    try:
+        check_vulkan()
+    except VulkanUnavailable as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    print("Vulkan/GGUI offscreen rendering is available.")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

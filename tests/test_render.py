@@ -1,0 +1,245 @@
+"""Tests of the offscreen GGUI renderer (lavapipe on CPU) and the colour helpers."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from taichi_diaphragm import regions as R
+from taichi_diaphragm import render as RD
+
+CENTRE = np.array([0.0, -106.0, 1108.0])
+BG = (0.13, 0.14, 0.17)
+
+
+def dome_surface(n_rings: int = 14, n_seg: int = 48):
+    """Two-sheet elliptical dome ~240 mm wide (X), 170 mm deep (Y), 60 mm high,
+    centred far from the origin; returns vertices, faces, region ids."""
+    pts, reg = [], []
+    for sheet, dz in ((0, 0.0), (1, -6.0)):
+        pts.append((0.0, 0.0, 60.0 + dz))
+        reg.append(R.CENTRAL_TENDON)
+        for i in range(1, n_rings + 1):
+            r = i / n_rings
+            for j in range(n_seg):
+                t = 2 * np.pi * j / n_seg
+                x, y = 120.0 * r * np.cos(t), 85.0 * r * np.sin(t)
+                pts.append((x, y, 60.0 * (1 - r * r) + dz))
+                reg.append(R.STERNAL if i == n_rings else (R.CENTRAL_TENDON if r < 0.35 else R.MUSCLE))
+    per_sheet = 1 + n_rings * n_seg
+    faces = []
+    for s in range(2):
+        o = s * per_sheet
+
+        def vid(i, j):
+            return o if i == 0 else o + 1 + (i - 1) * n_seg + j % n_seg
+
+        for j in range(n_seg):
+            tri = (vid(0, 0), vid(1, j), vid(1, j + 1))
+            faces.append(tri if s == 0 else tri[::-1])
+        for i in range(1, n_rings):
+            for j in range(n_seg):
+                a, b, c, d = vid(i, j), vid(i, j + 1), vid(i + 1, j), vid(i + 1, j + 1)
+                q = [(a, c, d), (a, d, b)]
+                faces += q if s == 0 else [t[::-1] for t in q]
+    v = np.array(pts) + CENTRE
+    return v, np.array(faces, np.int32), np.array(reg, np.int16)
+
+
+@pytest.fixture(scope="module")
+def renderer(tmp_path_factory):
+    ti = pytest.importorskip("taichi")
+    # imgui (captions) writes imgui.ini into the working directory
+    old_cwd = os.getcwd()
+    os.chdir(tmp_path_factory.mktemp("render_cwd"))
+    try:
+        RD.check_vulkan()
+    except RD.VulkanUnavailable as exc:  # pragma: no cover - machines without Vulkan
+        pytest.skip(str(exc))
+    ti.init(arch=ti.cpu)
+    v, f, reg = dome_surface()
+    r = RD.OffscreenRenderer(f, len(v), res=(320, 240), attachment_mask=R.is_attachment(reg), background=BG)
+    try:
+        yield r, v, f, reg
+    finally:
+        r.close()
+        os.chdir(old_cwd)
+
+
+def _mesh_mask(img: np.ndarray) -> np.ndarray:
+    bg = np.round(np.array(BG) * 255)
+    return np.abs(img.astype(float) - bg).max(axis=2) > 6
+
+
+def test_render_not_blank_and_framed(renderer):
+    r, v, f, reg = renderer
+    r.show_attachments = False
+    try:
+        img = r.render(v, np.tile(R.REGION_COLOURS[R.MUSCLE], (len(v), 1)), view="anterior")
+    finally:
+        r.show_attachments = True
+    assert img.shape == (240, 320, 3) and img.dtype == np.uint8
+    mask = _mesh_mask(img)
+    assert mask.mean() > 0.10, "mesh covers too little of the frame"
+    # auto-framing: the mesh spans most of the width and does not touch the borders
+    cols = np.flatnonzero(mask.any(axis=0))
+    assert cols[-1] - cols[0] > 0.75 * img.shape[1]
+    assert not mask[:, 0].any() and not mask[:, -1].any()
+    # hue of mesh pixels: red-brown muscle colour (red channel dominates)
+    px = img[mask].astype(float)
+    assert np.median(px[:, 0]) > np.median(px[:, 1]) + 30
+    assert np.median(px[:, 0]) > np.median(px[:, 2]) + 30
+    # lighting: brightness varies across the surface
+    assert px.sum(axis=1).std() > 15
+
+
+def test_views_differ_and_orientation(renderer):
+    r, v, f, reg = renderer
+    left = v[:, 0] > v[:, 0].mean()  # +X is patient left
+    col = np.where(left[:, None], [[0.1, 0.3, 1.0]], [[1.0, 0.2, 0.1]]).astype(np.float32)
+    imgs = {view: r.render(v, col, view=view).astype(float) for view in ("anterior", "posterior", "superior", "oblique", "left")}
+    names = list(imgs)
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            assert np.abs(imgs[names[i]] - imgs[names[j]]).mean() > 3, (names[i], names[j])
+    # anterior view: patient left on the image right (blue there), posterior: mirrored
+    w = imgs["anterior"].shape[1]
+    a, p = imgs["anterior"], imgs["posterior"]
+    assert a[:, w // 2 :, 2].mean() > a[:, w // 2 :, 0].mean()
+    assert a[:, : w // 2, 0].mean() > a[:, : w // 2, 2].mean()
+    assert p[:, : w // 2, 2].mean() > p[:, : w // 2, 0].mean()
+
+
+def test_region_colours_and_attachments(renderer):
+    r, v, f, reg = renderer
+    col = RD.colour_by_region(reg)
+    with_att = r.render(v, col, view="oblique").astype(float)
+    r.show_attachments = False
+    try:
+        without = r.render(v, col, view="oblique").astype(float)
+    finally:
+        r.show_attachments = True
+    assert (np.abs(with_att - without).max(axis=2) > 40).sum() > 50
+
+
+def test_save_png_roundtrip(renderer, tmp_path):
+    r, v, f, reg = renderer
+    img = r.render(v, RD.colour_by_region(reg), view="oblique", caption="t = 0.00 s")
+    path = r.save(tmp_path / "sub" / "frame.png")
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    assert int.from_bytes(data[16:20], "big") == 320 and int.from_bytes(data[20:24], "big") == 240
+    assert not [p for p in path.parent.iterdir() if p.name != "frame.png"], "temp file left behind"
+    try:
+        from PIL import Image
+    except ImportError:  # pragma: no cover
+        return
+    back = np.asarray(Image.open(path).convert("RGB"))
+    np.testing.assert_array_equal(back, img)
+
+
+def test_repeated_renders_reuse_fields(renderer):
+    import time
+
+    r, v, f, reg = renderer
+    col = RD.colour_by_region(reg)
+    r.render(v, col)
+    t0 = time.perf_counter()
+    for k in range(10):
+        img = r.render(v + [0.0, 0.0, 2.0 * k], col, view="oblique")
+    dt = (time.perf_counter() - t0) / 10
+    assert img.shape == (240, 320, 3)
+    assert dt < 2.0
+
+
+def test_render_rejects_bad_input(renderer):
+    r, v, f, reg = renderer
+    with pytest.raises(ValueError):
+        r.render(v[:-1], None)
+    with pytest.raises(ValueError):
+        r.render(v, None, view="sideways")
+
+
+def test_colour_by_scalar():
+    vals = np.linspace(-1.0, 3.0, 50)
+    c = RD.colour_by_scalar(vals, 0.0, 2.0)
+    assert c.shape == (50, 3) and c.dtype == np.float32
+    assert np.all((c >= 0) & (c <= 1))
+    np.testing.assert_allclose(c[0], RD.colour_by_scalar([0.0], 0.0, 2.0)[0])  # clipped low
+    np.testing.assert_allclose(c[-1], RD.colour_by_scalar([2.0], 0.0, 2.0)[0])  # clipped high
+    lo, hi = RD.colour_by_scalar([0.0, 2.0], 0.0, 2.0)
+    np.testing.assert_allclose(lo, [0.267, 0.005, 0.329], atol=0.01)  # viridis purple
+    np.testing.assert_allclose(hi, [0.993, 0.906, 0.144], atol=0.01)  # viridis yellow
+    lum = c @ np.array([0.299, 0.587, 0.114])
+    assert np.all(np.diff(lum) >= -1e-6), "viridis luminance must increase"
+    assert RD.colour_by_scalar([np.nan])[0].tolist() == [0.5, 0.5, 0.5]
+    with pytest.raises(ValueError):
+        RD.colour_by_scalar(vals, cmap="jet")
+
+
+def test_colour_by_region_and_legend():
+    ids = np.array([R.MUSCLE, R.CENTRAL_TENDON, R.costal_region("L", 9), 999])
+    c = RD.colour_by_region(ids)
+    np.testing.assert_allclose(c[:3], R.REGION_COLOURS[ids[:3]])
+    assert c[3].tolist() == [0.5, 0.5, 0.5]
+    legend = RD.legend_for_regions()
+    assert [n for n, _ in legend] == list(R.REGION_NAMES)
+    assert [n for n, _ in RD.legend_for_regions(ids[:2])] == ["muscle", "central_tendon"]
+
+
+def test_check_vulkan_passes_here():
+    try:
+        RD.check_vulkan()
+    except RD.VulkanUnavailable as exc:  # pragma: no cover
+        pytest.skip(f"no Vulkan on this machine: {exc}")
+
+
+def _run_check(env_update):
+    env = dict(os.environ, **env_update)
+    return subprocess.run(
+        [sys.executable, "-m", "taichi_diaphragm.render"],
+        env=env, capture_output=True, text=True, timeout=120,
+    )
+
+
+@pytest.mark.parametrize("how", ["missing_manifest", "broken_driver"])
+def test_missing_vulkan_gives_clean_error(tmp_path, how):
+    if how == "missing_manifest":
+        icd = "/nonexistent.json"  # caught by the quick check
+    else:
+        # manifest exists but names a library that does not: the window probe fails
+        icd = str(tmp_path / "broken_icd.json")
+        with open(icd, "w") as fh:
+            fh.write('{"file_format_version": "1.0.0", "ICD": {"library_path": "/nonexistent/libvk.so", '
+                     '"api_version": "1.3.0"}}')
+    proc = _run_check({"VK_ICD_FILENAMES": icd, "VK_DRIVER_FILES": icd})
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert "mesa-vulkan-drivers libvulkan1" in proc.stderr
+    assert "--no-frames" in proc.stderr
+
+
+def test_vulkan_unavailable_message():
+    exc = RD.VulkanUnavailable("testing")
+    assert isinstance(exc, RuntimeError)
+    assert "testing" in str(exc) and "apt-get install mesa-vulkan-drivers libvulkan1" in str(exc)
+
+
+def test_context_mesh_drawn(renderer):
+    r, v, f, reg = renderer
+    # a static bar behind the dome, framed together with it
+    bar = np.array([[x, y, z] for x in (-10, 10) for y in (60, 80) for z in (0, 200)], float) + CENTRE
+    bar_faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                          [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]], np.int32)
+    without = r.render(v, None, view="anterior").astype(float)
+    r.set_context_meshes([(bar, bar_faces, (0.2, 0.9, 0.2))])
+    r.frame_context = True
+    try:
+        with_ctx = r.render(v, None, view="anterior").astype(float)
+    finally:
+        r.set_context_meshes(None)
+        r.frame_context = False
+    assert (np.abs(with_ctx - without).max(axis=2) > 30).sum() > 100
