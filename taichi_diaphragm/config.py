@@ -44,7 +44,7 @@ MODES = ("physiological", "cmv", "assisted")
 class TissueParams:
     """Material of one tissue (muscle or central tendon)."""
 
-    stiffness: float = _p(0.5, 0.0, 1e4, "N/m",
+    stiffness: float = _p(0.05, 0.0, 1e4, "N/m",
                           "Hooke spring constant k_ij of every edge of this tissue (eq. 24)")
     relaxations: int = _p(2, 0, 20, "iterations",
                           "CDM relaxations per step on this tissue's edges (eqs. 45-46); "
@@ -59,16 +59,16 @@ class SolverParams:
     integrator: str = _p("verlet", unit="", choices=INTEGRATORS,
                          doc="position Verlet (eqs. 42-43), symplectic Euler (eq. 41) "
                              "or explicit Euler (for comparison only)")
-    viscosity: float = _p(0.5, 0.0, 1.0, "fraction of critical",
+    viscosity: float = _p(0.1, 0.0, 1.0, "fraction of critical",
                           "viscous damping gamma_ij (eq. 25) as a fraction of each "
                           "spring's critical damping 2 sqrt(m_ij k_ij) (thesis Table 2: 0-1)")
-    spring_damping: float = _p(0.5, 0.0, 1.0, "fraction of critical",
+    spring_damping: float = _p(0.1, 0.0, 1.0, "fraction of critical",
                                "damping along the spring delta_ij (eq. 26), as a fraction "
                                "of critical")
-    drag: float = _p(2.0, 0.0, 1e3, "1/s",
+    drag: float = _p(10.0, 0.0, 1e3, "1/s",
                      "damping of absolute velocity by the surrounding viscera, "
                      "F = -drag m v (not in the thesis; 0 turns it off)")
-    relaxation_factor: float = _p(1.0, 0.0, 2.0, "",
+    relaxation_factor: float = _p(1.5, 0.0, 2.0, "",
                                   "Jacobi over-relaxation omega applied to the averaged "
                                   "CDM correction", lo_open=True)
     spring_model: str = _p("hooke", choices=SPRING_MODELS,
@@ -77,9 +77,9 @@ class SolverParams:
     basafa_k2_ratio: float = _p(50.0, 0.0, 1e4, "", "Basafa k2/k1 (cubic term)")
     basafa_limit_strain: float = _p(0.15, 0.01, 1.0, "", "Basafa strain Lc where the "
                                     "cubic law turns linear")
-    max_strain: float = _p(2.0, 0.05, 10.0, "",
+    max_strain: float = _p(3.0, 0.05, 10.0, "",
                            "runaway detection: stop when any edge strain |L - L0| / L0 "
-                           "exceeds this (2 = an edge three times its rest length)")
+                           "exceeds this (3 = an edge four times its rest length)")
     density: float = _p(1060.0, 100.0, 5000.0, "kg/m^3",
                         "tissue density; a vertex carries density x half the wall "
                         "thickness x its share of its sheet's area")
@@ -87,8 +87,8 @@ class SolverParams:
 
 @dataclass
 class TissuesParams:
-    muscle: TissueParams = field(default_factory=lambda: TissueParams(0.5, 2))
-    tendon: TissueParams = field(default_factory=lambda: TissueParams(1.0, 5))
+    muscle: TissueParams = field(default_factory=lambda: TissueParams(0.05, 2))
+    tendon: TissueParams = field(default_factory=lambda: TissueParams(0.1, 5))
 
 
 @dataclass
@@ -99,10 +99,10 @@ class AbdomenParams:
                            "abdominal contents moved with the diaphragm, spread over the "
                            "free vertices by area; it dominates the inertia")
     support_stiffness: float = _p(40.0, 0.0, 1e4, "Pa/mm",
-                                  "elastic support of the abdominal contents and wall, "
-                                  "spread over the wall: each free vertex is pulled back "
-                                  "to rest with k (A_i / 2) (x_i - x_i^rest), A_i/2 its "
-                                  "share of the wall area (half on each sheet)")
+                                  "elastic support of the abdominal contents and wall "
+                                  "under the domes: each loaded vertex (top, and bottom "
+                                  "linked to it) is pulled back to rest with "
+                                  "k (A_i / 2) (x_i - x_i^rest)")
 
 
 @dataclass

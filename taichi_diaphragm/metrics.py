@@ -26,6 +26,9 @@ class DomeApices:
         out = []
         for side in (x[:, 0] < cx, x[:, 0] >= cx):  # patient right is -X
             cand = np.flatnonzero(free_top & side)
+            if not len(cand):
+                out.append(cand)
+                continue
             apex = cand[np.argmax(x[cand, 2])]
             d = np.linalg.norm(x[cand] - x[apex], axis=1)
             out.append(cand[d <= APEX_PATCH_MM])
@@ -52,8 +55,8 @@ def measure(model: Model, apices: DomeApices, x: np.ndarray, v: np.ndarray,
     """
     rest = model.rest_positions
     dz = x[:, 2] - rest[:, 2]
-    out = {"dome_right_dz_mm": float(dz[apices.right].mean()),
-           "dome_left_dz_mm": float(dz[apices.left].mean())}
+    out = {"dome_right_dz_mm": float(dz[apices.right].mean()) if len(apices.right) else 0.0,
+           "dome_left_dz_mm": float(dz[apices.left].mean()) if len(apices.left) else 0.0}
     disp = np.linalg.norm(x - rest, axis=1)
     counts = np.bincount(model.region, minlength=R.N_REGIONS)
     sums = np.bincount(model.region, weights=disp, minlength=R.N_REGIONS)

@@ -35,12 +35,12 @@ class Model:
     volume_m3: np.ndarray        # (N,) float64: tissue volume lumped at each vertex
     added_share: np.ndarray      # (N,) float64: area share of free vertices (sums to 1)
     free: np.ndarray             # (N,) bool: not an attachment (dynamic)
-    support_area_m2: np.ndarray  # (N,) float64: half the vertex area (m^2) if free, else 0
+    support_area_m2: np.ndarray  # (N,) float64: half the area (m^2) of loaded vertices, else 0
     adj_ptr: np.ndarray          # (N+1,) int32
     adj_edge: np.ndarray         # (2E,) int32
     adj_other: np.ndarray        # (2E,) int32
-    load_caudal: np.ndarray      # (N, 3) float64: area share x (0, 0, -1); sums to 1 in |.|
-    load_normal: np.ndarray      # (N, 3) float64: area share x (-rest normal)
+    load_caudal: np.ndarray      # (N, 3) float64: load share x (0, 0, -1); shares sum to 1
+    load_normal: np.ndarray      # (N, 3) float64: load share x rest normal towards the abdomen
     loaded_area_mm2: float
     thickness_mm: float
 
@@ -134,23 +134,64 @@ def build_model(mesh: DiaphragmMesh) -> Model:
     tissue = np.where(tendon[all_edges[:, 0]] & tendon[all_edges[:, 1]],
                       R.TISSUE_TENDON, R.TISSUE_MUSCLE).astype(np.int8)
 
-    loaded = mesh.loaded & (mesh.sheet == TOP) & ~kinematic
-    if not loaded.any():
+    # The pressure across the thin wall acts on the wall as a whole: half its resultant
+    # on the loaded top vertices, half on the bottom vertices linked to them, each
+    # half spread by area, and always towards the abdomen (the top sheet's inward
+    # normal is the bottom sheet's outward one).
+    loaded_top = mesh.loaded & (mesh.sheet == TOP) & ~kinematic
+    if not loaded_top.any():
         raise MeshError("no loaded top-sheet vertices: the breath load has nowhere to act")
-    a = np.where(loaded, area, 0.0)
-    share = a / a.sum()
+    loaded_bottom = np.zeros(n, bool)
+    if len(mesh.links):
+        lk = mesh.links[loaded_top[mesh.links[:, 1]]]
+        loaded_bottom[lk[:, 0]] = True
+    loaded_bottom &= (mesh.sheet == BOTTOM) & ~kinematic
+    a_top = np.where(loaded_top, area, 0.0)
+    a_bot = np.where(loaded_bottom, area, 0.0)
+    if a_bot.sum() > 0:
+        share = 0.5 * a_top / a_top.sum() + 0.5 * a_bot / a_bot.sum()
+    else:
+        share = a_top / a_top.sum()
+    towards_abdomen = np.where((mesh.sheet == TOP)[:, None], -normal, normal)
     load_caudal = share[:, None] * np.array([0.0, 0.0, -1.0])
-    load_normal = share[:, None] * -normal
+    load_normal = share[:, None] * towards_abdomen
+    a = a_top
     ptr, adj_e, adj_o = build_adjacency(n, all_edges)
     return Model(
         rest_positions=x.copy(), faces=mesh.faces.copy(), sheet=mesh.sheet.copy(),
         region=mesh.region.copy(), edges=all_edges.astype(np.int32), rest_length=rest,
         edge_tissue=tissue, edge_is_link=is_link,
         volume_m3=(thickness * 0.5e-3) * (area * 1e-6), added_share=free_area / free_area.sum(),
-        free=~kinematic, support_area_m2=np.where(kinematic, 0.0, 0.5e-6 * area), adj_ptr=ptr, adj_edge=adj_e, adj_other=adj_o,
+        free=~kinematic, support_area_m2=0.5e-6 * (a_top + a_bot), adj_ptr=ptr, adj_edge=adj_e, adj_other=adj_o,
         load_caudal=load_caudal, load_normal=load_normal,
         loaded_area_mm2=float(a.sum()), thickness_mm=thickness,
     )
 
 
-__all__ = ["Model", "build_model", "build_adjacency", "vertex_areas_and_normals", "TOP", "BOTTOM"]
+__all__ = ["Model", "build_model", "model_from_springs", "build_adjacency", "vertex_areas_and_normals", "TOP", "BOTTOM"]
+
+
+def model_from_springs(x: np.ndarray, edges: np.ndarray, mass: np.ndarray,
+                       kinematic: np.ndarray, tissue: np.ndarray | None = None) -> Model:
+    """A bare spring network (no faces, no load, no abdomen): for analytic test cases.
+
+    Masses are given directly (kg): with ``solver.density = 1000`` and
+    ``abdomen.added_mass = 0``, :meth:`Model.masses` returns ``mass``. Kinematic vertices get region lumbar.
+    """
+    x = np.asarray(x, float).reshape(-1, 3)
+    n = len(x)
+    edges = np.asarray(edges, np.int32).reshape(-1, 2)
+    kinematic = np.asarray(kinematic, bool)
+    rest = np.linalg.norm(x[edges[:, 0]] - x[edges[:, 1]], axis=1)
+    ptr, adj_e, adj_o = build_adjacency(n, edges)
+    zeros3 = np.zeros((n, 3))
+    return Model(
+        rest_positions=x.copy(), faces=np.zeros((0, 3), np.int32), sheet=np.zeros(n, np.int8),
+        region=np.where(kinematic, R.LUMBAR, R.MUSCLE).astype(np.int16), edges=edges,
+        rest_length=rest,
+        edge_tissue=(np.zeros(len(edges), np.int8) if tissue is None
+                     else np.asarray(tissue, np.int8)),
+        edge_is_link=np.zeros(len(edges), bool), volume_m3=np.asarray(mass, float) / 1000.0,
+        added_share=np.zeros(n), free=~kinematic, support_area_m2=np.zeros(n),
+        adj_ptr=ptr, adj_edge=adj_e, adj_other=adj_o, load_caudal=zeros3,
+        load_normal=zeros3.copy(), loaded_area_mm2=1.0, thickness_mm=0.0)

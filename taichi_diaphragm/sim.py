@@ -21,7 +21,7 @@ from .config import Params
 from .drivers import AttachmentAxes, Control, compute_control
 from .mesh.bundle import DiaphragmMesh
 from .metrics import DomeApices, measure
-from .model import build_model
+from .model import Model, build_model
 from .stability import SimulationDiverged, check_time_step
 
 HEALTH_CHECK_EVERY = 10  #: steps between NaN / runaway-strain checks (and backups)
@@ -36,14 +36,14 @@ class Simulation:
     :class:`~taichi_diaphragm.drivers.Control` comes from the breath phase.
     """
 
-    def __init__(self, mesh: DiaphragmMesh, params: Params, arch: str = "cpu",
+    def __init__(self, mesh: DiaphragmMesh | Model, params: Params, arch: str = "cpu",
                  precision: str = "f32", warn=print, quiet: bool = True):
+        """``mesh``: a mesh bundle, or an already built :class:`Model` (small test cases)."""
         config.check(params)
         self.backend = init_backend(arch, precision, quiet=quiet)
         from .solver import Solver  # imports taichi only once a backend is chosen
 
-        self.mesh = mesh
-        self.model = build_model(mesh)
+        self.model = mesh if isinstance(mesh, Model) else build_model(mesh)
         self.warn = warn
         self.stability = check_time_step(self.model, params, warn=warn)
         self.params = copy.deepcopy(params)
