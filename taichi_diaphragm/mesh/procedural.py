@@ -44,6 +44,9 @@ Regions (both sheets carry the labels of their (theta, s) position)
   rib 7 next to the sternal part, rib 12 posterolateral, with gaps of free muscle.
 * sternal: rim band within ``STERNAL_HALF_MM`` of the anterior midline.
 * lumbar: the lowest ``LUMBAR_FRACTION`` of each crus strip (at least two rows).
+* loaded (where the breath load acts): the top-sheet domes inside the rim band whose
+  outward normal points cranially by at least ``LOAD_MIN_NORMAL_Z`` (within about 70
+  degrees of horizontal): the part under the lungs, not the zone of apposition.
 * muscle: everything else, including gaps of at least ``max(GAP_EDGES*h, GAP_MIN_MM)``
   along the rim between attachment groups and between the rim band and the tendon.
 """
@@ -55,6 +58,9 @@ import numpy as np
 
 from .. import regions as R
 from .bundle import BOTTOM, TOP, DiaphragmMesh
+
+#: the breath load acts where the top sheet faces the lungs: normal z >= this
+LOAD_MIN_NORMAL_Z = 0.35
 
 # ---------------------------------------------------------------------------------
 # Shape constants (mm, radians, BodyParts3D frame).  The FITTED block is rewritten by
@@ -503,6 +509,8 @@ def generate_diaphragm(n_vertices: int = 6000, thickness_mm: float = 3.0,
     F = np.concatenate([Ft, Ft[:, ::-1] + nt]).astype(np.int32)
     sheet = np.concatenate([np.full(nt, TOP, np.int8), np.full(nt, BOTTOM, np.int8)])
     reg_t, loaded_t = _regions(Vt, info)
+    # the lungs rest on the domes, not on the steep skirt apposed to the rib cage
+    loaded_t &= vn[:, 2] >= LOAD_MIN_NORMAL_Z
     region = np.concatenate([reg_t, reg_t])
     loaded = np.concatenate([loaded_t, np.zeros(nt, bool)])
     e = np.concatenate([Ft[:, [0, 1]], Ft[:, [1, 2]], Ft[:, [2, 0]]])
