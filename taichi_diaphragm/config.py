@@ -44,7 +44,7 @@ MODES = ("physiological", "cmv", "assisted")
 class TissueParams:
     """Material of one tissue (muscle or central tendon)."""
 
-    stiffness: float = _p(0.05, 0.0, 1e4, "N/m",
+    stiffness: float = _p(4.0, 0.0, 1e4, "N/m",
                           "Hooke spring constant k_ij of every edge of this tissue (eq. 24)")
     relaxations: int = _p(2, 0, 20, "iterations",
                           "CDM relaxations per step on this tissue's edges (eqs. 45-46); "
@@ -87,8 +87,8 @@ class SolverParams:
 
 @dataclass
 class TissuesParams:
-    muscle: TissueParams = field(default_factory=lambda: TissueParams(0.05, 2))
-    tendon: TissueParams = field(default_factory=lambda: TissueParams(0.1, 5))
+    muscle: TissueParams = field(default_factory=lambda: TissueParams(4.0, 2))
+    tendon: TissueParams = field(default_factory=lambda: TissueParams(8.0, 5))
 
 
 @dataclass

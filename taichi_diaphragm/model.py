@@ -33,7 +33,7 @@ class Model:
     edge_tissue: np.ndarray      # (E,) int8, regions.TISSUE_*
     edge_is_link: np.ndarray     # (E,) bool
     volume_m3: np.ndarray        # (N,) float64: tissue volume lumped at each vertex
-    added_share: np.ndarray      # (N,) float64: area share of free vertices (sums to 1)
+    added_share: np.ndarray      # (N,) float64: 1 / (number of free vertices) if free, else 0
     free: np.ndarray             # (N,) bool: not an attachment (dynamic)
     support_area_m2: np.ndarray  # (N,) float64: half the area (m^2) of loaded vertices, else 0
     adj_ptr: np.ndarray          # (N+1,) int32
@@ -59,9 +59,10 @@ class Model:
     def masses(self, density_kg_m3: float, added_mass_kg: float):
         """Vertex masses m_i, inverse masses w_i and per-edge reduced masses (kg).
 
-        m_i = density x (t/2) x A_i (each sheet carries half the wall) plus the vertex's
-        area share of ``added_mass_kg``, the abdominal contents that the diaphragm moves
-        with it. Attachment vertices get w_i = 0 (moved kinematically). The reduced mass
+        m_i = density x (t/2) x A_i (each sheet carries half the wall) plus an equal share
+        of ``added_mass_kg``, the abdominal contents that the diaphragm moves with it
+        (equal rather than by area, so a small triangle does not make a light vertex
+        that caps the stable time step). Attachment vertices get w_i = 0 (moved kinematically). The reduced mass
         of edge ij is 1 / (w_i + w_j), or the free end's mass if one end is kinematic.
         """
         mass = density_kg_m3 * self.volume_m3 + added_mass_kg * self.added_share
@@ -98,6 +99,23 @@ def build_adjacency(n: int, edges: np.ndarray):
     np.add.at(ptr, ends + 1, 1)
     ptr = np.cumsum(ptr)
     return ptr.astype(np.int32), eidx[order].astype(np.int32), other[order].astype(np.int32)
+
+
+LOAD_TAPER_MM = 30.0  #: the load fades in over this distance from the attachments
+
+
+def load_taper(x: np.ndarray, kinematic: np.ndarray, width_mm: float = LOAD_TAPER_MM):
+    """Weight in [0, 1] of the breath load: smoothstep of the distance to the nearest
+    attachment vertex over ``width_mm``. Next to the ribs and the sternum the wall is
+    held by the rib cage rather than pushed by the lungs, and a full load there would
+    concentrate all the strain in the first row of edges by the rim."""
+    from scipy.spatial import cKDTree
+
+    if not kinematic.any():
+        return np.ones(len(x))
+    d, _ = cKDTree(x[kinematic]).query(x)
+    t = np.clip(d / width_mm, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
 
 
 def build_model(mesh: DiaphragmMesh) -> Model:
@@ -146,8 +164,9 @@ def build_model(mesh: DiaphragmMesh) -> Model:
         lk = mesh.links[loaded_top[mesh.links[:, 1]]]
         loaded_bottom[lk[:, 0]] = True
     loaded_bottom &= (mesh.sheet == BOTTOM) & ~kinematic
-    a_top = np.where(loaded_top, area, 0.0)
-    a_bot = np.where(loaded_bottom, area, 0.0)
+    taper = load_taper(x, kinematic)
+    a_top = np.where(loaded_top, area * taper, 0.0)
+    a_bot = np.where(loaded_bottom, area * taper, 0.0)
     if a_bot.sum() > 0:
         share = 0.5 * a_top / a_top.sum() + 0.5 * a_bot / a_bot.sum()
     else:
@@ -161,7 +180,7 @@ def build_model(mesh: DiaphragmMesh) -> Model:
         rest_positions=x.copy(), faces=mesh.faces.copy(), sheet=mesh.sheet.copy(),
         region=mesh.region.copy(), edges=all_edges.astype(np.int32), rest_length=rest,
         edge_tissue=tissue, edge_is_link=is_link,
-        volume_m3=(thickness * 0.5e-3) * (area * 1e-6), added_share=free_area / free_area.sum(),
+        volume_m3=(thickness * 0.5e-3) * (area * 1e-6), added_share=(~kinematic) / float((~kinematic).sum()),
         free=~kinematic, support_area_m2=0.5e-6 * (a_top + a_bot), adj_ptr=ptr, adj_edge=adj_e, adj_other=adj_o,
         load_caudal=load_caudal, load_normal=load_normal,
         loaded_area_mm2=float(a.sum()), thickness_mm=thickness,

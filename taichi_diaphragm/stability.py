@@ -53,6 +53,8 @@ def time_step_report(model: Model, params: Params) -> StabilityReport:
     with np.errstate(divide="ignore"):
         omega = np.sqrt(k / m)
         bound = np.where(k > 0, 2.0 / omega * (math.sqrt(1 + zeta ** 2) - zeta), np.inf)
+    moving = model.free[model.edges[:, 0]] | model.free[model.edges[:, 1]]
+    bound = np.where(moving, bound, np.inf)  # an edge between two attachments never moves
     worst = int(np.argmin(bound))
     free = model.free
     ksum = np.zeros(model.n_vertices)
