@@ -1,0 +1,17 @@
+name: deep_breathing
+description: Physiological deep breathing, 6/min, ribs at thesis Table 1 (target 5.7-7.5 cm)
+breathing:
+  mode: physiological
+  period: 10.0
+  waveform: physiological
+  ie_ratio: 1.5
+  breath_force: 110.0
+  bucket: 6.0
+  pump: 6.3
+  sternal_forward: 6.0
+  sternal_up: 4.0
+solver:
+  # a 6 cm descent stretches the short anterior muscle next to the sternum up to about
+  # 3x its rest length (the thesis's buckling artefact, section 10.1): raise the
+  # runaway limit above that so only a real blow-up stops the run
+  max_strain: 5.0

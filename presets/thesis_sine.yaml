@@ -1,0 +1,11 @@
+name: thesis_sine
+description: The thesis's setting - physiological, sine drive, ribs at 6 deg, 2/5 relaxations
+breathing:
+  mode: physiological
+  period: 4.0
+  waveform: sine
+  breath_force: 30.0
+  bucket: 6.0
+  pump: 6.0
+  sternal_forward: 3.0
+  sternal_up: 1.5

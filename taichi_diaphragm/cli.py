@@ -1,0 +1,139 @@
+"""The ``taichi-diaphragm`` command line: a thin layer over the Python API."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .backend import ARCHES, PRECISIONS
+
+EXIT_BAD_INPUT = 2
+EXIT_DIVERGED = 3
+EXIT_INTERRUPTED = 130
+
+
+def _fail(msg: str, code: int = EXIT_BAD_INPUT) -> int:
+    print(f"taichi-diaphragm: error: {msg}", file=sys.stderr, flush=True)
+    return code
+
+
+def cmd_presets(args) -> int:
+    from .config import PresetError, list_presets, load_preset
+
+    for name in list_presets():
+        try:
+            p = load_preset(name)
+        except PresetError as exc:
+            print(f"{name:24s} (invalid: {exc})")
+            continue
+        b = p.breathing
+        print(f"{name:24s} {b.mode:13s} T={b.period:g}s F={b.breath_force:g}N  {p.description}")
+    return 0
+
+
+def cmd_run(args) -> int:
+    from .backend import BackendError, init_backend
+    from .config import PresetError, load_preset
+    from .mesh.bundle import MeshError
+
+    try:
+        params = load_preset(args.preset)
+    except PresetError as exc:
+        return _fail(str(exc))
+    try:
+        if args.mesh:
+            from .mesh.io import load_mesh
+
+            mesh = load_mesh(args.mesh)
+        else:
+            from .runner import default_mesh
+
+            mesh = default_mesh()
+    except MeshError as exc:
+        return _fail(str(exc))
+    try:
+        init_backend(args.arch, args.precision)
+    except BackendError as exc:
+        return _fail(str(exc))
+    if not args.no_frames:
+        from .render import VulkanUnavailable, check_vulkan
+
+        try:
+            check_vulkan()
+        except VulkanUnavailable as exc:
+            return _fail(str(exc))
+    from .sim import Simulation
+    from .stability import UnstableTimeStep
+
+    try:
+        sim = Simulation(mesh, params, arch=args.arch, precision=args.precision,
+                         warn=lambda m: print(f"taichi-diaphragm: {m}", file=sys.stderr))
+    except (UnstableTimeStep, MeshError) as exc:
+        return _fail(str(exc))
+    spb = params.steps_per_breath
+    n_steps = args.steps if args.steps is not None else max(1, round(args.breaths * spb))
+    frame_every = args.frame_every or max(1, round(spb / 40))
+    out = Path(args.out)
+    print(f"taichi-diaphragm: preset {params.name} ({params.breathing.mode}), mesh "
+          f"{mesh.name}: {mesh.n_vertices} vertices, {sim.model.n_edges} springs; "
+          f"T = {params.breathing.period:g} s = {spb:g} steps of dt = {params.solver.dt:g} s; "
+          f"breath force {params.breathing.breath_force:g} N = "
+          f"{sim.equivalent_pressure_cmH2O:.2f} cmH2O on {sim.model.loaded_area_mm2 / 100:.0f} cm^2")
+    print(f"taichi-diaphragm: writing to {out.resolve()}", flush=True)
+    from .runner import run
+
+    res = run(sim, params, out, n_steps, frame_every, frames=not args.no_frames,
+              colour=args.colour, view=args.view, progress=not args.no_progress)
+    s = res.summary
+    sps = res.steps / res.physics_s if res.physics_s > 0 else float("nan")
+    print(f"taichi-diaphragm: {res.status}: {res.steps} steps, {res.frames} frames in "
+          f"{res.wall_s:.1f} s ({sps:.0f} physics steps/s on {sim.backend})")
+    if s:
+        print(f"taichi-diaphragm: dome excursion over the last breath: right "
+              f"{s['dome_excursion_right_mm']:.1f} mm, left {s['dome_excursion_left_mm']:.1f} mm")
+    print(f"taichi-diaphragm: output in {out.resolve()}", flush=True)
+    if res.status == "diverged":
+        return _fail(res.message, EXIT_DIVERGED)
+    if res.status == "interrupted":
+        print(f"taichi-diaphragm: {res.message}; the {res.frames} frames written are complete",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="taichi-diaphragm",
+                                 description="Real-time mass-spring + CDM diaphragm simulator")
+    sub = ap.add_subparsers(dest="command", required=True)
+    sub.add_parser("presets", help="list the presets").set_defaults(func=cmd_presets)
+    r = sub.add_parser("run", help="run a preset headless, writing frames and numbers")
+    r.add_argument("--preset", default="quiet_breathing", help="preset name or YAML file")
+    r.add_argument("--mesh", help="mesh bundle (.npz) or surface file (PLY, OBJ, STL, GLB)")
+    r.add_argument("--arch", choices=ARCHES, default="auto")
+    r.add_argument("--precision", choices=PRECISIONS, default="f32")
+    g = r.add_mutually_exclusive_group()
+    g.add_argument("--breaths", type=float, default=2.0, help="breaths to simulate (default 2)")
+    g.add_argument("--steps", type=int, help="steps to simulate")
+    r.add_argument("--frame-every", type=int, default=0,
+                   help="steps between saved frames (default: 40 frames a breath)")
+    r.add_argument("--no-frames", action="store_true", help="skip PNG frames (no Vulkan needed)")
+    r.add_argument("--colour", choices=("region", "displacement"), default="region")
+    r.add_argument("--view", default="oblique",
+                   choices=("anterior", "posterior", "left", "right", "superior", "oblique"))
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--out", required=True, help="output folder")
+    r.set_defaults(func=cmd_run)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    if getattr(args, "steps", None) is not None and args.steps < 1:
+        return _fail("--steps must be at least 1")
+    if getattr(args, "frame_every", 0) < 0:
+        return _fail("--frame-every must be positive")
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,175 @@
+"""Headless runs: step a preset on a mesh and write frames, metrics, positions, params.
+
+Every file is complete at all times: PNG frames and ``positions.npz`` are written to a
+temporary name and renamed, ``metrics.csv`` is appended one whole row at a time and
+flushed. A run stopped by Ctrl-C or by divergence still finalises what it has.
+"""
+from __future__ import annotations
+
+import csv
+import math
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import regions as R
+from .config import Params, dump_preset, save_preset
+from .mesh.bundle import DiaphragmMesh
+from .metrics import excursion, metric_names
+
+DEFAULT_MESH = Path(__file__).resolve().parent.parent / "meshes" / "default_6k.npz"
+
+
+def default_mesh() -> DiaphragmMesh:
+    """The embedded procedural diaphragm (thesis size, about 6k vertices)."""
+    if DEFAULT_MESH.is_file():
+        return DiaphragmMesh.load(DEFAULT_MESH)
+    from .mesh.procedural import generate_diaphragm
+
+    return generate_diaphragm(6000)
+
+
+@dataclass
+class RunResult:
+    out_dir: Path
+    steps: int
+    frames: int
+    wall_s: float
+    physics_s: float = 0.0
+    status: str = "complete"          # complete | interrupted | diverged
+    message: str = ""
+    summary: dict = field(default_factory=dict)
+
+
+class _Outputs:
+    """The files of one run, kept complete after every frame."""
+
+    def __init__(self, out: Path, sim, params: Params, frames: bool):
+        self.out = out
+        out.mkdir(parents=True, exist_ok=True)
+        self.frames_dir = out / "frames"
+        if frames:
+            self.frames_dir.mkdir(exist_ok=True)
+        save_preset(params, out / "params.yaml")
+        self.sim = sim
+        self.params = params
+        self.names = metric_names()
+        self.csv_fh = open(out / "metrics.csv", "w", newline="")
+        self.csv = csv.DictWriter(self.csv_fh, fieldnames=self.names)
+        self.csv.writeheader()
+        self.csv_fh.flush()
+        self.positions: list[np.ndarray] = []
+        self.rows: list[dict] = []
+
+    def add(self, metrics: dict, x: np.ndarray) -> None:
+        if not np.all(np.isfinite(x)) or not all(
+                math.isfinite(float(metrics[k])) for k in self.names):
+            raise FloatingPointError("refusing to write a non-finite frame")
+        self.csv.writerow({k: metrics[k] for k in self.names})
+        self.csv_fh.flush()
+        self.positions.append(x.astype(np.float32))
+        self.rows.append(metrics)
+
+    def close(self) -> None:
+        self.csv_fh.close()
+        model = self.sim.model
+        fd, tmp = tempfile.mkstemp(dir=self.out, suffix=".npz.tmp")
+        os.close(fd)
+        try:
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(
+                    fh,
+                    positions=np.array(self.positions, np.float32).reshape(-1, model.n_vertices, 3),
+                    times=np.array([r["time_s"] for r in self.rows], np.float64),
+                    steps=np.array([r["step"] for r in self.rows], np.int64),
+                    faces=model.faces, regions=model.region.astype(np.int16),
+                    region_names=np.array(R.REGION_NAMES), sheet=model.sheet,
+                    rest_positions=model.rest_positions.astype(np.float32),
+                    params=np.array(dump_preset(self.params)))
+            os.replace(tmp, self.out / "positions.npz")
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+
+
+def summarise(rows: list[dict], params: Params, sim) -> dict:
+    """Dome excursion per side over the last complete breath, and pressures."""
+    if not rows:
+        return {}
+    t = np.array([r["time_s"] for r in rows])
+    last = t >= max(0.0, t[-1] - params.breathing.period + 1e-9)
+    right = np.array([r["dome_right_dz_mm"] for r in rows])[last]
+    left = np.array([r["dome_left_dz_mm"] for r in rows])[last]
+    return {"dome_excursion_right_mm": excursion(right),
+            "dome_excursion_left_mm": excursion(left),
+            "peak_descent_right_mm": float(-right.min()), "peak_descent_left_mm": float(-left.min()),
+            "equivalent_pressure_cmH2O": sim.equivalent_pressure_cmH2O,
+            "loaded_area_cm2": sim.model.loaded_area_mm2 / 100.0}
+
+
+def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
+        frames: bool = True, colour: str = "region", disp_max_mm: float = 20.0,
+        view: str = "oblique", res=(960, 720), progress: bool = True) -> RunResult:
+    """Step ``sim`` ``n_steps`` times, saving a frame every ``frame_every`` steps."""
+    from tqdm import tqdm
+
+    from .stability import SimulationDiverged
+
+    renderer = None
+    if frames:
+        from .render import OffscreenRenderer, colour_by_region, colour_by_scalar
+
+        renderer = OffscreenRenderer(sim.model.faces, sim.model.n_vertices, res=res,
+                                     attachment_mask=sim.model.kinematic)
+        renderer.lock_camera(sim.model.rest_positions, view=view)
+        region_colours = colour_by_region(sim.model.region)
+    outputs = _Outputs(out, sim, params, frames)
+    result = RunResult(out_dir=out, steps=0, frames=0, wall_s=0.0)
+    bar = tqdm(total=n_steps, unit="step", disable=not progress, dynamic_ncols=True,
+               desc="simulating")
+    t0 = time.perf_counter()
+
+    def save_frame():
+        x = sim.positions()
+        m = sim.metrics()
+        if renderer is not None:
+            if colour == "displacement":
+                c = colour_by_scalar(np.linalg.norm(x - sim.model.rest_positions, axis=1),
+                                     0.0, disp_max_mm)
+            else:
+                c = region_colours
+            renderer.render(x, c)
+            renderer.save(outputs.frames_dir / f"frame_{result.frames:05d}.png")
+        outputs.add(m, x)
+        result.frames += 1
+
+    try:
+        save_frame()
+        done = 0
+        while done < n_steps:
+            k = min(frame_every, n_steps - done)
+            t1 = time.perf_counter()
+            sim.step(k)
+            result.physics_s += time.perf_counter() - t1
+            done += k
+            bar.update(k)
+            if done % frame_every == 0 or done == n_steps:
+                save_frame()
+        result.steps = done
+    except KeyboardInterrupt:
+        result.status, result.message = "interrupted", "interrupted by the user (Ctrl-C)"
+    except SimulationDiverged as exc:
+        result.status, result.message = "diverged", str(exc)
+    finally:
+        bar.close()
+        result.steps = sim.step_count
+        result.wall_s = time.perf_counter() - t0
+        outputs.close()
+        if renderer is not None:
+            renderer.close()
+    result.summary = summarise(outputs.rows, params, sim)
+    return result
