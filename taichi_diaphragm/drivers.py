@@ -71,6 +71,18 @@ def drive(phase: float, waveform: str, ie_ratio: float = 2.0) -> float:
     raise ValueError(f"unknown waveform {waveform!r}")
 
 
+def advance_phase(phase: float, dt: float, period: float) -> tuple[float, bool]:
+    """The breath phase after a step of ``dt``, and whether a period boundary was crossed.
+
+    A phase within 1e-9 of 1 counts as the boundary, so that a period of exactly
+    ``period / dt`` steps wraps on its last step despite rounding in the running sum.
+    """
+    new = phase + dt / period
+    if new >= 1.0 - 1e-9:
+        return max(0.0, new - 1.0), True
+    return new, False
+
+
 def peak_phase(waveform: str, ie_ratio: float = 2.0) -> float:
     """Phase at which the drive peaks (end of inspiration)."""
     return 0.5 if waveform == "sine" else 1.0 / (1.0 + ie_ratio)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .config import Params
-from .drivers import AttachmentAxes, compute_control
+from .drivers import AttachmentAxes, advance_phase, compute_control
 from .model import Model
 
 
@@ -58,7 +58,7 @@ class ReferenceSimulation:
     def step(self) -> None:
         m, p = self.model, self.params
         dt = p.solver.dt
-        self.phase = (self.phase + dt / p.breathing.period) % 1.0
+        self.phase, _ = advance_phase(self.phase, dt, p.breathing.period)
         c = compute_control(p.breathing, self.phase, self.axes)
         f = self.forces(c.load_caudal, c.load_normal)
         free = m.free

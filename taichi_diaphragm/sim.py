@@ -18,7 +18,7 @@ import numpy as np
 from . import config
 from .backend import init_backend
 from .config import Params
-from .drivers import AttachmentAxes, Control, compute_control
+from .drivers import AttachmentAxes, Control, advance_phase, compute_control
 from .mesh.bundle import DiaphragmMesh
 from .metrics import DomeApices, measure
 from .model import Model, build_model
@@ -103,12 +103,11 @@ class Simulation:
             p = self.params
             sp, ti_ = p.solver, p.tissues
             dt = sp.dt
-            new_phase = self.phase + dt / p.breathing.period
-            if new_phase >= 1.0 and self._pending is not None:
+            self.phase, wrapped = advance_phase(self.phase, dt, p.breathing.period)
+            if wrapped and self._pending is not None:
                 self._apply(self._pending)
                 p, sp, ti_ = self.params, self.params.solver, self.params.tissues
                 dt = sp.dt
-            self.phase = new_phase % 1.0
             c = compute_control(p.breathing, self.phase, self.axes)
             self.control = c
             s.transform.from_numpy(c.transforms)

@@ -27,7 +27,8 @@ class StabilityReport:
     spring, with m the pair's reduced mass, tightened for explicit damping of ratio
     zeta to (2/omega)(sqrt(1 + zeta^2) - zeta). Above it that spring alone is unstable.
     ``dt_network``: the same for the assembled network, with omega^2 bounded by
-    Gershgorin's theorem, max_i 2 w_i sum_j k_ij. Below it the undamped step is stable.
+    Gershgorin's theorem, max_i 2 w_i sum_j k_ij, and the same damping factor; below it
+    every mode of the linearised step is stable.
     """
 
     dt: float
@@ -61,7 +62,8 @@ def time_step_report(model: Model, params: Params) -> StabilityReport:
     np.add.at(ksum, model.edges[:, 0], k)
     np.add.at(ksum, model.edges[:, 1], k)
     lam = np.max(2.0 * ksum[free] * inv_mass[free]) if free.any() else 0.0
-    dt_net = 2.0 / math.sqrt(lam) if lam > 0 else math.inf
+    damping_factor = math.sqrt(1 + zeta ** 2) - zeta
+    dt_net = 2.0 / math.sqrt(lam) * damping_factor if lam > 0 else math.inf
     if s.drag > 0:  # explicit drag: dt drag < 2
         dt_net = min(dt_net, 2.0 / s.drag)
     return StabilityReport(dt=s.dt, dt_spring=float(bound[worst]), dt_network=dt_net,

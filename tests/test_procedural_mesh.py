@@ -119,7 +119,12 @@ def test_regions(mesh6k):
     # loaded: top sheet only, no attachment, no crus
     assert not np.any(m.loaded & (m.sheet == BOTTOM))
     assert not np.any(m.loaded & R.is_attachment(m.region))
-    assert m.loaded.sum() > 0.5 * (m.sheet == TOP).sum()
+    # the domes facing the lungs: a large share of the top sheet, none of it steep
+    assert m.loaded.sum() > 0.3 * (m.sheet == TOP).sum()
+    from taichi_diaphragm.mesh.procedural import LOAD_MIN_NORMAL_Z, vertex_normals
+    faces_top = m.faces[np.all(m.sheet[m.faces] == TOP, axis=1)]
+    nz = vertex_normals(m.vertices, faces_top)[:, 2]
+    assert np.all(nz[m.loaded] >= LOAD_MIN_NORMAL_Z - 1e-9), "a steep vertex is loaded"
 
 
 def test_central_tendon_share(mesh6k):

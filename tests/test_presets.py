@@ -1,0 +1,76 @@
+"""Presets: every shipped one loads; bad input gets a specific message; round trips."""
+import pytest
+
+from taichi_diaphragm.config import (Params, PresetError, list_presets, load_preset,
+                                     save_preset)
+
+REQUIRED = {"quiet_breathing", "deep_breathing", "cmv", "assisted"}
+
+
+def test_required_presets_exist_and_load():
+    names = set(list_presets())
+    assert REQUIRED <= names, f"missing presets: {REQUIRED - names}"
+    for name in names:
+        p = load_preset(name)
+        assert p.name == name
+        assert p.description, f"{name} has no description"
+    assert load_preset("cmv").breathing.mode == "cmv"
+    assert load_preset("assisted").breathing.mode == "assisted"
+
+
+@pytest.mark.parametrize("name", sorted(REQUIRED))
+def test_save_load_round_trip(tmp_path, name):
+    p = load_preset(name)
+    path = save_preset(p, tmp_path / "saved.yaml")
+    assert load_preset(path) == p
+    assert load_preset(str(path)) == p
+
+
+def _write(tmp_path, text):
+    f = tmp_path / "bad.yaml"
+    f.write_text(text)
+    return f
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("breathing:\n  perod: 4\n", ["breathing", "unknown key", "perod", "period"]),
+    ("colour: red\n", ["top level", "unknown key", "colour"]),
+    ("breathing:\n  period: fast\n", ["breathing.period", "expected a number", "'fast'"]),
+    ("tissues:\n  muscle:\n    relaxations: 2.5\n",
+     ["tissues.muscle.relaxations", "expected an integer", "2.5"]),
+    ("breathing:\n  instant_change: 1\n", ["breathing.instant_change", "true or false"]),
+    ("breathing:\n  breath_force: 900\n",
+     ["breathing.breath_force", "900", "out of range", "<= 600", "N"]),
+    ("tissues:\n  tendon:\n    relaxations: 21\n",
+     ["tissues.tendon.relaxations", "21", "<= 20"]),
+    ("solver:\n  dt: 0\n", ["solver.dt", "out of range", "> 1e-06"]),
+    ("solver:\n  integrator: rk4\n", ["solver.integrator", "rk4", "verlet", "symplectic_euler"]),
+    ("breathing:\n  mode: hfov\n", ["breathing.mode", "physiological", "cmv", "assisted"]),
+    ("breathing: 3\n", ["breathing", "expected a mapping"]),
+    ("breathing:\n  period: .nan\n", ["breathing.period", "finite"]),
+    ("breathing: [period: 4\n", ["not valid YAML", "line"]),
+    ("", ["empty"]),
+])
+def test_bad_input_gets_specific_message(tmp_path, text, expected):
+    with pytest.raises(PresetError) as info:
+        load_preset(_write(tmp_path, text))
+    msg = str(info.value)
+    for part in expected:
+        assert part in msg, f"{part!r} not in message {msg!r}"
+
+
+def test_unknown_preset_name_lists_available():
+    with pytest.raises(PresetError) as info:
+        load_preset("quiet_breathin")
+    assert "quiet_breathing" in str(info.value) and "available" in str(info.value)
+
+
+def test_missing_file():
+    with pytest.raises(PresetError, match="does not exist"):
+        load_preset("/nonexistent/preset.yaml")
+
+
+def test_partial_preset_fills_defaults(tmp_path):
+    p = load_preset(_write(tmp_path, "breathing:\n  period: 5\n"))
+    assert p.breathing.period == 5.0 and p.solver == Params().solver
+    assert p.steps_per_breath == pytest.approx(5.0 / p.solver.dt)

@@ -1,0 +1,261 @@
+"""One spring, analytically: integrator periods and energies, the dt check, Basafa's law.
+
+Vertex 0 is kinematic (fixed at the origin), vertex 1 of mass M hangs on a spring of
+stiffness K along +X. Units: mm, kg, s, N/m (= mN/mm), so omega = sqrt(K / M) in rad/s.
+No damping, drag, support, load or CDM relaxation: a bare harmonic oscillator.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from taichi_diaphragm.config import Params
+from taichi_diaphragm.model import model_from_springs
+from taichi_diaphragm.sim import Simulation
+from taichi_diaphragm.stability import SimulationDiverged, UnstableTimeStep, time_step_report
+
+M = 1e-3          # kg
+K = 1.0           # N/m
+L0 = 10.0         # mm
+OMEGA = math.sqrt(K / M)
+T_EXACT = 2 * math.pi / OMEGA
+DT_BOUND = 2 * math.sqrt(M / K)   # thesis appendix B: dt <= 2 sqrt(m/k)
+
+
+def spring_model():
+    x = np.array([[0.0, 0.0, 0.0], [L0, 0.0, 0.0]])
+    return model_from_springs(x, [[0, 1]], mass=[M, M], kinematic=[True, False])
+
+
+def bare_params(dt: float, integrator: str = "verlet", spring_model: str = "hooke") -> Params:
+    p = Params()
+    s = p.solver
+    s.dt, s.integrator, s.spring_model = dt, integrator, spring_model
+    s.viscosity = s.spring_damping = s.drag = 0.0
+    s.density = 1000.0                    # masses exactly the given ones
+    p.abdomen.added_mass = 0.0
+    p.abdomen.support_stiffness = 0.0
+    p.breathing.breath_force = 0.0
+    p.tissues.muscle.stiffness = K
+    p.tissues.muscle.relaxations = 0
+    p.tissues.tendon.relaxations = 0
+    return p
+
+
+def make_sim(params: Params, warnings: list | None = None) -> Simulation:
+    warn = (lambda *a: None) if warnings is None else (lambda msg: warnings.append(msg))
+    return Simulation(spring_model(), params, arch="cpu", precision="f32", warn=warn)
+
+
+def displace(sim: Simulation, stretch: float) -> None:
+    """Put vertex 1 at rest length + ``stretch`` on X, at rest (x = x_prev, v = 0)."""
+    x = np.array([[0.0, 0.0, 0.0], [L0 + stretch, 0.0, 0.0]], np.float32)
+    sim.solver.x.from_numpy(x)
+    sim.solver.x_prev.from_numpy(x)
+    sim.solver.v.from_numpy(np.zeros_like(x))
+    sim._save_good()
+
+
+def run_x(sim: Simulation, n: int) -> np.ndarray:
+    """X coordinate of vertex 1 before the first step and after each of ``n`` steps."""
+    xs = [sim.positions()[1, 0]]
+    for _ in range(n):
+        sim.step(1)
+        xs.append(sim.positions()[1, 0])
+    return np.array(xs)
+
+
+def measured_period(u: np.ndarray, dt: float) -> float:
+    """Period from the upward zero crossings of ``u`` (linear interpolation)."""
+    i = np.flatnonzero((u[:-1] < 0) & (u[1:] >= 0))
+    assert len(i) >= 3, f"only {len(i)} upward zero crossings: the spring did not oscillate"
+    t = (i + u[i] / (u[i] - u[i + 1])) * dt
+    return float(np.mean(np.diff(t)))
+
+
+def test_masses_are_the_given_ones():
+    sim = make_sim(bare_params(1e-3))
+    assert sim.mass[1] == pytest.approx(M, rel=1e-12), f"vertex mass {sim.mass[1]} != {M}"
+    assert float(sim.solver.inv_mass[0]) == 0.0, "the kinematic vertex must have w = 0"
+
+
+def test_symplectic_euler_period_matches_hooke():
+    dt = 0.02 / OMEGA                              # omega dt = 0.02
+    sim = make_sim(bare_params(dt, "symplectic_euler"))
+    displace(sim, 0.1)
+    u = run_x(sim, int(4.5 * T_EXACT / dt)) - L0
+    period = measured_period(u, dt)
+    assert period == pytest.approx(T_EXACT, rel=5e-3), (
+        f"symplectic Euler period {period:.6g} s, expected 2 pi sqrt(m/k) = {T_EXACT:.6g} s")
+    assert np.abs(u).max() <= 0.1 * 1.02, "amplitude grew: symplectic Euler must stay bounded"
+
+
+def energy_from_positions(x: np.ndarray, dt: float) -> np.ndarray:
+    """1/2 k stretch^2 + 1/2 m v^2 at the inner samples, v by central differences (Verlet)."""
+    stretch = x[1:-1] - L0
+    v = (x[2:] - x[:-2]) / (2 * dt)
+    return 0.5 * K * stretch ** 2 + 0.5 * M * v ** 2     # mN mm = uJ
+
+
+def test_verlet_energy_bounded_over_50_periods():
+    dt = 0.1 * DT_BOUND                            # omega dt = 0.2
+    sim = make_sim(bare_params(dt, "verlet"))
+    displace(sim, 0.5)
+    n = int(50 * T_EXACT / dt) + 2
+    x = run_x(sim, n)
+    e = energy_from_positions(x, dt)
+    e0 = 0.5 * K * 0.5 ** 2
+    dev = np.abs(e - e0).max() / e0
+    assert dev < 0.03, f"Verlet energy strayed {100 * dev:.2f}% from its initial value"
+    per = int(round(T_EXACT / dt))
+    drift = abs(e[-per:].mean() - e[:per].mean()) / e0
+    assert drift < 5e-3, f"Verlet energy drifted {100 * drift:.3f}% over 50 periods"
+    period = measured_period(x - L0, dt)
+    # Verlet's numerical frequency: sin(omega_h dt / 2) = omega dt / 2
+    expect = 2 * math.pi * dt / (2 * math.asin(OMEGA * dt / 2))
+    assert period == pytest.approx(expect, rel=2e-3), (
+        f"Verlet period {period:.5g} s, expected {expect:.5g} s")
+
+
+def test_explicit_euler_energy_grows():
+    dt = 0.1 * DT_BOUND
+    warnings: list = []
+    sim = make_sim(bare_params(dt, "explicit_euler"), warnings)
+    assert any("explicit Euler" in w for w in warnings), (
+        f"no warning that explicit Euler is unstable; got {warnings}")
+    displace(sim, 0.01)
+    n = int(2 * T_EXACT / dt)
+    x, v = [sim.positions()[1, 0]], [0.0]
+    for _ in range(n):
+        sim.step(1)
+        x.append(sim.positions()[1, 0])
+        v.append(sim.velocities()[1, 0])
+    x, v = np.array(x) - L0, np.array(v)
+    e = 0.5 * K * x ** 2 + 0.5 * M * v ** 2
+    growth = e[-1] / e[0]
+    # explicit Euler on x'' = -w^2 x multiplies the energy by exactly (1 + (w dt)^2) a step
+    expect = (1 + (OMEGA * dt) ** 2) ** n
+    assert growth > 2.0, f"explicit Euler energy grew only x{growth:.3g} over 2 periods"
+    assert growth == pytest.approx(expect, rel=0.02), (
+        f"explicit Euler energy growth x{growth:.4g}, theory (1 + (w dt)^2)^n = x{expect:.4g}")
+    assert np.all(np.diff(e) > 0), "explicit Euler energy must grow at every step"
+    with pytest.raises(SimulationDiverged):
+        sim.step(int(48 * T_EXACT / dt))
+
+
+def test_stability_report_single_spring():
+    rep = time_step_report(spring_model(), bare_params(1e-3))
+    assert rep.dt_spring == pytest.approx(DT_BOUND, rel=1e-9), (
+        f"single-spring bound {rep.dt_spring}, expected 2 sqrt(m/k) = {DT_BOUND}")
+
+
+def test_unstable_dt_refused_with_bound_and_fix():
+    with pytest.raises(UnstableTimeStep) as exc:
+        make_sim(bare_params(1.05 * DT_BOUND))
+    msg = str(exc.value)
+    assert f"{DT_BOUND:.3g}" in msg, f"message does not give the bound {DT_BOUND:.3g}: {msg}"
+    assert "solver.dt" in msg, f"message does not name the fix (solver.dt): {msg}"
+    assert "Fix" in msg, msg
+
+
+def test_dt_below_bound_accepted():
+    warnings: list = []
+    sim = make_sim(bare_params(0.9 * DT_BOUND), warnings)
+    assert sim.stability.dt_spring == pytest.approx(DT_BOUND, rel=1e-9)
+    # 0.9 x 2 sqrt(m/k) is above the (conservative) Gershgorin bound sqrt(2 m/k): a warning
+    assert any("warning" in w for w in warnings), "expected a network-bound warning"
+
+
+@pytest.mark.parametrize("instant", [True, False])
+def test_set_params_refuses_unstable_dt(instant):
+    good = bare_params(0.5 * DT_BOUND)
+    sim = make_sim(good)
+    bad = bare_params(1.05 * DT_BOUND)
+    bad.breathing.instant_change = instant
+    bad.breathing.breath_force = 1.0
+    with pytest.raises(UnstableTimeStep, match="solver.dt"):
+        sim.set_params(bad)
+    assert sim.params == good, "a refused set_params changed the parameters"
+    assert sim.pending_params is None, "a refused set_params left a pending change"
+    sim.step(3)  # and the simulation still runs with the old dt
+    assert sim.time == pytest.approx(3 * 0.5 * DT_BOUND)
+
+
+def test_set_params_accepts_stable_dt():
+    sim = make_sim(bare_params(0.5 * DT_BOUND))
+    new = bare_params(0.25 * DT_BOUND)
+    assert sim.set_params(new) is True
+    assert sim.params == new and sim.params is not new, "set_params must apply a copy"
+
+
+def test_edges_between_kinematic_vertices_do_not_limit_dt():
+    # regression: vertices 0 and 1 are attachments joined by a spring with a tiny mass
+    # (their edge never moves and must not set the bound); 2 is free
+    x = np.array([[0.0, 0.0, 0.0], [0.0, 5.0, 0.0], [L0, 0.0, 0.0]])
+    model = model_from_springs(x, [[0, 1], [0, 2]], mass=[1e-9, 1e-9, M],
+                               kinematic=[True, True, False])
+    rep = time_step_report(model, bare_params(1e-3))
+    assert rep.dt_spring == pytest.approx(DT_BOUND, rel=1e-9), (
+        f"bound {rep.dt_spring:.3g} s set by an edge that cannot move; expected {DT_BOUND:.3g}")
+
+
+# ---------------------------------------------------------------------- Basafa
+def test_basafa_small_strain_period_matches_hooke():
+    dt = 0.02 / OMEGA
+    sim = make_sim(bare_params(dt, "symplectic_euler", "basafa"))
+    displace(sim, 0.01)                            # strain 1e-3: cubic term 5e-5 of linear
+    period = measured_period(run_x(sim, int(4.5 * T_EXACT / dt)) - L0, dt)
+    assert period == pytest.approx(T_EXACT, rel=1e-2), (
+        f"Basafa small-strain period {period:.6g} s, Hooke's {T_EXACT:.6g} s")
+
+
+def spring_force(sim: Simulation, strain: float, model: int, k2_ratio: float,
+                 limit: float) -> float:
+    """X force (mN) on vertex 1 at the given strain, from the solver kernel."""
+    x = np.array([[0.0, 0.0, 0.0], [L0 * (1 + strain), 0.0, 0.0]], np.float32)
+    sim.solver.x.from_numpy(x)
+    sim.solver.v.from_numpy(np.zeros_like(x))
+    sim.solver.accumulate_spring_forces(K, K, 0.0, 0.0, 0.0, model, k2_ratio, limit,
+                                        0.0, 0.0, 0.0)
+    return float(sim.solver.force.to_numpy()[1, 0])
+
+
+def basafa_expected(r: float, k2_ratio: float, limit: float) -> float:
+    k1 = K * L0
+    k2 = k2_ratio * k1
+    if abs(r) <= limit:
+        f = k1 * r + k2 * r ** 3
+    else:
+        f = (k1 * limit + k2 * limit ** 3 + (k1 + 3 * k2 * limit ** 2) * (abs(r) - limit)) \
+            * math.copysign(1.0, r)
+    return -f
+
+
+def test_basafa_force_law_and_continuity_at_limit():
+    k2_ratio, lc = 50.0, 0.15
+    sim = make_sim(bare_params(1e-3, spring_model="basafa"))
+    # Hooke at small strain, and eq. 32 values on both sides and in compression
+    for r in (1e-3, 0.05, 0.1, 0.2, 0.4, -0.05, -0.3):
+        got = spring_force(sim, r, 1, k2_ratio, lc)
+        want = basafa_expected(r, k2_ratio, lc)
+        assert got == pytest.approx(want, rel=1e-4), f"Basafa force at strain {r}: {got} != {want}"
+    assert spring_force(sim, 1e-3, 0, k2_ratio, lc) == pytest.approx(-K * L0 * 1e-3, rel=1e-3)
+    for sign in (1, -1):
+        h = 1e-4
+        below = spring_force(sim, sign * lc * (1 - h), 1, k2_ratio, lc)
+        above = spring_force(sim, sign * lc * (1 + h), 1, k2_ratio, lc)
+        slope = (1 + 3 * k2_ratio * lc ** 2) * K * L0          # B, df/dr at Lc
+        jump = abs(above - below)
+        assert jump <= 1.5 * slope * 2 * h * lc + 1e-5 * abs(below), (
+            f"Basafa force jumps by {jump:.4g} mN across |r| = Lc (sign {sign}); "
+            f"expected at most {slope * 2 * h * lc:.3g}")
+        # slope continuity (eq. 32 is C1 at Lc)
+        d = 1e-2
+        s_in = (spring_force(sim, sign * lc, 1, k2_ratio, lc)
+                - spring_force(sim, sign * lc * (1 - d), 1, k2_ratio, lc)) / (lc * d)
+        s_out = (spring_force(sim, sign * lc * (1 + d), 1, k2_ratio, lc)
+                 - spring_force(sim, sign * lc, 1, k2_ratio, lc)) / (lc * d)
+        assert s_out == pytest.approx(s_in, rel=0.05), (
+            f"Basafa stiffness changes across Lc: {s_in:.4g} inside, {s_out:.4g} outside")
