@@ -1,4 +1,5 @@
-"""Headless runs: step a preset on a mesh and write frames, metrics, positions, params.
+"""Headless runs: step a preset on a mesh and write frames, metrics, positions, params,
+and a plot of the dome's displacement (``dome.png``).
 
 Every file is complete at all times: PNG frames and ``positions.npz`` are written to a
 temporary name and renamed, ``metrics.csv`` is appended one whole row at a time and
@@ -172,4 +173,9 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
         if renderer is not None:
             renderer.close()
     result.summary = summarise(outputs.rows, params, sim)
+    if len(outputs.rows) > 1:
+        from .plots import plot_dome_series
+
+        plot_dome_series(outputs.rows, out / "dome.png",
+                         title=f"{params.name}: dome displacement (negative = caudal)")
     return result

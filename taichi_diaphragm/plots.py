@@ -1,0 +1,46 @@
+"""Plots of a run's time series (matplotlib, headless)."""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def plot_dome_series(rows: list[dict], path: Path, title: str = "") -> Path:
+    """Dome apex displacement (right, left) and the breathing drive against time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.array([r["time_s"] for r in rows])
+    fig, ax = plt.subplots(figsize=(8, 4.2), dpi=110)
+    ax.plot(t, [r["dome_right_dz_mm"] for r in rows], label="right dome", color="#c0392b")
+    ax.plot(t, [r["dome_left_dz_mm"] for r in rows], label="left dome", color="#2471a3")
+    ax.axhline(0.0, color="0.6", lw=0.8)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("cranio-caudal apex displacement (mm)")
+    ax2 = ax.twinx()
+    ax2.fill_between(t, [r["drive"] for r in rows], color="0.85", alpha=0.6, step=None,
+                     label="drive")
+    ax2.set_ylim(0, 3)
+    ax2.set_yticks([0, 1])
+    ax2.set_ylabel("drive")
+    ax.set_zorder(ax2.get_zorder() + 1)
+    ax.patch.set_visible(False)
+    ax.legend(loc="lower right")
+    ax.set_title(title or "Dome displacement (negative = caudal)")
+    fig.tight_layout()
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png.tmp")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, format="png")
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path

@@ -1,0 +1,205 @@
+"""End to end through the ``taichi-diaphragm`` command, in subprocesses, on the CPU."""
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from taichi_diaphragm.config import load_preset
+from taichi_diaphragm.mesh.procedural import generate_diaphragm
+from taichi_diaphragm.render import VulkanUnavailable  # noqa: F401  (import check)
+
+from conftest import ROOT, SHARED_MESHES
+
+BACKGROUND = np.array([0.13, 0.14, 0.17]) * 255
+
+
+def cli(*args, env=None, timeout=300):
+    e = dict(os.environ)
+    e.update(env or {})
+    return subprocess.run([sys.executable, "-m", "taichi_diaphragm.cli", *map(str, args)],
+                          capture_output=True, text=True, env=e, timeout=timeout, cwd=ROOT)
+
+
+def read_metrics(path: Path) -> dict:
+    with open(path) as fh:
+        rows = list(csv.DictReader(fh))
+    assert rows, f"{path} has no rows"
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def read_png(path: Path) -> np.ndarray:
+    import matplotlib.image as mpimg  # test-only reader
+    return (mpimg.imread(path)[..., :3] * 255).astype(np.uint8)
+
+
+@pytest.fixture(scope="module")
+def small_mesh(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("mesh") / "procedural_2k.npz"
+    generate_diaphragm(2000).save(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def quiet_run(tmp_path_factory, small_mesh):
+    out = tmp_path_factory.mktemp("run") / "quiet"
+    r = cli("run", "--preset", "quiet_breathing", "--mesh", small_mesh, "--arch", "cpu",
+            "--breaths", 1, "--frame-every", 80, "--out", out)
+    return r, out
+
+
+def test_run_writes_everything(quiet_run):
+    r, out = quiet_run
+    assert r.returncode == 0, r.stderr
+    assert "Traceback" not in r.stderr
+    assert "backend x64" in r.stdout, "the backend in use is printed"
+    assert str(out) in r.stdout, "the output folder is printed"
+    assert "dome excursion" in r.stdout
+    frames = sorted((out / "frames").glob("frame_*.png"))
+    m = read_metrics(out / "metrics.csv")
+    assert len(frames) == len(m["step"]) == 11, (len(frames), len(m["step"]))
+    for k, v in m.items():
+        assert np.all(np.isfinite(v)), f"{k} has NaN/Inf"
+    z = np.load(out / "positions.npz")
+    assert z["positions"].shape == (11, len(z["rest_positions"]), 3)
+    assert z["positions"].dtype == np.float32 and np.all(np.isfinite(z["positions"]))
+    assert len(z["region_names"]) == z["regions"].max() + 1 or z["regions"].max() < len(z["region_names"])
+    np.testing.assert_allclose(z["times"], m["time_s"])
+    assert load_preset(out / "params.yaml") == load_preset("quiet_breathing")
+    plot = read_png(out / "dome.png")
+    assert plot.shape[0] > 200 and plot.std() > 10, "dome.png is blank"
+
+
+def test_frames_show_the_mesh(quiet_run):
+    _, out = quiet_run
+    frames = sorted((out / "frames").glob("frame_*.png"))
+    first, peak = read_png(frames[0]), read_png(frames[4])
+    for img in (first, peak):
+        differs = np.abs(img.astype(float) - BACKGROUND).sum(axis=2) > 30
+        assert differs.mean() > 0.15, f"only {differs.mean():.1%} of the frame shows the mesh"
+    assert np.abs(first.astype(float) - peak.astype(float)).mean() > 1.0, \
+        "the frame at peak inspiration looks like the first one: nothing moved"
+
+
+def test_dome_descends_on_inspiration_and_returns(quiet_run):
+    _, out = quiet_run
+    m = read_metrics(out / "metrics.csv")
+    for side in ("right", "left"):
+        dz = m[f"dome_{side}_dz_mm"]
+        peak = int(np.argmin(dz))
+        assert dz[peak] < -5.0, f"{side} dome moved only {dz[peak]:.1f} mm"
+        assert 0.2 < m["phase"][peak] < 0.5 or m["phase"][peak] == 0, \
+            f"{side} dome deepest at phase {m['phase'][peak]:.2f}, not near end-inspiration (1/3)"
+        assert abs(dz[-1]) < 0.1 * abs(dz[peak]), \
+            f"{side} dome at end-expiration is still {dz[-1]:.1f} mm from rest"
+
+
+def test_quiet_breathing_excursion_in_physiological_band(tmp_path):
+    """Quiet breathing on the default mesh: dome excursion 1.0-2.9 cm.
+
+    Band: physiology.md section 1 - quiet breathing 1.8 +/- 0.3 cm (men) and 1.6 +/- 0.3
+    (women), lower limit of normal 1.0 / 0.9 cm (Boussuges 2009, M-mode); supine
+    2.32 +/- 0.54 cm (n = 757). The lower limit of normal and one SD above the supine
+    mean (2.86 cm) bound it.
+    """
+    out = tmp_path / "quiet_band"
+    r = cli("run", "--preset", "quiet_breathing", "--arch", "cpu", "--breaths", 2,
+            "--no-frames", "--no-progress", "--out", out)
+    assert r.returncode == 0, r.stderr
+    m = read_metrics(out / "metrics.csv")
+    last = m["time_s"] >= m["time_s"][-1] - load_preset("quiet_breathing").breathing.period
+    for side in ("right", "left"):
+        dz = m[f"dome_{side}_dz_mm"][last]
+        exc_cm = (dz.max() - dz.min()) / 10
+        assert 1.0 <= exc_cm <= 2.9, f"{side} dome excursion {exc_cm:.2f} cm outside 1.0-2.9"
+
+
+def test_no_vulkan_says_how_to_install_and_no_frames_still_works(tmp_path, small_mesh):
+    env = {"VK_ICD_FILENAMES": "/nonexistent/icd.json", "VK_DRIVER_FILES": "/nonexistent/icd.json"}
+    r = cli("run", "--mesh", small_mesh, "--arch", "cpu", "--steps", 20,
+            "--out", tmp_path / "a", env=env)
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    assert "mesa-vulkan-drivers" in r.stderr and "--no-frames" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+    r = cli("run", "--mesh", small_mesh, "--arch", "cpu", "--steps", 20, "--no-frames",
+            "--out", tmp_path / "b", env=env)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "b" / "positions.npz").is_file()
+    assert len(read_metrics(tmp_path / "b" / "metrics.csv")["step"]) >= 2
+
+
+def _png_complete(path: Path) -> bool:
+    data = path.read_bytes()
+    return data.startswith(b"\x89PNG\r\n\x1a\n") and data.endswith(b"IEND\xaeB`\x82")
+
+
+def test_ctrl_c_leaves_complete_files(tmp_path, small_mesh):
+    out = tmp_path / "interrupted"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "taichi_diaphragm.cli", "run", "--mesh", str(small_mesh),
+         "--arch", "cpu", "--breaths", "20", "--frame-every", "5", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list((out / "frames").glob("*.png"))) < 4:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, (proc.returncode, err)
+    assert "Traceback" not in err and "interrupted" in err
+    frames = sorted((out / "frames").glob("frame_*.png"))
+    assert len(frames) >= 4 and all(_png_complete(f) for f in frames)
+    assert not list(out.rglob("*.tmp")), "a temporary file was left behind"
+    m = read_metrics(out / "metrics.csv")
+    z = np.load(out / "positions.npz")
+    assert len(z["positions"]) == len(m["step"]) >= len(frames) - 1
+    assert np.all(np.isfinite(z["positions"]))
+
+
+def test_bad_preset_and_unstable_dt_fail_clearly(tmp_path, small_mesh):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("breathing:\n  breath_force: 1000\n")
+    r = cli("run", "--preset", bad, "--mesh", small_mesh, "--out", tmp_path / "o")
+    assert r.returncode == 2 and "breathing.breath_force" in r.stderr and "Traceback" not in r.stderr
+    unstable = tmp_path / "unstable.yaml"
+    unstable.write_text("solver:\n  dt: 0.05\n")
+    r = cli("run", "--preset", unstable, "--mesh", small_mesh, "--arch", "cpu",
+            "--no-frames", "--out", tmp_path / "o2")
+    assert r.returncode == 2, r.stderr
+    assert "solver.dt <=" in r.stderr and "Traceback" not in r.stderr
+    r = cli("run", "--mesh", tmp_path / "nope.ply", "--out", tmp_path / "o3")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+
+
+def test_divergence_stops_cleanly_without_nan(tmp_path, small_mesh):
+    p = tmp_path / "explode.yaml"
+    p.write_text("solver:\n  max_strain: 0.05\nbreathing:\n  breath_force: 600\n")
+    out = tmp_path / "boom"
+    r = cli("run", "--preset", p, "--mesh", small_mesh, "--arch", "cpu", "--no-frames",
+            "--steps", 400, "--frame-every", 10, "--out", out)
+    assert r.returncode == 3, (r.returncode, r.stderr)
+    assert "diverged" in r.stderr and "rolled back" in r.stderr and "Traceback" not in r.stderr
+    m = read_metrics(out / "metrics.csv")
+    assert all(np.all(np.isfinite(v)) for v in m.values())
+    assert np.all(np.isfinite(np.load(out / "positions.npz")["positions"]))
+
+
+def test_presets_command_lists_them():
+    r = cli("presets")
+    assert r.returncode == 0
+    for name in ("quiet_breathing", "deep_breathing", "cmv", "assisted"):
+        assert name in r.stdout
+
+
+def test_bodyparts3d_mesh_runs_a_few_steps(tmp_path):
+    ply = SHARED_MESHES / "diaphragm_FJ3131_6k.ply"
+    r = cli("run", "--mesh", ply, "--arch", "cpu", "--steps", 60, "--frame-every", 20,
+            "--no-frames", "--out", tmp_path / "bp3d")
+    assert r.returncode == 0, r.stderr
+    m = read_metrics(tmp_path / "bp3d" / "metrics.csv")
+    assert all(np.all(np.isfinite(v)) for v in m.values())
+    assert m["dome_right_dz_mm"][-1] < 0, "the BodyParts3D dome did not start to descend"
