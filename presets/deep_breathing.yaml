@@ -13,5 +13,5 @@ breathing:
 solver:
   # a 6 cm descent stretches the short anterior muscle next to the sternum up to about
   # 3x its rest length (the thesis's buckling artefact, section 10.1): raise the
-  # runaway limit above that so only a real blow-up stops the run
-  max_strain: 5.0
+  # runaway limit further so only a real blow-up stops the run
+  max_strain: 6.0

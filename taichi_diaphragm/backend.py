@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import glob
-import os
+import sys
 
 ARCHES = ("auto", "cpu", "cuda", "vulkan", "metal", "opengl")
 PRECISIONS = ("f32", "f64")
@@ -14,12 +14,16 @@ class BackendError(RuntimeError):
     """The requested backend cannot be used; the message says what to do instead."""
 
 
-def _only_software_vulkan() -> bool:
-    """True when every Vulkan driver installed is a CPU one (lavapipe / llvmpipe)."""
-    icds = []
-    for d in ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d", "/usr/local/share/vulkan/icd.d"):
-        icds += glob.glob(os.path.join(d, "*.json"))
-    return all("lvp" in os.path.basename(p) or "swiftshader" in p for p in icds)
+def _has_gpu_device() -> bool:
+    """True when the machine shows a GPU to Vulkan: a DRM render node or an NVIDIA device.
+
+    Without one, the only Vulkan device can be a CPU one (lavapipe), however many
+    hardware drivers mesa-vulkan-drivers installed; ``auto`` then prefers the CPU backend.
+    Off Linux, assume a GPU may be there.
+    """
+    if not sys.platform.startswith("linux"):
+        return True
+    return bool(glob.glob("/dev/dri/renderD*") or glob.glob("/dev/nvidia[0-9]*"))
 
 
 def init_backend(arch: str = "auto", precision: str = "f32", quiet: bool = False) -> str:
@@ -43,7 +47,7 @@ def init_backend(arch: str = "auto", precision: str = "f32", quiet: bool = False
     fp = ti.f32 if precision == "f32" else ti.f64
     chosen = None
     if arch == "auto":
-        candidates = [ti.cuda, ti.metal] + ([] if _only_software_vulkan() else [ti.vulkan])
+        candidates = [ti.cuda, ti.metal] + ([ti.vulkan] if _has_gpu_device() else [])
         for a in candidates:
             try:
                 ti.init(arch=a, default_fp=fp, log_level=ti.ERROR, random_seed=0)

@@ -44,7 +44,7 @@ MODES = ("physiological", "cmv", "assisted")
 class TissueParams:
     """Material of one tissue (muscle or central tendon)."""
 
-    stiffness: float = _p(4.0, 0.0, 1e4, "N/m",
+    stiffness: float = _p(2.0, 0.0, 1e4, "N/m",
                           "Hooke spring constant k_ij of every edge of this tissue (eq. 24)")
     relaxations: int = _p(2, 0, 20, "iterations",
                           "CDM relaxations per step on this tissue's edges (eqs. 45-46); "
@@ -77,9 +77,9 @@ class SolverParams:
     basafa_k2_ratio: float = _p(50.0, 0.0, 1e4, "", "Basafa k2/k1 (cubic term)")
     basafa_limit_strain: float = _p(0.15, 0.01, 1.0, "", "Basafa strain Lc where the "
                                     "cubic law turns linear")
-    max_strain: float = _p(3.0, 0.05, 10.0, "",
+    max_strain: float = _p(4.0, 0.05, 10.0, "",
                            "runaway detection: stop when any edge strain |L - L0| / L0 "
-                           "exceeds this (3 = an edge four times its rest length)")
+                           "exceeds this (4 = an edge five times its rest length)")
     density: float = _p(1060.0, 100.0, 5000.0, "kg/m^3",
                         "tissue density; a vertex carries density x half the wall "
                         "thickness x its share of its sheet's area")
@@ -87,8 +87,8 @@ class SolverParams:
 
 @dataclass
 class TissuesParams:
-    muscle: TissueParams = field(default_factory=lambda: TissueParams(4.0, 2))
-    tendon: TissueParams = field(default_factory=lambda: TissueParams(8.0, 5))
+    muscle: TissueParams = field(default_factory=lambda: TissueParams(2.0, 2))
+    tendon: TissueParams = field(default_factory=lambda: TissueParams(4.0, 5))
 
 
 @dataclass

@@ -26,9 +26,10 @@ class StabilityReport:
     ``dt_spring``: the thesis bound dt <= 2 sqrt(m/k) (appendix B) for the stiffest single
     spring, with m the pair's reduced mass, tightened for explicit damping of ratio
     zeta to (2/omega)(sqrt(1 + zeta^2) - zeta). Above it that spring alone is unstable.
-    ``dt_network``: the same for the assembled network, with omega^2 bounded by
-    Gershgorin's theorem, max_i 2 w_i sum_j k_ij, and the same damping factor; below it
-    every mode of the linearised step is stable.
+    ``dt_network``: the same for the assembled network, with omega^2 the largest
+    eigenvalue of M^-1/2 L M^-1/2, L the graph Laplacian weighted by k_ij on the free
+    vertices (an upper bound of the linearised 3D stiffness, since n n^T <= I), and the
+    same damping factor; below it every mode of the linearised step is stable.
     """
 
     dt: float
@@ -44,6 +45,38 @@ class StabilityReport:
                 f"dt <= {self.dt_spring:.3g} s; the whole network dt <= {self.dt_network:.3g} s")
 
 
+def _max_network_eigenvalue(model: Model, k: np.ndarray, mass: np.ndarray) -> float:
+    """Largest eigenvalue of M^-1/2 L M^-1/2 on the free vertices (1/s^2)."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import ArpackNoConvergence, eigsh
+
+    free = model.free
+    idx = -np.ones(model.n_vertices, np.int64)
+    idx[free] = np.arange(int(free.sum()))
+    n = int(free.sum())
+    if n == 0 or not np.any(k > 0):
+        return 0.0
+    i, j = model.edges[:, 0], model.edges[:, 1]
+    diag = np.zeros(model.n_vertices)
+    np.add.at(diag, i, k)
+    np.add.at(diag, j, k)
+    both = free[i] & free[j]
+    s = 1.0 / np.sqrt(mass[free])
+    rows = np.r_[idx[i[both]], idx[j[both]], np.arange(n)]
+    cols = np.r_[idx[j[both]], idx[i[both]], np.arange(n)]
+    vals = np.r_[-k[both], -k[both], diag[free]]
+    a = sp.csr_matrix((vals * s[rows] * s[cols], (rows, cols)), shape=(n, n))
+    gershgorin = float(np.max(2.0 * diag[free] / mass[free]))
+    if n < 500:
+        return float(np.linalg.eigvalsh(a.toarray())[-1])
+    try:
+        lam = float(eigsh(a, k=1, which="LA", tol=1e-4, return_eigenvectors=False,
+                          maxiter=5000)[0])
+    except ArpackNoConvergence:
+        return gershgorin
+    return min(gershgorin, lam * 1.001)
+
+
 def time_step_report(model: Model, params: Params) -> StabilityReport:
     s = params.solver
     mass, inv_mass, edge_mass = model.masses(s.density, params.abdomen.added_mass)
@@ -57,11 +90,7 @@ def time_step_report(model: Model, params: Params) -> StabilityReport:
     moving = model.free[model.edges[:, 0]] | model.free[model.edges[:, 1]]
     bound = np.where(moving, bound, np.inf)  # an edge between two attachments never moves
     worst = int(np.argmin(bound))
-    free = model.free
-    ksum = np.zeros(model.n_vertices)
-    np.add.at(ksum, model.edges[:, 0], k)
-    np.add.at(ksum, model.edges[:, 1], k)
-    lam = np.max(2.0 * ksum[free] * inv_mass[free]) if free.any() else 0.0
+    lam = _max_network_eigenvalue(model, k, mass)
     damping_factor = math.sqrt(1 + zeta ** 2) - zeta
     dt_net = 2.0 / math.sqrt(lam) * damping_factor if lam > 0 else math.inf
     if s.drag > 0:  # explicit drag: dt drag < 2

@@ -164,8 +164,24 @@ def test_dt_below_bound_accepted():
     warnings: list = []
     sim = make_sim(bare_params(0.9 * DT_BOUND), warnings)
     assert sim.stability.dt_spring == pytest.approx(DT_BOUND, rel=1e-9)
-    # 0.9 x 2 sqrt(m/k) is above the (conservative) Gershgorin bound sqrt(2 m/k): a warning
-    assert any("warning" in w for w in warnings), "expected a network-bound warning"
+    # one spring to a fixed point is the whole network: the network bound is the same
+    assert sim.stability.dt_network == pytest.approx(DT_BOUND, rel=1e-6)
+    assert not any("may be unstable" in w for w in warnings), warnings
+
+
+def test_network_bound_warns_for_a_chain():
+    """Two springs in series (fixed - m - m): omega_max^2 = (3 + sqrt 5)/2 k/m exceeds
+    that of either spring alone (2 k/m for the free pair, reduced mass m/2), so a dt
+    just under the single-spring bound is accepted but warns for the network."""
+    m, k = 1e-3, 1.0
+    model = model_from_springs([[0, 0, 0], [10, 0, 0], [20, 0, 0]], [[0, 1], [1, 2]],
+                               [m, m, m], [True, False, False])
+    p = bare_params(0.95 * 2.0 * np.sqrt(m / (2 * k)))
+    warnings: list = []
+    sim = Simulation(model, p, arch="cpu", warn=warnings.append)
+    expected = 2.0 / np.sqrt((3 + np.sqrt(5)) / 2 * k / m)
+    assert sim.stability.dt_network == pytest.approx(expected, rel=1e-6)
+    assert any("may be unstable" in w for w in warnings), warnings
 
 
 @pytest.mark.parametrize("instant", [True, False])
