@@ -74,8 +74,10 @@ def cmd_run(args) -> int:
     n_steps = args.steps if args.steps is not None else max(1, round(args.breaths * spb))
     frame_every = args.frame_every or max(1, round(spb / 40))
     out = Path(args.out)
+    linked = mesh.meta.get("linked_fraction")
+    linked_s = f" ({100 * linked:.1f}% of bottom vertices linked)" if linked is not None else ""
     print(f"taichi-diaphragm: preset {params.name} ({params.breathing.mode}), mesh "
-          f"{mesh.name}: {mesh.n_vertices} vertices, {sim.model.n_edges} springs; "
+          f"{mesh.name}: {mesh.n_vertices} vertices, {sim.model.n_edges} springs{linked_s}; "
           f"T = {params.breathing.period:g} s = {spb:g} steps of dt = {params.solver.dt:g} s; "
           f"breath force {params.breathing.breath_force:g} N = "
           f"{sim.equivalent_pressure_cmH2O:.2f} cmH2O on {sim.model.loaded_area_mm2 / 100:.0f} cm^2")

@@ -29,11 +29,9 @@ CONFIGS = {
 def _mesh(kind: str):
     if kind == "dome":
         return small_dome(), 0.005
-    try:
-        from taichi_diaphragm.mesh.procedural import generate_diaphragm
-        return generate_diaphragm(2000), 0.001
-    except Exception as exc:  # noqa: BLE001 - the generator is still being written
-        pytest.skip(f"procedural mesh not available: {type(exc).__name__}: {exc}")
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+
+    return generate_diaphragm(2000), 0.001
 
 
 @pytest.fixture(scope="module", params=[(m, c) for m in ("dome", "procedural") for c in CONFIGS],
@@ -49,19 +47,14 @@ def breath(request):
     b.period, b.waveform, b.ie_ratio, b.bucket, b.pump = PERIOD, waveform, ie, bucket, pump
     b.sternal_forward, b.sternal_up = 3.0, 1.5
     b.mode = "physiological"
-    try:
-        sim = Simulation(mesh, p, arch="cpu", precision="f32", warn=lambda *a: None)
-        frames, drives, phases, transforms = [sim.positions()], [0.0], [0.0], [None]
-        for _ in range(int(round(PERIOD / dt))):
-            sim.step(1)
-            frames.append(sim.positions())
-            drives.append(sim.control.drive)
-            phases.append(sim.phase)
-            transforms.append(sim.control.transforms.copy())
-    except Exception as exc:  # noqa: BLE001
-        if kind == "procedural":
-            pytest.skip(f"procedural mesh does not simulate: {type(exc).__name__}: {exc}")
-        raise
+    sim = Simulation(mesh, p, arch="cpu", precision="f32", warn=lambda *a: None)
+    frames, drives, phases, transforms = [sim.positions()], [0.0], [0.0], [None]
+    for _ in range(int(round(PERIOD / dt))):
+        sim.step(1)
+        frames.append(sim.positions())
+        drives.append(sim.control.drive)
+        phases.append(sim.phase)
+        transforms.append(sim.control.transforms.copy())
     rest32 = sim.model.rest_positions.astype(np.float32).astype(np.float64)
     scale = float(np.abs(rest32).max())
     return dict(sim=sim, params=p, x=np.array(frames), drive=np.array(drives),

@@ -60,6 +60,7 @@ def test_run_writes_everything(quiet_run):
     assert "backend x64" in r.stdout, "the backend in use is printed"
     assert str(out) in r.stdout, "the output folder is printed"
     assert "dome excursion" in r.stdout
+    assert "of bottom vertices linked" in r.stdout
     frames = sorted((out / "frames").glob("frame_*.png"))
     m = read_metrics(out / "metrics.csv")
     assert len(frames) == len(m["step"]) == 11, (len(frames), len(m["step"]))
@@ -84,6 +85,18 @@ def test_frames_show_the_mesh(quiet_run):
         assert differs.mean() > 0.15, f"only {differs.mean():.1%} of the frame shows the mesh"
     assert np.abs(first.astype(float) - peak.astype(float)).mean() > 1.0, \
         "the frame at peak inspiration looks like the first one: nothing moved"
+
+
+def test_colour_by_displacement(tmp_path, small_mesh, quiet_run):
+    out = tmp_path / "disp"
+    r = cli("run", "--mesh", small_mesh, "--arch", "cpu", "--steps", 300, "--frame-every", 300,
+            "--colour", "displacement", "--no-progress", "--out", out)
+    assert r.returncode == 0, r.stderr
+    region_frame = read_png(quiet_run[1] / "frames" / "frame_00003.png").astype(float)
+    disp_frames = [read_png(f).astype(float) for f in sorted((out / "frames").glob("*.png"))]
+    assert len(disp_frames) == 2
+    assert np.abs(disp_frames[0] - disp_frames[1]).mean() > 1.0, "colours did not follow motion"
+    assert np.abs(disp_frames[1] - region_frame).mean() > 5.0, "displacement looks like regions"
 
 
 def test_dome_descends_on_inspiration_and_returns(quiet_run):

@@ -10,6 +10,7 @@ import pytest
 
 from taichi_diaphragm import regions as R
 from taichi_diaphragm import render as RD
+from taichi_diaphragm.backend import init_backend
 
 CENTRE = np.array([0.0, -106.0, 1108.0])
 BG = (0.13, 0.14, 0.17)
@@ -51,15 +52,11 @@ def dome_surface(n_rings: int = 14, n_seg: int = 48):
 
 @pytest.fixture(scope="module")
 def renderer(tmp_path_factory):
-    ti = pytest.importorskip("taichi")
     # imgui (captions) writes imgui.ini into the working directory
     old_cwd = os.getcwd()
     os.chdir(tmp_path_factory.mktemp("render_cwd"))
-    try:
-        RD.check_vulkan()
-    except RD.VulkanUnavailable as exc:  # pragma: no cover - machines without Vulkan
-        pytest.skip(str(exc))
-    ti.init(arch=ti.cpu)
+    RD.check_vulkan()  # CI installs lavapipe: a missing driver fails here, never skips
+    init_backend("cpu", "f32", quiet=True)
     v, f, reg = dome_surface()
     r = RD.OffscreenRenderer(f, len(v), res=(320, 240), attachment_mask=R.is_attachment(reg), background=BG)
     try:
@@ -191,10 +188,7 @@ def test_colour_by_region_and_legend():
 
 
 def test_check_vulkan_passes_here():
-    try:
-        RD.check_vulkan()
-    except RD.VulkanUnavailable as exc:  # pragma: no cover
-        pytest.skip(f"no Vulkan on this machine: {exc}")
+    RD.check_vulkan()
 
 
 def _run_check(env_update):
