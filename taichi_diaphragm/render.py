@@ -1,7 +1,7 @@
 """Offscreen rendering of the diaphragm with Taichi GGUI (Vulkan; lavapipe on CPUs).
 
 The renderer never calls ``ti.init``: the caller initialises Taichi (any arch) before
-constructing :class:`OffscreenRenderer`.  Positions are passed as NumPy arrays in
+constructing :class:`Renderer`.  Positions are passed as NumPy arrays in
 millimetres (BodyParts3D frame: +X patient left, +Y posterior, +Z superior) every
 frame and copied into Taichi fields that are allocated once.
 
@@ -30,7 +30,7 @@ from . import regions as R
 __all__ = [
     "VulkanUnavailable",
     "check_vulkan",
-    "OffscreenRenderer",
+    "Renderer",
     "VIEWS",
     "colour_by_region",
     "colour_by_scalar",
@@ -355,9 +355,10 @@ def _vertex_normals(p: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return n.astype(np.float32)
 
 
-class OffscreenRenderer:
+class Renderer:
     """Renders one deforming triangle mesh (plus optional attachment markers and
-    static context meshes) to an image with Taichi GGUI, offscreen.
+    static context meshes) with Taichi GGUI: offscreen to an image (:meth:`render`), or
+    into a shown window's canvas (:meth:`draw`, for the interactive GUI).
 
     Args:
         faces: (F, 3) int triangles of the rendered mesh.
@@ -374,6 +375,8 @@ class OffscreenRenderer:
         fill: fraction of the image (the tighter axis) the mesh spans when auto-framed.
         frame_context: include the context meshes when framing the camera (default:
             frame the rendered mesh only).
+        edges: optional (E, 2) vertex pairs (the springs), drawn as lines when
+            ``show_edges`` is set.
 
     Taichi must be initialised by the caller first.  The camera frames the mesh from
     its current positions on every :meth:`render` unless :meth:`lock_camera` was called
@@ -400,6 +403,7 @@ class OffscreenRenderer:
         attachment_radius: float = 0.006,
         fill: float = 0.9,
         frame_context: bool = False,
+        edges: np.ndarray | None = None,
     ):
         import taichi as ti
 
@@ -419,6 +423,7 @@ class OffscreenRenderer:
         self.fill = float(fill)
         self.frame_context = bool(frame_context)
         self.show_attachments = True
+        self.show_edges = False
         self.show_context = True
         self.image: np.ndarray | None = None
         self._gui_warm = False
@@ -445,6 +450,11 @@ class OffscreenRenderer:
         self._c = ti.Vector.field(3, f32, shape=n_vertices)
         self._idx = ti.field(ti.i32, shape=faces.size)
         self._idx.from_numpy(faces.reshape(-1))
+        self._edge_idx = None
+        if edges is not None and len(edges):
+            edges = np.ascontiguousarray(edges, dtype=np.int32).reshape(-1)
+            self._edge_idx = ti.field(ti.i32, shape=edges.size)
+            self._edge_idx.from_numpy(edges)
 
         self._att_index = np.zeros(0, dtype=np.int64)
         self._att_x = self._att_c = None
@@ -524,6 +534,14 @@ class OffscreenRenderer:
         centre, scale = self._transform
         return (p - centre) / scale
 
+    def normalise(self, positions_mm: np.ndarray) -> np.ndarray:
+        """Positions in the frame the camera works in: centred on the first drawn (or
+        locked) shape and scaled to about unit size."""
+        p = np.asarray(positions_mm, dtype=np.float64)
+        if self._transform is None:
+            self._set_transform(p)
+        return self._normalise(p)
+
     # ---------------------------------------------------------------- rendering
     def render(
         self,
@@ -541,6 +559,26 @@ class OffscreenRenderer:
                 camera.  Ignored while the camera is locked.
             caption: optional text drawn in the top-left corner.
         """
+        self.draw(positions_mm, colours, view)
+        if caption:
+            self._draw_caption(str(caption))
+        buf = self.window.get_image_buffer_as_numpy()  # (W, H, 4) float, row 0 = bottom
+        if caption and not self._gui_warm:
+            # imgui lays windows out on their first frame and draws them from the second
+            self._gui_warm = True
+            return self.render(positions_mm, colours, view, caption)
+        img = np.flipud(np.transpose(buf[:, :, :3], (1, 0, 2)))
+        self.image = np.ascontiguousarray(np.clip(img * 255.0 + 0.5, 0, 255).astype(np.uint8))
+        return self.image
+
+    def draw(self, positions_mm: np.ndarray, colours: np.ndarray | None = None,
+             view: str | Sequence[float] = "anterior", camera=None) -> None:
+        """Draw the mesh into the window's canvas, without reading the image back.
+
+        ``camera``: optional (position, target, up) in the renderer's normalised frame
+        (see :meth:`normalise`), used instead of the fitted or locked camera; the
+        interactive window drives it with the mouse.
+        """
         if self.window is None:
             raise RuntimeError("this renderer was closed")
         p = self._check_positions(positions_mm)
@@ -556,7 +594,13 @@ class OffscreenRenderer:
             self._set_transform(p)
         pn = self._normalise(p)
         aspect = self.res[0] / self.res[1]
-        if self._locked is not None:
+        if camera is not None:
+            pos, tgt, up = (np.asarray(c, dtype=np.float64) for c in camera)
+            dist = float(np.linalg.norm(pos - tgt))
+            d = (pos - tgt) / dist
+            right = np.cross(-d, up)
+            right /= np.linalg.norm(right)
+        elif self._locked is not None:
             pos, tgt, up, _ = self._locked
             d = (pos - tgt) / np.linalg.norm(pos - tgt)
             right = np.cross(-d, up)
@@ -590,6 +634,8 @@ class OffscreenRenderer:
         if self.show_context:
             for _, xf, idf, nf, rgb in self._context:
                 scene.mesh(xf, indices=idf, normals=nf, color=rgb, two_sided=True)
+        if self.show_edges and self._edge_idx is not None:
+            scene.lines(self._x, width=1.0, indices=self._edge_idx, color=(0.12, 0.12, 0.14))
         if self.show_attachments and self._att_x is not None:
             self._att_x.from_numpy(pn[self._att_index].astype(np.float32))
             radius = self.attachment_radius
@@ -601,16 +647,6 @@ class OffscreenRenderer:
 
         self.canvas.set_background_color(self.background)
         self.canvas.scene(scene)
-        if caption:
-            self._draw_caption(str(caption))
-        buf = self.window.get_image_buffer_as_numpy()  # (W, H, 4) float, row 0 = bottom
-        if caption and not self._gui_warm:
-            # imgui lays windows out on their first frame and draws them from the second
-            self._gui_warm = True
-            return self.render(positions_mm, colours, view, caption)
-        img = np.flipud(np.transpose(buf[:, :, :3], (1, 0, 2)))
-        self.image = np.ascontiguousarray(np.clip(img * 255.0 + 0.5, 0, 255).astype(np.uint8))
-        return self.image
 
     def _draw_caption(self, text: str) -> None:
         gui = self.window.get_gui()
@@ -648,7 +684,7 @@ class OffscreenRenderer:
         except Exception:  # noqa: BLE001
             _PARKED_WINDOWS.append(win)
 
-    def __enter__(self) -> "OffscreenRenderer":
+    def __enter__(self) -> "Renderer":
         return self
 
     def __exit__(self, *exc) -> None:

@@ -122,9 +122,9 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
 
     renderer = None
     if frames:
-        from .render import OffscreenRenderer, colour_by_region, colour_by_scalar
+        from .render import Renderer, colour_by_region, colour_by_scalar
 
-        renderer = OffscreenRenderer(sim.model.faces, sim.model.n_vertices, res=res,
+        renderer = Renderer(sim.model.faces, sim.model.n_vertices, res=res,
                                      attachment_mask=sim.model.kinematic)
         renderer.lock_camera(sim.model.rest_positions, view=view)
         region_colours = colour_by_region(sim.model.region)

@@ -58,7 +58,7 @@ def renderer(tmp_path_factory):
     RD.check_vulkan()  # CI installs lavapipe: a missing driver fails here, never skips
     init_backend("cpu", "f32", quiet=True)
     v, f, reg = dome_surface()
-    r = RD.OffscreenRenderer(f, len(v), res=(320, 240), attachment_mask=R.is_attachment(reg), background=BG)
+    r = RD.Renderer(f, len(v), res=(320, 240), attachment_mask=R.is_attachment(reg), background=BG)
     try:
         yield r, v, f, reg
     finally:
