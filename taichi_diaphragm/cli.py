@@ -103,6 +103,54 @@ def cmd_run(args) -> int:
     return 0
 
 
+def cmd_gui(args) -> int:
+    from .backend import BackendError, init_backend
+    from .config import PresetError, load_preset
+    from .gui.app import App, NoDisplay, check_display, load_script
+    from .mesh.bundle import MeshError
+    from .render import VulkanUnavailable, check_vulkan
+
+    try:
+        check_display()
+    except NoDisplay as exc:
+        return _fail(str(exc))
+    try:
+        params = load_preset(args.preset)
+        script = load_script(args.script) if args.script else None
+    except PresetError as exc:
+        return _fail(str(exc))
+    try:
+        if args.mesh:
+            from .mesh.io import load_mesh
+
+            mesh = load_mesh(args.mesh)
+        else:
+            from .runner import default_mesh
+
+            mesh = default_mesh()
+    except MeshError as exc:
+        return _fail(str(exc))
+    try:
+        init_backend(args.arch, "f32")
+        check_vulkan()
+    except (BackendError, VulkanUnavailable) as exc:
+        return _fail(str(exc))
+    from .sim import Simulation
+    from .stability import UnstableTimeStep
+
+    try:
+        sim = Simulation(mesh, params, arch=args.arch,
+                         warn=lambda m: print(f"taichi-diaphragm: {m}", file=sys.stderr))
+    except (UnstableTimeStep, MeshError) as exc:
+        return _fail(str(exc))
+    w, h = (int(v) for v in args.res.lower().split("x"))
+    app = App(sim, params, res=(w, h), save_dir=Path(args.save_dir),
+              steps_per_frame=args.steps_per_frame, script=script)
+    frames = app.run(max_frames=args.frames, dump=args.dump)
+    print(f"taichi-diaphragm: gui closed after {frames} frames")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="taichi-diaphragm",
                                  description="Real-time mass-spring + CDM diaphragm simulator")
@@ -125,6 +173,19 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--out", required=True, help="output folder")
     r.set_defaults(func=cmd_run)
+    g = sub.add_parser("gui", help="open the interactive window")
+    g.add_argument("--preset", default="quiet_breathing", help="preset name or YAML file")
+    g.add_argument("--mesh", help="mesh bundle (.npz) or surface file")
+    g.add_argument("--arch", choices=ARCHES, default="auto")
+    g.add_argument("--res", default="1280x800", help="window size, WIDTHxHEIGHT")
+    g.add_argument("--steps-per-frame", type=int, default=8,
+                   help="physics steps per displayed frame (default 8)")
+    g.add_argument("--save-dir", default=".", help="where presets, screenshots and "
+                   "recordings are saved")
+    g.add_argument("--script", help="YAML list of timed parameter changes and screenshots")
+    g.add_argument("--frames", type=int, help="close after this many frames")
+    g.add_argument("--dump", help="write the final parameters and metrics to this YAML file")
+    g.set_defaults(func=cmd_gui)
     return ap
 
 

@@ -1,0 +1,432 @@
+"""The interactive ``ti.ui`` window: 3-D view, Table 2 sliders, developer panel, chart.
+
+Mouse: left-drag orbits, right-drag pans, middle-drag (or shift + left-drag) zooms,
+over the 3-D view (right of the panels). Keys: space pauses, ``.`` single-steps.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .. import regions as R
+from ..config import Params, PresetError, list_presets, load_preset, save_preset
+from ..stability import SimulationDiverged, UnstableTimeStep
+from . import controls as C
+from .camera import OrbitCamera
+from .chart import StripChart
+
+PANEL_W = 0.30            #: width of the left panels, as a fraction of the window
+RIGHT_W = 0.19            #: width of the right column (legend, run controls)
+COLOUR_MODES = ("region", "displacement", "strain")
+DISP_MAX_MM = 20.0
+STRAIN_MAX = 0.3
+
+
+class NoDisplay(RuntimeError):
+    """There is no display to open a window on."""
+
+
+def check_display() -> None:
+    """Raise :class:`NoDisplay` with what to do instead when no display is reachable."""
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                 or os.environ.get("WAYLAND_DISPLAY")):
+        raise NoDisplay(
+            "no display (DISPLAY is not set): the GUI needs a screen. For headless runs use "
+            "'taichi-diaphragm run --preset NAME --out DIR' (frames, metrics, positions), or "
+            "start the GUI under a virtual display: xvfb-run -s '-screen 0 1280x800x24' "
+            "taichi-diaphragm gui")
+
+
+@dataclass
+class ScriptStep:
+    """One timed action of a ``--script`` file (see :func:`load_script`)."""
+
+    frame: int
+    set: dict = field(default_factory=dict)
+    screenshot: str | None = None
+    colour: str | None = None
+    pause: bool | None = None
+    quit: bool = False
+
+
+def load_script(path: str | os.PathLike) -> list[ScriptStep]:
+    """A YAML list of steps: ``{frame: N, set: {dotted.path: value}, screenshot: FILE,
+    colour: region|displacement|strain, pause: bool, quit: bool}``."""
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise PresetError(f"script {path}: cannot read it: {exc}") from None
+    if not isinstance(data, list):
+        raise PresetError(f"script {path}: expected a list of steps")
+    steps = []
+    for i, item in enumerate(data):
+        if not isinstance(item, dict) or "frame" not in item:
+            raise PresetError(f"script {path}: step {i} needs a 'frame'")
+        unknown = set(item) - {"frame", "set", "screenshot", "colour", "pause", "quit"}
+        if unknown:
+            raise PresetError(f"script {path}: step {i}: unknown key(s) {sorted(unknown)}")
+        steps.append(ScriptStep(**item))
+    return sorted(steps, key=lambda s: s.frame)
+
+
+def strain_per_vertex(model, x: np.ndarray) -> np.ndarray:
+    """Largest |strain| of the edges at each vertex."""
+    e = model.edges
+    length = np.linalg.norm(x[e[:, 0]] - x[e[:, 1]], axis=1)
+    s = np.abs(length - model.rest_length) / model.rest_length
+    out = np.zeros(model.n_vertices)
+    np.maximum.at(out, e[:, 0], s)
+    np.maximum.at(out, e[:, 1], s)
+    return out
+
+
+class App:
+    """One window over one :class:`~taichi_diaphragm.sim.Simulation`."""
+
+    def __init__(self, sim, params: Params, res=(1280, 800), save_dir: Path = Path("."),
+                 steps_per_frame: int = 8, script: list[ScriptStep] | None = None,
+                 show_window: bool = True):
+        import taichi as ti
+
+        from ..render import Renderer
+
+        self.ti = ti
+        self.sim = sim
+        self.params = params            # what the panel shows (may be pending)
+        self.steps_per_frame = steps_per_frame
+        self.save_dir = Path(save_dir)
+        self.script = list(script or [])
+        self.res = res
+        self.renderer = Renderer(sim.model.faces, sim.model.n_vertices, res=res,
+                                 show_window=show_window, attachment_mask=sim.model.kinematic,
+                                 edges=sim.model.edges, fill=0.8)
+        self.window = self.renderer.window
+        self.canvas = self.renderer.canvas
+        self.renderer.normalise(sim.model.rest_positions)
+        self.camera = OrbitCamera()
+        self.chart = StripChart(2, window_s=3 * params.breathing.period)
+        self._chart_fields = [ti.Vector.field(2, ti.f32, shape=2 * (self.chart.capacity - 1))
+                              for _ in range(2)]
+        self._frame_field = ti.Vector.field(2, ti.f32, shape=10)
+        self.running = True
+        self.colour_mode = "region"
+        self.frame = 0
+        self.message = ""
+        self.recording: Path | None = None
+        self.record_count = 0
+        self.preset_names = list_presets()
+        self.preset_index = 0
+        self._last_cursor = None
+        self._fps = 0.0
+        self._sps = 0.0
+        self._t_last = time.perf_counter()
+        self._quit = False
+        self.region_colours = None
+
+    # ---------------------------------------------------------------- parameters
+    def apply(self, params: Params) -> bool:
+        """Send edited parameters to the simulation; refuse an unstable dt with a message."""
+        try:
+            now = self.sim.set_params(params)
+        except UnstableTimeStep as exc:
+            self.message = f"refused: {exc}"
+            return False
+        except PresetError as exc:
+            self.message = f"refused: {exc}"
+            return False
+        self.params = params
+        self.message = "" if now else "changes apply at the next breath"
+        self.chart.window_s = 3 * params.breathing.period
+        return True
+
+    def edit(self, path: str, value) -> bool:
+        try:
+            new = C.with_value(self.params, path, value)
+        except PresetError as exc:
+            self.message = f"refused: {exc}"
+            return False
+        return self.apply(new)
+
+    def save_current_preset(self) -> Path:
+        self.save_dir.mkdir(parents=True, exist_ok=True)
+        path = self.save_dir / f"gui_preset_{time.strftime('%Y%m%d_%H%M%S')}_{self.frame}.yaml"
+        save_preset(self.params, path)
+        self.message = f"saved {path}"
+        return path
+
+    def load_named_preset(self, name_or_file) -> None:
+        try:
+            p = load_preset(name_or_file)
+        except PresetError as exc:
+            self.message = str(exc)
+            return
+        p.breathing.instant_change = True  # a loaded preset applies at once
+        if self.apply(p):
+            self.message = f"loaded {name_or_file}"
+
+    # ---------------------------------------------------------------- input
+    def handle_mouse(self) -> None:
+        ti, w = self.ti, self.window
+        x, y = w.get_cursor_pos()
+        last, self._last_cursor = self._last_cursor, (x, y)
+        if last is None or x < PANEL_W:
+            return
+        dx, dy = x - last[0], y - last[1]
+        if dx == 0 and dy == 0:
+            return
+        if w.is_pressed(ti.ui.MMB) or (w.is_pressed(ti.ui.LMB) and w.is_pressed(ti.ui.SHIFT)):
+            self.camera.zoom(4.0 * dy)
+        elif w.is_pressed(ti.ui.LMB):
+            self.camera.orbit(-dx, -dy)
+        elif w.is_pressed(ti.ui.RMB):
+            self.camera.pan(-dx, -dy)
+
+    def handle_keys(self) -> None:
+        for e in self.window.get_events(self.ti.ui.PRESS):
+            if e.key == self.ti.ui.SPACE:
+                self.running = not self.running
+            elif e.key == ".":
+                self.step_once()
+            elif e.key == self.ti.ui.ESCAPE:
+                self._quit = True
+
+    # ---------------------------------------------------------------- physics
+    def step_once(self, n: int | None = None) -> None:
+        n = self.steps_per_frame if n is None else n
+        t0 = time.perf_counter()
+        try:
+            self.sim.step(n)
+        except SimulationDiverged as exc:
+            self.running = False
+            self.message = f"paused: {exc}"
+        dt = time.perf_counter() - t0
+        if dt > 0:
+            self._sps = 0.9 * self._sps + 0.1 * (n / dt) if self._sps else n / dt
+        m = self.sim.metrics()
+        self.chart.push(m["time_s"], (m["dome_right_dz_mm"], m["dome_left_dz_mm"]))
+        self.metrics = m
+
+    def reset_view(self, view: str) -> None:
+        """A preset view, shifted so the mesh sits between the left and right panels."""
+        self.camera.reset(view, distance=4.6)
+        centre = 0.5 * (PANEL_W + 1.0 - RIGHT_W)
+        self.camera.pan(centre - 0.5, -0.04)
+
+    def reset(self) -> None:
+        self.sim.reset()
+        self.chart.clear()
+        self.metrics = self.sim.metrics()
+
+    # ---------------------------------------------------------------- drawing
+    def colours(self, x: np.ndarray) -> np.ndarray:
+        from ..render import colour_by_region, colour_by_scalar
+
+        if self.colour_mode == "displacement":
+            return colour_by_scalar(np.linalg.norm(x - self.sim.model.rest_positions, axis=1),
+                                    0.0, DISP_MAX_MM)
+        if self.colour_mode == "strain":
+            return colour_by_scalar(strain_per_vertex(self.sim.model, x), 0.0, STRAIN_MAX)
+        if self.region_colours is None:
+            self.region_colours = colour_by_region(self.sim.model.region)
+        return self.region_colours
+
+    def draw_chart(self) -> None:
+        for f, seg in zip(self._chart_fields, self.chart.segments()):
+            f.from_numpy(seg)
+        self._frame_field.from_numpy(self.chart.frame_segments())
+        self.canvas.lines(self._frame_field, width=0.002, color=(0.6, 0.6, 0.6))
+        self.canvas.lines(self._chart_fields[0], width=0.003, color=(0.9, 0.35, 0.3))
+        self.canvas.lines(self._chart_fields[1], width=0.003, color=(0.35, 0.6, 0.95))
+
+    def panel_user(self, gui) -> None:
+        p = self.params
+        with gui.sub_window("Breathing (thesis Table 2)", 0.0, 0.0, PANEL_W, 0.45) as w:
+            for s in C.USER_SLIDERS:
+                old = C.get_value(p, s.path)
+                new = (w.slider_int(s.label, old, int(s.lo), int(s.hi)) if s.kind == "int"
+                       else w.slider_float(s.label, old, s.lo, s.hi))
+                if new != old:
+                    self.edit(s.path, new)
+                    p = self.params
+            ps = C.PeriodSlider()
+            frames = ps.frames(p, self.steps_per_frame)
+            new = w.slider_int(ps.label, frames, ps.lo, ps.hi)
+            if new != frames:
+                try:
+                    self.apply(C.with_period_frames(p, new, self.steps_per_frame))
+                except PresetError as exc:
+                    self.message = f"refused: {exc}"
+                p = self.params
+            w.text(f"  T = {p.breathing.period:.2f} s = {p.steps_per_breath:.0f} physics steps")
+            ic = w.checkbox(C.INSTANT_CHANGE.label, p.breathing.instant_change)
+            if ic != p.breathing.instant_change:
+                self.edit(C.INSTANT_CHANGE.path, ic)
+                p = self.params
+            w.text(f"mode: {p.breathing.mode}")
+            for mode in ("physiological", "cmv", "assisted"):
+                if w.button(mode):
+                    self.edit("breathing.mode", mode)
+            if self.params.breathing.mode == "assisted":
+                s = C.PATIENT_FRACTION
+                old = C.get_value(self.params, s.path)
+                new = w.slider_float(s.label, old, s.lo, s.hi)
+                if new != old:
+                    self.edit(s.path, new)
+
+    def panel_developer(self, gui) -> None:
+        p = self.params
+        with gui.sub_window("Developer", 0.0, 0.45, PANEL_W, 0.55) as w:
+            for s in C.DEVELOPER_SLIDERS:
+                old = C.get_value(p, s.path)
+                new = w.slider_float(s.label, old, s.lo, s.hi)
+                if new != old:
+                    self.edit(s.path, new)
+                    p = self.params
+            for label, path, options in C.CHOICES[1:]:
+                w.text(f"{label}: {C.get_value(p, path)}")
+                for opt in options:
+                    if w.button(f"{opt}##{label}"):
+                        self.edit(path, opt)
+            spf = w.slider_int("physics steps per frame", self.steps_per_frame, 1, 64)
+            if spf != self.steps_per_frame:
+                self.steps_per_frame = spf
+
+    def panel_controls(self, gui) -> None:
+        m = getattr(self, "metrics", None) or self.sim.metrics()
+        with gui.sub_window("Run", 1.0 - RIGHT_W, 0.40, RIGHT_W, 0.60) as w:
+            if w.button("resume" if not self.running else "pause"):
+                self.running = not self.running
+            if w.button("single step"):
+                self.step_once()
+            if w.button("reset"):
+                self.reset()
+            if w.button("save preset"):
+                self.save_current_preset()
+            name = self.preset_names[self.preset_index] if self.preset_names else "-"
+            if w.button(f"load preset: {name}"):
+                self.load_named_preset(name)
+            if w.button("next preset"):
+                self.preset_index = (self.preset_index + 1) % max(1, len(self.preset_names))
+            if w.button("screenshot"):
+                self.screenshot()
+            if w.button("stop recording" if self.recording else "record frames"):
+                self.toggle_recording()
+            for v in ("anterior", "left", "superior", "oblique"):
+                if w.button(f"view {v}"):
+                    self.reset_view(v)
+        with gui.sub_window("Readouts", PANEL_W + 0.005, 0.0, 0.30, 0.36) as w:
+            w.text(f"{self._fps:6.1f} frames/s   {self._sps:7.0f} physics steps/s")
+            w.text(f"t = {m['time_s']:.2f} s   phase {m['phase']:.2f}   drive {m['drive']:.2f}")
+            w.text(f"right dome {m['dome_right_dz_mm']:+6.1f} mm")
+            w.text(f"left dome  {m['dome_left_dz_mm']:+6.1f} mm")
+            w.text(f"pressure {self.sim.equivalent_pressure_cmH2O * m['drive']:.1f} of "
+                   f"{self.sim.equivalent_pressure_cmH2O:.1f} cmH2O")
+            w.text(f"backend {self.sim.backend}  {self.sim.model.n_vertices} vertices")
+            w.text("chart: dome displacement, red right, blue left")
+            w.text(f"colour: {self.colour_mode}")
+            for mode in COLOUR_MODES:
+                if w.button(f"by {mode}"):
+                    self.colour_mode = mode
+            self.renderer.show_edges = w.checkbox("show springs", self.renderer.show_edges)
+            if self.message:
+                w.text(self.message[:300], color=(1.0, 0.55, 0.4))
+        self.panel_legend(gui)
+
+    def panel_legend(self, gui) -> None:
+        with gui.sub_window("Legend", 1.0 - RIGHT_W, 0.0, RIGHT_W, 0.40) as w:
+            if self.colour_mode == "region":
+                present = np.unique(self.sim.model.region)
+                for rid in present:
+                    w.text(f"# {R.REGION_NAMES[rid]}", color=tuple(float(c) for c in R.REGION_COLOURS[rid]))
+            else:
+                from ..render import colour_by_scalar
+
+                top = DISP_MAX_MM if self.colour_mode == "displacement" else STRAIN_MAX
+                unit = " mm" if self.colour_mode == "displacement" else ""
+                for v in np.linspace(top, 0.0, 6):
+                    c = colour_by_scalar(np.array([v]), 0.0, top)[0]
+                    w.text(f"# {v:.2f}{unit}", color=tuple(float(x) for x in c))
+
+    # ---------------------------------------------------------------- output
+    def screenshot(self, path: str | os.PathLike | None = None) -> Path:
+        self.save_dir.mkdir(parents=True, exist_ok=True)
+        path = Path(path) if path else self.save_dir / f"screenshot_{self.frame:06d}.png"
+        self.window.save_image(str(path))
+        self.message = f"screenshot {path}"
+        return path
+
+    def toggle_recording(self) -> None:
+        if self.recording:
+            self.message = f"recorded {self.record_count} frames to {self.recording}"
+            self.recording = None
+            return
+        self.recording = self.save_dir / f"recording_{time.strftime('%Y%m%d_%H%M%S')}"
+        self.recording.mkdir(parents=True, exist_ok=True)
+        self.record_count = 0
+
+    def run_script(self) -> None:
+        while self.script and self.script[0].frame <= self.frame:
+            s = self.script.pop(0)
+            for path, value in (s.set or {}).items():
+                self.edit(path, value)
+            if s.colour:
+                self.colour_mode = s.colour
+            if s.pause is not None:
+                self.running = not s.pause
+            if s.screenshot:
+                self._pending_screenshot = s.screenshot
+            if s.quit:
+                self._quit = True
+
+    # ---------------------------------------------------------------- loop
+    def run(self, max_frames: int | None = None, dump: str | os.PathLike | None = None) -> int:
+        """The frame loop; returns the number of frames shown."""
+        self.reset_view("oblique")
+        self.metrics = self.sim.metrics()
+        gui = self.window.get_gui()
+        while self.window.running and not self._quit:
+            self._pending_screenshot = None
+            self.run_script()
+            self.handle_keys()
+            self.handle_mouse()
+            if self.running:
+                self.step_once()
+            x = self.sim.positions()
+            self.renderer.draw(x, self.colours(x), camera=self.camera.pose())
+            self.draw_chart()
+            self.panel_user(gui)
+            self.panel_developer(gui)
+            self.panel_controls(gui)
+            if self._pending_screenshot:
+                self.screenshot(self._pending_screenshot)
+            if self.recording:
+                self.window.save_image(str(self.recording / f"frame_{self.record_count:05d}.png"))
+                self.record_count += 1
+            self.window.show()
+            self.frame += 1
+            now = time.perf_counter()
+            fps = 1.0 / max(now - self._t_last, 1e-6)
+            self._fps = 0.9 * self._fps + 0.1 * fps if self._fps else fps
+            self._t_last = now
+            if max_frames is not None and self.frame >= max_frames:
+                break
+        if dump:
+            self.dump_state(dump)
+        return self.frame
+
+    def dump_state(self, path: str | os.PathLike) -> None:
+        """Write what a test or a script wants to check: parameters and last metrics."""
+        from ..config import to_dict
+
+        state = {"frames": self.frame, "params": to_dict(self.sim.params),
+                 "panel_params": to_dict(self.params),
+                 "metrics": {k: float(v) for k, v in self.metrics.items()},
+                 "chart_min_right_mm": float(min((y[0] for y in self.chart.y), default=0.0)),
+                 "fps": self._fps, "physics_steps_per_s": self._sps}
+        Path(path).write_text(yaml.safe_dump(state, sort_keys=False))

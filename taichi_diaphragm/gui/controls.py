@@ -1,0 +1,116 @@
+"""What each widget edits: the mapping between GUI controls and parameters (no Taichi).
+
+Sliders carry the thesis Table 2 ranges for the user panel; the developer panel holds
+what the thesis compiled in. Every edit goes through :func:`with_value`, which returns a
+new, validated :class:`~taichi_diaphragm.config.Params`, so a GUI edit, a scripted edit
+and a preset file all pass the same checks.
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+from .. import config
+from ..config import Params, PresetError
+
+
+@dataclass(frozen=True)
+class Slider:
+    """A slider or checkbox bound to the dotted parameter ``path``."""
+
+    label: str
+    path: str
+    kind: str   # "int" | "float" | "bool"
+    lo: float = 0.0
+    hi: float = 1.0
+
+
+#: thesis Table 2, in its order (the ventilation period is :class:`PeriodSlider`)
+USER_SLIDERS = (
+    Slider("tendon relax.", "tissues.tendon.relaxations", "int", 0, 20),
+    Slider("muscle relax.", "tissues.muscle.relaxations", "int", 0, 20),
+    Slider("viscosity", "solver.viscosity", "float", 0.0, 1.0),
+    Slider("bucket (deg)", "breathing.bucket", "float", 0.0, 20.0),
+    Slider("pump (deg)", "breathing.pump", "float", 0.0, 20.0),
+    Slider("force (N)", "breathing.breath_force", "float", 0.0, 600.0),
+)
+INSTANT_CHANGE = Slider("instant change", "breathing.instant_change", "bool")
+PATIENT_FRACTION = Slider("patient fraction", "breathing.patient_fraction", "float", 0.0, 1.0)
+
+#: developer level (compiled in, in the thesis)
+DEVELOPER_SLIDERS = (
+    Slider("dt (s)", "solver.dt", "float", 0.0005, 0.02),
+    Slider("k muscle (N/m)", "tissues.muscle.stiffness", "float", 0.0, 20.0),
+    Slider("k tendon (N/m)", "tissues.tendon.stiffness", "float", 0.0, 40.0),
+    Slider("spring damping", "solver.spring_damping", "float", 0.0, 1.0),
+    Slider("omega (relax.)", "solver.relaxation_factor", "float", 0.05, 2.0),
+    Slider("density kg/m3", "solver.density", "float", 500.0, 2000.0),
+    Slider("abdomen mass kg", "abdomen.added_mass", "float", 0.0, 10.0),
+    Slider("support Pa/mm", "abdomen.support_stiffness", "float", 0.0, 200.0),
+    Slider("drag (1/s)", "solver.drag", "float", 0.0, 100.0),
+)
+
+#: choices shown as a row of buttons: (label, path, options)
+CHOICES = (
+    ("mode", "breathing.mode", config.MODES),
+    ("waveform", "breathing.waveform", config.WAVEFORMS),
+    ("integrator", "solver.integrator", config.INTEGRATORS),
+    ("spring", "solver.spring_model", config.SPRING_MODELS),
+)
+
+
+@dataclass(frozen=True)
+class PeriodSlider:
+    """The thesis's ventilation period, 1-200 'steps' a breath.
+
+    The thesis advanced one physics step per displayed frame; here a frame advances
+    ``steps_per_frame`` physics steps, so one slider unit is one frame and the period is
+    frames x steps_per_frame x dt seconds (shown next to it).
+    """
+
+    label: str = "period (frames)"
+    lo: int = 1
+    hi: int = 200
+
+    @staticmethod
+    def frames(params: Params, steps_per_frame: int) -> int:
+        return max(1, round(params.breathing.period / (params.solver.dt * steps_per_frame)))
+
+    @staticmethod
+    def period_for(frames: int, params: Params, steps_per_frame: int) -> float:
+        return frames * steps_per_frame * params.solver.dt
+
+
+def get_value(params: Params, path: str):
+    obj = params
+    for part in path.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def with_value(params: Params, path: str, value) -> Params:
+    """A copy of ``params`` with ``path`` set to ``value``; raises PresetError if invalid."""
+    new = copy.deepcopy(params)
+    *parents, leaf = path.split(".")
+    obj = new
+    for part in parents:
+        if not hasattr(obj, part):
+            raise PresetError(f"{path}: no such parameter")
+        obj = getattr(obj, part)
+    if not hasattr(obj, leaf):
+        raise PresetError(f"{path}: no such parameter")
+    current = getattr(obj, leaf)
+    if isinstance(current, bool):
+        value = bool(value)
+    elif isinstance(current, int):
+        value = int(round(float(value)))
+    elif isinstance(current, float):
+        value = float(value)
+    setattr(obj, leaf, value)
+    config.check(new)
+    return new
+
+
+def with_period_frames(params: Params, frames: int, steps_per_frame: int) -> Params:
+    period = PeriodSlider.period_for(frames, params, steps_per_frame)
+    return with_value(params, "breathing.period", period)

@@ -1,0 +1,129 @@
+"""The GUI's logic without a window: widget-to-parameter mapping, camera, chart, script."""
+import numpy as np
+import pytest
+
+from taichi_diaphragm.config import Params, PresetError, load_preset, save_preset
+from taichi_diaphragm.gui import controls as C
+from taichi_diaphragm.gui.app import NoDisplay, check_display, load_script, strain_per_vertex
+from taichi_diaphragm.gui.camera import OrbitCamera
+from taichi_diaphragm.gui.chart import StripChart
+from taichi_diaphragm.model import model_from_springs
+
+TABLE2 = {  # thesis Table 2: parameter -> (min, max)
+    "tissues.tendon.relaxations": (0, 20), "tissues.muscle.relaxations": (0, 20),
+    "solver.viscosity": (0, 1), "breathing.bucket": (0, 20), "breathing.pump": (0, 20),
+    "breathing.breath_force": (0, 600),
+}
+
+
+def test_user_panel_has_every_table2_slider_at_its_range():
+    got = {s.path: (s.lo, s.hi) for s in C.USER_SLIDERS}
+    assert got == TABLE2
+    assert (C.PeriodSlider.lo, C.PeriodSlider.hi) == (1, 200)
+    assert C.INSTANT_CHANGE.kind == "bool"
+
+
+def test_every_slider_range_is_accepted_by_the_parameters():
+    """Each end of each slider is a valid value (the GUI cannot offer what a preset refuses)."""
+    p = Params()
+    for s in (*C.USER_SLIDERS, *C.DEVELOPER_SLIDERS, C.PATIENT_FRACTION):
+        for v in (s.lo, s.hi):
+            if s.path == "solver.dt":
+                continue  # dt is checked for stability, not only range
+            assert C.get_value(C.with_value(p, s.path, v), s.path) == pytest.approx(v)
+
+
+def test_with_value_copies_converts_and_validates():
+    p = Params()
+    q = C.with_value(p, "tissues.tendon.relaxations", 7.6)
+    assert q.tissues.tendon.relaxations == 8 and p.tissues.tendon.relaxations == 5
+    assert C.with_value(p, "breathing.instant_change", 0).breathing.instant_change is False
+    with pytest.raises(PresetError, match="breathing.breath_force"):
+        C.with_value(p, "breathing.breath_force", 700)
+    with pytest.raises(PresetError, match="no such parameter"):
+        C.with_value(p, "breathing.nope", 1)
+    with pytest.raises(PresetError, match="mode"):
+        C.with_value(p, "breathing.mode", "hfov")
+
+
+def test_period_slider_maps_frames_to_seconds():
+    p = Params()                     # dt 0.005
+    assert C.PeriodSlider.frames(p, 8) == round(p.breathing.period / 0.04)
+    q = C.with_period_frames(p, 150, 8)
+    assert q.breathing.period == pytest.approx(150 * 8 * 0.005)
+    assert C.PeriodSlider.frames(q, 8) == 150
+
+
+def test_gui_edit_then_save_loads_back_identical(tmp_path):
+    p = load_preset("quiet_breathing")
+    for path, v in [("breathing.breath_force", 123.5), ("tissues.tendon.relaxations", 9),
+                    ("breathing.mode", "assisted"), ("solver.integrator", "symplectic_euler")]:
+        p = C.with_value(p, path, v)
+    f = save_preset(p, tmp_path / "gui.yaml")
+    assert load_preset(f) == p
+
+
+def test_orbit_camera():
+    cam = OrbitCamera()
+    cam.reset("anterior")
+    pos, tgt, up = cam.pose()
+    np.testing.assert_allclose((pos - tgt) / np.linalg.norm(pos - tgt), [0, -1, 0], atol=1e-12)
+    np.testing.assert_allclose(up, [0, 0, 1], atol=1e-12)
+    cam.orbit(-0.5, 0.0)             # half a window to the left: 90 degrees about +Z
+    d = cam.direction()
+    np.testing.assert_allclose(d, [1, 0, 0], atol=1e-9)   # now from the patient's left
+    before = cam.distance
+    cam.zoom(1.0)
+    assert cam.distance == pytest.approx(before * np.exp(-1.0))
+    cam.orbit(0.0, -10.0)
+    assert cam.pitch == pytest.approx(89.0)               # clamped short of the pole
+    t0 = cam.target.copy()
+    cam.pan(0.1, 0.0)
+    _, right, _ = cam.basis()
+    assert np.dot(cam.target - t0, right) < 0 and np.linalg.norm(cam.target - t0) > 0
+
+
+def test_strip_chart_segments_stay_in_rect_and_follow_data():
+    ch = StripChart(2, capacity=50, window_s=2.0, rect=(0.5, 0.1, 0.4, 0.2))
+    for k in range(100):
+        t = 0.05 * k
+        ch.push(t, (-10 * np.sin(t), -5 * np.sin(t)))
+    segs = ch.segments()
+    assert len(segs) == 2 and segs[0].shape == (2 * 49, 2)
+    for s in segs:
+        assert np.all(s[:, 0] >= 0.5 - 1e-6) and np.all(s[:, 0] <= 0.9 + 1e-6)
+        assert np.all(s[:, 1] >= 0.1 - 1e-6) and np.all(s[:, 1] <= 0.3 + 1e-6)
+    lo, hi = ch.y_range()
+    data = np.array(ch.y)
+    assert lo < data.min() and hi > data.max()
+    assert not np.allclose(segs[0], segs[1])      # two different series
+    ch.push(0.0, (0, 0))                          # time went back: reset clears
+    assert len(ch.t) == 1
+
+
+def test_script_parsing(tmp_path):
+    f = tmp_path / "s.yaml"
+    f.write_text("- frame: 20\n  set: {breathing.breath_force: 200}\n- frame: 5\n  colour: strain\n")
+    steps = load_script(f)
+    assert [s.frame for s in steps] == [5, 20] and steps[1].set == {"breathing.breath_force": 200}
+    f.write_text("- frame: 3\n  bogus: 1\n")
+    with pytest.raises(PresetError, match="bogus"):
+        load_script(f)
+    f.write_text("frame: 3\n")
+    with pytest.raises(PresetError, match="list"):
+        load_script(f)
+
+
+def test_strain_per_vertex():
+    m = model_from_springs([[0, 0, 0], [10, 0, 0], [20, 0, 0]], [[0, 1], [1, 2]], [1, 1, 1],
+                           [True, False, False])
+    x = np.array([[0, 0, 0], [12, 0, 0], [21, 0, 0.0]])
+    np.testing.assert_allclose(strain_per_vertex(m, x), [0.2, 0.2, 0.1])
+
+
+def test_no_display_message(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(NoDisplay) as info:
+        check_display()
+    assert "taichi-diaphragm run" in str(info.value) and "xvfb-run" in str(info.value)
