@@ -3,5 +3,5 @@
 # (rendering on lavapipe, windows under Xvfb).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-source scripts/setup.sh mesa-vulkan-drivers libvulkan1 xvfb xauth
+source scripts/setup.sh mesa-vulkan-drivers libvulkan1 xvfb xauth xdotool
 exec .venv/bin/python -m pytest -q "$@"

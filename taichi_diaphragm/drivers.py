@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -110,17 +111,16 @@ class Control:
     rib_angles: dict
 
 
-def rotation_about(axis_point: np.ndarray, axis_dir: np.ndarray, angle_deg: float) -> np.ndarray:
-    """4x4 rigid rotation by ``angle_deg`` about the line through ``axis_point`` (Rodrigues)."""
+def rotations(axis_dir: np.ndarray, angle_deg: np.ndarray) -> np.ndarray:
+    """(K, 3, 3) rotations by ``angle_deg`` (K,) about unit axes ``axis_dir`` (K, 3),
+    by Rodrigues' formula R = I + sin(th) [k]x + (1 - cos(th)) [k]x^2."""
     k = np.asarray(axis_dir, float)
-    k = k / np.linalg.norm(k)
-    th = math.radians(angle_deg)
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    rot = np.eye(3) + math.sin(th) * kx + (1 - math.cos(th)) * (kx @ kx)
-    m = np.eye(4)
-    m[:3, :3] = rot
-    m[:3, 3] = axis_point - rot @ axis_point
-    return m
+    k = k / np.linalg.norm(k, axis=1, keepdims=True)
+    th = np.radians(np.asarray(angle_deg, float))[:, None, None]
+    kx = np.zeros((len(k), 3, 3))
+    kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    kx[:, 1, 0], kx[:, 2, 0], kx[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    return np.eye(3) + np.sin(th) * kx + (1.0 - np.cos(th)) * (kx @ kx)
 
 
 @dataclass(frozen=True)
@@ -138,6 +138,16 @@ class AttachmentAxes:
     pump_dir: dict
     bucket_point: np.ndarray
     bucket_dir: dict
+
+    @cached_property
+    def arrays(self):
+        """(region ids, pump points, pump axes, bucket axes, beta scale, alpha scale)."""
+        rids = np.array(sorted(self.pump_dir), dtype=np.int64)
+        scales = np.array([rib_scale(R.costal_side_rib(r)[1]) for r in rids]).reshape(-1, 2)
+        return (rids, np.array([self.pump_point[r] for r in rids]).reshape(-1, 3),
+                np.array([self.pump_dir[r] for r in rids]).reshape(-1, 3),
+                np.array([self.bucket_dir[r] for r in rids]).reshape(-1, 3),
+                scales[:, 0], scales[:, 1])
 
     @classmethod
     def from_rest(cls, rest: np.ndarray, region: np.ndarray) -> "AttachmentAxes":
@@ -182,18 +192,18 @@ def compute_control(p: BreathingParams, phase: float, axes: AttachmentAxes) -> C
     d = drive(phase, p.waveform, p.ie_ratio)
     force_mn = p.breath_force * 1e3 * d
     tr = np.tile(np.eye(4)[:3], (R.N_REGIONS, 1, 1))
-    angles = {}
-    for rid, pdir in axes.pump_dir.items():
-        _, rib = R.costal_side_rib(rid)
-        sb, sa = rib_scale(rib)
-        beta_full, alpha_full = p.bucket * sb, p.pump * sa
-        cap = p.cmv_max_rib_angle
-        beta = d * (f * beta_full + (1 - f) * min(beta_full, cap))
-        alpha = d * (f * alpha_full + (1 - f) * min(alpha_full, cap))
-        m = rotation_about(axes.bucket_point, axes.bucket_dir[rid], beta) @ rotation_about(
-            axes.pump_point[rid], pdir, alpha)
-        tr[rid] = m[:3]
-        angles[rid] = (beta, alpha)
+    rids, pump_p, pump_a, bucket_a, sb, sa = axes.arrays
+    cap = p.cmv_max_rib_angle
+    beta_full, alpha_full = p.bucket * sb, p.pump * sa
+    beta = d * (f * beta_full + (1 - f) * np.minimum(beta_full, cap))
+    alpha = d * (f * alpha_full + (1 - f) * np.minimum(alpha_full, cap))
+    # x' = Rb (Rp (x - pp) + pp - bp) + bp: pump handle first, then bucket handle
+    rb, rp = rotations(bucket_a, beta), rotations(pump_a, alpha)
+    bp = axes.bucket_point
+    tr[rids, :, :3] = rb @ rp
+    shift = pump_p - np.einsum("kij,kj->ki", rp, pump_p) - bp
+    tr[rids, :, 3] = np.einsum("kij,kj->ki", rb, shift) + bp
+    angles = {int(r): (float(b), float(a)) for r, b, a in zip(rids, beta, alpha)}
     tr[R.STERNAL, :, 3] = d * np.array([0.0, -p.sternal_forward, p.sternal_up])
     return Control(phase=phase % 1.0, drive=d, load_caudal=f * force_mn,
                    load_normal=(1 - f) * force_mn, transforms=tr, rib_angles=angles)

@@ -43,6 +43,7 @@ class Simulation:
         self.backend = init_backend(arch, precision, quiet=quiet)
         from .solver import Solver  # imports taichi only once a backend is chosen
 
+        self.mesh = None if isinstance(mesh, Model) else mesh
         self.model = mesh if isinstance(mesh, Model) else build_model(mesh)
         self.warn = warn
         self.stability = check_time_step(self.model, params, warn=warn)
@@ -165,6 +166,31 @@ class Simulation:
         s.x.from_numpy(x)
         s.x_prev.from_numpy(xp)
         s.v.from_numpy(v)
+
+    def set_regions(self, region: np.ndarray) -> None:
+        """Relabel the vertices while running (e.g. after painting regions).
+
+        The model is rebuilt from the mesh with the new labels (attachments, tendon and
+        muscle edges, loads) and uploaded into the same fields: nothing recompiles and the
+        positions are kept; vertices that became attachments follow their transform from
+        the next step.
+        """
+        if self.mesh is None:
+            raise ValueError("set_regions needs a Simulation built from a mesh")
+        region = np.asarray(region)
+        if region.shape != (self.model.n_vertices,):
+            raise ValueError(f"region must have one id per vertex ({self.model.n_vertices})")
+        mesh = copy.copy(self.mesh)
+        mesh.region = region.astype(np.int16)
+        mesh.validate()
+        model = build_model(mesh)
+        self.stability = check_time_step(model, self.params, warn=self.warn)
+        self.mesh, self.model = mesh, model
+        self.solver.upload(model)
+        self._mass_key = None
+        self._apply_masses()
+        self.axes = AttachmentAxes.from_rest(model.rest_positions, model.region)
+        self.apices = DomeApices.from_model(model)
 
     def reset(self) -> None:
         """Back to rest at t = 0 (parameters kept)."""

@@ -96,8 +96,10 @@ class Solver:
         self.max_strain = ti.field(float, shape=())
         self.bad = ti.field(ti.i32, shape=())
         self.upload(model)
+        self.reset()
 
     def upload(self, m: Model) -> None:
+        """Copy the static model into the fields (same sizes); the state is kept."""
         self.x_rest.from_numpy(m.rest_positions)
         self.kinematic.from_numpy((~m.free).astype(np.int32))
         self.region.from_numpy(m.region.astype(np.int32))
@@ -109,7 +111,6 @@ class Solver:
         self.adj_ptr.from_numpy(m.adj_ptr)
         self.adj_edge.from_numpy(m.adj_edge)
         self.adj_other.from_numpy(m.adj_other)
-        self.reset()
 
     def set_masses(self, mass: np.ndarray, inv_mass: np.ndarray, edge_mass: np.ndarray) -> None:
         """Upload masses (from :meth:`Model.masses`); no kernel recompiles."""

@@ -128,6 +128,9 @@ class App:
         self._t_last = time.perf_counter()
         self._quit = False
         self.region_colours = None
+        #: wall-clock totals for the benchmark: physics steps, everything else per frame
+        self.timing = {"frames": 0, "physics_s": 0.0, "frame_s": 0.0, "steps": 0}
+        self._frame_physics_s, self._frame_steps = 0.0, 0
 
     # ---------------------------------------------------------------- parameters
     def apply(self, params: Params) -> bool:
@@ -206,6 +209,8 @@ class App:
             self.running = False
             self.message = f"paused: {exc}"
         dt = time.perf_counter() - t0
+        self._frame_physics_s += dt
+        self._frame_steps += n
         if dt > 0:
             self._sps = 0.9 * self._sps + 0.1 * (n / dt) if self._sps else n / dt
         m = self.sim.metrics()
@@ -411,6 +416,12 @@ class App:
             self.window.show()
             self.frame += 1
             now = time.perf_counter()
+            if self.frame > 10:  # leave out start-up and kernel compilation
+                self.timing["frames"] += 1
+                self.timing["frame_s"] += now - self._t_last
+                self.timing["physics_s"] += self._frame_physics_s
+                self.timing["steps"] += self._frame_steps
+            self._frame_physics_s, self._frame_steps = 0.0, 0
             fps = 1.0 / max(now - self._t_last, 1e-6)
             self._fps = 0.9 * self._fps + 0.1 * fps if self._fps else fps
             self._t_last = now
@@ -428,5 +439,5 @@ class App:
                  "panel_params": to_dict(self.params),
                  "metrics": {k: float(v) for k, v in self.metrics.items()},
                  "chart_min_right_mm": float(min((y[0] for y in self.chart.y), default=0.0)),
-                 "fps": self._fps, "physics_steps_per_s": self._sps}
+                 "fps": self._fps, "physics_steps_per_s": self._sps, "timing": self.timing}
         Path(path).write_text(yaml.safe_dump(state, sort_keys=False))
