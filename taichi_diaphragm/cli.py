@@ -151,6 +151,91 @@ def cmd_gui(args) -> int:
     return 0
 
 
+def cmd_mesh_prepare(args) -> int:
+    from .mesh.bundle import MeshError
+
+    out = Path(args.out)
+    if out.suffix.lower() != ".npz":
+        return _fail(f"{out}: the bundle is written as .npz; use a path ending in .npz")
+    try:
+        from .mesh.prepare import format_report, prepare_mesh
+
+        mesh, report = prepare_mesh(args.input, bones_dir=args.bones, lungs=args.lungs,
+                                    target_edge_mm=args.target_edge)
+    except MeshError as exc:
+        return _fail(str(exc))
+    print(format_report(report))
+    try:
+        mesh.save(out)
+    except OSError as exc:
+        return _fail(f"{out}: could not write the bundle ({exc})")
+    print(f"taichi-diaphragm: prepared in {report['seconds']:.1f} s; bundle written to "
+          f"{out.resolve()}", flush=True)
+    return 0
+
+
+def _context_meshes(bones: str | None, lungs: str | None) -> list:
+    """(vertices, faces, rgb) of the bones in ``bones`` and the lungs file, for rendering."""
+    import numpy as np
+
+    from .mesh.io import read_surface
+
+    ctx = []
+    if bones:
+        d = Path(bones)
+        if not d.is_dir():
+            raise FileNotFoundError(f"{d}: bones folder not found")
+        # the attachment bones only (lower ribs, costal margin, xiphoid, T12): the upper
+        # rib cage would hide the superior view
+        names = ([f"rib{r:02d}_{s}.ply" for s in "LR" for r in range(7, 13)]
+                 + [f"costal_cartilage07_{s}.ply" for s in "LR"] + ["xiphoid.ply", "T12_vertebra.ply"])
+        files = [d / n for n in names if (d / n).is_file()] or sorted(d.glob("*.ply"))
+        for p in files:
+            tm = read_surface(p)
+            ctx.append((np.asarray(tm.vertices), np.asarray(tm.faces), (0.92, 0.90, 0.80)))
+    if lungs:
+        tm = read_surface(Path(lungs))
+        ctx.append((np.asarray(tm.vertices), np.asarray(tm.faces), (0.55, 0.70, 0.95)))
+    return ctx
+
+
+def cmd_mesh_show(args) -> int:
+    import numpy as np
+
+    from .backend import BackendError, init_backend
+    from .mesh.bundle import MeshError
+    from .mesh.io import load_mesh
+    from .mesh.prepare import format_regions, region_table
+    from .render import Renderer, VulkanUnavailable, check_vulkan, colour_by_region, write_png
+
+    try:
+        mesh = load_mesh(args.bundle, link=False)
+        ctx = _context_meshes(args.bones, args.lungs)
+    except (MeshError, FileNotFoundError) as exc:
+        return _fail(str(exc))
+    print(f"taichi-diaphragm: {mesh.name}: {mesh.n_vertices} vertices, {len(mesh.faces)} faces")
+    print(format_regions(region_table(mesh)))
+    out = Path(args.out) if args.out else Path(args.bundle).with_suffix(".png")
+    try:
+        init_backend("cpu", "f32", quiet=True)
+        check_vulkan()
+    except (BackendError, VulkanUnavailable) as exc:
+        return _fail(str(exc))
+    colours = colour_by_region(mesh.region)
+    images = []
+    try:
+        with Renderer(mesh.faces, mesh.n_vertices, res=(args.size, args.size),
+                      context_meshes=ctx or None) as r:
+            r.show_attachments = False
+            for view in ("anterior", "superior", "left"):
+                images.append(r.render(mesh.vertices, colours, view=view))
+    except VulkanUnavailable as exc:
+        return _fail(str(exc))
+    write_png(out, np.concatenate(images, axis=1))
+    print(f"taichi-diaphragm: anterior, superior and left views written to {out.resolve()}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="taichi-diaphragm",
                                  description="Real-time mass-spring + CDM diaphragm simulator")
@@ -186,6 +271,26 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--frames", type=int, help="close after this many frames")
     g.add_argument("--dump", help="write the final parameters and metrics to this YAML file")
     g.set_defaults(func=cmd_gui)
+    m = sub.add_parser("mesh", help="prepare and inspect diaphragm meshes")
+    msub = m.add_subparsers(dest="mesh_command", required=True)
+    p = msub.add_parser("prepare", help="clean, remesh, split, link and label a surface "
+                        "(e.g. BodyParts3D) into a simulation bundle")
+    p.add_argument("input", help="surface file (PLY, OBJ, STL, OFF, GLB)")
+    p.add_argument("--bones", help="folder with ribNN_S.ply, costal_cartilage07_S.ply, "
+                   "xiphoid.ply: attachments from bone proximity")
+    p.add_argument("--lungs", help="lung surface: the loaded area is what lies under it")
+    p.add_argument("--target-edge", type=float, default=6.0,
+                   help="remeshing edge length in mm (default 6; 0 = no remeshing)")
+    p.add_argument("--out", required=True, help="bundle to write (.npz)")
+    p.set_defaults(func=cmd_mesh_prepare)
+    s_ = msub.add_parser("show", help="render a bundle coloured by region (anterior, "
+                         "superior, lateral) into one PNG")
+    s_.add_argument("bundle", help="mesh bundle (.npz) or surface file")
+    s_.add_argument("--out", help="PNG to write (default: next to the bundle)")
+    s_.add_argument("--bones", help="folder of bone meshes drawn as context")
+    s_.add_argument("--lungs", help="lung surface drawn as context")
+    s_.add_argument("--size", type=int, default=480, help="pixels per view (default 480)")
+    s_.set_defaults(func=cmd_mesh_show)
     return ap
 
 

@@ -4,7 +4,8 @@ import pytest
 
 from taichi_diaphragm.config import Params, PresetError, load_preset, save_preset
 from taichi_diaphragm.gui import controls as C
-from taichi_diaphragm.gui.app import NoDisplay, check_display, load_script, strain_per_vertex
+from taichi_diaphragm.gui.app import (NoDisplay, changed, check_display, load_script,
+                                      strain_per_vertex)
 from taichi_diaphragm.gui.camera import OrbitCamera
 from taichi_diaphragm.gui.chart import StripChart
 from taichi_diaphragm.model import model_from_springs
@@ -127,3 +128,9 @@ def test_no_display_message(monkeypatch):
     with pytest.raises(NoDisplay) as info:
         check_display()
     assert "taichi-diaphragm run" in str(info.value) and "xvfb-run" in str(info.value)
+
+
+def test_float32_round_trip_of_a_slider_is_no_edit():
+    assert not changed(float(np.float32(0.005)), 0.005)
+    assert changed(0.006, 0.005)
+    assert changed(3, 2) and not changed(True, True)

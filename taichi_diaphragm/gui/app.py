@@ -75,6 +75,14 @@ def load_script(path: str | os.PathLike) -> list[ScriptStep]:
     return sorted(steps, key=lambda s: s.frame)
 
 
+def changed(new, old) -> bool:
+    """Whether a widget's value differs from the parameter, at the widget's float32
+    precision (ImGui hands 0.005 back as 0.004999999888, which is no edit)."""
+    if isinstance(old, bool) or isinstance(old, int):
+        return new != old
+    return bool(np.float32(new) != np.float32(old))
+
+
 def strain_per_vertex(model, x: np.ndarray) -> np.ndarray:
     """Largest |strain| of the edges at each vertex."""
     e = model.edges
@@ -144,7 +152,8 @@ class App:
             self.message = f"refused: {exc}"
             return False
         self.params = params
-        self.message = "" if now else "changes apply at the next breath"
+        if not self.message.startswith("paused:"):  # keep why the simulation stopped
+            self.message = "" if now else "changes apply at the next breath"
         self.chart.window_s = 3 * params.breathing.period
         return True
 
@@ -256,7 +265,7 @@ class App:
                 old = C.get_value(p, s.path)
                 new = (w.slider_int(s.label, old, int(s.lo), int(s.hi)) if s.kind == "int"
                        else w.slider_float(s.label, old, s.lo, s.hi))
-                if new != old:
+                if changed(new, old):
                     self.edit(s.path, new)
                     p = self.params
             ps = C.PeriodSlider()
@@ -281,7 +290,7 @@ class App:
                 s = C.PATIENT_FRACTION
                 old = C.get_value(self.params, s.path)
                 new = w.slider_float(s.label, old, s.lo, s.hi)
-                if new != old:
+                if changed(new, old):
                     self.edit(s.path, new)
 
     def panel_developer(self, gui) -> None:
@@ -290,7 +299,7 @@ class App:
             for s in C.DEVELOPER_SLIDERS:
                 old = C.get_value(p, s.path)
                 new = w.slider_float(s.label, old, s.lo, s.hi)
-                if new != old:
+                if changed(new, old):
                     self.edit(s.path, new)
                     p = self.params
             for label, path, options in C.CHOICES[1:]:

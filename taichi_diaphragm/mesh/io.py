@@ -81,6 +81,7 @@ SIDECAR_SUFFIX = "_face_is_superior.npy"
 
 __all__ = [
     "load_mesh", "save_mesh", "split_sheets", "label_regions", "SURFACE_FORMATS",
+    "read_surface", "pair_faces", "vertex_sheet", "rim_vertices", "erode_attachments",
     "MIN_VERTICES",
 ]
 
@@ -128,7 +129,7 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True) -> DiaphragmMesh:
             "the loader needs a thin closed shell (superior and inferior sheets joined at "
             f"the rim) or a sidecar '{path.stem}{SIDECAR_SUFFIX}' with one bool per face"
         )
-    sheet = _vertex_sheet(len(vertices), faces, face_sup)
+    sheet = vertex_sheet(len(vertices), faces, face_sup)
     region, loaded, info = label_regions(vertices, faces, sheet)
 
     meta = {
@@ -173,7 +174,15 @@ def _read_surface(path: Path):
     return obj
 
 
-def _clean(tm, path: Path) -> tuple[np.ndarray, np.ndarray]:
+def read_surface(path: str | os.PathLike):
+    """Read a surface file into one ``trimesh.Trimesh`` (scenes concatenated, no
+    processing); :class:`MeshError` if it is empty, unreadable or holds no triangles."""
+    return _read_surface(Path(path))
+
+
+def merge_and_drop_degenerate(tm, path: Path):
+    """A processed copy of ``tm``: finite check, duplicate vertices merged, degenerate
+    and duplicate faces and unreferenced vertices removed."""
     import trimesh
 
     v = np.asarray(tm.vertices, dtype=np.float64)
@@ -186,24 +195,34 @@ def _clean(tm, path: Path) -> tuple[np.ndarray, np.ndarray]:
     tm.remove_unreferenced_vertices()
     if len(tm.faces) == 0 or tm.area <= 0:
         raise MeshError(f"{path}: the mesh is degenerate (zero surface area)")
-    # largest connected component (by faces), via SciPy (no networkx needed)
+    return tm
+
+
+def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Connected component id per face (faces sharing a vertex are connected)."""
     from scipy.sparse.csgraph import connected_components
 
-    fa = np.asarray(tm.faces, np.int64)
-    nv0 = len(tm.vertices)
+    fa = np.asarray(faces, np.int64)
     e = np.concatenate([fa[:, [0, 1]], fa[:, [1, 2]]])
-    g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(nv0, nv0))
-    ncomp, comp = connected_components(g, directed=False)
-    if ncomp > 1:
-        fcomp = comp[fa[:, 0]]
-        keep = fcomp == np.argmax(np.bincount(fcomp))
-        tm.update_faces(keep)
-        tm.remove_unreferenced_vertices()
+    g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n_vertices, n_vertices))
+    _, comp = connected_components(g, directed=False)
+    return comp[fa[:, 0]]
+
+
+def keep_faces(tm, keep: np.ndarray):
+    """``tm`` reduced to the faces in ``keep`` (unreferenced vertices removed)."""
+    tm.update_faces(np.asarray(keep, bool))
+    tm.remove_unreferenced_vertices()
+    return tm
+
+
+def check_size(tm, path: Path, min_vertices: int = MIN_VERTICES) -> None:
+    """:class:`MeshError` if ``tm`` has too few vertices, no area or is not in mm."""
     n = len(tm.vertices)
-    if n < MIN_VERTICES:
+    if n < min_vertices:
         raise MeshError(
             f"{path}: the mesh has only {n} vertices (largest component); a diaphragm needs "
-            f"at least {MIN_VERTICES}: use a finer mesh or subdivide it"
+            f"at least {min_vertices}: use a finer mesh or subdivide it"
         )
     if tm.area <= 0:
         raise MeshError(f"{path}: the mesh is degenerate (zero surface area)")
@@ -216,12 +235,29 @@ def _clean(tm, path: Path) -> tuple[np.ndarray, np.ndarray]:
             f"({MIN_EXTENT_MM:g}..{MAX_EXTENT_MM:g}); the BodyParts3D frame is in mm "
             f"(a diaphragm spans about 250 mm): {hint}"
         )
+
+
+def orient_outward(tm) -> tuple[np.ndarray, np.ndarray]:
+    """Consistent winding, then outward orientation (positive signed volume about the
+    centroid); returns contiguous (vertices float64, faces int32)."""
+    import trimesh
+
     trimesh.repair.fix_winding(tm)
     vertices = np.asarray(tm.vertices, dtype=np.float64)
     faces = np.asarray(tm.faces, dtype=np.int64)
     if _signed_volume(vertices, faces) < 0:
         faces = faces[:, ::-1]
     return np.ascontiguousarray(vertices), np.ascontiguousarray(faces, dtype=np.int32)
+
+
+def _clean(tm, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    tm = merge_and_drop_degenerate(tm, path)
+    # largest connected component (by faces), via SciPy (no networkx needed)
+    fcomp = face_components(tm.faces, len(tm.vertices))
+    if fcomp.max() > 0:
+        keep_faces(tm, fcomp == np.argmax(np.bincount(fcomp)))
+    check_size(tm, path)
+    return orient_outward(tm)
 
 
 def _signed_volume(v: np.ndarray, f: np.ndarray) -> float:
@@ -275,21 +311,19 @@ def _face_normals(v, f):
     return n / np.maximum(area2, 1e-300)[:, None], 0.5 * area2
 
 
-def split_sheets(vertices: np.ndarray, faces: np.ndarray, *, smoothing_passes: int = 5) -> np.ndarray:
-    """Bool per face, True for the superior (thoracic) sheet of an outward-oriented thin shell.
-
-    See the module docstring for the method.
-    """
+def pair_faces(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs (i, j) of faces facing each other across a thin shell: for each face i the
+    nearest centroid j behind it (within 6 % of the largest extent, 15 mm for a 250 mm
+    diaphragm) whose normal is opposite. Faces without such a partner are left out, so
+    ``len(i) / len(faces)`` tells how much of a surface is a thin shell."""
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)
     nF = len(f)
-    n, area = _face_normals(v, f)
+    n, _ = _face_normals(v, f)
     c = v[f].mean(axis=1)
-
-    # Pair each face with the face facing it across the shell.
     k = min(24, nF)
     ext = np.ptp(v, axis=0)
-    max_gap = 0.06 * float(ext.max())  # 15 mm for a 250 mm diaphragm
+    max_gap = 0.06 * float(ext.max())
     dd, ii = cKDTree(c).query(c, k=k)
     disp = c[ii] - c[:, None, :]
     behind = -np.einsum("fkj,fj->fk", disp, n)
@@ -300,7 +334,23 @@ def split_sheets(vertices: np.ndarray, faces: np.ndarray, *, smoothing_passes: i
     best = np.argmin(score, axis=1)
     has = np.isfinite(score[np.arange(nF), best])
     pi = np.nonzero(has)[0]
-    pj = ii[pi, best[pi]]
+    return pi, ii[pi, best[pi]]
+
+
+def split_sheets(vertices: np.ndarray, faces: np.ndarray, *, smoothing_passes: int = 5) -> np.ndarray:
+    """Bool per face, True for the superior (thoracic) sheet of an outward-oriented thin shell.
+
+    See the module docstring for the method.
+    """
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64)
+    nF = len(f)
+    n, area = _face_normals(v, f)
+    c = v[f].mean(axis=1)
+    ext = np.ptp(v, axis=0)
+
+    # Pair each face with the face facing it across the shell.
+    pi, pj = pair_faces(v, f)
 
     adj = _face_adjacency(f)
     rows = np.concatenate([adj[:, 0], adj[:, 1], pi, pj])
@@ -329,12 +379,15 @@ def split_sheets(vertices: np.ndarray, faces: np.ndarray, *, smoothing_passes: i
     return lab > 0
 
 
-def _vertex_sheet(nv: int, faces: np.ndarray, face_sup: np.ndarray) -> np.ndarray:
+def vertex_sheet(nv: int, faces: np.ndarray, face_sup: np.ndarray) -> np.ndarray:
     """Per-vertex sheet: majority of incident faces; ties and unreferenced go to top."""
     f = np.asarray(faces, np.int64)
     sup = np.bincount(f.ravel(), weights=np.repeat(face_sup.astype(float), 3), minlength=nv)
     tot = np.bincount(f.ravel(), minlength=nv)
     return np.where(sup * 2 >= tot, TOP, BOTTOM).astype(np.int8)
+
+
+_vertex_sheet = vertex_sheet  # old private name
 
 
 # ---------------------------------------------------------------------- regions
@@ -343,6 +396,42 @@ def _edges(faces: np.ndarray) -> np.ndarray:
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
     e.sort(axis=1)
     return np.unique(e, axis=0)
+
+
+def rim_vertices(faces: np.ndarray, sheet: np.ndarray) -> np.ndarray:
+    """Bool per vertex: used by faces of both sheets (the fold where the sheets meet; a
+    face belongs to the sheet of at least two of its vertices)."""
+    f = np.asarray(faces, np.int64)
+    sheet = np.asarray(sheet)
+    nv = len(sheet)
+    face_top = (sheet[f] == TOP).sum(axis=1) >= 2
+    on_top = np.zeros(nv, bool)
+    on_bot = np.zeros(nv, bool)
+    on_top[f[face_top].ravel()] = True
+    on_bot[f[~face_top].ravel()] = True
+    return on_top & on_bot
+
+
+def erode_attachments(region: np.ndarray, edges: np.ndarray, max_passes: int = 100) -> int:
+    """Set to muscle, in place, attachment vertices on an edge that joins two different
+    attachment groups or an attachment and the central tendon, until no such edge is
+    left (of two attachment groups the one with the larger id gives way; the tendon
+    never does). Returns how many vertices were changed."""
+    e = np.asarray(edges, np.int64)
+    n_eroded = 0
+    for _ in range(max_passes):
+        ra, rb = region[e[:, 0]], region[e[:, 1]]
+        att_a, att_b = R.is_attachment(ra), R.is_attachment(rb)
+        bad = (ra != rb) & ((att_a & att_b) | (att_a & (rb == R.CENTRAL_TENDON))
+                            | (att_b & (ra == R.CENTRAL_TENDON)))
+        if not bad.any():
+            break
+        a, b = e[bad, 0], e[bad, 1]
+        drop_a = np.where(att_a[bad] & att_b[bad], region[a] > region[b], att_a[bad])
+        drop = np.unique(np.where(drop_a, a, b))
+        region[drop] = R.MUSCLE
+        n_eroded += len(drop)
+    return n_eroded
 
 
 def label_regions(
@@ -369,14 +458,7 @@ def label_regions(
     dx = x - cx
     region = np.full(nv, R.MUSCLE, np.int16)
 
-    # Rim: vertices used by faces of both sheets (the fold where the sheets meet).
-    fs = sheet[f]
-    face_top = (fs == TOP).sum(axis=1) >= 2
-    on_top = np.zeros(nv, bool)
-    on_bot = np.zeros(nv, bool)
-    on_top[f[face_top].ravel()] = True
-    on_bot[f[~face_top].ravel()] = True
-    rim = on_top & on_bot
+    rim = rim_vertices(f, sheet)
     crura_zone = (np.abs(dx) < 0.25 * ext[0]) & (y > v[:, 1].min() + 0.4 * ext[1])
     rim_pts = v[rim & ~crura_zone]
     if len(rim_pts):
@@ -425,21 +507,7 @@ def label_regions(
     region[tendon] = R.CENTRAL_TENDON
 
     # Erode: no edge may join two attachment groups, or an attachment and the tendon.
-    e = _edges(f)
-    n_eroded = 0
-    for _ in range(100):
-        ra, rb = region[e[:, 0]], region[e[:, 1]]
-        att_a, att_b = R.is_attachment(ra), R.is_attachment(rb)
-        bad = (ra != rb) & ((att_a & att_b) | (att_a & (rb == R.CENTRAL_TENDON))
-                            | (att_b & (ra == R.CENTRAL_TENDON)))
-        if not bad.any():
-            break
-        a, b = e[bad, 0], e[bad, 1]
-        # the attachment vertex with the larger id gives way (the tendon never does)
-        drop_a = np.where(att_a[bad] & att_b[bad], region[a] > region[b], att_a[bad])
-        drop = np.unique(np.where(drop_a, a, b))
-        region[drop] = R.MUSCLE
-        n_eroded += len(drop)
+    n_eroded = erode_attachments(region, _edges(f))
 
     attach = R.is_attachment(region)
     crura_tip_z = max(z[lumbar].max(), 0) if lumbar.any() else z.min()

@@ -1,0 +1,458 @@
+"""The real GUI window under Xvfb, driven like a user with xdotool (no mocks).
+
+A module fixture starts ``Xvfb :N -screen 0 1280x800x24`` on a free display number and
+every GUI runs as ``python -m taichi_diaphragm.cli gui`` in a subprocess with
+``DISPLAY=:N`` and ``cwd=tmp_path`` (ImGui writes ``imgui.ini`` into the working
+directory). Xvfb and xdotool are required: CI installs them (``scripts/test.sh``), so a
+missing one fails these tests with a message, it never skips them.
+
+xdotool works on this stack: ``mousemove --window`` warps the real pointer and
+``mousedown``/``mouseup`` (no ``--window``) go through XTEST, so GLFW gets ordinary X
+events and ImGui sees the press, the drag across frames and the release. ImGui's GLFW
+backend reads the cursor position only while the window has the input focus; under
+Xvfb without a window manager the GLFW window already has it once mapped, and the test
+sets it anyway (``windowfocus``). There is no window manager, so the window stays where
+GLFW put it (100, 100 here, partly off a 1280x800 screen): the test moves it to (0, 0).
+
+Where to click is computed, not measured: the panel fractions come from
+:mod:`taichi_diaphragm.gui.app` (``PANEL_W``, ``RIGHT_W``) and the ``sub_window`` calls
+there (user panel 0.45 of the height, "Run" from 0.40), and the widget rows from
+ImGui's default style (13 px font, frame padding (4, 3), item spacing (8, 4), window
+padding 8, item width 65 % of the window, slider grab 10 px with 2 px padding). Before
+touching anything the test checks that geometry against a screenshot the same window
+took of itself at frame 3 (slider frame edges, the grab at the preset's 30 N, the
+"save preset" button), so a layout change fails loudly instead of clicking the wrong
+widget; the released slider value must then match the pixel it was released at.
+
+The drag ends at 15 % of the "force (N)" track (about 89 N, three times the preset's
+30 N), not at 80 %: with the quiet_breathing solver settings and the default mesh the
+simulation diverges (runaway strain > solver.max_strain 4) within a few frames for any
+breath force from about 150 N up when it is applied at once, and the GUI then pauses
+the simulation, so a deeper dome would only show the rolled-back diverged state. The
+tests assert the simulation ran every frame (``metrics.step == frames x 8``).
+"""
+from __future__ import annotations
+
+import glob
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from taichi_diaphragm.config import load_preset
+from taichi_diaphragm.gui import controls as C
+from taichi_diaphragm.gui.app import PANEL_W, RIGHT_W
+from taichi_diaphragm.regions import CENTRAL_TENDON, MUSCLE, REGION_COLOURS
+
+W, H = 1280, 800
+FRAMES = 300                   # 3 breaths of quiet_breathing at 8 steps a frame (T = 4 s)
+STEPS_PER_FRAME = 8
+PRESET = "quiet_breathing"
+BG_3D = np.array([0.13, 0.14, 0.17]) * 255     # Renderer's default background
+
+# layout of taichi_diaphragm/gui/app.py: sub_window(name, x, y, w, h) in window fractions
+USER_PANEL = (0.0, 0.0, PANEL_W, 0.45)          # "Breathing (thesis Table 2)"
+RUN_PANEL = (1.0 - RIGHT_W, 0.40, RIGHT_W, 0.60)
+RUN_BUTTONS = ("pause", "single step", "reset", "save preset")
+# ImGui default style (ProggyClean 13 px)
+FONT, FRAME_PAD_Y, ITEM_SPACING_Y, WINDOW_PAD = 13, 3, 4, 8
+FRAME_H = FONT + 2 * FRAME_PAD_Y                # 19: a slider or button row
+TITLE_H = FONT + 2 * FRAME_PAD_Y                # 19: a window title bar
+ROW_PITCH = FRAME_H + ITEM_SPACING_Y            # 23
+GRAB, GRAB_PAD = 10, 2                          # style.GrabMinSize, slider grab padding
+FORCE = next(s for s in C.USER_SLIDERS if s.path == "breathing.breath_force")
+FORCE_ROW = C.USER_SLIDERS.index(FORCE)         # 5: sliders come first, in this order
+DRAG_TO = 0.15                                  # fraction of the force slider's track
+
+
+def row_centre_y(panel_y_frac: float, row: int) -> float:
+    """Window y (px) of the centre of widget row ``row`` of a panel at ``panel_y_frac``."""
+    return panel_y_frac * H + TITLE_H + WINDOW_PAD + row * ROW_PITCH + FRAME_H / 2
+
+
+class Slider:
+    """Pixel geometry of a slider in the user panel, from the panel fraction and style."""
+
+    def __init__(self, row: int, lo: float, hi: float):
+        self.lo, self.hi = lo, hi
+        self.x0 = USER_PANEL[0] * W + WINDOW_PAD                 # frame left edge
+        self.width = int(USER_PANEL[2] * W * 0.65)               # ImGui ItemWidthDefault
+        self.x1 = self.x0 + self.width                           # frame right edge (excl.)
+        self.y = row_centre_y(USER_PANEL[1], row)
+        self.usable0 = self.x0 + GRAB_PAD + GRAB / 2
+        self.usable = self.width - 2 * GRAB_PAD - GRAB
+
+    def x_of(self, value: float) -> float:
+        return self.usable0 + self.usable * (value - self.lo) / (self.hi - self.lo)
+
+    def value_at(self, x: float) -> float:
+        t = min(max((x - self.usable0) / self.usable, 0.0), 1.0)
+        return self.lo + t * (self.hi - self.lo)
+
+    @property
+    def px(self) -> float:
+        """Value per pixel."""
+        return (self.hi - self.lo) / self.usable
+
+
+FORCE_SLIDER = Slider(FORCE_ROW, FORCE.lo, FORCE.hi)
+SAVE_BUTTON = (RUN_PANEL[0] * W + WINDOW_PAD + 24,
+               row_centre_y(RUN_PANEL[1], RUN_BUTTONS.index("save preset")))
+
+
+# ------------------------------------------------------------------------ helpers
+def need(tool: str) -> str:
+    path = shutil.which(tool)
+    if path is None:
+        pytest.fail(f"{tool} is not installed: the GUI window tests need it "
+                    f"(apt-get install {'xvfb' if tool == 'Xvfb' else tool}; "
+                    "scripts/test.sh installs it)", pytrace=False)
+    return path
+
+
+def free_display(start: int = 90) -> int:
+    for n in range(start, 400):
+        if not (os.path.exists(f"/tmp/.X11-unix/X{n}") or os.path.exists(f"/tmp/.X{n}-lock")):
+            return n
+    raise RuntimeError("no free X display number in :90..:399")
+
+
+@pytest.fixture(scope="module")
+def display():
+    xvfb, xdotool = need("Xvfb"), need("xdotool")
+    last_err = ""
+    n = 90
+    for _attempt in range(5):
+        n = free_display(n)
+        proc = subprocess.Popen([xvfb, f":{n}", "-screen", "0", f"{W}x{H}x24", "-nolisten",
+                                 "tcp", "-noreset"], stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, text=True)
+        env = {**os.environ, "DISPLAY": f":{n}"}
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and proc.poll() is None:
+            ok = subprocess.run([xdotool, "getdisplaygeometry"], env=env,
+                                capture_output=True, text=True)
+            if ok.returncode == 0:
+                assert ok.stdout.split() == [str(W), str(H)], ok.stdout
+                break
+            time.sleep(0.1)
+        else:
+            if proc.poll() is None:
+                proc.kill()
+            last_err = proc.communicate()[1][-2000:]
+            n += 1          # taken meanwhile, or broken: try the next number
+            continue
+        try:
+            yield f":{n}"
+        finally:
+            proc.terminate()
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        return
+    pytest.fail(f"Xvfb did not start on a free display: {last_err}", pytrace=False)
+
+
+def gui_env(display: str) -> dict:
+    env = {k: v for k, v in os.environ.items() if k != "WAYLAND_DISPLAY"}
+    env["DISPLAY"] = display
+    return env
+
+
+def gui_cmd(tmp: Path, *extra) -> list[str]:
+    return [sys.executable, "-m", "taichi_diaphragm.cli", "gui", "--preset", PRESET,
+            "--arch", "cpu", "--res", f"{W}x{H}", "--steps-per-frame", str(STEPS_PER_FRAME),
+            "--save-dir", str(tmp), "--frames", str(FRAMES), "--dump", str(tmp / "dump.yaml"),
+            *map(str, extra)]
+
+
+def write_script(path: Path, steps: list[dict]) -> Path:
+    path.write_text(yaml.safe_dump(steps))
+    return path
+
+
+def read_png(path: Path) -> np.ndarray:
+    import matplotlib.image as mpimg  # test-only reader
+    return np.round(mpimg.imread(path)[..., :3] * 255).astype(int)
+
+
+def wait_png(path: Path, proc: subprocess.Popen, timeout: float) -> np.ndarray:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.exists():
+            try:
+                img = read_png(path)
+                if img.shape[:2] == (H, W):
+                    return img
+            except Exception:  # still being written
+                pass
+        if proc.poll() is not None:
+            break
+        time.sleep(0.1)
+    pytest.fail(f"the GUI did not write {path.name} (exit {proc.poll()})", pytrace=False)
+
+
+def finish(proc: subprocess.Popen, tmp: Path, timeout: float = 150):
+    try:
+        proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        pytest.fail(f"the GUI did not finish {FRAMES} frames in {timeout} s", pytrace=False)
+    out, err = (tmp / "stdout.txt").read_text(), (tmp / "stderr.txt").read_text()
+    return proc.returncode, out, err
+
+
+def start_gui(tmp: Path, display: str, *extra) -> subprocess.Popen:
+    with open(tmp / "stdout.txt", "w") as out, open(tmp / "stderr.txt", "w") as err:
+        return subprocess.Popen(gui_cmd(tmp, *extra), cwd=tmp, env=gui_env(display),
+                                stdout=out, stderr=err)
+
+
+class X:
+    """xdotool on one display."""
+
+    def __init__(self, display: str):
+        self.env = {**os.environ, "DISPLAY": display}
+
+    def __call__(self, *args) -> str:
+        r = subprocess.run(["xdotool", *map(str, args)], env=self.env, capture_output=True,
+                           text=True, timeout=20)
+        assert r.returncode == 0, f"xdotool {' '.join(map(str, args))}: {r.stderr}"
+        return r.stdout
+
+    def find_window(self, name: str, proc: subprocess.Popen, timeout: float) -> str:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            r = subprocess.run(["xdotool", "search", "--onlyvisible", "--name", f"^{name}$"],
+                               env=self.env, capture_output=True, text=True, timeout=20)
+            if r.returncode == 0 and r.stdout.split():
+                return r.stdout.split()[0]
+            if proc.poll() is not None:
+                break
+            time.sleep(0.1)
+        pytest.fail(f"no window named {name!r} appeared (GUI exit {proc.poll()})",
+                    pytrace=False)
+
+    def geometry(self, wid: str) -> dict:
+        out = self("getwindowgeometry", "--shell", wid)
+        return {k: int(v) for k, v in (ln.split("=") for ln in out.split()) if k != "SCREEN"}
+
+
+# ------------------------------------------------------------------------ colours
+def is_3d_background(img):
+    return np.abs(img - BG_3D).max(axis=-1) <= 4
+
+
+def is_bluish(img):
+    """ImGui's default dark theme: slider frames, grabs, buttons (blue over grey)."""
+    return img[..., 2] - img[..., 0] >= 25
+
+
+def mesh_masks(img):
+    """Shaded muscle (red-brown, (0.78, 0.30, 0.28)) and tendon (off-white) pixels."""
+    r, g, b = (img[..., i].astype(float) for i in range(3))
+    muscle = (r >= 60) & (r >= 1.8 * g) & (r >= 1.8 * b)
+    tendon = (r >= 150) & (g >= 150) & (b >= 140) & (img.max(-1) - img.min(-1) <= 45)
+    return muscle, tendon
+
+
+def test_mesh_colour_model_matches_region_colours():
+    """The masks above are about the real region colours (guards the test itself)."""
+    muscle = np.round(REGION_COLOURS[MUSCLE] * 255)[None, None]
+    tendon = np.round(REGION_COLOURS[CENTRAL_TENDON] * 255)[None, None]
+    for shade in (0.45, 0.7, 1.0):
+        assert mesh_masks((muscle * shade).astype(int))[0].all(), shade
+    assert mesh_masks(tendon.astype(int))[1].all()
+    bg = BG_3D.round().astype(int)[None, None]
+    assert not mesh_masks(bg)[0].any() and not mesh_masks(bg)[1].any()
+
+
+# ------------------------------------------------------------------------ runs
+@pytest.fixture(scope="module")
+def baseline(display, tmp_path_factory):
+    """The preset untouched for FRAMES frames, with a screenshot at frame 40."""
+    tmp = tmp_path_factory.mktemp("gui_baseline")
+    script = write_script(tmp / "script.yaml", [{"frame": 40, "screenshot": str(tmp / "shot.png")}])
+    t0 = time.monotonic()
+    proc = start_gui(tmp, display, "--script", script)
+    rc, out, err = finish(proc, tmp)
+    return {"tmp": tmp, "rc": rc, "out": out, "err": err, "wall": time.monotonic() - t0,
+            "dump": yaml.safe_load((tmp / "dump.yaml").read_text())
+            if (tmp / "dump.yaml").exists() else None}
+
+
+@pytest.fixture(scope="module")
+def dragged(display, tmp_path_factory):
+    """A user drags "force (N)" to DRAG_TO of its track, then clicks "save preset"."""
+    tmp = tmp_path_factory.mktemp("gui_dragged")
+    before = tmp / "before.png"
+    script = write_script(tmp / "script.yaml", [{"frame": 3, "screenshot": str(before)}])
+    x = X(display)
+    proc = start_gui(tmp, display, "--script", script)
+    try:
+        wid = x.find_window("taichi_diaphragm", proc, timeout=90)
+        x("windowmove", "--sync", wid, 0, 0)   # no window manager: keep it all on screen
+        geo = x.geometry(wid)
+        assert (geo["WIDTH"], geo["HEIGHT"]) == (W, H), geo
+        assert (geo["X"], geo["Y"]) == (0, 0), geo
+        x("windowfocus", "--sync", wid)
+        img = wait_png(before, proc, timeout=60)
+        check_layout(img)
+        s = FORCE_SLIDER
+        x_press, x_release = round(s.x_of(load_preset(PRESET).breathing.breath_force)), \
+            round(s.usable0 + DRAG_TO * s.usable)
+        y = round(s.y)
+        x("mousemove", "--window", wid, x_press, y)
+        time.sleep(0.3)
+        x("mousedown", 1)
+        time.sleep(0.3)
+        for xi in np.linspace(x_press, x_release, 8)[1:]:
+            x("mousemove", "--window", wid, round(xi), y)
+            time.sleep(0.08)
+        time.sleep(0.3)
+        x("mouseup", 1)
+        time.sleep(0.3)
+        x("mousemove", "--window", wid, round(SAVE_BUTTON[0]), round(SAVE_BUTTON[1]))
+        time.sleep(0.3)
+        x("mousedown", 1)
+        time.sleep(0.3)
+        x("mouseup", 1)
+        deadline = time.monotonic() + 30
+        while not glob.glob(str(tmp / "gui_preset_*.yaml")) and time.monotonic() < deadline \
+                and proc.poll() is None:
+            time.sleep(0.1)
+        x("mousemove", "--window", wid, W // 2, H - 5)    # leave the widgets alone
+    except BaseException:
+        proc.kill()
+        proc.wait()
+        raise
+    rc, out, err = finish(proc, tmp)
+    dump = tmp / "dump.yaml"
+    return {"tmp": tmp, "rc": rc, "out": out, "err": err, "x_release": x_release,
+            "saved": sorted(tmp.glob("gui_preset_*.yaml")),
+            "dump": yaml.safe_load(dump.read_text()) if dump.exists() else None}
+
+
+def check_layout(img: np.ndarray) -> None:
+    """The window really has the force slider and save button where the test clicks."""
+    s = FORCE_SLIDER
+    y = round(s.y)
+    row = is_bluish(img[y, : round(USER_PANEL[2] * W)])
+    xs = np.flatnonzero(row)
+    assert xs.size and abs(xs[0] - s.x0) <= 1 and abs(xs[-1] - (s.x1 - 1)) <= 1, (
+        f"force slider frame not at x {s.x0:.0f}..{s.x1 - 1:.0f} on row y {y}: "
+        f"bluish x {xs[:1]}..{xs[-1:]} - the panel layout changed")
+    col = np.flatnonzero(is_bluish(img[:, round(s.x0) + 3]))
+    top = round(s.y - FRAME_H / 2)
+    assert set(range(top, top + FRAME_H)) <= set(col) and top - 2 not in col \
+        and top + FRAME_H + 1 not in col, f"force slider row is not at y {top}..{top + FRAME_H}"
+    grab = np.flatnonzero(np.abs(img[y, : round(s.x1)] - (61, 133, 224)).max(-1) <= 12)
+    f0 = load_preset(PRESET).breathing.breath_force
+    assert grab.size and abs(grab.mean() - s.x_of(f0)) <= 1.5, (
+        f"force slider grab at x {grab.mean() if grab.size else None}, expected "
+        f"{s.x_of(f0):.1f} for {f0} N")
+    bx, by = (round(v) for v in SAVE_BUTTON)
+    button = is_bluish(img[by - 8: by + 8, bx - 15: bx + 15])   # label text inside
+    assert button[[0, 1, -2, -1]].all() and button.mean() > 0.6, \
+        f"no button under the 'save preset' click point {(bx, by)}"
+    assert not is_bluish(img[round(by - FRAME_H / 2) - 2, bx]), "button rows moved"
+
+
+# ------------------------------------------------------------------------ tests
+def test_window_shows_panels_and_mesh(baseline):
+    assert baseline["rc"] == 0, baseline["err"][-3000:]
+    assert "Traceback" not in baseline["err"], baseline["err"][-3000:]
+    img = read_png(baseline["tmp"] / "shot.png")
+    assert img.shape[:2] == (H, W)
+
+    # the user panel: ImGui colours, text, widgets - not the 3-D view's background
+    x0, y0, pw, ph = USER_PANEL
+    panel = img[int(y0 * H) + TITLE_H: int(ph * H) - 2, 2: int(pw * W) - 2]
+    assert is_3d_background(panel).mean() < 0.02, "the 3-D background shows through the panel"
+    dark = (panel.max(-1) <= 30).mean()          # WindowBg (0.06, 0.06, 0.06, 0.94)
+    assert dark > 0.35, f"panel background covers only {dark:.0%}"
+    widgets = is_bluish(panel).mean()
+    assert widgets > 0.10, f"slider frames cover only {widgets:.0%} of the panel"
+    bright = panel.min(-1) >= 200                # white text
+    assert bright.sum() > 800, f"only {bright.sum()} text pixels in the panel"
+    # text-like: many short bright runs along the rows, not one bright block
+    edges = np.abs(np.diff(bright.astype(int), axis=1)).sum()
+    assert edges > 1500, f"panel has little text-like contrast ({edges} edges)"
+
+    # the 3-D view between the panels, above the chart and below the readouts
+    view = img[int(0.37 * H): int(0.80 * H), int((PANEL_W + 0.01) * W): int((0.99 - RIGHT_W) * W)]
+    muscle, tendon = mesh_masks(view)
+    assert muscle.mean() > 0.05, f"muscle colour on only {muscle.mean():.1%} of the view"
+    assert tendon.mean() > 0.01, f"tendon colour on only {tendon.mean():.1%} of the view"
+    assert is_3d_background(view).mean() > 0.2, "no background around the mesh"
+    # the right panels are there too
+    legend = img[TITLE_H: int(0.38 * H), int((1 - RIGHT_W) * W) + 2: W - 2]
+    assert is_3d_background(legend).mean() < 0.02
+
+
+def test_dragging_force_slider_changes_simulation(baseline, dragged):
+    assert dragged["rc"] == 0, dragged["err"][-3000:]
+    assert "Traceback" not in dragged["err"], dragged["err"][-3000:]
+    d, b = dragged["dump"], baseline["dump"]
+    assert d is not None and b is not None
+    f0 = load_preset(PRESET).breathing.breath_force
+    assert b["params"]["breathing"]["breath_force"] == pytest.approx(f0)
+    want = FORCE_SLIDER.value_at(dragged["x_release"])
+    for key in ("panel_params", "params"):          # shown and active in the simulation
+        got = d[key]["breathing"]["breath_force"]
+        assert abs(got - want) <= 1.5 * FORCE_SLIDER.px, (
+            f"{key}: breath_force {got:.2f} N after dragging to x {dragged['x_release']}, "
+            f"expected {want:.2f} N (preset {f0} N)")
+    assert d["params"]["breathing"]["breath_force"] > 2.5 * f0
+    # every frame stepped the physics: no divergence, no accidental pause
+    for run in (b, d):
+        assert run["frames"] == FRAMES
+        assert run["metrics"]["step"] == FRAMES * STEPS_PER_FRAME, run["metrics"]
+    # the save (after the drag) came early enough for a whole breath at the new force
+    frame_saved = int(dragged["saved"][0].stem.rsplit("_", 1)[1]) if dragged["saved"] else None
+    assert frame_saved is not None and frame_saved < FRAMES - 110, frame_saved
+    base, new = b["chart_min_right_mm"], d["chart_min_right_mm"]
+    assert base < -5.0, f"the untouched dome hardly moved ({base:.1f} mm)"
+    assert new < 2.0 * base, (f"right dome went to {new:.1f} mm at {want:.0f} N, "
+                              f"{base:.1f} mm at {f0} N: the mesh did not respond")
+    # and about in proportion (the dome's response is close to linear in the force)
+    ratio = (new / base) / (d["params"]["breathing"]["breath_force"] / f0)
+    assert 0.6 < ratio < 1.5, f"dome {new:.1f} vs {base:.1f} mm is not in proportion"
+
+
+def test_saved_preset_loads_and_runs(dragged, tmp_path):
+    assert dragged["rc"] == 0, dragged["err"][-3000:]
+    saved = dragged["saved"]
+    assert len(saved) == 1, f"'save preset' click wrote {saved}"
+    p = load_preset(saved[0])
+    assert p.breathing.breath_force == dragged["dump"]["params"]["breathing"]["breath_force"]
+    assert p.breathing.breath_force > 2.5 * load_preset(PRESET).breathing.breath_force
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "taichi_diaphragm.cli", "run", "--preset",
+                        str(saved[0]), "--arch", "cpu", "--steps", "20", "--no-frames",
+                        "--no-progress", "--out", str(out)], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=180)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "Traceback" not in r.stderr
+    assert load_preset(out / "params.yaml") == p
+
+
+def test_gui_without_display_says_what_to_do(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    r = subprocess.run([sys.executable, "-m", "taichi_diaphragm.cli", "gui", "--arch", "cpu",
+                        "--frames", "5"], cwd=tmp_path, env=env, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
+    assert "taichi-diaphragm run" in r.stderr and "xvfb" in r.stderr.lower(), r.stderr
+    assert "Traceback" not in r.stderr, r.stderr
+    assert not list(tmp_path.glob("imgui.ini")), "a window was opened anyway"

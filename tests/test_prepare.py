@@ -1,0 +1,212 @@
+"""Preparing BodyParts3D meshes into simulation bundles (taichi_diaphragm.mesh.prepare).
+
+Real files from SHARED_MESHES, no mocks. The 6k mesh is prepared once for the module
+(with bones and lungs, 6 mm target edge). Stated ranges for it (measured 6,755 vertices:
+muscle ~4,400, tendon ~1,650, sternal ~22, lumbar ~28, each costal rib 20-110):
+
+* faces with an angle under 10 deg: input ~14 %, prepared < 2 % (measured 0.1 %);
+* edge lengths: median within 25 % of the target, 99 % within 0.4-2.2 x target;
+* central tendon: 15-35 % of the superior-sheet area (measured ~23 %);
+* sternal 5-80 vertices, lumbar 8-120, every costal rib 7-12 per side 5-250,
+  costal in all 150-1,200, loaded 15-60 % of the superior sheet's vertices;
+* costal vertices near their rib: median distance to the labelled rib < 8 mm for the
+  ribs the rim touches (7, 10, 11, 12), < 50 mm for 8 and 9 (their costal cartilages
+  are not in BodyParts3D: the rim there is 25-50 mm from the rib; see prepare's doc).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from taichi_diaphragm import regions as R
+from taichi_diaphragm.mesh import io as mio
+from taichi_diaphragm.mesh.bundle import BOTTOM, TOP, DiaphragmMesh, MeshError
+from taichi_diaphragm.mesh.prepare import load_bones, prepare_mesh, quality
+
+from conftest import SHARED_MESHES
+from test_cli import cli, read_png
+
+MESH6 = SHARED_MESHES / "diaphragm_FJ3131_6k.ply"
+MESH14 = SHARED_MESHES / "diaphragm_FJ3131_14k.ply"
+BONES = SHARED_MESHES / "bones"
+LUNGS = SHARED_MESHES / "lungs.ply"
+TARGET = 6.0
+
+
+@pytest.fixture(scope="module")
+def prepared():
+    return prepare_mesh(MESH6, bones_dir=BONES, lungs=LUNGS, target_edge_mm=TARGET)
+
+
+@pytest.fixture(scope="module")
+def bundle(tmp_path_factory):
+    """The same preparation through the CLI (one subprocess for the module)."""
+    out = tmp_path_factory.mktemp("prep") / "bp3d_6k.npz"
+    r = cli("mesh", "prepare", MESH6, "--bones", BONES, "--lungs", LUNGS,
+            "--target-edge", TARGET, "--out", out)
+    return r, out
+
+
+def test_remeshing_removes_slivers(prepared):
+    mesh, rep = prepared
+    before, after = rep["before"], rep["after"]
+    assert before["share_min_angle_below_10deg"] > 0.10, before
+    assert after["share_min_angle_below_10deg"] < 0.02, after
+    assert after["min_angle_p5_deg"] > 25.0 > before["min_angle_p5_deg"]
+    assert 0.75 * TARGET < after["edge_median_mm"] < 1.25 * TARGET
+    assert after["edge_max_mm"] < 2.5 * TARGET < before["edge_max_mm"]
+    e = mesh.edges()
+    el = np.linalg.norm(mesh.vertices[e[:, 0]] - mesh.vertices[e[:, 1]], axis=1)
+    lo, hi = np.percentile(el, [1, 99])
+    assert 0.4 * TARGET < lo and hi < 2.2 * TARGET, (lo, hi)
+    assert quality(mesh.vertices, mesh.faces)["vertices"] == mesh.n_vertices > 3000
+
+
+def test_two_linked_sheets(prepared):
+    mesh, rep = prepared
+    assert rep["mode"] == "shell"
+    n_top, n_bot = (mesh.sheet == TOP).sum(), (mesh.sheet == BOTTOM).sum()
+    assert 0.35 < n_top / mesh.n_vertices < 0.65, (n_top, n_bot)
+    assert rep["linked_fraction"] > 0.9
+    assert mesh.meta["linked_fraction"] == rep["linked_fraction"]
+    lk = mesh.links
+    assert (mesh.sheet[lk[:, 0]] == BOTTOM).all() and (mesh.sheet[lk[:, 1]] == TOP).all()
+    ll = np.linalg.norm(mesh.vertices[lk[:, 0]] - mesh.vertices[lk[:, 1]], axis=1)
+    assert np.median(ll) < 8.0 and ll.max() <= 12.0 + 2 * TARGET
+
+
+def test_every_region_kind_in_range(prepared):
+    mesh, rep = prepared
+    c = mesh.region_counts()
+    assert rep["regions"]["muscle"]["vertices"] == c["muscle"]
+    assert c["muscle"] > 0.4 * mesh.n_vertices
+    assert 5 <= c["sternal"] <= 80, c
+    assert 8 <= c["lumbar"] <= 120, c
+    for side in R.SIDES:
+        for rib in R.COSTAL_RIBS:
+            assert 5 <= c[f"costal_{side}{rib}"] <= 250, (side, rib, c)
+    costal = sum(c[f"costal_{s}{r}"] for s in R.SIDES for r in R.COSTAL_RIBS)
+    assert 150 <= costal <= 1200
+    assert 0.15 <= rep["tendon_share_of_top"] <= 0.35, rep["tendon_share_of_top"]
+    top = mesh.sheet == TOP
+    assert 0.15 < mesh.loaded[top].mean() < 0.6
+    assert not mesh.loaded[~top].any()
+    assert not mesh.loaded[R.is_attachment(mesh.region)].any()
+    # the tendon lies on the upper dome, the lumbar tips at the bottom
+    z = mesh.vertices[:, 2]
+    assert z[mesh.region == R.CENTRAL_TENDON].mean() > z[mesh.region == R.MUSCLE].mean()
+    assert z[mesh.region == R.LUMBAR].max() < np.percentile(z, 10)
+
+
+def test_attachment_groups_separated_by_muscle(prepared):
+    mesh, _ = prepared
+    e = mesh.edges()
+    ra, rb = mesh.region[e[:, 0]], mesh.region[e[:, 1]]
+    aa, ab = R.is_attachment(ra), R.is_attachment(rb)
+    assert not np.any(aa & ab & (ra != rb)), "an edge joins two attachment groups"
+    assert not np.any(aa & (rb == R.CENTRAL_TENDON)) and not np.any(ab & (ra == R.CENTRAL_TENDON))
+
+
+def test_costal_vertices_near_their_rib(prepared):
+    mesh, rep = prepared
+    bones = load_bones(BONES)
+    for rid, pts in bones["rib_points"].items():
+        sel = mesh.region == rid
+        med = float(np.median(cKDTree(pts).query(mesh.vertices[sel])[0]))
+        side, rib = R.costal_side_rib(rid)
+        limit = 50.0 if rib in (8, 9) else 8.0
+        assert med < limit, (side, rib, med)
+        assert rep["costal_median_distance_mm"][R.REGION_NAMES[rid]] == pytest.approx(med, abs=0.5)
+    # costal vertices are on the correct side
+    x = mesh.vertices[:, 0] - mesh.vertices[:, 0].mean()
+    for rid in R.COSTAL_IDS:
+        side, _ = R.costal_side_rib(rid)
+        xs = x[mesh.region == rid]
+        assert (xs < 0).all() if side == "R" else (xs > 0).all()
+
+
+def test_cli_prepare_then_run(bundle, tmp_path):
+    r, out = bundle
+    assert r.returncode == 0, r.stderr
+    assert "Traceback" not in r.stderr
+    assert "faces with an angle < 10 deg" in r.stdout and "costal_L12" in r.stdout
+    m = DiaphragmMesh.load(out)
+    assert m.meta["linked_fraction"] > 0.9
+    run = cli("run", "--mesh", out, "--preset", "quiet_breathing", "--arch", "cpu",
+              "--no-frames", "--breaths", 1, "--no-progress", "--out", tmp_path / "run")
+    assert run.returncode == 0, run.stderr
+    assert "complete" in run.stdout and "dome excursion" in run.stdout
+    z = np.load(tmp_path / "run" / "positions.npz")
+    assert np.all(np.isfinite(z["positions"]))
+    assert np.abs(z["positions"][-1] - z["rest_positions"]).max() < 100.0
+
+
+def test_cli_show_writes_png(bundle, tmp_path):
+    _, out = bundle
+    png = tmp_path / "show.png"
+    r = cli("mesh", "show", out, "--out", png, "--bones", BONES, "--size", 200)
+    assert r.returncode == 0, r.stderr
+    assert "central_tendon" in r.stdout
+    img = read_png(png)
+    assert img.shape == (200, 600, 3)
+    for k in range(3):  # each view shows something
+        assert img[:, 200 * k:200 * (k + 1)].std() > 10
+
+
+def _refused(tmp_path, path, *extra):
+    r = cli("mesh", "prepare", path, "--out", tmp_path / "x.npz", *extra)
+    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "x.npz").exists()
+    return r.stderr
+
+
+def test_refuses_unusable_meshes(tmp_path):
+    import trimesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=4)
+    sphere.apply_scale(100.0)
+    sphere.export(tmp_path / "sphere.ply")
+    assert "not a thin shell" in _refused(tmp_path, tmp_path / "sphere.ply")
+    tiny = trimesh.creation.icosphere(subdivisions=1)
+    tiny.apply_scale(100.0)
+    tiny.export(tmp_path / "tiny.ply")
+    assert "only 42 vertices" in _refused(tmp_path, tmp_path / "tiny.ply")
+    (tmp_path / "garbage.ply").write_bytes(b"ply\nformat nonsense\x00\x01\x02" * 20)
+    assert "could not read" in _refused(tmp_path, tmp_path / "garbage.ply")
+    assert "no such file" in _refused(tmp_path, tmp_path / "missing.ply")
+
+
+def test_too_few_vertices_after_remeshing():
+    # a 25 mm target leaves ~650 vertices (the remesher saturates near 20 mm edges)
+    with pytest.raises(MeshError, match="too few vertices"):
+        prepare_mesh(MESH6, target_edge_mm=25.0, min_vertices=1000)
+
+
+def test_without_bones_and_lungs_falls_back_to_geometry():
+    mesh, rep = prepare_mesh(MESH6, target_edge_mm=0)
+    assert rep["after"] is None and rep["before"]["vertices"] == mesh.n_vertices
+    c = mesh.region_counts()
+    assert c["lumbar"] > 0 and c["sternal"] > 0 and c["central_tendon"] > 0
+    assert sum(c[f"costal_{s}{r}"] for s in R.SIDES for r in R.COSTAL_RIBS) > 50
+    assert mesh.loaded.any() and rep["linked_fraction"] > 0.9
+
+
+def test_14k_prepares_and_runs(tmp_path):
+    from taichi_diaphragm.backend import init_backend
+    from taichi_diaphragm.config import load_preset
+    from taichi_diaphragm.sim import Simulation
+
+    mesh, rep = prepare_mesh(MESH14, bones_dir=BONES, lungs=LUNGS, target_edge_mm=TARGET)
+    assert rep["after"]["share_min_angle_below_10deg"] < 0.02
+    assert rep["linked_fraction"] > 0.9
+    assert 0.15 <= rep["tendon_share_of_top"] <= 0.35
+    init_backend("cpu", "f32", quiet=True)
+    sim = Simulation(mesh, load_preset("quiet_breathing"), arch="cpu")
+    sim.step(100)
+    sim.check_health()
+    x = sim.positions()
+    assert np.all(np.isfinite(x))
+    assert np.abs(x - mesh.vertices).max() > 0.01
+
