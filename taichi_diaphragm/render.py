@@ -292,7 +292,7 @@ VIEWS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] 
     "oblique": ((0.55, -0.75, 0.45), (0.0, 0.0, 1.0)),  # anterior-left-superior
 }
 
-_FOV_DEG = 35.0
+FOV_DEG = 35.0  #: vertical field of view of every camera here
 
 
 def _view_basis(view) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -327,7 +327,7 @@ def _fit_camera(points: np.ndarray, view, aspect: float, fill: float):
     c = c + right * 0.5 * (x.max() + x.min()) + up * 0.5 * (y.max() + y.min())
     q = points - c
     x, y, z = q @ right, q @ up, q @ d
-    ty = np.tan(np.radians(_FOV_DEG) / 2.0) * fill
+    ty = np.tan(np.radians(FOV_DEG) / 2.0) * fill
     tx = ty * aspect
     dist = max(
         float(np.max(z + np.abs(x) / tx)),
@@ -427,6 +427,7 @@ class Renderer:
         self.show_context = True
         self.image: np.ndarray | None = None
         self._gui_warm = False
+        self._warm = False
         self._locked: tuple | None = None  # (position, target, up) in mm when locked
         self._transform: tuple[np.ndarray, float] | None = None  # (centre mm, scale mm)
 
@@ -442,7 +443,7 @@ class Renderer:
         self.canvas = self.window.get_canvas()
         self.scene = self.window.get_scene()
         self.camera = ti.ui.Camera()
-        self.camera.fov(_FOV_DEG)
+        self.camera.fov(FOV_DEG)
 
         f32 = ti.f32
         self._x = ti.Vector.field(3, f32, shape=n_vertices)
@@ -534,6 +535,13 @@ class Renderer:
         centre, scale = self._transform
         return (p - centre) / scale
 
+    @property
+    def transform(self) -> tuple[np.ndarray, float]:
+        """(centre mm, scale mm): normalised = (mm - centre) / scale."""
+        if self._transform is None:
+            raise RuntimeError("nothing drawn yet: call normalise() or draw() first")
+        return self._transform
+
     def normalise(self, positions_mm: np.ndarray) -> np.ndarray:
         """Positions in the frame the camera works in: centred on the first drawn (or
         locked) shape and scaled to about unit size."""
@@ -559,6 +567,12 @@ class Renderer:
                 camera.  Ignored while the camera is locked.
             caption: optional text drawn in the top-left corner.
         """
+        if not self._warm:
+            # a fresh GGUI window can hand back an incomplete first image: draw one
+            # frame and throw it away
+            self._warm = True
+            self.draw(positions_mm, colours, view)
+            self.window.get_image_buffer_as_numpy()
         self.draw(positions_mm, colours, view)
         if caption:
             self._draw_caption(str(caption))

@@ -456,3 +456,41 @@ def test_gui_without_display_says_what_to_do(tmp_path):
     assert "taichi-diaphragm run" in r.stderr and "xvfb" in r.stderr.lower(), r.stderr
     assert "Traceback" not in r.stderr, r.stderr
     assert not list(tmp_path.glob("imgui.ini")), "a window was opened anyway"
+
+
+def test_paint_mode_relabels_the_running_simulation(display, tmp_path):
+    """Paint in the real window: the script paints at a window point through the real
+    camera (ray pick on the displayed mesh), the regions go to the running simulation
+    and back to the bundle, and the painted patch shows in the window."""
+    from taichi_diaphragm import default_mesh, regions as R
+    from taichi_diaphragm.mesh.bundle import DiaphragmMesh
+
+    bundle = tmp_path / "mesh.npz"
+    default_mesh().save(bundle)
+    before = DiaphragmMesh.load(bundle).region
+    script = write_script(tmp_path / "paint.yaml", [
+        {"frame": 3, "screenshot": str(tmp_path / "before.png")},
+        {"frame": 5, "paint": {"x": 0.56, "y": 0.55, "region": "lumbar", "radius_mm": 25}},
+        {"frame": 8, "save_regions": True},
+        {"frame": 10, "screenshot": str(tmp_path / "after.png")},
+        {"frame": 40, "quit": True}])
+    proc = start_gui(tmp_path, display, "--mesh", bundle, "--script", script)
+    code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    n_lumbar = int(np.sum(before == R.LUMBAR))
+    assert dump["region_counts"]["lumbar"] > n_lumbar + 20, dump["region_counts"]
+    after = DiaphragmMesh.load(bundle).region
+    painted = np.flatnonzero(after != before)
+    assert len(painted) > 20 and np.all(after[painted] == R.LUMBAR)
+    # the painted vertices are pinned: lumbar is fixed, so they no longer descend
+    assert dump["metrics"]["disp_lumbar_mm"] < 0.5
+    green = (np.array(R.REGION_COLOURS[R.LUMBAR]) * 255).astype(int)
+
+    def greenish(img):
+        view = img[int(0.3 * H):int(0.75 * H), int(0.31 * W):int(0.8 * W)]
+        g = view[..., 1] - np.maximum(view[..., 0], view[..., 2])
+        return int(np.sum(g > 60))
+
+    b, a = read_png(tmp_path / "before.png"), read_png(tmp_path / "after.png")
+    assert greenish(a) > greenish(b) + 500, (greenish(b), greenish(a), green)

@@ -20,6 +20,7 @@ from ..stability import SimulationDiverged, UnstableTimeStep
 from . import controls as C
 from .camera import OrbitCamera
 from .chart import StripChart
+from .paint import PaintSession, brush, camera_ray, pick
 
 PANEL_W = 0.30            #: width of the left panels, as a fraction of the window
 RIGHT_W = 0.19            #: width of the right column (legend, run controls)
@@ -52,12 +53,15 @@ class ScriptStep:
     screenshot: str | None = None
     colour: str | None = None
     pause: bool | None = None
+    paint: dict | None = None     # {x, y (window 0..1, y up), region, radius_mm}
+    save_regions: bool = False
     quit: bool = False
 
 
 def load_script(path: str | os.PathLike) -> list[ScriptStep]:
     """A YAML list of steps: ``{frame: N, set: {dotted.path: value}, screenshot: FILE,
-    colour: region|displacement|strain, pause: bool, quit: bool}``."""
+    colour: region|displacement|strain, pause: bool, paint: {x, y, region, radius_mm},
+    save_regions: bool, quit: bool}``."""
     try:
         data = yaml.safe_load(Path(path).read_text())
     except (OSError, yaml.YAMLError) as exc:
@@ -68,7 +72,8 @@ def load_script(path: str | os.PathLike) -> list[ScriptStep]:
     for i, item in enumerate(data):
         if not isinstance(item, dict) or "frame" not in item:
             raise PresetError(f"script {path}: step {i} needs a 'frame'")
-        unknown = set(item) - {"frame", "set", "screenshot", "colour", "pause", "quit"}
+        unknown = set(item) - {"frame", "set", "screenshot", "colour", "pause", "paint",
+                               "save_regions", "quit"}
         if unknown:
             raise PresetError(f"script {path}: step {i}: unknown key(s) {sorted(unknown)}")
         steps.append(ScriptStep(**item))
@@ -99,7 +104,8 @@ class App:
 
     def __init__(self, sim, params: Params, res=(1280, 800), save_dir: Path = Path("."),
                  steps_per_frame: int = 8, script: list[ScriptStep] | None = None,
-                 show_window: bool = True):
+                 show_window: bool = True, mesh_path: str | os.PathLike | None = None,
+                 context_meshes=None):
         import taichi as ti
 
         from ..render import Renderer
@@ -114,6 +120,8 @@ class App:
         self.renderer = Renderer(sim.model.faces, sim.model.n_vertices, res=res,
                                  show_window=show_window, attachment_mask=sim.model.kinematic,
                                  edges=sim.model.edges, fill=0.8)
+        if context_meshes:
+            self.renderer.set_context_meshes(context_meshes)
         self.window = self.renderer.window
         self.canvas = self.renderer.canvas
         self.renderer.normalise(sim.model.rest_positions)
@@ -136,6 +144,13 @@ class App:
         self._t_last = time.perf_counter()
         self._quit = False
         self.region_colours = None
+        # painting (thesis 10.1: the in-simulator selection tool)
+        self.mesh_path = Path(mesh_path) if mesh_path else None
+        self.painting = False
+        self.paint = PaintSession(sim.regions)
+        self.paint_region = R.CENTRAL_TENDON
+        self.brush_mm = 12.0
+        self._stroke = False
         #: wall-clock totals for the benchmark: physics steps, everything else per frame
         self.timing = {"frames": 0, "physics_s": 0.0, "frame_s": 0.0, "steps": 0}
         self._frame_physics_s, self._frame_steps = 0.0, 0
@@ -189,6 +204,10 @@ class App:
         last, self._last_cursor = self._last_cursor, (x, y)
         if last is None or x < PANEL_W:
             return
+        if self.painting:
+            self.handle_paint(x, y, w.is_pressed(ti.ui.LMB))
+            if w.is_pressed(ti.ui.LMB):
+                return
         dx, dy = x - last[0], y - last[1]
         if dx == 0 and dy == 0:
             return
@@ -198,6 +217,65 @@ class App:
             self.camera.orbit(-dx, -dy)
         elif w.is_pressed(ti.ui.RMB):
             self.camera.pan(-dx, -dy)
+
+    def handle_paint(self, x: float, y: float, pressed: bool) -> None:
+        """While the button is down, paint under the cursor; on release, apply the stroke."""
+        if pressed:
+            self.paint_at(x, y)
+            self._stroke = True
+        elif self._stroke:
+            self._stroke = False
+            self.apply_regions()
+
+    def paint_at(self, x: float, y: float) -> int:
+        """Paint the brush at window point (x, y); returns how many labels changed."""
+        from ..render import FOV_DEG
+
+        centre, scale = self.renderer.transform
+        o, d = camera_ray((x, y), self.camera.pose(), FOV_DEG, self.res[0] / self.res[1])
+        positions = self.sim.positions()
+        hit = pick(positions, self.sim.model.faces, o * scale + centre, d)
+        if hit is None:
+            return 0
+        n = self.paint.paint(brush(positions, hit, self.brush_mm), self.paint_region)
+        if n:
+            self.region_colours = None
+        return n
+
+    def apply_regions(self) -> None:
+        """Send the painted labels to the running simulation (no restart)."""
+        try:
+            self.sim.set_regions(self.paint.region)
+        except (UnstableTimeStep, ValueError) as exc:
+            self.message = f"regions refused: {exc}"
+            return
+        self.region_colours = None
+        self.message = "regions applied"
+
+    def save_regions(self) -> Path:
+        """Write the painted labels back to the bundle it came from (or a new one)."""
+        if self.mesh_path is not None and self.mesh_path.suffix == ".npz":
+            path = self.mesh_path
+        else:
+            self.save_dir.mkdir(parents=True, exist_ok=True)
+            path = self.save_dir / f"painted_{time.strftime('%Y%m%d_%H%M%S')}.npz"
+        self.paint.save(self.sim.mesh, path)
+        self.message = f"regions saved to {path}"
+        return path
+
+    def paint_widgets(self, w) -> None:
+        """Paint controls, at the end of the Run panel (it scrolls)."""
+        w.text("paint regions:")
+        self.painting = w.checkbox("paint mode (left-drag)", self.painting)
+        self.paint_region = w.slider_int("region", self.paint_region, 0, R.N_REGIONS - 1)
+        w.text(f"  = {R.REGION_NAMES[self.paint_region]}",
+               color=tuple(float(c) for c in R.REGION_COLOURS[self.paint_region]))
+        self.brush_mm = w.slider_float("brush (mm)", self.brush_mm, 2.0, 40.0)
+        if w.button("undo stroke") and self.paint.undo():
+            self.region_colours = None
+            self.apply_regions()
+        if w.button("save regions to bundle"):
+            self.save_regions()
 
     def handle_keys(self) -> None:
         for e in self.window.get_events(self.ti.ui.PRESS):
@@ -247,7 +325,7 @@ class App:
         if self.colour_mode == "strain":
             return colour_by_scalar(strain_per_vertex(self.sim.model, x), 0.0, STRAIN_MAX)
         if self.region_colours is None:
-            self.region_colours = colour_by_region(self.sim.model.region)
+            self.region_colours = colour_by_region(self.paint.region)
         return self.region_colours
 
     def draw_chart(self) -> None:
@@ -334,6 +412,7 @@ class App:
             for v in ("anterior", "left", "superior", "oblique"):
                 if w.button(f"view {v}"):
                     self.reset_view(v)
+            self.paint_widgets(w)
         with gui.sub_window("Readouts", PANEL_W + 0.005, 0.0, 0.30, 0.36) as w:
             w.text(f"{self._fps:6.1f} frames/s   {self._sps:7.0f} physics steps/s")
             w.text(f"t = {m['time_s']:.2f} s   phase {m['phase']:.2f}   drive {m['drive']:.2f}")
@@ -348,6 +427,8 @@ class App:
                 if w.button(f"by {mode}"):
                     self.colour_mode = mode
             self.renderer.show_edges = w.checkbox("show springs", self.renderer.show_edges)
+            self.renderer.show_context = w.checkbox("show bones and lungs",
+                                                    self.renderer.show_context)
             if self.message:
                 w.text(self.message[:300], color=(1.0, 0.55, 0.4))
         self.panel_legend(gui)
@@ -393,6 +474,13 @@ class App:
                 self.colour_mode = s.colour
             if s.pause is not None:
                 self.running = not s.pause
+            if s.paint:
+                self.paint_region = R.REGION_IDS[s.paint["region"]]
+                self.brush_mm = float(s.paint.get("radius_mm", self.brush_mm))
+                self.paint_at(float(s.paint["x"]), float(s.paint["y"]))
+                self.apply_regions()
+            if s.save_regions:
+                self.save_regions()
             if s.screenshot:
                 self._pending_screenshot = s.screenshot
             if s.quit:
@@ -447,6 +535,8 @@ class App:
         state = {"frames": self.frame, "params": to_dict(self.sim.params),
                  "panel_params": to_dict(self.params),
                  "metrics": {k: float(v) for k, v in self.metrics.items()},
+                 "region_counts": {R.REGION_NAMES[i]: int(c) for i, c in enumerate(
+                     np.bincount(self.sim.regions, minlength=R.N_REGIONS))},
                  "chart_min_right_mm": float(min((y[0] for y in self.chart.y), default=0.0)),
                  "fps": self._fps, "physics_steps_per_s": self._sps, "timing": self.timing}
         Path(path).write_text(yaml.safe_dump(state, sort_keys=False))
