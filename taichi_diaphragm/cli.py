@@ -145,7 +145,7 @@ def cmd_gui(args) -> int:
         return _fail(str(exc))
     w, h = (int(v) for v in args.res.lower().split("x"))
     app = App(sim, params, res=(w, h), save_dir=Path(args.save_dir),
-              steps_per_frame=args.steps_per_frame, script=script)
+              steps_per_frame=args.steps_per_frame, script=script, mesh_path=args.mesh)
     frames = app.run(max_frames=args.frames, dump=args.dump)
     print(f"taichi-diaphragm: gui closed after {frames} frames")
     return 0
