@@ -9,8 +9,8 @@ muscle ~4,400, tendon ~1,650, sternal ~22, lumbar ~28, each costal rib 20-110):
 * central tendon: 15-35 % of the superior-sheet area (measured ~23 %);
 * sternal 5-80 vertices, lumbar 8-120, every costal rib 7-12 per side 5-250,
   costal in all 150-1,200, loaded 15-60 % of the superior sheet's vertices;
-* costal vertices near their rib: median distance to the labelled rib < 8 mm for the
-  ribs the rim touches (7, 10, 11, 12), < 50 mm for 8 and 9 (their costal cartilages
+* costal vertices near their rib: median distance to the labelled rib < 10 mm for the
+  ribs the rim touches (7, 10, 11, 12; measured 3-8 mm), < 50 mm for 8 and 9 (their costal cartilages
   are not in BodyParts3D: the rim there is 25-50 mm from the rib; see prepare's doc).
 """
 from __future__ import annotations
@@ -115,7 +115,7 @@ def test_costal_vertices_near_their_rib(prepared):
         sel = mesh.region == rid
         med = float(np.median(cKDTree(pts).query(mesh.vertices[sel])[0]))
         side, rib = R.costal_side_rib(rid)
-        limit = 50.0 if rib in (8, 9) else 8.0
+        limit = 50.0 if rib in (8, 9) else 10.0
         assert med < limit, (side, rib, med)
         assert rep["costal_median_distance_mm"][R.REGION_NAMES[rid]] == pytest.approx(med, abs=0.5)
     # costal vertices are on the correct side

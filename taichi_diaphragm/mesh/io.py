@@ -242,7 +242,11 @@ def orient_outward(tm) -> tuple[np.ndarray, np.ndarray]:
     centroid); returns contiguous (vertices float64, faces int32)."""
     import trimesh
 
-    trimesh.repair.fix_winding(tm)
+    try:
+        trimesh.repair.fix_winding(tm)
+    except ImportError as exc:  # trimesh needs networkx only for inconsistent winding
+        raise MeshError(f"the faces are wound inconsistently and trimesh needs {exc.name} "
+                        f"to fix that: pip install {exc.name}") from None
     vertices = np.asarray(tm.vertices, dtype=np.float64)
     faces = np.asarray(tm.faces, dtype=np.int64)
     if _signed_volume(vertices, faces) < 0:

@@ -15,7 +15,10 @@
    ``feature_deg`` = 90 deg so that only the rim fold is kept as a feature: at the default 30
    deg the remesher keeps many slivers along slightly creased lines of a decimated mesh).
    pymeshlab is optional (``pip install 'taichi-diaphragm[mesh]'``); ``target_edge_mm=0``
-   skips remeshing. The result is cleaned again.
+   skips remeshing. Vertices closer than a quarter of the target are then merged
+   (the remesher leaves a few 0.1-0.5 mm edges by the holes' borders, which a deep breath
+   strains many-fold), non-manifold edges/vertices repaired, and a 3-iteration remeshing
+   pass relaxes the result, which is cleaned again.
 3. **Sheets**: a shell must be thin: at least :data:`MIN_THIN_FRACTION` of its faces must
    have a face facing them across the wall within 6 % of the extent
    (:func:`io.pair_faces`); then :func:`io.split_sheets`. Two sheets are their
@@ -29,7 +32,9 @@
      ``costal_cartilage07_S.ply``, which in BodyParts3D is the whole costal margin,
      cartilages 7-10), and within ``rim_band_mm`` (12 mm) of the rim (the fold where the
      sheets meet, or the boundary of two separate sheets), so that the zone of
-     apposition higher up the ribs stays free. A vertex takes the rib whose surface is
+     apposition higher up the ribs stays free (the *outer* rim: rim vertices at an
+     elliptical radius above 0.6 of the half extents, not the borders of the foramina
+     near the top). A vertex takes the rib whose surface is
      nearest; a cartilage point counts for the rib (7-10, same side) nearest to it.
      BodyParts3D has costal cartilages 1-7 only, so the rim between cartilage 7's
      lateral end and rib 10 lies 25-50 mm from any bone; there, rim-band vertices whose
@@ -195,6 +200,16 @@ def _remesh(v, f, target: float, iterations: int, feature_deg: float):
         ms.meshing_isotropic_explicit_remeshing(
             iterations=int(iterations), targetlen=pymeshlab.PureValue(float(target)),
             featuredeg=float(feature_deg))
+        # the remesher leaves a few edges of 0.1-0.5 mm next to the holes' borders,
+        # which a breath strains many-fold: merge vertices closer than a quarter of the
+        # target, repair what that makes non-manifold, and relax with a short pass
+        ms.meshing_merge_close_vertices(threshold=pymeshlab.PureValue(0.25 * float(target)))
+        ms.meshing_repair_non_manifold_edges()
+        ms.meshing_repair_non_manifold_vertices()
+        ms.meshing_re_orient_faces_coherently()
+        ms.meshing_isotropic_explicit_remeshing(
+            iterations=3, targetlen=pymeshlab.PureValue(float(target)),
+            featuredeg=float(feature_deg))
     except Exception as exc:  # noqa: BLE001 - pymeshlab raises its own types
         raise MeshError(f"pymeshlab could not remesh the surface ({exc})") from None
     m = ms.current_mesh()
@@ -346,7 +361,12 @@ def label_prepared_regions(
     info: dict = {"lumbar_rule": "io.label_regions crura tips"}
     bone_dist = np.full(len(v), np.inf)
     if bones is not None:
-        rim_d = cKDTree(v[rim]).query(v)[0] if rim.any() else np.full(len(v), np.inf)
+        # the outer rim only: the sheets also meet round the foramina near the top
+        ext = np.ptp(v, axis=0)
+        c = v.mean(axis=0)
+        r_ell = np.hypot((v[:, 0] - c[0]) / (0.5 * ext[0]), (v[:, 1] - c[1]) / (0.5 * ext[1]))
+        outer = rim & (r_ell > 0.6)
+        rim_d = cKDTree(v[outer]).query(v)[0] if outer.any() else np.full(len(v), np.inf)
         dist, idx = cKDTree(bones["points"]).query(v)
         lab = bones["label"][idx]
         cand = (dist <= attach_distance_mm) & (rim_d <= rim_band_mm) & ~lumbar
