@@ -31,6 +31,15 @@ def cmd_presets(args) -> int:
     return 0
 
 
+def _mesh_and_context(args):
+    """The --mesh (or the embedded default) and the --bones / --lungs context meshes."""
+    from .mesh.io import load_context_meshes, load_mesh
+    from .runner import default_mesh
+
+    mesh = load_mesh(args.mesh) if args.mesh else default_mesh()
+    return mesh, load_context_meshes(args.bones, args.lungs)
+
+
 def cmd_run(args) -> int:
     from .backend import BackendError, init_backend
     from .config import PresetError, load_preset
@@ -41,14 +50,7 @@ def cmd_run(args) -> int:
     except PresetError as exc:
         return _fail(str(exc))
     try:
-        if args.mesh:
-            from .mesh.io import load_mesh
-
-            mesh = load_mesh(args.mesh)
-        else:
-            from .runner import default_mesh
-
-            mesh = default_mesh()
+        mesh, context = _mesh_and_context(args)
     except MeshError as exc:
         return _fail(str(exc))
     try:
@@ -85,7 +87,8 @@ def cmd_run(args) -> int:
     from .runner import run
 
     res = run(sim, params, out, n_steps, frame_every, frames=not args.no_frames,
-              colour=args.colour, view=args.view, progress=not args.no_progress)
+              colour=args.colour, view=args.view, progress=not args.no_progress,
+              context_meshes=context)
     s = res.summary
     sps = res.steps / res.physics_s if res.physics_s > 0 else float("nan")
     print(f"taichi-diaphragm: {res.status}: {res.steps} steps, {res.frames} frames in "
@@ -120,14 +123,7 @@ def cmd_gui(args) -> int:
     except PresetError as exc:
         return _fail(str(exc))
     try:
-        if args.mesh:
-            from .mesh.io import load_mesh
-
-            mesh = load_mesh(args.mesh)
-        else:
-            from .runner import default_mesh
-
-            mesh = default_mesh()
+        mesh, context = _mesh_and_context(args)
     except MeshError as exc:
         return _fail(str(exc))
     try:
@@ -145,7 +141,8 @@ def cmd_gui(args) -> int:
         return _fail(str(exc))
     w, h = (int(v) for v in args.res.lower().split("x"))
     app = App(sim, params, res=(w, h), save_dir=Path(args.save_dir),
-              steps_per_frame=args.steps_per_frame, script=script, mesh_path=args.mesh)
+              steps_per_frame=args.steps_per_frame, script=script, mesh_path=args.mesh,
+              context_meshes=context)
     frames = app.run(max_frames=args.frames, dump=args.dump)
     print(f"taichi-diaphragm: gui closed after {frames} frames")
     return 0
@@ -174,44 +171,19 @@ def cmd_mesh_prepare(args) -> int:
     return 0
 
 
-def _context_meshes(bones: str | None, lungs: str | None) -> list:
-    """(vertices, faces, rgb) of the bones in ``bones`` and the lungs file, for rendering."""
-    import numpy as np
-
-    from .mesh.io import read_surface
-
-    ctx = []
-    if bones:
-        d = Path(bones)
-        if not d.is_dir():
-            raise FileNotFoundError(f"{d}: bones folder not found")
-        # the attachment bones only (lower ribs, costal margin, xiphoid, T12): the upper
-        # rib cage would hide the superior view
-        names = ([f"rib{r:02d}_{s}.ply" for s in "LR" for r in range(7, 13)]
-                 + [f"costal_cartilage07_{s}.ply" for s in "LR"] + ["xiphoid.ply", "T12_vertebra.ply"])
-        files = [d / n for n in names if (d / n).is_file()] or sorted(d.glob("*.ply"))
-        for p in files:
-            tm = read_surface(p)
-            ctx.append((np.asarray(tm.vertices), np.asarray(tm.faces), (0.92, 0.90, 0.80)))
-    if lungs:
-        tm = read_surface(Path(lungs))
-        ctx.append((np.asarray(tm.vertices), np.asarray(tm.faces), (0.55, 0.70, 0.95)))
-    return ctx
-
-
 def cmd_mesh_show(args) -> int:
     import numpy as np
 
     from .backend import BackendError, init_backend
     from .mesh.bundle import MeshError
-    from .mesh.io import load_mesh
+    from .mesh.io import load_context_meshes, load_mesh
     from .mesh.prepare import format_regions, region_table
     from .render import Renderer, VulkanUnavailable, check_vulkan, colour_by_region, write_png
 
     try:
         mesh = load_mesh(args.bundle, link=False)
-        ctx = _context_meshes(args.bones, args.lungs)
-    except (MeshError, FileNotFoundError) as exc:
+        ctx = load_context_meshes(args.bones, args.lungs)
+    except MeshError as exc:
         return _fail(str(exc))
     print(f"taichi-diaphragm: {mesh.name}: {mesh.n_vertices} vertices, {len(mesh.faces)} faces")
     print(format_regions(region_table(mesh)))
@@ -256,6 +228,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--view", default="oblique",
                    choices=("anterior", "posterior", "left", "right", "superior", "oblique"))
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--bones", help="folder of bone meshes drawn as context in the frames")
+    r.add_argument("--lungs", help="lung mesh drawn as context in the frames")
     r.add_argument("--out", required=True, help="output folder")
     r.set_defaults(func=cmd_run)
     g = sub.add_parser("gui", help="open the interactive window")
@@ -270,6 +244,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--script", help="YAML list of timed parameter changes and screenshots")
     g.add_argument("--frames", type=int, help="close after this many frames")
     g.add_argument("--dump", help="write the final parameters and metrics to this YAML file")
+    g.add_argument("--bones", help="folder of bone meshes shown as context")
+    g.add_argument("--lungs", help="lung mesh shown as context")
     g.set_defaults(func=cmd_gui)
     m = sub.add_parser("mesh", help="prepare and inspect diaphragm meshes")
     msub = m.add_subparsers(dest="mesh_command", required=True)

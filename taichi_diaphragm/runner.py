@@ -114,7 +114,8 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
 
 def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
         frames: bool = True, colour: str = "region", disp_max_mm: float = 20.0,
-        view: str = "oblique", res=(960, 720), progress: bool = True) -> RunResult:
+        view: str = "oblique", res=(960, 720), progress: bool = True,
+        context_meshes=None) -> RunResult:
     """Step ``sim`` ``n_steps`` times, saving a frame every ``frame_every`` steps."""
     from tqdm import tqdm
 
@@ -125,7 +126,8 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
         from .render import Renderer, colour_by_region, colour_by_scalar
 
         renderer = Renderer(sim.model.faces, sim.model.n_vertices, res=res,
-                                     attachment_mask=sim.model.kinematic)
+                            attachment_mask=sim.model.kinematic,
+                            context_meshes=context_meshes or None)
         renderer.lock_camera(sim.model.rest_positions, view=view)
         region_colours = colour_by_region(sim.model.region)
     outputs = _Outputs(out, sim, params, frames)

@@ -216,3 +216,18 @@ def test_bodyparts3d_mesh_runs_a_few_steps(tmp_path):
     m = read_metrics(tmp_path / "bp3d" / "metrics.csv")
     assert all(np.all(np.isfinite(v)) for v in m.values())
     assert m["dome_right_dz_mm"][-1] < 0, "the BodyParts3D dome did not start to descend"
+
+
+def test_bones_and_lungs_as_context_in_frames(tmp_path, small_mesh):
+    args = ["run", "--mesh", small_mesh, "--arch", "cpu", "--steps", 10, "--frame-every", 10,
+            "--no-progress"]
+    r = cli(*args, "--out", tmp_path / "plain")
+    assert r.returncode == 0, r.stderr
+    r = cli(*args, "--bones", SHARED_MESHES / "bones", "--lungs", SHARED_MESHES / "lungs.ply",
+            "--out", tmp_path / "ctx")
+    assert r.returncode == 0, r.stderr
+    plain = read_png(tmp_path / "plain" / "frames" / "frame_00001.png").astype(float)
+    ctx = read_png(tmp_path / "ctx" / "frames" / "frame_00001.png").astype(float)
+    assert np.abs(plain - ctx).mean() > 5, "bones and lungs do not show in the frame"
+    r = cli(*args, "--bones", tmp_path / "no_such_dir", "--out", tmp_path / "bad")
+    assert r.returncode == 2 and "bones folder not found" in r.stderr

@@ -82,7 +82,7 @@ SIDECAR_SUFFIX = "_face_is_superior.npy"
 __all__ = [
     "load_mesh", "save_mesh", "split_sheets", "label_regions", "SURFACE_FORMATS",
     "read_surface", "pair_faces", "vertex_sheet", "rim_vertices", "erode_attachments",
-    "MIN_VERTICES",
+    "MIN_VERTICES", "load_context_meshes",
 ]
 
 
@@ -530,3 +530,31 @@ def label_regions(
         "n_loaded": int(loaded.sum()),
     }
     return region, loaded, info
+
+
+def load_context_meshes(bones: str | os.PathLike | None,
+                        lungs: str | os.PathLike | None) -> list:
+    """(vertices, faces, rgb) of the bones in folder ``bones`` and of the ``lungs`` file,
+    drawn as static context in frames and in the GUI (same millimetre frame).
+
+    Only the attachment bones are taken when present (ribs 7-12, costal cartilage 7,
+    xiphoid, T12): the upper rib cage would hide the superior view.
+    """
+    ctx = []
+    if bones:
+        d = Path(bones)
+        if not d.is_dir():
+            raise MeshError(f"{d}: bones folder not found")
+        names = ([f"rib{r:02d}_{s}.ply" for s in "LR" for r in range(7, 13)]
+                 + [f"costal_cartilage07_{s}.ply" for s in "LR"]
+                 + ["xiphoid.ply", "T12_vertebra.ply"])
+        files = [d / n for n in names if (d / n).is_file()] or sorted(d.glob("*.ply"))
+        if not files:
+            raise MeshError(f"{d}: no bone meshes (.ply) in this folder")
+        for p in files:
+            tm = read_surface(p)
+            ctx.append((np.asarray(tm.vertices), np.asarray(tm.faces), (0.92, 0.90, 0.80)))
+    if lungs:
+        tm = read_surface(Path(lungs))
+        ctx.append((np.asarray(tm.vertices), np.asarray(tm.faces), (0.55, 0.70, 0.95)))
+    return ctx
