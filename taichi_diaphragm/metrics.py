@@ -43,6 +43,14 @@ def metric_names() -> list[str]:
     return names
 
 
+def dome_dz(model: Model, apices: DomeApices, x: np.ndarray) -> tuple[float, float]:
+    """Cranio-caudal displacement (mm) of the right and left apex patches only: the
+    cheap part of :func:`measure`, for a live chart."""
+    dz = x[:, 2] - model.rest_positions[:, 2]
+    return (float(dz[apices.right].mean()) if len(apices.right) else 0.0,
+            float(dz[apices.left].mean()) if len(apices.left) else 0.0)
+
+
 def measure(model: Model, apices: DomeApices, x: np.ndarray, v: np.ndarray,
             mass: np.ndarray) -> dict:
     """Displacements (mm), strains, the CDM residual and kinetic energy at positions ``x``.
@@ -54,9 +62,8 @@ def measure(model: Model, apices: DomeApices, x: np.ndarray, v: np.ndarray,
     - kinetic_energy_J: sum 1/2 m v^2 (v in mm/s, hence the 1e-6).
     """
     rest = model.rest_positions
-    dz = x[:, 2] - rest[:, 2]
-    out = {"dome_right_dz_mm": float(dz[apices.right].mean()) if len(apices.right) else 0.0,
-           "dome_left_dz_mm": float(dz[apices.left].mean()) if len(apices.left) else 0.0}
+    right, left = dome_dz(model, apices, x)
+    out = {"dome_right_dz_mm": right, "dome_left_dz_mm": left}
     disp = np.linalg.norm(x - rest, axis=1)
     counts = np.bincount(model.region, minlength=R.N_REGIONS)
     sums = np.bincount(model.region, weights=disp, minlength=R.N_REGIONS)

@@ -16,6 +16,7 @@ import yaml
 
 from .. import regions as R
 from ..config import Params, PresetError, list_presets, load_preset, save_preset
+from ..metrics import dome_dz
 from ..stability import SimulationDiverged, UnstableTimeStep
 from . import controls as C
 from .camera import OrbitCamera
@@ -27,6 +28,7 @@ RIGHT_W = 0.19            #: width of the right column (legend, run controls)
 COLOUR_MODES = ("region", "displacement", "strain")
 DISP_MAX_MM = 20.0
 STRAIN_MAX = 0.3
+READOUT_EVERY = 10        #: frames between full measurements for the readouts
 
 
 class NoDisplay(RuntimeError):
@@ -154,6 +156,7 @@ class App:
         #: wall-clock totals for the benchmark: physics steps, everything else per frame
         self.timing = {"frames": 0, "physics_s": 0.0, "frame_s": 0.0, "steps": 0}
         self._frame_physics_s, self._frame_steps = 0.0, 0
+        self._positions = None
 
     # ---------------------------------------------------------------- parameters
     def apply(self, params: Params) -> bool:
@@ -300,9 +303,11 @@ class App:
         self._frame_steps += n
         if dt > 0:
             self._sps = 0.9 * self._sps + 0.1 * (n / dt) if self._sps else n / dt
-        m = self.sim.metrics()
-        self.chart.push(m["time_s"], (m["dome_right_dz_mm"], m["dome_left_dz_mm"]))
-        self.metrics = m
+        self._positions = self.sim.positions()
+        self.chart.push(self.sim.time, dome_dz(self.sim.model, self.sim.apices, self._positions))
+        # the full measurements (strains over every edge) only feed the readouts
+        if not self.running or self.frame % READOUT_EVERY == 0:
+            self.metrics = self.sim.metrics()
 
     def reset_view(self, view: str) -> None:
         """A preset view, shifted so the mesh sits between the left and right panels."""
@@ -499,7 +504,8 @@ class App:
             self.handle_mouse()
             if self.running:
                 self.step_once()
-            x = self.sim.positions()
+            x = self._positions if self._positions is not None else self.sim.positions()
+            self._positions = None
             self.renderer.draw(x, self.colours(x), camera=self.camera.pose())
             self.draw_chart()
             self.panel_user(gui)
@@ -532,6 +538,7 @@ class App:
         """Write what a test or a script wants to check: parameters and last metrics."""
         from ..config import to_dict
 
+        self.metrics = self.sim.metrics()
         state = {"frames": self.frame, "params": to_dict(self.sim.params),
                  "panel_params": to_dict(self.params),
                  "metrics": {k: float(v) for k, v in self.metrics.items()},
