@@ -140,6 +140,25 @@ def test_cli_prepare_then_run(bundle, tmp_path):
     z = np.load(tmp_path / "run" / "positions.npz")
     assert np.all(np.isfinite(z["positions"]))
     assert np.abs(z["positions"][-1] - z["rest_positions"]).max() < 100.0
+    # Same preset on the procedural default: the right dome within 15 %, the left within
+    # 35 % (measured 3 % and 18 %). The real left dome moves less: it is lower and
+    # flatter (its apex 16 mm below the right one, against 10 mm procedurally) and the
+    # lungs above it leave it 47 % of the load rather than 53 %.
+    ref = cli("run", "--preset", "quiet_breathing", "--arch", "cpu", "--no-frames",
+              "--breaths", 1, "--no-progress", "--out", tmp_path / "procedural")
+    assert ref.returncode == 0, ref.stderr
+    real = _excursions(tmp_path / "run" / "metrics.csv")
+    proc = _excursions(tmp_path / "procedural" / "metrics.csv")
+    assert abs(real[0] - proc[0]) < 0.15 * proc[0], (real, proc)
+    assert abs(real[1] - proc[1]) < 0.35 * proc[1], (real, proc)
+
+
+def _excursions(metrics_csv):
+    from test_cli import read_metrics
+
+    m = read_metrics(metrics_csv)
+    return tuple(float(m[f"dome_{s}_dz_mm"].max() - m[f"dome_{s}_dz_mm"].min())
+                 for s in ("right", "left"))
 
 
 def test_cli_show_writes_png(bundle, tmp_path):
