@@ -138,7 +138,7 @@ class App:
         self.message = ""
         self.recording: Path | None = None
         self.record_count = 0
-        self.preset_names = list_presets()
+        self.preset_names = self.available_presets()
         self.preset_index = 0
         self._last_cursor = None
         self._fps = 0.0
@@ -189,6 +189,11 @@ class App:
         save_preset(self.params, path)
         self.message = f"saved {path}"
         return path
+
+    def available_presets(self) -> list[str]:
+        """The shipped presets, then those saved from this GUI in ``save_dir``."""
+        saved = sorted(str(p) for p in self.save_dir.glob("gui_preset_*.yaml"))
+        return list_presets() + saved
 
     def load_named_preset(self, name_or_file) -> None:
         try:
@@ -406,9 +411,11 @@ class App:
             if w.button("save preset"):
                 self.save_current_preset()
             name = self.preset_names[self.preset_index] if self.preset_names else "-"
-            if w.button(f"load preset: {name}"):
-                self.load_named_preset(name)
+            name = Path(name).name if name.endswith(".yaml") else name
+            if w.button(f"load preset: {name}###load") and self.preset_names:
+                self.load_named_preset(self.preset_names[self.preset_index])
             if w.button("next preset"):
+                self.preset_names = self.available_presets()
                 self.preset_index = (self.preset_index + 1) % max(1, len(self.preset_names))
             if w.button("screenshot"):
                 self.screenshot()
