@@ -95,7 +95,8 @@ def cmd_run(args) -> int:
           f"{res.wall_s:.1f} s ({sps:.0f} physics steps/s on {sim.backend})")
     if s:
         print(f"taichi-diaphragm: dome excursion over the last breath: right "
-              f"{s['dome_excursion_right_mm']:.1f} mm, left {s['dome_excursion_left_mm']:.1f} mm")
+              f"{s['dome_excursion_right_mm']:.1f} mm, left {s['dome_excursion_left_mm']:.1f} mm; "
+              f"displaced volume {s['displaced_volume_mL']:.0f} mL")
     print(f"taichi-diaphragm: output in {out.resolve()}", flush=True)
     if res.status == "diverged":
         return _fail(res.message, EXIT_DIVERGED)
@@ -208,6 +209,17 @@ def cmd_mesh_show(args) -> int:
     return 0
 
 
+def cmd_report(args) -> int:
+    from .report import ReportError, make_report
+
+    try:
+        md = make_report(args.run_dir)
+    except ReportError as exc:
+        return _fail(str(exc))
+    print(f"taichi-diaphragm: report written to {md} (plots beside it)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="taichi-diaphragm",
                                  description="Real-time mass-spring + CDM diaphragm simulator")
@@ -232,6 +244,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--lungs", help="lung mesh drawn as context in the frames")
     r.add_argument("--out", required=True, help="output folder")
     r.set_defaults(func=cmd_run)
+    rp = sub.add_parser("report", help="plots and a markdown summary of a run folder")
+    rp.add_argument("run_dir", help="a folder written by 'run'")
+    rp.set_defaults(func=cmd_report)
     g = sub.add_parser("gui", help="open the interactive window")
     g.add_argument("--preset", default="quiet_breathing", help="preset name or YAML file")
     g.add_argument("--mesh", help="mesh bundle (.npz) or surface file")

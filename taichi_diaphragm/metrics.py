@@ -11,58 +11,120 @@ from .model import TOP, Model
 APEX_PATCH_MM = 15.0  #: dome apex displacement is the mean over top vertices this close
 
 
+REGIONAL = tuple(f"{ap}_{side}" for ap in ("anterior", "middle", "posterior")
+                 for side in ("right", "left"))
+
+
 @dataclass(frozen=True)
-class DomeApices:
-    """Top-sheet vertex patches around the highest point of each dome at rest."""
+class Probes:
+    """Where the measurements look, fixed from the rest shape.
+
+    - ``right`` / ``left``: top-sheet free vertices within APEX_PATCH_MM of each dome's
+      highest point (patient right is -X);
+    - ``top_faces``: faces of the top (thoracic) sheet, for the displaced volume;
+    - ``costal`` / ``margin``: costal attachment vertices, and costal + sternal ones, for
+      the lateral and antero-posterior diameters of the costal margin;
+    - ``regional``: free top-sheet vertices by antero-posterior third (of the Y extent)
+      and side, for regional displacement.
+    """
 
     right: np.ndarray
     left: np.ndarray
+    top_faces: np.ndarray
+    costal: np.ndarray
+    margin: np.ndarray
+    regional: dict
 
     @classmethod
-    def from_model(cls, model: Model) -> "DomeApices":
+    def from_model(cls, model: Model) -> "Probes":
         x = model.rest_positions
         free_top = (model.sheet == TOP) & model.free
         cx = np.median(x[:, 0])
-        out = []
-        for side in (x[:, 0] < cx, x[:, 0] >= cx):  # patient right is -X
+        apex = []
+        for side in (x[:, 0] < cx, x[:, 0] >= cx):
             cand = np.flatnonzero(free_top & side)
             if not len(cand):
-                out.append(cand)
+                apex.append(cand)
                 continue
-            apex = cand[np.argmax(x[cand, 2])]
-            d = np.linalg.norm(x[cand] - x[apex], axis=1)
-            out.append(cand[d <= APEX_PATCH_MM])
-        return cls(right=out[0], left=out[1])
+            top = cand[np.argmax(x[cand, 2])]
+            apex.append(cand[np.linalg.norm(x[cand] - x[top], axis=1) <= APEX_PATCH_MM])
+        faces = model.faces
+        top_faces = faces[np.all(model.sheet[faces] == TOP, axis=1)] if len(faces) else faces
+        costal = np.flatnonzero(np.isin(model.region, R.COSTAL_IDS))
+        margin = np.flatnonzero(np.isin(model.region, (*R.COSTAL_IDS, R.STERNAL)))
+        regional = {}
+        if free_top.any():
+            y = x[free_top, 1]
+            t1, t2 = np.quantile(y, [1 / 3, 2 / 3]) if len(y) > 2 else (y.min(), y.max())
+            idx = np.flatnonzero(free_top)
+            yi = x[idx, 1]
+            third = {"anterior": yi < t1, "middle": (yi >= t1) & (yi < t2), "posterior": yi >= t2}
+            for name in REGIONAL:
+                ap, side = name.split("_")
+                sel = third[ap] & ((x[idx, 0] < cx) if side == "right" else (x[idx, 0] >= cx))
+                regional[name] = idx[sel]
+        return cls(right=apex[0], left=apex[1], top_faces=top_faces, costal=costal,
+                   margin=margin, regional=regional)
+
+
+def displaced_volume_ml(rest: np.ndarray, x: np.ndarray, top_faces: np.ndarray) -> float:
+    """Signed volume swept by the top (thoracic) sheet from rest to ``x``, in mL.
+
+    Each top triangle (a, b, c) -> (a', b', c') sweeps a prism, split into the
+    tetrahedra (a, b, c, a'), (b, c, a', b'), (c, a', b', c'); their signed volumes
+    (1/6 of the triple products) are summed. Positive means the sheet moved against its
+    cranial normal, into the abdomen: volume added to the thorax (1 mL = 1000 mm^3).
+    """
+    if not len(top_faces):
+        return 0.0
+    a, b, c = (rest[top_faces[:, k]] for k in range(3))
+    a2, b2, c2 = (x[top_faces[:, k]] for k in range(3))
+
+    def tet(p, q, r, s):
+        return np.einsum("ij,ij->i", q - p, np.cross(r - p, s - p)) / 6.0
+
+    v = tet(a, b, c, a2) + tet(b, c, a2, b2) + tet(c, a2, b2, c2)
+    return float(-v.sum() / 1000.0)
+
+
+def dome_dz(model: Model, probes: Probes, x: np.ndarray) -> tuple[float, float]:
+    """Cranio-caudal displacement (mm) of the right and left apex patches only: the
+    cheap part of :func:`measure`, for a live chart."""
+    dz = x[:, 2] - model.rest_positions[:, 2]
+    return (float(dz[probes.right].mean()) if len(probes.right) else 0.0,
+            float(dz[probes.left].mean()) if len(probes.left) else 0.0)
 
 
 def metric_names() -> list[str]:
     names = ["step", "time_s", "phase", "drive", "dome_right_dz_mm", "dome_left_dz_mm"]
     names += [f"disp_{n}_mm" for n in R.REGION_NAMES]
     names += [f"max_strain_{t}" for t in R.TISSUE_NAMES]
+    names += [f"mean_strain_{t}" for t in R.TISSUE_NAMES]
+    names += ["displaced_volume_mL", "costal_lateral_diameter_change_mm",
+              "costal_ap_diameter_change_mm"]
+    names += [f"regional_{r}_dz_mm" for r in REGIONAL]
     names += ["constraint_residual", "kinetic_energy_J"]
     return names
 
 
-def dome_dz(model: Model, apices: DomeApices, x: np.ndarray) -> tuple[float, float]:
-    """Cranio-caudal displacement (mm) of the right and left apex patches only: the
-    cheap part of :func:`measure`, for a live chart."""
-    dz = x[:, 2] - model.rest_positions[:, 2]
-    return (float(dz[apices.right].mean()) if len(apices.right) else 0.0,
-            float(dz[apices.left].mean()) if len(apices.left) else 0.0)
-
-
-def measure(model: Model, apices: DomeApices, x: np.ndarray, v: np.ndarray,
+def measure(model: Model, probes: Probes, x: np.ndarray, v: np.ndarray,
             mass: np.ndarray) -> dict:
     """Displacements (mm), strains, the CDM residual and kinetic energy at positions ``x``.
 
     - dome_*_dz_mm: cranio-caudal (Z) displacement of the apex patch, negative = caudal;
     - disp_<region>_mm: mean displacement magnitude of the region's vertices;
-    - max_strain_<tissue>: max |L - L0| / L0 over that tissue's edges;
+    - max_strain_<tissue>, mean_strain_<tissue>: max and mean |L - L0| / L0 over that
+      tissue's edges;
+    - displaced_volume_mL: see :func:`displaced_volume_ml`;
+    - costal_*_diameter_change_mm: change of the costal margin's lateral (X) and
+      antero-posterior (Y, costal and sternal attachments) extent from rest;
+    - regional_<third>_<side>_dz_mm: mean cranio-caudal displacement of the free top
+      vertices in that antero-posterior third and side;
     - constraint_residual: RMS strain over the edges the CDM acts on (a free end);
     - kinetic_energy_J: sum 1/2 m v^2 (v in mm/s, hence the 1e-6).
     """
     rest = model.rest_positions
-    right, left = dome_dz(model, apices, x)
+    right, left = dome_dz(model, probes, x)
     out = {"dome_right_dz_mm": right, "dome_left_dz_mm": left}
     disp = np.linalg.norm(x - rest, axis=1)
     counts = np.bincount(model.region, minlength=R.N_REGIONS)
@@ -75,6 +137,18 @@ def measure(model: Model, apices: DomeApices, x: np.ndarray, v: np.ndarray,
     for t, name in enumerate(R.TISSUE_NAMES):
         sel = model.edge_tissue == t
         out[f"max_strain_{name}"] = float(np.abs(strain[sel]).max()) if sel.any() else 0.0
+        out[f"mean_strain_{name}"] = float(np.abs(strain[sel]).mean()) if sel.any() else 0.0
+    out["displaced_volume_mL"] = displaced_volume_ml(rest, x, probes.top_faces)
+    for key, idx, axis in (("costal_lateral_diameter_change_mm", probes.costal, 0),
+                           ("costal_ap_diameter_change_mm", probes.margin, 1)):
+        if len(idx) > 1:
+            out[key] = float(np.ptp(x[idx, axis]) - np.ptp(rest[idx, axis]))
+        else:
+            out[key] = 0.0
+    dz = x[:, 2] - rest[:, 2]
+    for name in REGIONAL:
+        idx = probes.regional.get(name, np.zeros(0, int))
+        out[f"regional_{name}_dz_mm"] = float(dz[idx].mean()) if len(idx) else 0.0
     free = model.free[e[:, 0]] | model.free[e[:, 1]]
     out["constraint_residual"] = float(np.sqrt(np.mean(strain[free] ** 2))) if free.any() else 0.0
     out["kinetic_energy_J"] = float(0.5 * np.sum(mass * np.sum(v * v, axis=1)) * 1e-6)

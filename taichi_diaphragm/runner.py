@@ -1,5 +1,6 @@
 """Headless runs: step a preset on a mesh and write frames, metrics, positions, params,
-and a plot of the dome's displacement (``dome.png``).
+a per-breath summary (``breaths.csv``) and a plot of the dome's displacement
+(``dome.png``).
 
 Every file is complete at all times: PNG frames and ``positions.npz`` are written to a
 temporary name and renamed, ``metrics.csv`` is appended one whole row at a time and
@@ -97,6 +98,43 @@ class _Outputs:
                 os.unlink(tmp)
 
 
+BREATH_COLUMNS = ("dome_right_dz_mm", "dome_left_dz_mm", "displaced_volume_mL",
+                  "costal_lateral_diameter_change_mm", "costal_ap_diameter_change_mm")
+
+
+def per_breath(rows: list[dict], period: float) -> list[dict]:
+    """One row per complete breath: the range (max - min) of each BREATH_COLUMNS series
+    and of each regional displacement, over the frames of that breath."""
+    if not rows:
+        return []
+    t = np.array([r["time_s"] for r in rows])
+    keys = list(BREATH_COLUMNS) + [k for k in rows[0] if k.startswith("regional_")]
+    out = []
+    for k in range(int((t[-1] + 1e-9) // period)):
+        sel = (t >= k * period - 1e-9) & (t <= (k + 1) * period + 1e-9)
+        if sel.sum() < 2:
+            continue
+        row = {"breath": k + 1, "start_s": k * period}
+        for key in keys:
+            v = np.array([r[key] for r, s in zip(rows, sel) if s])
+            row[f"{key}_range"] = float(v.max() - v.min())
+        out.append(row)
+    return out
+
+
+def write_breaths(rows: list[dict], period: float, path: Path) -> Path:
+    """``breaths.csv``: :func:`per_breath`, written atomically."""
+    table = per_breath(rows, period)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".csv.tmp")
+    with os.fdopen(fd, "w", newline="") as fh:
+        if table:
+            w = csv.DictWriter(fh, fieldnames=list(table[0]))
+            w.writeheader()
+            w.writerows(table)
+    os.replace(tmp, path)
+    return path
+
+
 def summarise(rows: list[dict], params: Params, sim) -> dict:
     """Dome excursion per side over the last complete breath, and pressures."""
     if not rows:
@@ -105,7 +143,9 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
     last = t >= max(0.0, t[-1] - params.breathing.period + 1e-9)
     right = np.array([r["dome_right_dz_mm"] for r in rows])[last]
     left = np.array([r["dome_left_dz_mm"] for r in rows])[last]
+    volume = np.array([r["displaced_volume_mL"] for r in rows])[last]
     return {"dome_excursion_right_mm": excursion(right),
+            "displaced_volume_mL": excursion(volume),
             "dome_excursion_left_mm": excursion(left),
             "peak_descent_right_mm": float(-right.min()), "peak_descent_left_mm": float(-left.min()),
             "equivalent_pressure_cmH2O": sim.equivalent_pressure_cmH2O,
@@ -175,6 +215,7 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
         if renderer is not None:
             renderer.close()
     result.summary = summarise(outputs.rows, params, sim)
+    write_breaths(outputs.rows, params.breathing.period, out / "breaths.csv")
     if len(outputs.rows) > 1:
         from .plots import plot_dome_series
 

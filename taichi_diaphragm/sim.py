@@ -20,7 +20,7 @@ from .backend import init_backend
 from .config import Params
 from .drivers import AttachmentAxes, Control, advance_phase, compute_control
 from .mesh.bundle import DiaphragmMesh
-from .metrics import DomeApices, measure
+from .metrics import Probes, measure
 from .model import Model, build_model
 from .stability import SimulationDiverged, check_time_step
 
@@ -53,7 +53,7 @@ class Simulation:
         self._mass_key = None
         self._apply_masses()
         self.axes = AttachmentAxes.from_rest(self.model.rest_positions, self.model.region)
-        self.apices = DomeApices.from_model(self.model)
+        self.probes = Probes.from_model(self.model)
         self.step_count = 0
         self.time = 0.0
         self.phase = 0.0
@@ -190,7 +190,7 @@ class Simulation:
         self._mass_key = None
         self._apply_masses()
         self.axes = AttachmentAxes.from_rest(model.rest_positions, model.region)
-        self.apices = DomeApices.from_model(model)
+        self.probes = Probes.from_model(model)
 
     def reset(self) -> None:
         """Back to rest at t = 0 (parameters kept)."""
@@ -214,7 +214,7 @@ class Simulation:
         """The current measurements (see :func:`taichi_diaphragm.metrics.measure`)."""
         m = {"step": self.step_count, "time_s": self.time, "phase": self.phase,
              "drive": self.control.drive}
-        m.update(measure(self.model, self.apices, self.positions(), self.velocities(),
+        m.update(measure(self.model, self.probes, self.positions(), self.velocities(),
                          self.mass))
         return m
 

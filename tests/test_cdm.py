@@ -122,7 +122,7 @@ def test_residual_falls_monotonically_with_relaxations():
         set_state(sim, x)
         sim._relax(k, k, 1.0)
         xk = sim.positions()
-        res.append(measure(model, sim.apices, xk, zero_v, sim.mass)["constraint_residual"])
+        res.append(measure(model, sim.probes, xk, zero_v, sim.mass)["constraint_residual"])
         assert np.array_equal(xk[~model.free], x[~model.free].astype(np.float32)), (
             "relaxation moved attachment vertices")
     res = np.array(res)

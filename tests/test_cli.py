@@ -231,3 +231,21 @@ def test_bones_and_lungs_as_context_in_frames(tmp_path, small_mesh):
     assert np.abs(plain - ctx).mean() > 5, "bones and lungs do not show in the frame"
     r = cli(*args, "--bones", tmp_path / "no_such_dir", "--out", tmp_path / "bad")
     assert r.returncode == 2 and "bones folder not found" in r.stderr
+
+
+def test_breaths_csv_and_report(quiet_run, tmp_path):
+    _, out = quiet_run
+    b = read_metrics(out / "breaths.csv")
+    m = read_metrics(out / "metrics.csv")
+    assert list(b["breath"]) == [1.0]
+    assert b["dome_right_dz_mm_range"][0] == pytest.approx(np.ptp(m["dome_right_dz_mm"]))
+    assert b["displaced_volume_mL_range"][0] > 50.0, "the dome descent displaced no volume"
+    r = cli("report", out)
+    assert r.returncode == 0, r.stderr
+    md = (out / "report" / "report.md").read_text()
+    assert "right dome excursion" in md and "time_series.png" in md
+    for name in ("time_series.png", "displacement_map.png"):
+        img = read_png(out / "report" / name)
+        assert img.std() > 10, f"{name} is blank"
+    r = cli("report", tmp_path)
+    assert r.returncode == 2 and "not a run folder" in r.stderr and "Traceback" not in r.stderr

@@ -309,7 +309,7 @@ class App:
         if dt > 0:
             self._sps = 0.9 * self._sps + 0.1 * (n / dt) if self._sps else n / dt
         self._positions = self.sim.positions()
-        self.chart.push(self.sim.time, dome_dz(self.sim.model, self.sim.apices, self._positions))
+        self.chart.push(self.sim.time, dome_dz(self.sim.model, self.sim.probes, self._positions))
         # the full measurements (strains over every edge) only feed the readouts
         if not self.running or self.frame % READOUT_EVERY == 0:
             self.metrics = self.sim.metrics()

@@ -1,0 +1,155 @@
+"""`taichi-diaphragm report RUN_DIR`: plots and a markdown summary of a finished run.
+
+Reads what `run` wrote (metrics.csv, breaths.csv, positions.npz, params.yaml) and writes
+into RUN_DIR/report/: time series of dome excursion, displaced volume, pressure and
+regional displacement, a displacement map on the mesh at peak inspiration, and
+report.md. Needs matplotlib only (no Vulkan).
+"""
+from __future__ import annotations
+
+import csv
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .config import PresetError, load_preset
+from .metrics import REGIONAL
+
+
+class ReportError(ValueError):
+    """The folder is not a complete run; the message says what is missing."""
+
+
+def _read_csv(path: Path) -> dict[str, np.ndarray]:
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return {}
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def _save(fig, path: Path) -> Path:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png.tmp")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, format="png")
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def make_report(run_dir: str | os.PathLike) -> Path:
+    """Write RUN_DIR/report/ and return the path of report.md."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.tri import Triangulation
+
+    run = Path(run_dir)
+    need = ["metrics.csv", "positions.npz", "params.yaml"]
+    missing = [n for n in need if not (run / n).is_file()]
+    if missing:
+        raise ReportError(f"{run}: not a run folder: missing {', '.join(missing)} "
+                          "(write one with 'taichi-diaphragm run --out DIR')")
+    try:
+        params = load_preset(run / "params.yaml")
+    except PresetError as exc:
+        raise ReportError(str(exc)) from None
+    m = _read_csv(run / "metrics.csv")
+    if len(m.get("step", [])) < 2:
+        raise ReportError(f"{run}/metrics.csv has fewer than two frames: nothing to plot")
+    breaths = _read_csv(run / "breaths.csv") if (run / "breaths.csv").is_file() else {}
+    out = run / "report"
+    out.mkdir(exist_ok=True)
+    t = m["time_s"]
+    with np.load(run / "positions.npz") as z:
+        pos, rest, faces, sheet = z["positions"], z["rest_positions"], z["faces"], z["sheet"]
+
+    # --- time series
+    fig, ax = plt.subplots(4, 1, figsize=(8, 10), dpi=100, sharex=True)
+    ax[0].plot(t, m["dome_right_dz_mm"], color="#c0392b", label="right dome")
+    ax[0].plot(t, m["dome_left_dz_mm"], color="#2471a3", label="left dome")
+    ax[0].set_ylabel("apex displacement (mm)")
+    ax[0].legend(loc="lower right")
+    ax[1].plot(t, m["displaced_volume_mL"], color="#7d3c98")
+    ax[1].set_ylabel("displaced volume (mL)")
+    pressure = params.breathing.breath_force * m["drive"]
+    ax[2].plot(t, pressure, color="#117a65")
+    ax[2].set_ylabel("breath load (N)")
+    for name in REGIONAL:
+        ax[3].plot(t, m[f"regional_{name}_dz_mm"], label=name.replace("_", " "),
+                   ls="-" if name.endswith("right") else "--")
+    ax[3].set_ylabel("regional displacement (mm)")
+    ax[3].set_xlabel("time (s)")
+    ax[3].legend(loc="lower right", fontsize=7, ncol=3)
+    for a in ax:
+        a.axhline(0, color="0.7", lw=0.7)
+        a.grid(alpha=0.3)
+    fig.suptitle(f"{params.name}: time series")
+    fig.tight_layout()
+    series = _save(fig, out / "time_series.png")
+    plt.close(fig)
+
+    # --- displacement map at peak inspiration (top sheet, seen from above)
+    peak = int(np.argmin(m["dome_right_dz_mm"]))
+    disp = np.linalg.norm(pos[peak] - rest, axis=1)
+    top_faces = faces[np.all(sheet[faces] == 0, axis=1)]
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.6), dpi=100)
+    tri = Triangulation(rest[:, 0], rest[:, 1], top_faces)
+    dz = pos[peak][:, 2] - rest[:, 2]
+    for a, values, cmap, title, label in (
+            (ax[0], disp, "viridis", "displacement magnitude", "mm"),
+            (ax[1], dz, "coolwarm_r", "cranio-caudal displacement", "mm (negative = caudal)")):
+        im = a.tripcolor(tri, values, shading="gouraud", cmap=cmap)
+        a.set_title(f"{title}, t = {t[peak]:.2f} s", fontsize=10)
+        a.set_xlabel("x (mm, + patient left)")
+        a.set_ylabel("y (mm, anterior up)")
+        a.set_aspect("equal")
+        a.invert_yaxis()
+        fig.colorbar(im, ax=a, label=label)
+    fig.suptitle("Superior sheet at peak inspiration, seen from above")
+    fig.tight_layout()
+    dmap = _save(fig, out / "displacement_map.png")
+    plt.close(fig)
+
+    # --- markdown
+    def rng(k):
+        return float(m[k].max() - m[k].min())
+
+    lines = [f"# Report: {params.name}", "", params.description, "",
+             f"- run folder: `{run}`", f"- mode: {params.breathing.mode}, period "
+             f"{params.breathing.period:g} s ({params.steps_per_breath:g} steps of dt "
+             f"{params.solver.dt:g} s), breath force {params.breathing.breath_force:g} N",
+             f"- frames: {len(t)}, simulated {t[-1]:.2f} s", "",
+             "| quantity | over the run |", "| --- | --- |",
+             f"| right dome excursion | {rng('dome_right_dz_mm'):.1f} mm |",
+             f"| left dome excursion | {rng('dome_left_dz_mm'):.1f} mm |",
+             f"| displaced volume (peak to trough) | {rng('displaced_volume_mL'):.0f} mL |",
+             f"| costal margin, lateral diameter change | "
+             f"{m['costal_lateral_diameter_change_mm'].max():+.1f} mm |",
+             f"| costal margin, antero-posterior diameter change | "
+             f"{m['costal_ap_diameter_change_mm'].max():+.1f} mm |",
+             f"| largest muscle strain | {m['max_strain_muscle'].max():.2f} |",
+             f"| largest tendon strain | {m['max_strain_tendon'].max():.2f} |", ""]
+    if breaths:
+        lines += ["## Per breath", "", "| breath | right (mm) | left (mm) | volume (mL) |",
+                  "| --- | --- | --- | --- |"]
+        for i in range(len(breaths["breath"])):
+            lines.append(f"| {int(breaths['breath'][i])} | "
+                         f"{breaths['dome_right_dz_mm_range'][i]:.1f} | "
+                         f"{breaths['dome_left_dz_mm_range'][i]:.1f} | "
+                         f"{breaths['displaced_volume_mL_range'][i]:.0f} |")
+        lines.append("")
+    lines += ["## Plots", "", f"![time series]({series.name})", "",
+              f"![displacement map]({dmap.name})", ""]
+    md = out / "report.md"
+    fd, tmp = tempfile.mkstemp(dir=out, suffix=".md.tmp")
+    with os.fdopen(fd, "w") as fh:
+        fh.write("\n".join(lines))
+    os.replace(tmp, md)
+    return md
