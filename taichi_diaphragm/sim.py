@@ -25,6 +25,7 @@ from .model import Model, build_model
 from .stability import SimulationDiverged, check_time_step
 
 HEALTH_CHECK_EVERY = 10  #: steps between NaN / runaway-strain checks (and backups)
+INTEGRATORS = {"verlet": 0, "symplectic_euler": 1, "explicit_euler": 2}
 
 
 class Simulation:
@@ -112,31 +113,54 @@ class Simulation:
             c = compute_control(p.breathing, self.phase, self.axes)
             self.control = c
             s.transform.from_numpy(c.transforms)
-            s.accumulate_spring_forces(
-                ti_.muscle.stiffness, ti_.tendon.stiffness, sp.viscosity, sp.spring_damping,
-                sp.drag, 0 if sp.spring_model == "hooke" else 1, sp.basafa_k2_ratio,
+            s.integrate_vertices(
+                INTEGRATORS[sp.integrator], dt, ti_.muscle.stiffness, ti_.tendon.stiffness,
+                sp.viscosity, sp.spring_damping, sp.drag,
+                0 if sp.spring_model == "hooke" else 1, sp.basafa_k2_ratio,
                 sp.basafa_limit_strain, c.load_caudal, c.load_normal,
                 p.abdomen.support_stiffness * 1e3)  # Pa/mm x m^2 = N/mm -> mN/mm
-            {"verlet": s.integrate_verlet, "symplectic_euler": s.integrate_symplectic_euler,
-             "explicit_euler": s.integrate_explicit_euler}[sp.integrator](dt)
-            s.apply_attachment_transforms(dt)
-            self._relax(ti_.muscle.relaxations, ti_.tendon.relaxations, sp.relaxation_factor)
-            s.update_velocities(dt)
+            self._relax(ti_.muscle.relaxations, ti_.tendon.relaxations, sp.relaxation_factor,
+                        dt)
             self.step_count += 1
             self.time += dt
             if self.step_count % HEALTH_CHECK_EVERY == 0:
                 self.check_health()
 
-    def _relax(self, n_muscle: int, n_tendon: int, omega: float) -> None:
-        """Python-side loop of Jacobi CDM iterations, ping-ponging two buffers."""
+    def _relax(self, n_muscle: int, n_tendon: int, omega: float, dt: float) -> None:
+        """Python-side loop of Jacobi CDM iterations from the prediction ``x_pred``.
+
+        The buffers alternate between ``x_tmp`` and ``x`` so that the last iteration
+        writes ``x``; it also folds the corrections into the velocity.
+        """
         s = self.solver
-        bufs = (s.x, s.x_tmp)
         iters = max(n_muscle, n_tendon)
+        if iters == 0:
+            s.finalize_step()
+            return
+        src = s.x_pred
         for k in range(iters):
-            s.relax_distance_constraints(bufs[k % 2], bufs[(k + 1) % 2],
-                                         int(k < n_muscle), int(k < n_tendon), omega)
-        if iters % 2 == 1:
-            s.copy_vectors(s.x_tmp, s.x)
+            dst = s.x if (iters - 1 - k) % 2 == 0 else s.x_tmp
+            s.relax_distance_constraints(src, dst, int(k < n_muscle), int(k < n_tendon), omega,
+                                         int(k == iters - 1), dt)
+            src = dst
+
+    def relax_positions(self, n_muscle: int, n_tendon: int, omega: float = 1.0) -> None:
+        """Run the CDM alone on the current positions (no forces, no time step)."""
+        s = self.solver
+        s.x_pred.copy_from(s.x)
+        s.v_pred.copy_from(s.v)
+        self._relax(n_muscle, n_tendon, omega, self.params.solver.dt)
+
+    def forces(self) -> np.ndarray:
+        """(N, 3) forces (mN) of eq. 22 at the current state, for inspection."""
+        p, s = self.params, self.solver
+        sp, t = p.solver, p.tissues
+        s.accumulate_spring_forces(
+            t.muscle.stiffness, t.tendon.stiffness, sp.viscosity, sp.spring_damping, sp.drag,
+            0 if sp.spring_model == "hooke" else 1, sp.basafa_k2_ratio, sp.basafa_limit_strain,
+            self.control.load_caudal, self.control.load_normal,
+            p.abdomen.support_stiffness * 1e3)
+        return s.force.to_numpy().astype(np.float64)
 
     def check_health(self) -> None:
         s = self.solver

@@ -1,12 +1,15 @@
 """The MSM -> CDM step in Taichi: fields for the model and the state, and one kernel a pass.
 
-Per step (thesis Algorithm 1, "MSM followed by CDM"):
+Per step (thesis Algorithm 1, "MSM followed by CDM"), one launch per pass:
 
-1. ``accumulate_spring_forces``  springs (eq. 24 or 32), damping (eqs. 25-26), loads
-2. ``integrate_*``                Verlet (eq. 42), symplectic Euler (eq. 41) or explicit Euler
-3. ``apply_attachment_transforms`` rigid motion of the costal, sternal, lumbar vertices
-4. ``relax_distance_constraints`` x (max of the tissue relaxation counts), Jacobi (eqs. 45-46)
-5. ``update_velocities``          the CDM corrections enter the velocity
+1. ``integrate_vertices``          per vertex: gather the forces (springs eq. 24 or 32,
+   damping eqs. 25-26, loads) and integrate them (Verlet eq. 42, symplectic Euler eq. 41
+   or explicit Euler) into the prediction ``x_pred``; attachment vertices take their
+   rigid transform instead. ``x`` is only read, so the gathers see one consistent state.
+2. ``relax_distance_constraints``  x (max of the tissue relaxation counts), Jacobi
+   (eqs. 45-46), ping-ponging buffers so the last pass lands in ``x``; the last pass also
+   turns the corrections into velocity: v = v_pred + (x - x_pred) / dt.
+   (``finalize_step`` does that alone when there are no relaxations.)
 
 Every per-vertex sum is a gather over the vertex's incident edges in a fixed order, so the
 same inputs give bit-identical positions on the same backend. Tunable parameters are
@@ -89,6 +92,7 @@ class Solver:
         self.v = vec(3, float, shape=n)
         self.force = vec(3, float, shape=n)
         self.x_pred = vec(3, float, shape=n)
+        self.v_pred = vec(3, float, shape=n)
         self.x_tmp = vec(3, float, shape=n)
         # control: one rigid transform [R | t] per region
         self.transform = ti.Matrix.field(3, 4, float, shape=N_REGIONS)
@@ -125,92 +129,102 @@ class Solver:
         self.force.fill(0.0)
 
     # ------------------------------------------------------------------ kernels
+    @ti.func
+    def vertex_force(self, i, k_muscle, k_tendon, viscosity, spring_damping, drag,
+                     spring_model, k2_ratio, limit, load_caudal, load_normal, support):
+        """F_i = sum_j [spring (24|32) - gamma (v_i - v_j) (25) - delta (v_ij.n) n (26)]
+        + F_ext - drag m_i v_i - support A_i (x_i - x_i^rest);
+        gamma and delta are fractions of the critical 2 sqrt(m_ij k_ij)."""
+        f = load_caudal * self.load_caudal[i] + load_normal * self.load_normal[i]
+        f -= drag * self.mass[i] * self.v[i]
+        f -= support * self.support_area[i] * (self.x[i] - self.x_rest[i])
+        xi, vi = self.x[i], self.v[i]
+        for a in range(self.adj_ptr[i], self.adj_ptr[i + 1]):
+            e, j = self.adj_edge[a], self.adj_other[a]
+            k = k_muscle if self.edge_tissue[e] == 0 else k_tendon
+            xij = xi - self.x[j]
+            length = xij.norm()
+            n = xij / ti.max(length, 1e-12)
+            stretch = length - self.edge_rest[e]
+            mag = 0.0
+            if spring_model == 0:
+                mag = hooke_force(stretch, k)
+            else:
+                mag = basafa_force(stretch, self.edge_rest[e], k, k2_ratio, limit)
+            vij = vi - self.v[j]
+            crit = 2.0 * ti.sqrt(self.edge_mass[e] * k)
+            f += mag * n - viscosity * crit * vij - spring_damping * crit * vij.dot(n) * n
+        return f
+
+    @ti.func
+    def attachment_position(self, i):
+        """x_i = R_g x_i^rest + t_g, the rigid transform of vertex i's region g."""
+        t = self.transform[self.region[i]]
+        p = self.x_rest[i]
+        return ti.Vector([
+            t[0, 0] * p[0] + t[0, 1] * p[1] + t[0, 2] * p[2] + t[0, 3],
+            t[1, 0] * p[0] + t[1, 1] * p[1] + t[1, 2] * p[2] + t[1, 3],
+            t[2, 0] * p[0] + t[2, 1] * p[1] + t[2, 2] * p[2] + t[2, 3]])
+
     @ti.kernel
     def accumulate_spring_forces(self, k_muscle: float, k_tendon: float, viscosity: float,
                                  spring_damping: float, drag: float, spring_model: ti.i32,
                                  k2_ratio: float, limit: float, load_caudal: float,
                                  load_normal: float, support: float):
-        """F_i = sum_j [spring (24|32) - gamma (v_i - v_j) (25) - delta (v_ij.n) n (26)]
-        + F_ext - drag m_i v_i - support A_i (x_i - x_i^rest);
-        gamma and delta are fractions of the critical 2 sqrt(m_ij k_ij)."""
+        """The forces of the current state into ``force``, for inspection only: the step
+        computes them inside :meth:`integrate_vertices`."""
         for i in range(self.n):
-            f = load_caudal * self.load_caudal[i] + load_normal * self.load_normal[i]
-            f -= drag * self.mass[i] * self.v[i]
-            f -= support * self.support_area[i] * (self.x[i] - self.x_rest[i])
-            xi, vi = self.x[i], self.v[i]
-            for a in range(self.adj_ptr[i], self.adj_ptr[i + 1]):
-                e, j = self.adj_edge[a], self.adj_other[a]
-                k = k_muscle if self.edge_tissue[e] == 0 else k_tendon
-                xij = xi - self.x[j]
-                length = xij.norm()
-                n = xij / ti.max(length, 1e-12)
-                stretch = length - self.edge_rest[e]
-                mag = 0.0
-                if spring_model == 0:
-                    mag = hooke_force(stretch, k)
-                else:
-                    mag = basafa_force(stretch, self.edge_rest[e], k, k2_ratio, limit)
-                vij = vi - self.v[j]
-                crit = 2.0 * ti.sqrt(self.edge_mass[e] * k)
-                f += mag * n - viscosity * crit * vij - spring_damping * crit * vij.dot(n) * n
-            self.force[i] = f
+            self.force[i] = self.vertex_force(i, k_muscle, k_tendon, viscosity,
+                                              spring_damping, drag, spring_model, k2_ratio,
+                                              limit, load_caudal, load_normal, support)
 
     @ti.kernel
-    def integrate_verlet(self, dt: float):
-        """x_{n+1} = 2 x_n - x_{n-1} + dt^2 w F_n (eq. 42); v = (x_{n+1} - x_n) / dt."""
-        for i in range(self.n):
-            if self.kinematic[i] == 0:
-                x = self.x[i]
-                x_new = 2.0 * x - self.x_prev[i] + dt * dt * self.inv_mass[i] * self.force[i]
-                self.x_prev[i] = x
-                self.x[i] = x_new
-                self.x_pred[i] = x_new
-                self.v[i] = (x_new - x) / dt
+    def integrate_vertices(self, integrator: ti.i32, dt: float, k_muscle: float,
+                           k_tendon: float, viscosity: float, spring_damping: float,
+                           drag: float, spring_model: ti.i32, k2_ratio: float, limit: float,
+                           load_caudal: float, load_normal: float, support: float):
+        """Prediction (x_pred, v_pred) of every vertex from the forces at x_n:
 
-    @ti.kernel
-    def integrate_symplectic_euler(self, dt: float):
-        """v_{n+1} = v_n + dt w F_n; x_{n+1} = x_n + dt v_{n+1} (eq. 41, Euler-Cromer)."""
+        - Verlet (eq. 42): x_{n+1} = 2 x_n - x_{n-1} + dt^2 w F_n, v = (x_{n+1} - x_n) / dt;
+        - symplectic Euler (eq. 41): v_{n+1} = v_n + dt w F_n, x_{n+1} = x_n + dt v_{n+1};
+        - explicit Euler: x_{n+1} = x_n + dt v_n, v_{n+1} = v_n + dt w F_n;
+        - attachments: x_{n+1} = R_g x^rest + t_g, v = (x_{n+1} - x_n) / dt.
+        x_prev takes x_n.
+        """
         for i in range(self.n):
-            if self.kinematic[i] == 0:
-                v = self.v[i] + dt * self.inv_mass[i] * self.force[i]
-                self.x_prev[i] = self.x[i]
-                self.x[i] += dt * v
-                self.x_pred[i] = self.x[i]
-                self.v[i] = v
-
-    @ti.kernel
-    def integrate_explicit_euler(self, dt: float):
-        """x_{n+1} = x_n + dt v_n; v_{n+1} = v_n + dt w F_n (explicit Euler)."""
-        for i in range(self.n):
-            if self.kinematic[i] == 0:
-                self.x_prev[i] = self.x[i]
-                self.x[i] += dt * self.v[i]
-                self.x_pred[i] = self.x[i]
-                self.v[i] += dt * self.inv_mass[i] * self.force[i]
-
-    @ti.kernel
-    def apply_attachment_transforms(self, dt: float):
-        """x_i = R_g x_i^rest + t_g for every kinematic vertex i of region g."""
-        for i in range(self.n):
+            x = self.x[i]
+            x_new = x
+            v_new = self.v[i]
             if self.kinematic[i] != 0:
-                t = self.transform[self.region[i]]
-                p = self.x_rest[i]
-                x_new = ti.Vector([
-                    t[0, 0] * p[0] + t[0, 1] * p[1] + t[0, 2] * p[2] + t[0, 3],
-                    t[1, 0] * p[0] + t[1, 1] * p[1] + t[1, 2] * p[2] + t[1, 3],
-                    t[2, 0] * p[0] + t[2, 1] * p[1] + t[2, 2] * p[2] + t[2, 3]])
-                self.x_prev[i] = self.x[i]
-                self.v[i] = (x_new - self.x[i]) / dt
-                self.x[i] = x_new
-                self.x_pred[i] = x_new
+                x_new = self.attachment_position(i)
+                v_new = (x_new - x) / dt
+            else:
+                a = self.inv_mass[i] * self.vertex_force(
+                    i, k_muscle, k_tendon, viscosity, spring_damping, drag, spring_model,
+                    k2_ratio, limit, load_caudal, load_normal, support)
+                if integrator == 0:
+                    x_new = 2.0 * x - self.x_prev[i] + dt * dt * a
+                    v_new = (x_new - x) / dt
+                elif integrator == 1:
+                    v_new = self.v[i] + dt * a
+                    x_new = x + dt * v_new
+                else:
+                    x_new = x + dt * self.v[i]
+                    v_new = self.v[i] + dt * a
+            self.x_prev[i] = x
+            self.x_pred[i] = x_new
+            self.v_pred[i] = v_new
 
     @ti.kernel
     def relax_distance_constraints(self, src: ti.template(), dst: ti.template(),
-                                   muscle_on: ti.i32, tendon_on: ti.i32, omega: float):
+                                   muscle_on: ti.i32, tendon_on: ti.i32, omega: float,
+                                   finalize: ti.i32, dt: float):
         """One Jacobi CDM iteration: dst_i = src_i + omega/n_i sum_j dx_i(eqs. 45-46).
 
         Every active edge computes its correction from ``src``; each free vertex averages
-        the corrections of its n_i active edges. Kinematic vertices are copied.
+        the corrections of its n_i active edges. Kinematic vertices are copied. On the
+        last iteration (``finalize``) the velocity takes the corrections:
+        v = v_pred + (x - x_pred) / dt.
         """
         for i in range(self.n):
             xi = src[i]
@@ -226,17 +240,19 @@ class Solver:
                         acc += distance_correction(xi - src[j], self.edge_rest[e], wi,
                                                    self.inv_mass[j])
                         count += 1
+            x_new = xi
             if count > 0:
-                dst[i] = xi + omega / count * acc
-            else:
-                dst[i] = xi
+                x_new = xi + omega / count * acc
+            dst[i] = x_new
+            if finalize != 0:
+                self.v[i] = self.v_pred[i] + (x_new - self.x_pred[i]) / dt
 
     @ti.kernel
-    def update_velocities(self, dt: float):
-        """v += (x - x_pred) / dt: a position correction is a change of velocity."""
+    def finalize_step(self):
+        """Without relaxations the prediction is the new state."""
         for i in range(self.n):
-            if self.kinematic[i] == 0:
-                self.v[i] += (self.x[i] - self.x_pred[i]) / dt
+            self.x[i] = self.x_pred[i]
+            self.v[i] = self.v_pred[i]
 
     @ti.kernel
     def measure_health(self):
@@ -252,8 +268,3 @@ class Solver:
                 s = ti.abs((xi - self.x[self.adj_other[a]]).norm() - self.edge_rest[e]) \
                     / self.edge_rest[e]
                 ti.atomic_max(self.max_strain[None], s)
-
-    @ti.kernel
-    def copy_vectors(self, src: ti.template(), dst: ti.template()):
-        for i in range(self.n):
-            dst[i] = src[i]

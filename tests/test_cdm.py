@@ -60,7 +60,7 @@ def test_one_relaxation_restores_rest_length_by_inverse_mass(via):
     set_state(sim, STRETCHED)
     x0 = sim.positions()                      # the f32-rounded start
     if via == "relax":
-        sim._relax(1, 0, 1.0)
+        sim.relax_positions(1, 0, 1.0)
     else:                                     # k = 0, v = 0: the step is the relaxation
         sim.step(1)
     x1 = sim.positions()
@@ -87,7 +87,7 @@ def test_kinematic_end_never_moves():
     set_state(sim, STRETCHED)
     x0 = sim.positions()
     for k in (1, 2, 3):
-        sim._relax(k, 0, 1.0)
+        sim.relax_positions(k, 0, 1.0)
         x1 = sim.positions()
         assert np.array_equal(x1[0], x0[0]), f"the kinematic vertex moved after {k} relaxations"
     length = np.linalg.norm(x1[1] - x1[0])
@@ -100,7 +100,7 @@ def test_relaxation_count_zero_changes_nothing():
     sim = Simulation(lone_edge([1e-3, 1e-3], [False, False]), bare_params(0), **QUIET)
     set_state(sim, STRETCHED)
     x0 = sim.positions()
-    sim._relax(0, 0, 1.0)
+    sim.relax_positions(0, 0, 1.0)
     assert np.array_equal(sim.positions(), x0), "zero relaxations moved vertices"
 
 
@@ -120,7 +120,7 @@ def test_residual_falls_monotonically_with_relaxations():
     res = []
     for k in (0, 1, 2, 4, 8):
         set_state(sim, x)
-        sim._relax(k, k, 1.0)
+        sim.relax_positions(k, k, 1.0)
         xk = sim.positions()
         res.append(measure(model, sim.probes, xk, zero_v, sim.mass)["constraint_residual"])
         assert np.array_equal(xk[~model.free], x[~model.free].astype(np.float32)), (
