@@ -220,6 +220,25 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_validate(args) -> int:
+    from .backend import BackendError, init_backend
+    from .config import PresetError
+    from .validate import validate
+
+    try:
+        init_backend(args.arch, "f32")
+        rows = validate(Path(args.out), args.presets, args.breaths, args.arch)
+    except (BackendError, PresetError, ValueError) as exc:
+        return _fail(str(exc))
+    failed = [r for r in rows if not r["pass"]]
+    print(f"taichi-diaphragm: validation written to {Path(args.out).resolve()}: "
+          f"{len(rows) - len(failed)} within their band, {len(failed)} outside")
+    for r in failed:
+        print(f"  outside: {r['preset']} {r['quantity']} = {r['simulated']:.3g} "
+              f"(band {r['lo']:g}-{r['hi']:g} {r['unit']})")
+    return 1 if failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="taichi-diaphragm",
                                  description="Real-time mass-spring + CDM diaphragm simulator")
@@ -247,6 +266,12 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("report", help="plots and a markdown summary of a run folder")
     rp.add_argument("run_dir", help="a folder written by 'run'")
     rp.set_defaults(func=cmd_report)
+    va = sub.add_parser("validate", help="run the presets against literature bands")
+    va.add_argument("--out", default="runs/validation", help="output folder")
+    va.add_argument("--presets", nargs="+", help="only these presets (default: all)")
+    va.add_argument("--breaths", type=int, default=2, help="breaths per preset (>= 1)")
+    va.add_argument("--arch", choices=ARCHES, default="auto")
+    va.set_defaults(func=cmd_validate)
     g = sub.add_parser("gui", help="open the interactive window")
     g.add_argument("--preset", default="quiet_breathing", help="preset name or YAML file")
     g.add_argument("--mesh", help="mesh bundle (.npz) or surface file")

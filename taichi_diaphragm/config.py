@@ -35,6 +35,10 @@ def _p(default, lo=None, hi=None, unit="", doc="", choices=None, lo_open=False):
 
 
 INTEGRATORS = ("verlet", "symplectic_euler", "explicit_euler")
+VENTILATION_MODES = ("none", "spontaneous", "volume_control", "pressure_control",
+                     "pressure_support", "cpap")
+FLOW_WAVEFORMS = ("square", "ramp", "decelerating")
+SEXES = ("male", "female")
 SPRING_MODELS = ("hooke", "basafa")
 WAVEFORMS = ("sine", "physiological")
 MODES = ("physiological", "cmv", "assisted")
@@ -144,6 +148,48 @@ class BreathingParams:
 
 
 @dataclass
+class VentilationParams:
+    """Clinical drivers through a single-compartment lung (``taichi_diaphragm.lung``).
+
+    With ``mode`` other than ``none``, the breath load comes from the lung model
+    instead of ``breathing.breath_force``: the patient's muscle pressure pulls the
+    diaphragm caudally, and the ventilator's inflation pushes it through the pleural
+    side. The period, waveform and I:E ratio stay those of ``breathing``.
+    """
+
+    mode: str = _p("none", choices=VENTILATION_MODES,
+                   doc="none (the thesis's force drivers), spontaneous, volume_control, "
+                       "pressure_control, pressure_support or cpap")
+    compliance: float = _p(0.1, 0.005, 0.5, "L/cmH2O",
+                           "respiratory-system compliance C (normal adult about 0.1)")
+    resistance: float = _p(2.5, 0.5, 50.0, "cmH2O s/L",
+                           "airway resistance R (normal 1-3; intubated 5-10)")
+    chest_wall_compliance: float = _p(0.2, 0.01, 1.0, "L/cmH2O",
+                                      "chest-wall compliance C_cw (normal adult about "
+                                      "0.2): the pleural side sees C/C_cw of an inflation "
+                                      "pressure")
+    muscle_pressure: float = _p(0.0, 0.0, 40.0, "cmH2O",
+                                "peak patient effort Pmus, following the breathing drive")
+    peep: float = _p(0.0, 0.0, 25.0, "cmH2O", "positive end-expiratory pressure")
+    tidal_volume_ml_per_kg: float = _p(6.0, 1.0, 15.0, "mL/kg",
+                                       "volume control: tidal volume per kg of predicted "
+                                       "body weight")
+    height: float = _p(175.0, 120.0, 220.0, "cm", "patient height, for the predicted "
+                       "body weight (ARDSNet: 50 or 45.5 + 0.91 (height - 152.4) kg)")
+    sex: str = _p("male", choices=SEXES, doc="for the predicted body weight")
+    flow_waveform: str = _p("square", choices=FLOW_WAVEFORMS,
+                            doc="volume control: square, ramp (rising) or decelerating flow")
+    inspiratory_pressure: float = _p(15.0, 0.0, 50.0, "cmH2O",
+                                     "pressure control: inspiratory pressure above PEEP")
+    support_pressure: float = _p(10.0, 0.0, 40.0, "cmH2O",
+                                 "pressure support: support above PEEP while the patient "
+                                 "breathes in")
+    cycle_off_fraction: float = _p(0.25, 0.05, 0.9, "",
+                                   "pressure support ends when inspiratory flow falls to "
+                                   "this fraction of its peak")
+
+
+@dataclass
 class Params:
     """Everything a run needs besides the mesh."""
 
@@ -153,6 +199,7 @@ class Params:
     tissues: TissuesParams = field(default_factory=TissuesParams)
     abdomen: AbdomenParams = field(default_factory=AbdomenParams)
     breathing: BreathingParams = field(default_factory=BreathingParams)
+    ventilation: VentilationParams = field(default_factory=VentilationParams)
 
     @property
     def steps_per_breath(self) -> float:

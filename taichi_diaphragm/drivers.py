@@ -179,8 +179,19 @@ class AttachmentAxes:
         return cls(pump_point, pump_dir, bucket_point, bucket_dir)
 
 
-def compute_control(p: BreathingParams, phase: float, axes: AttachmentAxes) -> Control:
+CMH2O_PA = 98.0665          #: pascals in one cmH2O
+RIB_REFERENCE_VOLUME_L = 0.5  #: lung-model modes: the rib sliders set the angles at this volume
+
+
+def compute_control(p: BreathingParams, phase: float, axes: AttachmentAxes,
+                    lung=None, loaded_area_m2: float = 0.0) -> Control:
     """The control at ``phase`` for the breathing parameters ``p``.
+
+    With a lung-model state ``lung`` (:class:`taichi_diaphragm.lung.LungState`), the
+    load is its active and passive pressures over ``loaded_area_m2`` instead of the
+    breath force; the ribs and the sternum follow the lung volume, reaching the slider
+    angles at RIB_REFERENCE_VOLUME_L, and the patient fraction is the active share of
+    the load.
 
     The patient fraction f is 1 in physiological mode, 0 in CMV, ``patient_fraction``
     when assisted. The load F d splits into an active caudal pull f F d and a passive
@@ -188,9 +199,17 @@ def compute_control(p: BreathingParams, phase: float, axes: AttachmentAxes) -> C
     f theta + (1 - f) min(theta, cmv_max_rib_angle), theta = slider x Table 1 ratio,
     times d; the sternal attachment translates forward and up by its maxima times d.
     """
-    f = {"physiological": 1.0, "cmv": 0.0}.get(p.mode, p.patient_fraction)
-    d = drive(phase, p.waveform, p.ie_ratio)
-    force_mn = p.breath_force * 1e3 * d
+    if lung is None:
+        f = {"physiological": 1.0, "cmv": 0.0}.get(p.mode, p.patient_fraction)
+        d = drive(phase, p.waveform, p.ie_ratio)
+        caudal_mn = f * p.breath_force * 1e3 * d
+        normal_mn = (1 - f) * p.breath_force * 1e3 * d
+    else:
+        total = lung.active + lung.passive
+        f = lung.active / total if total > 0 else 0.0
+        d = float(np.clip(lung.volume / RIB_REFERENCE_VOLUME_L, 0.0, 3.0))
+        to_mn = CMH2O_PA * loaded_area_m2 * 1e3
+        caudal_mn, normal_mn = lung.active * to_mn, lung.passive * to_mn
     tr = np.tile(np.eye(4)[:3], (R.N_REGIONS, 1, 1))
     rids, pump_p, pump_a, bucket_a, sb, sa = axes.arrays
     cap = p.cmv_max_rib_angle
@@ -205,5 +224,5 @@ def compute_control(p: BreathingParams, phase: float, axes: AttachmentAxes) -> C
     tr[rids, :, 3] = np.einsum("kij,kj->ki", rb, shift) + bp
     angles = {int(r): (float(b), float(a)) for r, b, a in zip(rids, beta, alpha)}
     tr[R.STERNAL, :, 3] = d * np.array([0.0, -p.sternal_forward, p.sternal_up])
-    return Control(phase=phase % 1.0, drive=d, load_caudal=f * force_mn,
-                   load_normal=(1 - f) * force_mn, transforms=tr, rib_angles=angles)
+    return Control(phase=phase % 1.0, drive=d, load_caudal=caudal_mn,
+                   load_normal=normal_mn, transforms=tr, rib_angles=angles)

@@ -96,7 +96,9 @@ def dome_dz(model: Model, probes: Probes, x: np.ndarray) -> tuple[float, float]:
 
 
 def metric_names() -> list[str]:
-    names = ["step", "time_s", "phase", "drive", "dome_right_dz_mm", "dome_left_dz_mm"]
+    names = ["step", "time_s", "phase", "drive", "load_active_cmH2O", "load_passive_cmH2O",
+             "airway_pressure_cmH2O", "muscle_pressure_cmH2O", "lung_volume_mL",
+             "flow_L_per_s", "dome_right_dz_mm", "dome_left_dz_mm"]
     names += [f"disp_{n}_mm" for n in R.REGION_NAMES]
     names += [f"max_strain_{t}" for t in R.TISSUE_NAMES]
     names += [f"mean_strain_{t}" for t in R.TISSUE_NAMES]

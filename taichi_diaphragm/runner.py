@@ -99,12 +99,14 @@ class _Outputs:
 
 
 BREATH_COLUMNS = ("dome_right_dz_mm", "dome_left_dz_mm", "displaced_volume_mL",
-                  "costal_lateral_diameter_change_mm", "costal_ap_diameter_change_mm")
+                  "lung_volume_mL", "costal_lateral_diameter_change_mm",
+                  "costal_ap_diameter_change_mm")
 
 
 def per_breath(rows: list[dict], period: float) -> list[dict]:
     """One row per complete breath: the range (max - min) of each BREATH_COLUMNS series
-    and of each regional displacement, over the frames of that breath."""
+    and of each regional displacement over the frames of that breath, and the
+    diaphragm's share of the tidal volume (displaced volume / lung volume range)."""
     if not rows:
         return []
     t = np.array([r["time_s"] for r in rows])
@@ -118,6 +120,10 @@ def per_breath(rows: list[dict], period: float) -> list[dict]:
         for key in keys:
             v = np.array([r[key] for r, s in zip(rows, sel) if s])
             row[f"{key}_range"] = float(v.max() - v.min())
+        vt = row["lung_volume_mL_range"]
+        # the diaphragm's share of the tidal volume (lung-model modes only)
+        row["diaphragm_share_of_tidal_volume"] = (row["displaced_volume_mL_range"] / vt
+                                                  if vt > 1.0 else 0.0)
         out.append(row)
     return out
 

@@ -18,7 +18,8 @@ import numpy as np
 from . import config
 from .backend import init_backend
 from .config import Params
-from .drivers import AttachmentAxes, Control, advance_phase, compute_control
+from .drivers import CMH2O_PA, AttachmentAxes, Control, advance_phase, compute_control
+from .lung import LungModel
 from .mesh.bundle import DiaphragmMesh
 from .metrics import Probes, measure
 from .model import Model, build_model
@@ -58,6 +59,7 @@ class Simulation:
         self.step_count = 0
         self.time = 0.0
         self.phase = 0.0
+        self.lung = LungModel()
         self.control: Control = compute_control(self.params.breathing, 0.0, self.axes)
         self._good = [np.empty(0)] * 3
         self._save_good()
@@ -110,7 +112,12 @@ class Simulation:
                 self._apply(self._pending)
                 p, sp, ti_ = self.params, self.params.solver, self.params.tissues
                 dt = sp.dt
-            c = compute_control(p.breathing, self.phase, self.axes)
+            lung = None
+            if p.ventilation.mode != "none":
+                lung = self.lung.step(p.ventilation, p.breathing, self.phase, dt,
+                                      wrapped or self.step_count == 0)
+            c = compute_control(p.breathing, self.phase, self.axes, lung,
+                                self.model.loaded_area_mm2 * 1e-6)
             self.control = c
             s.transform.from_numpy(c.transforms)
             s.integrate_vertices(
@@ -219,6 +226,7 @@ class Simulation:
     def reset(self) -> None:
         """Back to rest at t = 0 (parameters kept)."""
         self.solver.reset()
+        self.lung.reset()
         self.step_count, self.time, self.phase = 0, 0.0, 0.0
         self._save_good()
 
@@ -236,13 +244,25 @@ class Simulation:
 
     def metrics(self) -> dict:
         """The current measurements (see :func:`taichi_diaphragm.metrics.measure`)."""
+        area_pa = self.model.loaded_area_mm2 * 1e-6 * CMH2O_PA * 1e3  # mN per cmH2O
+        lung = self.lung.state
+        lung_on = self.params.ventilation.mode != "none"
         m = {"step": self.step_count, "time_s": self.time, "phase": self.phase,
-             "drive": self.control.drive}
+             "drive": self.control.drive,
+             "load_active_cmH2O": self.control.load_caudal / area_pa,
+             "load_passive_cmH2O": self.control.load_normal / area_pa,
+             "airway_pressure_cmH2O": (self.params.ventilation.peep + lung.p_vent) if lung_on else 0.0,
+             "muscle_pressure_cmH2O": lung.p_mus if lung_on else 0.0,
+             "lung_volume_mL": 1000.0 * lung.volume if lung_on else 0.0,
+             "flow_L_per_s": lung.flow if lung_on else 0.0}
         m.update(measure(self.model, self.probes, self.positions(), self.velocities(),
                          self.mass))
         return m
 
     @property
     def equivalent_pressure_cmH2O(self) -> float:
-        """Peak breath force over the loaded area, in cmH2O (1 cmH2O = 98.0665 Pa)."""
-        return self.params.breathing.breath_force / (self.model.loaded_area_mm2 * 1e-6) / 98.0665
+        """Peak breath force over the loaded area, in cmH2O (1 cmH2O = 98.0665 Pa); for
+        the lung-model modes, the load pressure now."""
+        if self.params.ventilation.mode != "none":
+            return self.lung.state.active + self.lung.state.passive
+        return self.params.breathing.breath_force / (self.model.loaded_area_mm2 * 1e-6) / CMH2O_PA

@@ -430,8 +430,13 @@ class App:
             w.text(f"t = {m['time_s']:.2f} s   phase {m['phase']:.2f}   drive {m['drive']:.2f}")
             w.text(f"right dome {m['dome_right_dz_mm']:+6.1f} mm")
             w.text(f"left dome  {m['dome_left_dz_mm']:+6.1f} mm")
-            w.text(f"pressure {self.sim.equivalent_pressure_cmH2O * m['drive']:.1f} of "
-                   f"{self.sim.equivalent_pressure_cmH2O:.1f} cmH2O")
+            if self.sim.params.ventilation.mode == "none":
+                w.text(f"pressure {self.sim.equivalent_pressure_cmH2O * m['drive']:.1f} of "
+                       f"{self.sim.equivalent_pressure_cmH2O:.1f} cmH2O")
+            else:
+                w.text(f"{self.sim.params.ventilation.mode}: V {m['lung_volume_mL']:.0f} mL, "
+                       f"Paw {m['airway_pressure_cmH2O']:.1f}, Pmus "
+                       f"{m['muscle_pressure_cmH2O']:.1f} cmH2O")
             w.text(f"backend {self.sim.backend}  {self.sim.model.n_vertices} vertices")
             w.text("chart: dome displacement, red right, blue left")
             w.text(f"colour: {self.colour_mode}")

@@ -48,6 +48,14 @@ DEVELOPER_SLIDERS = (
     Slider("abdomen mass kg", "abdomen.added_mass", "float", 0.0, 10.0),
     Slider("support Pa/mm", "abdomen.support_stiffness", "float", 0.0, 200.0),
     Slider("drag (1/s)", "solver.drag", "float", 0.0, 100.0),
+    # the lung model (ventilation.mode other than none)
+    Slider("Pmus cmH2O", "ventilation.muscle_pressure", "float", 0.0, 40.0),
+    Slider("PEEP cmH2O", "ventilation.peep", "float", 0.0, 25.0),
+    Slider("VT mL/kg PBW", "ventilation.tidal_volume_ml_per_kg", "float", 1.0, 15.0),
+    Slider("Pinsp cmH2O", "ventilation.inspiratory_pressure", "float", 0.0, 50.0),
+    Slider("support cmH2O", "ventilation.support_pressure", "float", 0.0, 40.0),
+    Slider("C L/cmH2O", "ventilation.compliance", "float", 0.005, 0.5),
+    Slider("R cmH2O s/L", "ventilation.resistance", "float", 0.5, 50.0),
 )
 
 #: choices shown as a row of buttons: (label, path, options)
@@ -56,6 +64,8 @@ CHOICES = (
     ("waveform", "breathing.waveform", config.WAVEFORMS),
     ("integrator", "solver.integrator", config.INTEGRATORS),
     ("spring", "solver.spring_model", config.SPRING_MODELS),
+    ("ventilator", "ventilation.mode", config.VENTILATION_MODES),
+    ("flow", "ventilation.flow_waveform", config.FLOW_WAVEFORMS),
 )
 
 

@@ -1,0 +1,14 @@
+name: cpap
+description: CPAP 8 cmH2O, the patient breathes on their own
+breathing:
+  period: 4.0
+  waveform: physiological
+  ie_ratio: 2.0
+  bucket: 2.0
+  pump: 2.0
+  sternal_forward: 1.5
+  sternal_up: 1.0
+ventilation:
+  mode: cpap
+  peep: 8.0
+  muscle_pressure: 7.0

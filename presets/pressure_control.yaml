@@ -1,0 +1,15 @@
+name: pressure_control
+description: Pressure control 12 over PEEP 5 in a stiff (ARDS-like) lung, C 0.04 L/cmH2O, 18/min, passive
+breathing:
+  mode: cmv
+  period: 3.33
+  waveform: physiological
+  ie_ratio: 2.0
+  bucket: 2.0
+  pump: 2.0
+ventilation:
+  mode: pressure_control
+  compliance: 0.04
+  resistance: 8.0
+  peep: 5.0
+  inspiratory_pressure: 12.0

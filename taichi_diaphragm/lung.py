@@ -1,0 +1,109 @@
+"""A single-compartment lung: ventilator settings and patient effort into pressures.
+
+Equation of motion of the respiratory system (one resistance R, one compliance C; volume
+V above the end-expiratory volume at PEEP, flow Q = dV/dt)::
+
+    P_vent(t) + P_mus(t) = V / C + R Q            (P_vent = airway pressure - PEEP)
+
+- spontaneous and CPAP: P_vent = 0 (CPAP only adds PEEP);
+- pressure control: P_vent = inspiratory pressure during the inspiratory time, else 0;
+- pressure support: P_vent = support from the start of the patient's effort until the
+  inspiratory flow falls to ``cycle_off_fraction`` of its peak (flow cycling), else 0;
+- volume control: the flow is imposed during the inspiratory time (square, rising ramp
+  or decelerating ramp, delivering V_T = tidal mL/kg x predicted body weight), then
+  passive exhalation, Q = (P_mus - V / C) / R.
+
+P_mus(t) = muscle_pressure x drive(phase) (the breathing waveform).
+
+What reaches the diaphragm (``active``, ``passive``, in cmH2O, applied by
+:func:`taichi_diaphragm.drivers.compute_control` over the loaded area):
+
+- active: P_mus, the diaphragm's own contraction, pulling it caudally;
+- passive: the pleural-side push of the inflated lung, (C / C_cw) x
+  (PEEP + max(0, V / C - P_mus)): of the elastic pressure the patient did not make,
+  the chest wall's share E_cw / E_rs = C / C_cw (the lung's own elastance absorbs the
+  rest), so a stiff lung passes less of it to the diaphragm.
+
+Default values: C = 0.1 L/cmH2O, C_cw = 0.2 L/cmH2O, R = 2.5 cmH2O s/L are textbook
+values for a healthy adult (not in ``physiology.md``; to be checked). Predicted body weight and the lung-protective settings follow ARDSNet 2000
+(``physiology.md`` section 4).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .config import BreathingParams, VentilationParams
+from .drivers import drive, peak_phase
+
+
+def predicted_body_weight(height_cm: float, sex: str) -> float:
+    """ARDSNet: 50 (male) or 45.5 (female) + 0.91 (height - 152.4), kg."""
+    return (50.0 if sex == "male" else 45.5) + 0.91 * (height_cm - 152.4)
+
+
+def tidal_volume_l(v: VentilationParams) -> float:
+    return v.tidal_volume_ml_per_kg * predicted_body_weight(v.height, v.sex) / 1000.0
+
+
+@dataclass
+class LungState:
+    """The lung after a step (volume in L above end-expiration, pressures in cmH2O)."""
+
+    volume: float = 0.0
+    flow: float = 0.0
+    p_vent: float = 0.0       # airway pressure above PEEP
+    p_mus: float = 0.0
+    active: float = 0.0
+    passive: float = 0.0
+    peak_flow: float = 0.0
+    support_on: bool = False
+
+    @property
+    def airway_pressure(self) -> float:
+        return self.p_vent   # above PEEP; the absolute airway pressure adds PEEP
+
+
+class LungModel:
+    """Integrates the equation of motion with the simulation's time step."""
+
+    def __init__(self):
+        self.state = LungState()
+
+    def reset(self) -> None:
+        self.state = LungState()
+
+    def step(self, v: VentilationParams, b: BreathingParams, phase: float, dt: float,
+             new_breath: bool) -> LungState:
+        """Advance by ``dt`` to breath ``phase`` (in [0, 1)); ``new_breath`` at a boundary."""
+        s = self.state
+        if new_breath:
+            s.peak_flow, s.support_on = 0.0, False
+        ti = peak_phase(b.waveform, b.ie_ratio)
+        inspiring = phase < ti
+        p_mus = v.muscle_pressure * drive(phase, b.waveform, b.ie_ratio)
+        t_insp = ti * b.period
+        p_vent = 0.0
+        if v.mode == "volume_control" and inspiring:
+            vt, sfrac = tidal_volume_l(v), phase / ti
+            q = {"square": vt / t_insp, "ramp": 2.0 * vt / t_insp * sfrac,
+                 "decelerating": 2.0 * vt / t_insp * (1.0 - sfrac)}[v.flow_waveform]
+            p_vent = s.volume / v.compliance + v.resistance * q - p_mus
+        else:
+            if v.mode == "pressure_control" and inspiring:
+                p_vent = v.inspiratory_pressure
+            elif v.mode == "pressure_support":
+                if new_breath:
+                    s.support_on = True       # triggered by the start of the effort
+                elif s.support_on and s.peak_flow > 0 and (
+                        s.flow < v.cycle_off_fraction * s.peak_flow):
+                    s.support_on = False      # flow cycling
+                p_vent = v.support_pressure if s.support_on else 0.0
+            q = (p_vent + p_mus - s.volume / v.compliance) / v.resistance
+        s.volume = max(s.volume + dt * q, -1.0)
+        s.flow = q
+        s.peak_flow = max(s.peak_flow, q)
+        s.p_vent, s.p_mus = p_vent, p_mus
+        s.active = p_mus
+        cw_share = min(1.0, v.compliance / v.chest_wall_compliance)
+        s.passive = cw_share * (v.peep + max(0.0, s.volume / v.compliance - p_mus))
+        return s

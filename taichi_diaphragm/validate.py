@@ -1,0 +1,173 @@
+"""`taichi-diaphragm validate`: every preset against the literature bands it models.
+
+Each preset runs on the default mesh, headless; its last complete breath is compared
+with the bands in :data:`BANDS` (sources in ``../shared/physiology.md``). Writes
+``validation.csv``, ``validation.md`` and ``validation.png`` (simulated values against
+their bands) into the output folder, and returns the rows.
+"""
+from __future__ import annotations
+
+import csv
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .config import list_presets, load_preset
+from .lung import predicted_body_weight
+from .runner import default_mesh, per_breath
+
+
+@dataclass(frozen=True)
+class Band:
+    quantity: str
+    lo: float
+    hi: float
+    unit: str
+    source: str
+
+
+QUIET = "Boussuges 2009 (physiology.md s1): quiet 1.8 +/- 0.3 (M), 1.6 +/- 0.3 (F) cm; LLN 1.0"
+DEEP = "Boussuges 2009 (physiology.md s1): deep 7.0 +/- 1.1 (M), 5.7 +/- 1.0 (F) cm; LLN 4.7 M"
+ARDS = "ARDSNet 2000 (physiology.md s4): VT 6 mL/kg PBW (4-8 allowed), Pplat <= 30, PEEP >= 5"
+SHARE = "J Neuromuscul Dis review (physiology.md s4): the diaphragm displaces ~70% of VT"
+
+#: preset -> bands; quantities are computed by :func:`quantities`
+BANDS = {
+    "quiet_breathing": [Band("excursion_cm", 1.0, 2.4, "cm", QUIET)],
+    "thesis_sine": [Band("excursion_cm", 1.0, 2.4, "cm", QUIET)],
+    "spontaneous": [Band("excursion_cm", 1.0, 2.4, "cm", QUIET),
+                    Band("diaphragm_share", 0.5, 0.9, "", SHARE)],
+    "cpap": [Band("excursion_cm", 1.0, 2.4, "cm", QUIET)],
+    "deep_breathing": [Band("excursion_cm", 4.7, 8.5, "cm", DEEP)],
+    "lung_protective_vc": [Band("vt_ml_per_kg", 5.5, 6.5, "mL/kg", ARDS),
+                           Band("plateau_cmH2O", 0.0, 30.0, "cmH2O", ARDS),
+                           Band("peep_cmH2O", 5.0, 25.0, "cmH2O", ARDS)],
+    "pressure_control": [Band("vt_ml_per_kg", 4.0, 8.0, "mL/kg", ARDS),
+                         Band("plateau_cmH2O", 0.0, 30.0, "cmH2O", ARDS)],
+    "pressure_support": [Band("vt_ml_per_kg", 4.0, 8.0, "mL/kg", ARDS)],
+}
+
+
+def quantities(params, rows: list[dict]) -> dict:
+    """The validated quantities over the last complete breath of a run's frames."""
+    table = per_breath(rows, params.breathing.period)
+    if not table:
+        raise ValueError("the run has no complete breath: run at least one")
+    last = table[-1]
+    exc = 0.5 * (last["dome_right_dz_mm_range"] + last["dome_left_dz_mm_range"]) / 10.0
+    v = params.ventilation
+    vt = last["lung_volume_mL_range"]
+    t0 = last["start_s"]
+    paw = [r["airway_pressure_cmH2O"] for r in rows if r["time_s"] >= t0 - 1e-9]
+    lung_on = v.mode != "none"
+    return {"excursion_cm": exc,
+            "excursion_right_cm": last["dome_right_dz_mm_range"] / 10.0,
+            "excursion_left_cm": last["dome_left_dz_mm_range"] / 10.0,
+            "displaced_volume_mL": last["displaced_volume_mL_range"],
+            "vt_mL": vt if lung_on else float("nan"),
+            "vt_ml_per_kg": vt / predicted_body_weight(v.height, v.sex) if lung_on else float("nan"),
+            "diaphragm_share": last["diaphragm_share_of_tidal_volume"] if lung_on else float("nan"),
+            # single compartment: the alveolar pressure at end-inspiration, PEEP + V/C
+            "plateau_cmH2O": v.peep + vt / 1000.0 / v.compliance if lung_on else float("nan"),
+            "peep_cmH2O": v.peep if lung_on else float("nan"),
+            "peak_airway_cmH2O": max(paw) if lung_on and paw else float("nan")}
+
+
+def validate(out: Path, presets: list[str] | None = None, breaths: int = 2,
+             arch: str = "cpu", progress=print) -> list[dict]:
+    from .sim import Simulation
+    from .stability import SimulationDiverged
+
+    out.mkdir(parents=True, exist_ok=True)
+    mesh = default_mesh()
+    names = presets or list_presets()
+    rows = []
+    for name in names:
+        params = load_preset(name)
+        sim = Simulation(mesh, params, arch=arch, warn=lambda *_: None)
+        spb = params.steps_per_breath
+        every = max(1, round(spb / 40))
+        frames = [sim.metrics()]
+        remaining = int(round(breaths * spb))
+        try:
+            while remaining > 0:
+                k = min(every, remaining)
+                sim.step(k)
+                remaining -= k
+                frames.append(sim.metrics())
+        except SimulationDiverged as exc:
+            rows.append({"preset": name, "quantity": "run", "simulated": float("nan"),
+                         "lo": 0.0, "hi": 0.0, "unit": "", "pass": False,
+                         "source": f"diverged: {exc}"})
+            progress(f"validate: {name}: diverged")
+            continue
+        q = quantities(params, frames)
+        bands = BANDS.get(name, [])
+        for b in bands:
+            val = q[b.quantity]
+            rows.append({"preset": name, "quantity": b.quantity, "simulated": val,
+                         "lo": b.lo, "hi": b.hi, "unit": b.unit,
+                         "pass": bool(b.lo <= val <= b.hi), "source": b.source})
+        if not bands:
+            rows.append({"preset": name, "quantity": "excursion_cm", "simulated": q["excursion_cm"],
+                         "lo": float("nan"), "hi": float("nan"), "unit": "cm", "pass": True,
+                         "source": "no literature band for this preset"})
+        progress(f"validate: {name}: excursion {q['excursion_cm']:.2f} cm, displaced "
+                 f"{q['displaced_volume_mL']:.0f} mL" + (
+                     f", VT {q['vt_mL']:.0f} mL ({q['vt_ml_per_kg']:.1f} mL/kg), share "
+                     f"{q['diaphragm_share']:.0%}" if not np.isnan(q['vt_mL']) else ""))
+    _write(out, rows)
+    return rows
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w", newline="") as fh:
+        fh.write(text)
+    os.replace(tmp, path)
+
+
+def _write(out: Path, rows: list[dict]) -> None:
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    w.writeheader()
+    w.writerows(rows)
+    _atomic_text(out / "validation.csv", buf.getvalue())
+    lines = ["# Validation against published measurements", "",
+             "| preset | quantity | simulated | band | result | source |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        band = "-" if np.isnan(r["lo"]) else f"{r['lo']:g}-{r['hi']:g} {r['unit']}"
+        res = "-" if np.isnan(r["lo"]) else ("pass" if r["pass"] else "**FAIL**")
+        lines.append(f"| {r['preset']} | {r['quantity']} | {r['simulated']:.3g} | {band} | "
+                     f"{res} | {r['source']} |")
+    lines += ["", "![simulated against bands](validation.png)", ""]
+    _atomic_text(out / "validation.md", "\n".join(lines))
+    banded = [r for r in rows if not np.isnan(r["lo"])]
+    fig, ax = plt.subplots(figsize=(8, 0.45 * len(banded) + 1.2), dpi=100)
+    for i, r in enumerate(banded):
+        span = r["hi"] - r["lo"]
+        ax.barh(i, 1.0, left=0.0, color="#d5f5e3", height=0.6)
+        x = (r["simulated"] - r["lo"]) / span if span else 0.5
+        ax.plot(np.clip(x, -0.5, 1.5), i, "o", color="#1e8449" if r["pass"] else "#c0392b")
+    ax.set_yticks(range(len(banded)))
+    ax.set_yticklabels([f"{r['preset']}: {r['quantity']}" for r in banded], fontsize=8)
+    ax.set_xlim(-0.5, 1.5)
+    ax.set_xlabel("position in the literature band (0 = low end, 1 = high end)")
+    ax.set_title("Simulated values against their literature bands")
+    fig.tight_layout()
+    fd, tmp = tempfile.mkstemp(dir=out, suffix=".png.tmp")
+    os.close(fd)
+    fig.savefig(tmp, format="png")
+    plt.close(fig)
+    os.replace(tmp, out / "validation.png")

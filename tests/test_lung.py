@@ -1,0 +1,124 @@
+"""The single-compartment lung: analytic cases, and the clinical presets' bands."""
+import math
+
+import numpy as np
+import pytest
+
+from taichi_diaphragm.config import BreathingParams, VentilationParams, load_preset
+from taichi_diaphragm.drivers import advance_phase, peak_phase
+from taichi_diaphragm.lung import LungModel, predicted_body_weight, tidal_volume_l
+
+DT = 0.001
+
+
+def run(v: VentilationParams, b: BreathingParams, breaths: float = 1.0):
+    lung, phase, out = LungModel(), 0.0, []
+    for k in range(int(round(breaths * b.period / DT))):
+        phase, wrapped = advance_phase(phase, DT, b.period)
+        s = lung.step(v, b, phase, DT, wrapped or k == 0)
+        out.append((phase, s.volume, s.flow, s.p_vent, s.active, s.passive, s.support_on))
+    return np.array(out, dtype=float)
+
+
+def test_predicted_body_weight_ardsnet():
+    assert predicted_body_weight(175.0, "male") == pytest.approx(50 + 0.91 * 22.6)
+    assert predicted_body_weight(160.0, "female") == pytest.approx(45.5 + 0.91 * 7.6)
+    v = VentilationParams(tidal_volume_ml_per_kg=6.0, height=175.0, sex="male")
+    assert tidal_volume_l(v) == pytest.approx(6.0 * 70.566 / 1000)
+
+
+def test_pressure_control_fills_exponentially():
+    """Passive patient: V(t) = P C (1 - exp(-t / RC)) during the inspiratory time."""
+    v = VentilationParams(mode="pressure_control", inspiratory_pressure=10.0,
+                          compliance=0.05, resistance=10.0)
+    b = BreathingParams(period=6.0, waveform="physiological", ie_ratio=2.0)
+    r = run(v, b)
+    ti = peak_phase(b.waveform, b.ie_ratio) * b.period
+    k = int(ti / DT) - 2
+    expected = 10.0 * 0.05 * (1 - math.exp(-(k + 1) * DT / (10.0 * 0.05)))
+    assert r[k, 1] == pytest.approx(expected, rel=5e-3)
+    assert r[-1, 1] < 0.02 * expected, "passive exhalation did not empty the lung"
+
+
+@pytest.mark.parametrize("waveform", ["square", "ramp", "decelerating"])
+def test_volume_control_delivers_the_tidal_volume(waveform):
+    v = VentilationParams(mode="volume_control", flow_waveform=waveform, compliance=0.05,
+                          resistance=5.0, peep=5.0)
+    b = BreathingParams(period=4.0, ie_ratio=2.0)
+    r = run(v, b)
+    assert r[:, 1].max() == pytest.approx(tidal_volume_l(v), rel=5e-3)
+    insp = r[:, 0] < peak_phase(b.waveform, b.ie_ratio)
+    q = r[insp, 2]
+    if waveform == "square":
+        assert np.ptp(q[5:-5]) < 1e-9
+    elif waveform == "ramp":
+        assert q[-5] > q[5] > 0
+    else:
+        assert q[5] > q[-5] > 0
+    # the ventilator's pressure is what the equation of motion needs: V/C + R Q
+    i = int(np.argmax(r[:, 3]))
+    assert r[i, 3] == pytest.approx(r[i, 1] / v.compliance + v.resistance * r[i, 2], rel=1e-2)
+
+
+def test_pressure_support_cycles_off_on_flow():
+    v = VentilationParams(mode="pressure_support", support_pressure=8.0, muscle_pressure=2.0,
+                          compliance=0.06, resistance=6.0, cycle_off_fraction=0.25)
+    b = BreathingParams(period=4.0, ie_ratio=2.0)
+    r = run(v, b)[:-1]          # the last step starts the next breath (support on again)
+    on = r[:, 6] > 0
+    assert on[0] and not on[-1]
+    first_off = int(np.argmin(on))
+    assert np.all(~on[first_off:]), "support came back within the breath"
+    peak = r[:first_off, 2].max()
+    assert r[first_off, 2] < 0.25 * peak + 1e-9 <= r[first_off - 1, 2] + 0.01 * peak
+    assert np.all(r[first_off:, 3] == 0.0)
+
+
+def test_cpap_only_holds_peep():
+    v = VentilationParams(mode="cpap", peep=8.0, muscle_pressure=6.0)
+    r = run(v, BreathingParams(period=4.0))
+    assert np.all(r[:, 3] == 0.0)
+    assert r[:, 1].max() > 0.3          # the patient breathes
+    # PEEP pushes the diaphragm through the chest wall even at end-expiration
+    assert r[-1, 5] == pytest.approx(8.0 * 0.1 / 0.2, rel=0.02)
+
+
+def test_stiff_lung_passes_less_pressure_to_the_diaphragm():
+    b = BreathingParams(period=4.0)
+    soft = run(VentilationParams(mode="pressure_control", compliance=0.1), b)
+    stiff = run(VentilationParams(mode="pressure_control", compliance=0.03), b)
+    assert stiff[:, 5].max() < soft[:, 5].max()
+
+
+def test_lung_protective_preset_settings():
+    """ARDSNet (physiology.md section 4): VT 6 mL/kg PBW, PEEP >= 5, rate 6-35 (the
+    preset: 16/min), I:E 1:2, plateau <= 30 cmH2O."""
+    p = load_preset("lung_protective_vc")
+    v, b = p.ventilation, p.breathing
+    assert v.mode == "volume_control" and v.tidal_volume_ml_per_kg == 6.0 and v.peep >= 5
+    assert 14 <= 60.0 / b.period <= 20 and b.ie_ratio == 2.0
+    r = run(v, b, breaths=2)
+    vt_ml_kg = 1000 * np.ptp(r[:, 1]) / predicted_body_weight(v.height, v.sex)
+    assert vt_ml_kg == pytest.approx(6.0, rel=0.02)
+    plateau = v.peep + r[:, 1].max() / v.compliance
+    assert plateau <= 30.0
+
+
+def test_validate_command_asserts_the_bands(tmp_path):
+    """The clinical presets, run through `validate`, land in their literature bands:
+    spontaneous quiet breathing 1.0-2.4 cm (Boussuges 2009) with the diaphragm moving
+    50-90% of the tidal volume (~70%, physiology.md s4), and lung-protective volume
+    control at 6 mL/kg PBW (5.5-6.5), plateau <= 30 cmH2O, PEEP >= 5 (ARDSNet 2000)."""
+    from test_cli import cli
+
+    r = cli("validate", "--arch", "cpu", "--breaths", 1, "--out", tmp_path,
+            "--presets", "spontaneous", "lung_protective_vc")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "0 outside" in r.stdout
+    md = (tmp_path / "validation.md").read_text()
+    assert md.count("| pass |") == 5 and "FAIL" not in md
+    assert (tmp_path / "validation.png").stat().st_size > 5000
+    import csv
+    rows = list(csv.DictReader(open(tmp_path / "validation.csv")))
+    share = [float(r["simulated"]) for r in rows if r["quantity"] == "diaphragm_share"]
+    assert share and 0.5 <= share[0] <= 0.9
