@@ -1,0 +1,852 @@
+#!/usr/bin/env python
+"""Physics-only steps per second of the MSM -> CDM step, across sizes, backends and precisions.
+
+For each procedural mesh size, each Taichi backend that starts on this machine and f32/f64,
+one subprocess (one ``ti.init`` per process) builds a :class:`taichi_diaphragm.Simulation`
+with the ``quiet_breathing`` preset (2 muscle + 5 tendon relaxations), steps it a few
+times (compilation and warm-up excluded), then times blocks of ``Simulation.step(n)``
+ended by ``ti.sync()``; the median of the repeats is reported with the min-max spread.
+The same run measures the plain NumPy step (``taichi_diaphragm.reference``) as the
+baseline, a relaxation sweep at one size, a per-kernel profile, the agreement of the
+backends and precisions on positions, the memory of the solver's fields and the process
+peak RSS, and the memory bandwidth with the floor it puts on steps per second.
+
+    python scripts/bench.py                      # all sizes, about 5-10 minutes on 2 cores
+    python scripts/bench.py --quick              # 2k and 7k only
+    python scripts/bench.py --update-docs        # also rewrite the section in docs/benchmarks.md
+
+These are benchmarks, not tests: nothing here asserts a speed.
+"""
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import dataclasses
+import datetime
+import json
+import math
+import os
+import platform
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+SIZES = [2000, 3500, 7000, 15000, 60000, 250000, 1000000]
+QUICK_SIZES = [2000, 7000]
+ARCHES = ["cpu", "cuda", "vulkan", "opengl", "metal"]
+SECTION = "## Physics steps (`scripts/bench.py`)"
+NS_FORMULA = "ns per edge-iteration = time per step / (edges x (Jacobi sweeps + 1))"
+#: targets of the performance issue (2 cores, 7 relaxations, f32)
+TARGET_STEPS_7K = 2000.0
+TARGET_STEPS_1M = 10.0
+TARGET_BYTES_PER_VERTEX = 200.0
+
+
+# ============================================================================ helpers
+def machine() -> dict:
+    cpu = "unknown CPU"
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    mem = None
+    try:
+        for line in open("/proc/meminfo"):
+            if line.startswith("MemTotal"):
+                mem = round(int(line.split()[1]) / 2 ** 20, 1)
+    except OSError:
+        pass
+    try:
+        import taichi  # noqa: F401  (version only; no ti.init here)
+        tver = ".".join(str(v) for v in taichi.__version__)
+    except Exception:  # noqa: BLE001
+        tver = "?"
+    git = {}
+    try:
+        run = lambda *a: subprocess.run(["git", "-C", str(ROOT), *a], capture_output=True,  # noqa: E731
+                                        text=True, timeout=20).stdout.rstrip("\n")
+        git = {"head": run("rev-parse", "--short", "HEAD").strip(),
+               "modified": [ln[3:] for ln in run("status", "--porcelain").splitlines()
+                            if ln[:2].strip() and not ln.startswith("??")]}
+    except Exception:  # noqa: BLE001
+        pass
+    return {"cpu": cpu, "logical_cpus": os.cpu_count(), "mem_gib": mem, "git": git,
+            "os": f"{platform.system()} {platform.release()}", "python": platform.python_version(),
+            "numpy": np.__version__, "taichi": tver,
+            "date": datetime.date.today().isoformat()}
+
+
+def rss_mib() -> dict:
+    """Current and peak resident set size of this process (MiB), from /proc/self/status."""
+    out = {}
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith(("VmRSS", "VmHWM")):
+                k, v = line.split(":")
+                out["rss" if k == "VmRSS" else "peak_rss"] = int(v.split()[0]) / 1024
+    except OSError:
+        pass
+    return out
+
+
+def stats(samples) -> dict:
+    a = np.asarray(samples, float)
+    q1, med, q3 = np.percentile(a, [25, 50, 75])
+    return {"median": float(med), "min": float(a.min()), "max": float(a.max()),
+            "q1": float(q1), "q3": float(q3), "n": int(len(a))}
+
+
+def n_sweeps(n_muscle: int, n_tendon: int) -> int:
+    """Jacobi sweeps (relax kernel launches) per step: max of the two tissue counts."""
+    return max(n_muscle, n_tendon)
+
+
+# ====================================================================== bandwidth
+def _chunks(n, k):
+    b = np.linspace(0, n, k + 1).astype(int)
+    return list(zip(b[:-1], b[1:]))
+
+
+def measure_bandwidth(big_mib: int = 1024, small_kib: int = 512, threads=(1, 2)) -> dict:
+    """Copy and triad bandwidth (GB/s, 1e9 B/s) of NumPy float64 arrays.
+
+    Bytes counted: copy 2 x array (read + write), triad a = b + s c 3 x array (the
+    product goes through an L2-sized scratch, so it costs no memory traffic); write
+    allocation is not counted. ``big``: arrays of ``big_mib`` MiB each (the machine
+    reports a large L3, so they are made much larger than it); ``small``: arrays of
+    ``small_kib`` KiB, repeated (L2-resident). With 2 threads each works on its half
+    (NumPy releases the GIL in these loops).
+    """
+    res = {"big_array_mib": big_mib, "small_array_kib": small_kib, "bytes_note":
+           "copy counts 2 x array bytes, triad 3 x; write-allocate not counted"}
+    pool = cf.ThreadPoolExecutor(max(threads))
+
+    def run(kind, n, reps, nthreads, arrs):
+        a, b, c = arrs
+        parts = _chunks(n, nthreads)
+        CH = 32768
+
+        def work(lo, hi):
+            scratch = np.empty(CH)
+            for _ in range(reps):
+                if kind == "copy":
+                    np.copyto(a[lo:hi], b[lo:hi])
+                else:
+                    for s in range(lo, hi, CH):
+                        e = min(s + CH, hi)
+                        np.multiply(c[s:e], 3.0, out=scratch[:e - s])
+                        np.add(scratch[:e - s], b[s:e], out=a[s:e])
+
+        t0 = time.perf_counter()
+        list(pool.map(lambda p: work(*p), parts))
+        return time.perf_counter() - t0
+
+    for label, nbytes, reps, trials in (("big", big_mib * 2 ** 20, 1, 5),
+                                         ("small", small_kib * 2 ** 10, 400, 7)):
+        n = nbytes // 8
+        arrs = [np.ones(n), np.full(n, 2.0), np.full(n, 0.5)]
+        for nt in threads:
+            for kind, mult in (("copy", 2), ("triad", 3)):
+                run(kind, n, reps, nt, arrs)  # warm (first touch, page faults)
+                ts = [run(kind, n, reps, nt, arrs) for _ in range(trials)]
+                gbs = mult * nbytes * reps / min(ts) / 1e9
+                res[f"{label}_{kind}_{nt}t_gbs"] = round(gbs, 2)
+        del arrs
+    pool.shutdown()
+    res["dram_gbs"] = max(v for k, v in res.items() if k.startswith("big_") and k.endswith("gbs"))
+    res["cache_gbs"] = max(v for k, v in res.items() if k.startswith("small_") and k.endswith("gbs"))
+    return res
+
+
+def bytes_per_step(n_vertices: int, n_edges: int, sweeps: int, fbytes: int) -> dict:
+    """Estimated memory traffic of one Simulation.step, counting every field a kernel
+    streams through once and neighbour gathers (x[j], v[j], inv_mass[j]) as cache hits
+    (the mesh is ordered ring by ring, so neighbours are close in memory).
+
+    Per vertex, f = float bytes, i = 4 (int):
+      forces 20f + i (load_caudal, load_normal, mass, v, support_area, x, x_rest, adj_ptr;
+      writes force), verlet 22f + i, attachments i, update_velocities 12f + i,
+      each Jacobi sweep 7f + i (src, inv_mass, adj_ptr; writes dst), 6f for the copy
+      after an odd sweep count, and the health check every 10 steps (21f + i)/10
+      (measure_health reads x; the backup copies x, x_prev, v to NumPy).
+    Per edge (two adjacency entries): forces 2 (3i + 2f) (adj_edge, adj_other,
+      edge_tissue, edge_rest, edge_mass), each Jacobi sweep 2 (3i + f), health 2 (2i + f)/10.
+    """
+    f, i = fbytes, 4
+    per_vertex_fixed = (20 * f + i) + (22 * f + i) + i + (12 * f + i) + (21 * f + i) / 10
+    per_vertex_sweep = 7 * f + i
+    per_edge_force = 2 * (3 * i + 2 * f) + 2 * (2 * i + f) / 10
+    per_edge_sweep = 2 * (3 * i + f)
+    total = (n_vertices * (per_vertex_fixed + sweeps * per_vertex_sweep + (6 * f if sweeps % 2 else 0))
+             + n_edges * (per_edge_force + sweeps * per_edge_sweep))
+    return {"bytes_per_step": total, "per_vertex_fixed": per_vertex_fixed,
+            "per_vertex_sweep": per_vertex_sweep, "per_edge_force_pass": per_edge_force,
+            "per_edge_iteration": per_edge_sweep}
+
+
+# ========================================================================= meshes
+def model_to_npz(model, path: Path) -> None:
+    d = {}
+    for fld in dataclasses.fields(model):
+        d[fld.name] = np.asarray(getattr(model, fld.name))
+    np.savez(path, **d)
+
+
+def model_from_npz(path: Path):
+    from taichi_diaphragm.model import Model
+
+    z = np.load(path)
+    kw = {k: z[k] for k in z.files}
+    kw["loaded_area_mm2"] = float(kw["loaded_area_mm2"])
+    kw["thickness_mm"] = float(kw["thickness_mm"])
+    return Model(**kw)
+
+
+def prepare_mesh(n: int, link_max: int, cache: Path, log) -> dict:
+    """Generate the procedural mesh, build the model and the stability report once."""
+    from taichi_diaphragm.config import load_preset
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+    from taichi_diaphragm.model import build_model
+    from taichi_diaphragm.stability import time_step_report
+
+    link = n <= link_max
+    t0 = time.perf_counter()
+    mesh = generate_diaphragm(n, link=link)
+    t1 = time.perf_counter()
+    model = build_model(mesh)
+    t2 = time.perf_counter()
+    params = load_preset("quiet_breathing")
+    rep = time_step_report(model, params)
+    dt = 0.005
+    limit = min(rep.dt_spring, rep.dt_network)
+    if dt > 0.9 * limit:   # finer meshes have lighter vertices: keep the step stable
+        dt = float(f"{0.9 * limit:.2g}")
+        rep = dataclasses.replace(rep, dt=dt)
+    path = cache / f"model_{n}.npz"
+    model_to_npz(model, path)
+    info = {"requested": n, "vertices": model.n_vertices, "edges": model.n_edges,
+            "faces": int(len(model.faces)), "linked": link, "n_links": int(model.edge_is_link.sum()),
+            "dt": dt, "stability": dataclasses.asdict(rep), "model_path": str(path),
+            "generate_s": round(t1 - t0, 2), "build_model_s": round(t2 - t1, 2)}
+    log(f"  mesh {n}: {model.n_vertices} vertices, {model.n_edges} edges, "
+        f"{'linked' if link else 'NOT linked (link=False)'}, dt {dt:g} s, "
+        f"generated in {t1 - t0:.1f} s + model {t2 - t1:.1f} s")
+    return info
+
+
+# ========================================================================= worker
+def field_bytes(solver) -> dict:
+    """Bytes of every Taichi field of the Solver (count x element bytes)."""
+    from taichi.lang.field import Field
+    from taichi.lang.matrix import MatrixField
+    from taichi.lang.util import to_numpy_type
+
+    out = {}
+    for name, f in vars(solver).items():
+        if isinstance(f, Field):
+            count = int(np.prod(f.shape)) if f.shape else 1
+            elems = 1
+            if isinstance(f, MatrixField):
+                elems = f.n * f.m
+            out[name] = count * elems * np.dtype(to_numpy_type(f.dtype)).itemsize
+    return out
+
+
+def time_blocks(step, sync, block_s: float, repeats: int, multiple: int = 10) -> dict:
+    """Median/spread of seconds per step over ``repeats`` blocks of ``n`` steps (``n`` a
+    multiple of ``multiple`` so that every block holds the same number of health checks)."""
+    t0 = time.perf_counter()
+    step(multiple)
+    sync()
+    one = (time.perf_counter() - t0) / multiple
+    n = max(multiple, int(math.ceil(block_s / max(one, 1e-9) / multiple)) * multiple)
+    per = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        step(n)
+        sync()
+        per.append((time.perf_counter() - t0) / n)
+    s = stats(per)
+    s["steps_per_block"] = n
+    return s
+
+
+def profile_kernels(sim, ti, steps: int) -> dict:
+    """Where a step's time goes: every Taichi kernel of the Solver is wrapped (on the
+    instance, so nothing is recompiled) to end with ``ti.sync()`` and add its wall time
+    to a per-kernel total while ``sim.step`` runs ``steps`` steps; the rest is Python
+    (control, transform upload, health-check copies, launch overhead). It discovers the
+    kernels by inspection, so it follows the solver as it changes. Seconds per step."""
+    s = sim.solver
+    names = [n for n, v in vars(type(s)).items() if getattr(v, "_is_wrapped_kernel", False)]
+    totals = {n: 0.0 for n in names}
+    calls = {n: 0 for n in names}
+    for n in names:
+        orig = getattr(s, n)
+
+        def wrapper(*a, _orig=orig, _n=n, **k):
+            t0 = time.perf_counter()
+            r = _orig(*a, **k)
+            ti.sync()
+            totals[_n] += time.perf_counter() - t0
+            calls[_n] += 1
+            return r
+        setattr(s, n, wrapper)
+
+    @ti.kernel
+    def empty():
+        pass
+
+    try:
+        sim.reset()
+        sim.step(10)
+        for n in names:
+            totals[n], calls[n] = 0.0, 0
+        t0 = time.perf_counter()
+        sim.step(steps)
+        ti.sync()
+        total = time.perf_counter() - t0
+    finally:
+        for n in names:
+            delattr(s, n)
+        sim.reset()
+    empty()
+    ti.sync()
+    t0 = time.perf_counter()
+    for _ in range(200):
+        empty()
+    ti.sync()
+    out = {"kernels": {n: {"s_per_step": totals[n] / steps, "calls_per_step": calls[n] / steps}
+                       for n in names if calls[n]},
+           "step_s": total / steps, "empty_kernel_launch_s": (time.perf_counter() - t0) / 200}
+    out["python_and_rest_s"] = out["step_s"] - sum(v["s_per_step"] for v in out["kernels"].values())
+    return out
+
+
+def worker(spec: dict) -> dict:
+    """One backend, one precision, one size: everything measured in this process."""
+    import taichi_diaphragm.sim as simmod
+    from taichi_diaphragm.config import load_preset
+    from taichi_diaphragm.stability import SimulationDiverged, StabilityReport
+
+    res = {"arch": spec["arch"], "precision": spec["precision"], "size": spec["size"]}
+    model = model_from_npz(Path(spec["model_path"]))
+    params = load_preset("quiet_breathing")
+    params.solver.dt = spec["dt"]
+    params.breathing.instant_change = True
+    # the stability bound was computed once in the parent (eigsh takes ~10 s at 1M)
+    rep = StabilityReport(**spec["stability"])
+    simmod.check_time_step = lambda *a, **k: rep
+    if spec["arch"] == "numpy":
+        from taichi_diaphragm.reference import ReferenceSimulation
+
+        ref = ReferenceSimulation(model, params)
+        ref.step()
+
+        def step(n):
+            for _ in range(n):
+                ref.step()
+        res["timing"] = time_blocks(step, lambda: None, spec["block_s"], spec["repeats"], 1)
+        res["mem"] = rss_mib()
+        if spec.get("check_steps"):
+            ref = ReferenceSimulation(model, params)
+            for _ in range(spec["check_steps"]):
+                ref.step()
+            np.save(spec["positions_out"], ref.x)
+        return res
+
+    t0 = time.perf_counter()
+    sim = simmod.Simulation(model, params, arch=spec["arch"], precision=spec["precision"])
+    import taichi as ti
+    res["backend_in_use"] = sim.backend
+    res["mem_after_init"] = rss_mib()
+    sim.step(12)            # compiles every kernel of a step and the health check
+    ti.sync()
+    res["setup_and_compile_s"] = round(time.perf_counter() - t0, 2)
+    fb = field_bytes(sim.solver)
+    res["field_bytes"] = fb
+    res["field_bytes_per_vertex"] = sum(fb.values()) / model.n_vertices
+    tm, tt = params.tissues.muscle.relaxations, params.tissues.tendon.relaxations
+    res["relaxations"] = {"muscle": tm, "tendon": tt, "sweeps": n_sweeps(tm, tt)}
+    res["timing"] = time_blocks(sim.step, ti.sync, spec["block_s"], spec["repeats"])
+    res["mem"] = rss_mib()
+    if spec.get("check_steps"):
+        sim.reset()
+        sim.step(spec["check_steps"])
+        ti.sync()
+        np.save(spec["positions_out"], sim.positions())
+    if spec.get("profile"):
+        one = res["timing"]["median"]
+        res["profile"] = profile_kernels(sim, ti, steps=max(10, int(round(1.0 / one / 10)) * 10))
+    if spec.get("sweep"):
+        sweep = []
+        for k in spec["sweep"]:
+            p2 = load_preset("quiet_breathing")
+            p2.solver.dt = spec["dt"]
+            p2.breathing.instant_change = True
+            p2.tissues.muscle.relaxations = k
+            p2.tissues.tendon.relaxations = k
+            sim.set_params(p2)
+            sim.reset()
+            resets = [0]
+
+            def step(n):
+                # few relaxations leave the soft springs to stretch without bound under the
+                # load (k = 0 runs away within ~1.5 s): restart from rest and go on, so
+                # the work per step stays the same; the count of restarts is recorded
+                done = 0
+                while done < n:
+                    m = min(n - done, 10)
+                    try:
+                        sim.step(m)
+                    except SimulationDiverged:
+                        sim.reset()
+                        resets[0] += 1
+                    done += m
+            step(12)
+            ti.sync()
+            t = time_blocks(step, ti.sync, spec["block_s"], spec["repeats"])
+            sweep.append({"muscle": k, "tendon": k, "sweeps": k, "timing": t,
+                          "diverged_and_reset": resets[0]})
+        res["sweep"] = sweep
+    return res
+
+
+def worker_main(spec_path: str) -> int:
+    spec = json.loads(Path(spec_path).read_text())
+    try:
+        res = worker(spec)
+    except Exception as exc:  # noqa: BLE001
+        import traceback
+
+        res = {"error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()[-3000:]}
+    Path(spec["result_out"]).write_text(json.dumps(res))
+    return 0
+
+
+def probe_main(arch: str) -> int:
+    """Runs in a fresh process: start ``arch`` (trace log, for the device name), run a kernel."""
+    import taichi as ti
+
+    ti.init(arch=getattr(ti, arch), log_level=ti.TRACE)
+    got = str(ti.lang.impl.current_cfg().arch).split(".")[-1]
+    x = ti.field(ti.f32, shape=8)
+
+    @ti.kernel
+    def k():
+        for i in x:
+            x[i] = i * 0.5
+
+    k()
+    ok = abs(float(x.to_numpy().sum()) - 14.0) < 1e-6
+    print("PROBE", got, ok, flush=True)
+    return 0
+
+
+def probe_backend(arch: str, timeout: float = 120) -> dict:
+    """Start ``arch`` in a fresh process; report whether it ran there (not a CPU fallback)."""
+    try:
+        r = subprocess.run([sys.executable, __file__, "--probe", arch], capture_output=True,
+                           text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return {"arch": arch, "available": False, "why": f"timed out after {timeout:.0f} s"}
+    out = r.stdout + r.stderr
+    m = re.search(r"PROBE (\w+) (True|False)", out)
+    if r.returncode < 0:
+        return {"arch": arch, "available": False, "why": f"crashed (signal {-r.returncode})"}
+    if not m:
+        lines = [ln for ln in out.splitlines() if ln.strip() and not ln.startswith("[")]
+        err = [ln for ln in lines if re.search(r"Error|error", ln)] or lines[-1:] or ["no output"]
+        return {"arch": arch, "available": False, "why": f"failed: {err[-1].strip()[:200]}"}
+    got, ok = m.group(1), m.group(2) == "True"
+    want = {"cpu": "x64"}.get(arch, arch)
+    if got != want and not (arch == "cpu" and got in ("x64", "arm64")):
+        return {"arch": arch, "available": False, "why": f"not available (Taichi fell back to {got})"}
+    info = {"arch": arch, "available": ok, "taichi_arch": got}
+    if not ok:
+        info["why"] = "kernel gave a wrong result"
+    dev = re.search(r'Vulkan Device "([^"]+)"', out) or re.search(r"Found Vulkan Device 0 \(([^)]*\))", out)
+    if dev:
+        info["device"] = dev.group(1)
+    software = False
+    if arch == "cpu":
+        info["device"] = machine()["cpu"]
+    elif re.search(r"llvmpipe|lavapipe|swiftshader|softpipe", info.get("device", "") + out, re.I):
+        software = True
+    info["software"] = software or arch == "cpu"
+    info["label"] = (arch if arch == "cpu" else
+                     f"{arch} (software: {info.get('device', 'CPU rasteriser')})" if software else arch)
+    return info
+
+
+def run_worker(spec: dict, tmp: Path, timeout: float) -> dict:
+    tag = f"{spec['arch']}_{spec['precision']}_{spec['size']}"
+    spec = dict(spec, result_out=str(tmp / f"res_{tag}.json"))
+    sp = tmp / f"spec_{tag}.json"
+    sp.write_text(json.dumps(spec))
+    t0 = time.perf_counter()
+    try:
+        r = subprocess.run([sys.executable, __file__, "--worker", str(sp)], capture_output=True,
+                           text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return {"arch": spec["arch"], "precision": spec["precision"], "size": spec["size"],
+                "error": f"timed out after {timeout:.0f} s (time box)"}
+    out = Path(spec["result_out"])
+    if not out.is_file():
+        return {"arch": spec["arch"], "precision": spec["precision"], "size": spec["size"],
+                "error": f"worker exited {r.returncode}: {r.stderr.strip()[-300:]}"}
+    res = json.loads(out.read_text())
+    res.update(arch=spec["arch"], precision=spec["precision"], size=spec["size"],
+               wall_s=round(time.perf_counter() - t0, 1))
+    return res
+
+
+# ========================================================================= report
+def fmt(x, digits=3):
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    if abs(x) >= 100:
+        return f"{x:,.0f}"
+    return f"{x:.{digits}g}"
+
+
+def markdown(R: dict) -> str:
+    mach, bw = R["machine"], R["bandwidth"]
+    L = []
+    backends = [b for b in R["backends"] if b["available"]]
+    absent = [f"{b['arch']} ({b['why']})" for b in R["backends"] if not b["available"]]
+    L.append(f"Machine: {mach['cpu']}, {mach['logical_cpus']} logical CPUs, {mach['mem_gib']} GiB, "
+             f"{mach['os']}; Taichi {mach['taichi']}, NumPy {mach['numpy']}, Python "
+             f"{mach['python']}. Measured {mach['date']} by `python scripts/bench.py"
+             f"{' ' + R['argv'] if R['argv'] else ''}`, on commit {mach.get('git', {}).get('head', '?')}"
+             + (f" with uncommitted changes to {', '.join(mach['git']['modified'])}"
+                if mach.get("git", {}).get("modified") else "") + ".")
+    L.append("")
+    L.append("Backends that started: " + ", ".join(b["label"] for b in backends)
+             + ". Not available: " + (", ".join(absent) or "none") + ".")
+    L.append("")
+    L.append("Setup: the procedural mesh (`generate_diaphragm`); the `quiet_breathing` preset, "
+             "2 muscle + 5 tendon relaxations, which is 5 Jacobi sweeps a step (a sweep relaxes "
+             "every tissue whose count is not yet reached); `Simulation.step(n)` timed in blocks "
+             "ended by `ti.sync()`, after 12 warm-up steps (compilation excluded); "
+             "median of the repeats, spread min-max. Each row runs in its own process. "
+             "`dt` is the preset's 0.005 s, lowered to 0.9 x the stability bound on the finer "
+             "meshes (the added mass is shared over more, lighter vertices); work per step does "
+             "not depend on `dt`. Meshes above "
+             f"{R['args']['link_max']:,} vertices are generated with `link=False` (no sheet links, "
+             "about 3 edges per vertex instead of about 4.5), because linking them takes too long.")
+    L.append("")
+    L.append(f"- {NS_FORMULA}.")
+    L.append("- bytes/vertex: the Taichi fields of the Solver (sum of count x element bytes) "
+             "over the vertex count; peak RSS is the whole process (Python, Taichi runtime, "
+             "the NumPy model).")
+    L.append("- floor: estimated bytes moved per step / measured bandwidth (DRAM: "
+             f"{bw['dram_gbs']} GB/s, arrays of {bw['big_array_mib']} MiB; cache: "
+             f"{bw['cache_gbs']} GB/s, arrays of {bw['small_array_kib']} KiB; best of copy and "
+             "triad, 1 or 2 threads). Per edge-iteration "
+             f"{R['traffic_model']['f32']['per_edge_iteration']:.0f} B (f32) / "
+             f"{R['traffic_model']['f64']['per_edge_iteration']:.0f} B (f64), per edge in the "
+             f"force pass {R['traffic_model']['f32']['per_edge_force_pass']:.0f} / "
+             f"{R['traffic_model']['f64']['per_edge_force_pass']:.0f} B, per vertex "
+             f"{R['traffic_model']['f32']['per_vertex_fixed']:.0f} / "
+             f"{R['traffic_model']['f64']['per_vertex_fixed']:.0f} B fixed plus "
+             f"{R['traffic_model']['f32']['per_vertex_sweep']:.0f} / "
+             f"{R['traffic_model']['f64']['per_vertex_sweep']:.0f} B a sweep; neighbour "
+             "gathers counted as cache hits. A step whose working set fits in the caches "
+             "is bounded by the cache figure, not the DRAM one.")
+    L.append("")
+    L.append("| vertices | edges | links | backend | prec | steps/s | spread (min-max) | ms/step "
+             "| ns/edge-iter | NumPy steps/s | vs NumPy | fields B/vertex | peak RSS MiB "
+             "| DRAM floor steps/s | cache floor steps/s |")
+    L.append("| " + " | ".join(["---"] * 15) + " |")
+    for r in R["runs"]:
+        m = R["meshes"][str(r["size"])]
+        lab = next((b["label"] for b in R["backends"] if b["arch"] == r["arch"]), r["arch"])
+        if "error" in r:
+            L.append(f"| {m['vertices']:,} | {m['edges']:,} | {'yes' if m['linked'] else 'no'} | "
+                     f"{lab} | {r['precision']} | {r['error'][:110]} |" + " |" * 9)
+            continue
+        t = r["timing"]
+        sps = 1 / t["median"]
+        npy = R["numpy"].get(str(r["size"]))
+        npy_sps = 1 / npy["timing"]["median"] if npy and "timing" in npy else None
+        L.append(f"| {m['vertices']:,} | {m['edges']:,} | {'yes' if m['linked'] else 'no'} | {lab} | "
+                 f"{r['precision']} | {fmt(sps)} | {fmt(1 / t['max'])}-{fmt(1 / t['min'])} | "
+                 f"{t['median'] * 1e3:.3g} | {fmt(r['ns_per_edge_iteration'])} | {fmt(npy_sps)} | "
+                 f"{fmt(sps / npy_sps) + 'x' if npy_sps else '-'} | {r['field_bytes_per_vertex']:.0f} | "
+                 f"{r['mem']['peak_rss']:.0f} | {fmt(r['floor_dram_steps_per_s'])} | "
+                 f"{fmt(r['floor_cache_steps_per_s'])} |")
+    # targets
+    L.append("")
+    L.append("Targets of the performance issue (these 2 cores, 7 relaxations, f32, CPU backend):")
+    L.append("")
+    for t in R["targets"]:
+        L.append(f"- {t['what']}: measured {t['measured']}; **{'met' if t['met'] else 'not met'}**"
+                 + (f" ({t['note']})" if t.get("note") else "") + ".")
+    # sweep
+    if R["sweeps"]:
+        L.append("")
+        size = R["args"]["sweep_size"]
+        L.append(f"Relaxation sweep at {R['meshes'][str(size)]['vertices']:,} vertices "
+                 "(muscle = tendon = k, so k Jacobi sweeps a step): steps/s (median), and "
+                 "ns per edge-iteration")
+        L.append("")
+        ks = [s["sweeps"] for s in R["sweeps"][0]["sweep"]]
+        L.append("| backend | prec | " + " | ".join(f"k={k}" for k in ks) + " |")
+        L.append("| --- | --- | " + " | ".join(["---"] * len(ks)) + " |")
+        e = R["meshes"][str(size)]["edges"]
+        for r in R["sweeps"]:
+            lab = next((b["label"] for b in R["backends"] if b["arch"] == r["arch"]), r["arch"])
+            cells = [f"{fmt(1 / s['timing']['median'])} ({fmt(s['timing']['median'] / (e * (s['sweeps'] + 1)) * 1e9)} ns)"
+                     for s in r["sweep"]]
+            L.append(f"| {lab} | {r['precision']} | " + " | ".join(cells) + " |")
+        if len(R["sweeps"][0]["sweep"]) >= 2:
+            s0 = R["sweeps"][0]["sweep"]
+            a, b = s0[0], s0[-1]
+            per = (b["timing"]["median"] - a["timing"]["median"]) / (b["sweeps"] - a["sweeps"])
+            L.append("")
+            L.append(f"On {R['sweeps'][0]['arch']} {R['sweeps'][0]['precision']} each extra sweep costs "
+                     f"{per * 1e3:.3g} ms ({per / e * 1e9:.3g} ns per edge); a step with no "
+                     f"relaxation costs {a['timing']['median'] * 1e3:.3g} ms.")
+    # profile
+    if R["profiles"]:
+        L.append("")
+        L.append("Where a step's time goes (CPU backend, f32): each Solver kernel wrapped to end "
+                 "with `ti.sync()` while `Simulation.step` runs; ms per step (launches per step). "
+                 "\"Python and the rest\" is the step minus its kernels: control, transform "
+                 "upload, the health-check copies to NumPy every 10 steps, launch overhead.")
+        L.append("")
+        sizes = [p["size"] for p in R["profiles"]]
+        names = []
+        for p in R["profiles"]:
+            names += [k for k in p["profile"]["kernels"] if k not in names]
+        L.append("| part | " + " | ".join(f"{R['meshes'][str(s)]['vertices']:,} v" for s in sizes) + " |")
+        L.append("| --- | " + " | ".join(["---"] * len(sizes)) + " |")
+        for nm in names:
+            cells = []
+            for p in R["profiles"]:
+                k = p["profile"]["kernels"].get(nm)
+                cells.append(f"{k['s_per_step'] * 1e3:.3g} ({k['calls_per_step']:.3g})" if k else "-")
+            L.append(f"| `{nm}` | " + " | ".join(cells) + " |")
+        L.append("| Python and the rest | " + " | ".join(
+            f"{p['profile']['python_and_rest_s'] * 1e3:.3g}" for p in R["profiles"]) + " |")
+        L.append("| step, profiled | " + " | ".join(
+            f"{p['profile']['step_s'] * 1e3:.3g}" for p in R["profiles"]) + " |")
+        L.append("| step, unprofiled median | " + " | ".join(
+            f"{p['timing']['median'] * 1e3:.3g}" for p in R["profiles"]) + " |")
+        L.append("| empty kernel launch + sync | " + " | ".join(
+            f"{p['profile']['empty_kernel_launch_s'] * 1e3:.3g}" for p in R["profiles"]) + " |")
+
+    # agreement
+    if R["agreement"]:
+        a = R["agreement"]
+        L.append("")
+        L.append(f"Agreement after {a['steps']} steps from rest at {a['vertices']:,} vertices "
+                 f"(dt {a['dt']:g} s): max abs difference of positions from {a['reference']}, mm "
+                 f"(largest displacement from rest {a['max_displacement_mm']:.3g} mm):")
+        L.append("")
+        for k, v in a["max_abs_diff_mm"].items():
+            L.append(f"- {k}: {v:.3g}")
+    L.append("")
+    bwl = ", ".join(f"{k.replace('_gbs', '')} {v}" for k, v in bw.items() if k.endswith("_gbs")
+                    and k not in ("dram_gbs", "cache_gbs"))
+    L.append(f"Bandwidth (GB/s): {bwl}.")
+    return "\n".join(L)
+
+
+def update_docs(text: str, path: Path) -> None:
+    doc = path.read_text()
+    body = SECTION + "\n\n```sh\npython scripts/bench.py --update-docs\n```\n\n" + text.strip() + "\n"
+    pat = re.compile(r"^" + re.escape(SECTION) + r".*?(?=^## |\Z)", re.S | re.M)
+    if pat.search(doc):
+        doc = pat.sub(lambda _: body + "\n", doc, count=1).rstrip() + "\n"
+    else:
+        doc = doc.rstrip() + "\n\n" + body
+    path.write_text(doc)
+
+
+# =========================================================================== main
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
+    ap.add_argument("--probe", help=argparse.SUPPRESS)
+    ap.add_argument("--sizes", type=int, nargs="+", help=f"vertex counts (default {SIZES})")
+    ap.add_argument("--quick", action="store_true", help=f"sizes {QUICK_SIZES}, 3 repeats")
+    ap.add_argument("--backends", nargs="+", default=ARCHES, help="arches to try")
+    ap.add_argument("--precisions", nargs="+", default=["f32", "f64"])
+    ap.add_argument("--repeats", type=int, default=5, help="timed blocks per run (3 above 200k)")
+    ap.add_argument("--block-s", type=float, default=0.3, help="target seconds per timed block")
+    ap.add_argument("--sweep", type=int, nargs="*", default=[0, 2, 5, 10, 20],
+                    help="relaxation counts (muscle = tendon) for the sweep; empty: none")
+    ap.add_argument("--sweep-size", type=int, default=7000, help="mesh size of the sweep")
+    ap.add_argument("--check-size", type=int, default=7000, help="mesh size of the agreement check")
+    ap.add_argument("--check-steps", type=int, default=200)
+    ap.add_argument("--profile-sizes", type=int, nargs="*", default=[7000, 60000, 1000000])
+    ap.add_argument("--numpy-max", type=int, default=60000, help="largest size for the NumPy baseline")
+    ap.add_argument("--link-max", type=int, default=60000, help="largest size generated with links")
+    ap.add_argument("--worker-timeout", type=float, default=240, help="time box per process (s)")
+    ap.add_argument("--json", type=Path, default=ROOT / "out" / "bench.json")
+    ap.add_argument("--update-docs", action="store_true")
+    ap.add_argument("--docs", type=Path, default=ROOT / "docs" / "benchmarks.md")
+    args = ap.parse_args()
+    if args.worker:
+        return worker_main(args.worker)
+    if args.probe:
+        return probe_main(args.probe)
+    sizes = args.sizes or (QUICK_SIZES if args.quick else SIZES)
+    if args.quick:
+        args.repeats = min(args.repeats, 3)
+    sizes = sorted(set(sizes))
+    near = lambda n: min(sizes, key=lambda s: abs(math.log(s / n)))  # noqa: E731
+    args.sweep_size, args.check_size = near(args.sweep_size), near(args.check_size)
+    profile_sizes = sorted({near(n) for n in args.profile_sizes})
+    T0 = time.perf_counter()
+    log = lambda *a: print(*a, file=sys.stderr, flush=True)  # noqa: E731
+
+    R = {"machine": machine(), "argv": " ".join(sys.argv[1:]), "args": {
+        k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "worker"},
+         "ns_formula": NS_FORMULA}
+    log("bandwidth ...")
+    R["bandwidth"] = measure_bandwidth()
+    log(f"  {R['bandwidth']}")
+    R["traffic_model"] = {p: bytes_per_step(1, 0, 0, 4 if p == "f32" else 8) for p in ("f32", "f64")}
+    for p in R["traffic_model"]:
+        R["traffic_model"][p].pop("bytes_per_step")
+
+    log("backends ...")
+    R["backends"] = [probe_backend(a) for a in args.backends]
+    for b in R["backends"]:
+        log(f"  {b['arch']}: {b.get('label') if b['available'] else b['why']}")
+    avail = [b["arch"] for b in R["backends"] if b["available"]]
+
+    with tempfile.TemporaryDirectory() as tmpd:
+        tmp = Path(tmpd)
+        log("meshes ...")
+        R["meshes"] = {str(n): prepare_mesh(n, args.link_max, tmp, log) for n in sizes}
+        runs, numpy_runs, sweeps, profiles, positions = [], {}, [], [], {}
+        for n in sizes:
+            m = R["meshes"][str(n)]
+            reps = args.repeats if m["vertices"] < 200_000 else min(args.repeats, 3)
+            base = {"size": n, "model_path": m["model_path"], "dt": m["dt"],
+                    "stability": m["stability"], "repeats": reps, "block_s": args.block_s}
+            for arch in avail:
+                for prec in args.precisions:
+                    spec = dict(base, arch=arch, precision=prec)
+                    if n == args.check_size:
+                        spec["check_steps"] = args.check_steps
+                        spec["positions_out"] = str(tmp / f"pos_{arch}_{prec}.npy")
+                    if n == args.sweep_size and args.sweep:
+                        spec["sweep"] = args.sweep
+                    if arch == "cpu" and prec == "f32" and n in profile_sizes:
+                        spec["profile"] = True
+                    r = run_worker(spec, tmp, args.worker_timeout)
+                    if "error" not in r:
+                        sw = r["relaxations"]["sweeps"]
+                        r["ns_per_edge_iteration"] = r["timing"]["median"] / (m["edges"] * (sw + 1)) * 1e9
+                        fb = 4 if prec == "f32" else 8
+                        bps = bytes_per_step(m["vertices"], m["edges"], sw, fb)["bytes_per_step"]
+                        r["bytes_per_step_estimate"] = bps
+                        r["working_set_bytes"] = sum(r["field_bytes"].values())
+                        r["floor_dram_steps_per_s"] = R["bandwidth"]["dram_gbs"] * 1e9 / bps
+                        r["floor_cache_steps_per_s"] = R["bandwidth"]["cache_gbs"] * 1e9 / bps
+                        if "positions_out" in spec:
+                            positions[f"{arch} {prec}"] = np.load(spec["positions_out"])
+                        if "sweep" in r:
+                            sweeps.append({"arch": arch, "precision": prec, "sweep": r.pop("sweep")})
+                        if "profile" in r:
+                            profiles.append({"size": n, "profile": r["profile"], "timing": r["timing"]})
+                        t = r["timing"]
+                        log(f"  {m['vertices']:>8,} {arch:>6} {prec}: {1 / t['median']:9.1f} steps/s "
+                            f"({1 / t['max']:.1f}-{1 / t['min']:.1f}), "
+                            f"{r['ns_per_edge_iteration']:.2f} ns/edge-iter, "
+                            f"{r['field_bytes_per_vertex']:.0f} B/vertex, peak RSS "
+                            f"{r['mem']['peak_rss']:.0f} MiB  [{r['wall_s']} s, total "
+                            f"{time.perf_counter() - T0:.0f} s]")
+                    else:
+                        log(f"  {m['vertices']:>8,} {arch:>6} {prec}: {r['error']}")
+                    runs.append(r)
+            if m["vertices"] <= args.numpy_max:
+                spec = dict(base, arch="numpy", precision="f64")
+                if n == args.check_size:
+                    spec["check_steps"] = args.check_steps
+                    spec["positions_out"] = str(tmp / "pos_numpy.npy")
+                r = run_worker(spec, tmp, args.worker_timeout)
+                numpy_runs[str(n)] = r
+                if "error" not in r:
+                    if "positions_out" in spec:
+                        positions["numpy f64 (reference.py)"] = np.load(spec["positions_out"])
+                    log(f"  {m['vertices']:>8,}  numpy f64: {1 / r['timing']['median']:9.1f} steps/s")
+                else:
+                    log(f"  {m['vertices']:>8,}  numpy f64: {r['error']}")
+        R["runs"], R["numpy"], R["sweeps"], R["profiles"] = runs, numpy_runs, sweeps, profiles
+        for m in R["meshes"].values():
+            m.pop("model_path")
+
+        # agreement of positions
+        R["agreement"] = None
+        ref_key = "cpu f64" if "cpu f64" in positions else next(iter(positions), None)
+        if ref_key:
+            from taichi_diaphragm.model import Model  # noqa: F401
+            ref = positions[ref_key]
+            mc = R["meshes"][str(args.check_size)]
+            rest = np.load(tmp / f"model_{args.check_size}.npz")["rest_positions"]
+            R["agreement"] = {
+                "steps": args.check_steps, "vertices": mc["vertices"], "dt": mc["dt"],
+                "reference": ref_key, "max_displacement_mm": float(np.abs(ref - rest).max()),
+                "max_abs_diff_mm": {k: float(np.abs(v.astype(np.float64) - ref).max())
+                                    for k, v in positions.items() if k != ref_key}}
+
+    # targets
+    def sps(size_pred, arch="cpu", prec="f32"):
+        for r in runs:
+            if (r["arch"], r["precision"]) == (arch, prec) and size_pred(R["meshes"][str(r["size"])]) \
+                    and "timing" in r:
+                return r, 1 / r["timing"]["median"], R["meshes"][str(r["size"])]
+        return None, None, None
+
+    tg = []
+    r7, s7, m7 = sps(lambda m: 5000 <= m["vertices"] <= 9000)
+    if r7:
+        tg.append({"what": f"{TARGET_STEPS_7K:,.0f} steps/s at about 7k vertices", "met": s7 >= TARGET_STEPS_7K,
+                   "measured": f"{s7:,.0f} steps/s at {m7['vertices']:,} vertices"})
+    r1, s1, m1 = sps(lambda m: m["vertices"] >= 700_000)
+    if r1:
+        tg.append({"what": f"{TARGET_STEPS_1M:g} steps/s at 1M vertices", "met": s1 >= TARGET_STEPS_1M,
+                   "measured": f"{s1:.3g} steps/s at {m1['vertices']:,} vertices",
+                   "note": None if m1["linked"] else "mesh without sheet links, about a third fewer edges "
+                   "than a linked one"})
+    bpv = [(R["meshes"][str(r["size"])], r["field_bytes_per_vertex"]) for r in runs
+           if (r["arch"], r["precision"]) == ("cpu", "f32") and "field_bytes_per_vertex" in r]
+    if bpv:
+        worst = max(bpv, key=lambda t: t[1])
+        tg.append({"what": f"at most about {TARGET_BYTES_PER_VERTEX:.0f} bytes of device memory per vertex",
+                   "met": worst[1] <= TARGET_BYTES_PER_VERTEX * 1.05,
+                   "measured": ", ".join(f"{b:.0f} B at {m['vertices']:,}{'' if m['linked'] else ' (unlinked)'}"
+                                         for m, b in bpv) + " (Solver fields, f32)"})
+    R["targets"] = tg
+    R["total_s"] = round(time.perf_counter() - T0, 1)
+
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(R, indent=1))
+    md = markdown(R)
+    print(md)
+    if args.update_docs:
+        update_docs(md, args.docs)
+        log(f"updated {args.docs}")
+    log(f"wrote {args.json} in {R['total_s']} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
