@@ -11,7 +11,9 @@ from __future__ import annotations
 import csv
 import math
 import os
+import signal
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -196,10 +198,20 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
         outputs.add(m, x)
         result.frames += 1
 
+    # Ctrl-C sets a flag that the loop reads between frames, so no file is ever cut
+    # mid-write; a second Ctrl-C interrupts at once (the default handler is back).
+    stop = {"requested": False}
+
+    def on_sigint(signum, frame):
+        stop["requested"] = True
+        signal.signal(signal.SIGINT, previous)
+
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, on_sigint) if in_main else None
     try:
         save_frame()
         done = 0
-        while done < n_steps:
+        while done < n_steps and not stop["requested"]:
             k = min(frame_every, n_steps - done)
             t1 = time.perf_counter()
             sim.step(k)
@@ -209,11 +221,15 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
             if done % frame_every == 0 or done == n_steps:
                 save_frame()
         result.steps = done
+        if stop["requested"]:
+            result.status, result.message = "interrupted", "interrupted by the user (Ctrl-C)"
     except KeyboardInterrupt:
         result.status, result.message = "interrupted", "interrupted by the user (Ctrl-C)"
     except SimulationDiverged as exc:
         result.status, result.message = "diverged", str(exc)
     finally:
+        if in_main and not stop["requested"]:
+            signal.signal(signal.SIGINT, previous)
         bar.close()
         result.steps = sim.step_count
         result.wall_s = time.perf_counter() - t0
