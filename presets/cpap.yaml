@@ -1,5 +1,5 @@
 name: cpap
-description: CPAP 8 cmH2O, the patient breathes on their own
+description: CPAP 8 cmH2O, the patient breathes on their own; band 1.0-2.9 cm excursion (Boussuges 2009)
 breathing:
   period: 4.0
   waveform: physiological

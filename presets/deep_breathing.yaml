@@ -1,5 +1,5 @@
 name: deep_breathing
-description: Physiological deep breathing, 6/min, ribs at thesis Table 1 (target 5.7-7.5 cm)
+description: Physiological deep breathing, 6/min, ribs at thesis Table 1; band 4.7-8.5 cm excursion (Boussuges 2009)
 breathing:
   mode: physiological
   period: 10.0

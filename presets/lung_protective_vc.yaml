@@ -1,5 +1,5 @@
 name: lung_protective_vc
-description: Volume control, 6 mL/kg predicted body weight, PEEP 5, 16/min, I:E 1:2, passive patient (ARDSNet)
+description: Volume control 6 mL/kg PBW, PEEP 5, 16/min, I:E 1:2, passive; band VT 5.5-6.5 mL/kg, Pplat <= 30 (ARDSNet 2000)
 breathing:
   mode: cmv
   period: 3.75

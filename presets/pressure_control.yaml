@@ -1,5 +1,5 @@
 name: pressure_control
-description: Pressure control 12 over PEEP 5 in a stiff (ARDS-like) lung, C 0.04 L/cmH2O, 18/min, passive
+description: Pressure control 12 over PEEP 5, stiff lung C 0.04 L/cmH2O, 18/min, passive; band VT 4-8 mL/kg, Pplat <= 30 (ARDSNet)
 breathing:
   mode: cmv
   period: 3.33

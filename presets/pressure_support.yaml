@@ -1,5 +1,5 @@
 name: pressure_support
-description: Pressure support 5 over PEEP 5 (C 0.06 L/cmH2O), flow-cycled at 25% of peak, with a weak patient effort
+description: Pressure support 5 over PEEP 5 (C 0.06 L/cmH2O), flow-cycled at 25% of peak, weak effort; band VT 4-8 mL/kg (ARDSNet 2000)
 breathing:
   mode: assisted
   period: 3.75

@@ -1,5 +1,5 @@
 name: quiet_breathing
-description: Physiological quiet breathing, 15/min, I:E 1:2 (target dome excursion 1.6-1.8 cm)
+description: Physiological quiet breathing, 15/min, I:E 1:2; band 1.0-2.9 cm excursion (Boussuges 2009)
 breathing:
   mode: physiological
   period: 4.0

@@ -1,5 +1,5 @@
 name: spontaneous
-description: Spontaneous quiet breathing from a muscle pressure through the lung model (VT about 500 mL)
+description: Spontaneous quiet breathing, Pmus 7 cmH2O through the lung model; band 1.0-2.9 cm excursion (Boussuges 2009)
 breathing:
   period: 4.0
   waveform: physiological

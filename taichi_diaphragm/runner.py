@@ -130,6 +130,21 @@ def per_breath(rows: list[dict], period: float) -> list[dict]:
     return out
 
 
+def record(sim, breaths: float, frames_per_breath: int = 40) -> list[dict]:
+    """Step ``sim`` for ``breaths`` breaths in memory, returning the metrics of about
+    ``frames_per_breath`` frames a breath (and of the start)."""
+    spb = sim.params.steps_per_breath
+    every = max(1, round(spb / frames_per_breath))
+    rows = [sim.metrics()]
+    remaining = int(round(breaths * spb))
+    while remaining > 0:
+        k = min(every, remaining)
+        sim.step(k)
+        remaining -= k
+        rows.append(sim.metrics())
+    return rows
+
+
 def write_breaths(rows: list[dict], period: float, path: Path) -> Path:
     """``breaths.csv``: :func:`per_breath`, written atomically."""
     table = per_breath(rows, period)

@@ -17,7 +17,7 @@ import numpy as np
 
 from .config import list_presets, load_preset
 from .lung import predicted_body_weight
-from .runner import default_mesh, per_breath
+from .runner import default_mesh, per_breath, record
 
 
 @dataclass(frozen=True)
@@ -29,18 +29,19 @@ class Band:
     source: str
 
 
-QUIET = "Boussuges 2009 (physiology.md s1): quiet 1.8 +/- 0.3 (M), 1.6 +/- 0.3 (F) cm; LLN 1.0"
+QUIET = ("Boussuges 2009 (physiology.md s1): quiet 1.8 +/- 0.3 (M), 1.6 +/- 0.3 (F) cm, "
+         "LLN 1.0; supine 2.32 +/- 0.54 (n = 757): LLN to supine mean + 1 SD")
 DEEP = "Boussuges 2009 (physiology.md s1): deep 7.0 +/- 1.1 (M), 5.7 +/- 1.0 (F) cm; LLN 4.7 M"
 ARDS = "ARDSNet 2000 (physiology.md s4): VT 6 mL/kg PBW (4-8 allowed), Pplat <= 30, PEEP >= 5"
 SHARE = "J Neuromuscul Dis review (physiology.md s4): the diaphragm displaces ~70% of VT"
 
 #: preset -> bands; quantities are computed by :func:`quantities`
 BANDS = {
-    "quiet_breathing": [Band("excursion_cm", 1.0, 2.4, "cm", QUIET)],
-    "thesis_sine": [Band("excursion_cm", 1.0, 2.4, "cm", QUIET)],
-    "spontaneous": [Band("excursion_cm", 1.0, 2.4, "cm", QUIET),
+    "quiet_breathing": [Band("excursion_cm", 1.0, 2.9, "cm", QUIET)],
+    "thesis_sine": [Band("excursion_cm", 1.0, 2.9, "cm", QUIET)],
+    "spontaneous": [Band("excursion_cm", 1.0, 2.9, "cm", QUIET),
                     Band("diaphragm_share", 0.5, 0.9, "", SHARE)],
-    "cpap": [Band("excursion_cm", 1.0, 2.4, "cm", QUIET)],
+    "cpap": [Band("excursion_cm", 1.0, 2.9, "cm", QUIET)],
     "deep_breathing": [Band("excursion_cm", 4.7, 8.5, "cm", DEEP)],
     "lung_protective_vc": [Band("vt_ml_per_kg", 5.5, 6.5, "mL/kg", ARDS),
                            Band("plateau_cmH2O", 0.0, 30.0, "cmH2O", ARDS),
@@ -88,16 +89,8 @@ def validate(out: Path, presets: list[str] | None = None, breaths: int = 2,
     for name in names:
         params = load_preset(name)
         sim = Simulation(mesh, params, arch=arch, warn=lambda *_: None)
-        spb = params.steps_per_breath
-        every = max(1, round(spb / 40))
-        frames = [sim.metrics()]
-        remaining = int(round(breaths * spb))
         try:
-            while remaining > 0:
-                k = min(every, remaining)
-                sim.step(k)
-                remaining -= k
-                frames.append(sim.metrics())
+            frames = record(sim, breaths)
         except SimulationDiverged as exc:
             rows.append({"preset": name, "quantity": "run", "simulated": float("nan"),
                          "lo": 0.0, "hi": 0.0, "unit": "", "pass": False,

@@ -106,7 +106,7 @@ def test_lung_protective_preset_settings():
 
 def test_validate_command_asserts_the_bands(tmp_path):
     """The clinical presets, run through `validate`, land in their literature bands:
-    spontaneous quiet breathing 1.0-2.4 cm (Boussuges 2009) with the diaphragm moving
+    spontaneous quiet breathing 1.0-2.9 cm (Boussuges 2009) with the diaphragm moving
     50-90% of the tidal volume (~70%, physiology.md s4), and lung-protective volume
     control at 6 mL/kg PBW (5.5-6.5), plateau <= 30 cmH2O, PEEP >= 5 (ARDSNet 2000)."""
     from test_cli import cli
