@@ -797,7 +797,6 @@ def main() -> int:
         R["agreement"] = None
         ref_key = "cpu f64" if "cpu f64" in positions else next(iter(positions), None)
         if ref_key:
-            from taichi_diaphragm.model import Model  # noqa: F401
             ref = positions[ref_key]
             mc = R["meshes"][str(args.check_size)]
             rest = np.load(tmp / f"model_{args.check_size}.npz")["rest_positions"]

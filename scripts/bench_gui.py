@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -30,15 +29,12 @@ THESIS = {1895: 38.9, 3516: 27.7, 6993: 17.6, 14937: 8.5}   # thesis Table 3, FP
 
 
 def machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} logical CPUs, {platform.system()} {platform.release()}"
+    """The machine in one line (the physics benchmark's description of it)."""
+    from bench import machine as describe
+
+    m = describe()
+    return (f"{m['cpu']}, {m['logical_cpus']} logical CPUs, {m['mem_gib']} GiB, {m['os']}; "
+            f"Taichi {m['taichi']}, commit {m['git'].get('head', '?')}")
 
 
 def run_size(n: int, frames: int, steps_per_frame: int, res: str, tmp: Path) -> dict:

@@ -14,12 +14,13 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import tempfile
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
+
+from .atomic import atomic_write
 
 PRESET_DIR = Path(__file__).resolve().parent.parent / "presets"
 
@@ -315,11 +316,8 @@ def dump_preset(params: Params) -> str:
 def save_preset(params: Params, path: str | os.PathLike) -> Path:
     """Write ``params`` as YAML atomically; :func:`load_preset` reads it back equal."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".yaml.tmp")
-    with os.fdopen(fd, "w") as fh:
+    with atomic_write(path, "w") as fh:
         fh.write(dump_preset(params))
-    os.replace(tmp, path)
     return path
 
 

@@ -146,7 +146,6 @@ def build_model(mesh: DiaphragmMesh) -> Model:
     kinematic = R.is_attachment(mesh.region)
     if kinematic.all():
         raise MeshError("every vertex is an attachment: nothing is left free to move")
-    free_area = np.where(kinematic, 0.0, area)
 
     tendon = mesh.region == R.CENTRAL_TENDON
     tissue = np.where(tendon[all_edges[:, 0]] & tendon[all_edges[:, 1]],

@@ -1,11 +1,11 @@
 """Plots of a run's time series (matplotlib, headless)."""
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from .atomic import atomic_write
 
 
 def plot_dome_series(rows: list[dict], path: Path, title: str = "") -> Path:
@@ -34,13 +34,9 @@ def plot_dome_series(rows: list[dict], path: Path, title: str = "") -> Path:
     ax.set_title(title or "Dome displacement (negative = caudal)")
     fig.tight_layout()
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png.tmp")
-    os.close(fd)
     try:
-        fig.savefig(tmp, format="png")
-        os.replace(tmp, path)
+        with atomic_write(path) as fh:
+            fig.savefig(fh, format="png")
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path

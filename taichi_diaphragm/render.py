@@ -18,7 +18,6 @@ import os
 import platform
 import struct
 import sys
-import tempfile
 import zlib
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -26,6 +25,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from . import regions as R
+from .atomic import atomic_write
 
 __all__ = [
     "VulkanUnavailable",
@@ -261,19 +261,8 @@ def write_png(path: str | os.PathLike, image: np.ndarray) -> Path:
     """Write an (H, W, 3|4) uint8 image as PNG atomically (temp file + os.replace)."""
     path = Path(path)
     data = _png_bytes(image)
-    folder = path.parent if str(path.parent) else Path(".")
-    folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    with atomic_write(path) as fh:
+        fh.write(data)
     return path
 
 

@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import csv
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_write
 from .config import PresetError, load_preset
 from .metrics import REGIONAL
 
@@ -31,14 +31,8 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
 
 
 def _save(fig, path: Path) -> Path:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png.tmp")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, format="png")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic_write(path) as fh:
+        fig.savefig(fh, format="png")
     return path
 
 
@@ -148,8 +142,6 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     lines += ["## Plots", "", f"![time series]({series.name})", "",
               f"![displacement map]({dmap.name})", ""]
     md = out / "report.md"
-    fd, tmp = tempfile.mkstemp(dir=out, suffix=".md.tmp")
-    with os.fdopen(fd, "w") as fh:
+    with atomic_write(md, "w") as fh:
         fh.write("\n".join(lines))
-    os.replace(tmp, md)
     return md

@@ -10,9 +10,7 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 import signal
-import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -21,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from . import regions as R
+from .atomic import atomic_write
 from .config import Params, dump_preset, save_preset
 from .mesh.bundle import DiaphragmMesh
 from .metrics import excursion, metric_names
@@ -81,23 +80,16 @@ class _Outputs:
     def close(self) -> None:
         self.csv_fh.close()
         model = self.sim.model
-        fd, tmp = tempfile.mkstemp(dir=self.out, suffix=".npz.tmp")
-        os.close(fd)
-        try:
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(
-                    fh,
-                    positions=np.array(self.positions, np.float32).reshape(-1, model.n_vertices, 3),
-                    times=np.array([r["time_s"] for r in self.rows], np.float64),
-                    steps=np.array([r["step"] for r in self.rows], np.int64),
-                    faces=model.faces, regions=model.region.astype(np.int16),
-                    region_names=np.array(R.REGION_NAMES), sheet=model.sheet,
-                    rest_positions=model.rest_positions.astype(np.float32),
-                    params=np.array(dump_preset(self.params)))
-            os.replace(tmp, self.out / "positions.npz")
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        with atomic_write(self.out / "positions.npz") as fh:
+            np.savez_compressed(
+                fh,
+                positions=np.array(self.positions, np.float32).reshape(-1, model.n_vertices, 3),
+                times=np.array([r["time_s"] for r in self.rows], np.float64),
+                steps=np.array([r["step"] for r in self.rows], np.int64),
+                faces=model.faces, regions=model.region.astype(np.int16),
+                region_names=np.array(R.REGION_NAMES), sheet=model.sheet,
+                rest_positions=model.rest_positions.astype(np.float32),
+                params=np.array(dump_preset(self.params)))
 
 
 BREATH_COLUMNS = ("dome_right_dz_mm", "dome_left_dz_mm", "displaced_volume_mL",
@@ -148,13 +140,11 @@ def record(sim, breaths: float, frames_per_breath: int = 40) -> list[dict]:
 def write_breaths(rows: list[dict], period: float, path: Path) -> Path:
     """``breaths.csv``: :func:`per_breath`, written atomically."""
     table = per_breath(rows, period)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".csv.tmp")
-    with os.fdopen(fd, "w", newline="") as fh:
+    with atomic_write(path, "w", newline="") as fh:
         if table:
             w = csv.DictWriter(fh, fieldnames=list(table[0]))
             w.writeheader()
             w.writerows(table)
-    os.replace(tmp, path)
     return path
 
 

@@ -8,13 +8,12 @@ their bands) into the output folder, and returns the rows.
 from __future__ import annotations
 
 import csv
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_write
 from .config import list_presets, load_preset
 from .lung import predicted_body_weight
 from .runner import default_mesh, per_breath, record
@@ -116,13 +115,6 @@ def validate(out: Path, presets: list[str] | None = None, breaths: int = 2,
     return rows
 
 
-def _atomic_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w", newline="") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
-
-
 def _write(out: Path, rows: list[dict]) -> None:
     import io
 
@@ -135,7 +127,8 @@ def _write(out: Path, rows: list[dict]) -> None:
     w = csv.DictWriter(buf, fieldnames=list(rows[0]))
     w.writeheader()
     w.writerows(rows)
-    _atomic_text(out / "validation.csv", buf.getvalue())
+    with atomic_write(out / "validation.csv", "w", newline="") as fh:
+        fh.write(buf.getvalue())
     lines = ["# Validation against published measurements", "",
              "| preset | quantity | simulated | band | result | source |",
              "| --- | --- | --- | --- | --- | --- |"]
@@ -145,7 +138,8 @@ def _write(out: Path, rows: list[dict]) -> None:
         lines.append(f"| {r['preset']} | {r['quantity']} | {r['simulated']:.3g} | {band} | "
                      f"{res} | {r['source']} |")
     lines += ["", "![simulated against bands](validation.png)", ""]
-    _atomic_text(out / "validation.md", "\n".join(lines))
+    with atomic_write(out / "validation.md", "w") as fh:
+        fh.write("\n".join(lines))
     banded = [r for r in rows if not np.isnan(r["lo"])]
     fig, ax = plt.subplots(figsize=(8, 0.45 * len(banded) + 1.2), dpi=100)
     for i, r in enumerate(banded):
@@ -159,8 +153,8 @@ def _write(out: Path, rows: list[dict]) -> None:
     ax.set_xlabel("position in the literature band (0 = low end, 1 = high end)")
     ax.set_title("Simulated values against their literature bands")
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(dir=out, suffix=".png.tmp")
-    os.close(fd)
-    fig.savefig(tmp, format="png")
-    plt.close(fig)
-    os.replace(tmp, out / "validation.png")
+    try:
+        with atomic_write(out / "validation.png") as fh:
+            fig.savefig(fh, format="png")
+    finally:
+        plt.close(fig)

@@ -12,7 +12,6 @@ import pytest
 
 from taichi_diaphragm.config import load_preset
 from taichi_diaphragm.mesh.procedural import generate_diaphragm
-from taichi_diaphragm.render import VulkanUnavailable  # noqa: F401  (import check)
 
 from conftest import ROOT, SHARED_MESHES
 

@@ -20,7 +20,6 @@ import pytest
 from scipy.spatial import cKDTree
 
 from taichi_diaphragm import regions as R
-from taichi_diaphragm.mesh import io as mio
 from taichi_diaphragm.mesh.bundle import BOTTOM, TOP, DiaphragmMesh, MeshError
 from taichi_diaphragm.mesh.prepare import load_bones, prepare_mesh, quality
 

@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .. import regions as R
+from ..atomic import atomic_write
 
 TOP = 0     #: superior (thoracic) sheet
 BOTTOM = 1  #: inferior (abdominal) sheet
@@ -100,23 +100,14 @@ class DiaphragmMesh:
     def save(self, path: str | os.PathLike) -> Path:
         """Write the bundle to ``path`` (.npz) atomically (temp file, then rename)."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
-        os.close(fd)
-        try:
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(
-                    fh,
-                    format_version=np.int32(FORMAT_VERSION),
-                    vertices=self.vertices, faces=self.faces, sheet=self.sheet,
-                    region=self.region, loaded=self.loaded, links=self.links,
-                    region_names=np.array(R.REGION_NAMES),
-                    name=np.array(self.name), meta=np.array(json.dumps(self.meta)),
-                )
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        with atomic_write(path) as fh:
+            np.savez_compressed(
+                fh,
+                format_version=np.int32(FORMAT_VERSION),
+                vertices=self.vertices, faces=self.faces, sheet=self.sheet,
+                region=self.region, loaded=self.loaded, links=self.links,
+                region_names=np.array(R.REGION_NAMES),
+                name=np.array(self.name), meta=np.array(json.dumps(self.meta)))
         return path
 
     @classmethod
