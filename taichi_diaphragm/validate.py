@@ -33,6 +33,9 @@ QUIET = ("Boussuges 2009 (physiology.md s1): quiet 1.8 +/- 0.3 (M), 1.6 +/- 0.3 
 DEEP = "Boussuges 2009 (physiology.md s1): deep 7.0 +/- 1.1 (M), 5.7 +/- 1.0 (F) cm; LLN 4.7 M"
 ARDS = "ARDSNet 2000 (physiology.md s4): VT 6 mL/kg PBW (4-8 allowed), Pplat <= 30, PEEP >= 5"
 SHARE = "J Neuromuscul Dis review (physiology.md s4): the diaphragm displaces ~70% of VT"
+SLOPE = Band("excursion_volume_slope_cm_per_L", 1.18, 2.14, "cm/L",
+             "Thorax 1994 49:885 (physiology.md s1): 1.66 +/- 0.24 cm per litre, linear "
+             "15-87% of IC; band +/- 2 SD")
 
 #: preset -> bands; quantities are computed by :func:`quantities`
 BANDS = {
@@ -42,6 +45,7 @@ BANDS = {
                     Band("diaphragm_share", 0.5, 0.9, "", SHARE)],
     "cpap": [Band("excursion_cm", 1.0, 2.9, "cm", QUIET)],
     "deep_breathing": [Band("excursion_cm", 4.7, 8.5, "cm", DEEP)],
+    "deep_spontaneous": [Band("excursion_cm", 4.7, 8.5, "cm", DEEP)],
     "lung_protective_vc": [Band("vt_ml_per_kg", 5.5, 6.5, "mL/kg", ARDS),
                            Band("plateau_cmH2O", 0.0, 30.0, "cmH2O", ARDS),
                            Band("peep_cmH2O", 5.0, 25.0, "cmH2O", ARDS)],
@@ -85,6 +89,7 @@ def validate(out: Path, presets: list[str] | None = None, breaths: int = 2,
     mesh = default_mesh()
     names = presets or list_presets()
     rows = []
+    spontaneous = []   # (VT L, excursion cm) of the spontaneous-mode presets
     for name in names:
         params = load_preset(name)
         sim = Simulation(mesh, params, arch=arch, warn=lambda *_: None)
@@ -97,6 +102,8 @@ def validate(out: Path, presets: list[str] | None = None, breaths: int = 2,
             progress(f"validate: {name}: diverged")
             continue
         q = quantities(params, frames)
+        if params.ventilation.mode == "spontaneous":
+            spontaneous.append((q["vt_mL"] / 1000.0, q["excursion_cm"]))
         bands = BANDS.get(name, [])
         for b in bands:
             val = q[b.quantity]
@@ -111,6 +118,16 @@ def validate(out: Path, presets: list[str] | None = None, breaths: int = 2,
                  f"{q['displaced_volume_mL']:.0f} mL" + (
                      f", VT {q['vt_mL']:.0f} mL ({q['vt_ml_per_kg']:.1f} mL/kg), share "
                      f"{q['diaphragm_share']:.0%}" if not np.isnan(q['vt_mL']) else ""))
+    if len(spontaneous) >= 2:
+        # the excursion-volume relation across the spontaneous presets: the slope of a
+        # least-squares line through (VT, excursion)
+        vt, exc = np.array(spontaneous).T
+        slope = float(np.polyfit(vt, exc, 1)[0])
+        rows.append({"preset": "spontaneous presets", "quantity": SLOPE.quantity,
+                     "simulated": slope, "lo": SLOPE.lo, "hi": SLOPE.hi, "unit": SLOPE.unit,
+                     "pass": bool(SLOPE.lo <= slope <= SLOPE.hi), "source": SLOPE.source})
+        progress(f"validate: excursion-volume slope over {len(spontaneous)} spontaneous "
+                 f"presets: {slope:.2f} cm/L")
     _write(out, rows)
     return rows
 

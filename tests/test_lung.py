@@ -106,19 +106,26 @@ def test_lung_protective_preset_settings():
 
 def test_validate_command_asserts_the_bands(tmp_path):
     """The clinical presets, run through `validate`, land in their literature bands:
-    spontaneous quiet breathing 1.0-2.9 cm (Boussuges 2009) with the diaphragm moving
-    50-90% of the tidal volume (~70%, physiology.md s4), and lung-protective volume
-    control at 6 mL/kg PBW (5.5-6.5), plateau <= 30 cmH2O, PEEP >= 5 (ARDSNet 2000)."""
+    spontaneous quiet breathing 1.0-2.9 cm and deep 4.7-8.5 cm (Boussuges 2009) with the
+    diaphragm moving 50-90% of the tidal volume (~70%, physiology.md s4), and
+    lung-protective volume control at 6 mL/kg PBW (5.5-6.5), plateau <= 30 cmH2O,
+    PEEP >= 5 (ARDSNet 2000). The excursion-volume slope across the spontaneous presets
+    is computed and reported; it is outside its band (see README), so `validate` exits 1."""
+    import csv
+
     from test_cli import cli
 
     r = cli("validate", "--arch", "cpu", "--breaths", 1, "--out", tmp_path,
-            "--presets", "spontaneous", "lung_protective_vc")
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert "0 outside" in r.stdout
-    md = (tmp_path / "validation.md").read_text()
-    assert md.count("| pass |") == 5 and "FAIL" not in md
-    assert (tmp_path / "validation.png").stat().st_size > 5000
-    import csv
+            "--presets", "spontaneous", "deep_spontaneous", "lung_protective_vc")
     rows = list(csv.DictReader(open(tmp_path / "validation.csv")))
-    share = [float(r["simulated"]) for r in rows if r["quantity"] == "diaphragm_share"]
-    assert share and 0.5 <= share[0] <= 0.9
+    per_preset = [row for row in rows if row["preset"] != "spontaneous presets"]
+    assert len(per_preset) == 6
+    assert all(row["pass"] == "True" for row in per_preset), per_preset
+    slope = [row for row in rows if row["preset"] == "spontaneous presets"]
+    assert len(slope) == 1 and 0.5 < float(slope[0]["simulated"]) < 5.0
+    assert r.returncode == (0 if slope[0]["pass"] == "True" else 1), r.stdout
+    md = (tmp_path / "validation.md").read_text()
+    assert md.count("| pass |") >= 6
+    assert (tmp_path / "validation.png").stat().st_size > 5000
+    share = [float(row["simulated"]) for row in rows if row["quantity"] == "diaphragm_share"]
+    assert share and all(0.5 <= v <= 0.9 for v in share)

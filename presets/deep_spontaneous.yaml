@@ -1,0 +1,17 @@
+name: deep_spontaneous
+description: Deep spontaneous breath through the lung model, Pmus 24 cmH2O, 6/min; band 4.7-8.5 cm excursion (Boussuges 2009)
+breathing:
+  period: 10.0
+  waveform: physiological
+  ie_ratio: 1.5
+  bucket: 6.0
+  pump: 6.3
+  sternal_forward: 6.0
+  sternal_up: 4.0
+solver:
+  # a 6 cm descent stretches the short anterior muscle next to the sternum up to about
+  # 3x its rest length (the thesis's buckling artefact, section 10.1)
+  max_strain: 6.0
+ventilation:
+  mode: spontaneous
+  muscle_pressure: 24.0
