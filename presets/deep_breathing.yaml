@@ -5,7 +5,7 @@ breathing:
   period: 10.0
   waveform: physiological
   ie_ratio: 1.5
-  breath_force: 110.0
+  breath_force: 120.0
   bucket: 6.0
   pump: 6.3
   sternal_forward: 6.0

@@ -108,6 +108,10 @@ class AbdomenParams:
                                   "under the domes: each loaded vertex (top, and bottom "
                                   "linked to it) is pulled back to rest with "
                                   "k (A_i / 2) (x_i - x_i^rest)")
+    support_stiffening: float = _p(120.0, 0.0, 1e4, "mm",
+                                   "the support stiffens with displacement d as "
+                                   "k (1 + (d / d0)^2), d0 this length (0: linear): the "
+                                   "abdomen resists a deep descent more than a quiet one")
 
 
 @dataclass

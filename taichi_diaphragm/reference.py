@@ -49,8 +49,11 @@ class ReferenceSimulation:
               - s.spring_damping * crit[:, None] * np.sum(vij * n, axis=1)[:, None] * n)  # eq. 26
         f = load_caudal * m.load_caudal + load_normal * m.load_normal
         f -= s.drag * self.mass[:, None] * self.v
+        d = self.x - m.rest_positions
+        d0 = p.abdomen.support_stiffening
+        s = 1.0 / d0 ** 2 if d0 > 0 else 0.0
         f -= p.abdomen.support_stiffness * 1e3 * m.support_area_m2[:, None] * (
-            self.x - m.rest_positions)
+            1.0 + s * np.sum(d * d, axis=1))[:, None] * d
         np.add.at(f, i, fe)
         np.add.at(f, j, -fe)
         return f

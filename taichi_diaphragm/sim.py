@@ -29,6 +29,12 @@ HEALTH_CHECK_EVERY = 10  #: steps between NaN / runaway-strain checks (and backu
 INTEGRATORS = {"verlet": 0, "symplectic_euler": 1, "explicit_euler": 2}
 
 
+def support_stiffening(p: Params) -> float:
+    """1 / d0^2 (1/mm^2) of the abdominal support's stiffening; 0 when linear."""
+    d0 = p.abdomen.support_stiffening
+    return 1.0 / (d0 * d0) if d0 > 0 else 0.0
+
+
 class Simulation:
     """A running diaphragm simulation.
 
@@ -125,7 +131,8 @@ class Simulation:
                 sp.viscosity, sp.spring_damping, sp.drag,
                 0 if sp.spring_model == "hooke" else 1, sp.basafa_k2_ratio,
                 sp.basafa_limit_strain, c.load_caudal, c.load_normal,
-                p.abdomen.support_stiffness * 1e3)  # Pa/mm x m^2 = N/mm -> mN/mm
+                p.abdomen.support_stiffness * 1e3,  # Pa/mm x m^2 = N/mm -> mN/mm
+                support_stiffening(p))
             self._relax(ti_.muscle.relaxations, ti_.tendon.relaxations, sp.relaxation_factor,
                         dt)
             self.step_count += 1
@@ -166,7 +173,7 @@ class Simulation:
             t.muscle.stiffness, t.tendon.stiffness, sp.viscosity, sp.spring_damping, sp.drag,
             0 if sp.spring_model == "hooke" else 1, sp.basafa_k2_ratio, sp.basafa_limit_strain,
             self.control.load_caudal, self.control.load_normal,
-            p.abdomen.support_stiffness * 1e3)
+            p.abdomen.support_stiffness * 1e3, support_stiffening(p))
         return s.force.to_numpy().astype(np.float64)
 
     def check_health(self) -> None:

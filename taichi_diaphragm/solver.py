@@ -131,13 +131,16 @@ class Solver:
     # ------------------------------------------------------------------ kernels
     @ti.func
     def vertex_force(self, i, k_muscle, k_tendon, viscosity, spring_damping, drag,
-                     spring_model, k2_ratio, limit, load_caudal, load_normal, support):
+                     spring_model, k2_ratio, limit, load_caudal, load_normal, support,
+                     stiffening):
         """F_i = sum_j [spring (24|32) - gamma (v_i - v_j) (25) - delta (v_ij.n) n (26)]
-        + F_ext - drag m_i v_i - support A_i (x_i - x_i^rest);
+        + F_ext - drag m_i v_i - support A_i (1 + s |d_i|^2) d_i, d_i = x_i - x_i^rest,
+        s = 1 / d0^2 (``stiffening``; 0 is a linear support);
         gamma and delta are fractions of the critical 2 sqrt(m_ij k_ij)."""
         f = load_caudal * self.load_caudal[i] + load_normal * self.load_normal[i]
         f -= drag * self.mass[i] * self.v[i]
-        f -= support * self.support_area[i] * (self.x[i] - self.x_rest[i])
+        d = self.x[i] - self.x_rest[i]
+        f -= support * self.support_area[i] * (1.0 + stiffening * d.dot(d)) * d
         xi, vi = self.x[i], self.v[i]
         for a in range(self.adj_ptr[i], self.adj_ptr[i + 1]):
             e, j = self.adj_edge[a], self.adj_other[a]
@@ -170,19 +173,21 @@ class Solver:
     def accumulate_spring_forces(self, k_muscle: float, k_tendon: float, viscosity: float,
                                  spring_damping: float, drag: float, spring_model: ti.i32,
                                  k2_ratio: float, limit: float, load_caudal: float,
-                                 load_normal: float, support: float):
+                                 load_normal: float, support: float, stiffening: float):
         """The forces of the current state into ``force``, for inspection only: the step
         computes them inside :meth:`integrate_vertices`."""
         for i in range(self.n):
             self.force[i] = self.vertex_force(i, k_muscle, k_tendon, viscosity,
                                               spring_damping, drag, spring_model, k2_ratio,
-                                              limit, load_caudal, load_normal, support)
+                                              limit, load_caudal, load_normal, support,
+                                              stiffening)
 
     @ti.kernel
     def integrate_vertices(self, integrator: ti.i32, dt: float, k_muscle: float,
                            k_tendon: float, viscosity: float, spring_damping: float,
                            drag: float, spring_model: ti.i32, k2_ratio: float, limit: float,
-                           load_caudal: float, load_normal: float, support: float):
+                           load_caudal: float, load_normal: float, support: float,
+                           stiffening: float):
         """Prediction (x_pred, v_pred) of every vertex from the forces at x_n:
 
         - Verlet (eq. 42): x_{n+1} = 2 x_n - x_{n-1} + dt^2 w F_n, v = (x_{n+1} - x_n) / dt;
@@ -201,7 +206,7 @@ class Solver:
             else:
                 a = self.inv_mass[i] * self.vertex_force(
                     i, k_muscle, k_tendon, viscosity, spring_damping, drag, spring_model,
-                    k2_ratio, limit, load_caudal, load_normal, support)
+                    k2_ratio, limit, load_caudal, load_normal, support, stiffening)
                 if integrator == 0:
                     x_new = 2.0 * x - self.x_prev[i] + dt * dt * a
                     v_new = (x_new - x) / dt

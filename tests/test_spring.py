@@ -234,7 +234,7 @@ def spring_force(sim: Simulation, strain: float, model: int, k2_ratio: float,
     sim.solver.x.from_numpy(x)
     sim.solver.v.from_numpy(np.zeros_like(x))
     sim.solver.accumulate_spring_forces(K, K, 0.0, 0.0, 0.0, model, k2_ratio, limit,
-                                        0.0, 0.0, 0.0)
+                                        0.0, 0.0, 0.0, 0.0)
     return float(sim.solver.force.to_numpy()[1, 0])
 
 
