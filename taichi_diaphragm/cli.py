@@ -31,27 +31,26 @@ def cmd_presets(args) -> int:
     return 0
 
 
-def _mesh_and_context(args):
-    """The --mesh (or the embedded default) and the --bones / --lungs context meshes."""
+def _inputs(args):
+    """(params, mesh, context meshes) from --preset, --mesh (or the embedded default),
+    --bones and --lungs; raises PresetError or MeshError with what to fix."""
+    from .config import load_preset
     from .mesh.io import load_context_meshes, load_mesh
     from .runner import default_mesh
 
+    params = load_preset(args.preset)
     mesh = load_mesh(args.mesh) if args.mesh else default_mesh()
-    return mesh, load_context_meshes(args.bones, args.lungs)
+    return params, mesh, load_context_meshes(args.bones, args.lungs)
 
 
 def cmd_run(args) -> int:
     from .backend import BackendError, init_backend
-    from .config import PresetError, load_preset
+    from .config import PresetError
     from .mesh.bundle import MeshError
 
     try:
-        params = load_preset(args.preset)
-    except PresetError as exc:
-        return _fail(str(exc))
-    try:
-        mesh, context = _mesh_and_context(args)
-    except MeshError as exc:
+        params, mesh, context = _inputs(args)
+    except (PresetError, MeshError) as exc:
         return _fail(str(exc))
     try:
         init_backend(args.arch, args.precision)
@@ -109,7 +108,7 @@ def cmd_run(args) -> int:
 
 def cmd_gui(args) -> int:
     from .backend import BackendError, init_backend
-    from .config import PresetError, load_preset
+    from .config import PresetError
     from .gui.app import App, NoDisplay, check_display, load_script
     from .mesh.bundle import MeshError
     from .render import VulkanUnavailable, check_vulkan
@@ -119,13 +118,9 @@ def cmd_gui(args) -> int:
     except NoDisplay as exc:
         return _fail(str(exc))
     try:
-        params = load_preset(args.preset)
+        params, mesh, context = _inputs(args)
         script = load_script(args.script) if args.script else None
-    except PresetError as exc:
-        return _fail(str(exc))
-    try:
-        mesh, context = _mesh_and_context(args)
-    except MeshError as exc:
+    except (PresetError, MeshError) as exc:
         return _fail(str(exc))
     try:
         init_backend(args.arch, "f32")
