@@ -1,7 +1,8 @@
 """The answers do not hinge on the numerics: dome excursion against mesh size and dt.
 
-Stated tolerances (measured by scripts/numerics_check.py, see README): mesh 2k vs 6k
-within 10% (measured 4%), halving dt within 3% (measured 0.4%). The pressure load and
+Stated tolerances (measured by scripts/numerics_check.py, see README): meshes of 2k and
+25k vertices within 10% of the 6k one (measured 4% and 0.2%), halving dt within 3%
+(measured 0.4%). The pressure load and
 the abdominal support are both per unit area, so the quasi-static excursion is set by
 them rather than by the constraints (whose stiffness, with XPBD, is the material's only
 once the iterations converge: tests/test_material.py).
@@ -25,10 +26,14 @@ def meshes():
 
 
 def test_mesh_resolution(meshes):
+    """2k, 6k and 25k vertices, at dt 2.5 ms (the 25k mesh's stable dt is 3.7 ms)."""
     p = load_preset("quiet_breathing")
-    coarse, fine = excursion(meshes[2000], p, 1), excursion(meshes[6000], p, 1)
-    for c, f in zip(coarse, fine):
-        assert abs(c - f) < 0.10 * f, (coarse, fine)
+    p.solver.dt = 0.0025
+    middle = excursion(meshes[6000], p, 1)
+    for mesh in (meshes[2000], generate_diaphragm(25000)):
+        other = excursion(mesh, p, 1)
+        for o, m in zip(other, middle):
+            assert abs(o - m) < 0.10 * m, (mesh.n_vertices, other, middle)
 
 
 def test_halving_dt(meshes):
