@@ -43,6 +43,7 @@ SEXES = ("male", "female")
 SPRING_MODELS = ("hooke", "basafa")
 CONSTRAINT_SOLVERS = ("cdm", "xpbd")
 SWEEPS = ("jacobi", "gauss_seidel")
+PRESSURES = ("wall", "faces")
 WAVEFORMS = ("sine", "physiological")
 MODES = ("physiological", "cmv", "assisted")
 
@@ -136,6 +137,21 @@ class SolverParams:
                               "stiffness grows with the relaxation count and with 1/dt; "
                               "'xpbd': compliant constraints (Macklin et al. 2016) with "
                               "the stiffness of tissues.*.constraint_modulus")
+    pressures: str = _p("wall", choices=PRESSURES,
+                        doc="where the pleural and abdominal pressures act: 'wall' on the "
+                            "wall as a whole, half on each sheet (a thin wall, rigid "
+                            "through its thickness); 'faces' the pleural pressure on the "
+                            "superior sheet and the abdominal one on the inferior sheet, "
+                            "carried through the thickness by the links and a volume "
+                            "constraint per link column (needs constraints: xpbd, "
+                            "sweep: jacobi, and dt <= 0.0025 s; README 'Pressures on "
+                            "the faces')")
+
+    def __post_init__(self):
+        if self.pressures == "faces" and (self.constraints, self.sweep) != ("xpbd", "jacobi"):
+            raise PresetError(f"solver.pressures: faces needs solver.constraints: xpbd and "
+                              f"solver.sweep: jacobi (got {self.constraints}, {self.sweep}); "
+                              "change those or use solver.pressures: wall")
 
 
 @dataclass

@@ -6,11 +6,12 @@ Nothing here changes while a simulation runs (parameters that a user tunes live 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import regions as R
+from .config import PRESSURES
 from .mesh.bundle import BOTTOM, TOP, DiaphragmMesh, MeshError
 
 
@@ -46,6 +47,14 @@ class Model:
     load_normal: np.ndarray      # (N, 3) float64: load share x rest normal towards the abdomen
     loaded_area_mm2: float
     thickness_mm: float          # the mesh's sheet spacing s (links: k = E t A_c / s^2)
+    pressures: str = "wall"      # where the pressures act: PRESSURES, see build_model
+    n_membrane_edges: int = -1   # edges [0, n) are the sheets', [n, E) the links (-1: E)
+    columns: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.int32))
+    """(C, 4) int32: a bottom vertex and the top triangle it links to (link_columns)"""
+    column_volume: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """(C,) float64: each column's rest volume V0 > 0 (mm^3)"""
+    column_tissue: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))
+    """(C,) int8: the bottom vertex's tissue, regions.TISSUE_*"""
 
     @property
     def n_vertices(self) -> int:
@@ -58,6 +67,12 @@ class Model:
     @property
     def kinematic(self) -> np.ndarray:
         return ~self.free
+
+    @property
+    def link_edges(self) -> np.ndarray:
+        """Indices of the links between the sheets: the edges from ``n_membrane_edges`` on."""
+        start = self.n_edges if self.n_membrane_edges < 0 else self.n_membrane_edges
+        return np.arange(start, self.n_edges)
 
     def masses(self, tissues, added_mass_kg: float):
         """Vertex masses m_i, inverse masses w_i and per-edge reduced masses (kg).
@@ -156,8 +171,63 @@ def load_taper(x: np.ndarray, kinematic: np.ndarray, width_mm: float = LOAD_TAPE
     return t * t * (3.0 - 2.0 * t)
 
 
-def build_model(mesh: DiaphragmMesh) -> Model:
-    """Assemble the static model from a mesh bundle (masses: see :meth:`Model.masses`)."""
+#: least shape quality 4 sqrt(3) A / sum L^2 (1: equilateral) of a column's top triangle.
+#: The volume gradient of a column over a sliver moves the sliver's ends apart in its
+#: plane rather than the bottom vertex along the normal: on the 2k mesh one 0.08 mm top
+#: edge stretched 6-fold in a breath at dt 5 ms. 2% of the columns fall below.
+COLUMN_MIN_QUALITY = 0.3
+
+
+def link_columns(x: np.ndarray, links: np.ndarray, sheet: np.ndarray, region: np.ndarray):
+    """The through-thickness elements: one tetrahedron per bottom vertex linked to the
+    three vertices of a top triangle (thesis Algorithm 3 links exactly so).
+
+    Returns ``(columns, volume, tissue)``: rows (bottom, t1, t2, t3) ordered so that the
+    rest volume V0 = (t1 - b) . ((t2 - b) x (t3 - b)) / 6 is positive, V0 (mm^3), and the
+    bottom vertex's tissue. Bottom vertices with other than three links, and columns over
+    a sliver (:data:`COLUMN_MIN_QUALITY`), get none.
+    """
+    empty = (np.zeros((0, 4), np.int32), np.zeros(0), np.zeros(0, np.int8))
+    if len(links) == 0:
+        return empty
+    links = np.asarray(links, np.int64)
+    bottom_end = np.where(sheet[links[:, 0]] == BOTTOM, 0, 1)
+    b = links[np.arange(len(links)), bottom_end]
+    t = links[np.arange(len(links)), 1 - bottom_end]
+    order = np.lexsort((t, b))
+    b, t = b[order], t[order]
+    ids, start, count = np.unique(b, return_index=True, return_counts=True)
+    keep = count == 3
+    if not keep.any():
+        return empty
+    s = start[keep]
+    col = np.column_stack([ids[keep], t[s], t[s + 1], t[s + 2]])
+    p0 = x[col[:, 0]]
+    vol = np.einsum("ij,ij->i", x[col[:, 1]] - p0,
+                    np.cross(x[col[:, 2]] - p0, x[col[:, 3]] - p0)) / 6.0
+    flip = vol < 0
+    col[flip, 2], col[flip, 3] = col[flip, 3].copy(), col[flip, 2].copy()
+    vol = np.abs(vol)
+    tri = x[col[:, 1:]]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    side2 = sum(np.sum((tri[:, a] - tri[:, b]) ** 2, axis=1) for a, b in ((0, 1), (1, 2), (2, 0)))
+    ok = (4.0 * np.sqrt(3.0) * area >= COLUMN_MIN_QUALITY * side2) & (vol > 1e-6 * vol.max())
+    tissue = np.where(region[col[:, 0]] == R.CENTRAL_TENDON, R.TISSUE_TENDON, R.TISSUE_MUSCLE)
+    return col[ok].astype(np.int32), vol[ok], tissue[ok].astype(np.int8)
+
+
+def build_model(mesh: DiaphragmMesh, pressures: str = "wall") -> Model:
+    """Assemble the static model from a mesh bundle (masses: see :meth:`Model.masses`).
+
+    ``pressures`` (:data:`PRESSURES`): ``"wall"`` puts the pleural load and the abdominal
+    support on the wall as a whole, half on each sheet, as for a thin wall that is rigid
+    through its thickness; ``"faces"`` puts the pleural load on the superior (top) sheet
+    and the abdominal support on the inferior (bottom) sheet, each by its own sheet's
+    area-weighted normals, and the wall carries them through its thickness with the
+    links and the volume :func:`link_columns`.
+    """
+    if pressures not in PRESSURES:
+        raise ValueError(f"pressures must be one of {', '.join(PRESSURES)}, not {pressures!r}")
     x = mesh.vertices
     n = len(x)
     thickness = float(mesh.meta.get("thickness_mm", 3.0))
@@ -171,6 +241,8 @@ def build_model(mesh: DiaphragmMesh) -> Model:
         is_link = is_link[first]
     else:
         all_edges, is_link = mesh_edges, np.zeros(len(mesh_edges), bool)
+    links_last = np.argsort(is_link, kind="stable")  # the sheets' edges, then the links
+    all_edges, is_link = all_edges[links_last], is_link[links_last]
     rest = np.linalg.norm(x[all_edges[:, 0]] - x[all_edges[:, 1]], axis=1)
     if np.any(rest <= 1e-9):
         bad = int(np.sum(rest <= 1e-9))
@@ -197,10 +269,10 @@ def build_model(mesh: DiaphragmMesh) -> Model:
         per_vertex = np.bincount(link_end, minlength=n)
         geometry[is_link] = area[link_end] / per_vertex[link_end] / thickness ** 2
 
-    # The pressure across the thin wall acts on the wall as a whole: half its resultant
-    # on the loaded top vertices, half on the bottom vertices linked to them, each
-    # half spread by area, and always towards the abdomen (the top sheet's inward
-    # normal is the bottom sheet's outward one).
+    # "wall": the pressure across the thin wall acts on the wall as a whole, half its
+    # resultant on the loaded top vertices, half on the bottom vertices linked to
+    # them, each half spread by area, and always towards the abdomen (the top sheet's
+    # inward normal is the bottom sheet's outward one). "faces": all of it on the top.
     loaded_top = mesh.loaded & (mesh.sheet == TOP) & ~kinematic
     if not loaded_top.any():
         raise MeshError("no loaded top-sheet vertices: the breath load has nowhere to act")
@@ -212,20 +284,31 @@ def build_model(mesh: DiaphragmMesh) -> Model:
     taper = load_taper(x, kinematic)
     a_top = np.where(loaded_top, area * taper, 0.0)
     a_bot = np.where(loaded_bottom, area * taper, 0.0)
-    if a_bot.sum() > 0:
+    two_sheets = a_bot.sum() > 0
+    if pressures == "faces" and not two_sheets:
+        raise MeshError("solver.pressures: faces needs a two-sheet mesh whose bottom sheet "
+                        "is linked under the loaded area; this mesh has none: use "
+                        "solver.pressures: wall")
+    if two_sheets and pressures == "wall":
         share = 0.5 * a_top / a_top.sum() + 0.5 * a_bot / a_bot.sum()
     else:
         share = a_top / a_top.sum()
     towards_abdomen = np.where((mesh.sheet == TOP)[:, None], -normal, normal)
     load_caudal = share[:, None] * np.array([0.0, 0.0, -1.0])
     load_normal = share[:, None] * towards_abdomen
-    # The abdomen bears on the wall under the loaded area, like the load half on each
-    # sheet: borne by the bottom sheet alone, it had to cross the links and the result
-    # hinged on dt (2k mesh: 24.2 mm at dt 5 ms against 17.3 mm at 2.5 ms). The reaction
-    # follows the displacement (solver, metrics.abdominal_pressure).
-    support_area = 0.5 * (a_top + a_bot) if a_bot.sum() > 0 else a_top
+    # The abdomen bears on the wall under the loaded area ("wall": like the load, half
+    # on each sheet; "faces": on the bottom sheet). The reaction follows the
+    # displacement (solver, metrics.abdominal_pressure).
+    if not two_sheets:
+        support_area = a_top
+    elif pressures == "wall":
+        support_area = 0.5 * (a_top + a_bot)
+    else:
+        support_area = a_bot
     a = a_top
     ptr, adj_e, adj_o = build_adjacency(n, all_edges)
+    columns, column_volume, column_tissue = link_columns(x, mesh.links, mesh.sheet,
+                                                         mesh.region)
     return Model(
         rest_positions=x.copy(), faces=mesh.faces.copy(), sheet=mesh.sheet.copy(),
         region=mesh.region.copy(), edges=all_edges.astype(np.int32), rest_length=rest,
@@ -236,11 +319,13 @@ def build_model(mesh: DiaphragmMesh) -> Model:
         support_normal=np.where((support_area > 0)[:, None], towards_abdomen, 0.0),
         adj_ptr=ptr, adj_edge=adj_e, adj_other=adj_o,
         load_caudal=load_caudal, load_normal=load_normal,
-        loaded_area_mm2=float(a.sum()), thickness_mm=thickness,
+        loaded_area_mm2=float(a.sum()), thickness_mm=thickness, pressures=pressures,
+        n_membrane_edges=int((~is_link).sum()), columns=columns,
+        column_volume=column_volume, column_tissue=column_tissue,
     )
 
 
-__all__ = ["Model", "build_model", "model_from_springs", "build_adjacency", "vertex_areas_and_normals", "TOP", "BOTTOM"]
+__all__ = ["Model", "build_model", "link_columns", "PRESSURES", "model_from_springs", "build_adjacency", "vertex_areas_and_normals", "TOP", "BOTTOM"]
 
 
 def model_from_springs(x: np.ndarray, edges: np.ndarray, mass: np.ndarray,

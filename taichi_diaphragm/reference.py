@@ -125,17 +125,22 @@ class ReferenceSimulation:
                         omega: float) -> np.ndarray:
         """Jacobi XPBD (Macklin et al. 2016, eq. 18): per edge
         d_lambda = s_e (-C - alpha~ lambda) / (w_i + w_j + alpha~), alpha~ = 1 / (k_e dt^2),
-        s_e = omega / max(deg_i, deg_j); x_i += w_i d_lambda n_ij, x_j -= w_j d_lambda n_ij."""
+        s_e = omega / max(deg_i, deg_j); x_i += w_i d_lambda n_ij, x_j -= w_j d_lambda n_ij.
+        With ``pressures: faces`` the links leave the Jacobi pass and
+        :meth:`relax_through_thickness` follows each one."""
         m, dt = self.model, self.params.solver.dt
         i, j = m.edges[:, 0], m.edges[:, 1]
         wi, wj = self.w[i], self.w[j]
         deg = np.bincount(m.edges.ravel(), minlength=m.n_vertices)
         scale = omega / np.maximum(deg[i], deg[j])
         alpha_t = 1.0 / (m.edge_stiffness(self.params.tissues, constraint=True) * dt * dt)
+        faces = m.pressures == "faces"
+        jacobi = np.arange(m.n_edges) < (m.n_membrane_edges if faces else m.n_edges)
         lam = np.zeros(m.n_edges)
+        lam_column = np.zeros(len(m.columns))
         for it in range(max(n_muscle, n_tendon)):
             active = ((m.edge_tissue == 0) & (it < n_muscle)) | ((m.edge_tissue == 1) & (it < n_tendon))
-            active &= (wi + wj) > 0
+            active &= ((wi + wj) > 0) & jacobi
             xij = x[i] - x[j]
             length = np.linalg.norm(xij, axis=1)
             d_lam = np.where(active, scale * (-(length - m.rest_length) - alpha_t * lam)
@@ -146,6 +151,42 @@ class ReferenceSimulation:
             np.add.at(dx, i, (wi * d_lam)[:, None] * n)
             np.add.at(dx, j, -(wj * d_lam)[:, None] * n)
             x = x + dx
+            if faces:
+                x = self.relax_through_thickness(x, alpha_t, lam, lam_column)
+        return x
+
+    def relax_through_thickness(self, x, alpha_t, lam, lam_column):
+        """One Gauss-Seidel sweep over the links, then over the link columns, in order:
+        links as in :meth:`relax_compliant` without the scale; columns C = V - V0 with
+        alpha~ = V0 / (E_c dt^2) and d_lambda = (-C - alpha~ lambda) /
+        (sum_k w_k |grad_k V|^2 + alpha~), x_k += w_k d_lambda grad_k V."""
+        m, dt, w = self.model, self.params.solver.dt, self.w
+        x = x.copy()
+        for e in m.link_edges:
+            a, b = m.edges[e]
+            if w[a] + w[b] == 0:
+                continue
+            xij = x[a] - x[b]
+            length = np.linalg.norm(xij)
+            d = (-(length - m.rest_length[e]) - alpha_t[e] * lam[e]) / (w[a] + w[b] + alpha_t[e])
+            lam[e] += d
+            x[a] += w[a] * d * xij / length
+            x[b] -= w[b] * d * xij / length
+        tissues = (self.params.tissues.muscle, self.params.tissues.tendon)
+        for c, q in enumerate(m.columns):
+            p0, p1, p2, p3 = x[q]
+            grads = [None, np.cross(p2 - p0, p3 - p0) / 6, np.cross(p3 - p0, p1 - p0) / 6,
+                     np.cross(p1 - p0, p2 - p0) / 6]
+            grads[0] = -(grads[1] + grads[2] + grads[3])
+            w_sum = sum(w[v] * g @ g for v, g in zip(q, grads))
+            if w_sum == 0:
+                continue
+            v0 = m.column_volume[c]
+            alpha = v0 / (tissues[m.column_tissue[c]].constraint_modulus * dt * dt)
+            d = (-(np.dot(p1 - p0, grads[1]) - v0) - alpha * lam_column[c]) / (w_sum + alpha)
+            lam_column[c] += d
+            for v, g in zip(q, grads):
+                x[v] += w[v] * d * g
         return x
 
     def _active(self, it: int, n_muscle: int, n_tendon: int) -> np.ndarray:

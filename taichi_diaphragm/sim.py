@@ -52,13 +52,17 @@ class Simulation:
         from .solver import Solver  # imports taichi only once a backend is chosen
 
         self.mesh = None if isinstance(mesh, Model) else mesh
-        self.model = mesh if isinstance(mesh, Model) else build_model(mesh)
+        self.model = mesh if isinstance(mesh, Model) else build_model(
+            mesh, params.solver.pressures)
+        self._check_pressures(params)
         self.warn = warn
         self.stability = check_time_step(self.model, params, warn=warn)
         self.params = copy.deepcopy(params)
         self._pending: Params | None = None
         self.solver = Solver(self.model)
         self._gs = None
+        self._through = None
+        self._build_through_thickness()
         self._mass_key = None
         self._apply_masses()
         self.axes = AttachmentAxes.from_rest(self.model.rest_positions, self.model.region)
@@ -80,6 +84,7 @@ class Simulation:
         refused with :class:`~taichi_diaphragm.stability.UnstableTimeStep`.
         """
         config.check(params)
+        self._check_pressures(params)
         check_time_step(self.model, params, warn=self.warn)
         params = copy.deepcopy(params)
         if params.breathing.instant_change:
@@ -92,11 +97,26 @@ class Simulation:
     def pending_params(self) -> Params | None:
         return self._pending
 
+    def _check_pressures(self, params: Params) -> None:
+        if self.mesh is None and params.solver.pressures != self.model.pressures:
+            raise ValueError(f"solver.pressures: {params.solver.pressures} differs from the "
+                             f"model's ({self.model.pressures}); a Simulation built from a "
+                             "Model cannot rebuild its loads: build the Model with "
+                             "build_model(mesh, pressures) or pass the mesh")
+
     def _apply(self, params: Params) -> None:
         self.params = params
         self._pending = None
+        if params.solver.pressures != self.model.pressures:
+            self._rebuild(self.mesh)
         self.stability = check_time_step(self.model, params, warn=lambda *_: None)
         self._apply_masses()
+
+    def _build_through_thickness(self) -> None:
+        self._through = None
+        if self.model.pressures == "faces":
+            from .solver import ThroughThickness
+            self._through = ThroughThickness(self.solver, self.model)
 
     def _apply_masses(self) -> None:
         t = self.params.tissues
@@ -166,6 +186,7 @@ class Simulation:
         """
         s = self.solver
         iters = max(n_muscle, n_tendon)
+        through = self._through if compliant is not None else None
         if gauss_seidel and iters:
             s.x.copy_from(s.x_pred)
             self._coloured_gauss_seidel().relax(s.x, n_muscle, n_tendon, omega, compliant, dt)
@@ -173,23 +194,29 @@ class Simulation:
                 s.update_velocities(dt)
             return
         if compliant is not None:
-            from .solver import tissue_compliance_dt2
+            from .solver import tissue_compliance_dt2, volume_compliance_dt2
             alpha = tissue_compliance_dt2(compliant, dt)
+            beta = volume_compliance_dt2(compliant, dt)
+        links_from = through.links_from if through is not None else s.e
         src, dst = s.x_pred, s.x
         for k in range(iters):
-            last = int(finalize and k == iters - 1 and dst is s.x)
+            last = int(finalize and through is None and k == iters - 1 and dst is s.x)
             on = (int(k < n_muscle), int(k < n_tendon))
             if compliant is None:
                 s.relax_distance_constraints(src, dst, *on, omega, last, dt)
             else:
                 s.relax_compliant_constraints(src, dst, *on, omega, int(k == 0), last, dt,
-                                              *alpha)
+                                              *alpha, links_from)
+                if through is not None:  # the links and column volumes, every iteration
+                    through.relax_through_thickness(dst, int(k == 0), *alpha, *beta)
             src, dst = dst, src
         if src is s.x_pred:          # an even count (or none) ended in x_pred
             if finalize:
                 s.finalize_step(dt)
             else:
                 s.x.copy_from(s.x_pred)
+        elif through is not None and finalize:
+            s.update_velocities(dt)
 
     def _coloured_gauss_seidel(self):
         """The Gauss-Seidel sweeper, built on first use (the colouring depends only on
@@ -266,12 +293,19 @@ class Simulation:
         mesh = copy.copy(self.mesh)
         mesh.region = region.astype(np.int16)
         mesh.validate()
-        model = build_model(mesh)
+        self._rebuild(mesh)
+        self._apply_masses()
+
+    def _rebuild(self, mesh: DiaphragmMesh) -> None:
+        """The model from ``mesh`` with the current ``solver.pressures``, uploaded into
+        the same fields (the edges are the mesh's, so their sizes do not change); an
+        unstable dt is refused before anything changes."""
+        model = build_model(mesh, self.params.solver.pressures)
         self.stability = check_time_step(model, self.params, warn=self.warn)
         self.mesh, self.model = mesh, model
         self.solver.upload(model)
+        self._build_through_thickness()
         self._mass_key = None
-        self._apply_masses()
         self.axes = AttachmentAxes.from_rest(model.rest_positions, model.region)
         self.probes = Probes.from_model(model)
 

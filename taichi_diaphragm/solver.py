@@ -14,7 +14,9 @@ Per step (thesis Algorithm 1, "MSM followed by CDM"), one launch per pass:
    the same passes, with compliant constraints whose multipliers persist over the
    step's iterations. With ``solver.sweep: gauss_seidel`` the constraints are swept by
    colour instead (:mod:`taichi_diaphragm.gauss_seidel`, on the same per-vertex
-   functions).
+   functions). With ``solver.pressures: faces`` the Jacobi passes leave the links out,
+   and after each one ``relax_through_thickness`` solves the links and the column
+   volumes in one serial Gauss-Seidel sweep (:class:`ThroughThickness`).
 
 Every per-vertex sum is a gather over the vertex's incident edges in a fixed order, so the
 same inputs give bit-identical positions on the same backend. Tunable parameters are
@@ -91,16 +93,41 @@ def tissue_compliance_dt2(tissues, dt: float) -> tuple[float, float]:
                  for t in (tissues.muscle, tissues.tendon))
 
 
+def volume_compliance_dt2(tissues, dt: float) -> tuple[float, float]:
+    """1 / (E_c dt^2) of the muscle and of the tendon, E_c in kPa = kg/(mm s^2): times a
+    column's rest volume V0 it is the alpha~ of its volume constraint (energy
+    E_c (V - V0)^2 / (2 V0), :meth:`Solver.relax_through_thickness`)."""
+    return tuple(1.0 / (t.constraint_modulus * dt * dt) for t in (tissues.muscle,
+                                                                  tissues.tendon))
+
+
 @ti.func
 def compliant_multiplier_step(c, w_sum, lam, alpha_tilde):
     """XPBD multiplier update (Macklin, Mueller, Chentanez 2016, eq. 18):
 
-    d_lambda = (-C - alpha~ lambda) / (w_i + w_j + alpha~),  alpha~ = alpha / dt^2,
-    with C = |x_ij| - L_ij and alpha = 1 / k_ij. The converged positions satisfy
-    C = -alpha~ lambda, i.e. the spring force lambda / dt^2 = -k C of a backward-Euler
-    step, whatever dt and however many iterations it took to converge.
+    d_lambda = (-C - alpha~ lambda) / (sum_k w_k |grad_k C|^2 + alpha~),
+    alpha~ = alpha / dt^2; for a distance constraint C = |x_ij| - L_ij, the sum is
+    w_i + w_j and alpha = 1 / k_ij. The converged positions satisfy C = -alpha~ lambda,
+    i.e. the force lambda / dt^2 = -C / alpha of a backward-Euler step, whatever dt and
+    however many iterations it took to converge.
     """
     return (-c - alpha_tilde * lam) / (w_sum + alpha_tilde)
+
+
+@ti.func
+def tet_volume_gradients(p0, p1, p2, p3):
+    """Gradients of V = (p1 - p0) . ((p2 - p0) x (p3 - p0)) / 6, the signed volume of
+    tetrahedron p0 p1 p2 p3, as the columns of a 3 x 4 matrix:
+
+    grad_1 = (p2 - p0) x (p3 - p0) / 6, grad_2 = (p3 - p0) x (p1 - p0) / 6,
+    grad_3 = (p1 - p0) x (p2 - p0) / 6, grad_0 = -(grad_1 + grad_2 + grad_3);
+    V = (p1 - p0) . grad_1.
+    """
+    g1 = (p2 - p0).cross(p3 - p0) / 6.0
+    g2 = (p3 - p0).cross(p1 - p0) / 6.0
+    g3 = (p1 - p0).cross(p2 - p0) / 6.0
+    g0 = -(g1 + g2 + g3)
+    return ti.Matrix.cols([g0, g1, g2, g3])
 
 
 @ti.data_oriented
@@ -314,7 +341,7 @@ class Solver:
 
     @ti.func
     def xpbd_position(self, i, src: ti.template(), muscle_on, tendon_on, omega, first,
-                      alpha_muscle, alpha_tendon):
+                      alpha_muscle, alpha_tendon, links_from):
         """Vertex i after one Jacobi XPBD relaxation from ``src``, updating its multipliers.
 
         Per active edge, d_lambda = s (-C - alpha~ lambda) / (w_i + w_j + alpha~)
@@ -323,7 +350,8 @@ class Solver:
         average of its corrections; lambda += d_lambda and
         x_i += w_i d_lambda n_ij. Both ends of an edge keep a copy of lambda and update it
         from the same inputs, so the copies stay equal without atomics. ``first`` starts
-        the step at lambda = 0.
+        the step at lambda = 0. Edges from ``links_from`` on (the links, when
+        :class:`ThroughThickness` solves them) are left out.
         """
         xi = src[i]
         wi = self.inv_mass[i]
@@ -332,7 +360,7 @@ class Solver:
             deg_i = self.adj_ptr[i + 1] - self.adj_ptr[i]
             for a in range(self.adj_ptr[i], self.adj_ptr[i + 1]):
                 e = self.adj_edge[a]
-                if self.edge_active(e, muscle_on, tendon_on):
+                if e < links_from and self.edge_active(e, muscle_on, tendon_on):
                     j = self.adj_other[a]
                     lam = 0.0
                     if first == 0:
@@ -377,12 +405,13 @@ class Solver:
     def relax_compliant_constraints(self, src: ti.template(), dst: ti.template(),
                                     muscle_on: ti.i32, tendon_on: ti.i32, omega: float,
                                     first: ti.i32, finalize: ti.i32, dt: float,
-                                    alpha_muscle: float, alpha_tendon: float):
+                                    alpha_muscle: float, alpha_tendon: float,
+                                    links_from: ti.i32):
         """One Jacobi XPBD iteration, dst_i from src (:meth:`xpbd_position`); ``finalize``
         as in :meth:`relax_distance_constraints`."""
         for i in range(self.n):
             x_new = self.xpbd_position(i, src, muscle_on, tendon_on, omega, first,
-                                       alpha_muscle, alpha_tendon)
+                                       alpha_muscle, alpha_tendon, links_from)
             dst[i] = x_new
             if finalize != 0:
                 self.finalize_vertex(i, x_new, dt)
@@ -415,3 +444,94 @@ class Solver:
                 rest = self.rest_length(e)
                 s = ti.abs((xi - self.x[self.adj_other[a]]).norm() - rest) / rest
                 ti.atomic_max(self.max_strain[None], s)
+
+
+@ti.data_oriented
+class ThroughThickness:
+    """The wall's through-thickness element, for ``solver.pressures: faces``: the links
+    between the sheets and one volume per linked bottom vertex
+    (:func:`taichi_diaphragm.model.link_columns`), both XPBD constraints at the
+    tissue's constraint modulus.
+
+    A pressure on one face must cross the wall to be borne by the other. The Jacobi
+    passes average a vertex's corrections over all its edges, which leaves the links
+    far from converged, and three distances from a bottom vertex to a top triangle are
+    also met by the bottom vertex's mirror image through the triangle: on the 2k mesh
+    the top sheet turned inside out through the bottom one in 15% of the columns. The
+    signed column volume cannot flip, and one serial Gauss-Seidel sweep over the links
+    and then the columns after each Jacobi pass carries the load (it runs on one thread,
+    which suits the CPU backend at the thesis's mesh sizes).
+    """
+
+    def __init__(self, solver: Solver, model: Model):
+        self.solver = solver
+        self.links_from = model.n_edges if model.n_membrane_edges < 0 else model.n_membrane_edges
+        links = model.link_edges
+        self.n_links, self.n_columns = len(links), len(model.columns)
+        if self.n_links == 0 or self.n_columns == 0:
+            raise ValueError("the through-thickness element needs a two-sheet mesh with "
+                             "links and link columns")
+        self.link_edge = ti.field(ti.i32, shape=self.n_links)
+        self.link_ends = ti.Vector.field(2, ti.i32, shape=self.n_links)
+        self.link_lam = ti.field(float, shape=self.n_links)
+        self.column = ti.Vector.field(4, ti.i32, shape=self.n_columns)
+        self.column_volume = ti.field(float, shape=self.n_columns)  # V0, negative: tendon
+        self.column_lam = ti.field(float, shape=self.n_columns)
+        self.link_edge.from_numpy(links.astype(np.int32))
+        self.link_ends.from_numpy(model.edges[links].astype(np.int32))
+        self.column.from_numpy(model.columns.astype(np.int32))
+        self.column_volume.from_numpy(np.where(model.column_tissue == 1, -1.0, 1.0)
+                                      * model.column_volume)
+
+    @ti.kernel
+    def relax_through_thickness(self, x: ti.template(), first: ti.i32, alpha_muscle: float,
+                                alpha_tendon: float, beta_muscle: float, beta_tendon: float):
+        """One serial Gauss-Seidel sweep in place on ``x``: every link, then every column.
+
+        Link ij: C = |x_ij| - L_ij, alpha~ = 1 / (E_c t g_ij dt^2) (``alpha_*``, as the
+        sheets' edges). Column (b, t1, t2, t3): C = V - V0 with V the signed volume
+        (:func:`tet_volume_gradients`), alpha~ = V0 / (E_c dt^2) (``beta_*``,
+        :func:`volume_compliance_dt2`): the energy E_c (V - V0)^2 / (2 V0) of a
+        through-thickness strain (V - V0) / V0 at modulus E_c. Both take
+        :func:`compliant_multiplier_step` and x_k += w_k d_lambda grad_k C;
+        ``first`` starts the step's multipliers at 0.
+        """
+        s = self.solver
+        ti.loop_config(serialize=True)
+        for l in range(self.n_links):
+            e = self.link_edge[l]
+            i, j = self.link_ends[l][0], self.link_ends[l][1]
+            wi, wj = s.inv_mass[i], s.inv_mass[j]
+            lam = 0.0
+            if first == 0:
+                lam = self.link_lam[l]
+            if wi + wj > 0.0:
+                xij = x[i] - x[j]
+                length = xij.norm()
+                d_lam = compliant_multiplier_step(
+                    length - s.rest_length(e), wi + wj, lam,
+                    s.compliance_dt2(e, alpha_muscle, alpha_tendon))
+                n = xij / ti.max(length, 1e-12)
+                x[i] += wi * d_lam * n
+                x[j] -= wj * d_lam * n
+                lam += d_lam
+            self.link_lam[l] = lam
+        ti.loop_config(serialize=True)
+        for c in range(self.n_columns):
+            q = self.column[c]
+            g = tet_volume_gradients(x[q[0]], x[q[1]], x[q[2]], x[q[3]])
+            v0 = ti.abs(self.column_volume[c])
+            beta = beta_tendon if self.column_volume[c] < 0.0 else beta_muscle
+            lam = 0.0
+            if first == 0:
+                lam = self.column_lam[c]
+            w_sum = 0.0
+            for k in ti.static(range(4)):
+                w_sum += s.inv_mass[q[k]] * g[:, k].dot(g[:, k])
+            if w_sum > 0.0:
+                volume = (x[q[1]] - x[q[0]]).dot(g[:, 1])
+                d_lam = compliant_multiplier_step(volume - v0, w_sum, lam, beta * v0)
+                for k in ti.static(range(4)):
+                    x[q[k]] += s.inv_mass[q[k]] * d_lam * g[:, k]
+                lam += d_lam
+            self.column_lam[c] = lam

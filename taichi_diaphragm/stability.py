@@ -11,6 +11,11 @@ from .model import Model
 from .regions import TISSUE_NAMES
 
 
+#: the largest dt allowed with ``solver.pressures: faces`` (2k mesh, quiet breathing:
+#: 2.5 -> 1.25 ms changes the excursion by 0.4%; at 5 ms it diverged in the first breath)
+FACES_DT = 0.0025
+
+
 class UnstableTimeStep(ValueError):
     """dt is above the stability bound; the message gives the numbers and the fix."""
 
@@ -117,6 +122,12 @@ def check_time_step(model: Model, params: Params, warn=print) -> StabilityReport
     if rep.dt > rep.dt_network:
         warn(f"warning: dt may be unstable for the assembled springs: {rep.describe()}; "
              f"consider solver.dt <= {0.9 * rep.dt_network:.3g} s")
+    if s.pressures == "faces" and s.dt > FACES_DT + 1e-12:
+        raise UnstableTimeStep(
+            f"solver.pressures: faces needs solver.dt <= {FACES_DT} s (got {s.dt:g} s): at "
+            "5 ms a pressure on one face outruns the through-thickness element in a step "
+            "and the 2k mesh diverged in the first breath. Fix: set solver.dt <= "
+            f"{FACES_DT} s, or use solver.pressures: wall")
     if s.integrator == "explicit_euler":
         warn("warning: explicit Euler is unstable for undamped springs at any dt "
              "(thesis appendix B); it is here for comparison only")

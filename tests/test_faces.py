@@ -1,0 +1,112 @@
+"""solver.pressures: faces -- the pleural pressure on the superior sheet, the abdominal
+one on the inferior sheet, carried through the wall by the links and a volume per link
+column (taichi_diaphragm.solver.ThroughThickness)."""
+import numpy as np
+import pytest
+
+from taichi_diaphragm import Simulation, load_preset
+from taichi_diaphragm.config import Params, PresetError, from_dict, to_dict
+from taichi_diaphragm.mesh.bundle import BOTTOM, TOP
+from taichi_diaphragm.mesh.procedural import generate_diaphragm
+from taichi_diaphragm.model import build_model
+from taichi_diaphragm.reference import ReferenceSimulation
+from taichi_diaphragm.runner import per_breath
+from taichi_diaphragm.stability import UnstableTimeStep
+
+
+@pytest.fixture(scope="module")
+def mesh_2k():
+    return generate_diaphragm(2000)
+
+
+def signed_column_volumes(model, x):
+    q = model.columns
+    p0 = x[q[:, 0]]
+    return np.einsum("ij,ij->i", x[q[:, 1]] - p0,
+                     np.cross(x[q[:, 2]] - p0, x[q[:, 3]] - p0)) / 6.0
+
+
+def test_loads_sit_on_their_faces(mesh_2k):
+    wall, faces = build_model(mesh_2k, "wall"), build_model(mesh_2k, "faces")
+    top, bottom = faces.sheet == TOP, faces.sheet == BOTTOM
+    # the whole pleural load on the top sheet, the whole support under the bottom one
+    assert faces.load_caudal[top, 2].sum() == pytest.approx(-1.0)
+    assert np.all(faces.load_caudal[bottom] == 0) and np.all(faces.load_normal[bottom] == 0)
+    assert np.all(faces.support_area_m2[top] == 0) and faces.support_area_m2[bottom].sum() > 0
+    # the top sheet's normals point towards the abdomen, i.e. down on the dome
+    dome = top & (faces.load_caudal[:, 2] < 0)
+    assert np.all(faces.load_normal[dome, 2] <= 0)
+    # the wall split puts half on each sheet
+    assert wall.load_caudal[top, 2].sum() == pytest.approx(-0.5)
+    # links come after the sheets' edges; every column is a bottom vertex under a top
+    # triangle, linked to its three corners, with a positive rest volume
+    assert not faces.edge_is_link[:faces.n_membrane_edges].any()
+    assert faces.edge_is_link[faces.link_edges].all()
+    c = faces.columns
+    assert len(c) > 0.9 * (bottom.sum() - (~faces.free & bottom).sum()) * 0.9
+    assert np.all(faces.sheet[c[:, 0]] == BOTTOM) and np.all(faces.sheet[c[:, 1:]] == TOP)
+    assert np.allclose(signed_column_volumes(faces, faces.rest_positions), faces.column_volume)
+    assert np.all(faces.column_volume > 0)
+    links = {tuple(e) for e in np.sort(faces.edges[faces.link_edges], axis=1)}
+    for b, *tri in c[:50]:
+        assert all(tuple(sorted((b, t))) in links for t in tri)
+
+
+def test_faces_preset_checks():
+    p = Params()
+    p.solver.pressures = "faces"
+    p.solver.sweep = "gauss_seidel"
+    with pytest.raises(PresetError, match="pressures: faces needs solver.constraints: xpbd"):
+        from_dict(Params, to_dict(p))
+
+
+def test_faces_refuses_a_large_dt(mesh_2k):
+    p = load_preset("quiet_breathing")
+    p.solver.pressures = "faces"
+    with pytest.raises(UnstableTimeStep, match=r"solver.dt <= 0.0025"):
+        Simulation(mesh_2k, p, arch="cpu", warn=lambda *_: None)
+
+
+def test_taichi_matches_numpy_faces_f64():
+    mesh = generate_diaphragm(500)
+    p = Params()
+    p.solver.pressures, p.solver.dt = "faces", 0.0025
+    p.breathing.breath_force, p.breathing.period, p.breathing.waveform = 40.0, 0.2, "sine"
+    sim = Simulation(mesh, p, arch="cpu", precision="f64", warn=lambda *_: None)
+    ref = ReferenceSimulation(build_model(mesh, "faces"), p)
+    for _ in range(40):
+        sim.step(1)
+        ref.step()
+    moved = np.abs(ref.x - sim.model.rest_positions).max()
+    assert moved > 0.2, f"the reference barely moved ({moved} mm): the comparison is void"
+    err = np.abs(sim.positions() - ref.x).max()
+    assert err < 1e-9, f"faces: Taichi f64 differs from NumPy by {err} mm"
+
+
+def test_faces_converges_in_dt_and_never_inverts(mesh_2k):
+    """Quiet breathing on the 2k mesh: the columns keep their orientation through the
+    breath, the wall comes back to rest, and halving dt from 2.5 ms changes the
+    excursion by under 3% (measured 0.4%), within 5% of the 'wall' split (measured 3%)."""
+    def run(pressures, dt):
+        p = load_preset("quiet_breathing")
+        p.solver.pressures, p.solver.dt = pressures, dt
+        sim = Simulation(mesh_2k, p, arch="cpu", warn=lambda *_: None)
+        every = int(round(p.breathing.period / dt / 40))
+        rows, lowest = [sim.metrics()], np.inf
+        for _ in range(40):
+            sim.step(every)
+            rows.append(sim.metrics())
+            if pressures == "faces":
+                v = signed_column_volumes(sim.model, sim.positions())
+                lowest = min(lowest, float(np.min(v / sim.model.column_volume)))
+        b = per_breath(rows, p.breathing.period)[-1]
+        return (b["dome_right_dz_mm_range"], b["dome_left_dz_mm_range"]), rows, lowest
+
+    a, rows, lowest = run("faces", 0.0025)
+    b, _, _ = run("faces", 0.00125)
+    w, _, _ = run("wall", 0.0025)
+    assert lowest > 0.0, "a column turned inside out"
+    assert abs(rows[-1]["dome_right_dz_mm"]) < 0.1, "the dome did not come back to rest"
+    for x, y, z in zip(a, b, w):
+        assert abs(x - y) < 0.03 * y, (a, b)
+        assert abs(x - z) < 0.05 * z, (a, w)
