@@ -9,9 +9,10 @@ breathing:
   sternal_forward: 6.0
   sternal_up: 4.0
 solver:
-  # a 6 cm descent stretches the short anterior muscle next to the sternum up to about
-  # 3x its rest length (the thesis's buckling artefact, section 10.1)
-  max_strain: 6.0
+  # a 5 cm descent stretches the short anterior muscle next to the sternum up to about
+  # 6x its rest length (the thesis's buckling artefact, section 10.1; 5x without the
+  # through-thickness element, which keeps the sheets from slipping through each other)
+  max_strain: 8.0
 ventilation:
   mode: spontaneous
   muscle_pressure: 24.0

@@ -172,7 +172,8 @@ def measure_bandwidth(big_mib: int = 1024, small_kib: int = 512, threads=(1, 2))
     return res
 
 
-def bytes_per_step(n_vertices: int, n_edges: int, sweeps: int, fbytes: int) -> dict:
+def bytes_per_step(n_vertices: int, n_edges: int, sweeps: int, fbytes: int,
+                   n_links: int = 0, n_columns: int = 0) -> dict:
     """Estimated memory traffic of one Simulation.step (XPBD constraints, the default),
     counting every field a kernel streams through once and neighbour gathers (x[j], v[j],
     inv_mass[j]) as cache hits (the mesh is ordered ring by ring, so neighbours are close
@@ -188,18 +189,24 @@ def bytes_per_step(n_vertices: int, n_edges: int, sweeps: int, fbytes: int) -> d
     Per edge (two adjacency entries): forces 2 (2i + 2f) (adj_edge, adj_other, edge_rest,
       edge_inv_geom), each sweep 2 (2i + 4f) (also lambda read and written), health
       2 (2i + f)/10.
+    Through-thickness element (solver.through_thickness, each sweep): per link 2i + 4f
+      (ends, edge_rest, edge_inv_geom, lambda read and written), per column 4i + 3f
+      (vertices, V0, lambda read and written).
     """
     f, i = fbytes, 4
     per_vertex_fixed = (28 * f + 2 * i) + (21 * f + i) / 10
     per_vertex_sweep = 7 * f + i
     per_edge_force = 2 * (2 * i + 2 * f) + 2 * (2 * i + f) / 10
     per_edge_sweep = 2 * (2 * i + 4 * f)
+    per_link_sweep, per_column_sweep = 2 * i + 4 * f, 4 * i + 3 * f
     total = (n_vertices * (per_vertex_fixed + sweeps * per_vertex_sweep
                            + (9 * f if sweeps % 2 else 15 * f))
-             + n_edges * (per_edge_force + sweeps * per_edge_sweep))
+             + n_edges * (per_edge_force + sweeps * per_edge_sweep)
+             + sweeps * (n_links * per_link_sweep + n_columns * per_column_sweep))
     return {"bytes_per_step": total, "per_vertex_fixed": per_vertex_fixed,
             "per_vertex_sweep": per_vertex_sweep, "per_edge_force_pass": per_edge_force,
-            "per_edge_iteration": per_edge_sweep}
+            "per_edge_iteration": per_edge_sweep, "per_link_sweep": per_link_sweep,
+            "per_column_sweep": per_column_sweep}
 
 
 # ========================================================================= meshes
@@ -217,6 +224,8 @@ def model_from_npz(path: Path):
     kw = {k: z[k] for k in z.files}
     kw["loaded_area_mm2"] = float(kw["loaded_area_mm2"])
     kw["thickness_mm"] = float(kw["thickness_mm"])
+    kw["pressures"] = str(kw["pressures"])
+    kw["n_membrane_edges"] = int(kw["n_membrane_edges"])
     return Model(**kw)
 
 
@@ -244,6 +253,7 @@ def prepare_mesh(n: int, link_max: int, cache: Path, log) -> dict:
     model_to_npz(model, path)
     info = {"requested": n, "vertices": model.n_vertices, "edges": model.n_edges,
             "faces": int(len(model.faces)), "linked": link, "n_links": int(model.edge_is_link.sum()),
+            "n_columns": int(len(model.columns)),
             "dt": dt, "stability": dataclasses.asdict(rep), "model_path": str(path),
             "generate_s": round(t1 - t0, 2), "build_model_s": round(t2 - t1, 2)}
     log(f"  mesh {n}: {model.n_vertices} vertices, {model.n_edges} edges, "
@@ -253,14 +263,15 @@ def prepare_mesh(n: int, link_max: int, cache: Path, log) -> dict:
 
 
 # ========================================================================= worker
-def field_bytes(solver) -> dict:
-    """Bytes of every Taichi field of the Solver (count x element bytes)."""
+def field_bytes(*holders) -> dict:
+    """Bytes of every Taichi field of the Solver and of the other ``holders`` (the
+    through-thickness element), count x element bytes."""
     from taichi.lang.field import Field
     from taichi.lang.matrix import MatrixField
     from taichi.lang.util import to_numpy_type
 
     out = {}
-    for name, f in vars(solver).items():
+    for name, f in ((n, f) for h in holders if h is not None for n, f in vars(h).items()):
         if isinstance(f, Field):
             count = int(np.prod(f.shape)) if f.shape else 1
             elems = 1
@@ -290,16 +301,22 @@ def time_blocks(step, sync, block_s: float, repeats: int, multiple: int = 10) ->
 
 
 def profile_kernels(sim, ti, steps: int) -> dict:
-    """Where a step's time goes: every Taichi kernel of the Solver is wrapped (on the
-    instance, so nothing is recompiled) to end with ``ti.sync()`` and add its wall time
-    to a per-kernel total while ``sim.step`` runs ``steps`` steps; the rest is Python
-    (control, transform upload, health-check copies, launch overhead). It discovers the
-    kernels by inspection, so it follows the solver as it changes. Seconds per step."""
-    s = sim.solver
-    names = [n for n, v in vars(type(s)).items() if getattr(v, "_is_wrapped_kernel", False)]
+    """Where a step's time goes: every Taichi kernel of the Solver and of the
+    through-thickness element is wrapped (on the instance, so nothing is recompiled) to
+    end with ``ti.sync()`` and add its wall time to a per-kernel total while ``sim.step``
+    runs ``steps`` steps; the rest is Python (control, transform upload, health-check
+    copies, launch overhead). It discovers the kernels by inspection, so it follows the
+    solver as it changes. Seconds per step."""
+    owners = {}
+    for obj in (sim.solver, sim.through_thickness_element()):
+        if obj is not None:
+            owners.update({n: obj for n, v in vars(type(obj)).items()
+                           if getattr(v, "_is_wrapped_kernel", False)})
+    names = list(owners)
     totals = {n: 0.0 for n in names}
     calls = {n: 0 for n in names}
     for n in names:
+        s = owners[n]
         orig = getattr(s, n)
 
         def wrapper(*a, _orig=orig, _n=n, **k):
@@ -326,7 +343,7 @@ def profile_kernels(sim, ti, steps: int) -> dict:
         total = time.perf_counter() - t0
     finally:
         for n in names:
-            delattr(s, n)
+            delattr(owners[n], n)
         sim.reset()
     empty()
     ti.sync()
@@ -389,7 +406,8 @@ def worker(spec: dict) -> dict:
     sim.step(12)            # compiles every kernel of a step and the health check
     ti.sync()
     res["setup_and_compile_s"] = round(time.perf_counter() - t0, 2)
-    fb = field_bytes(sim.solver)
+    res["through_thickness"] = sim.through_thickness_element() is not None
+    fb = field_bytes(sim.solver, sim.through_thickness_element())
     res["field_bytes"] = fb
     res["field_bytes_per_vertex"] = sum(fb.values()) / model.n_vertices
     tm, tt = params.tissues.muscle.relaxations, params.tissues.tendon.relaxations
@@ -557,12 +575,15 @@ def markdown(R: dict) -> str:
              "meshes (the added mass is shared over more, lighter vertices); work per step does "
              "not depend on `dt`. Meshes above "
              f"{R['args']['link_max']:,} vertices are generated with `link=False` (no sheet links, "
-             "about 3 edges per vertex instead of about 4.5), because linking them takes too long.")
+             "about 3 edges per vertex instead of about 4.5), because linking them takes too long. "
+             "On the linked meshes each sweep includes the serial through-thickness sweep over "
+             "the links and the link columns (`solver.through_thickness`, the default), in "
+             "the NumPy baseline too (a Python loop there).")
     L.append("")
     L.append(f"- {NS_FORMULA}.")
-    L.append("- bytes/vertex: the Taichi fields of the Solver (sum of count x element bytes) "
-             "over the vertex count; peak RSS is the whole process (Python, Taichi runtime, "
-             "the NumPy model).")
+    L.append("- bytes/vertex: the Taichi fields of the Solver and of the through-thickness "
+             "element (sum of count x element bytes) over the vertex count; peak RSS is the "
+             "whole process (Python, Taichi runtime, the NumPy model).")
     L.append("- floor: estimated bytes moved per step / measured bandwidth (DRAM: "
              f"{bw['dram_gbs']} GB/s, arrays of {bw['big_array_mib']} MiB; cache: "
              f"{bw['cache_gbs']} GB/s, arrays of {bw['small_array_kib']} KiB; best of copy and "
@@ -574,7 +595,11 @@ def markdown(R: dict) -> str:
              f"{R['traffic_model']['f32']['per_vertex_fixed']:.0f} / "
              f"{R['traffic_model']['f64']['per_vertex_fixed']:.0f} B fixed plus "
              f"{R['traffic_model']['f32']['per_vertex_sweep']:.0f} / "
-             f"{R['traffic_model']['f64']['per_vertex_sweep']:.0f} B a sweep; neighbour "
+             f"{R['traffic_model']['f64']['per_vertex_sweep']:.0f} B a sweep, per link "
+             f"{R['traffic_model']['f32']['per_link_sweep']:.0f} / "
+             f"{R['traffic_model']['f64']['per_link_sweep']:.0f} B and per column "
+             f"{R['traffic_model']['f32']['per_column_sweep']:.0f} / "
+             f"{R['traffic_model']['f64']['per_column_sweep']:.0f} B a sweep; neighbour "
              "gathers counted as cache hits. A step whose working set fits in the caches "
              "is bounded by the cache figure, not the DRAM one.")
     L.append("")
@@ -936,7 +961,11 @@ def main() -> int:
                         sw = r["relaxations"]["sweeps"]
                         r["ns_per_edge_iteration"] = r["timing"]["median"] / (m["edges"] * (sw + 1)) * 1e9
                         fb = 4 if prec == "f32" else 8
-                        bps = bytes_per_step(m["vertices"], m["edges"], sw, fb)["bytes_per_step"]
+                        through = r.get("through_thickness", False)
+                        bps = bytes_per_step(m["vertices"], m["edges"], sw, fb,
+                                             m["n_links"] if through else 0,
+                                             m.get("n_columns", 0) if through else 0
+                                             )["bytes_per_step"]
                         r["bytes_per_step_estimate"] = bps
                         r["working_set_bytes"] = sum(r["field_bytes"].values())
                         r["floor_dram_steps_per_s"] = R["bandwidth"]["dram_gbs"] * 1e9 / bps
@@ -1013,7 +1042,7 @@ def main() -> int:
         tg.append({"what": f"at most about {TARGET_BYTES_PER_VERTEX:.0f} bytes of device memory per vertex",
                    "met": worst[1] <= TARGET_BYTES_PER_VERTEX * 1.05,
                    "measured": ", ".join(f"{b:.0f} B at {m['vertices']:,}{'' if m['linked'] else ' (unlinked)'}"
-                                         for m, b in bpv) + " (Solver fields, f32)"})
+                                         for m, b in bpv) + " (Solver and through-thickness fields, f32)"})
     R["targets"] = tg
     R["total_s"] = round(time.perf_counter() - T0, 1)
 

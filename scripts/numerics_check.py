@@ -1,7 +1,8 @@
 #!/usr/bin/env python
 """Do the answers hinge on the numerics? Dome excursion and muscle strain against mesh
 size, dt and the relaxation counts, for one preset on the procedural mesh, with XPBD and
-with the thesis's CDM constraints (prints a markdown table).
+with the thesis's CDM constraints, and with the pressures on the faces (prints a
+markdown table).
 
     python scripts/numerics_check.py --preset quiet_breathing
 """
@@ -35,13 +36,15 @@ def main() -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[2000, 6000, 25000])
     ap.add_argument("--dt", type=float, default=0.0025, help="dt for the size series")
     args = ap.parse_args()
-    print("| case | constraints | sweep | vertices | dt (s) | relaxations (muscle/tendon) "
-          "| right (mm) | left (mm) | displaced (mL) | muscle strain (mean, peak) |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| case | constraints | sweep | pressures | vertices | dt (s) | relaxations "
+          "(muscle/tendon) | right (mm) | left (mm) | displaced (mL) | muscle strain "
+          "(mean, peak) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
 
     def row(case, mesh, p):
         r, l, v, e = excursion(mesh, p)
-        print(f"| {case} | {p.solver.constraints} | {p.solver.sweep} | {mesh.n_vertices} | "
+        print(f"| {case} | {p.solver.constraints} | {p.solver.sweep} | {p.solver.pressures} | "
+              f"{mesh.n_vertices} | "
               f"{p.solver.dt:g} | "
               f"{p.tissues.muscle.relaxations}/{p.tissues.tendon.relaxations} | {r:.2f} | "
               f"{l:.2f} | {v:.0f} | {e:.4f} |", flush=True)
@@ -69,6 +72,11 @@ def main() -> int:
             p = preset()
             p.tissues.muscle.relaxations, p.tissues.tendon.relaxations = nm, nt
             row("relaxations", mesh, p)
+    # the pressures on their faces (dt <= 2.5 ms), against the wall split
+    for dt, nm in ((0.0025, 2), (0.00125, 2), (0.0025, 5), (0.00125, 5)):
+        p = load_preset(args.preset)
+        p.solver.pressures, p.solver.dt, p.tissues.muscle.relaxations = "faces", dt, nm
+        row("faces", mesh, p)
     return 0
 
 

@@ -137,6 +137,13 @@ class SolverParams:
                               "stiffness grows with the relaxation count and with 1/dt; "
                               "'xpbd': compliant constraints (Macklin et al. 2016) with "
                               "the stiffness of tissues.*.constraint_modulus")
+    through_thickness: bool = _p(True, doc="solve the links between the sheets and a "
+                                 "signed volume per link column in one serial "
+                                 "Gauss-Seidel sweep after each Jacobi pass, so that the "
+                                 "wall cannot turn inside out (XPBD with Jacobi sweeps "
+                                 "only; otherwise the links are relaxed with the rest). "
+                                 "Off, 1.7% of the columns of the 6k mesh turned inside "
+                                 "out in quiet breathing")
     pressures: str = _p("wall", choices=PRESSURES,
                         doc="where the pleural and abdominal pressures act: 'wall' on the "
                             "wall as a whole, half on each sheet (a thin wall, rigid "
@@ -148,10 +155,13 @@ class SolverParams:
                             "the faces')")
 
     def __post_init__(self):
-        if self.pressures == "faces" and (self.constraints, self.sweep) != ("xpbd", "jacobi"):
-            raise PresetError(f"solver.pressures: faces needs solver.constraints: xpbd and "
-                              f"solver.sweep: jacobi (got {self.constraints}, {self.sweep}); "
-                              "change those or use solver.pressures: wall")
+        if self.pressures == "faces" and (self.constraints, self.sweep,
+                                          self.through_thickness) != ("xpbd", "jacobi", True):
+            raise PresetError(f"solver.pressures: faces needs solver.constraints: xpbd, "
+                              f"solver.sweep: jacobi and solver.through_thickness: true (got "
+                              f"{self.constraints}, {self.sweep}, "
+                              f"{str(self.through_thickness).lower()}); change those or use "
+                              "solver.pressures: wall")
 
 
 @dataclass

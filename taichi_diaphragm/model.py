@@ -224,7 +224,7 @@ def build_model(mesh: DiaphragmMesh, pressures: str = "wall") -> Model:
     through its thickness; ``"faces"`` puts the pleural load on the superior (top) sheet
     and the abdominal support on the inferior (bottom) sheet, each by its own sheet's
     area-weighted normals, and the wall carries them through its thickness with the
-    links and the volume :func:`link_columns`.
+    links and the volumes of :func:`link_columns` (``solver.through_thickness``).
     """
     if pressures not in PRESSURES:
         raise ValueError(f"pressures must be one of {', '.join(PRESSURES)}, not {pressures!r}")

@@ -126,16 +126,16 @@ class ReferenceSimulation:
         """Jacobi XPBD (Macklin et al. 2016, eq. 18): per edge
         d_lambda = s_e (-C - alpha~ lambda) / (w_i + w_j + alpha~), alpha~ = 1 / (k_e dt^2),
         s_e = omega / max(deg_i, deg_j); x_i += w_i d_lambda n_ij, x_j -= w_j d_lambda n_ij.
-        With ``pressures: faces`` the links leave the Jacobi pass and
-        :meth:`relax_through_thickness` follows each one."""
+        With ``solver.through_thickness`` (and link columns) the links leave the Jacobi
+        pass and :meth:`relax_through_thickness` follows each one."""
         m, dt = self.model, self.params.solver.dt
         i, j = m.edges[:, 0], m.edges[:, 1]
         wi, wj = self.w[i], self.w[j]
         deg = np.bincount(m.edges.ravel(), minlength=m.n_vertices)
         scale = omega / np.maximum(deg[i], deg[j])
         alpha_t = 1.0 / (m.edge_stiffness(self.params.tissues, constraint=True) * dt * dt)
-        faces = m.pressures == "faces"
-        jacobi = np.arange(m.n_edges) < (m.n_membrane_edges if faces else m.n_edges)
+        through = self.params.solver.through_thickness and len(m.columns) > 0
+        jacobi = np.arange(m.n_edges) < (m.n_membrane_edges if through else m.n_edges)
         lam = np.zeros(m.n_edges)
         lam_column = np.zeros(len(m.columns))
         for it in range(max(n_muscle, n_tendon)):
@@ -151,7 +151,7 @@ class ReferenceSimulation:
             np.add.at(dx, i, (wi * d_lam)[:, None] * n)
             np.add.at(dx, j, -(wj * d_lam)[:, None] * n)
             x = x + dx
-            if faces:
+            if through:
                 x = self.relax_through_thickness(x, alpha_t, lam, lam_column)
         return x
 

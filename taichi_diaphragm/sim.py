@@ -62,7 +62,6 @@ class Simulation:
         self.solver = Solver(self.model)
         self._gs = None
         self._through = None
-        self._build_through_thickness()
         self._mass_key = None
         self._apply_masses()
         self.axes = AttachmentAxes.from_rest(self.model.rest_positions, self.model.region)
@@ -112,11 +111,18 @@ class Simulation:
         self.stability = check_time_step(self.model, params, warn=lambda *_: None)
         self._apply_masses()
 
-    def _build_through_thickness(self) -> None:
-        self._through = None
-        if self.model.pressures == "faces":
+    def through_thickness_element(self):
+        """The :class:`~taichi_diaphragm.solver.ThroughThickness` element when
+        ``solver.through_thickness`` is on, the constraints are XPBD with Jacobi sweeps and
+        the mesh has link columns; built on first use (and again after a rebuild)."""
+        sp = self.params.solver
+        if not (sp.through_thickness and sp.constraints == "xpbd" and sp.sweep == "jacobi"
+                and len(self.model.columns)):
+            return None
+        if self._through is None:
             from .solver import ThroughThickness
             self._through = ThroughThickness(self.solver, self.model)
+        return self._through
 
     def _apply_masses(self) -> None:
         t = self.params.tissues
@@ -186,7 +192,7 @@ class Simulation:
         """
         s = self.solver
         iters = max(n_muscle, n_tendon)
-        through = self._through if compliant is not None else None
+        through = self.through_thickness_element() if compliant is not None else None
         if gauss_seidel and iters:
             s.x.copy_from(s.x_pred)
             self._coloured_gauss_seidel().relax(s.x, n_muscle, n_tendon, omega, compliant, dt)
@@ -304,7 +310,10 @@ class Simulation:
         self.stability = check_time_step(model, self.params, warn=self.warn)
         self.mesh, self.model = mesh, model
         self.solver.upload(model)
-        self._build_through_thickness()
+        if self._through is not None and self._through.fits(model):
+            self._through.upload(model)  # the same links: no new fields
+        else:
+            self._through = None
         self._mass_key = None
         self.axes = AttachmentAxes.from_rest(model.rest_positions, model.region)
         self.probes = Probes.from_model(model)

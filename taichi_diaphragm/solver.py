@@ -14,9 +14,9 @@ Per step (thesis Algorithm 1, "MSM followed by CDM"), one launch per pass:
    the same passes, with compliant constraints whose multipliers persist over the
    step's iterations. With ``solver.sweep: gauss_seidel`` the constraints are swept by
    colour instead (:mod:`taichi_diaphragm.gauss_seidel`, on the same per-vertex
-   functions). With ``solver.pressures: faces`` the Jacobi passes leave the links out,
-   and after each one ``relax_through_thickness`` solves the links and the column
-   volumes in one serial Gauss-Seidel sweep (:class:`ThroughThickness`).
+   functions). With ``solver.through_thickness`` (XPBD, Jacobi) the Jacobi passes leave
+   the links out, and after each one ``relax_through_thickness`` solves the links and
+   the column volumes in one serial Gauss-Seidel sweep (:class:`ThroughThickness`).
 
 Every per-vertex sum is a gather over the vertex's incident edges in a fixed order, so the
 same inputs give bit-identical positions on the same backend. Tunable parameters are
@@ -96,7 +96,7 @@ def tissue_compliance_dt2(tissues, dt: float) -> tuple[float, float]:
 def volume_compliance_dt2(tissues, dt: float) -> tuple[float, float]:
     """1 / (E_c dt^2) of the muscle and of the tendon, E_c in kPa = kg/(mm s^2): times a
     column's rest volume V0 it is the alpha~ of its volume constraint (energy
-    E_c (V - V0)^2 / (2 V0), :meth:`Solver.relax_through_thickness`)."""
+    E_c (V - V0)^2 / (2 V0), :meth:`ThroughThickness.relax_through_thickness`)."""
     return tuple(1.0 / (t.constraint_modulus * dt * dt) for t in (tissues.muscle,
                                                                   tissues.tendon))
 
@@ -448,37 +448,49 @@ class Solver:
 
 @ti.data_oriented
 class ThroughThickness:
-    """The wall's through-thickness element, for ``solver.pressures: faces``: the links
+    """The wall's through-thickness element (``solver.through_thickness``): the links
     between the sheets and one volume per linked bottom vertex
     (:func:`taichi_diaphragm.model.link_columns`), both XPBD constraints at the
     tissue's constraint modulus.
 
-    A pressure on one face must cross the wall to be borne by the other. The Jacobi
-    passes average a vertex's corrections over all its edges, which leaves the links
-    far from converged, and three distances from a bottom vertex to a top triangle are
-    also met by the bottom vertex's mirror image through the triangle: on the 2k mesh
-    the top sheet turned inside out through the bottom one in 15% of the columns. The
-    signed column volume cannot flip, and one serial Gauss-Seidel sweep over the links
-    and then the columns after each Jacobi pass carries the load (it runs on one thread,
-    which suits the CPU backend at the thesis's mesh sizes).
+    Three distances from a bottom vertex to a top triangle are also met by the bottom
+    vertex's mirror image through the triangle, and the Jacobi passes, which average a
+    vertex's corrections over all its edges, leave the links far from converged. So the
+    top sheet could pass through the bottom one: 1.7% of the columns of the 6k mesh in
+    quiet breathing, and 15% on the 2k mesh with the pressures on the faces, where the
+    load must cross the wall. The signed column volume cannot flip, and one serial
+    Gauss-Seidel sweep over the links and then the columns after each Jacobi pass
+    carries the load (it runs on one thread, which suits the CPU backend at the thesis's
+    mesh sizes).
     """
 
     def __init__(self, solver: Solver, model: Model):
         self.solver = solver
         self.links_from = model.n_edges if model.n_membrane_edges < 0 else model.n_membrane_edges
         links = model.link_edges
+        if len(links) and links[0] != self.links_from:
+            raise ValueError("the links must be the model's last edges (build_model)")
         self.n_links, self.n_columns = len(links), len(model.columns)
         if self.n_links == 0 or self.n_columns == 0:
             raise ValueError("the through-thickness element needs a two-sheet mesh with "
                              "links and link columns")
-        self.link_edge = ti.field(ti.i32, shape=self.n_links)
         self.link_ends = ti.Vector.field(2, ti.i32, shape=self.n_links)
         self.link_lam = ti.field(float, shape=self.n_links)
         self.column = ti.Vector.field(4, ti.i32, shape=self.n_columns)
         self.column_volume = ti.field(float, shape=self.n_columns)  # V0, negative: tendon
         self.column_lam = ti.field(float, shape=self.n_columns)
-        self.link_edge.from_numpy(links.astype(np.int32))
-        self.link_ends.from_numpy(model.edges[links].astype(np.int32))
+        self.upload(model)
+
+    def fits(self, model: Model) -> bool:
+        """Whether ``model`` has this element's numbers of links and columns."""
+        return (len(model.link_edges), len(model.columns)) == (self.n_links, self.n_columns)
+
+    def upload(self, model: Model) -> None:
+        """Copy the links and columns of ``model`` (same sizes, :meth:`fits`) into the
+        fields, e.g. after the regions changed; no kernel recompiles."""
+        if not self.fits(model):
+            raise ValueError("the model's links or columns changed in number")
+        self.link_ends.from_numpy(model.edges[model.link_edges].astype(np.int32))
         self.column.from_numpy(model.columns.astype(np.int32))
         self.column_volume.from_numpy(np.where(model.column_tissue == 1, -1.0, 1.0)
                                       * model.column_volume)
@@ -499,7 +511,7 @@ class ThroughThickness:
         s = self.solver
         ti.loop_config(serialize=True)
         for l in range(self.n_links):
-            e = self.link_edge[l]
+            e = self.links_from + l  # the links are the last edges
             i, j = self.link_ends[l][0], self.link_ends[l][1]
             wi, wj = s.inv_mass[i], s.inv_mass[j]
             lam = 0.0

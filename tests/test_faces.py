@@ -56,7 +56,7 @@ def test_faces_preset_checks():
     p = Params()
     p.solver.pressures = "faces"
     p.solver.sweep = "gauss_seidel"
-    with pytest.raises(PresetError, match="pressures: faces needs solver.constraints: xpbd"):
+    with pytest.raises(PresetError, match="pressures: faces needs solver.constraints: xpbd, solver.sweep: jacobi"):
         from_dict(Params, to_dict(p))
 
 
@@ -110,3 +110,26 @@ def test_faces_converges_in_dt_and_never_inverts(mesh_2k):
     for x, y, z in zip(a, b, w):
         assert abs(x - y) < 0.03 * y, (a, b)
         assert abs(x - z) < 0.05 * z, (a, w)
+
+
+@pytest.mark.parametrize("through_thickness", [True, False])
+def test_the_wall_never_turns_inside_out(through_thickness):
+    """Quiet breathing on the default 6k mesh at dt 5 ms with the pressures on the wall:
+    with the through-thickness element no column's volume changes sign; without it (the
+    links relaxed by Jacobi with the rest) some do, which is what the element is for."""
+    from taichi_diaphragm import default_mesh
+
+    mesh = default_mesh()
+    p = load_preset("quiet_breathing")
+    p.solver.through_thickness = through_thickness
+    sim = Simulation(mesh, p, arch="cpu", warn=lambda *_: None)
+    columns = build_model(mesh, "faces")
+    lowest = np.inf
+    for _ in range(16):  # one breath, through the peak of inspiration
+        sim.step(int(round(p.breathing.period / p.solver.dt / 16)))
+        v = signed_column_volumes(columns, sim.positions()) / columns.column_volume
+        lowest = min(lowest, float(v.min()))
+    if through_thickness:
+        assert lowest > 0.5, f"a column was squeezed to {lowest:.2f} of its volume or turned"
+    else:
+        assert lowest < 0.0, "no column turned inside out without the element"

@@ -1,7 +1,7 @@
 """The answers do not hinge on the numerics: dome excursion against mesh size and dt.
 
 Stated tolerances (measured by scripts/numerics_check.py, see README): meshes of 2k and
-25k vertices within 10% of the 6k one (measured 4% and 0.2%), halving dt within 3%
+25k vertices within 10% of the 6k one (measured 4% and 0.3%), halving dt within 3%
 (measured 0.4%). The pressure load and
 the abdominal support are both per unit area, so the quasi-static excursion is set by
 them rather than by the constraints (whose stiffness, with XPBD, is the material's only

@@ -69,6 +69,8 @@ CHOICES = (
     ("spring", "solver.spring_model", config.SPRING_MODELS),
     ("constraints", "solver.constraints", config.CONSTRAINT_SOLVERS),
     ("sweep", "solver.sweep", config.SWEEPS),
+    ("through thickness", "solver.through_thickness", (True, False)),
+    ("pressures", "solver.pressures", config.PRESSURES),
     ("ventilator", "ventilation.mode", config.VENTILATION_MODES),
     ("flow", "ventilation.flow_waveform", config.FLOW_WAVEFORMS),
 )
