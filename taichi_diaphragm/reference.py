@@ -25,6 +25,7 @@ class ReferenceSimulation:
         self.v = np.zeros_like(self.x)
         self.axes = AttachmentAxes.from_rest(model.rest_positions, model.region)
         self.phase = 0.0
+        self._levels = None  # dependency_levels of the links and columns, on first use
 
     def forces(self, load_caudal: float, load_normal: float) -> np.ndarray:
         m, p = self.model, self.params
@@ -159,34 +160,50 @@ class ReferenceSimulation:
         """One Gauss-Seidel sweep over the links, then over the link columns, in order:
         links as in :meth:`relax_compliant` without the scale; columns C = V - V0 with
         alpha~ = V0 / (E_c dt^2) and d_lambda = (-C - alpha~ lambda) /
-        (sum_k w_k |grad_k V|^2 + alpha~), x_k += w_k d_lambda grad_k V."""
+        (sum_k w_k |grad_k V|^2 + alpha~), x_k += w_k d_lambda grad_k V.
+
+        The constraints go level by level (:func:`dependency_levels`): a level holds
+        constraints that share no vertex and whose earlier neighbours are all done, so
+        each level is one vectorised update and the result is that of the serial order."""
         m, dt, w = self.model, self.params.solver.dt, self.w
+        if self._levels is None:
+            self._levels = (dependency_levels(m.edges[m.link_edges]),
+                            dependency_levels(m.columns))
+        link_levels, column_levels = self._levels
         x = x.copy()
-        for e in m.link_edges:
-            a, b = m.edges[e]
-            if w[a] + w[b] == 0:
-                continue
+        links = m.link_edges
+        for group in link_levels:
+            e = links[group]
+            a, b = m.edges[e, 0], m.edges[e, 1]
+            ws = w[a] + w[b]
+            ok = ws > 0
+            e, a, b, ws = e[ok], a[ok], b[ok], ws[ok]
             xij = x[a] - x[b]
-            length = np.linalg.norm(xij)
-            d = (-(length - m.rest_length[e]) - alpha_t[e] * lam[e]) / (w[a] + w[b] + alpha_t[e])
+            length = np.linalg.norm(xij, axis=1)
+            d = (-(length - m.rest_length[e]) - alpha_t[e] * lam[e]) / (ws + alpha_t[e])
             lam[e] += d
-            x[a] += w[a] * d * xij / length
-            x[b] -= w[b] * d * xij / length
-        tissues = (self.params.tissues.muscle, self.params.tissues.tendon)
-        for c, q in enumerate(m.columns):
-            p0, p1, p2, p3 = x[q]
-            grads = [None, np.cross(p2 - p0, p3 - p0) / 6, np.cross(p3 - p0, p1 - p0) / 6,
-                     np.cross(p1 - p0, p2 - p0) / 6]
-            grads[0] = -(grads[1] + grads[2] + grads[3])
-            w_sum = sum(w[v] * g @ g for v, g in zip(q, grads))
-            if w_sum == 0:
-                continue
+            n = xij / length[:, None]
+            x[a] += (w[a] * d)[:, None] * n
+            x[b] -= (w[b] * d)[:, None] * n
+        modulus = np.array([self.params.tissues.muscle.constraint_modulus,
+                            self.params.tissues.tendon.constraint_modulus])
+        for c in column_levels:
+            q = m.columns[c]
+            p0, p1, p2, p3 = (x[q[:, k]] for k in range(4))
+            g1 = np.cross(p2 - p0, p3 - p0) / 6
+            g2 = np.cross(p3 - p0, p1 - p0) / 6
+            g3 = np.cross(p1 - p0, p2 - p0) / 6
+            grads = (-(g1 + g2 + g3), g1, g2, g3)
+            w_sum = sum(w[q[:, k]] * np.sum(g * g, axis=1) for k, g in enumerate(grads))
+            ok = w_sum > 0
             v0 = m.column_volume[c]
-            alpha = v0 / (tissues[m.column_tissue[c]].constraint_modulus * dt * dt)
-            d = (-(np.dot(p1 - p0, grads[1]) - v0) - alpha * lam_column[c]) / (w_sum + alpha)
+            alpha = v0 / (modulus[m.column_tissue[c]] * dt * dt)
+            volume = np.sum((p1 - p0) * g1, axis=1)
+            d = np.where(ok, (-(volume - v0) - alpha * lam_column[c])
+                         / np.where(ok, w_sum + alpha, 1.0), 0.0)
             lam_column[c] += d
-            for v, g in zip(q, grads):
-                x[v] += w[v] * d * g
+            for k, g in enumerate(grads):
+                x[q[:, k]] += (w[q[:, k]] * d)[:, None] * g
         return x
 
     def _active(self, it: int, n_muscle: int, n_tendon: int) -> np.ndarray:
@@ -248,3 +265,19 @@ class ReferenceSimulation:
                 x[i] += (wi * d_lam)[:, None] * n
                 x[j] -= (wj * d_lam)[:, None] * n
         return x
+
+
+def dependency_levels(constraints: np.ndarray) -> list[np.ndarray]:
+    """Indices of ``constraints`` (rows of vertex ids, taken in row order) grouped so
+    that processing the groups in turn, each group at once, equals processing the rows
+    one by one: a row's level is one more than the highest level among the earlier
+    rows that share a vertex with it, so no two rows of a level share a vertex."""
+    last = {}
+    level = np.zeros(len(constraints), np.int64)
+    for r, row in enumerate(constraints.tolist()):
+        lv = 1 + max((last.get(v, -1) for v in row), default=-1)
+        level[r] = lv
+        for v in row:
+            last[v] = lv
+    order = np.argsort(level, kind="stable")
+    return np.split(order, np.cumsum(np.bincount(level))[:-1])
