@@ -128,8 +128,7 @@ class ReferenceSimulation:
         d_lambda = s_e (-C - alpha~ lambda) / (w_i + w_j + alpha~), alpha~ = 1 / (k_e dt^2),
         s_e = omega / max(deg_i, deg_j); x_i += w_i d_lambda n_ij, x_j -= w_j d_lambda n_ij.
         With ``solver.through_thickness`` (and link columns) the links leave the Jacobi
-        pass and :meth:`relax_through_thickness` follows each one (``pressures: faces``)
-        or the first and the last (``wall``)."""
+        pass and :meth:`relax_through_thickness` follows each one."""
         m, dt = self.model, self.params.solver.dt
         i, j = m.edges[:, 0], m.edges[:, 1]
         wi, wj = self.w[i], self.w[j]
@@ -153,8 +152,7 @@ class ReferenceSimulation:
             np.add.at(dx, i, (wi * d_lam)[:, None] * n)
             np.add.at(dx, j, -(wj * d_lam)[:, None] * n)
             x = x + dx
-            last = it == max(n_muscle, n_tendon) - 1
-            if through and (self.params.solver.pressures == "faces" or it == 0 or last):
+            if through:
                 x = self.relax_through_thickness(x, alpha_t, lam, lam_column)
         return x
 

@@ -204,10 +204,6 @@ class Simulation:
             alpha = tissue_compliance_dt2(compliant, dt)
             beta = volume_compliance_dt2(compliant, dt)
         links_from = through.links_from if through is not None else s.e
-        # the through-thickness sweep after every pass when the pressures must cross the
-        # wall ("faces"); after the first and the last when they act on it as a whole,
-        # which keeps every column the right way out at 40% of the cost (README)
-        every = self.params.solver.pressures == "faces"
         src, dst = s.x_pred, s.x
         for k in range(iters):
             last = int(finalize and through is None and k == iters - 1 and dst is s.x)
@@ -217,7 +213,7 @@ class Simulation:
             else:
                 s.relax_compliant_constraints(src, dst, *on, omega, int(k == 0), last, dt,
                                               *alpha, links_from)
-                if through is not None and (every or k == 0 or k == iters - 1):
+                if through is not None:  # the links and column volumes, every iteration
                     through.relax_through_thickness(dst, int(k == 0), *alpha, *beta)
             src, dst = dst, src
         if src is s.x_pred:          # an even count (or none) ended in x_pred

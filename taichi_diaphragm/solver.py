@@ -15,9 +15,8 @@ Per step (thesis Algorithm 1, "MSM followed by CDM"), one launch per pass:
    step's iterations. With ``solver.sweep: gauss_seidel`` the constraints are swept by
    colour instead (:mod:`taichi_diaphragm.gauss_seidel`, on the same per-vertex
    functions). With ``solver.through_thickness`` (XPBD, Jacobi) the Jacobi passes leave
-   the links out, and ``relax_through_thickness`` solves the links and the column
-   volumes in one serial Gauss-Seidel sweep after every pass (``solver.pressures:
-   faces``) or after the first and the last (``wall``) (:class:`ThroughThickness`).
+   the links out, and after each one ``relax_through_thickness`` solves the links and
+   the column volumes in one serial Gauss-Seidel sweep (:class:`ThroughThickness`).
 
 Every per-vertex sum is a gather over the vertex's incident edges in a fixed order, so the
 same inputs give bit-identical positions on the same backend. Tunable parameters are
@@ -459,11 +458,10 @@ class ThroughThickness:
     vertex's corrections over all its edges, leave the links far from converged. So the
     top sheet could pass through the bottom one: 1.7% of the columns of the 6k mesh in
     quiet breathing, and 15% on the 2k mesh with the pressures on the faces, where the
-    load must cross the wall. The signed column volume cannot flip, and a serial
-    Gauss-Seidel sweep over the links and then the columns carries the load: after every
-    Jacobi pass with the pressures on the faces, after the first and the last with the
-    wall split (:meth:`taichi_diaphragm.sim.Simulation._relax`). It runs on one thread,
-    which suits the CPU backend at the thesis's mesh sizes.
+    load must cross the wall. The signed column volume cannot flip, and one serial
+    Gauss-Seidel sweep over the links and then the columns after each Jacobi pass
+    carries the load (it runs on one thread, which suits the CPU backend at the thesis's
+    mesh sizes).
     """
 
     def __init__(self, solver: Solver, model: Model):

@@ -67,23 +67,20 @@ def test_faces_refuses_a_large_dt(mesh_2k):
         Simulation(mesh_2k, p, arch="cpu", warn=lambda *_: None)
 
 
-@pytest.mark.parametrize("pressures", ["faces", "wall"])
-def test_taichi_matches_numpy_through_thickness_f64(pressures):
-    """The through-thickness sweeps (after every pass, or the first and the last) and
-    the loads on the faces or the wall agree with the NumPy reference."""
+def test_taichi_matches_numpy_faces_f64():
     mesh = generate_diaphragm(500)
     p = Params()
-    p.solver.pressures, p.solver.dt = pressures, 0.0025
+    p.solver.pressures, p.solver.dt = "faces", 0.0025
     p.breathing.breath_force, p.breathing.period, p.breathing.waveform = 40.0, 0.2, "sine"
     sim = Simulation(mesh, p, arch="cpu", precision="f64", warn=lambda *_: None)
-    ref = ReferenceSimulation(build_model(mesh, pressures), p)
+    ref = ReferenceSimulation(build_model(mesh, "faces"), p)
     for _ in range(40):
         sim.step(1)
         ref.step()
     moved = np.abs(ref.x - sim.model.rest_positions).max()
     assert moved > 0.2, f"the reference barely moved ({moved} mm): the comparison is void"
     err = np.abs(sim.positions() - ref.x).max()
-    assert err < 1e-9, f"{pressures}: Taichi f64 differs from NumPy by {err} mm"
+    assert err < 1e-9, f"faces: Taichi f64 differs from NumPy by {err} mm"
 
 
 def test_faces_converges_in_dt_and_never_inverts(mesh_2k):
