@@ -133,3 +133,25 @@ def test_the_wall_never_turns_inside_out(through_thickness):
         assert lowest > 0.5, f"a column was squeezed to {lowest:.2f} of its volume or turned"
     else:
         assert lowest < 0.0, "no column turned inside out without the element"
+
+
+def test_switching_pressures_while_running_rebuilds_the_loads(mesh_2k):
+    p = load_preset("quiet_breathing")
+    p.solver.dt = 0.0025
+    sim = Simulation(mesh_2k, p, arch="cpu", warn=lambda *_: None)
+    sim.step(20)
+    x = sim.positions()
+    q = load_preset("quiet_breathing")
+    q.solver.dt, q.solver.pressures = 0.0025, "faces"
+    assert sim.set_params(q)
+    top = sim.model.sheet == TOP
+    assert sim.model.pressures == "faces"
+    assert np.all(sim.model.load_caudal[~top] == 0) and np.all(sim.model.support_area_m2[top] == 0)
+    assert np.array_equal(sim.positions(), x), "the state must survive the rebuild"
+    assert sim.through_thickness_element() is not None
+    sim.step(20)
+    assert np.isfinite(sim.positions()).all()
+    # a Simulation built from a Model cannot rebuild its loads: it says so
+    bare = Simulation(build_model(mesh_2k), p, arch="cpu", warn=lambda *_: None)
+    with pytest.raises(ValueError, match="cannot rebuild its loads"):
+        bare.set_params(q)
