@@ -1,15 +1,17 @@
 #!/usr/bin/env python
 """Physics-only steps per second of the MSM -> CDM step, across sizes, backends and precisions.
 
-For each procedural mesh size, each Taichi backend that starts on this machine and f32/f64,
-one subprocess (one ``ti.init`` per process) builds a :class:`taichi_diaphragm.Simulation`
+For each procedural mesh size, each Taichi backend that starts on this machine, f32/f64
+and, on the CPU backend, each schedule of the step (``solver.schedule``: serial edge
+loops or parallel vertex gathers; other backends run the parallel one), one subprocess (one ``ti.init`` per process) builds a :class:`taichi_diaphragm.Simulation`
 with the ``quiet_breathing`` preset (2 muscle + 5 tendon relaxations), steps it a few
 times (compilation and warm-up excluded), then times blocks of ``Simulation.step(n)``
 ended by ``ti.sync()``; the median of the repeats is reported with the min-max spread.
 The same run measures the plain NumPy step (``taichi_diaphragm.reference``) as the
 baseline, a relaxation sweep at one size, a per-kernel profile, the agreement of the
-backends and precisions on positions, the memory of the solver's fields and the process
-peak RSS, and the memory bandwidth with the floor it puts on steps per second.
+backends, precisions and schedules on positions, the memory of the solver's fields and
+the process peak RSS, the memory bandwidth with the floor it puts on steps per second,
+and which schedule ``auto`` picks at each size against which one was faster.
 
     python scripts/bench.py                      # all sizes, about 5-10 minutes on 2 cores
     python scripts/bench.py --quick              # 2k and 7k only
@@ -173,34 +175,44 @@ def measure_bandwidth(big_mib: int = 1024, small_kib: int = 512, threads=(1, 2))
 
 
 def bytes_per_step(n_vertices: int, n_edges: int, sweeps: int, fbytes: int,
-                   n_links: int = 0, n_columns: int = 0) -> dict:
+                   n_links: int = 0, n_columns: int = 0, schedule: str = "parallel") -> dict:
     """Estimated memory traffic of one Simulation.step (XPBD constraints, the default),
-    counting every field a kernel streams through once and neighbour gathers (x[j], v[j],
-    inv_mass[j]) as cache hits (the mesh is ordered ring by ring, so neighbours are close
-    in memory).
+    counting every field a kernel streams through once and neighbour accesses (x[j], v[j],
+    inv_mass[j], dx[j]) as cache hits (the mesh is ordered ring by ring, so neighbours are
+    close in memory). f = float bytes, i = 4 (int).
 
-    Per vertex, f = float bytes, i = 4 (int):
-      integrate_vertices 28f + 2i (reads x, x_prev, v, x_rest, load_normal, load_caudal,
-      mass, inv_mass, support_area, region, adj_ptr; writes x_prev, x_pred, v_offset);
-      each sweep 7f + i (src, inv_mass, adj_ptr; writes dst); the last one 9f more for
-      the velocity (x_prev, v_offset; writes v), or 15f for finalize_step after an even
-      count; the health check every 10 steps (21f + i)/10 (measure_health reads x; the
-      backup copies x, x_prev, v to NumPy).
-    Per edge (two adjacency entries): forces 2 (2i + 2f) (adj_edge, adj_other, edge_rest,
-      edge_inv_geom), each sweep 2 (2i + 4f) (also lambda read and written), health
-      2 (2i + f)/10.
-    Through-thickness element (solver.through_thickness, each sweep): per link 2i + 4f
-      (ends, edge_rest, edge_inv_geom, lambda read and written), per column 4i + 3f
-      (vertices, V0, lambda read and written).
+    parallel (per-vertex gathers, each edge seen from both ends):
+      per vertex: integrate_vertices 25f + 2i (reads x, x_prev, v, x_rest, load_normal,
+      load_caudal, mass, inv_mass, support_area, region, adj_ptr; writes x_prev, x_pred);
+      each sweep 7f + i (src, inv_mass, adj_ptr; writes dst); the velocity 6f (x_prev;
+      writes v), or 12f for finalize_step after an even count;
+      per edge: forces 2 (2i + 2f) (adj_edge, adj_other, edge_rest, edge_inv_geom), each
+      sweep 2 (2i + 4f) (also lambda read and written), health 2 (2i + f)/10.
+    serial (edge loops that add to both ends, then vertex loops):
+      per vertex: integrate_vertices 28f + i (as above, with dx read and cleared instead of
+      adj_ptr, writing x in place), each sweep 13f (x and dx read and written, inv_mass),
+      the velocity 6f;
+      per edge: forces 2i + 2f (edge_ends, edge_rest, edge_inv_geom), each sweep 2i + 4f,
+      health (2i + f)/10.
+    Both: the health check every 10 steps per vertex (21f + i)/10 (measure_health reads
+    x; the backup copies x, x_prev, v to NumPy); the through-thickness element
+    (solver.through_thickness, each sweep) per link 2i + 4f (ends, edge_rest,
+    edge_inv_geom, lambda read and written), per column 4i + 3f (vertices, V0, lambda).
     """
     f, i = fbytes, 4
-    per_vertex_fixed = (28 * f + 2 * i) + (21 * f + i) / 10
-    per_vertex_sweep = 7 * f + i
-    per_edge_force = 2 * (2 * i + 2 * f) + 2 * (2 * i + f) / 10
-    per_edge_sweep = 2 * (2 * i + 4 * f)
+    ends = 2 if schedule == "parallel" else 1   # edge terms computed per end or per edge
+    if schedule == "parallel":
+        per_vertex_fixed = (25 * f + 2 * i) + (21 * f + i) / 10
+        per_vertex_sweep = 7 * f + i
+        velocity = 6 * f if sweeps % 2 else 12 * f
+    else:
+        per_vertex_fixed = (28 * f + i) + (21 * f + i) / 10
+        per_vertex_sweep = 13 * f
+        velocity = 6 * f
+    per_edge_force = ends * (2 * i + 2 * f) + ends * (2 * i + f) / 10
+    per_edge_sweep = ends * (2 * i + 4 * f)
     per_link_sweep, per_column_sweep = 2 * i + 4 * f, 4 * i + 3 * f
-    total = (n_vertices * (per_vertex_fixed + sweeps * per_vertex_sweep
-                           + (9 * f if sweeps % 2 else 15 * f))
+    total = (n_vertices * (per_vertex_fixed + sweeps * per_vertex_sweep + velocity)
              + n_edges * (per_edge_force + sweeps * per_edge_sweep)
              + sweeps * (n_links * per_link_sweep + n_columns * per_column_sweep))
     return {"bytes_per_step": total, "per_vertex_fixed": per_vertex_fixed,
@@ -264,15 +276,17 @@ def prepare_mesh(n: int, link_max: int, cache: Path, log) -> dict:
 
 # ========================================================================= worker
 def field_bytes(*holders) -> dict:
-    """Bytes of every Taichi field of the Solver and of the other ``holders`` (the
-    through-thickness element), count x element bytes."""
+    """Bytes of every Taichi field of the solver and of the other ``holders`` (the
+    through-thickness element), count x element bytes; a field that two hold (the serial
+    solver's edge list, which the element reads for its links) counts once."""
     from taichi.lang.field import Field
     from taichi.lang.matrix import MatrixField
     from taichi.lang.util import to_numpy_type
 
-    out = {}
+    out, seen = {}, set()
     for name, f in ((n, f) for h in holders if h is not None for n, f in vars(h).items()):
-        if isinstance(f, Field):
+        if isinstance(f, Field) and id(f) not in seen:
+            seen.add(id(f))
             count = int(np.prod(f.shape)) if f.shape else 1
             elems = 1
             if isinstance(f, MatrixField):
@@ -368,6 +382,7 @@ def worker(spec: dict) -> dict:
     model = model_from_npz(Path(spec["model_path"]))
     params = load_preset("quiet_breathing")
     params.solver.dt = spec["dt"]
+    params.solver.schedule = spec.get("schedule", "auto")
     params.breathing.instant_change = True
     # the stability bound was computed once in the parent (eigsh takes ~10 s at 1M)
     rep = StabilityReport(**spec["stability"])
@@ -401,6 +416,7 @@ def worker(spec: dict) -> dict:
 
     from taichi_diaphragm.backend import current_threads
     res["backend_in_use"] = sim.backend
+    res["schedule_in_use"] = sim.schedule
     res["threads_in_use"] = current_threads()
     res["mem_after_init"] = rss_mib()
     sim.step(12)            # compiles every kernel of a step and the health check
@@ -427,6 +443,7 @@ def worker(spec: dict) -> dict:
         for k in spec["sweep"]:
             p2 = load_preset("quiet_breathing")
             p2.solver.dt = spec["dt"]
+            p2.solver.schedule = params.solver.schedule
             p2.breathing.instant_change = True
             p2.tissues.muscle.relaxations = k
             p2.tissues.tendon.relaxations = k
@@ -581,49 +598,68 @@ def markdown(R: dict) -> str:
              "the NumPy baseline too (a Python loop there).")
     L.append("")
     L.append(f"- {NS_FORMULA}.")
-    L.append("- bytes/vertex: the Taichi fields of the Solver and of the through-thickness "
+    L.append("- bytes/vertex: the Taichi fields of the solver and of the through-thickness "
              "element (sum of count x element bytes) over the vertex count; peak RSS is the "
              "whole process (Python, Taichi runtime, the NumPy model).")
+    tm = R["traffic_model"]
+
+    def traffic(sc):
+        a, b = tm[sc]["f32"], tm[sc]["f64"]
+        return (f"{sc}: per edge-iteration {a['per_edge_iteration']:.0f} B (f32) / "
+                f"{b['per_edge_iteration']:.0f} B (f64), per edge in the force pass "
+                f"{a['per_edge_force_pass']:.0f} / {b['per_edge_force_pass']:.0f} B, per vertex "
+                f"{a['per_vertex_fixed']:.0f} / {b['per_vertex_fixed']:.0f} B fixed plus "
+                f"{a['per_vertex_sweep']:.0f} / {b['per_vertex_sweep']:.0f} B a sweep")
     L.append("- floor: estimated bytes moved per step / measured bandwidth (DRAM: "
              f"{bw['dram_gbs']} GB/s, arrays of {bw['big_array_mib']} MiB; cache: "
              f"{bw['cache_gbs']} GB/s, arrays of {bw['small_array_kib']} KiB; best of copy and "
-             "triad, 1 or 2 threads). Per edge-iteration "
-             f"{R['traffic_model']['f32']['per_edge_iteration']:.0f} B (f32) / "
-             f"{R['traffic_model']['f64']['per_edge_iteration']:.0f} B (f64), per edge in the "
-             f"force pass {R['traffic_model']['f32']['per_edge_force_pass']:.0f} / "
-             f"{R['traffic_model']['f64']['per_edge_force_pass']:.0f} B, per vertex "
-             f"{R['traffic_model']['f32']['per_vertex_fixed']:.0f} / "
-             f"{R['traffic_model']['f64']['per_vertex_fixed']:.0f} B fixed plus "
-             f"{R['traffic_model']['f32']['per_vertex_sweep']:.0f} / "
-             f"{R['traffic_model']['f64']['per_vertex_sweep']:.0f} B a sweep, per link "
-             f"{R['traffic_model']['f32']['per_link_sweep']:.0f} / "
-             f"{R['traffic_model']['f64']['per_link_sweep']:.0f} B and per column "
-             f"{R['traffic_model']['f32']['per_column_sweep']:.0f} / "
-             f"{R['traffic_model']['f64']['per_column_sweep']:.0f} B a sweep; neighbour "
-             "gathers counted as cache hits. A step whose working set fits in the caches "
+             f"triad, 1 or 2 threads). {traffic('parallel')}; {traffic('serial')}; both: per "
+             f"link {tm['serial']['f32']['per_link_sweep']:.0f} / "
+             f"{tm['serial']['f64']['per_link_sweep']:.0f} B and per column "
+             f"{tm['serial']['f32']['per_column_sweep']:.0f} / "
+             f"{tm['serial']['f64']['per_column_sweep']:.0f} B a sweep; neighbour "
+             "accesses counted as cache hits. A step whose working set fits in the caches "
              "is bounded by the cache figure, not the DRAM one.")
+    L.append("- schedule (`solver.schedule`): serial runs each pass as loops over the edges "
+             "on one thread, each edge once; parallel gathers per vertex on every thread. "
+             "Other backends than the CPU run the parallel one.")
     L.append("")
-    L.append("| vertices | edges | links | backend | prec | steps/s | spread (min-max) | ms/step "
-             "| ns/edge-iter | NumPy steps/s | vs NumPy | fields B/vertex | peak RSS MiB "
-             "| DRAM floor steps/s | cache floor steps/s |")
-    L.append("| " + " | ".join(["---"] * 15) + " |")
+    L.append("| vertices | edges | links | backend | prec | schedule | steps/s | spread (min-max) "
+             "| ms/step | ns/edge-iter | NumPy steps/s | vs NumPy | fields B/vertex "
+             "| peak RSS MiB | DRAM floor steps/s | cache floor steps/s |")
+    L.append("| " + " | ".join(["---"] * 16) + " |")
     for r in R["runs"]:
         m = R["meshes"][str(r["size"])]
         lab = next((b["label"] for b in R["backends"] if b["arch"] == r["arch"]), r["arch"])
         if "error" in r:
             L.append(f"| {m['vertices']:,} | {m['edges']:,} | {'yes' if m['linked'] else 'no'} | "
-                     f"{lab} | {r['precision']} | {r['error'][:110]} |" + " |" * 9)
+                     f"{lab} | {r['precision']} | {r['schedule']} | {r['error'][:110]} |"
+                     + " |" * 9)
             continue
         t = r["timing"]
         sps = 1 / t["median"]
         npy = R["numpy"].get(str(r["size"]))
         npy_sps = 1 / npy["timing"]["median"] if npy and "timing" in npy else None
         L.append(f"| {m['vertices']:,} | {m['edges']:,} | {'yes' if m['linked'] else 'no'} | {lab} | "
-                 f"{r['precision']} | {fmt(sps)} | {fmt(1 / t['max'])}-{fmt(1 / t['min'])} | "
+                 f"{r['precision']} | {r['schedule']} | {fmt(sps)} | {fmt(1 / t['max'])}-{fmt(1 / t['min'])} | "
                  f"{t['median'] * 1e3:.3g} | {fmt(r['ns_per_edge_iteration'])} | {fmt(npy_sps)} | "
                  f"{fmt(sps / npy_sps) + 'x' if npy_sps else '-'} | {r['field_bytes_per_vertex']:.0f} | "
                  f"{r['mem']['peak_rss']:.0f} | {fmt(r['floor_dram_steps_per_s'])} | "
                  f"{fmt(r['floor_cache_steps_per_s'])} |")
+    # auto
+    if R.get("auto"):
+        L.append("")
+        L.append("Serial against parallel on the CPU backend, and what `solver.schedule: auto` "
+                 "picks (serial up to `sim.SERIAL_MAX_VERTICES` vertices):")
+        L.append("")
+        L.append("| vertices | prec | serial steps/s | parallel steps/s | serial / parallel "
+                 "| faster | auto picks |")
+        L.append("| --- | --- | --- | --- | --- | --- | --- |")
+        for a in R["auto"]:
+            ok = "" if a["auto"] == a["faster"] else " (**the slower**)"
+            L.append(f"| {a['vertices']:,} | {a['precision']} | {fmt(a['steps_per_s']['serial'])} | "
+                     f"{fmt(a['steps_per_s']['parallel'])} | {a['ratio']:.2f} | {a['faster']} | "
+                     f"{a['auto']}{ok} |")
     # targets
     L.append("")
     L.append("Targets of the performance issue (these 2 cores, 7 relaxations, f32, CPU backend):")
@@ -640,35 +676,37 @@ def markdown(R: dict) -> str:
                  "ns per edge-iteration")
         L.append("")
         ks = [s["sweeps"] for s in R["sweeps"][0]["sweep"]]
-        L.append("| backend | prec | " + " | ".join(f"k={k}" for k in ks) + " |")
-        L.append("| --- | --- | " + " | ".join(["---"] * len(ks)) + " |")
+        L.append("| backend | prec | schedule | " + " | ".join(f"k={k}" for k in ks) + " |")
+        L.append("| --- | --- | --- | " + " | ".join(["---"] * len(ks)) + " |")
         e = R["meshes"][str(size)]["edges"]
         for r in R["sweeps"]:
             lab = next((b["label"] for b in R["backends"] if b["arch"] == r["arch"]), r["arch"])
             cells = [f"{fmt(1 / s['timing']['median'])} ({fmt(s['timing']['median'] / (e * (s['sweeps'] + 1)) * 1e9)} ns)"
                      for s in r["sweep"]]
-            L.append(f"| {lab} | {r['precision']} | " + " | ".join(cells) + " |")
+            L.append(f"| {lab} | {r['precision']} | {r['schedule']} | " + " | ".join(cells) + " |")
         if len(R["sweeps"][0]["sweep"]) >= 2:
             s0 = R["sweeps"][0]["sweep"]
             a, b = s0[0], s0[-1]
             per = (b["timing"]["median"] - a["timing"]["median"]) / (b["sweeps"] - a["sweeps"])
             L.append("")
-            L.append(f"On {R['sweeps'][0]['arch']} {R['sweeps'][0]['precision']} each extra sweep costs "
+            L.append(f"On {R['sweeps'][0]['arch']} {R['sweeps'][0]['precision']} "
+                     f"{R['sweeps'][0]['schedule']} each extra sweep costs "
                      f"{per * 1e3:.3g} ms ({per / e * 1e9:.3g} ns per edge); a step with no "
                      f"relaxation costs {a['timing']['median'] * 1e3:.3g} ms.")
     # profile
     if R["profiles"]:
         L.append("")
-        L.append("Where a step's time goes (CPU backend, f32): each Solver kernel wrapped to end "
+        L.append("Where a step's time goes (CPU backend, f32): each solver kernel wrapped to end "
                  "with `ti.sync()` while `Simulation.step` runs; ms per step (launches per step). "
-                 "\"Python and the rest\" is the step minus its kernels: control, transform "
-                 "upload, the health-check copies to NumPy every 10 steps, launch overhead.")
+                 "\"Python and the rest\" is the step minus its kernels: control, the "
+                 "health-check copies to NumPy every 10 steps, launch overhead.")
         L.append("")
         sizes = [p["size"] for p in R["profiles"]]
         names = []
         for p in R["profiles"]:
             names += [k for k in p["profile"]["kernels"] if k not in names]
-        L.append("| part | " + " | ".join(f"{R['meshes'][str(s)]['vertices']:,} v" for s in sizes) + " |")
+        L.append("| part | " + " | ".join(f"{R['meshes'][str(p['size'])]['vertices']:,} v, {p['schedule']}"
+                                         for p in R["profiles"]) + " |")
         L.append("| --- | " + " | ".join(["---"] * len(sizes)) + " |")
         for nm in names:
             cells = []
@@ -821,7 +859,8 @@ def main_threads(args, sizes, log) -> int:
                 m = R["meshes"][str(n)]
                 base = {"size": n, "model_path": m["model_path"], "dt": m["dt"],
                         "stability": m["stability"], "repeats": args.repeats,
-                        "block_s": args.block_s, "arch": arch, "precision": prec}
+                        "block_s": args.block_s, "arch": arch, "precision": prec,
+                        "schedule": "parallel"}  # threads mean nothing to a serial loop
                 # alternate the order of the thread counts between rounds
                 for t in (threads if rnd % 2 == 0 else threads[::-1]):
                     r = run_worker(dict(base, threads=t), tmp, args.worker_timeout)
@@ -882,6 +921,9 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help=f"sizes {QUICK_SIZES}, 3 repeats")
     ap.add_argument("--backends", nargs="+", default=ARCHES, help="arches to try")
     ap.add_argument("--precisions", nargs="+", default=["f32", "f64"])
+    ap.add_argument("--schedules", nargs="+", default=["serial", "parallel"],
+                    choices=["serial", "parallel"],
+                    help="schedules of the step on the cpu backend (other backends: parallel)")
     ap.add_argument("--repeats", type=int, default=5, help="timed blocks per run (3 above 200k)")
     ap.add_argument("--block-s", type=float, default=0.3, help="target seconds per timed block")
     ap.add_argument("--sweep", type=int, nargs="*", default=[0, 2, 5, 10, 20],
@@ -926,9 +968,11 @@ def main() -> int:
     log("bandwidth ...")
     R["bandwidth"] = measure_bandwidth()
     log(f"  {R['bandwidth']}")
-    R["traffic_model"] = {p: bytes_per_step(1, 0, 0, 4 if p == "f32" else 8) for p in ("f32", "f64")}
-    for p in R["traffic_model"]:
-        R["traffic_model"][p].pop("bytes_per_step")
+    R["traffic_model"] = {sc: {p: bytes_per_step(1, 0, 0, 4 if p == "f32" else 8, schedule=sc)
+                               for p in ("f32", "f64")} for sc in ("parallel", "serial")}
+    for per in R["traffic_model"].values():
+        for p in per.values():
+            p.pop("bytes_per_step")
 
     log("backends ...")
     R["backends"] = [probe_backend(a) for a in args.backends]
@@ -946,17 +990,18 @@ def main() -> int:
             reps = args.repeats if m["vertices"] < 200_000 else min(args.repeats, 3)
             base = {"size": n, "model_path": m["model_path"], "dt": m["dt"],
                     "stability": m["stability"], "repeats": reps, "block_s": args.block_s}
-            for arch in avail:
-                for prec in args.precisions:
-                    spec = dict(base, arch=arch, precision=prec)
+            for arch, prec, sched in [(a, p, sc) for a in avail for p in args.precisions
+                                      for sc in (args.schedules if a == "cpu" else ["parallel"])]:
+                    spec = dict(base, arch=arch, precision=prec, schedule=sched)
                     if n == args.check_size:
                         spec["check_steps"] = args.check_steps
-                        spec["positions_out"] = str(tmp / f"pos_{arch}_{prec}.npy")
+                        spec["positions_out"] = str(tmp / f"pos_{arch}_{prec}_{sched}.npy")
                     if n == args.sweep_size and args.sweep:
                         spec["sweep"] = args.sweep
                     if arch == "cpu" and prec == "f32" and n in profile_sizes:
                         spec["profile"] = True
                     r = run_worker(spec, tmp, args.worker_timeout)
+                    r["schedule"] = sched
                     if "error" not in r:
                         sw = r["relaxations"]["sweeps"]
                         r["ns_per_edge_iteration"] = r["timing"]["median"] / (m["edges"] * (sw + 1)) * 1e9
@@ -964,27 +1009,30 @@ def main() -> int:
                         through = r.get("through_thickness", False)
                         bps = bytes_per_step(m["vertices"], m["edges"], sw, fb,
                                              m["n_links"] if through else 0,
-                                             m.get("n_columns", 0) if through else 0
-                                             )["bytes_per_step"]
+                                             m.get("n_columns", 0) if through else 0,
+                                             sched)["bytes_per_step"]
                         r["bytes_per_step_estimate"] = bps
                         r["working_set_bytes"] = sum(r["field_bytes"].values())
                         r["floor_dram_steps_per_s"] = R["bandwidth"]["dram_gbs"] * 1e9 / bps
                         r["floor_cache_steps_per_s"] = R["bandwidth"]["cache_gbs"] * 1e9 / bps
                         if "positions_out" in spec:
-                            positions[f"{arch} {prec}"] = np.load(spec["positions_out"])
+                            positions[f"{arch} {prec} {sched}"] = np.load(spec["positions_out"])
                         if "sweep" in r:
-                            sweeps.append({"arch": arch, "precision": prec, "sweep": r.pop("sweep")})
+                            sweeps.append({"arch": arch, "precision": prec, "schedule": sched,
+                                           "sweep": r.pop("sweep")})
                         if "profile" in r:
-                            profiles.append({"size": n, "profile": r["profile"], "timing": r["timing"]})
+                            profiles.append({"size": n, "schedule": sched,
+                                             "profile": r["profile"], "timing": r["timing"]})
                         t = r["timing"]
-                        log(f"  {m['vertices']:>8,} {arch:>6} {prec}: {1 / t['median']:9.1f} steps/s "
+                        log(f"  {m['vertices']:>8,} {arch:>6} {prec} {sched:>8}: "
+                            f"{1 / t['median']:9.1f} steps/s "
                             f"({1 / t['max']:.1f}-{1 / t['min']:.1f}), "
                             f"{r['ns_per_edge_iteration']:.2f} ns/edge-iter, "
                             f"{r['field_bytes_per_vertex']:.0f} B/vertex, peak RSS "
                             f"{r['mem']['peak_rss']:.0f} MiB  [{r['wall_s']} s, total "
                             f"{time.perf_counter() - T0:.0f} s]")
                     else:
-                        log(f"  {m['vertices']:>8,} {arch:>6} {prec}: {r['error']}")
+                        log(f"  {m['vertices']:>8,} {arch:>6} {prec} {sched:>8}: {r['error']}")
                     runs.append(r)
             if m["vertices"] <= args.numpy_max:
                 spec = dict(base, arch="numpy", precision="f64")
@@ -1005,7 +1053,7 @@ def main() -> int:
 
         # agreement of positions
         R["agreement"] = None
-        ref_key = "cpu f64" if "cpu f64" in positions else next(iter(positions), None)
+        ref_key = next((k for k in positions if k.startswith("cpu f64")), next(iter(positions), None))
         if ref_key:
             ref = positions[ref_key]
             mc = R["meshes"][str(args.check_size)]
@@ -1017,32 +1065,58 @@ def main() -> int:
                                     for k, v in positions.items() if k != ref_key}}
 
     # targets
+    from taichi_diaphragm.config import Params
+    from taichi_diaphragm.sim import pick_schedule
+
+    def auto_schedule(m):
+        return pick_schedule(Params().solver, m["vertices"], "x64")
+
     def sps(size_pred, arch="cpu", prec="f32"):
-        for r in runs:
+        """The run that solver.schedule: auto would make (or the only schedule measured)."""
+        for r in sorted(runs, key=lambda r: r["schedule"] != auto_schedule(
+                R["meshes"][str(r["size"])])):
             if (r["arch"], r["precision"]) == (arch, prec) and size_pred(R["meshes"][str(r["size"])]) \
                     and "timing" in r:
                 return r, 1 / r["timing"]["median"], R["meshes"][str(r["size"])]
         return None, None, None
 
+    # which schedule auto picks at each size, against which was faster
+    R["auto"] = []
+    for n in sizes:
+        m = R["meshes"][str(n)]
+        for prec in args.precisions:
+            t = {r["schedule"]: 1 / r["timing"]["median"] for r in runs
+                 if (r["arch"], r["precision"], r["size"]) == ("cpu", prec, n) and "timing" in r}
+            if len(t) == 2:
+                faster = max(t, key=t.get)
+                R["auto"].append({"vertices": m["vertices"], "precision": prec,
+                                  "steps_per_s": t, "faster": faster,
+                                  "ratio": t["serial"] / t["parallel"],
+                                  "auto": auto_schedule(m)})
+
     tg = []
     r7, s7, m7 = sps(lambda m: 5000 <= m["vertices"] <= 9000)
     if r7:
         tg.append({"what": f"{TARGET_STEPS_7K:,.0f} steps/s at about 7k vertices", "met": s7 >= TARGET_STEPS_7K,
-                   "measured": f"{s7:,.0f} steps/s at {m7['vertices']:,} vertices"})
+                   "measured": f"{s7:,.0f} steps/s at {m7['vertices']:,} vertices "
+                               f"({r7['schedule']} schedule, as auto picks)"})
     r1, s1, m1 = sps(lambda m: m["vertices"] >= 700_000)
     if r1:
         tg.append({"what": f"{TARGET_STEPS_1M:g} steps/s at 1M vertices", "met": s1 >= TARGET_STEPS_1M,
-                   "measured": f"{s1:.3g} steps/s at {m1['vertices']:,} vertices",
+                   "measured": f"{s1:.3g} steps/s at {m1['vertices']:,} vertices "
+                               f"({r1['schedule']} schedule, as auto picks)",
                    "note": None if m1["linked"] else "mesh without sheet links, about a third fewer edges "
                    "than a linked one"})
     bpv = [(R["meshes"][str(r["size"])], r["field_bytes_per_vertex"]) for r in runs
-           if (r["arch"], r["precision"]) == ("cpu", "f32") and "field_bytes_per_vertex" in r]
+           if (r["arch"], r["precision"]) == ("cpu", "f32") and "field_bytes_per_vertex" in r
+           and r["schedule"] == auto_schedule(R["meshes"][str(r["size"])])]
     if bpv:
         worst = max(bpv, key=lambda t: t[1])
         tg.append({"what": f"at most about {TARGET_BYTES_PER_VERTEX:.0f} bytes of device memory per vertex",
                    "met": worst[1] <= TARGET_BYTES_PER_VERTEX * 1.05,
                    "measured": ", ".join(f"{b:.0f} B at {m['vertices']:,}{'' if m['linked'] else ' (unlinked)'}"
-                                         for m, b in bpv) + " (Solver and through-thickness fields, f32)"})
+                                         for m, b in bpv) + " (solver and through-thickness fields, "
+                               "f32, the schedule auto picks)"})
     R["targets"] = tg
     R["total_s"] = round(time.perf_counter() - T0, 1)
 

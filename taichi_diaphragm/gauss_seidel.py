@@ -1,15 +1,16 @@
-"""Graph-coloured Gauss-Seidel sweeps (CDM or XPBD) on a :class:`~taichi_diaphragm.solver.Solver`.
+"""Graph-coloured Gauss-Seidel sweeps (CDM or XPBD) on a
+:class:`~taichi_diaphragm.solver.ParallelSolver`.
 
-``Simulation`` uses it when ``solver.sweep`` is ``gauss_seidel``.
+``Simulation`` uses it when ``solver.sweep`` is ``gauss_seidel`` (the parallel schedule).
 
-A Jacobi iteration (``Solver.relax_distance_constraints``) computes every correction from
-the previous iterate. Gauss-Seidel uses each update as soon as it is made. With the
+A Jacobi iteration (``ParallelSolver.relax_distance_constraints``) computes every
+correction from the previous iterate. Gauss-Seidel uses each update as soon as it is made. With the
 vertices coloured so that no edge joins two of one colour
 (:mod:`taichi_diaphragm.coloring`), the vertices of a colour only read neighbours of
 other colours: all of them are relaxed at once, in place, by one parallel kernel launch,
 and a sweep is one launch per colour, in colour order. Each vertex gathers the same
-corrections as the Jacobi kernel (``Solver.cdm_position``, eqs. 45-46) over its active
-edges and moves by ``omega / count`` times their sum, so ``omega = 1`` and one colour per
+corrections as the Jacobi kernel (``ParallelSolver.cdm_position``, eqs. 45-46) over its
+active edges and moves by ``omega / count`` times their sum, so ``omega = 1`` and one colour per
 vertex would be exactly the Jacobi update; what changes is only which positions it reads.
 XPBD constraints are coloured by edge instead (no two edges of a colour share a vertex):
 each edge updates its one multiplier and moves both its ends, as in Macklin et al. 2016.
@@ -25,32 +26,32 @@ Use, on a Simulation's solver (positions in ``x``, prediction in ``x_pred``)::
     s = sim.solver
     s.x.copy_from(s.x_pred)
     gs.relax(s.x, n_muscle=2, n_tendon=5, omega=1.0)   # in place
-    s.update_velocities(dt)                            # v = (x - x_prev) / dt + v_offset
+    s.update_velocities(dt)                            # v = (x - x_prev) / dt
 """
 
 import numpy as np
 import taichi as ti
 
 from .coloring import Colouring, colour_edges
-from .solver import Solver, compliant_multiplier_step, tissue_compliance_dt2
+from .solver import ParallelSolver, compliant_multiplier_step, tissue_compliance_dt2
 
 
 @ti.data_oriented
 class ColouredGaussSeidel:
-    """Coloured Gauss-Seidel sweeps over a :class:`Solver`'s constraints.
+    """Coloured Gauss-Seidel sweeps over a :class:`ParallelSolver`'s constraints.
 
     Reads the solver's ``inv_mass``, ``edge_rest`` (with the tendon sign), ``adj_ptr``,
     ``adj_edge`` and ``adj_other`` fields (so masses and rest lengths uploaded later are
     used as they are), and updates any position field of the solver's size in place.
     The colouring must be of the same graph (``colour_model(model)``). It depends only on
-    the edges, so it stays valid when ``Solver.upload`` brings new labels, tissues or
+    the edges, so it stays valid when ``ParallelSolver.upload`` brings new labels, tissues or
     masses on the same edges (``Simulation.set_regions``); a model with other edges needs
     a new colouring and a new instance.
 
     It relaxes the thesis's CDM constraints, or the XPBD compliant ones.
     """
 
-    def __init__(self, solver: Solver, colouring: Colouring,
+    def __init__(self, solver: ParallelSolver, colouring: Colouring,
                  edges: np.ndarray | None = None):
         """``colouring``: of the vertices (``colour_model``), for the CDM sweeps.
         ``edges``: the model's (E, 2) edges, for the XPBD sweeps (coloured by edge on
@@ -97,7 +98,7 @@ class ColouredGaussSeidel:
     def relax_colour_group(self, x: ti.template(), start: ti.i32, count: ti.i32,
                            muscle_on: ti.i32, tendon_on: ti.i32, omega: float):
         """Relax the ``count`` vertices ``order[start:start + count]`` (one colour) in place
-        by the CDM (:meth:`Solver.cdm_position`); kinematic vertices stay."""
+        by the CDM (:meth:`ParallelSolver.cdm_position`); kinematic vertices stay."""
         s = self.solver
         for k in range(count):
             i = self.order[start + k]

@@ -27,6 +27,21 @@ from .stability import SimulationDiverged, check_time_step
 
 HEALTH_CHECK_EVERY = 10  #: steps between NaN / runaway-strain checks (and backups)
 INTEGRATORS = {"verlet": 0, "symplectic_euler": 1, "explicit_euler": 2}
+#: ``solver.schedule: auto`` runs the serial schedule on the CPU up to this many vertices
+#: (``scripts/bench.py --schedules serial parallel``, docs/benchmarks.md)
+SERIAL_MAX_VERTICES = 30_000
+CPU_BACKENDS = ("x64", "arm64", "cpu")
+
+
+def pick_schedule(solver: config.SolverParams, n_vertices: int, backend: str) -> str:
+    """'serial' or 'parallel': ``solver.schedule``, or for 'auto' serial on a CPU
+    backend with Jacobi sweeps and at most :data:`SERIAL_MAX_VERTICES` vertices. A GPU
+    would run a serial loop on one of its thousands of threads."""
+    if solver.schedule != "auto":
+        return solver.schedule
+    serial = (backend in CPU_BACKENDS and solver.sweep == "jacobi"
+              and n_vertices <= SERIAL_MAX_VERTICES)
+    return "serial" if serial else "parallel"
 
 
 def support_stiffening(p: Params) -> float:
@@ -49,8 +64,7 @@ class Simulation:
         """``mesh``: a mesh bundle, or an already built :class:`Model` (small test cases)."""
         config.check(params)
         self.backend = init_backend(arch, precision, quiet=quiet)
-        from .solver import Solver  # imports taichi only once a backend is chosen
-
+        self._float = np.float32 if precision == "f32" else np.float64
         self.mesh = None if isinstance(mesh, Model) else mesh
         self.model = mesh if isinstance(mesh, Model) else build_model(
             mesh, params.solver.pressures)
@@ -59,11 +73,8 @@ class Simulation:
         self.stability = check_time_step(self.model, params, warn=warn)
         self.params = copy.deepcopy(params)
         self._pending: Params | None = None
-        self.solver = Solver(self.model)
-        self._gs = None
-        self._through = None
-        self._mass_key = None
-        self._apply_masses()
+        self.solver = None
+        self._make_solver()
         self.axes = AttachmentAxes.from_rest(self.model.rest_positions, self.model.region)
         self.probes = Probes.from_model(self.model)
         self.step_count = 0
@@ -103,11 +114,36 @@ class Simulation:
                              "Model cannot rebuild its loads: build the Model with "
                              "build_model(mesh, pressures) or pass the mesh")
 
+    @property
+    def schedule(self) -> str:
+        """'serial' or 'parallel': the schedule of the running solver (:func:`pick_schedule`)."""
+        from .serial import SerialSolver
+        return "serial" if isinstance(self.solver, SerialSolver) else "parallel"
+
+    def _make_solver(self) -> None:
+        """The solver of the schedule that ``params.solver`` picks, with the model and
+        masses uploaded and the state (x, x_prev, v) of the one it replaces, if any."""
+        from .serial import SerialSolver  # imports taichi only once a backend is chosen
+        from .solver import ParallelSolver
+
+        kind = pick_schedule(self.params.solver, self.model.n_vertices, self.backend)
+        old = self.solver
+        self.solver = (SerialSolver if kind == "serial" else ParallelSolver)(self.model)
+        if old is not None:
+            for name in ("x", "x_prev", "v"):
+                getattr(self.solver, name).copy_from(getattr(old, name))
+        self._gs = None
+        self._through = None
+        self._mass_key = None
+        self._apply_masses()
+
     def _apply(self, params: Params) -> None:
         self.params = params
         self._pending = None
         if params.solver.pressures != self.model.pressures:
             self._rebuild(self.mesh)
+        if pick_schedule(params.solver, self.model.n_vertices, self.backend) != self.schedule:
+            self._make_solver()
         self.stability = check_time_step(self.model, params, warn=lambda *_: None)
         self._apply_masses()
 
@@ -160,9 +196,8 @@ class Simulation:
                 c = compute_control(p.breathing, self.phase, self.axes, lung,
                                     self.model.loaded_area_mm2 * 1e-6)
             self.control = c
-            s.transform.from_numpy(c.transforms)
             s.integrate_vertices(
-                INTEGRATORS[sp.integrator], dt, ti_.muscle.membrane_stiffness,
+                np.ascontiguousarray(c.transforms, self._float), INTEGRATORS[sp.integrator], dt, ti_.muscle.membrane_stiffness,
                 ti_.tendon.membrane_stiffness,
                 sp.viscosity, sp.spring_damping, sp.drag,
                 0 if sp.spring_model == "hooke" else 1, sp.basafa_k2_ratio,
@@ -179,50 +214,27 @@ class Simulation:
 
     def _relax(self, n_muscle: int, n_tendon: int, omega: float, dt: float,
                compliant=None, gauss_seidel: bool = False, finalize: bool = True) -> None:
-        """Python-side loop of constraint iterations from the prediction ``x_pred``:
-        the CDM, or with ``compliant`` (the :class:`TissuesParams`) XPBD constraints of
-        stiffness E_c t g_e (Macklin et al. 2016).
-
-        Jacobi: the iterations ping-pong between ``x_pred`` and ``x``, starting so that
-        an odd count ends in ``x``, where that last pass also sets the velocity; an even
-        count ends in ``x_pred`` and ``finalize_step`` copies it. ``gauss_seidel``:
-        coloured sweeps in place on ``x``
-        (:class:`~taichi_diaphragm.gauss_seidel.ColouredGaussSeidel`), then the velocity.
-        ``finalize=False`` leaves the velocity alone (positions only).
+        """The constraint iterations from the prediction (the solver's ``relax``): the
+        CDM, or with ``compliant`` (the :class:`TissuesParams`) XPBD constraints of
+        stiffness E_c t g_e (Macklin et al. 2016), with the through-thickness element
+        when it is on. ``gauss_seidel`` (parallel schedule): coloured sweeps in place on
+        ``x`` (:class:`~taichi_diaphragm.gauss_seidel.ColouredGaussSeidel`), then the
+        velocity. ``finalize=False`` leaves the velocity alone (positions only).
         """
         s = self.solver
-        iters = max(n_muscle, n_tendon)
-        through = self.through_thickness_element() if compliant is not None else None
-        if gauss_seidel and iters:
+        if gauss_seidel and max(n_muscle, n_tendon):
             s.x.copy_from(s.x_pred)
             self._coloured_gauss_seidel().relax(s.x, n_muscle, n_tendon, omega, compliant, dt)
             if finalize:
                 s.update_velocities(dt)
             return
-        if compliant is not None:
-            from .solver import tissue_compliance_dt2, volume_compliance_dt2
-            alpha = tissue_compliance_dt2(compliant, dt)
-            beta = volume_compliance_dt2(compliant, dt)
-        links_from = through.links_from if through is not None else s.e
-        src, dst = s.x_pred, s.x
-        for k in range(iters):
-            last = int(finalize and through is None and k == iters - 1 and dst is s.x)
-            on = (int(k < n_muscle), int(k < n_tendon))
-            if compliant is None:
-                s.relax_distance_constraints(src, dst, *on, omega, last, dt)
-            else:
-                s.relax_compliant_constraints(src, dst, *on, omega, int(k == 0), last, dt,
-                                              *alpha, links_from)
-                if through is not None:  # the links and column volumes, every iteration
-                    through.relax_through_thickness(dst, int(k == 0), *alpha, *beta)
-            src, dst = dst, src
-        if src is s.x_pred:          # an even count (or none) ended in x_pred
-            if finalize:
-                s.finalize_step(dt)
-            else:
-                s.x.copy_from(s.x_pred)
-        elif through is not None and finalize:
-            s.update_velocities(dt)
+        if compliant is None:
+            s.relax(n_muscle, n_tendon, omega, dt, finalize=finalize)
+            return
+        from .solver import tissue_compliance_dt2, volume_compliance_dt2
+        s.relax(n_muscle, n_tendon, omega, dt, tissue_compliance_dt2(compliant, dt),
+                self.through_thickness_element(), volume_compliance_dt2(compliant, dt),
+                finalize)
 
     def _coloured_gauss_seidel(self):
         """The Gauss-Seidel sweeper, built on first use (the colouring depends only on
@@ -238,8 +250,7 @@ class Simulation:
     def relax_positions(self, n_muscle: int, n_tendon: int, omega: float = 1.0) -> None:
         """Run the CDM alone on the current positions (no forces, no time step; the
         velocities are left as they are)."""
-        s = self.solver
-        s.x_pred.copy_from(s.x)
+        self.solver.start_from_positions()
         self._relax(n_muscle, n_tendon, omega, self.params.solver.dt, finalize=False)
 
     def forces(self) -> np.ndarray:

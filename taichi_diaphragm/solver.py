@@ -1,41 +1,44 @@
 """The MSM -> CDM step in Taichi: fields for the model and the state, and one kernel a pass.
 
-Per step (thesis Algorithm 1, "MSM followed by CDM"), one launch per pass:
+Per step (thesis Algorithm 1, "MSM followed by CDM"):
 
-1. ``integrate_vertices``          per vertex: gather the forces (springs eq. 24 or 32,
-   damping eqs. 25-26, loads) and integrate them (Verlet eq. 42, symplectic Euler eq. 41
-   or explicit Euler) into the prediction ``x_pred``; attachment vertices take their
-   rigid transform instead. ``x`` is only read, so the gathers see one consistent state.
-2. ``relax_distance_constraints``  x (max of the tissue relaxation counts), Jacobi
-   (eqs. 45-46), ping-ponging between ``x_pred`` and ``x``; the pass that lands in ``x``
-   last also turns the motion into velocity, v = (x - x_prev) / dt + v_offset
-   (``finalize_step`` copies and does that when the count is even or zero).
-   With ``solver.constraints: xpbd``, ``relax_compliant_constraints`` takes its place:
-   the same passes, with compliant constraints whose multipliers persist over the
-   step's iterations. With ``solver.sweep: gauss_seidel`` the constraints are swept by
-   colour instead (:mod:`taichi_diaphragm.gauss_seidel`, on the same per-vertex
-   functions). With ``solver.through_thickness`` (XPBD, Jacobi) the Jacobi passes leave
-   the links out, and after each one ``relax_through_thickness`` solves the links and
-   the column volumes in one serial Gauss-Seidel sweep (:class:`ThroughThickness`).
+1. ``integrate_vertices``  the forces (springs eq. 24 or 32, damping eqs. 25-26, loads)
+   and their integration (Verlet eq. 42, symplectic Euler eq. 41 or explicit Euler) into a
+   prediction; attachment vertices take their rigid transform instead.
+2. the constraint passes, max of the tissue relaxation counts, Jacobi (eqs. 45-46): the
+   CDM (``relax_distance_constraints``) or, with ``solver.constraints: xpbd``, compliant
+   constraints whose multipliers persist over the step's iterations
+   (``relax_compliant_constraints``). With ``solver.through_thickness`` (XPBD) the Jacobi
+   passes leave the links out, and after each one ``relax_through_thickness`` solves the
+   links and the column volumes in one serial Gauss-Seidel sweep (:class:`ThroughThickness`).
+   With ``solver.sweep: gauss_seidel`` the constraints are swept by colour instead
+   (:mod:`taichi_diaphragm.gauss_seidel`).
+3. the velocity, v = (x - x_prev) / dt, from the step's motion.
 
-Every per-vertex sum is a gather over the vertex's incident edges in a fixed order, so the
-same inputs give bit-identical positions on the same backend. Tunable parameters are
-kernel arguments; relaxation counts are a Python loop; nothing recompiles when they change.
-Units: mm, kg, s; forces in mN, stiffness in N/m (= mN/mm).
+Two schedules run these same equations (``solver.schedule``, picked by mesh size):
+
+- :class:`ParallelSolver` (here): every pass is a parallel loop over the vertices, each
+  gathering its edge terms over its adjacency in a fixed order, so no floating-point
+  atomics are needed; the Jacobi passes ping-pong between ``x_pred`` and ``x``.
+- :class:`~taichi_diaphragm.serial.SerialSolver`: every pass is a serial loop over the
+  edges, each computed once and added to both ends, then one over the vertices. No thread
+  wakes, which is what a parallel loop costs at the thesis's mesh sizes.
+
+Either gives the same positions from the same inputs on the same backend, every time.
+Tunable parameters are kernel arguments; relaxation counts are a Python loop; nothing
+recompiles when they change. Units: mm, kg, s; forces in mN, stiffness in N/m (= mN/mm).
 
 Memory is kept to what a step needs: the tendon flag rides on the sign of the rest length,
 the attachment flag is w = 0, a pair's reduced mass is 1 / (w_i + w_j) from the inverse
-masses, the caudal load is a scalar share, and the forces for inspection get a field only
-when :meth:`Solver.forces_field` is first asked for.
+masses, the caudal load is a scalar share, explicit Euler's velocity offset rides on
+``x_prev`` (:meth:`SolverBase.integrate_vertex`), and the forces for inspection get a
+field only when :meth:`SolverBase.forces_field` is first asked for.
 """
 
 import numpy as np
 import taichi as ti
 
 from .model import Model
-from .regions import N_REGIONS
-
-HOOKE, BASAFA = 0, 1
 
 
 @ti.func
@@ -62,6 +65,29 @@ def basafa_force(stretch, rest, k, k2_ratio, limit):
         b = k1 + 3.0 * k2 * limit ** 2
         f = (a + b * (ti.abs(r) - limit)) * ti.math.sign(r)
     return -f
+
+
+@ti.func
+def spring_damper_force(xij, vij, rest, k, m_ij, viscosity, spring_damping, spring_model,
+                        k2_ratio, limit):
+    """Force on vertex i of edge ij (eq. 22's edge term), with x_ij = x_i - x_j,
+    v_ij = v_i - v_j and n = x_ij / |x_ij|:
+
+    f_ij = f(|x_ij| - L_ij) n - gamma v_ij - delta (v_ij . n) n, the spring f of eq. 24
+    (``spring_model`` 0) or eq. 32 (1), the viscous (25) and the axial (26) damping at
+    ``viscosity`` and ``spring_damping`` times the critical 2 sqrt(m_ij k_ij). Vertex j
+    takes -f_ij.
+    """
+    length = xij.norm()
+    n = xij / ti.max(length, 1e-12)
+    stretch = length - rest
+    mag = 0.0
+    if spring_model == 0:
+        mag = hooke_force(stretch, k)
+    else:
+        mag = basafa_force(stretch, rest, k, k2_ratio, limit)
+    crit = 2.0 * ti.sqrt(m_ij * k)
+    return mag * n - viscosity * crit * vij - spring_damping * crit * vij.dot(n) * n
 
 
 @ti.func
@@ -131,8 +157,15 @@ def tet_volume_gradients(p0, p1, p2, p3):
 
 
 @ti.data_oriented
-class Solver:
-    """Taichi fields (model + state) and the kernels of one step."""
+class SolverBase:
+    """The fields both schedules share (the model's per-vertex and per-edge values, the
+    state, the control) and the per-vertex and per-edge maths on them.
+
+    A schedule adds its topology (:meth:`upload_topology`) and its kernels:
+    ``integrate_vertices``, ``relax_distance_constraints``,
+    ``relax_compliant_constraints``, ``update_velocities``, ``measure_health`` and
+    ``accumulate_spring_forces``, and the Python loop :meth:`relax` over the passes.
+    """
 
     def __init__(self, model: Model):
         n, e = model.n_vertices, model.n_edges
@@ -148,24 +181,14 @@ class Solver:
         self.support_area = ti.field(float, shape=n)
         self.edge_rest = ti.field(float, shape=e)  # rest length, negative on tendon edges
         self.edge_inv_geom = ti.field(float, shape=e)  # 1 / g_e (k_e = E t / this)
-        self.adj_ptr = ti.field(ti.i32, shape=n + 1)
-        self.adj_edge = ti.field(ti.i32, shape=2 * e)
-        self.adj_other = ti.field(ti.i32, shape=2 * e)
-        # state
+        # state: v = (x - x_prev) / dt after every step (integrate_vertex)
         self.x = vec(3, float, shape=n)
         self.x_prev = vec(3, float, shape=n)
         self.v = vec(3, float, shape=n)
-        self.x_pred = vec(3, float, shape=n)
-        self.v_offset = vec(3, float, shape=n)  # v_pred - (x_pred - x_n) / dt: 0 but for Euler
         self.force = None                       # allocated by forces_field()
-        self.lam = ti.field(float, shape=2 * e)  # XPBD multiplier, one copy per edge end
-        # control: one rigid transform [R | t] per region
-        self.transform = ti.Matrix.field(3, 4, float, shape=N_REGIONS)
         # diagnostics
         self.max_strain = ti.field(float, shape=())
         self.bad = ti.field(ti.i32, shape=())
-        self.upload(model)
-        self.reset()
 
     def upload(self, m: Model) -> None:
         """Copy the static model into the fields (same sizes); the state is kept."""
@@ -178,9 +201,10 @@ class Solver:
         self.support_area.from_numpy(m.support_area_m2)
         self.edge_rest.from_numpy(np.where(m.edge_tissue == 1, -m.rest_length, m.rest_length))
         self.edge_inv_geom.from_numpy(1.0 / np.maximum(m.edge_geometry, 1e-9))
-        self.adj_ptr.from_numpy(m.adj_ptr)
-        self.adj_edge.from_numpy(m.adj_edge)
-        self.adj_other.from_numpy(m.adj_other)
+        self.upload_topology(m)
+
+    def upload_topology(self, m: Model) -> None:
+        raise NotImplementedError
 
     def set_masses(self, mass: np.ndarray, inv_mass: np.ndarray) -> None:
         """Upload masses (from :meth:`Model.masses`; w = 0 marks an attachment); no kernel
@@ -192,109 +216,86 @@ class Solver:
         self.x.copy_from(self.x_rest)
         self.x_prev.copy_from(self.x_rest)
         self.v.fill(0.0)
-        self.v_offset.fill(0.0)
 
     def forces_field(self):
-        """The (N,) vec3 field that :meth:`accumulate_spring_forces` fills, made on first use."""
+        """The (N,) vec3 field that ``accumulate_spring_forces`` fills, made on first use."""
         if self.force is None:
             self.force = ti.Vector.field(3, float, shape=self.n)
         return self.force
 
-    # ------------------------------------------------------------------ kernels
+    # ------------------------------------------------------------------ per vertex
     @ti.func
-    def vertex_force(self, i, et_muscle, et_tendon, viscosity, spring_damping, drag,
-                     spring_model, k2_ratio, limit, load_caudal, load_normal, support,
-                     stiffening):
-        """F_i = sum_j [spring (24|32) - gamma (v_i - v_j) (25) - delta (v_ij.n) n (26)]
-        + F_ext - drag m_i v_i + the abdomen's reaction under the loaded area
-        (:func:`abdominal_reaction`, A_i = ``support_area``, zero elsewhere);
-        gamma and delta are fractions of the critical 2 sqrt(m_ij k_ij);
-        k_ij = E t g_ij, with ``et_*`` the tissue's E t and g_ij the edge's geometry."""
+    def external_force(self, i, drag, load_caudal, load_normal, support, stiffening):
+        """F_ext - drag m_i v_i + the abdomen's reaction under the loaded area
+        (:func:`abdominal_reaction`, A_i = ``support_area``, zero elsewhere): eq. 22
+        without its edge terms."""
         f = load_normal * self.load_normal[i]
         f[2] -= load_caudal * self.load_caudal[i]
         f -= drag * self.mass[i] * self.v[i]
         f += abdominal_reaction(self.x[i] - self.x_rest[i], self.support_area[i], support,
                                 stiffening)
-        xi, vi = self.x[i], self.v[i]
-        for a in range(self.adj_ptr[i], self.adj_ptr[i + 1]):
-            e, j = self.adj_edge[a], self.adj_other[a]
-            k = (et_tendon if self.is_tendon(e) else et_muscle) / self.edge_inv_geom[e]
-            rest = self.rest_length(e)
-            xij = xi - self.x[j]
-            length = xij.norm()
-            n = xij / ti.max(length, 1e-12)
-            stretch = length - rest
-            mag = 0.0
-            if spring_model == 0:
-                mag = hooke_force(stretch, k)
-            else:
-                mag = basafa_force(stretch, rest, k, k2_ratio, limit)
-            vij = vi - self.v[j]
-            crit = 2.0 * ti.sqrt(self.reduced_mass(i, j) * k)
-            f += mag * n - viscosity * crit * vij - spring_damping * crit * vij.dot(n) * n
         return f
 
     @ti.func
-    def attachment_position(self, i):
-        """x_i = R_g x_i^rest + t_g, the rigid transform of vertex i's region g."""
-        t = self.transform[self.region[i]]
+    def edge_force(self, e, i, j, et_muscle, et_tendon, viscosity, spring_damping,
+                   spring_model, k2_ratio, limit):
+        """Force on i of edge e = ij at the current state (:func:`spring_damper_force`):
+        k_ij = E t g_ij, with ``et_*`` the tissue's E t and g_ij the edge's geometry;
+        gamma and delta are fractions of the critical 2 sqrt(m_ij k_ij)."""
+        k = (et_tendon if self.is_tendon(e) else et_muscle) / self.edge_inv_geom[e]
+        return spring_damper_force(self.x[i] - self.x[j], self.v[i] - self.v[j],
+                                   self.rest_length(e), k, self.reduced_mass(i, j),
+                                   viscosity, spring_damping, spring_model, k2_ratio,
+                                   limit)
+
+    @ti.func
+    def attachment_position(self, i, transforms: ti.template()):
+        """x_i = R_g x_i^rest + t_g, the rigid transform [R | t] of vertex i's region g
+        (``transforms``: the control's (N_REGIONS, 3, 4) array, a kernel argument)."""
+        g = self.region[i]
         p = self.x_rest[i]
-        return ti.Vector([
-            t[0, 0] * p[0] + t[0, 1] * p[1] + t[0, 2] * p[2] + t[0, 3],
-            t[1, 0] * p[0] + t[1, 1] * p[1] + t[1, 2] * p[2] + t[1, 3],
-            t[2, 0] * p[0] + t[2, 1] * p[1] + t[2, 2] * p[2] + t[2, 3]])
+        return ti.Vector([transforms[g, r, 0] * p[0] + transforms[g, r, 1] * p[1]
+                          + transforms[g, r, 2] * p[2] + transforms[g, r, 3]
+                          for r in ti.static(range(3))])
 
-    @ti.kernel
-    def accumulate_spring_forces(self, out: ti.template(), et_muscle: float, et_tendon: float,
-                                 viscosity: float,
-                                 spring_damping: float, drag: float, spring_model: ti.i32,
-                                 k2_ratio: float, limit: float, load_caudal: float,
-                                 load_normal: float, support: float, stiffening: float):
-        """The forces of the current state into ``out`` (:meth:`forces_field`), for
-        inspection only: the step computes them inside :meth:`integrate_vertices`."""
-        for i in range(self.n):
-            out[i] = self.vertex_force(i, et_muscle, et_tendon, viscosity,
-                                              spring_damping, drag, spring_model, k2_ratio,
-                                              limit, load_caudal, load_normal, support,
-                                              stiffening)
+    @ti.func
+    def integrate_vertex(self, i, force, integrator, dt, transforms: ti.template()):
+        """Prediction x_{n+1} of vertex i from the force F_n at x_n, and the position the
+        step's velocity is measured from, x_prev, so that v = (x - x_prev) / dt once the
+        constraints moved x (:meth:`finalize_vertex`):
 
-    @ti.kernel
-    def integrate_vertices(self, integrator: ti.i32, dt: float, et_muscle: float,
-                           et_tendon: float, viscosity: float, spring_damping: float,
-                           drag: float, spring_model: ti.i32, k2_ratio: float, limit: float,
-                           load_caudal: float, load_normal: float, support: float,
-                           stiffening: float):
-        """Prediction x_pred of every vertex from the forces at x_n:
-
-        - Verlet (eq. 42): x_{n+1} = 2 x_n - x_{n-1} + dt^2 w F_n, v = (x_{n+1} - x_n) / dt;
-        - symplectic Euler (eq. 41): v_{n+1} = v_n + dt w F_n, x_{n+1} = x_n + dt v_{n+1};
-        - explicit Euler: x_{n+1} = x_n + dt v_n, v_{n+1} = v_n + dt w F_n;
-        - attachments (w = 0): x_{n+1} = R_g x^rest + t_g, v = (x_{n+1} - x_n) / dt.
-        x_prev takes x_n. The velocity is v = (x_{n+1} - x_n) / dt + v_offset after the
-        constraints, so v_offset = v_{n+1} - (x_pred - x_n) / dt: dt w F_n for explicit
-        Euler, 0 otherwise.
+        - Verlet (eq. 42): x_{n+1} = 2 x_n - x_{n-1} + dt^2 w F_n, x_prev = x_n;
+        - symplectic Euler (eq. 41): x_{n+1} = x_n + dt (v_n + dt w F_n), x_prev = x_n;
+        - explicit Euler: x_{n+1} = x_n + dt v_n and v_{n+1} = v_n + dt w F_n, so
+          x_prev = x_n - dt^2 w F_n (then 2 x - x_prev is also Verlet's next step);
+        - attachments (w = 0): x_{n+1} = R_g x^rest + t_g, x_prev = x_n.
         """
-        for i in range(self.n):
-            x = self.x[i]
-            x_new = x
-            offset = ti.Vector([0.0, 0.0, 0.0])
-            if self.inv_mass[i] == 0.0:
-                x_new = self.attachment_position(i)
+        x = self.x[i]
+        x_new, x_from = x, x
+        w = self.inv_mass[i]
+        if w == 0.0:
+            x_new = self.attachment_position(i, transforms)
+        else:
+            a = w * force
+            if integrator == 0:
+                x_new = 2.0 * x - self.x_prev[i] + dt * dt * a
+            elif integrator == 1:
+                x_new = x + dt * (self.v[i] + dt * a)
             else:
-                a = self.inv_mass[i] * self.vertex_force(
-                    i, et_muscle, et_tendon, viscosity, spring_damping, drag, spring_model,
-                    k2_ratio, limit, load_caudal, load_normal, support, stiffening)
-                if integrator == 0:
-                    x_new = 2.0 * x - self.x_prev[i] + dt * dt * a
-                elif integrator == 1:
-                    x_new = x + dt * (self.v[i] + dt * a)
-                else:
-                    x_new = x + dt * self.v[i]
-                    offset = dt * a
-            self.x_prev[i] = x
-            self.x_pred[i] = x_new
-            self.v_offset[i] = offset
+                x_new = x + dt * self.v[i]
+                x_from = x - dt * dt * a
+        return x_new, x_from
 
+    @ti.func
+    def finalize_vertex(self, i, x_new, dt):
+        """The velocity takes the step's motion: v = (x - x_prev) / dt."""
+        self.v[i] = (x_new - self.x_prev[i]) / dt
+
+    @ti.func
+    def is_finite(self, p):
+        return ti.abs(p[0]) < 1e30 and ti.abs(p[1]) < 1e30 and ti.abs(p[2]) < 1e30
+
+    # ------------------------------------------------------------------ per edge
     @ti.func
     def rest_length(self, e):
         return ti.abs(self.edge_rest[e])
@@ -317,6 +318,94 @@ class Solver:
         if w > 0.0:
             m = 1.0 / w
         return m
+
+    @ti.func
+    def compliance_dt2(self, e, alpha_muscle, alpha_tendon):
+        """alpha~ = alpha / dt^2 = 1 / (k_e dt^2) with k_e = E_c t g_e (XPBD eq. 18), from
+        the tissue's 1 / (E_c t dt^2) (``alpha_*``, see :func:`tissue_compliance_dt2`)
+        times 1 / g_e: no division in the sweeps."""
+        return (alpha_tendon if self.is_tendon(e) else alpha_muscle) * self.edge_inv_geom[e]
+
+    @ti.func
+    def strain(self, e, i, j):
+        """|L - L0| / L0 of edge e = ij."""
+        rest = self.rest_length(e)
+        return ti.abs((self.x[i] - self.x[j]).norm() - rest) / rest
+
+
+@ti.data_oriented
+class ParallelSolver(SolverBase):
+    """The parallel schedule: per-vertex gathers over a CSR adjacency, in parallel loops.
+
+    Every per-vertex sum runs over the vertex's incident edges in a fixed order, so the
+    same inputs give bit-identical positions on the same backend without atomics. The
+    Jacobi passes ping-pong between ``x_pred`` and ``x``; the XPBD multipliers keep one
+    copy per edge end, both updated from the same inputs.
+    """
+
+    def __init__(self, model: Model):
+        super().__init__(model)
+        n, e = model.n_vertices, model.n_edges
+        self.adj_ptr = ti.field(ti.i32, shape=n + 1)
+        self.adj_edge = ti.field(ti.i32, shape=2 * e)
+        self.adj_other = ti.field(ti.i32, shape=2 * e)
+        self.x_pred = ti.Vector.field(3, float, shape=n)
+        self.lam = ti.field(float, shape=2 * e)  # XPBD multiplier, one copy per edge end
+        self.upload(model)
+        self.reset()
+
+    def upload_topology(self, m: Model) -> None:
+        self.adj_ptr.from_numpy(m.adj_ptr)
+        self.adj_edge.from_numpy(m.adj_edge)
+        self.adj_other.from_numpy(m.adj_other)
+
+    # ------------------------------------------------------------------ kernels
+    @ti.func
+    def vertex_force(self, i, et_muscle, et_tendon, viscosity, spring_damping, drag,
+                     spring_model, k2_ratio, limit, load_caudal, load_normal, support,
+                     stiffening):
+        """F_i = external (:meth:`external_force`) + sum_j f_ij (:meth:`edge_force`),
+        gathered over i's adjacency."""
+        f = self.external_force(i, drag, load_caudal, load_normal, support, stiffening)
+        for a in range(self.adj_ptr[i], self.adj_ptr[i + 1]):
+            f += self.edge_force(self.adj_edge[a], i, self.adj_other[a], et_muscle,
+                                 et_tendon, viscosity, spring_damping, spring_model,
+                                 k2_ratio, limit)
+        return f
+
+    @ti.kernel
+    def accumulate_spring_forces(self, out: ti.template(), et_muscle: float, et_tendon: float,
+                                 viscosity: float,
+                                 spring_damping: float, drag: float, spring_model: ti.i32,
+                                 k2_ratio: float, limit: float, load_caudal: float,
+                                 load_normal: float, support: float, stiffening: float):
+        """The forces of the current state into ``out`` (:meth:`forces_field`), for
+        inspection only: the step computes them inside :meth:`integrate_vertices`."""
+        for i in range(self.n):
+            out[i] = self.vertex_force(i, et_muscle, et_tendon, viscosity,
+                                       spring_damping, drag, spring_model, k2_ratio,
+                                       limit, load_caudal, load_normal, support,
+                                       stiffening)
+
+    @ti.kernel
+    def integrate_vertices(self, transforms: ti.types.ndarray(ndim=3), integrator: ti.i32,
+                           dt: float, et_muscle: float, et_tendon: float, viscosity: float,
+                           spring_damping: float, drag: float, spring_model: ti.i32,
+                           k2_ratio: float, limit: float, load_caudal: float,
+                           load_normal: float, support: float, stiffening: float):
+        """Prediction ``x_pred`` of every vertex from the forces at x_n
+        (:meth:`integrate_vertex`); ``x`` is only read, so the gathers see one consistent
+        state, and ``x_prev`` takes the velocity's origin."""
+        for i in range(self.n):
+            force = ti.Vector([0.0, 0.0, 0.0])
+            if self.inv_mass[i] != 0.0:
+                force = self.vertex_force(i, et_muscle, et_tendon, viscosity,
+                                          spring_damping, drag, spring_model, k2_ratio,
+                                          limit, load_caudal, load_normal, support,
+                                          stiffening)
+            x_new, x_from = self.integrate_vertex(i, force, integrator, dt, transforms)
+            self.x_prev[i] = x_from
+            self.x_pred[i] = x_new
 
     @ti.func
     def cdm_position(self, i, src: ti.template(), muscle_on, tendon_on, omega):
@@ -375,18 +464,6 @@ class Solver:
                     acc += wi * d_lam / ti.max(length, 1e-12) * xij
         return xi + acc
 
-    @ti.func
-    def compliance_dt2(self, e, alpha_muscle, alpha_tendon):
-        """alpha~ = alpha / dt^2 = 1 / (k_e dt^2) with k_e = E_c t g_e (XPBD eq. 18), from
-        the tissue's 1 / (E_c t dt^2) (``alpha_*``, see :func:`tissue_compliance_dt2`)
-        times 1 / g_e: no division in the sweeps."""
-        return (alpha_tendon if self.is_tendon(e) else alpha_muscle) * self.edge_inv_geom[e]
-
-    @ti.func
-    def finalize_vertex(self, i, x_new, dt):
-        """The velocity takes the step's motion: v = (x - x_prev) / dt + v_offset."""
-        self.v[i] = (x_new - self.x_prev[i]) / dt + self.v_offset[i]
-
     @ti.kernel
     def relax_distance_constraints(self, src: ti.template(), dst: ti.template(),
                                    muscle_on: ti.i32, tendon_on: ti.i32, omega: float,
@@ -419,14 +496,14 @@ class Solver:
     @ti.kernel
     def finalize_step(self, dt: float):
         """``x_pred`` (the prediction, or the last relaxation when they are even) becomes
-        the new state: x = x_pred, v = (x - x_prev) / dt + v_offset."""
+        the new state: x = x_pred, v = (x - x_prev) / dt."""
         for i in range(self.n):
             self.x[i] = self.x_pred[i]
             self.finalize_vertex(i, self.x_pred[i], dt)
 
     @ti.kernel
     def update_velocities(self, dt: float):
-        """v = (x - x_prev) / dt + v_offset, after relaxing ``x`` in place."""
+        """v = (x - x_prev) / dt, after relaxing ``x`` in place."""
         for i in range(self.n):
             self.finalize_vertex(i, self.x[i], dt)
 
@@ -436,14 +513,50 @@ class Solver:
         self.max_strain[None] = 0.0
         self.bad[None] = 0
         for i in range(self.n):
-            xi = self.x[i]
-            if not (ti.abs(xi[0]) < 1e30 and ti.abs(xi[1]) < 1e30 and ti.abs(xi[2]) < 1e30):
+            if not self.is_finite(self.x[i]):
                 self.bad[None] = 1
             for a in range(self.adj_ptr[i], self.adj_ptr[i + 1]):
-                e = self.adj_edge[a]
-                rest = self.rest_length(e)
-                s = ti.abs((xi - self.x[self.adj_other[a]]).norm() - rest) / rest
-                ti.atomic_max(self.max_strain[None], s)
+                ti.atomic_max(self.max_strain[None],
+                              self.strain(self.adj_edge[a], i, self.adj_other[a]))
+
+    # ------------------------------------------------------------------ schedule
+    def start_from_positions(self) -> None:
+        """Make the current positions the prediction that :meth:`relax` starts from."""
+        self.x_pred.copy_from(self.x)
+
+    def relax(self, n_muscle: int, n_tendon: int, omega: float, dt: float, alpha=None,
+              through=None, beta=None, finalize: bool = True) -> None:
+        """Python-side loop of Jacobi passes from the prediction ``x_pred`` into ``x``:
+        the CDM, or with ``alpha`` (:func:`tissue_compliance_dt2`) XPBD, followed by
+        ``through``'s sweep (:class:`ThroughThickness`, ``beta`` from
+        :func:`volume_compliance_dt2`) after each pass.
+
+        The passes ping-pong between ``x_pred`` and ``x``, starting so that an odd count
+        ends in ``x``, where that last pass also sets the velocity; an even count ends in
+        ``x_pred`` and ``finalize_step`` copies it. ``finalize=False`` leaves the
+        velocity alone (positions only).
+        """
+        iters = max(n_muscle, n_tendon)
+        links_from = through.links_from if through is not None else self.e
+        src, dst = self.x_pred, self.x
+        for k in range(iters):
+            last = int(finalize and through is None and k == iters - 1 and dst is self.x)
+            on = (int(k < n_muscle), int(k < n_tendon))
+            if alpha is None:
+                self.relax_distance_constraints(src, dst, *on, omega, last, dt)
+            else:
+                self.relax_compliant_constraints(src, dst, *on, omega, int(k == 0), last, dt,
+                                                 *alpha, links_from)
+                if through is not None:  # the links and column volumes, every iteration
+                    through.relax_through_thickness(dst, int(k == 0), *alpha, *beta)
+            src, dst = dst, src
+        if src is self.x_pred:          # an even count (or none) ended in x_pred
+            if finalize:
+                self.finalize_step(dt)
+            else:
+                self.x.copy_from(self.x_pred)
+        elif through is not None and finalize:
+            self.update_velocities(dt)
 
 
 @ti.data_oriented
@@ -464,7 +577,7 @@ class ThroughThickness:
     mesh sizes).
     """
 
-    def __init__(self, solver: Solver, model: Model):
+    def __init__(self, solver: SolverBase, model: Model):
         self.solver = solver
         self.links_from = model.n_edges if model.n_membrane_edges < 0 else model.n_membrane_edges
         links = model.link_edges
@@ -498,6 +611,12 @@ class ThroughThickness:
     @ti.kernel
     def relax_through_thickness(self, x: ti.template(), first: ti.i32, alpha_muscle: float,
                                 alpha_tendon: float, beta_muscle: float, beta_tendon: float):
+        """One serial Gauss-Seidel sweep in place on ``x`` (:meth:`sweep`)."""
+        self.sweep(x, first, alpha_muscle, alpha_tendon, beta_muscle, beta_tendon)
+
+    @ti.func
+    def sweep(self, x: ti.template(), first, alpha_muscle, alpha_tendon, beta_muscle,
+              beta_tendon):
         """One serial Gauss-Seidel sweep in place on ``x``: every link, then every column.
 
         Link ij: C = |x_ij| - L_ij, alpha~ = 1 / (E_c t g_ij dt^2) (``alpha_*``, as the

@@ -67,10 +67,11 @@ def test_faces_refuses_a_large_dt(mesh_2k):
         Simulation(mesh_2k, p, arch="cpu", warn=lambda *_: None)
 
 
-def test_taichi_matches_numpy_faces_f64():
+@pytest.mark.parametrize("schedule", ["serial", "parallel"])
+def test_taichi_matches_numpy_faces_f64(schedule):
     mesh = generate_diaphragm(500)
     p = Params()
-    p.solver.pressures, p.solver.dt = "faces", 0.0025
+    p.solver.pressures, p.solver.dt, p.solver.schedule = "faces", 0.0025, schedule
     p.breathing.breath_force, p.breathing.period, p.breathing.waveform = 40.0, 0.2, "sine"
     sim = Simulation(mesh, p, arch="cpu", precision="f64", warn=lambda *_: None)
     ref = ReferenceSimulation(build_model(mesh, "faces"), p)
@@ -80,7 +81,7 @@ def test_taichi_matches_numpy_faces_f64():
     moved = np.abs(ref.x - sim.model.rest_positions).max()
     assert moved > 0.2, f"the reference barely moved ({moved} mm): the comparison is void"
     err = np.abs(sim.positions() - ref.x).max()
-    assert err < 1e-9, f"faces: Taichi f64 differs from NumPy by {err} mm"
+    assert err < 1e-9, f"faces, {schedule}: Taichi f64 differs from NumPy by {err} mm"
 
 
 def test_faces_converges_in_dt_and_never_inverts(mesh_2k):

@@ -23,7 +23,7 @@ def network():
     """A 7 x 6 triangulated sheet (10 mm spacing), its left column kinematic, the middle
     third of its edges tendon; perturbed positions from a seeded generator."""
     init_backend("cpu", "f32", quiet=True)
-    from taichi_diaphragm.solver import Solver
+    from taichi_diaphragm.solver import ParallelSolver
 
     nx, ny, h = 7, 6, 10.0
     gx, gy = np.meshgrid(np.arange(nx) * h, np.arange(ny) * h)
@@ -38,7 +38,7 @@ def network():
     tissue = ((mid > 20) & (mid < 40)).astype(np.int8)
     mass = np.full(nx * ny, 1e-3)
     model = model_from_springs(rest, edges, mass=mass, kinematic=kin, tissue=tissue)
-    solver = Solver(model)
+    solver = ParallelSolver(model)
     inv = np.where(model.free, 1.0 / mass, 0.0)
     solver.set_masses(mass, inv)
     rng = np.random.default_rng(7)
@@ -88,7 +88,6 @@ def test_relax_schedule_and_velocities(network):
     model, s, x0 = network
     gs = ColouredGaussSeidel(s, colour_model(model))
     s.x_prev.from_numpy(x0)
-    s.v_offset.fill(0.0)
     s.x.from_numpy(x0)
     assert gs.relax(s.x, 2, 5, 1.0) == 5
     dt = 1e-3

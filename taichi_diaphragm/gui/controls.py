@@ -71,6 +71,7 @@ CHOICES = (
     ("sweep", "solver.sweep", config.SWEEPS),
     ("through thickness", "solver.through_thickness", (True, False)),
     ("pressures", "solver.pressures", config.PRESSURES),
+    ("schedule", "solver.schedule", config.SCHEDULES),
     ("ventilator", "ventilation.mode", config.VENTILATION_MODES),
     ("flow", "ventilation.flow_waveform", config.FLOW_WAVEFORMS),
 )

@@ -1,0 +1,260 @@
+"""The serial schedule of the step: each edge computed once, on one thread.
+
+The equations are those of :mod:`taichi_diaphragm.solver`; only the order of the work
+changes. A pass is a serial loop over the edges, which adds each edge's term to both of
+its ends in an accumulator ``dx``, then one over the vertices, which applies it and
+clears ``dx``. So an edge's spring, damping or constraint is evaluated once instead of
+once per end, nothing needs atomics (one thread writes), and no pass wakes the CPU's
+threads: on 2 cores a parallel loop costs about 65 us in thread wake-up alone, more than
+a whole serial pass over the thesis's 7k vertices (docs/benchmarks.md). The Jacobi
+passes read ``x`` and write only ``dx``, so they are still Jacobi: every correction of a
+pass comes from the same iterate. The positions are relaxed in place on ``x``, and the
+through-thickness sweep (:class:`~taichi_diaphragm.solver.ThroughThickness`) runs on it
+as in the parallel schedule.
+
+The sums run over the edges in a fixed order, so the same inputs give bit-identical
+positions on the same backend. They differ from :class:`ParallelSolver`'s only by the
+order of the floating-point additions (``tests/test_serial.py``).
+"""
+import numpy as np
+import taichi as ti
+
+from .model import Model
+from .solver import (SolverBase, compliant_multiplier_step, distance_correction)
+
+#: ``degree`` packs a vertex's muscle edges in its low bits and its tendon edges above
+DEGREE_SHIFT = 16
+
+
+def packed_degrees(m: Model) -> np.ndarray:
+    """(N,) int32: n_muscle + 2^16 n_tendon incident edges of each vertex (links
+    included); the CDM averages over the active ones, XPBD scales by the total."""
+    tendon = np.repeat(m.edge_tissue == 1, 2)
+    ends = m.edges.ravel()
+    n_muscle = np.bincount(ends[~tendon], minlength=m.n_vertices)
+    n_tendon = np.bincount(ends[tendon], minlength=m.n_vertices)
+    if max(n_muscle.max(initial=0), n_tendon.max(initial=0)) >= 1 << (DEGREE_SHIFT - 1):
+        raise ValueError(f"a vertex has {1 << (DEGREE_SHIFT - 1)} or more edges of a tissue")
+    return (n_muscle + (n_tendon << DEGREE_SHIFT)).astype(np.int32)
+
+
+@ti.data_oriented
+class SerialSolver(SolverBase):
+    """The serial schedule: edge loops that add to both ends, then vertex loops.
+
+    Fields beyond :class:`SolverBase`'s: the edge list, the packed vertex degrees, one
+    XPBD multiplier per edge and the accumulator ``dx`` (zero between kernels). After
+    :meth:`integrate_vertices`, ``x`` holds the prediction and ``x_prev`` the velocity's
+    origin; the passes relax ``x`` in place.
+    """
+
+    def __init__(self, model: Model):
+        super().__init__(model)
+        n, e = model.n_vertices, model.n_edges
+        self.edge_ends = ti.Vector.field(2, ti.i32, shape=e)
+        self.degree = ti.field(ti.i32, shape=n)
+        self.dx = ti.Vector.field(3, float, shape=n)
+        self.lam = ti.field(float, shape=e)  # XPBD multiplier of each edge
+        self.upload(model)
+        self.reset()
+
+    def upload_topology(self, m: Model) -> None:
+        self.edge_ends.from_numpy(m.edges.astype(np.int32))
+        self.degree.from_numpy(packed_degrees(m))
+
+    def reset(self) -> None:
+        super().reset()
+        self.dx.fill(0.0)
+
+    @ti.func
+    def total_degree(self, i):
+        d = self.degree[i]
+        return (d & ((1 << DEGREE_SHIFT) - 1)) + (d >> DEGREE_SHIFT)
+
+    @ti.func
+    def active_degree(self, i, muscle_on, tendon_on):
+        d = self.degree[i]
+        return muscle_on * (d & ((1 << DEGREE_SHIFT) - 1)) + tendon_on * (d >> DEGREE_SHIFT)
+
+    # ------------------------------------------------------------------ kernels
+    @ti.func
+    def add_edge_forces(self, out: ti.template(), et_muscle, et_tendon, viscosity,
+                        spring_damping, spring_model, k2_ratio, limit):
+        """out_i += f_ij, out_j -= f_ij for every edge (:meth:`edge_force`), serially."""
+        ti.loop_config(serialize=True)
+        for e in range(self.e):
+            i, j = self.edge_ends[e][0], self.edge_ends[e][1]
+            f = self.edge_force(e, i, j, et_muscle, et_tendon, viscosity, spring_damping,
+                                spring_model, k2_ratio, limit)
+            out[i] = out[i] + f
+            out[j] = out[j] - f
+
+    @ti.kernel
+    def accumulate_spring_forces(self, out: ti.template(), et_muscle: float, et_tendon: float,
+                                 viscosity: float,
+                                 spring_damping: float, drag: float, spring_model: ti.i32,
+                                 k2_ratio: float, limit: float, load_caudal: float,
+                                 load_normal: float, support: float, stiffening: float):
+        """The forces of the current state into ``out`` (:meth:`forces_field`), for
+        inspection only: the step computes them inside :meth:`integrate_vertices`."""
+        ti.loop_config(serialize=True)
+        for i in range(self.n):
+            out[i] = self.external_force(i, drag, load_caudal, load_normal, support,
+                                         stiffening)
+        self.add_edge_forces(out, et_muscle, et_tendon, viscosity, spring_damping,
+                             spring_model, k2_ratio, limit)
+
+    @ti.kernel
+    def integrate_vertices(self, transforms: ti.types.ndarray(ndim=3), integrator: ti.i32,
+                           dt: float, et_muscle: float, et_tendon: float, viscosity: float,
+                           spring_damping: float, drag: float, spring_model: ti.i32,
+                           k2_ratio: float, limit: float, load_caudal: float,
+                           load_normal: float, support: float, stiffening: float):
+        """The edge forces at x_n into ``dx``, then per vertex the prediction
+        (:meth:`integrate_vertex`) into ``x``, and the velocity's origin into ``x_prev``."""
+        self.add_edge_forces(self.dx, et_muscle, et_tendon, viscosity, spring_damping,
+                             spring_model, k2_ratio, limit)
+        ti.loop_config(serialize=True)
+        for i in range(self.n):
+            force = self.dx[i] + self.external_force(i, drag, load_caudal, load_normal,
+                                                     support, stiffening)
+            x_new, x_from = self.integrate_vertex(i, force, integrator, dt, transforms)
+            self.x_prev[i] = x_from
+            self.x[i] = x_new
+            self.dx[i] = ti.Vector([0.0, 0.0, 0.0])
+
+    @ti.kernel
+    def relax_distance_constraints(self, muscle_on: ti.i32, tendon_on: ti.i32, omega: float,
+                                   finalize: ti.i32, dt: float):
+        """One Jacobi CDM iteration in place on ``x``: every active edge adds its two
+        corrections (eqs. 45-46, :func:`distance_correction`) from the same iterate; then
+        x_i += omega / n_i sum_j dx_i over i's n_i active edges (kinematic vertices stay,
+        w = 0); ``finalize`` also sets the velocity (:meth:`finalize_vertex`)."""
+        ti.loop_config(serialize=True)
+        for e in range(self.e):
+            i, j = self.edge_ends[e][0], self.edge_ends[e][1]
+            wi, wj = self.inv_mass[i], self.inv_mass[j]
+            if self.edge_active(e, muscle_on, tendon_on) and wi + wj > 0.0:
+                xij = self.x[i] - self.x[j]
+                rest = self.rest_length(e)
+                self.dx[i] = self.dx[i] + distance_correction(xij, rest, wi, wj)
+                self.dx[j] = self.dx[j] + distance_correction(-xij, rest, wj, wi)
+        ti.loop_config(serialize=True)
+        for i in range(self.n):
+            count = self.active_degree(i, muscle_on, tendon_on)
+            if count > 0 and self.inv_mass[i] > 0.0:
+                self.x[i] = self.x[i] + omega / count * self.dx[i]
+            self.dx[i] = ti.Vector([0.0, 0.0, 0.0])
+            if finalize != 0:
+                self.finalize_vertex(i, self.x[i], dt)
+
+    @ti.func
+    def add_compliant_corrections(self, muscle_on, tendon_on, omega, first, alpha_muscle,
+                                  alpha_tendon, links_from):
+        """One Jacobi XPBD iteration's corrections into ``dx``: per active edge before
+        ``links_from``, d_lambda = s (-C - alpha~ lambda) / (w_i + w_j + alpha~)
+        (:func:`compliant_multiplier_step`) with s = omega / max(deg_i, deg_j), as
+        :meth:`ParallelSolver.xpbd_position`; lambda += d_lambda, and
+        dx_i += w_i d_lambda n_ij, dx_j -= w_j d_lambda n_ij, all from the same iterate.
+        ``first`` starts the step at lambda = 0."""
+        ti.loop_config(serialize=True)
+        for e in range(links_from):
+            i, j = self.edge_ends[e][0], self.edge_ends[e][1]
+            wi, wj = self.inv_mass[i], self.inv_mass[j]
+            if self.edge_active(e, muscle_on, tendon_on) and wi + wj > 0.0:
+                lam = 0.0
+                if first == 0:
+                    lam = self.lam[e]
+                xij = self.x[i] - self.x[j]
+                length = xij.norm()
+                d_lam = omega / ti.max(self.total_degree(i), self.total_degree(j)) \
+                    * compliant_multiplier_step(length - self.rest_length(e), wi + wj, lam,
+                                                self.compliance_dt2(e, alpha_muscle,
+                                                                    alpha_tendon))
+                self.lam[e] = lam + d_lam
+                g = d_lam / ti.max(length, 1e-12) * xij
+                self.dx[i] = self.dx[i] + wi * g
+                self.dx[j] = self.dx[j] - wj * g
+
+    @ti.func
+    def apply_corrections(self, finalize, dt):
+        """x += dx and dx = 0; ``finalize`` also sets the velocity (:meth:`finalize_vertex`)."""
+        ti.loop_config(serialize=True)
+        for i in range(self.n):
+            self.x[i] = self.x[i] + self.dx[i]
+            self.dx[i] = ti.Vector([0.0, 0.0, 0.0])
+            if finalize != 0:
+                self.finalize_vertex(i, self.x[i], dt)
+
+    @ti.kernel
+    def relax_compliant_constraints(self, muscle_on: ti.i32, tendon_on: ti.i32, omega: float,
+                                    first: ti.i32, finalize: ti.i32, dt: float,
+                                    alpha_muscle: float, alpha_tendon: float):
+        """One Jacobi XPBD iteration in place on ``x`` over every edge
+        (:meth:`add_compliant_corrections`, :meth:`apply_corrections`)."""
+        self.add_compliant_corrections(muscle_on, tendon_on, omega, first, alpha_muscle,
+                                       alpha_tendon, self.e)
+        self.apply_corrections(finalize, dt)
+
+    @ti.kernel
+    def relax_wall_constraints(self, through: ti.template(), muscle_on: ti.i32,
+                               tendon_on: ti.i32, omega: float, first: ti.i32,
+                               finalize: ti.i32, dt: float, alpha_muscle: float,
+                               alpha_tendon: float, beta_muscle: float, beta_tendon: float):
+        """One Jacobi XPBD iteration over the sheets' edges, then ``through``'s serial
+        sweep over the links and columns
+        (:meth:`~taichi_diaphragm.solver.ThroughThickness.sweep`), in place on ``x``, in
+        one launch; ``finalize`` then sets the velocity."""
+        self.add_compliant_corrections(muscle_on, tendon_on, omega, first, alpha_muscle,
+                                       alpha_tendon, through.links_from)
+        self.apply_corrections(0, dt)
+        through.sweep(self.x, first, alpha_muscle, alpha_tendon, beta_muscle, beta_tendon)
+        if finalize != 0:
+            ti.loop_config(serialize=True)
+            for i in range(self.n):
+                self.finalize_vertex(i, self.x[i], dt)
+
+    @ti.kernel
+    def update_velocities(self, dt: float):
+        """v = (x - x_prev) / dt, after relaxing ``x`` in place."""
+        ti.loop_config(serialize=True)
+        for i in range(self.n):
+            self.finalize_vertex(i, self.x[i], dt)
+
+    @ti.kernel
+    def measure_health(self):
+        """Largest edge strain |L - L0| / L0 and a flag for non-finite positions."""
+        self.max_strain[None] = 0.0
+        self.bad[None] = 0
+        ti.loop_config(serialize=True)
+        for i in range(self.n):
+            if not self.is_finite(self.x[i]):
+                self.bad[None] = 1
+        ti.loop_config(serialize=True)
+        for e in range(self.e):
+            self.max_strain[None] = ti.max(self.max_strain[None], self.strain(
+                e, self.edge_ends[e][0], self.edge_ends[e][1]))
+
+    # ------------------------------------------------------------------ schedule
+    def start_from_positions(self) -> None:
+        """The passes start from ``x`` itself: nothing to copy."""
+
+    def relax(self, n_muscle: int, n_tendon: int, omega: float, dt: float, alpha=None,
+              through=None, beta=None, finalize: bool = True) -> None:
+        """Python-side loop of Jacobi passes in place on ``x`` (the prediction): the CDM,
+        or with ``alpha`` XPBD followed by ``through``'s sweep after each pass, as
+        :meth:`ParallelSolver.relax`, one launch a pass. The last pass sets the velocity
+        (``update_velocities`` when there is none); ``finalize=False`` leaves it alone."""
+        iters = max(n_muscle, n_tendon)
+        for k in range(iters):
+            last = int(finalize and k == iters - 1)
+            on = (int(k < n_muscle), int(k < n_tendon))
+            if alpha is None:
+                self.relax_distance_constraints(*on, omega, last, dt)
+            elif through is None:
+                self.relax_compliant_constraints(*on, omega, int(k == 0), last, dt, *alpha)
+            else:
+                self.relax_wall_constraints(through, *on, omega, int(k == 0), last, dt,
+                                            *alpha, *beta)
+        if finalize and iters == 0:
+            self.update_velocities(dt)
