@@ -574,7 +574,9 @@ class ThroughThickness:
     load must cross the wall. The signed column volume cannot flip, and one serial
     Gauss-Seidel sweep over the links and then the columns after each Jacobi pass
     carries the load (it runs on one thread, which suits the CPU backend at the thesis's
-    mesh sizes).
+    mesh sizes). On the serial schedule the links' ends and multipliers are the solver's
+    own edge list and per-edge multipliers (``link_offset`` = the first link's edge id);
+    on the parallel one the element keeps a copy.
     """
 
     def __init__(self, solver: SolverBase, model: Model):
@@ -587,8 +589,14 @@ class ThroughThickness:
         if self.n_links == 0 or self.n_columns == 0:
             raise ValueError("the through-thickness element needs a two-sheet mesh with "
                              "links and link columns")
-        self.link_ends = ti.Vector.field(2, ti.i32, shape=self.n_links)
-        self.link_lam = ti.field(float, shape=self.n_links)
+        if getattr(solver, "edge_ends", None) is not None:
+            # the serial solver's edge list and per-edge multipliers hold the links too
+            self.link_ends, self.link_lam = solver.edge_ends, solver.lam
+            self.link_offset, self.owns_links = self.links_from, False
+        else:
+            self.link_ends = ti.Vector.field(2, ti.i32, shape=self.n_links)
+            self.link_lam = ti.field(float, shape=self.n_links)
+            self.link_offset, self.owns_links = 0, True
         self.column = ti.Vector.field(4, ti.i32, shape=self.n_columns)
         self.column_volume = ti.field(float, shape=self.n_columns)  # V0, negative: tendon
         self.column_lam = ti.field(float, shape=self.n_columns)
@@ -603,7 +611,8 @@ class ThroughThickness:
         fields, e.g. after the regions changed; no kernel recompiles."""
         if not self.fits(model):
             raise ValueError("the model's links or columns changed in number")
-        self.link_ends.from_numpy(model.edges[model.link_edges].astype(np.int32))
+        if self.owns_links:
+            self.link_ends.from_numpy(model.edges[model.link_edges].astype(np.int32))
         self.column.from_numpy(model.columns.astype(np.int32))
         self.column_volume.from_numpy(np.where(model.column_tissue == 1, -1.0, 1.0)
                                       * model.column_volume)
@@ -631,11 +640,12 @@ class ThroughThickness:
         ti.loop_config(serialize=True)
         for l in range(self.n_links):
             e = self.links_from + l  # the links are the last edges
-            i, j = self.link_ends[l][0], self.link_ends[l][1]
+            k = self.link_offset + l
+            i, j = self.link_ends[k][0], self.link_ends[k][1]
             wi, wj = s.inv_mass[i], s.inv_mass[j]
             lam = 0.0
             if first == 0:
-                lam = self.link_lam[l]
+                lam = self.link_lam[k]
             if wi + wj > 0.0:
                 xij = x[i] - x[j]
                 length = xij.norm()
@@ -646,7 +656,7 @@ class ThroughThickness:
                 x[i] += wi * d_lam * n
                 x[j] -= wj * d_lam * n
                 lam += d_lam
-            self.link_lam[l] = lam
+            self.link_lam[k] = lam
         ti.loop_config(serialize=True)
         for c in range(self.n_columns):
             q = self.column[c]
