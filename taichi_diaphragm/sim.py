@@ -27,9 +27,12 @@ from .stability import SimulationDiverged, check_time_step
 
 HEALTH_CHECK_EVERY = 10  #: steps between NaN / runaway-strain checks (and backups)
 INTEGRATORS = {"verlet": 0, "symplectic_euler": 1, "explicit_euler": 2}
-#: ``solver.schedule: auto`` runs the serial schedule on the CPU up to this many vertices
-#: (``scripts/bench.py --schedules serial parallel``, docs/benchmarks.md)
-SERIAL_MAX_VERTICES = 30_000
+#: ``solver.schedule: auto`` runs the serial schedule on the CPU up to this many vertices.
+#: On 2 cores it was faster at every linked mesh measured (up to 59k vertices: 51 against
+#: 38 steps/s), as fast at 245k unlinked (33 against 32) and slower at 979k (7.1 against
+#: 10.3), where two threads share the DRAM bandwidth (``scripts/bench.py``,
+#: docs/benchmarks.md)
+SERIAL_MAX_VERTICES = 200_000
 CPU_BACKENDS = ("x64", "arm64", "cpu")
 
 
