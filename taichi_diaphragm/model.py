@@ -178,11 +178,42 @@ def load_taper(x: np.ndarray, kinematic: np.ndarray, width_mm: float = LOAD_TAPE
 COLUMN_MIN_QUALITY = 0.3
 
 
+def dependency_levels(constraints: np.ndarray) -> list[np.ndarray]:
+    """Indices of ``constraints`` (rows of vertex ids, taken in row order) grouped so
+    that processing the groups in turn, each group at once, equals processing the rows
+    one by one: a row's level is one more than the highest level among the earlier
+    rows that share a vertex with it, so no two rows of a level share a vertex.
+
+    Two Gauss-Seidel projections that share no vertex commute, so any order that keeps
+    every pair that shares one in its order gives the same result, to the bit; the
+    levels in turn are such an order (:func:`order_by_dependency`)."""
+    last = {}
+    level = np.zeros(len(constraints), np.int64)
+    for r, row in enumerate(np.asarray(constraints).tolist()):
+        lv = 1 + max((last.get(v, -1) for v in row), default=-1)
+        level[r] = lv
+        for v in row:
+            last[v] = lv
+    order = np.argsort(level, kind="stable")
+    return np.split(order, np.cumsum(np.bincount(level))[:-1])
+
+
+def order_by_dependency(constraints: np.ndarray) -> np.ndarray:
+    """The permutation that lists ``constraints`` level by level
+    (:func:`dependency_levels`): a serial Gauss-Seidel sweep in this order gives the
+    same result as in the given one, and consecutive rows mostly share no vertex, so a
+    CPU overlaps their arithmetic instead of waiting for each one's result."""
+    if len(constraints) == 0:
+        return np.zeros(0, np.int64)
+    return np.concatenate(dependency_levels(constraints))
+
+
 def link_columns(x: np.ndarray, links: np.ndarray, sheet: np.ndarray, region: np.ndarray):
     """The through-thickness elements: one tetrahedron per bottom vertex linked to the
     three vertices of a top triangle (thesis Algorithm 3 links exactly so).
 
-    Returns ``(columns, volume, tissue)``: rows (bottom, t1, t2, t3) ordered so that the
+    Returns ``(columns, volume, tissue)``: rows (bottom, t1, t2, t3), listed in
+    dependency order (:func:`order_by_dependency`), their vertices ordered so that the
     rest volume V0 = (t1 - b) . ((t2 - b) x (t3 - b)) / 6 is positive, V0 (mm^3), and the
     bottom vertex's tissue. Bottom vertices with other than three links, and columns over
     a sliver (:data:`COLUMN_MIN_QUALITY`), get none.
@@ -213,7 +244,9 @@ def link_columns(x: np.ndarray, links: np.ndarray, sheet: np.ndarray, region: np
     side2 = sum(np.sum((tri[:, a] - tri[:, b]) ** 2, axis=1) for a, b in ((0, 1), (1, 2), (2, 0)))
     ok = (4.0 * np.sqrt(3.0) * area >= COLUMN_MIN_QUALITY * side2) & (vol > 1e-6 * vol.max())
     tissue = np.where(region[col[:, 0]] == R.CENTRAL_TENDON, R.TISSUE_TENDON, R.TISSUE_MUSCLE)
-    return col[ok].astype(np.int32), vol[ok], tissue[ok].astype(np.int8)
+    col, vol, tissue = col[ok], vol[ok], tissue[ok]
+    order = order_by_dependency(col)
+    return col[order].astype(np.int32), vol[order], tissue[order].astype(np.int8)
 
 
 def build_model(mesh: DiaphragmMesh, pressures: str = "wall") -> Model:
@@ -243,6 +276,8 @@ def build_model(mesh: DiaphragmMesh, pressures: str = "wall") -> Model:
         all_edges, is_link = mesh_edges, np.zeros(len(mesh_edges), bool)
     links_last = np.argsort(is_link, kind="stable")  # the sheets' edges, then the links
     all_edges, is_link = all_edges[links_last], is_link[links_last]
+    # the links in dependency order, for the serial through-thickness sweep
+    all_edges[is_link] = all_edges[is_link][order_by_dependency(all_edges[is_link])]
     rest = np.linalg.norm(x[all_edges[:, 0]] - x[all_edges[:, 1]], axis=1)
     if np.any(rest <= 1e-9):
         bad = int(np.sum(rest <= 1e-9))
@@ -325,7 +360,7 @@ def build_model(mesh: DiaphragmMesh, pressures: str = "wall") -> Model:
     )
 
 
-__all__ = ["Model", "build_model", "link_columns", "PRESSURES", "model_from_springs", "build_adjacency", "vertex_areas_and_normals", "TOP", "BOTTOM"]
+__all__ = ["Model", "build_model", "link_columns", "dependency_levels", "PRESSURES", "model_from_springs", "build_adjacency", "vertex_areas_and_normals", "TOP", "BOTTOM"]
 
 
 def model_from_springs(x: np.ndarray, edges: np.ndarray, mass: np.ndarray,

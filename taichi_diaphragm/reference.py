@@ -10,7 +10,7 @@ import numpy as np
 
 from .config import Params
 from .drivers import AttachmentAxes, advance_phase, compute_control
-from .model import Model
+from .model import Model, dependency_levels
 
 
 class ReferenceSimulation:
@@ -265,19 +265,3 @@ class ReferenceSimulation:
                 x[i] += (wi * d_lam)[:, None] * n
                 x[j] -= (wj * d_lam)[:, None] * n
         return x
-
-
-def dependency_levels(constraints: np.ndarray) -> list[np.ndarray]:
-    """Indices of ``constraints`` (rows of vertex ids, taken in row order) grouped so
-    that processing the groups in turn, each group at once, equals processing the rows
-    one by one: a row's level is one more than the highest level among the earlier
-    rows that share a vertex with it, so no two rows of a level share a vertex."""
-    last = {}
-    level = np.zeros(len(constraints), np.int64)
-    for r, row in enumerate(constraints.tolist()):
-        lv = 1 + max((last.get(v, -1) for v in row), default=-1)
-        level[r] = lv
-        for v in row:
-            last[v] = lv
-    order = np.argsort(level, kind="stable")
-    return np.split(order, np.cumsum(np.bincount(level))[:-1])

@@ -115,3 +115,53 @@ def test_attachments_follow_their_transform_exactly_on_both_schedules():
         want = np.einsum("nij,nj->ni", t[:, :, :3], rest) + t[:, :, 3]
         np.testing.assert_allclose(sim.positions()[kin], want, rtol=0, atol=1e-12,
                                    err_msg=schedule)
+
+
+def test_dependency_order_changes_no_sweep_result():
+    """A serial Gauss-Seidel sweep in the order of :func:`order_by_dependency` gives the
+    same positions, to the bit, as in the given order (projections that share no vertex
+    commute), and consecutive constraints of the reordered list mostly share none."""
+    from taichi_diaphragm.model import order_by_dependency
+
+    rng = np.random.default_rng(3)
+    n = 300
+    rows = np.sort(rng.integers(0, n, (900, 2)), axis=1)
+    rows = rows[rows[:, 0] != rows[:, 1]]
+    rest = rng.uniform(0.5, 2.0, len(rows))
+    x0 = rng.normal(0.0, 1.0, (n, 3))
+
+    def sweep(order):
+        x = x0.copy()
+        for r in order:
+            i, j = rows[r]
+            d = x[i] - x[j]
+            length = np.sqrt(d @ d)
+            c = 0.5 * (length - rest[r]) / length * d
+            x[i] -= c
+            x[j] += c
+        return x
+
+    order = order_by_dependency(rows)
+    assert sorted(order.tolist()) == list(range(len(rows)))
+    assert not np.array_equal(order, np.arange(len(rows))), "the test must reorder"
+    assert np.array_equal(sweep(order), sweep(np.arange(len(rows))))
+    r = rows[order]
+    shared = np.mean([len(set(a) & set(b)) > 0 for a, b in zip(r[:-1], r[1:])])
+    given = np.mean([len(set(a) & set(b)) > 0 for a, b in zip(rows[:-1], rows[1:])])
+    assert shared <= given
+
+
+def test_the_model_lists_links_and_columns_in_dependency_order():
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+    from taichi_diaphragm.model import dependency_levels
+
+    model = build_model(generate_diaphragm(500))
+    for rows in (model.edges[model.link_edges], model.columns):
+        assert len(rows) > 100
+        levels = dependency_levels(rows)
+        assert np.array_equal(np.concatenate(levels), np.arange(len(rows))), \
+            "already in level order: reordering again changes nothing"
+        shared = sum(len(set(a) & set(b)) > 0 for a, b in zip(rows[:-1], rows[1:]))
+        assert shared <= len(levels) - 1, "neighbours in the list share a vertex only " \
+            "where one level ends"
+        assert len(levels) < len(rows) / 4
