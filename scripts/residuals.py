@@ -113,6 +113,9 @@ def main() -> int:
     # what ColouredGaussSeidel implements; the preset may default to XPBD constraints
     if hasattr(params.solver, "constraints"):
         params.solver.constraints = "cdm"
+    # the prediction is read from the parallel schedule's x_pred (the serial one relaxes
+    # it in place), and ColouredGaussSeidel runs on that solver
+    params.solver.schedule = "parallel"
     rep = time_step_report(model, params)
     limit = min(rep.dt_spring, rep.dt_network)
     if params.solver.dt > 0.9 * limit:   # as scripts/bench.py: keep finer meshes stable

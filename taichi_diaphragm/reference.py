@@ -90,8 +90,8 @@ class ReferenceSimulation:
             (p.solver.constraints, p.solver.sweep)]
         x_new = relax(x_new, p.tissues.muscle.relaxations, p.tissues.tendon.relaxations,
                       p.solver.relaxation_factor)
-        # v = v_pred + (x - x_pred) / dt, written as the solver does: (x - x_n) / dt plus
-        # the explicit-Euler offset v_pred - (x_pred - x_n) / dt
+        # v = v_pred + (x - x_pred) / dt: (x - x_n) / dt plus the explicit-Euler offset
+        # v_pred - (x_pred - x_n) / dt (the solver folds dt times it into x_prev)
         offset = np.where(free[:, None], v_new - (x_pred - x_old) / dt, 0.0) \
             if integ == "explicit_euler" else 0.0
         self.v = (x_new - x_old) / dt + offset
