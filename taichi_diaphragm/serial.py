@@ -223,17 +223,17 @@ class SerialSolver(SolverBase):
 
     @ti.kernel
     def measure_health(self):
-        """Largest edge strain |L - L0| / L0 and a flag for non-finite positions."""
+        """Largest edge strain |L - L0| / L0 into ``max_strain``; inf if a position is
+        not finite."""
         self.max_strain[None] = 0.0
-        self.bad[None] = 0
-        ti.loop_config(serialize=True)
-        for i in range(self.n):
-            if not self.is_finite(self.x[i]):
-                self.bad[None] = 1
         ti.loop_config(serialize=True)
         for e in range(self.e):
             self.max_strain[None] = ti.max(self.max_strain[None], self.strain(
                 e, self.edge_ends[e][0], self.edge_ends[e][1]))
+        ti.loop_config(serialize=True)
+        for i in range(self.n):
+            if not self.is_finite(self.x[i]):
+                self.max_strain[None] = ti.math.inf
 
     # ------------------------------------------------------------------ schedule
     def start_from_positions(self) -> None:

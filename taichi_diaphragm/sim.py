@@ -272,8 +272,8 @@ class Simulation:
         s = self.solver
         s.measure_health()
         strain = float(s.max_strain[None])
-        if s.bad[None] or not math.isfinite(strain) or strain > self.params.solver.max_strain:
-            what = ("non-finite positions (NaN or Inf)" if s.bad[None] or not math.isfinite(strain)
+        if not math.isfinite(strain) or strain > self.params.solver.max_strain:
+            what = ("non-finite positions (NaN or Inf)" if not math.isfinite(strain)
                     else f"runaway strain {strain:.3g} > solver.max_strain "
                          f"{self.params.solver.max_strain}")
             bad_step, bad_time = self.step_count, self.time

@@ -187,8 +187,9 @@ class SolverBase:
         self.v = vec(3, float, shape=n)
         self.force = None                       # allocated by forces_field()
         # diagnostics
+        # largest edge strain, inf for non-finite positions (no flag of its own: an i32
+        # scalar beside this one read back as garbage on Vulkan in f64)
         self.max_strain = ti.field(float, shape=())
-        self.bad = ti.field(ti.i32, shape=())
 
     def upload(self, m: Model) -> None:
         """Copy the static model into the fields (same sizes); the state is kept."""
@@ -509,12 +510,12 @@ class ParallelSolver(SolverBase):
 
     @ti.kernel
     def measure_health(self):
-        """Largest edge strain |L - L0| / L0 and a flag for non-finite positions."""
+        """Largest edge strain |L - L0| / L0 into ``max_strain``; inf if a position is
+        not finite."""
         self.max_strain[None] = 0.0
-        self.bad[None] = 0
         for i in range(self.n):
             if not self.is_finite(self.x[i]):
-                self.bad[None] = 1
+                ti.atomic_max(self.max_strain[None], ti.math.inf)
             for a in range(self.adj_ptr[i], self.adj_ptr[i + 1]):
                 ti.atomic_max(self.max_strain[None],
                               self.strain(self.adj_edge[a], i, self.adj_other[a]))

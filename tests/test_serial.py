@@ -165,3 +165,21 @@ def test_the_model_lists_links_and_columns_in_dependency_order():
         assert shared <= len(levels) - 1, "neighbours in the list share a vertex only " \
             "where one level ends"
         assert len(levels) < len(rows) / 4
+
+
+@pytest.mark.parametrize("schedule", ["serial", "parallel"])
+def test_a_non_finite_position_is_caught_and_rolled_back(schedule):
+    """One NaN position is reported as such at the next health check, on both
+    schedules, and the state goes back to the last good one."""
+    from taichi_diaphragm.stability import SimulationDiverged
+
+    sim = _sim(schedule, small_dome())
+    sim.step(10)
+    good = sim.positions()
+    x = good.copy()
+    x[int(np.flatnonzero(sim.model.free)[3])] = np.nan
+    sim.solver.x.from_numpy(x)
+    with pytest.raises(SimulationDiverged, match="non-finite positions"):
+        sim.step(10)
+    assert sim.step_count == 10
+    np.testing.assert_array_equal(sim.positions(), good)
