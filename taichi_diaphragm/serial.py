@@ -228,8 +228,8 @@ class SerialSolver(SolverBase):
         self.max_strain[None] = 0.0
         ti.loop_config(serialize=True)
         for e in range(self.e):
-            self.max_strain[None] = ti.max(self.max_strain[None], self.strain(
-                e, self.edge_ends[e][0], self.edge_ends[e][1]))
+            self.max_strain[None] = ti.max(self.max_strain[None], ti.cast(self.strain(
+                e, self.edge_ends[e][0], self.edge_ends[e][1]), ti.f32))
         ti.loop_config(serialize=True)
         for i in range(self.n):
             if not self.is_finite(self.x[i]):

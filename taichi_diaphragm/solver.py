@@ -187,9 +187,10 @@ class SolverBase:
         self.v = vec(3, float, shape=n)
         self.force = None                       # allocated by forces_field()
         # diagnostics
-        # largest edge strain, inf for non-finite positions (no flag of its own: an i32
-        # scalar beside this one read back as garbage on Vulkan in f64)
-        self.max_strain = ti.field(float, shape=())
+        # largest edge strain, inf for non-finite positions; f32 whatever the precision,
+        # because an f64 atomic_max on Vulkan (lavapipe) wrote garbage into it and into
+        # the 4 bytes beside it, while the positions were right
+        self.max_strain = ti.field(ti.f32, shape=())
 
     def upload(self, m: Model) -> None:
         """Copy the static model into the fields (same sizes); the state is kept."""
@@ -517,8 +518,8 @@ class ParallelSolver(SolverBase):
             if not self.is_finite(self.x[i]):
                 ti.atomic_max(self.max_strain[None], ti.math.inf)
             for a in range(self.adj_ptr[i], self.adj_ptr[i + 1]):
-                ti.atomic_max(self.max_strain[None],
-                              self.strain(self.adj_edge[a], i, self.adj_other[a]))
+                ti.atomic_max(self.max_strain[None], ti.cast(
+                    self.strain(self.adj_edge[a], i, self.adj_other[a]), ti.f32))
 
     # ------------------------------------------------------------------ schedule
     def start_from_positions(self) -> None:
