@@ -53,6 +53,8 @@ NS_FORMULA = "ns per edge-iteration = time per step / (edges x (Jacobi sweeps + 
 TARGET_STEPS_7K = 2000.0
 TARGET_STEPS_1M = 10.0
 TARGET_BYTES_PER_VERTEX = 200.0
+#: serial and parallel within this fraction of each other are a tie (the noise here)
+TIE = 0.05
 
 
 # ============================================================================ helpers
@@ -653,10 +655,12 @@ def markdown(R: dict) -> str:
                  "picks (serial up to `sim.SERIAL_MAX_VERTICES` vertices):")
         L.append("")
         L.append("| vertices | prec | serial steps/s | parallel steps/s | serial / parallel "
-                 "| faster | auto picks |")
+                 f"| faster (a tie within {TIE:.0%}) | auto picks |")
         L.append("| --- | --- | --- | --- | --- | --- | --- |")
         for a in R["auto"]:
-            ok = "" if a["auto"] == a["faster"] else " (**the slower**)"
+            tie = abs(a["ratio"] - 1.0) < TIE
+            a["faster"] = "tie" if tie else ("serial" if a["ratio"] > 1 else "parallel")
+            ok = "" if tie or a["auto"] == a["faster"] else " (**the slower**)"
             L.append(f"| {a['vertices']:,} | {a['precision']} | {fmt(a['steps_per_s']['serial'])} | "
                      f"{fmt(a['steps_per_s']['parallel'])} | {a['ratio']:.2f} | {a['faster']} | "
                      f"{a['auto']}{ok} |")
@@ -943,6 +947,9 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=2,
                     help="with --threads: interleaved rounds over the thread counts (best kept)")
     ap.add_argument("--json", type=Path, default=ROOT / "out" / "bench.json")
+    ap.add_argument("--from-json", type=Path, metavar="JSON",
+                    help="measure nothing: write the markdown (and with --update-docs the "
+                    "docs section) again from the JSON of an earlier run")
     ap.add_argument("--update-docs", action="store_true")
     ap.add_argument("--docs", type=Path, default=ROOT / "docs" / "benchmarks.md")
     args = ap.parse_args()
@@ -961,6 +968,13 @@ def main() -> int:
     log = lambda *a: print(*a, file=sys.stderr, flush=True)  # noqa: E731
     if args.threads:
         return main_threads(args, sizes, log)
+    if args.from_json:
+        md = markdown(json.loads(args.from_json.read_text()))
+        print(md)
+        if args.update_docs:
+            update_docs(md, args.docs)
+            log(f"updated {args.docs}")
+        return 0
 
     R = {"machine": machine(), "argv": " ".join(sys.argv[1:]), "args": {
         k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "worker"},
