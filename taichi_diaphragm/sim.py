@@ -125,7 +125,9 @@ class Simulation:
 
     def _make_solver(self) -> None:
         """The solver of the schedule that ``params.solver`` picks, with the model and
-        masses uploaded and the state (x, x_prev, v) of the one it replaces, if any."""
+        masses uploaded and the state (x, x_prev, v) of the one it replaces, if any.
+        Taichi 1.7 cannot free fields one by one, so a replaced solver's fields stay
+        allocated (about 200 B a vertex) until Taichi restarts."""
         from .serial import SerialSolver  # imports taichi only once a backend is chosen
         from .solver import ParallelSolver
 
