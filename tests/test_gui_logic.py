@@ -34,6 +34,15 @@ def test_every_slider_range_is_accepted_by_the_parameters():
             assert C.get_value(C.with_value(p, s.path, v), s.path) == pytest.approx(v)
 
 
+def test_every_choice_is_accepted_by_the_default_parameters():
+    """Each button of each choice row (schedule included) gives valid parameters."""
+    p = Params()
+    for _label, path, options in C.CHOICES:
+        for v in options:
+            assert C.get_value(C.with_value(p, path, v), path) == v
+    assert ("schedule", "solver.schedule", ("auto", "serial", "parallel")) in C.CHOICES
+
+
 def test_with_value_copies_converts_and_validates():
     p = Params()
     q = C.with_value(p, "tissues.tendon.relaxations", 7.6)

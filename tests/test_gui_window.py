@@ -494,3 +494,23 @@ def test_paint_mode_relabels_the_running_simulation(display, tmp_path):
 
     b, a = read_png(tmp_path / "before.png"), read_png(tmp_path / "after.png")
     assert greenish(a) > greenish(b) + 500, (greenish(b), greenish(a), green)
+
+
+def test_switching_the_schedule_in_the_window_keeps_the_run_going(display, tmp_path):
+    """The "schedule" and "sweep" choices of the Developer panel swap the solver of the
+    running simulation: auto (serial on the CPU at 6k vertices) -> parallel, then
+    Gauss-Seidel sweeps on auto, which run on the parallel schedule; the breath goes on."""
+    script = write_script(tmp_path / "switch.yaml", [
+        {"frame": 5, "set": {"solver.schedule": "parallel"}},
+        {"frame": 15, "set": {"solver.schedule": "auto", "solver.sweep": "gauss_seidel"}},
+        {"frame": 40, "quit": True}])
+    proc = start_gui(tmp_path, display, "--script", script)
+    code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert dump["params"]["solver"]["schedule"] == "auto"
+    assert dump["params"]["solver"]["sweep"] == "gauss_seidel"
+    assert dump["schedule"] == "parallel", "Gauss-Seidel sweeps run on the parallel schedule"
+    m = dump["metrics"]
+    assert all(np.isfinite(v) for v in m.values()), m
+    assert dump["chart_min_right_mm"] < -1.0, "the dome descended during the run"
