@@ -923,7 +923,8 @@ def main() -> int:
     ap.add_argument("--probe", help=argparse.SUPPRESS)
     ap.add_argument("--sizes", type=int, nargs="+", help=f"vertex counts (default {SIZES})")
     ap.add_argument("--quick", action="store_true", help=f"sizes {QUICK_SIZES}, 3 repeats")
-    ap.add_argument("--backends", nargs="+", default=ARCHES, help="arches to try")
+    ap.add_argument("--backends", "--arch", nargs="+", default=ARCHES, dest="backends",
+                    help="arches to try (e.g. --arch cuda, --arch vulkan cpu)")
     ap.add_argument("--precisions", nargs="+", default=["f32", "f64"])
     ap.add_argument("--schedules", nargs="+", default=["serial", "parallel"],
                     choices=["serial", "parallel"],
