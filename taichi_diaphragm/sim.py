@@ -28,9 +28,9 @@ from .stability import SimulationDiverged, check_time_step
 HEALTH_CHECK_EVERY = 10  #: steps between NaN / runaway-strain checks (and backups)
 INTEGRATORS = {"verlet": 0, "symplectic_euler": 1, "explicit_euler": 2}
 #: ``solver.schedule: auto`` runs the serial schedule on the CPU up to this many vertices.
-#: On 2 cores it was faster at every linked mesh measured (up to 59k vertices: 51 against
-#: 38 steps/s), as fast at 245k unlinked (33 against 32) and slower at 979k (7.1 against
-#: 10.3), where two threads share the DRAM bandwidth (``scripts/bench.py``,
+#: On 2 cores it was faster at every linked mesh measured (up to 59k vertices: 68 against
+#: 52 steps/s in f32), as fast at 245k unlinked (33 against 32) and slower at 979k (7.6
+#: against 11.3), where two threads share the DRAM bandwidth (``scripts/bench.py``,
 #: docs/benchmarks.md)
 SERIAL_MAX_VERTICES = 200_000
 CPU_BACKENDS = ("x64", "arm64", "cpu")
@@ -202,8 +202,8 @@ class Simulation:
                                     self.model.loaded_area_mm2 * 1e-6)
             self.control = c
             s.integrate_vertices(
-                np.ascontiguousarray(c.transforms, self._float), INTEGRATORS[sp.integrator], dt, ti_.muscle.membrane_stiffness,
-                ti_.tendon.membrane_stiffness,
+                np.ascontiguousarray(c.transforms, self._float), INTEGRATORS[sp.integrator],
+                dt, ti_.muscle.membrane_stiffness, ti_.tendon.membrane_stiffness,
                 sp.viscosity, sp.spring_damping, sp.drag,
                 0 if sp.spring_model == "hooke" else 1, sp.basafa_k2_ratio,
                 sp.basafa_limit_strain, c.load_caudal, c.load_normal,
