@@ -326,7 +326,8 @@ def profile_kernels(sim, ti, steps: int) -> dict:
     owners = {}
     for obj in (sim.solver, sim.through_thickness_element()):
         if obj is not None:
-            owners.update({n: obj for n, v in vars(type(obj)).items()
+            owners.update({n: obj for klass in type(obj).__mro__
+                           for n, v in vars(klass).items()
                            if getattr(v, "_is_wrapped_kernel", False)})
     names = list(owners)
     totals = {n: 0.0 for n in names}

@@ -89,14 +89,12 @@ class SerialSolver(SolverBase):
             out[i] = out[i] + f
             out[j] = out[j] - f
 
-    @ti.kernel
-    def accumulate_spring_forces(self, out: ti.template(), et_muscle: float, et_tendon: float,
-                                 viscosity: float,
-                                 spring_damping: float, drag: float, spring_model: ti.i32,
-                                 k2_ratio: float, limit: float, load_caudal: float,
-                                 load_normal: float, support: float, stiffening: float):
-        """The forces of the current state into ``out`` (:meth:`forces_field`), for
-        inspection only: the step computes them inside :meth:`integrate_vertices`."""
+    @ti.func
+    def forces_into(self, out: ti.template(), et_muscle, et_tendon, viscosity,
+                    spring_damping, drag, spring_model, k2_ratio, limit, load_caudal,
+                    load_normal, support, stiffening):
+        """Every vertex's external force into ``out``, then every edge's added to both
+        ends (:meth:`add_edge_forces`)."""
         ti.loop_config(serialize=True)
         for i in range(self.n):
             out[i] = self.external_force(i, drag, load_caudal, load_normal, support,
@@ -104,12 +102,10 @@ class SerialSolver(SolverBase):
         self.add_edge_forces(out, et_muscle, et_tendon, viscosity, spring_damping,
                              spring_model, k2_ratio, limit)
 
-    @ti.kernel
-    def integrate_vertices(self, transforms: ti.types.ndarray(ndim=3), integrator: ti.i32,
-                           dt: float, et_muscle: float, et_tendon: float, viscosity: float,
-                           spring_damping: float, drag: float, spring_model: ti.i32,
-                           k2_ratio: float, limit: float, load_caudal: float,
-                           load_normal: float, support: float, stiffening: float):
+    @ti.func
+    def predict_vertices(self, transforms: ti.template(), integrator, dt, et_muscle,
+                         et_tendon, viscosity, spring_damping, drag, spring_model, k2_ratio,
+                         limit, load_caudal, load_normal, support, stiffening):
         """The edge forces at x_n into ``dx``, then per vertex the prediction
         (:meth:`integrate_vertex`) into ``x``, and the velocity's origin into ``x_prev``."""
         self.add_edge_forces(self.dx, et_muscle, et_tendon, viscosity, spring_damping,

@@ -161,10 +161,11 @@ class SolverBase:
     """The fields both schedules share (the model's per-vertex and per-edge values, the
     state, the control) and the per-vertex and per-edge maths on them.
 
-    A schedule adds its topology (:meth:`upload_topology`) and its kernels:
-    ``integrate_vertices``, ``relax_distance_constraints``,
-    ``relax_compliant_constraints``, ``update_velocities``, ``measure_health`` and
-    ``accumulate_spring_forces``, and the Python loop :meth:`relax` over the passes.
+    A schedule adds its topology (:meth:`upload_topology`), the ``@ti.func``s
+    ``forces_into`` and ``predict_vertices`` that the kernels here call, its kernels
+    ``relax_distance_constraints``, ``relax_compliant_constraints``,
+    ``update_velocities`` and ``measure_health``, and the Python loop ``relax`` over the
+    passes.
     """
 
     def __init__(self, model: Model):
@@ -224,6 +225,33 @@ class SolverBase:
         if self.force is None:
             self.force = ti.Vector.field(3, float, shape=self.n)
         return self.force
+
+    # ------------------------------------------------------------------ kernels
+    @ti.kernel
+    def accumulate_spring_forces(self, out: ti.template(), et_muscle: float, et_tendon: float,
+                                 viscosity: float,
+                                 spring_damping: float, drag: float, spring_model: ti.i32,
+                                 k2_ratio: float, limit: float, load_caudal: float,
+                                 load_normal: float, support: float, stiffening: float):
+        """The forces of the current state into ``out`` (:meth:`forces_field`), for
+        inspection only: the step computes them inside :meth:`integrate_vertices`. The
+        schedule's ``forces_into`` lays out the work."""
+        self.forces_into(out, et_muscle, et_tendon, viscosity, spring_damping, drag,
+                         spring_model, k2_ratio, limit, load_caudal, load_normal, support,
+                         stiffening)
+
+    @ti.kernel
+    def integrate_vertices(self, transforms: ti.types.ndarray(ndim=3), integrator: ti.i32,
+                           dt: float, et_muscle: float, et_tendon: float, viscosity: float,
+                           spring_damping: float, drag: float, spring_model: ti.i32,
+                           k2_ratio: float, limit: float, load_caudal: float,
+                           load_normal: float, support: float, stiffening: float):
+        """The prediction of every vertex from the forces at x_n (:meth:`integrate_vertex`,
+        ``transforms`` the control's (N_REGIONS, 3, 4) [R | t] per region); the
+        schedule's ``predict_vertices`` says where it lands."""
+        self.predict_vertices(transforms, integrator, dt, et_muscle, et_tendon, viscosity,
+                              spring_damping, drag, spring_model, k2_ratio, limit,
+                              load_caudal, load_normal, support, stiffening)
 
     # ------------------------------------------------------------------ per vertex
     @ti.func
@@ -375,29 +403,24 @@ class ParallelSolver(SolverBase):
                                  k2_ratio, limit)
         return f
 
-    @ti.kernel
-    def accumulate_spring_forces(self, out: ti.template(), et_muscle: float, et_tendon: float,
-                                 viscosity: float,
-                                 spring_damping: float, drag: float, spring_model: ti.i32,
-                                 k2_ratio: float, limit: float, load_caudal: float,
-                                 load_normal: float, support: float, stiffening: float):
-        """The forces of the current state into ``out`` (:meth:`forces_field`), for
-        inspection only: the step computes them inside :meth:`integrate_vertices`."""
+    @ti.func
+    def forces_into(self, out: ti.template(), et_muscle, et_tendon, viscosity,
+                    spring_damping, drag, spring_model, k2_ratio, limit, load_caudal,
+                    load_normal, support, stiffening):
+        """Every vertex's force gathered into ``out`` (:meth:`vertex_force`)."""
         for i in range(self.n):
             out[i] = self.vertex_force(i, et_muscle, et_tendon, viscosity,
                                        spring_damping, drag, spring_model, k2_ratio,
                                        limit, load_caudal, load_normal, support,
                                        stiffening)
 
-    @ti.kernel
-    def integrate_vertices(self, transforms: ti.types.ndarray(ndim=3), integrator: ti.i32,
-                           dt: float, et_muscle: float, et_tendon: float, viscosity: float,
-                           spring_damping: float, drag: float, spring_model: ti.i32,
-                           k2_ratio: float, limit: float, load_caudal: float,
-                           load_normal: float, support: float, stiffening: float):
-        """Prediction ``x_pred`` of every vertex from the forces at x_n
-        (:meth:`integrate_vertex`); ``x`` is only read, so the gathers see one consistent
-        state, and ``x_prev`` takes the velocity's origin."""
+    @ti.func
+    def predict_vertices(self, transforms: ti.template(), integrator, dt, et_muscle,
+                         et_tendon, viscosity, spring_damping, drag, spring_model, k2_ratio,
+                         limit, load_caudal, load_normal, support, stiffening):
+        """Prediction ``x_pred`` of every vertex (:meth:`integrate_vertex`) from the
+        gathered forces; ``x`` is only read, so the gathers see one consistent state, and
+        ``x_prev`` takes the velocity's origin."""
         for i in range(self.n):
             force = ti.Vector([0.0, 0.0, 0.0])
             if self.inv_mass[i] != 0.0:
