@@ -33,7 +33,7 @@ import numpy as np
 import taichi as ti
 
 from .coloring import Colouring, colour_edges
-from .solver import ParallelSolver, compliant_multiplier_step, tissue_compliance_dt2
+from .solver import ParallelSolver, tissue_compliance_dt2
 
 
 @ti.data_oriented
@@ -123,9 +123,8 @@ class ColouredGaussSeidel:
                     lam = self.edge_lam[e]
                 xij = x[i] - x[j]
                 length = xij.norm()
-                d_lam = omega * compliant_multiplier_step(
-                    length - s.rest_length(e), wi + wj, lam,
-                    s.compliance_dt2(e, alpha_muscle, alpha_tendon))
+                d_lam = omega * s.distance_multiplier_step(e, length, wi + wj, lam,
+                                                           alpha_muscle, alpha_tendon)
                 self.edge_lam[e] = lam + d_lam
                 n = xij / ti.max(length, 1e-12)
                 x[i] += wi * d_lam * n

@@ -20,7 +20,7 @@ import numpy as np
 import taichi as ti
 
 from .model import Model
-from .solver import (SolverBase, compliant_multiplier_step, distance_correction)
+from .solver import SolverBase, distance_correction
 
 #: ``degree`` packs a vertex's muscle edges in its low bits and its tendon edges above
 DEGREE_SHIFT = 16
@@ -164,9 +164,8 @@ class SerialSolver(SolverBase):
                 xij = self.x[i] - self.x[j]
                 length = xij.norm()
                 d_lam = omega / ti.max(self.total_degree(i), self.total_degree(j)) \
-                    * compliant_multiplier_step(length - self.rest_length(e), wi + wj, lam,
-                                                self.compliance_dt2(e, alpha_muscle,
-                                                                    alpha_tendon))
+                    * self.distance_multiplier_step(e, length, wi + wj, lam, alpha_muscle,
+                                                    alpha_tendon)
                 self.lam[e] = lam + d_lam
                 g = d_lam / ti.max(length, 1e-12) * xij
                 self.dx[i] = self.dx[i] + wi * g

@@ -357,6 +357,14 @@ class SolverBase:
         return (alpha_tendon if self.is_tendon(e) else alpha_muscle) * self.edge_inv_geom[e]
 
     @ti.func
+    def distance_multiplier_step(self, e, length, w_sum, lam, alpha_muscle, alpha_tendon):
+        """d_lambda of edge e's XPBD distance constraint C = |x_ij| - L_e at ``length``
+        (:func:`compliant_multiplier_step` with w_i + w_j = ``w_sum`` and alpha~ from
+        :meth:`compliance_dt2`), before any scale of the sweep."""
+        return compliant_multiplier_step(length - self.rest_length(e), w_sum, lam,
+                                         self.compliance_dt2(e, alpha_muscle, alpha_tendon))
+
+    @ti.func
     def strain(self, e, i, j):
         """|L - L0| / L0 of edge e = ij."""
         rest = self.rest_length(e)
@@ -482,9 +490,8 @@ class ParallelSolver(SolverBase):
                     xij = xi - src[j]
                     length = xij.norm()
                     d_lam = omega / ti.max(deg_i, self.adj_ptr[j + 1] - self.adj_ptr[j]) \
-                        * compliant_multiplier_step(
-                            length - self.rest_length(e), wi + self.inv_mass[j], lam,
-                            self.compliance_dt2(e, alpha_muscle, alpha_tendon))
+                        * self.distance_multiplier_step(e, length, wi + self.inv_mass[j], lam,
+                                                        alpha_muscle, alpha_tendon)
                     self.lam[a] = lam + d_lam
                     acc += wi * d_lam / ti.max(length, 1e-12) * xij
         return xi + acc
@@ -674,9 +681,8 @@ class ThroughThickness:
             if wi + wj > 0.0:
                 xij = x[i] - x[j]
                 length = xij.norm()
-                d_lam = compliant_multiplier_step(
-                    length - s.rest_length(e), wi + wj, lam,
-                    s.compliance_dt2(e, alpha_muscle, alpha_tendon))
+                d_lam = s.distance_multiplier_step(e, length, wi + wj, lam, alpha_muscle,
+                                                   alpha_tendon)
                 n = xij / ti.max(length, 1e-12)
                 x[i] += wi * d_lam * n
                 x[j] -= wj * d_lam * n
