@@ -98,3 +98,13 @@ def current_threads() -> int | None:
 
 def current_backend() -> str | None:
     return None if _current is None else _current["name"]
+
+
+def on_gpu_hardware(backend: str) -> bool:
+    """Whether ``backend`` (a running backend's name) runs on a GPU: CUDA and Metal
+    always; Vulkan and OpenGL when the machine shows a GPU (:func:`_has_gpu_device`),
+    since without one their device is the CPU (lavapipe), where every launch costs
+    about 2 ms (docs/benchmarks.md)."""
+    if backend in ("cuda", "metal"):
+        return True
+    return backend in ("vulkan", "opengl") and _has_gpu_device()

@@ -93,23 +93,29 @@ def colour_model(model, order: str = "degree") -> Colouring:
     return colour_vertices(model.adj_ptr, model.adj_other, order=order)
 
 
-def colour_edges(edges: np.ndarray, n_vertices: int) -> Colouring:
-    """Greedy colouring of the edges so that no two edges of one colour share a vertex
-    (for constraint-parallel Gauss-Seidel, which moves both ends of an edge): each edge,
-    in index order, takes the smallest colour neither end has yet. It uses at most
-    2 max degree - 1 colours. The returned :class:`Colouring` is over edges: ``colour[e]``,
-    and ``order``/``ptr`` group edge ids by colour."""
-    e = np.asarray(edges, np.int64).reshape(-1, 2)
-    if len(e) and (e.min() < 0 or e.max() >= n_vertices):
-        raise ValueError("an edge refers to a vertex outside 0 .. N - 1")
-    used = [0] * n_vertices          # bit c set: the vertex has an edge of colour c
+def colour_constraints(rows: np.ndarray, n_vertices: int) -> Colouring:
+    """Greedy colouring of constraints, given as rows of the vertex ids each one moves
+    ((E, 2) edges, (C, 4) columns), so that no two constraints of one colour share a
+    vertex: each row, in order, takes the smallest colour none of its vertices has yet.
+    Edges need at most 2 max degree - 1 colours. The constraints of a colour can be
+    projected at once, in place, by one parallel launch (constraint-parallel
+    Gauss-Seidel), and a serial sweep colour by colour gives the same result. The
+    returned :class:`Colouring` is over the rows: ``colour[r]``, and ``order``/``ptr``
+    group row ids by colour."""
+    r = np.asarray(rows, np.int64)
+    r = r.reshape(len(r), -1)
+    if r.size and (r.min() < 0 or r.max() >= n_vertices):
+        raise ValueError("a constraint refers to a vertex outside 0 .. N - 1")
+    used = [0] * n_vertices          # bit c set: the vertex has a constraint of colour c
     colour_l = []
-    for i, j in e.tolist():
-        taken = used[i] | used[j]
+    for row in r.tolist():
+        taken = 0
+        for v in row:
+            taken |= used[v]
         c = (~taken & (taken + 1)).bit_length() - 1   # lowest clear bit
         colour_l.append(c)
-        used[i] |= 1 << c
-        used[j] |= 1 << c
+        for v in row:
+            used[v] |= 1 << c
     colour = np.asarray(colour_l, np.int32)
     n_colours = int(colour.max()) + 1 if len(colour) else 0
     grouped = np.argsort(colour, kind="stable").astype(np.int32)

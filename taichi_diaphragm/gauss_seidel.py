@@ -32,7 +32,7 @@ Use, on a Simulation's solver (positions in ``x``, prediction in ``x_pred``)::
 import numpy as np
 import taichi as ti
 
-from .coloring import Colouring, colour_edges
+from .coloring import Colouring, colour_constraints
 from .solver import ParallelSolver, tissue_compliance_dt2
 
 
@@ -55,7 +55,7 @@ class ColouredGaussSeidel:
                  edges: np.ndarray | None = None):
         """``colouring``: of the vertices (``colour_model``), for the CDM sweeps.
         ``edges``: the model's (E, 2) edges, for the XPBD sweeps (coloured by edge on
-        first use, :func:`~taichi_diaphragm.coloring.colour_edges`)."""
+        first use, :func:`~taichi_diaphragm.coloring.colour_constraints`)."""
         if colouring.n_vertices != solver.n:
             raise ValueError(f"the colouring has {colouring.n_vertices} vertices, the solver "
                              f"{solver.n}")
@@ -75,7 +75,7 @@ class ColouredGaussSeidel:
         if self._edges is None:
             raise ValueError("XPBD Gauss-Seidel sweeps need the model's edges "
                              "(ColouredGaussSeidel(solver, colouring, edges=model.edges))")
-        ec = colour_edges(self._edges, self.solver.n)
+        ec = colour_constraints(self._edges, self.solver.n)
         e = max(len(self._edges), 1)
         self.edge_order = ti.field(ti.i32, shape=e)
         self.edge_ends = ti.Vector.field(2, ti.i32, shape=e)

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import regions as R
+from .coloring import colour_constraints
 from .config import PRESSURES
 from .mesh.bundle import BOTTOM, TOP, DiaphragmMesh, MeshError
 
@@ -55,6 +56,11 @@ class Model:
     """(C,) float64: each column's rest volume V0 > 0 (mm^3)"""
     column_tissue: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))
     """(C,) int8: the bottom vertex's tissue, regions.TISSUE_*"""
+    link_colour_ptr: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int32))
+    """(K + 1,) int32: the links of colour k are ``link_edges[ptr[k]:ptr[k + 1]]``
+    (:func:`order_by_colour`)"""
+    column_colour_ptr: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int32))
+    """(K + 1,) int32: the columns of colour k are ``columns[ptr[k]:ptr[k + 1]]``"""
 
     @property
     def n_vertices(self) -> int:
@@ -178,47 +184,32 @@ def load_taper(x: np.ndarray, kinematic: np.ndarray, width_mm: float = LOAD_TAPE
 COLUMN_MIN_QUALITY = 0.3
 
 
-def dependency_levels(constraints: np.ndarray) -> list[np.ndarray]:
-    """Indices of ``constraints`` (rows of vertex ids, taken in row order) grouped so
-    that processing the groups in turn, each group at once, equals processing the rows
-    one by one: a row's level is one more than the highest level among the earlier
-    rows that share a vertex with it, so no two rows of a level share a vertex.
+def order_by_colour(rows: np.ndarray, n_vertices: int):
+    """``(order, ptr)``: the permutation that lists the constraints ``rows`` (vertex ids
+    per row) colour by colour (:func:`~taichi_diaphragm.coloring.colour_constraints`,
+    in row order within a colour), and the (K + 1,) offsets of the K colours in it.
 
-    Two Gauss-Seidel projections that share no vertex commute, so any order that keeps
-    every pair that shares one in its order gives the same result, to the bit; the
-    levels in turn are such an order (:func:`order_by_dependency`)."""
-    last = {}
-    level = np.zeros(len(constraints), np.int64)
-    for r, row in enumerate(np.asarray(constraints).tolist()):
-        lv = 1 + max((last.get(v, -1) for v in row), default=-1)
-        level[r] = lv
-        for v in row:
-            last[v] = lv
-    order = np.argsort(level, kind="stable")
-    return np.split(order, np.cumsum(np.bincount(level))[:-1])
-
-
-def order_by_dependency(constraints: np.ndarray) -> np.ndarray:
-    """The permutation that lists ``constraints`` level by level
-    (:func:`dependency_levels`): a serial Gauss-Seidel sweep in this order gives the
-    same result as in the given one, and consecutive rows mostly share no vertex, so a
-    CPU overlaps their arithmetic instead of waiting for each one's result."""
-    if len(constraints) == 0:
-        return np.zeros(0, np.int64)
-    return np.concatenate(dependency_levels(constraints))
+    No two constraints of a colour share a vertex, so a serial Gauss-Seidel sweep in
+    this order does for every constraint the arithmetic of projecting each colour at
+    once, in parallel: the CPU's serial sweep and a GPU's launch per colour agree. Consecutive
+    rows of a colour share no vertex either, so a CPU overlaps their arithmetic instead
+    of waiting for each one's result."""
+    c = colour_constraints(rows, n_vertices)
+    return c.order.astype(np.int64), c.ptr.astype(np.int32)
 
 
 def link_columns(x: np.ndarray, links: np.ndarray, sheet: np.ndarray, region: np.ndarray):
     """The through-thickness elements: one tetrahedron per bottom vertex linked to the
     three vertices of a top triangle (thesis Algorithm 3 links exactly so).
 
-    Returns ``(columns, volume, tissue)``: rows (bottom, t1, t2, t3), listed in
-    dependency order (:func:`order_by_dependency`), their vertices ordered so that the
-    rest volume V0 = (t1 - b) . ((t2 - b) x (t3 - b)) / 6 is positive, V0 (mm^3), and the
-    bottom vertex's tissue. Bottom vertices with other than three links, and columns over
-    a sliver (:data:`COLUMN_MIN_QUALITY`), get none.
+    Returns ``(columns, volume, tissue, colour_ptr)``: rows (bottom, t1, t2, t3), listed
+    colour by colour (:func:`order_by_colour`), their vertices ordered so that the rest
+    volume V0 = (t1 - b) . ((t2 - b) x (t3 - b)) / 6 is positive, V0 (mm^3), the bottom
+    vertex's tissue, and the offsets of the colours. Bottom vertices with other than
+    three links, and columns over a sliver (:data:`COLUMN_MIN_QUALITY`), get none.
     """
-    empty = (np.zeros((0, 4), np.int32), np.zeros(0), np.zeros(0, np.int8))
+    empty = (np.zeros((0, 4), np.int32), np.zeros(0), np.zeros(0, np.int8),
+             np.zeros(1, np.int32))
     if len(links) == 0:
         return empty
     links = np.asarray(links, np.int64)
@@ -245,8 +236,8 @@ def link_columns(x: np.ndarray, links: np.ndarray, sheet: np.ndarray, region: np
     ok = (4.0 * np.sqrt(3.0) * area >= COLUMN_MIN_QUALITY * side2) & (vol > 1e-6 * vol.max())
     tissue = np.where(region[col[:, 0]] == R.CENTRAL_TENDON, R.TISSUE_TENDON, R.TISSUE_MUSCLE)
     col, vol, tissue = col[ok], vol[ok], tissue[ok]
-    order = order_by_dependency(col)
-    return col[order].astype(np.int32), vol[order], tissue[order].astype(np.int8)
+    order, ptr = order_by_colour(col, len(x))
+    return col[order].astype(np.int32), vol[order], tissue[order].astype(np.int8), ptr
 
 
 def build_model(mesh: DiaphragmMesh, pressures: str = "wall") -> Model:
@@ -276,8 +267,9 @@ def build_model(mesh: DiaphragmMesh, pressures: str = "wall") -> Model:
         all_edges, is_link = mesh_edges, np.zeros(len(mesh_edges), bool)
     links_last = np.argsort(is_link, kind="stable")  # the sheets' edges, then the links
     all_edges, is_link = all_edges[links_last], is_link[links_last]
-    # the links in dependency order, for the serial through-thickness sweep
-    all_edges[is_link] = all_edges[is_link][order_by_dependency(all_edges[is_link])]
+    # the links colour by colour, for the through-thickness sweep
+    link_order, link_colour_ptr = order_by_colour(all_edges[is_link], n)
+    all_edges[is_link] = all_edges[is_link][link_order]
     rest = np.linalg.norm(x[all_edges[:, 0]] - x[all_edges[:, 1]], axis=1)
     if np.any(rest <= 1e-9):
         bad = int(np.sum(rest <= 1e-9))
@@ -342,8 +334,8 @@ def build_model(mesh: DiaphragmMesh, pressures: str = "wall") -> Model:
         support_area = a_bot
     a = a_top
     ptr, adj_e, adj_o = build_adjacency(n, all_edges)
-    columns, column_volume, column_tissue = link_columns(x, mesh.links, mesh.sheet,
-                                                         mesh.region)
+    columns, column_volume, column_tissue, column_colour_ptr = link_columns(
+        x, mesh.links, mesh.sheet, mesh.region)
     return Model(
         rest_positions=x.copy(), faces=mesh.faces.copy(), sheet=mesh.sheet.copy(),
         region=mesh.region.copy(), edges=all_edges.astype(np.int32), rest_length=rest,
@@ -357,10 +349,11 @@ def build_model(mesh: DiaphragmMesh, pressures: str = "wall") -> Model:
         loaded_area_mm2=float(a.sum()), thickness_mm=thickness, pressures=pressures,
         n_membrane_edges=int((~is_link).sum()), columns=columns,
         column_volume=column_volume, column_tissue=column_tissue,
+        link_colour_ptr=link_colour_ptr, column_colour_ptr=column_colour_ptr,
     )
 
 
-__all__ = ["Model", "build_model", "link_columns", "dependency_levels", "PRESSURES", "model_from_springs", "build_adjacency", "vertex_areas_and_normals", "TOP", "BOTTOM"]
+__all__ = ["Model", "build_model", "link_columns", "order_by_colour", "PRESSURES", "model_from_springs", "build_adjacency", "vertex_areas_and_normals", "TOP", "BOTTOM"]
 
 
 def model_from_springs(x: np.ndarray, edges: np.ndarray, mass: np.ndarray,

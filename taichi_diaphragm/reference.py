@@ -10,7 +10,7 @@ import numpy as np
 
 from .config import Params
 from .drivers import AttachmentAxes, advance_phase, compute_control
-from .model import Model, dependency_levels
+from .model import Model
 
 
 class ReferenceSimulation:
@@ -25,7 +25,6 @@ class ReferenceSimulation:
         self.v = np.zeros_like(self.x)
         self.axes = AttachmentAxes.from_rest(model.rest_positions, model.region)
         self.phase = 0.0
-        self._levels = None  # dependency_levels of the links and columns, on first use
 
     def forces(self, load_caudal: float, load_normal: float) -> np.ndarray:
         m, p = self.model, self.params
@@ -162,17 +161,16 @@ class ReferenceSimulation:
         alpha~ = V0 / (E_c dt^2) and d_lambda = (-C - alpha~ lambda) /
         (sum_k w_k |grad_k V|^2 + alpha~), x_k += w_k d_lambda grad_k V.
 
-        The constraints go level by level (:func:`dependency_levels`): a level holds
-        constraints that share no vertex and whose earlier neighbours are all done, so
-        each level is one vectorised update and the result is that of the serial order."""
+        The model lists them colour by colour (``Model.link_colour_ptr`` and
+        ``column_colour_ptr``), and the constraints of a colour share no vertex, so each
+        colour is one vectorised update and the result is that of the serial order."""
         m, dt, w = self.model, self.params.solver.dt, self.w
-        if self._levels is None:
-            self._levels = (dependency_levels(m.edges[m.link_edges]),
-                            dependency_levels(m.columns))
-        link_levels, column_levels = self._levels
+        link_colours, column_colours = (
+            [np.arange(lo, hi) for lo, hi in zip(ptr[:-1], ptr[1:])]
+            for ptr in (m.link_colour_ptr, m.column_colour_ptr))
         x = x.copy()
         links = m.link_edges
-        for group in link_levels:
+        for group in link_colours:
             e = links[group]
             a, b = m.edges[e, 0], m.edges[e, 1]
             ws = w[a] + w[b]
@@ -187,7 +185,7 @@ class ReferenceSimulation:
             x[b] -= (w[b] * d)[:, None] * n
         modulus = np.array([self.params.tissues.muscle.constraint_modulus,
                             self.params.tissues.tendon.constraint_modulus])
-        for c in column_levels:
+        for c in column_colours:
             q = m.columns[c]
             p0, p1, p2, p3 = (x[q[:, k]] for k in range(4))
             g1 = np.cross(p2 - p0, p3 - p0) / 6
@@ -240,12 +238,12 @@ class ReferenceSimulation:
 
     def relax_compliant_gauss_seidel(self, x: np.ndarray, n_muscle: int, n_tendon: int,
                                      omega: float) -> np.ndarray:
-        """XPBD Gauss-Seidel: edge colours in turn (``coloring.colour_edges``); each edge
+        """XPBD Gauss-Seidel: edge colours in turn (``coloring.colour_constraints``); each edge
         d_lambda = omega (-C - alpha~ lambda) / (w_i + w_j + alpha~), both ends move."""
-        from .coloring import colour_edges
+        from .coloring import colour_constraints
 
         m, dt = self.model, self.params.solver.dt
-        col = colour_edges(m.edges, m.n_vertices)
+        col = colour_constraints(m.edges, m.n_vertices)
         alpha_t = 1.0 / (m.edge_stiffness(self.params.tissues, constraint=True) * dt * dt)
         lam = np.zeros(m.n_edges)
         x = x.copy()

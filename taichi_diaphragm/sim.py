@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from . import config
-from .backend import init_backend
+from .backend import init_backend, on_gpu_hardware
 from .config import Params
 from .drivers import CMH2O_PA, AttachmentAxes, Control, advance_phase, compute_control
 from .lung import LungModel
@@ -155,14 +155,18 @@ class Simulation:
     def through_thickness_element(self):
         """The :class:`~taichi_diaphragm.solver.ThroughThickness` element when
         ``solver.through_thickness`` is on, the constraints are XPBD with Jacobi sweeps and
-        the mesh has link columns; built on first use (and again after a rebuild)."""
+        the mesh has link columns; built on first use (and again after a rebuild). Its
+        sweep runs colour by colour on a GPU (:func:`~taichi_diaphragm.backend.on_gpu_hardware`),
+        serially on the CPU and on a CPU Vulkan (the same positions either way, to
+        rounding)."""
         sp = self.params.solver
         if not (sp.through_thickness and sp.constraints == "xpbd" and sp.sweep == "jacobi"
                 and len(self.model.columns)):
             return None
         if self._through is None:
             from .solver import ThroughThickness
-            self._through = ThroughThickness(self.solver, self.model)
+            self._through = ThroughThickness(self.solver, self.model,
+                                             coloured=on_gpu_hardware(self.backend))
         return self._through
 
     def _apply_masses(self) -> None:

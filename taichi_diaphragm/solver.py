@@ -580,7 +580,7 @@ class ParallelSolver(SolverBase):
                 self.relax_compliant_constraints(src, dst, *on, omega, int(k == 0), last, dt,
                                                  *alpha, links_from)
                 if through is not None:  # the links and column volumes, every iteration
-                    through.relax_through_thickness(dst, int(k == 0), *alpha, *beta)
+                    through.relax(dst, k == 0, alpha, beta)
             src, dst = dst, src
         if src is self.x_pred:          # an even count (or none) ended in x_pred
             if finalize:
@@ -603,16 +603,25 @@ class ThroughThickness:
     vertex's corrections over all its edges, leave the links far from converged. So the
     top sheet could pass through the bottom one: 1.7% of the columns of the 6k mesh in
     quiet breathing, and 15% on the 2k mesh with the pressures on the faces, where the
-    load must cross the wall. The signed column volume cannot flip, and one serial
+    load must cross the wall. The signed column volume cannot flip, and one
     Gauss-Seidel sweep over the links and then the columns after each Jacobi pass
-    carries the load (it runs on one thread, which suits the CPU backend at the thesis's
-    mesh sizes). On the serial schedule the links' ends and multipliers are the solver's
-    own edge list and per-edge multipliers (``link_offset`` = the first link's edge id);
-    on the parallel one the element keeps a copy.
+    carries the load.
+
+    The links and the columns are listed colour by colour
+    (:func:`~taichi_diaphragm.model.order_by_colour`): no two of a colour share a
+    vertex. A sweep is either one serial loop over them (:meth:`relax_through_thickness`,
+    one launch, for the CPU) or one parallel launch per colour (:meth:`relax_link_colour`,
+    :meth:`relax_column_colour`, for a GPU, which would run a serial loop on one of its
+    threads); both do the same arithmetic for every constraint, so they agree to
+    rounding (5e-12 mm after 40 steps in f64, ``tests/test_serial.py``). :attr:`coloured`
+    picks one and may change at any time. On the serial schedule the links' ends and multipliers are
+    the solver's own edge list and per-edge multipliers (``link_offset`` = the first
+    link's edge id); on the parallel one the element keeps a copy.
     """
 
-    def __init__(self, solver: SolverBase, model: Model):
+    def __init__(self, solver: SolverBase, model: Model, coloured: bool = False):
         self.solver = solver
+        self.coloured = coloured
         self.links_from = model.n_edges if model.n_membrane_edges < 0 else model.n_membrane_edges
         links = model.link_edges
         if len(links) and links[0] != self.links_from:
@@ -621,6 +630,13 @@ class ThroughThickness:
         if self.n_links == 0 or self.n_columns == 0:
             raise ValueError("the through-thickness element needs a two-sheet mesh with "
                              "links and link columns")
+        for name, n in (("link_colour_ptr", self.n_links), ("column_colour_ptr", self.n_columns)):
+            ptr = np.asarray(getattr(model, name))
+            if ptr[0] != 0 or ptr[-1] != n or np.any(np.diff(ptr) <= 0):
+                raise ValueError(f"model.{name} does not group the {n} constraints by "
+                                 "colour (build_model lists them so)")
+        self.link_colours = np.asarray(model.link_colour_ptr).tolist()
+        self.column_colours = np.asarray(model.column_colour_ptr).tolist()
         if getattr(solver, "edge_ends", None) is not None:
             # the serial solver's edge list and per-edge multipliers hold the links too
             self.link_ends, self.link_lam = solver.edge_ends, solver.lam
@@ -635,19 +651,31 @@ class ThroughThickness:
         self.upload(model)
 
     def fits(self, model: Model) -> bool:
-        """Whether ``model`` has this element's numbers of links and columns."""
-        return (len(model.link_edges), len(model.columns)) == (self.n_links, self.n_columns)
+        """Whether ``model`` has this element's links and columns, in the same colours."""
+        return (np.array_equal(model.link_colour_ptr, self.link_colours)
+                and np.array_equal(model.column_colour_ptr, self.column_colours))
 
     def upload(self, model: Model) -> None:
         """Copy the links and columns of ``model`` (same sizes, :meth:`fits`) into the
         fields, e.g. after the regions changed; no kernel recompiles."""
         if not self.fits(model):
-            raise ValueError("the model's links or columns changed in number")
+            raise ValueError("the model's links or columns changed in number or colours")
         if self.owns_links:
             self.link_ends.from_numpy(model.edges[model.link_edges].astype(np.int32))
         self.column.from_numpy(model.columns.astype(np.int32))
         self.column_volume.from_numpy(np.where(model.column_tissue == 1, -1.0, 1.0)
                                       * model.column_volume)
+
+    def relax(self, x, first: bool, alpha, beta) -> None:
+        """One Gauss-Seidel sweep in place on ``x`` (:meth:`sweep`): serially, or colour
+        by colour when :attr:`coloured`; ``alpha`` and ``beta`` as in :meth:`sweep`."""
+        if not self.coloured:
+            self.relax_through_thickness(x, int(first), *alpha, *beta)
+            return
+        for lo, hi in zip(self.link_colours[:-1], self.link_colours[1:]):
+            self.relax_link_colour(x, lo, hi, int(first), *alpha)
+        for lo, hi in zip(self.column_colours[:-1], self.column_colours[1:]):
+            self.relax_column_colour(x, lo, hi, int(first), *beta)
 
     @ti.kernel
     def relax_through_thickness(self, x: ti.template(), first: ti.i32, alpha_muscle: float,
@@ -655,55 +683,83 @@ class ThroughThickness:
         """One serial Gauss-Seidel sweep in place on ``x`` (:meth:`sweep`)."""
         self.sweep(x, first, alpha_muscle, alpha_tendon, beta_muscle, beta_tendon)
 
+    @ti.kernel
+    def relax_link_colour(self, x: ti.template(), lo: ti.i32, hi: ti.i32, first: ti.i32,
+                          alpha_muscle: float, alpha_tendon: float):
+        """The links lo .. hi - 1, one colour, projected at once in place on ``x``
+        (:meth:`project_link`): they share no vertex."""
+        for l in range(lo, hi):
+            self.project_link(x, l, first, alpha_muscle, alpha_tendon)
+
+    @ti.kernel
+    def relax_column_colour(self, x: ti.template(), lo: ti.i32, hi: ti.i32, first: ti.i32,
+                            beta_muscle: float, beta_tendon: float):
+        """The columns lo .. hi - 1, one colour, projected at once in place on ``x``
+        (:meth:`project_column`): they share no vertex."""
+        for c in range(lo, hi):
+            self.project_column(x, c, first, beta_muscle, beta_tendon)
+
     @ti.func
     def sweep(self, x: ti.template(), first, alpha_muscle, alpha_tendon, beta_muscle,
               beta_tendon):
-        """One serial Gauss-Seidel sweep in place on ``x``: every link, then every column.
-
-        Link ij: C = |x_ij| - L_ij, alpha~ = 1 / (E_c t g_ij dt^2) (``alpha_*``, as the
-        sheets' edges). Column (b, t1, t2, t3): C = V - V0 with V the signed volume
-        (:func:`tet_volume_gradients`), alpha~ = V0 / (E_c dt^2) (``beta_*``,
-        :func:`volume_compliance_dt2`): the energy E_c (V - V0)^2 / (2 V0) of a
-        through-thickness strain (V - V0) / V0 at modulus E_c. Both take
-        :func:`compliant_multiplier_step` and x_k += w_k d_lambda grad_k C;
-        ``first`` starts the step's multipliers at 0.
-        """
-        s = self.solver
+        """One serial Gauss-Seidel sweep in place on ``x``: every link
+        (:meth:`project_link`), then every column (:meth:`project_column`), in the
+        model's order; ``first`` starts the step's multipliers at 0."""
         ti.loop_config(serialize=True)
         for l in range(self.n_links):
-            e = self.links_from + l  # the links are the last edges
-            k = self.link_offset + l
-            i, j = self.link_ends[k][0], self.link_ends[k][1]
-            wi, wj = s.inv_mass[i], s.inv_mass[j]
-            lam = 0.0
-            if first == 0:
-                lam = self.link_lam[k]
-            if wi + wj > 0.0:
-                xij = x[i] - x[j]
-                length = xij.norm()
-                d_lam = s.distance_multiplier_step(e, length, wi + wj, lam, alpha_muscle,
-                                                   alpha_tendon)
-                n = xij / ti.max(length, 1e-12)
-                x[i] += wi * d_lam * n
-                x[j] -= wj * d_lam * n
-                lam += d_lam
-            self.link_lam[k] = lam
+            self.project_link(x, l, first, alpha_muscle, alpha_tendon)
         ti.loop_config(serialize=True)
         for c in range(self.n_columns):
-            q = self.column[c]
-            g = tet_volume_gradients(x[q[0]], x[q[1]], x[q[2]], x[q[3]])
-            v0 = ti.abs(self.column_volume[c])
-            beta = beta_tendon if self.column_volume[c] < 0.0 else beta_muscle
-            lam = 0.0
-            if first == 0:
-                lam = self.column_lam[c]
-            w_sum = 0.0
+            self.project_column(x, c, first, beta_muscle, beta_tendon)
+
+    @ti.func
+    def project_link(self, x: ti.template(), l, first, alpha_muscle, alpha_tendon):
+        """XPBD projection of link l = ij in place on ``x``: C = |x_ij| - L_ij,
+        alpha~ = 1 / (E_c t g_ij dt^2) (``alpha_*``, as the sheets' edges), d_lambda from
+        :func:`compliant_multiplier_step`, x_i += w_i d_lambda n, x_j -= w_j d_lambda n
+        with n = x_ij / |x_ij|; ``first`` starts its multiplier at 0."""
+        s = self.solver
+        e = self.links_from + l  # the links are the last edges
+        k = self.link_offset + l
+        i, j = self.link_ends[k][0], self.link_ends[k][1]
+        wi, wj = s.inv_mass[i], s.inv_mass[j]
+        lam = 0.0
+        if first == 0:
+            lam = self.link_lam[k]
+        if wi + wj > 0.0:
+            xij = x[i] - x[j]
+            length = xij.norm()
+            d_lam = s.distance_multiplier_step(e, length, wi + wj, lam, alpha_muscle,
+                                               alpha_tendon)
+            n = xij / ti.max(length, 1e-12)
+            x[i] += wi * d_lam * n
+            x[j] -= wj * d_lam * n
+            lam += d_lam
+        self.link_lam[k] = lam
+
+    @ti.func
+    def project_column(self, x: ti.template(), c, first, beta_muscle, beta_tendon):
+        """XPBD projection of column c = (b, t1, t2, t3) in place on ``x``: C = V - V0
+        with V the signed volume (:func:`tet_volume_gradients`), alpha~ = V0 / (E_c dt^2)
+        (``beta_*``, :func:`volume_compliance_dt2`), the energy E_c (V - V0)^2 / (2 V0) of
+        a through-thickness strain (V - V0) / V0 at modulus E_c; d_lambda from
+        :func:`compliant_multiplier_step` with sum_k w_k |grad_k C|^2, and
+        x_k += w_k d_lambda grad_k C; ``first`` starts its multiplier at 0."""
+        s = self.solver
+        q = self.column[c]
+        g = tet_volume_gradients(x[q[0]], x[q[1]], x[q[2]], x[q[3]])
+        v0 = ti.abs(self.column_volume[c])
+        beta = beta_tendon if self.column_volume[c] < 0.0 else beta_muscle
+        lam = 0.0
+        if first == 0:
+            lam = self.column_lam[c]
+        w_sum = 0.0
+        for k in ti.static(range(4)):
+            w_sum += s.inv_mass[q[k]] * g[:, k].dot(g[:, k])
+        if w_sum > 0.0:
+            volume = (x[q[1]] - x[q[0]]).dot(g[:, 1])
+            d_lam = compliant_multiplier_step(volume - v0, w_sum, lam, beta * v0)
             for k in ti.static(range(4)):
-                w_sum += s.inv_mass[q[k]] * g[:, k].dot(g[:, k])
-            if w_sum > 0.0:
-                volume = (x[q[1]] - x[q[0]]).dot(g[:, 1])
-                d_lam = compliant_multiplier_step(volume - v0, w_sum, lam, beta * v0)
-                for k in ti.static(range(4)):
-                    x[q[k]] += s.inv_mass[q[k]] * d_lam * g[:, k]
-                lam += d_lam
-            self.column_lam[c] = lam
+                x[q[k]] += s.inv_mass[q[k]] * d_lam * g[:, k]
+            lam += d_lam
+        self.column_lam[c] = lam

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from taichi_diaphragm.coloring import colour_edges, colour_model, colour_vertices, conflicts
+from taichi_diaphragm.coloring import colour_constraints, colour_model, colour_vertices, conflicts
 from taichi_diaphragm.mesh.procedural import generate_diaphragm
 from taichi_diaphragm.model import build_adjacency, build_model
 
@@ -67,14 +67,14 @@ def test_edge_cases():
 
 def test_edge_colouring_has_no_shared_vertex_in_a_colour():
     model = build_model(generate_diaphragm(2000))
-    c = colour_edges(model.edges, model.n_vertices)
+    c = colour_constraints(model.edges, model.n_vertices)
     assert np.array_equal(np.sort(c.order), np.arange(model.n_edges)), "every edge, once"
     degree = np.diff(model.adj_ptr)
     assert c.n_colours <= 2 * degree.max() - 1
     for k in range(c.n_colours):
         ends = model.edges[c.group(k)].ravel()
         assert len(np.unique(ends)) == len(ends), f"colour {k}: two edges share a vertex"
-    again = colour_edges(model.edges, model.n_vertices)
+    again = colour_constraints(model.edges, model.n_vertices)
     assert np.array_equal(c.colour, again.colour), "the same edges get the same colours"
     with pytest.raises(ValueError, match="outside"):
-        colour_edges(np.array([[0, 5]]), 3)
+        colour_constraints(np.array([[0, 5]]), 3)

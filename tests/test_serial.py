@@ -117,11 +117,21 @@ def test_attachments_follow_their_transform_exactly_on_both_schedules():
                                    err_msg=schedule)
 
 
-def test_dependency_order_changes_no_sweep_result():
-    """A serial Gauss-Seidel sweep in the order of :func:`order_by_dependency` gives the
-    same positions, to the bit, as in the given order (projections that share no vertex
-    commute), and consecutive constraints of the reordered list mostly share none."""
-    from taichi_diaphragm.model import order_by_dependency
+def _project(x, rows, rest):
+    """Distance projections of ``rows`` (r, 2) at once from the same ``x``: the same
+    arithmetic per row whether the rows come one at a time or many together."""
+    d = x[rows[:, 0]] - x[rows[:, 1]]
+    length = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+    c = (0.5 * (length - rest) / length)[:, None] * d
+    x[rows[:, 0]] -= c
+    x[rows[:, 1]] += c
+
+
+def test_a_serial_sweep_in_colour_order_equals_one_projection_per_colour():
+    """Listed by :func:`order_by_colour`, the constraints of a colour share no vertex,
+    so a serial Gauss-Seidel sweep gives, to the bit, what projecting each colour at
+    once (a GPU's launch per colour) gives; rows of any width are coloured."""
+    from taichi_diaphragm.model import order_by_colour
 
     rng = np.random.default_rng(3)
     n = 300
@@ -129,42 +139,56 @@ def test_dependency_order_changes_no_sweep_result():
     rows = rows[rows[:, 0] != rows[:, 1]]
     rest = rng.uniform(0.5, 2.0, len(rows))
     x0 = rng.normal(0.0, 1.0, (n, 3))
-
-    def sweep(order):
-        x = x0.copy()
-        for r in order:
-            i, j = rows[r]
-            d = x[i] - x[j]
-            length = np.sqrt(d @ d)
-            c = 0.5 * (length - rest[r]) / length * d
-            x[i] -= c
-            x[j] += c
-        return x
-
-    order = order_by_dependency(rows)
+    order, ptr = order_by_colour(rows, n)
     assert sorted(order.tolist()) == list(range(len(rows)))
-    assert not np.array_equal(order, np.arange(len(rows))), "the test must reorder"
-    assert np.array_equal(sweep(order), sweep(np.arange(len(rows))))
-    r = rows[order]
-    shared = np.mean([len(set(a) & set(b)) > 0 for a, b in zip(r[:-1], r[1:])])
-    given = np.mean([len(set(a) & set(b)) > 0 for a, b in zip(rows[:-1], rows[1:])])
-    assert shared <= given
+    assert ptr[0] == 0 and ptr[-1] == len(rows) and np.all(np.diff(ptr) > 0)
+    rows, rest = rows[order], rest[order]
+    serial = x0.copy()
+    for r in range(len(rows)):
+        _project(serial, rows[r:r + 1], rest[r:r + 1])
+    coloured = x0.copy()
+    for lo, hi in zip(ptr[:-1], ptr[1:]):
+        ends = rows[lo:hi].ravel()
+        assert len(np.unique(ends)) == len(ends), "a colour's rows share a vertex"
+        _project(coloured, rows[lo:hi], rest[lo:hi])
+    assert np.array_equal(serial, coloured)
+    quads = rng.integers(0, n, (200, 4))
+    quads = quads[[len(set(q)) == 4 for q in quads.tolist()]]
+    order, ptr = order_by_colour(quads, n)
+    for lo, hi in zip(ptr[:-1], ptr[1:]):
+        v = quads[order[lo:hi]].ravel()
+        assert len(np.unique(v)) == len(v)
 
 
-def test_the_model_lists_links_and_columns_in_dependency_order():
+def test_the_model_lists_links_and_columns_by_colour():
     from taichi_diaphragm.mesh.procedural import generate_diaphragm
-    from taichi_diaphragm.model import dependency_levels
 
     model = build_model(generate_diaphragm(500))
-    for rows in (model.edges[model.link_edges], model.columns):
-        assert len(rows) > 100
-        levels = dependency_levels(rows)
-        assert np.array_equal(np.concatenate(levels), np.arange(len(rows))), \
-            "already in level order: reordering again changes nothing"
-        shared = sum(len(set(a) & set(b)) > 0 for a, b in zip(rows[:-1], rows[1:]))
-        assert shared <= len(levels) - 1, "neighbours in the list share a vertex only " \
-            "where one level ends"
-        assert len(levels) < len(rows) / 4
+    for rows, ptr in ((model.edges[model.link_edges], model.link_colour_ptr),
+                      (model.columns, model.column_colour_ptr)):
+        assert len(rows) > 100 and ptr[0] == 0 and ptr[-1] == len(rows)
+        assert len(ptr) - 1 <= 12, "a handful of colours: a handful of launches a sweep"
+        for lo, hi in zip(ptr[:-1], ptr[1:]):
+            v = rows[lo:hi].ravel()
+            assert len(np.unique(v)) == len(v), "two constraints of a colour share a vertex"
+
+
+def test_the_coloured_sweep_gives_the_serial_sweeps_positions():
+    """The through-thickness element run colour by colour in parallel launches (as on
+    a GPU) gives the positions of its serial sweep, step after step."""
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+
+    mesh = generate_diaphragm(500)
+    runs = {}
+    for coloured in (False, True):
+        sim = _sim("parallel", mesh)
+        through = sim.through_thickness_element()
+        assert through is not None and not through.coloured, "serial on the CPU"
+        through.coloured = coloured
+        sim.step(40)
+        runs[coloured] = sim.positions()
+    assert np.abs(runs[True] - runs[False]).max() < 1e-9, "the same arithmetic: rounding"
+    assert np.abs(runs[True] - mesh.vertices).max() > 0.5, "the wall moved"
 
 
 @pytest.mark.parametrize("schedule", ["serial", "parallel"])
@@ -183,3 +207,39 @@ def test_a_non_finite_position_is_caught_and_rolled_back(schedule):
         sim.step(10)
     assert sim.step_count == 10
     np.testing.assert_array_equal(sim.positions(), good)
+
+
+_VULKAN_COLOURED = """
+import sys
+import numpy as np
+from taichi_diaphragm.config import load_preset
+from taichi_diaphragm.mesh.procedural import generate_diaphragm
+from taichi_diaphragm.sim import Simulation
+p = load_preset("quiet_breathing")
+p.solver.schedule = "parallel"
+sim = Simulation(generate_diaphragm(500), p, arch="vulkan", precision="f64",
+                 warn=lambda *_: None)
+through = sim.through_thickness_element()
+through.coloured = True  # as on a GPU; lavapipe would take the serial sweep
+sim.step(30)
+np.save(sys.argv[1], sim.positions())
+"""
+
+
+def test_the_coloured_sweep_runs_on_vulkan_and_agrees_with_the_cpu(tmp_path):
+    """The launches per colour, compiled for Vulkan (lavapipe here, as a GPU would run
+    them), give the CPU serial schedule's positions in f64."""
+    import subprocess
+    import sys
+
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+
+    out = tmp_path / "vulkan.npy"
+    proc = subprocess.run([sys.executable, "-c", _VULKAN_COLOURED, str(out)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    sim = _sim("serial", generate_diaphragm(500))
+    sim.step(30)
+    got = np.load(out)
+    assert np.abs(got - sim.positions()).max() < 1e-8
+    assert np.abs(got - sim.model.rest_positions).max() > 0.3, "the wall moved"
