@@ -383,17 +383,20 @@ def to_dict(obj) -> dict:
 
 
 def resolve_preset(name_or_file: str | os.PathLike) -> Path:
-    """A preset name from ``presets/`` or a path to a YAML file."""
+    """A preset name from ``presets/`` or a path to a YAML file. A folder of the same
+    name as a preset (a run's output, ``--out quiet_breathing``) does not hide it."""
     p = Path(name_or_file)
-    if p.suffix in (".yaml", ".yml") or p.exists():
+    if p.suffix in (".yaml", ".yml") or p.is_file():
         if not p.is_file():
-            raise PresetError(f"preset file {p} does not exist")
+            raise PresetError(f"preset file {p} "
+                              f"{'is not a file' if p.exists() else 'does not exist'}")
         return p
     candidate = PRESET_DIR / f"{name_or_file}.yaml"
     if candidate.is_file():
         return candidate
     names = ", ".join(list_presets()) or "(none)"
-    raise PresetError(f"no preset named {str(name_or_file)!r}; available: {names}; "
+    folder = f" ({p} is a folder)" if p.is_dir() else ""
+    raise PresetError(f"no preset named {str(name_or_file)!r}{folder}; available: {names}; "
                       "or pass a path to a .yaml file")
 
 

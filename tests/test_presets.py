@@ -1,8 +1,8 @@
 """Presets: every shipped one loads; bad input gets a specific message; round trips."""
 import pytest
 
-from taichi_diaphragm.config import (Params, PresetError, list_presets, load_preset,
-                                     save_preset)
+from taichi_diaphragm.config import (PRESET_DIR, Params, PresetError, list_presets,
+                                     load_preset, save_preset)
 
 REQUIRED = {"quiet_breathing", "deep_breathing", "cmv", "assisted"}
 
@@ -68,6 +68,21 @@ def test_unknown_preset_name_lists_available():
 def test_missing_file():
     with pytest.raises(PresetError, match="does not exist"):
         load_preset("/nonexistent/preset.yaml")
+
+
+def test_a_folder_named_like_a_preset_does_not_hide_it(tmp_path, monkeypatch):
+    """``run --preset deep_breathing --out deep_breathing`` leaves a folder of the
+    preset's name in the working directory; the name still means the preset."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "deep_breathing").mkdir()
+    (tmp_path / "no_such_preset").mkdir()
+    assert load_preset("deep_breathing") == load_preset(PRESET_DIR / "deep_breathing.yaml")
+    with pytest.raises(PresetError, match=r"no preset named 'no_such_preset' \(no_such_preset "
+                                          r"is a folder\); available: .*deep_breathing"):
+        load_preset("no_such_preset")
+    (tmp_path / "folder.yaml").mkdir()
+    with pytest.raises(PresetError, match="preset file folder.yaml is not a file"):
+        load_preset("folder.yaml")
 
 
 def test_partial_preset_fills_defaults(tmp_path):
