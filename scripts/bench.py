@@ -425,7 +425,10 @@ def worker(spec: dict) -> dict:
     sim.step(12)            # compiles every kernel of a step and the health check
     ti.sync()
     res["setup_and_compile_s"] = round(time.perf_counter() - t0, 2)
-    res["through_thickness"] = sim.through_thickness_element() is not None
+    through = sim.through_thickness_element()
+    res["through_thickness"] = through is not None
+    res["through_sweep"] = None if through is None else (
+        "coloured" if through.coloured else "serial")
     fb = field_bytes(sim.solver, sim.through_thickness_element())
     res["field_bytes"] = fb
     res["field_bytes_per_vertex"] = sum(fb.values()) / model.n_vertices
@@ -625,7 +628,9 @@ def markdown(R: dict) -> str:
              "is bounded by the cache figure, not the DRAM one.")
     L.append("- schedule (`solver.schedule`): serial runs each pass as loops over the edges "
              "on one thread, each edge once; parallel gathers per vertex on every thread. "
-             "Other backends than the CPU run the parallel one.")
+             "Other backends than the CPU run the parallel one. The through-thickness "
+             "sweep is one serial loop, except on a hardware GPU, where it runs one launch "
+             "per colour (marked \"coloured sweep\"; `scripts/bench_sweep.py`).")
     L.append("")
     L.append("| vertices | edges | links | backend | prec | schedule | steps/s | spread (min-max) "
              "| ms/step | ns/edge-iter | NumPy steps/s | vs NumPy | fields B/vertex "
@@ -643,8 +648,10 @@ def markdown(R: dict) -> str:
         sps = 1 / t["median"]
         npy = R["numpy"].get(str(r["size"]))
         npy_sps = 1 / npy["timing"]["median"] if npy and "timing" in npy else None
+        sched = r["schedule"] + (" (coloured sweep)" if r.get("through_sweep") == "coloured"
+                                 else "")
         L.append(f"| {m['vertices']:,} | {m['edges']:,} | {'yes' if m['linked'] else 'no'} | {lab} | "
-                 f"{r['precision']} | {r['schedule']} | {fmt(sps)} | {fmt(1 / t['max'])}-{fmt(1 / t['min'])} | "
+                 f"{r['precision']} | {sched} | {fmt(sps)} | {fmt(1 / t['max'])}-{fmt(1 / t['min'])} | "
                  f"{t['median'] * 1e3:.3g} | {fmt(r['ns_per_edge_iteration'])} | {fmt(npy_sps)} | "
                  f"{fmt(sps / npy_sps) + 'x' if npy_sps else '-'} | {r['field_bytes_per_vertex']:.0f} | "
                  f"{r['mem']['peak_rss']:.0f} | {fmt(r['floor_dram_steps_per_s'])} | "
