@@ -103,7 +103,8 @@ def colour_constraints(rows: np.ndarray, n_vertices: int) -> Colouring:
     returned :class:`Colouring` is over the rows: ``colour[r]``, and ``order``/``ptr``
     group row ids by colour."""
     r = np.asarray(rows, np.int64)
-    r = r.reshape(len(r), -1)
+    if r.ndim == 1:
+        r = r[:, None]
     if r.size and (r.min() < 0 or r.max() >= n_vertices):
         raise ValueError("a constraint refers to a vertex outside 0 .. N - 1")
     used = [0] * n_vertices          # bit c set: the vertex has a constraint of colour c

@@ -173,6 +173,14 @@ def test_the_model_lists_links_and_columns_by_colour():
             assert len(np.unique(v)) == len(v), "two constraints of a colour share a vertex"
 
 
+def test_a_mesh_without_links_gets_no_colours():
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+
+    model = build_model(generate_diaphragm(500, link=False))
+    assert len(model.link_edges) == 0 and len(model.columns) == 0
+    assert model.link_colour_ptr.tolist() == [0] and model.column_colour_ptr.tolist() == [0]
+
+
 def test_the_coloured_sweep_gives_the_serial_sweeps_positions():
     """The through-thickness element run colour by colour in parallel launches (as on
     a GPU) gives the positions of its serial sweep, step after step."""
