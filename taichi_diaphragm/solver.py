@@ -9,8 +9,9 @@ Per step (thesis Algorithm 1, "MSM followed by CDM"):
    CDM (``relax_distance_constraints``) or, with ``solver.constraints: xpbd``, compliant
    constraints whose multipliers persist over the step's iterations
    (``relax_compliant_constraints``). With ``solver.through_thickness`` (XPBD) the Jacobi
-   passes leave the links out, and after each one ``relax_through_thickness`` solves the
-   links and the column volumes in one serial Gauss-Seidel sweep (:class:`ThroughThickness`).
+   passes leave the links out, and after each one a Gauss-Seidel sweep solves the links
+   and the column volumes (:class:`ThroughThickness`: one serial loop, or on a GPU one
+   launch per colour).
    With ``solver.sweep: gauss_seidel`` the constraints are swept by colour instead
    (:mod:`taichi_diaphragm.gauss_seidel`).
 3. the velocity, v = (x - x_prev) / dt, from the step's motion.
