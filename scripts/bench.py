@@ -425,10 +425,8 @@ def worker(spec: dict) -> dict:
     sim.step(12)            # compiles every kernel of a step and the health check
     ti.sync()
     res["setup_and_compile_s"] = round(time.perf_counter() - t0, 2)
-    through = sim.through_thickness_element()
-    res["through_thickness"] = through is not None
-    res["through_sweep"] = None if through is None else (
-        "coloured" if through.coloured else "serial")
+    res["through_thickness"] = sim.through_thickness_element() is not None
+    res["through_sweep"] = sim.through_thickness_sweep
     fb = field_bytes(sim.solver, sim.through_thickness_element())
     res["field_bytes"] = fb
     res["field_bytes_per_vertex"] = sum(fb.values()) / model.n_vertices

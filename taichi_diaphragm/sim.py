@@ -123,6 +123,13 @@ class Simulation:
         from .serial import SerialSolver
         return "serial" if isinstance(self.solver, SerialSolver) else "parallel"
 
+    @property
+    def through_thickness_sweep(self) -> str | None:
+        """'serial' or 'coloured': how the through-thickness element's sweep runs
+        (:meth:`through_thickness_element`); None when the element is off."""
+        through = self.through_thickness_element()
+        return None if through is None else ("coloured" if through.coloured else "serial")
+
     def _make_solver(self) -> None:
         """The solver of the schedule that ``params.solver`` picks, with the model and
         masses uploaded and the state (x, x_prev, v) of the one it replaces, if any.

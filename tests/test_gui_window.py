@@ -372,6 +372,8 @@ def check_layout(img: np.ndarray) -> None:
 def test_window_shows_panels_and_mesh(baseline):
     assert baseline["rc"] == 0, baseline["err"][-3000:]
     assert "Traceback" not in baseline["err"], baseline["err"][-3000:]
+    assert baseline["dump"]["schedule"] == "serial"
+    assert baseline["dump"]["through_thickness_sweep"] == "serial", "the CPU sweeps serially"
     img = read_png(baseline["tmp"] / "shot.png")
     assert img.shape[:2] == (H, W)
 
@@ -511,6 +513,7 @@ def test_switching_the_schedule_in_the_window_keeps_the_run_going(display, tmp_p
     assert dump["params"]["solver"]["schedule"] == "auto"
     assert dump["params"]["solver"]["sweep"] == "gauss_seidel"
     assert dump["schedule"] == "parallel", "Gauss-Seidel sweeps run on the parallel schedule"
+    assert dump["through_thickness_sweep"] is None, "Gauss-Seidel sweeps relax the links too"
     m = dump["metrics"]
     assert all(np.isfinite(v) for v in m.values()), m
     assert dump["chart_min_right_mm"] < -1.0, "the dome descended during the run"

@@ -191,8 +191,9 @@ def test_the_coloured_sweep_gives_the_serial_sweeps_positions():
     for coloured in (False, True):
         sim = _sim("parallel", mesh)
         through = sim.through_thickness_element()
-        assert through is not None and not through.coloured, "serial on the CPU"
+        assert sim.through_thickness_sweep == "serial", "serial on the CPU"
         through.coloured = coloured
+        assert sim.through_thickness_sweep == ("coloured" if coloured else "serial")
         sim.step(40)
         runs[coloured] = sim.positions()
     assert np.abs(runs[True] - runs[False]).max() < 1e-9, "the same arithmetic: rounding"

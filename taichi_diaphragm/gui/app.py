@@ -437,8 +437,10 @@ class App:
                 w.text(f"{self.sim.params.ventilation.mode}: V {m['lung_volume_mL']:.0f} mL, "
                        f"Paw {m['airway_pressure_cmH2O']:.1f}, Pmus "
                        f"{m['muscle_pressure_cmH2O']:.1f} cmH2O")
-            w.text(f"backend {self.sim.backend}, {self.sim.schedule} schedule, "
-                   f"{self.sim.model.n_vertices} vertices")
+            sweep = self.sim.through_thickness_sweep
+            w.text(f"backend {self.sim.backend}, {self.sim.schedule} schedule"
+                   + (f" ({sweep} wall sweep)" if sweep else "")
+                   + f", {self.sim.model.n_vertices} vertices")
             w.text("chart: dome displacement, red right, blue left")
             w.text(f"colour: {self.colour_mode}")
             for mode in COLOUR_MODES:
@@ -554,6 +556,7 @@ class App:
         self.metrics = self.sim.metrics()
         state = {"frames": self.frame, "params": to_dict(self.sim.params),
                  "schedule": self.sim.schedule,
+                 "through_thickness_sweep": self.sim.through_thickness_sweep,
                  "panel_params": to_dict(self.params),
                  "metrics": {k: float(v) for k, v in self.metrics.items()},
                  "region_counts": {R.REGION_NAMES[i]: int(c) for i, c in enumerate(
