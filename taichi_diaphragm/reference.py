@@ -238,8 +238,8 @@ class ReferenceSimulation:
 
     def relax_compliant_gauss_seidel(self, x: np.ndarray, n_muscle: int, n_tendon: int,
                                      omega: float) -> np.ndarray:
-        """XPBD Gauss-Seidel: edge colours in turn (``coloring.colour_constraints``); each edge
-        d_lambda = omega (-C - alpha~ lambda) / (w_i + w_j + alpha~), both ends move."""
+        """XPBD Gauss-Seidel: edge colours in turn (``coloring.colour_constraints``); each
+        edge d_lambda = omega (-C - alpha~ lambda) / (w_i + w_j + alpha~), both ends move."""
         from .coloring import colour_constraints
 
         m, dt = self.model, self.params.solver.dt

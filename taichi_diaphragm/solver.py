@@ -615,9 +615,11 @@ class ThroughThickness:
     :meth:`relax_column_colour`, for a GPU, which would run a serial loop on one of its
     threads); both do the same arithmetic for every constraint, so they agree to
     rounding (5e-12 mm after 40 steps in f64, ``tests/test_serial.py``). :attr:`coloured`
-    picks one and may change at any time. On the serial schedule the links' ends and multipliers are
-    the solver's own edge list and per-edge multipliers (``link_offset`` = the first
-    link's edge id); on the parallel one the element keeps a copy.
+    picks one and may change at any time.
+
+    On the serial schedule the links' ends and multipliers are the solver's own edge
+    list and per-edge multipliers (``link_offset`` = the first link's edge id); on the
+    parallel one the element keeps a copy.
     """
 
     def __init__(self, solver: SolverBase, model: Model, coloured: bool = False):
@@ -631,7 +633,8 @@ class ThroughThickness:
         if self.n_links == 0 or self.n_columns == 0:
             raise ValueError("the through-thickness element needs a two-sheet mesh with "
                              "links and link columns")
-        for name, n in (("link_colour_ptr", self.n_links), ("column_colour_ptr", self.n_columns)):
+        for name, n in (("link_colour_ptr", self.n_links),
+                        ("column_colour_ptr", self.n_columns)):
             ptr = np.asarray(getattr(model, name))
             if ptr[0] != 0 or ptr[-1] != n or np.any(np.diff(ptr) <= 0):
                 raise ValueError(f"model.{name} does not group the {n} constraints by "
