@@ -115,7 +115,7 @@ def stats(samples) -> dict:
 
 
 def n_sweeps(n_muscle: int, n_tendon: int) -> int:
-    """Jacobi sweeps (relax kernel launches) per step: max of the two tissue counts."""
+    """Jacobi sweeps (passes) per step: max of the two tissue counts."""
     return max(n_muscle, n_tendon)
 
 
@@ -191,9 +191,9 @@ def bytes_per_step(n_vertices: int, n_edges: int, sweeps: int, fbytes: int,
       per edge: forces 2 (2i + 2f) (adj_edge, adj_other, edge_rest, edge_inv_geom), each
       sweep 2 (2i + 4f) (also lambda read and written), health 2 (2i + f)/10.
     serial (edge loops that add to both ends, then vertex loops):
-      per vertex: integrate_vertices 28f + i (as above, with dx read and cleared instead of
-      adj_ptr, writing x in place), each sweep 13f (x and dx read and written, inv_mass),
-      the velocity 6f;
+      per vertex: the prediction (predict_vertices) 28f + i (as above, with dx read and
+      cleared instead of adj_ptr, writing x in place), each sweep 13f (x and dx read and
+      written, inv_mass), the velocity 6f;
       per edge: forces 2i + 2f (edge_ends, edge_rest, edge_inv_geom), each sweep 2i + 4f,
       health (2i + f)/10.
     Both: the health check every 10 steps per vertex (21f + i)/10 (measure_health reads

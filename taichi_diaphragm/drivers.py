@@ -111,16 +111,51 @@ class Control:
     rib_angles: dict
 
 
-def rotations(axis_dir: np.ndarray, angle_deg: np.ndarray) -> np.ndarray:
-    """(K, 3, 3) rotations by ``angle_deg`` (K,) about unit axes ``axis_dir`` (K, 3),
-    by Rodrigues' formula R = I + sin(th) [k]x + (1 - cos(th)) [k]x^2."""
+@dataclass(frozen=True)
+class ControlBlock:
+    """The controls of consecutive steps, stacked for the kernels that step them
+    (:meth:`Simulation.step <taichi_diaphragm.sim.Simulation.step>` runs up to
+    ``HEALTH_CHECK_EVERY`` steps a block).
+
+    Attributes:
+        transforms: (K, N_REGIONS, 3, 4) each step's :attr:`Control.transforms`.
+        loads: (K, 2) each step's caudal and normal load, mN.
+    """
+
+    transforms: np.ndarray
+    loads: np.ndarray
+
+    @classmethod
+    def stack(cls, controls: list[Control], dtype=np.float64) -> "ControlBlock":
+        """The block of ``controls`` in order, as C-contiguous arrays of ``dtype`` (the
+        solver's precision)."""
+        if not controls:
+            raise ValueError("a control block needs at least one step")
+        return cls(np.ascontiguousarray([c.transforms for c in controls], dtype),
+                   np.array([[c.load_caudal, c.load_normal] for c in controls], dtype))
+
+    def __len__(self) -> int:
+        return len(self.loads)
+
+
+def cross_matrices(axis_dir: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """([k]x, [k]x^2), each (K, 3, 3), of the unit axes along ``axis_dir`` (K, 3):
+    [k]x v = k x v."""
     k = np.asarray(axis_dir, float)
     k = k / np.linalg.norm(k, axis=1, keepdims=True)
-    th = np.radians(np.asarray(angle_deg, float))[:, None, None]
     kx = np.zeros((len(k), 3, 3))
     kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
     kx[:, 1, 0], kx[:, 2, 0], kx[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
-    return np.eye(3) + np.sin(th) * kx + (1.0 - np.cos(th)) * (kx @ kx)
+    return kx, kx @ kx
+
+
+def rotations(cross: tuple[np.ndarray, np.ndarray], angle_deg: np.ndarray) -> np.ndarray:
+    """(K, 3, 3) rotations by ``angle_deg`` (K,) about the axes of ``cross``
+    (:func:`cross_matrices`), by Rodrigues' formula R = I + sin(th) [k]x
+    + (1 - cos(th)) [k]x^2."""
+    kx, kx2 = cross
+    th = np.radians(np.asarray(angle_deg, float))[:, None, None]
+    return np.eye(3) + np.sin(th) * kx + (1.0 - np.cos(th)) * kx2
 
 
 @dataclass(frozen=True)
@@ -141,12 +176,13 @@ class AttachmentAxes:
 
     @cached_property
     def arrays(self):
-        """(region ids, pump points, pump axes, bucket axes, beta scale, alpha scale)."""
+        """(region ids, pump points, pump axes' and bucket axes' :func:`cross_matrices`,
+        beta scale, alpha scale), computed once: the control needs them every step."""
         rids = np.array(sorted(self.pump_dir), dtype=np.int64)
         scales = np.array([rib_scale(R.costal_side_rib(r)[1]) for r in rids]).reshape(-1, 2)
         return (rids, np.array([self.pump_point[r] for r in rids]).reshape(-1, 3),
-                np.array([self.pump_dir[r] for r in rids]).reshape(-1, 3),
-                np.array([self.bucket_dir[r] for r in rids]).reshape(-1, 3),
+                cross_matrices(np.array([self.pump_dir[r] for r in rids]).reshape(-1, 3)),
+                cross_matrices(np.array([self.bucket_dir[r] for r in rids]).reshape(-1, 3)),
                 scales[:, 0], scales[:, 1])
 
     @classmethod
@@ -183,6 +219,10 @@ CMH2O_PA = 98.0665          #: pascals in one cmH2O
 RIB_REFERENCE_VOLUME_L = 0.5  #: lung-model modes: the rib sliders set the angles at this volume
 
 
+#: (N_REGIONS, 3, 4) [I | 0] for every region: the transforms before the ribs and sternum
+IDENTITY_TRANSFORMS = np.tile(np.eye(4)[:3], (R.N_REGIONS, 1, 1))
+
+
 def compute_control(p: BreathingParams, phase: float, axes: AttachmentAxes,
                     lung=None, loaded_area_m2: float = 0.0) -> Control:
     """The control at ``phase`` for the breathing parameters ``p``.
@@ -210,14 +250,14 @@ def compute_control(p: BreathingParams, phase: float, axes: AttachmentAxes,
         d = float(np.clip(lung.volume / RIB_REFERENCE_VOLUME_L, 0.0, 3.0))
         to_mn = CMH2O_PA * loaded_area_m2 * 1e3
         caudal_mn, normal_mn = lung.active * to_mn, lung.passive * to_mn
-    tr = np.tile(np.eye(4)[:3], (R.N_REGIONS, 1, 1))
-    rids, pump_p, pump_a, bucket_a, sb, sa = axes.arrays
+    tr = IDENTITY_TRANSFORMS.copy()
+    rids, pump_p, pump_x, bucket_x, sb, sa = axes.arrays
     cap = p.cmv_max_rib_angle
     beta_full, alpha_full = p.bucket * sb, p.pump * sa
     beta = d * (f * beta_full + (1 - f) * np.minimum(beta_full, cap))
     alpha = d * (f * alpha_full + (1 - f) * np.minimum(alpha_full, cap))
     # x' = Rb (Rp (x - pp) + pp - bp) + bp: pump handle first, then bucket handle
-    rb, rp = rotations(bucket_a, beta), rotations(pump_a, alpha)
+    rb, rp = rotations(bucket_x, beta), rotations(pump_x, alpha)
     bp = axes.bucket_point
     tr[rids, :, :3] = rb @ rp
     shift = pump_p - np.einsum("kij,kj->ki", rp, pump_p) - bp

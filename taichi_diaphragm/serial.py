@@ -12,6 +12,11 @@ pass comes from the same iterate. The positions are relaxed in place on ``x``, a
 through-thickness sweep (:class:`~taichi_diaphragm.solver.ThroughThickness`) runs on it
 as in the parallel schedule.
 
+Since nothing here is parallel, a whole block of steps, forces, passes and velocities,
+is one launch (:meth:`SerialSolver.advance_steps`) over the stacked controls of its
+steps (:class:`~taichi_diaphragm.drivers.ControlBlock`): at the thesis's 7k vertices one
+launch a pass cost more than a third of the step (docs/benchmarks.md).
+
 The sums run over the edges in a fixed order, so the same inputs give bit-identical
 positions on the same backend. They differ from :class:`ParallelSolver`'s only by the
 order of the floating-point additions (``tests/test_serial.py``).
@@ -38,15 +43,29 @@ def packed_degrees(m: Model) -> np.ndarray:
     return (n_muscle + (n_tendon << DEGREE_SHIFT)).astype(np.int32)
 
 
+def is_element(through) -> bool:
+    """Whether ``through`` is a through-thickness element (else None), for ``ti.static``,
+    which cannot compare with ``is``."""
+    return through is not None
+
+
+def sheet_edges(solver, through) -> int:
+    """How many of ``solver``'s edges (the first ones) the Jacobi passes relax: all, or
+    those before ``through``'s links."""
+    return through.links_from if is_element(through) else solver.e
+
+
 @ti.data_oriented
 class SerialSolver(SolverBase):
     """The serial schedule: edge loops that add to both ends, then vertex loops.
 
     Fields beyond :class:`SolverBase`'s: the edge list, the packed vertex degrees, one
-    XPBD multiplier per edge and the accumulator ``dx`` (zero between kernels). After
-    :meth:`integrate_vertices`, ``x`` holds the prediction and ``x_prev`` the velocity's
-    origin; the passes relax ``x`` in place.
+    XPBD multiplier per edge and the accumulator ``dx`` (zero between loops). Within a
+    step, after :meth:`predict_vertices`, ``x`` holds the prediction and ``x_prev`` the
+    velocity's origin; the passes relax ``x`` in place.
     """
+
+    SERIAL_LOOPS = True
 
     def __init__(self, model: Model):
         super().__init__(model)
@@ -103,29 +122,27 @@ class SerialSolver(SolverBase):
                              spring_model, k2_ratio, limit)
 
     @ti.func
-    def predict_vertices(self, transforms: ti.template(), integrator, dt, et_muscle,
+    def predict_vertices(self, transforms: ti.template(), k, integrator, dt, et_muscle,
                          et_tendon, viscosity, spring_damping, drag, spring_model, k2_ratio,
                          limit, load_caudal, load_normal, support, stiffening):
         """The edge forces at x_n into ``dx``, then per vertex the prediction
-        (:meth:`integrate_vertex`) into ``x``, and the velocity's origin into ``x_prev``."""
+        (:meth:`integrate_vertex`, at step k of the block ``transforms``) into ``x``, and
+        the velocity's origin into ``x_prev``."""
         self.add_edge_forces(self.dx, et_muscle, et_tendon, viscosity, spring_damping,
                              spring_model, k2_ratio, limit)
         ti.loop_config(serialize=True)
         for i in range(self.n):
             force = self.dx[i] + self.external_force(i, drag, load_caudal, load_normal,
                                                      support, stiffening)
-            x_new, x_from = self.integrate_vertex(i, force, integrator, dt, transforms)
+            x_new, x_from = self.integrate_vertex(i, force, integrator, dt, transforms, k)
             self.x_prev[i] = x_from
             self.x[i] = x_new
             self.dx[i] = ti.Vector([0.0, 0.0, 0.0])
 
-    @ti.kernel
-    def relax_distance_constraints(self, muscle_on: ti.i32, tendon_on: ti.i32, omega: float,
-                                   finalize: ti.i32, dt: float):
-        """One Jacobi CDM iteration in place on ``x``: every active edge adds its two
-        corrections (eqs. 45-46, :func:`distance_correction`) from the same iterate; then
-        x_i += omega / n_i sum_j dx_i over i's n_i active edges (kinematic vertices stay,
-        w = 0); ``finalize`` also sets the velocity (:meth:`finalize_vertex`)."""
+    @ti.func
+    def add_distance_corrections(self, muscle_on, tendon_on):
+        """One Jacobi CDM iteration's corrections into ``dx``: every active edge adds its
+        two (eqs. 45-46, :func:`distance_correction`), all from the same iterate ``x``."""
         ti.loop_config(serialize=True)
         for e in range(self.e):
             i, j = self.edge_ends[e][0], self.edge_ends[e][1]
@@ -135,14 +152,17 @@ class SerialSolver(SolverBase):
                 rest = self.rest_length(e)
                 self.dx[i] = self.dx[i] + distance_correction(xij, rest, wi, wj)
                 self.dx[j] = self.dx[j] + distance_correction(-xij, rest, wj, wi)
+
+    @ti.func
+    def apply_averaged_corrections(self, muscle_on, tendon_on, omega):
+        """x_i += omega / n_i sum_j dx_i over i's n_i active edges, the CDM's average
+        (kinematic vertices stay, w = 0); dx = 0."""
         ti.loop_config(serialize=True)
         for i in range(self.n):
             count = self.active_degree(i, muscle_on, tendon_on)
             if count > 0 and self.inv_mass[i] > 0.0:
                 self.x[i] = self.x[i] + omega / count * self.dx[i]
             self.dx[i] = ti.Vector([0.0, 0.0, 0.0])
-            if finalize != 0:
-                self.finalize_vertex(i, self.x[i], dt)
 
     @ti.func
     def add_compliant_corrections(self, muscle_on, tendon_on, omega, first, alpha_muscle,
@@ -172,49 +192,93 @@ class SerialSolver(SolverBase):
                 self.dx[j] = self.dx[j] - wj * g
 
     @ti.func
-    def apply_corrections(self, finalize, dt):
-        """x += dx and dx = 0; ``finalize`` also sets the velocity (:meth:`finalize_vertex`)."""
+    def apply_corrections(self):
+        """x += dx and dx = 0."""
         ti.loop_config(serialize=True)
         for i in range(self.n):
             self.x[i] = self.x[i] + self.dx[i]
             self.dx[i] = ti.Vector([0.0, 0.0, 0.0])
-            if finalize != 0:
-                self.finalize_vertex(i, self.x[i], dt)
 
-    @ti.kernel
-    def relax_compliant_constraints(self, muscle_on: ti.i32, tendon_on: ti.i32, omega: float,
-                                    first: ti.i32, finalize: ti.i32, dt: float,
-                                    alpha_muscle: float, alpha_tendon: float):
-        """One Jacobi XPBD iteration in place on ``x`` over every edge
-        (:meth:`add_compliant_corrections`, :meth:`apply_corrections`)."""
-        self.add_compliant_corrections(muscle_on, tendon_on, omega, first, alpha_muscle,
-                                       alpha_tendon, self.e)
-        self.apply_corrections(finalize, dt)
+    @ti.func
+    def relax_pass(self, through: ti.template(), compliant, muscle_on, tendon_on, omega,
+                   first, alpha_muscle, alpha_tendon, beta_muscle, beta_tendon):
+        """One Jacobi pass in place on ``x``: the CDM (``compliant`` 0,
+        :meth:`add_distance_corrections` then :meth:`apply_averaged_corrections`) or XPBD
+        (:meth:`add_compliant_corrections` then :meth:`apply_corrections`) over the
+        sheets' edges; then, when ``through`` is a
+        :class:`~taichi_diaphragm.solver.ThroughThickness` and not None, its serial
+        Gauss-Seidel sweep over the links and columns
+        (:meth:`~taichi_diaphragm.solver.ThroughThickness.sweep`)."""
+        if compliant == 0:
+            self.add_distance_corrections(muscle_on, tendon_on)
+            self.apply_averaged_corrections(muscle_on, tendon_on, omega)
+        else:
+            self.add_compliant_corrections(muscle_on, tendon_on, omega, first, alpha_muscle,
+                                           alpha_tendon, ti.static(sheet_edges(self, through)))
+            self.apply_corrections()
+            if ti.static(is_element(through)):
+                through.sweep(self.x, first, alpha_muscle, alpha_tendon, beta_muscle,
+                              beta_tendon)
 
-    @ti.kernel
-    def relax_wall_constraints(self, through: ti.template(), muscle_on: ti.i32,
-                               tendon_on: ti.i32, omega: float, first: ti.i32,
-                               finalize: ti.i32, dt: float, alpha_muscle: float,
-                               alpha_tendon: float, beta_muscle: float, beta_tendon: float):
-        """One Jacobi XPBD iteration over the sheets' edges, then ``through``'s serial
-        sweep over the links and columns
-        (:meth:`~taichi_diaphragm.solver.ThroughThickness.sweep`), in place on ``x``, in
-        one launch; ``finalize`` then sets the velocity."""
-        self.add_compliant_corrections(muscle_on, tendon_on, omega, first, alpha_muscle,
-                                       alpha_tendon, through.links_from)
-        self.apply_corrections(0, dt)
-        through.sweep(self.x, first, alpha_muscle, alpha_tendon, beta_muscle, beta_tendon)
-        if finalize != 0:
-            ti.loop_config(serialize=True)
-            for i in range(self.n):
-                self.finalize_vertex(i, self.x[i], dt)
+    @ti.func
+    def relax_passes(self, through: ti.template(), compliant, n_muscle, n_tendon, omega,
+                     alpha_muscle, alpha_tendon, beta_muscle, beta_tendon):
+        """max(n_muscle, n_tendon) passes (:meth:`relax_pass`): pass p relaxes the muscle
+        edges while p < n_muscle and the tendon edges while p < n_tendon; the first pass
+        starts XPBD's multipliers at 0. The counts are run-time values: changing them
+        compiles nothing."""
+        ti.loop_config(serialize=True)
+        for p in range(ti.max(n_muscle, n_tendon)):
+            self.relax_pass(through, compliant, 1 if p < n_muscle else 0,
+                            1 if p < n_tendon else 0, omega, 1 if p == 0 else 0,
+                            alpha_muscle, alpha_tendon, beta_muscle, beta_tendon)
 
-    @ti.kernel
-    def update_velocities(self, dt: float):
-        """v = (x - x_prev) / dt, after relaxing ``x`` in place."""
+    @ti.func
+    def finalize_vertices(self, dt):
+        """v = (x - x_prev) / dt for every vertex (:meth:`finalize_vertex`)."""
         ti.loop_config(serialize=True)
         for i in range(self.n):
             self.finalize_vertex(i, self.x[i], dt)
+
+    @ti.kernel
+    def relax_constraints(self, through: ti.template(), compliant: ti.i32, n_muscle: ti.i32,
+                          n_tendon: ti.i32, omega: float, finalize: ti.i32, dt: float,
+                          alpha_muscle: float, alpha_tendon: float, beta_muscle: float,
+                          beta_tendon: float):
+        """The constraint passes alone (:meth:`relax_passes`) in place on ``x``, in one
+        launch; ``finalize`` then sets the velocity (:meth:`finalize_vertices`)."""
+        self.relax_passes(through, compliant, n_muscle, n_tendon, omega, alpha_muscle,
+                          alpha_tendon, beta_muscle, beta_tendon)
+        if finalize != 0:
+            self.finalize_vertices(dt)
+
+    @ti.kernel
+    def advance_steps(self, through: ti.template(), transforms: ti.types.ndarray(ndim=4),
+                      loads: ti.types.ndarray(ndim=2), n_steps: ti.i32, integrator: ti.i32,
+                      dt: float, et_muscle: float, et_tendon: float, viscosity: float,
+                      spring_damping: float, drag: float, spring_model: ti.i32,
+                      k2_ratio: float, limit: float, support: float, stiffening: float,
+                      compliant: ti.i32, n_muscle: ti.i32, n_tendon: ti.i32, omega: float,
+                      alpha_muscle: float, alpha_tendon: float, beta_muscle: float,
+                      beta_tendon: float):
+        """``n_steps`` whole steps in one launch, the first ``n_steps`` of a
+        :class:`~taichi_diaphragm.drivers.ControlBlock` (``transforms`` (K, N_REGIONS,
+        3, 4), ``loads`` (K, 2) caudal and normal, mN). Step k: the prediction from the
+        forces at x_n under step k's control (:meth:`predict_vertices`), the constraint
+        passes (:meth:`relax_passes`), and v = (x - x_prev) / dt
+        (:meth:`finalize_vertices`).
+
+        One launch instead of one a pass: on 2 CPU cores a launch with its arguments
+        costs tens of microseconds, and each of a kernel's top-level loops is a task of
+        its own (docs/benchmarks.md)."""
+        ti.loop_config(serialize=True)
+        for k in range(n_steps):
+            self.predict_vertices(transforms, k, integrator, dt, et_muscle, et_tendon,
+                                  viscosity, spring_damping, drag, spring_model, k2_ratio,
+                                  limit, loads[k, 0], loads[k, 1], support, stiffening)
+            self.relax_passes(through, compliant, n_muscle, n_tendon, omega, alpha_muscle,
+                              alpha_tendon, beta_muscle, beta_tendon)
+            self.finalize_vertices(dt)
 
     @ti.kernel
     def measure_health(self):
@@ -236,20 +300,10 @@ class SerialSolver(SolverBase):
 
     def relax(self, n_muscle: int, n_tendon: int, omega: float, dt: float, alpha=None,
               through=None, beta=None, finalize: bool = True) -> None:
-        """Python-side loop of Jacobi passes in place on ``x`` (the prediction): the CDM,
-        or with ``alpha`` XPBD followed by ``through``'s sweep after each pass, as
-        :meth:`ParallelSolver.relax`, one launch a pass. The last pass sets the velocity
-        (``update_velocities`` when there is none); ``finalize=False`` leaves it alone."""
-        iters = max(n_muscle, n_tendon)
-        for k in range(iters):
-            last = int(finalize and k == iters - 1)
-            on = (int(k < n_muscle), int(k < n_tendon))
-            if alpha is None:
-                self.relax_distance_constraints(*on, omega, last, dt)
-            elif through is None:
-                self.relax_compliant_constraints(*on, omega, int(k == 0), last, dt, *alpha)
-            else:
-                self.relax_wall_constraints(through, *on, omega, int(k == 0), last, dt,
-                                            *alpha, *beta)
-        if finalize and iters == 0:
-            self.update_velocities(dt)
+        """The Jacobi passes in place on ``x`` (the prediction), in one launch
+        (:meth:`relax_constraints`): the CDM, or with ``alpha`` XPBD followed by
+        ``through``'s sweep after each pass, as :meth:`ParallelSolver.relax`. Then the
+        velocity; ``finalize=False`` leaves it alone."""
+        self.relax_constraints(through, int(alpha is not None), n_muscle, n_tendon, omega,
+                               int(finalize), dt, *(alpha or (0.0, 0.0)),
+                               *(beta or (0.0, 0.0)))

@@ -18,7 +18,8 @@ import numpy as np
 from . import config
 from .backend import init_backend, on_gpu_hardware
 from .config import Params
-from .drivers import CMH2O_PA, AttachmentAxes, Control, advance_phase, compute_control
+from .drivers import (CMH2O_PA, AttachmentAxes, Control, ControlBlock, advance_phase,
+                      compute_control)
 from .lung import LungModel
 from .mesh.bundle import DiaphragmMesh
 from .metrics import Probes, mean_abdominal_pressure_cmh2o, measure
@@ -192,41 +193,81 @@ class Simulation:
 
         ``control``: hold this :class:`~taichi_diaphragm.drivers.Control` (loads and
         attachment transforms) instead of the breathing driver's, e.g. a static load;
-        the lung model does not run then."""
-        s = self.solver
-        for _ in range(n):
+        the lung model does not run then.
+
+        The steps go in blocks that end at the health checks, every
+        :data:`HEALTH_CHECK_EVERY` steps (:meth:`_next_block`); a block gives the same
+        positions as its steps one at a time."""
+        done = 0
+        while done < n:
+            room = HEALTH_CHECK_EVERY - self.step_count % HEALTH_CHECK_EVERY
+            block = self._next_block(min(n - done, room), control)
+            self._advance(block)
+            done += len(block)
+            if self.step_count % HEALTH_CHECK_EVERY == 0:
+                self.check_health()
+
+    def _next_block(self, limit: int, control: Control | None) -> ControlBlock:
+        """The controls of the next 1 to ``limit`` steps, advancing the phase, the lung
+        model, the time and the step count (the state follows in :meth:`_advance`).
+
+        Pending parameters apply at the step that crosses a period boundary, before
+        its control is computed, so that step starts a block of its own."""
+        controls = []
+        while len(controls) < limit:
             p = self.params
-            sp, ti_ = p.solver, p.tissues
-            dt = sp.dt
-            self.phase, wrapped = advance_phase(self.phase, dt, p.breathing.period)
+            phase, wrapped = advance_phase(self.phase, p.solver.dt, p.breathing.period)
             if wrapped and self._pending is not None:
+                if controls:
+                    break
                 self._apply(self._pending)
-                p, sp, ti_ = self.params, self.params.solver, self.params.tissues
-                dt = sp.dt
+                p = self.params
             c = control
             if c is None:
                 lung = None
                 if p.ventilation.mode != "none":
-                    lung = self.lung.step(p.ventilation, p.breathing, self.phase, dt,
+                    lung = self.lung.step(p.ventilation, p.breathing, phase, p.solver.dt,
                                           wrapped or self.step_count == 0)
-                c = compute_control(p.breathing, self.phase, self.axes, lung,
+                c = compute_control(p.breathing, phase, self.axes, lung,
                                     self.model.loaded_area_mm2 * 1e-6)
-            self.control = c
-            s.integrate_vertices(
-                np.ascontiguousarray(c.transforms, self._float), INTEGRATORS[sp.integrator],
-                dt, ti_.muscle.membrane_stiffness, ti_.tendon.membrane_stiffness,
-                sp.viscosity, sp.spring_damping, sp.drag,
+            controls.append(c)
+            self.phase, self.control = phase, c
+            self.step_count += 1
+            self.time += p.solver.dt
+        return ControlBlock.stack(controls, self._float)
+
+    def _force_arguments(self) -> tuple:
+        """The step kernels' integrator and force parameters, from :attr:`params`."""
+        p = self.params
+        sp, t = p.solver, p.tissues
+        return (INTEGRATORS[sp.integrator], sp.dt, t.muscle.membrane_stiffness,
+                t.tendon.membrane_stiffness, sp.viscosity, sp.spring_damping, sp.drag,
                 0 if sp.spring_model == "hooke" else 1, sp.basafa_k2_ratio,
-                sp.basafa_limit_strain, c.load_caudal, c.load_normal,
+                sp.basafa_limit_strain,
                 p.abdomen.support_stiffness * 1e3,  # Pa/mm x m^2 = N/mm -> mN/mm
                 support_stiffening(p))
-            self._relax(ti_.muscle.relaxations, ti_.tendon.relaxations, sp.relaxation_factor,
-                        dt, ti_ if sp.constraints == "xpbd" else None,
+
+    def _advance(self, block: ControlBlock) -> None:
+        """The state through the steps of ``block``: on the serial schedule in one
+        launch (:meth:`~taichi_diaphragm.serial.SerialSolver.advance_steps`), on the
+        parallel one a prediction (``integrate_vertices``) and the passes per step."""
+        s, p = self.solver, self.params
+        sp, t = p.solver, p.tissues
+        counts = (t.muscle.relaxations, t.tendon.relaxations)
+        compliant = t if sp.constraints == "xpbd" else None
+        if self.schedule == "serial":
+            from .solver import tissue_compliance_dt2, volume_compliance_dt2
+            alpha, beta = ((tissue_compliance_dt2(t, sp.dt), volume_compliance_dt2(t, sp.dt))
+                           if compliant else ((0.0, 0.0), (0.0, 0.0)))
+            s.advance_steps(self.through_thickness_element(), block.transforms, block.loads,
+                            len(block), *self._force_arguments(), int(compliant is not None),
+                            *counts, sp.relaxation_factor, *alpha, *beta)
+            return
+        forces = self._force_arguments()
+        for k in range(len(block)):
+            s.integrate_vertices(block.transforms, block.loads, k, *forces)
+            self._relax(*counts, sp.relaxation_factor, sp.dt, compliant,
                         sp.sweep == "gauss_seidel")
-            self.step_count += 1
-            self.time += dt
-            if self.step_count % HEALTH_CHECK_EVERY == 0:
-                self.check_health()
 
     def _relax(self, n_muscle: int, n_tendon: int, omega: float, dt: float,
                compliant=None, gauss_seidel: bool = False, finalize: bool = True) -> None:
@@ -300,8 +341,9 @@ class Simulation:
 
     def _save_good(self) -> None:
         s = self.solver
-        self._good = [s.x.to_numpy(), s.x_prev.to_numpy(), s.v.to_numpy(),
-                      self.step_count, self.time, self.phase]
+        state = np.empty((3, s.n, 3), self._float)
+        s.export_state(state)
+        self._good = [*state, self.step_count, self.time, self.phase]
 
     def _restore_good(self) -> None:
         s = self.solver

@@ -23,11 +23,12 @@ Two schedules run these same equations (``solver.schedule``, picked by mesh size
   atomics are needed; the Jacobi passes ping-pong between ``x_pred`` and ``x``.
 - :class:`~taichi_diaphragm.serial.SerialSolver`: every pass is a serial loop over the
   edges, each computed once and added to both ends, then one over the vertices. No thread
-  wakes, which is what a parallel loop costs at the thesis's mesh sizes.
+  wakes, which is what a parallel loop costs at the thesis's mesh sizes, and a block of
+  whole steps is one launch (``advance_steps``).
 
 Either gives the same positions from the same inputs on the same backend, every time.
-Tunable parameters are kernel arguments; relaxation counts are a Python loop; nothing
-recompiles when they change. Units: mm, kg, s; forces in mN, stiffness in N/m (= mN/mm).
+Tunable parameters are kernel arguments; relaxation counts are a Python loop here and a
+run-time loop bound on the serial schedule; nothing recompiles when they change. Units: mm, kg, s; forces in mN, stiffness in N/m (= mN/mm).
 
 Memory is kept to what a step needs: the tendon flag rides on the sign of the rest length,
 the attachment flag is w = 0, a pair's reduced mass is 1 / (w_i + w_j) from the inverse
@@ -159,15 +160,18 @@ def tet_volume_gradients(p0, p1, p2, p3):
 
 @ti.data_oriented
 class SolverBase:
-    """The fields both schedules share (the model's per-vertex and per-edge values, the
-    state, the control) and the per-vertex and per-edge maths on them.
+    """The fields both schedules share (the model's per-vertex and per-edge values and
+    the state) and the per-vertex and per-edge maths on them.
 
-    A schedule adds its topology (:meth:`upload_topology`), the ``@ti.func``s
-    ``forces_into`` and ``predict_vertices`` that the kernels here call, its kernels
-    ``relax_distance_constraints``, ``relax_compliant_constraints``,
-    ``update_velocities`` and ``measure_health``, and the Python loop ``relax`` over the
-    passes.
+    A schedule adds its topology (:meth:`upload_topology`), the ``@ti.func``
+    ``forces_into`` that :meth:`accumulate_spring_forces` calls, the kernels that advance
+    the state (:class:`ParallelSolver`: ``integrate_vertices`` and one launch a pass, per
+    step; :class:`~taichi_diaphragm.serial.SerialSolver`: ``advance_steps``, a block of
+    steps in one launch), ``measure_health``, and ``relax``, the constraint passes alone.
     """
+
+    #: whether the schedule's loops run on one thread (a compile-time constant)
+    SERIAL_LOOPS = False
 
     def __init__(self, model: Model):
         n, e = model.n_vertices, model.n_edges
@@ -229,30 +233,29 @@ class SolverBase:
 
     # ------------------------------------------------------------------ kernels
     @ti.kernel
+    def export_state(self, out: ti.types.ndarray(ndim=3)):
+        """x, x_prev and v into out[0], out[1] and out[2], a (3, N, 3) array, in one
+        launch: the health check's backup, ten times faster than three ``to_numpy``
+        at 6k vertices (serially where the schedule's loops are, :attr:`SERIAL_LOOPS`)."""
+        ti.loop_config(serialize=self.SERIAL_LOOPS)
+        for i in range(self.n):
+            for c in ti.static(range(3)):
+                out[0, i, c] = self.x[i][c]
+                out[1, i, c] = self.x_prev[i][c]
+                out[2, i, c] = self.v[i][c]
+
+    @ti.kernel
     def accumulate_spring_forces(self, out: ti.template(), et_muscle: float, et_tendon: float,
                                  viscosity: float,
                                  spring_damping: float, drag: float, spring_model: ti.i32,
                                  k2_ratio: float, limit: float, load_caudal: float,
                                  load_normal: float, support: float, stiffening: float):
         """The forces of the current state into ``out`` (:meth:`forces_field`), for
-        inspection only: the step computes them inside :meth:`integrate_vertices`. The
+        inspection only: the step computes them while it predicts the positions. The
         schedule's ``forces_into`` lays out the work."""
         self.forces_into(out, et_muscle, et_tendon, viscosity, spring_damping, drag,
                          spring_model, k2_ratio, limit, load_caudal, load_normal, support,
                          stiffening)
-
-    @ti.kernel
-    def integrate_vertices(self, transforms: ti.types.ndarray(ndim=3), integrator: ti.i32,
-                           dt: float, et_muscle: float, et_tendon: float, viscosity: float,
-                           spring_damping: float, drag: float, spring_model: ti.i32,
-                           k2_ratio: float, limit: float, load_caudal: float,
-                           load_normal: float, support: float, stiffening: float):
-        """The prediction of every vertex from the forces at x_n (:meth:`integrate_vertex`,
-        ``transforms`` the control's (N_REGIONS, 3, 4) [R | t] per region); the
-        schedule's ``predict_vertices`` says where it lands."""
-        self.predict_vertices(transforms, integrator, dt, et_muscle, et_tendon, viscosity,
-                              spring_damping, drag, spring_model, k2_ratio, limit,
-                              load_caudal, load_normal, support, stiffening)
 
     # ------------------------------------------------------------------ per vertex
     @ti.func
@@ -280,17 +283,18 @@ class SolverBase:
                                    limit)
 
     @ti.func
-    def attachment_position(self, i, transforms: ti.template()):
-        """x_i = R_g x_i^rest + t_g, the rigid transform [R | t] of vertex i's region g
-        (``transforms``: the control's (N_REGIONS, 3, 4) array, a kernel argument)."""
+    def attachment_position(self, i, transforms: ti.template(), k):
+        """x_i = R_g x_i^rest + t_g, the rigid transform [R | t] of vertex i's region g at
+        step k of the block (``transforms``: the (K, N_REGIONS, 3, 4) array of a
+        :class:`~taichi_diaphragm.drivers.ControlBlock`, a kernel argument)."""
         g = self.region[i]
         p = self.x_rest[i]
-        return ti.Vector([transforms[g, r, 0] * p[0] + transforms[g, r, 1] * p[1]
-                          + transforms[g, r, 2] * p[2] + transforms[g, r, 3]
+        return ti.Vector([transforms[k, g, r, 0] * p[0] + transforms[k, g, r, 1] * p[1]
+                          + transforms[k, g, r, 2] * p[2] + transforms[k, g, r, 3]
                           for r in ti.static(range(3))])
 
     @ti.func
-    def integrate_vertex(self, i, force, integrator, dt, transforms: ti.template()):
+    def integrate_vertex(self, i, force, integrator, dt, transforms: ti.template(), k):
         """Prediction x_{n+1} of vertex i from the force F_n at x_n, and the position the
         step's velocity is measured from, x_prev, so that v = (x - x_prev) / dt once the
         constraints moved x (:meth:`finalize_vertex`):
@@ -299,13 +303,14 @@ class SolverBase:
         - symplectic Euler (eq. 41): x_{n+1} = x_n + dt (v_n + dt w F_n), x_prev = x_n;
         - explicit Euler: x_{n+1} = x_n + dt v_n and v_{n+1} = v_n + dt w F_n, so
           x_prev = x_n - dt^2 w F_n (then 2 x - x_prev is also Verlet's next step);
-        - attachments (w = 0): x_{n+1} = R_g x^rest + t_g, x_prev = x_n.
+        - attachments (w = 0): x_{n+1} = R_g x^rest + t_g (:meth:`attachment_position`
+          at step k of the block), x_prev = x_n.
         """
         x = self.x[i]
         x_new, x_from = x, x
         w = self.inv_mass[i]
         if w == 0.0:
-            x_new = self.attachment_position(i, transforms)
+            x_new = self.attachment_position(i, transforms, k)
         else:
             a = w * force
             if integrator == 0:
@@ -424,12 +429,12 @@ class ParallelSolver(SolverBase):
                                        stiffening)
 
     @ti.func
-    def predict_vertices(self, transforms: ti.template(), integrator, dt, et_muscle,
+    def predict_vertices(self, transforms: ti.template(), k, integrator, dt, et_muscle,
                          et_tendon, viscosity, spring_damping, drag, spring_model, k2_ratio,
                          limit, load_caudal, load_normal, support, stiffening):
-        """Prediction ``x_pred`` of every vertex (:meth:`integrate_vertex`) from the
-        gathered forces; ``x`` is only read, so the gathers see one consistent state, and
-        ``x_prev`` takes the velocity's origin."""
+        """Prediction ``x_pred`` of every vertex (:meth:`integrate_vertex`, at step k of
+        the block ``transforms``) from the gathered forces; ``x`` is only read, so the
+        gathers see one consistent state, and ``x_prev`` takes the velocity's origin."""
         for i in range(self.n):
             force = ti.Vector([0.0, 0.0, 0.0])
             if self.inv_mass[i] != 0.0:
@@ -437,9 +442,23 @@ class ParallelSolver(SolverBase):
                                           spring_damping, drag, spring_model, k2_ratio,
                                           limit, load_caudal, load_normal, support,
                                           stiffening)
-            x_new, x_from = self.integrate_vertex(i, force, integrator, dt, transforms)
+            x_new, x_from = self.integrate_vertex(i, force, integrator, dt, transforms, k)
             self.x_prev[i] = x_from
             self.x_pred[i] = x_new
+
+    @ti.kernel
+    def integrate_vertices(self, transforms: ti.types.ndarray(ndim=4),
+                           loads: ti.types.ndarray(ndim=2), k: ti.i32, integrator: ti.i32,
+                           dt: float, et_muscle: float, et_tendon: float, viscosity: float,
+                           spring_damping: float, drag: float, spring_model: ti.i32,
+                           k2_ratio: float, limit: float, support: float, stiffening: float):
+        """Step k of a :class:`~taichi_diaphragm.drivers.ControlBlock` (``transforms``
+        its (K, N_REGIONS, 3, 4) [R | t] per region, ``loads`` its (K, 2) caudal and
+        normal loads, mN): the prediction of every vertex from the forces at x_n
+        (:meth:`predict_vertices`)."""
+        self.predict_vertices(transforms, k, integrator, dt, et_muscle, et_tendon, viscosity,
+                              spring_damping, drag, spring_model, k2_ratio, limit,
+                              loads[k, 0], loads[k, 1], support, stiffening)
 
     @ti.func
     def cdm_position(self, i, src: ti.template(), muscle_on, tendon_on, omega):

@@ -1,6 +1,8 @@
 """The two schedules of the step (``solver.schedule``): which one runs, and that they
 compute the same thing. Their agreement with the NumPy reference is in
 test_reference.py and test_faces.py."""
+import copy
+
 import numpy as np
 import pytest
 
@@ -117,6 +119,42 @@ def test_attachments_follow_their_transform_exactly_on_both_schedules():
                                    err_msg=schedule)
 
 
+@pytest.mark.parametrize("schedule", ["serial", "parallel"])
+def test_a_block_of_steps_gives_its_steps_one_at_a_time(schedule):
+    """``step(n)`` runs blocks of up to 10 steps (one launch on the serial schedule);
+    the positions, the velocities, the lung model and a parameter change that waits for
+    the period boundary inside a block come out as with ``step(1)`` n times."""
+    mesh = small_dome()
+    runs = []
+    for block in (True, False):
+        p = load_preset("pressure_support")
+        p.solver.schedule = schedule
+        p.breathing.period = 43 * p.solver.dt  # boundaries at steps 43 and 86, mid-block
+        sim = Simulation(mesh, p, arch="cpu", precision="f64", warn=lambda *_: None)
+        sim.step(3) if block else [sim.step(1) for _ in range(3)]
+        q = copy.deepcopy(sim.params)
+        q.breathing.instant_change = False
+        q.tissues.tendon.relaxations = 3
+        q.ventilation.support_pressure = 8.0
+        assert sim.set_params(q) is False
+        if block:
+            sim.step(38)
+            assert sim.pending_params is not None, "applied before the boundary"
+            sim.step(54)
+        else:
+            for k in range(92):
+                sim.step(1)
+                assert (sim.pending_params is None) == (sim.step_count >= 43), k
+        assert sim.pending_params is None and sim.params.tissues.tendon.relaxations == 3
+        runs.append((sim.positions(), sim.velocities(), sim.lung.state.volume,
+                     sim.step_count, sim.phase, sim.control.load_normal))
+    (xa, va, *rest_a), (xb, vb, *rest_b) = runs
+    assert np.abs(xa - mesh.vertices).max() > 0.1, "the dome moved"
+    np.testing.assert_array_equal(xa, xb)
+    np.testing.assert_array_equal(va, vb)
+    assert rest_a == rest_b
+
+
 def _project(x, rows, rest):
     """Distance projections of ``rows`` (r, 2) at once from the same ``x``: the same
     arithmetic per row whether the rows come one at a time or many together."""
@@ -208,7 +246,7 @@ def test_a_non_finite_position_is_caught_and_rolled_back(schedule):
 
     sim = _sim(schedule, small_dome())
     sim.step(10)
-    good = sim.positions()
+    good, good_v = sim.positions(), sim.velocities()
     x = good.copy()
     x[int(np.flatnonzero(sim.model.free)[3])] = np.nan
     sim.solver.x.from_numpy(x)
@@ -216,6 +254,11 @@ def test_a_non_finite_position_is_caught_and_rolled_back(schedule):
         sim.step(10)
     assert sim.step_count == 10
     np.testing.assert_array_equal(sim.positions(), good)
+    np.testing.assert_array_equal(sim.velocities(), good_v)
+    ref = _sim(schedule, small_dome())
+    ref.step(20)
+    sim.step(10)  # x_prev came back too: the run goes on as if nothing had happened
+    np.testing.assert_array_equal(sim.positions(), ref.positions())
 
 
 _VULKAN_COLOURED = """
