@@ -258,11 +258,8 @@ def prepare_mesh(n: int, link_max: int, cache: Path, log) -> dict:
     t2 = time.perf_counter()
     params = load_preset("quiet_breathing")
     rep = time_step_report(model, params)
-    dt = 0.005
-    limit = min(rep.dt_spring, rep.dt_network)
-    if dt > 0.9 * limit:   # finer meshes have lighter vertices: keep the step stable
-        dt = float(f"{0.9 * limit:.2g}")
-        rep = dataclasses.replace(rep, dt=dt)
+    dt = rep.stable_dt()
+    rep = dataclasses.replace(rep, dt=dt)
     path = cache / f"model_{n}.npz"
     model_to_npz(model, path)
     info = {"requested": n, "vertices": model.n_vertices, "edges": model.n_edges,
@@ -625,7 +622,9 @@ def markdown(R: dict) -> str:
              "accesses counted as cache hits. A step whose working set fits in the caches "
              "is bounded by the cache figure, not the DRAM one.")
     L.append("- schedule (`solver.schedule`): serial runs each pass as loops over the edges "
-             "on one thread, each edge once; parallel gathers per vertex on every thread. "
+             "on one thread, each edge once, and a block of up to 10 steps in one launch "
+             "(`scripts/bench_block.py`); parallel gathers per vertex on every thread, one "
+             "launch a pass. "
              "Other backends than the CPU run the parallel one. The through-thickness "
              "sweep is one serial loop, except on a hardware GPU, where it runs one launch "
              "per colour (marked \"coloured sweep\"; `scripts/bench_sweep.py`).")
@@ -709,7 +708,8 @@ def markdown(R: dict) -> str:
         L.append("Where a step's time goes (CPU backend, f32): each solver kernel wrapped to end "
                  "with `ti.sync()` while `Simulation.step` runs; ms per step (launches per step). "
                  "\"Python and the rest\" is the step minus its kernels: control, the "
-                 "health-check copies to NumPy every 10 steps, launch overhead.")
+                 "health check every 10 steps, launch overhead. A count of 0.1 is once every "
+                 "10 steps: the serial schedule's `advance_steps` runs 10 steps a launch.")
         L.append("")
         sizes = [p["size"] for p in R["profiles"]]
         names = []
@@ -941,7 +941,7 @@ def main() -> int:
                     help="relaxation counts (muscle = tendon) for the sweep; empty: none")
     ap.add_argument("--sweep-size", type=int, default=7000, help="mesh size of the sweep")
     ap.add_argument("--check-size", type=int, default=7000, help="mesh size of the agreement check")
-    ap.add_argument("--check-steps", type=int, default=200)
+    ap.add_argument("--check-steps", type=int, default=200, help="0: no agreement check")
     ap.add_argument("--profile-sizes", type=int, nargs="*", default=[7000, 60000, 1000000])
     ap.add_argument("--numpy-max", type=int, default=60000, help="largest size for the NumPy baseline")
     ap.add_argument("--link-max", type=int, default=60000, help="largest size generated with links")
@@ -1014,7 +1014,7 @@ def main() -> int:
             for arch, prec, sched in [(a, p, sc) for a in avail for p in args.precisions
                                       for sc in (args.schedules if a == "cpu" else ["parallel"])]:
                     spec = dict(base, arch=arch, precision=prec, schedule=sched)
-                    if n == args.check_size:
+                    if n == args.check_size and args.check_steps:
                         spec["check_steps"] = args.check_steps
                         spec["positions_out"] = str(tmp / f"pos_{arch}_{prec}_{sched}.npy")
                     if n == args.sweep_size and args.sweep:
@@ -1057,7 +1057,7 @@ def main() -> int:
                     runs.append(r)
             if m["vertices"] <= args.numpy_max:
                 spec = dict(base, arch="numpy", precision="f64")
-                if n == args.check_size:
+                if n == args.check_size and args.check_steps:
                     spec["check_steps"] = args.check_steps
                     spec["positions_out"] = str(tmp / "pos_numpy.npy")
                 r = run_worker(spec, tmp, args.worker_timeout)

@@ -61,8 +61,7 @@ def main() -> int:
         renumbered(mesh, perm))}
     params = load_preset("quiet_breathing")
     rep = time_step_report(ring, params)
-    limit = min(rep.dt_spring, rep.dt_network)
-    dt = params.solver.dt if params.solver.dt <= 0.9 * limit else float(f"{0.9 * limit:.2g}")
+    dt = rep.stable_dt()
     simmod.check_time_step = lambda *a, **k: rep   # the bound is the same for both orders
     import taichi as ti
 

@@ -37,10 +37,7 @@ def main() -> int:
 
     model = build_model(generate_diaphragm(args.size, link=True))
     params = load_preset("quiet_breathing")
-    rep = time_step_report(model, params)
-    limit = min(rep.dt_spring, rep.dt_network)
-    if params.solver.dt > 0.9 * limit:   # finer meshes have lighter vertices
-        params.solver.dt = float(f"{0.9 * limit:.2g}")
+    params.solver.dt = time_step_report(model, params).stable_dt()
     params.solver.schedule = "parallel"
     sim = simmod.Simulation(model, params, arch=args.arch, precision=args.precision,
                             warn=lambda *_: None)

@@ -116,10 +116,7 @@ def main() -> int:
     # the prediction is read from the parallel schedule's x_pred (the serial one relaxes
     # it in place), and ColouredGaussSeidel runs on that solver
     params.solver.schedule = "parallel"
-    rep = time_step_report(model, params)
-    limit = min(rep.dt_spring, rep.dt_network)
-    if params.solver.dt > 0.9 * limit:   # as scripts/bench.py: keep finer meshes stable
-        params.solver.dt = float(f"{0.9 * limit:.2g}")
+    params.solver.dt = time_step_report(model, params).stable_dt()
     dt = params.solver.dt
     b = params.breathing
     omega = params.solver.relaxation_factor

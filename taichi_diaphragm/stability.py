@@ -49,6 +49,13 @@ class StabilityReport:
                 f"k = {self.stiffest_k:.3g} N/m, m = {self.stiffest_mass:.3g} kg) allows "
                 f"dt <= {self.dt_spring:.3g} s; the whole network dt <= {self.dt_network:.3g} s")
 
+    def stable_dt(self, margin: float = 0.9) -> float:
+        """``dt``, or where it is above ``margin`` times the tighter bound, that times
+        the bound to 2 significant digits: a preset's dt for a mesh finer than the one
+        it was tuned on, whose lighter vertices need a smaller step (the benchmarks)."""
+        limit = margin * min(self.dt_spring, self.dt_network)
+        return self.dt if self.dt <= limit else float(f"{limit:.2g}")
+
 
 def _max_network_eigenvalue(model: Model, k: np.ndarray, mass: np.ndarray) -> float:
     """Largest eigenvalue of M^-1/2 L M^-1/2 on the free vertices (1/s^2)."""

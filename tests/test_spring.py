@@ -153,6 +153,15 @@ def test_stability_report_single_spring():
         f"single-spring bound {rep.dt_spring}, expected 2 sqrt(m/k) = {DT_BOUND}")
 
 
+def test_stable_dt_keeps_a_stable_step_and_lowers_an_unstable_one():
+    """What the benchmarks run finer meshes at: the preset's dt when it is at most 0.9
+    of the bound, else 0.9 of the bound to 2 digits, which the solver then accepts."""
+    assert time_step_report(spring_model(), bare_params(1e-3)).stable_dt() == 1e-3
+    dt = time_step_report(spring_model(), bare_params(1.5 * DT_BOUND)).stable_dt()
+    assert dt == float(f"{0.9 * DT_BOUND:.2g}") and dt < 0.95 * DT_BOUND
+    make_sim(bare_params(dt))  # accepted
+
+
 def test_unstable_dt_refused_with_bound_and_fix():
     with pytest.raises(UnstableTimeStep) as exc:
         make_sim(bare_params(1.05 * DT_BOUND))
