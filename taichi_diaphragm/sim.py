@@ -26,7 +26,9 @@ from .metrics import Probes, mean_abdominal_pressure_cmh2o, measure
 from .model import Model, build_model
 from .stability import SimulationDiverged, check_time_step
 
-HEALTH_CHECK_EVERY = 10  #: steps between NaN / runaway-strain checks (and backups)
+#: steps between NaN / runaway-strain checks (and backups); also the longest block of
+#: steps that ``step`` hands the solver at once (one launch on the serial schedule)
+HEALTH_CHECK_EVERY = 10
 INTEGRATORS = {"verlet": 0, "symplectic_euler": 1, "explicit_euler": 2}
 #: ``solver.schedule: auto`` runs the serial schedule on the CPU up to this many vertices.
 #: On 2 cores it was faster at every linked mesh measured (up to 59k vertices: 68 against
