@@ -53,7 +53,7 @@ NS_FORMULA = "ns per edge-iteration = time per step / (edges x (Jacobi sweeps + 
 TARGET_STEPS_7K = 2000.0
 TARGET_STEPS_1M = 10.0
 TARGET_BYTES_PER_VERTEX = 200.0
-#: serial and parallel within this fraction of each other are a tie (the noise here)
+#: schedules within this fraction of the fastest are a tie with it (the noise here)
 TIE = 0.05
 
 
@@ -196,7 +196,9 @@ def bytes_per_step(n_vertices: int, n_edges: int, sweeps: int, fbytes: int,
       written, inv_mass), the velocity 6f;
       per edge: forces 2i + 2f (edge_ends, edge_rest, edge_inv_geom), each sweep 2i + 4f,
       health (2i + f)/10.
-    Both: the health check every 10 steps per vertex (21f + i)/10 (measure_health reads
+    split: as serial, plus the second accumulator dx2 read and cleared per vertex in the
+      prediction and in each sweep, 6f each.
+    All: the health check every 10 steps per vertex (21f + i)/10 (measure_health reads
     x; the backup copies x, x_prev, v to NumPy); the through-thickness element
     (solver.through_thickness, each sweep) per link 2i + 4f (ends, edge_rest,
     edge_inv_geom, lambda read and written), per column 4i + 3f (vertices, V0, lambda).
@@ -208,8 +210,9 @@ def bytes_per_step(n_vertices: int, n_edges: int, sweeps: int, fbytes: int,
         per_vertex_sweep = 7 * f + i
         velocity = 6 * f if sweeps % 2 else 12 * f
     else:
-        per_vertex_fixed = (28 * f + i) + (21 * f + i) / 10
-        per_vertex_sweep = 13 * f
+        extra = 6 * f if schedule == "split" else 0   # dx2 read and cleared
+        per_vertex_fixed = (28 * f + i) + extra + (21 * f + i) / 10
+        per_vertex_sweep = 13 * f + extra
         velocity = 6 * f
     per_edge_force = ends * (2 * i + 2 * f) + ends * (2 * i + f) / 10
     per_edge_sweep = ends * (2 * i + 4 * f)
@@ -614,7 +617,9 @@ def markdown(R: dict) -> str:
     L.append("- floor: estimated bytes moved per step / measured bandwidth (DRAM: "
              f"{bw['dram_gbs']} GB/s, arrays of {bw['big_array_mib']} MiB; cache: "
              f"{bw['cache_gbs']} GB/s, arrays of {bw['small_array_kib']} KiB; best of copy and "
-             f"triad, 1 or 2 threads). {traffic('parallel')}; {traffic('serial')}; both: per "
+             f"triad, 1 or 2 threads). "
+             + "; ".join(traffic(sc) for sc in ("parallel", "serial", "split") if sc in tm)
+             + "; all: per "
              f"link {tm['serial']['f32']['per_link_sweep']:.0f} / "
              f"{tm['serial']['f64']['per_link_sweep']:.0f} B and per column "
              f"{tm['serial']['f32']['per_column_sweep']:.0f} / "
@@ -623,8 +628,9 @@ def markdown(R: dict) -> str:
              "is bounded by the cache figure, not the DRAM one.")
     L.append("- schedule (`solver.schedule`): serial runs each pass as loops over the edges "
              "on one thread, each edge once, and a block of up to 10 steps in one launch "
-             "(`scripts/bench_block.py`); parallel gathers per vertex on every thread, one "
-             "launch a pass. "
+             "(`scripts/bench_block.py`); split runs each half of those edge loops on a "
+             "thread of its own, one launch a pass; parallel gathers per vertex on every "
+             "thread, one launch a pass. "
              "Other backends than the CPU run the parallel one. The through-thickness "
              "sweep is one serial loop, except on a hardware GPU, where it runs one launch "
              "per colour (marked \"coloured sweep\"; `scripts/bench_sweep.py`).")
@@ -656,19 +662,24 @@ def markdown(R: dict) -> str:
     # auto
     if R.get("auto"):
         L.append("")
-        L.append("Serial against parallel on the CPU backend, and what `solver.schedule: auto` "
-                 "picks (serial up to `sim.SERIAL_MAX_VERTICES` vertices):")
+        scheds = [sc for sc in ("serial", "split", "parallel")
+                  if any(sc in a["steps_per_s"] for a in R["auto"])]
+        L.append("The schedules against each other on the CPU backend, and what "
+                 "`solver.schedule: auto` picks (serial up to `sim.SERIAL_MAX_VERTICES` "
+                 "vertices, split above):")
         L.append("")
-        L.append("| vertices | prec | serial steps/s | parallel steps/s | serial / parallel "
-                 f"| faster (a tie within {TIE:.0%}) | auto picks |")
-        L.append("| --- | --- | --- | --- | --- | --- | --- |")
+        L.append("| vertices | prec | " + " | ".join(f"{sc} steps/s" for sc in scheds)
+                 + f" | fastest (a tie within {TIE:.0%}) | auto picks |")
+        L.append("| --- | --- | " + "--- | " * len(scheds) + "--- | --- |")
         for a in R["auto"]:
-            tie = abs(a["ratio"] - 1.0) < TIE
-            a["faster"] = "tie" if tie else ("serial" if a["ratio"] > 1 else "parallel")
-            ok = "" if tie or a["auto"] == a["faster"] else " (**the slower**)"
-            L.append(f"| {a['vertices']:,} | {a['precision']} | {fmt(a['steps_per_s']['serial'])} | "
-                     f"{fmt(a['steps_per_s']['parallel'])} | {a['ratio']:.2f} | {a['faster']} | "
-                     f"{a['auto']}{ok} |")
+            t = a["steps_per_s"]
+            best = max(t.values())
+            near = [sc for sc in scheds if sc in t and t[sc] >= best / (1.0 + TIE)]
+            a["fastest"] = near[0] if len(near) == 1 else "tie of " + " and ".join(near)
+            ok = "" if a["auto"] in near else " (**the slower**)"
+            L.append(f"| {a['vertices']:,} | {a['precision']} | "
+                     + " | ".join(fmt(t[sc]) if sc in t else "-" for sc in scheds)
+                     + f" | {a['fastest']} | {a['auto']}{ok} |")
     # targets
     L.append("")
     L.append("Targets of the performance issue (these 2 cores, 7 relaxations, f32, CPU backend):")
@@ -932,8 +943,8 @@ def main() -> int:
     ap.add_argument("--backends", "--arch", nargs="+", default=ARCHES, dest="backends",
                     help="arches to try (e.g. --arch cuda, --arch vulkan cpu)")
     ap.add_argument("--precisions", nargs="+", default=["f32", "f64"])
-    ap.add_argument("--schedules", nargs="+", default=["serial", "parallel"],
-                    choices=["serial", "parallel"],
+    ap.add_argument("--schedules", nargs="+", default=["serial", "split", "parallel"],
+                    choices=["serial", "split", "parallel"],
                     help="schedules of the step on the cpu backend (other backends: parallel)")
     ap.add_argument("--repeats", type=int, default=5, help="timed blocks per run (3 above 200k)")
     ap.add_argument("--block-s", type=float, default=0.3, help="target seconds per timed block")
@@ -990,7 +1001,7 @@ def main() -> int:
     R["bandwidth"] = measure_bandwidth()
     log(f"  {R['bandwidth']}")
     R["traffic_model"] = {sc: {p: bytes_per_step(1, 0, 0, 4 if p == "f32" else 8, schedule=sc)
-                               for p in ("f32", "f64")} for sc in ("parallel", "serial")}
+                               for p in ("f32", "f64")} for sc in ("parallel", "serial", "split")}
     for per in R["traffic_model"].values():
         for p in per.values():
             p.pop("bytes_per_step")
@@ -1108,12 +1119,9 @@ def main() -> int:
         for prec in args.precisions:
             t = {r["schedule"]: 1 / r["timing"]["median"] for r in runs
                  if (r["arch"], r["precision"], r["size"]) == ("cpu", prec, n) and "timing" in r}
-            if len(t) == 2:
-                faster = max(t, key=t.get)
+            if len(t) >= 2:
                 R["auto"].append({"vertices": m["vertices"], "precision": prec,
-                                  "steps_per_s": t, "faster": faster,
-                                  "ratio": t["serial"] / t["parallel"],
-                                  "auto": auto_schedule(m)})
+                                  "steps_per_s": t, "auto": auto_schedule(m)})
 
     tg = []
     r7, s7, m7 = sps(lambda m: 5000 <= m["vertices"] <= 9000)

@@ -44,7 +44,7 @@ SPRING_MODELS = ("hooke", "basafa")
 CONSTRAINT_SOLVERS = ("cdm", "xpbd")
 SWEEPS = ("jacobi", "gauss_seidel")
 PRESSURES = ("wall", "faces")
-SCHEDULES = ("auto", "serial", "parallel")
+SCHEDULES = ("auto", "serial", "split", "parallel")
 WAVEFORMS = ("sine", "physiological")
 MODES = ("physiological", "cmv", "assisted")
 
@@ -159,16 +159,18 @@ class SolverParams:
                        doc="how a step's work is laid out on the device (the same "
                            "equations either way): 'serial' loops over the edges on one "
                            "thread, each edge once, with no thread wake-ups (Jacobi sweeps "
-                           "only); 'parallel' gathers per vertex on every thread; 'auto' "
-                           "takes serial on the CPU backend for meshes of up to "
-                           "sim.SERIAL_MAX_VERTICES vertices, where it was measured "
-                           "faster, and parallel otherwise (docs/benchmarks.md)")
+                           "only); 'split' runs each half of those edge loops on a thread "
+                           "of its own (Jacobi sweeps only); 'parallel' gathers per vertex "
+                           "on every thread; 'auto' takes serial on the CPU backend for "
+                           "meshes of up to sim.SERIAL_MAX_VERTICES vertices and split "
+                           "above, where they were measured faster, and parallel on "
+                           "other backends (docs/benchmarks.md)")
 
     def __post_init__(self):
-        if self.schedule == "serial" and self.sweep != "jacobi":
-            raise PresetError(f"solver.schedule: serial runs Jacobi sweeps only (got "
-                              f"solver.sweep: {self.sweep}); use solver.schedule: auto or "
-                              "parallel, or solver.sweep: jacobi")
+        if self.schedule in ("serial", "split") and self.sweep != "jacobi":
+            raise PresetError(f"solver.schedule: {self.schedule} runs Jacobi sweeps only "
+                              f"(got solver.sweep: {self.sweep}); use solver.schedule: auto "
+                              "or parallel, or solver.sweep: jacobi")
         if self.pressures == "faces" and (self.constraints, self.sweep,
                                           self.through_thickness) != ("xpbd", "jacobi", True):
             raise PresetError(f"solver.pressures: faces needs solver.constraints: xpbd, "

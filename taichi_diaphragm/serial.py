@@ -65,6 +65,7 @@ class SerialSolver(SolverBase):
     velocity's origin; the passes relax ``x`` in place.
     """
 
+    SCHEDULE = "serial"
     SERIAL_LOOPS = True
 
     def __init__(self, model: Model):
@@ -99,14 +100,21 @@ class SerialSolver(SolverBase):
     @ti.func
     def add_edge_forces(self, out: ti.template(), et_muscle, et_tendon, viscosity,
                         spring_damping, spring_model, k2_ratio, limit):
-        """out_i += f_ij, out_j -= f_ij for every edge (:meth:`edge_force`), serially."""
+        """out_i += f_ij, out_j -= f_ij for every edge (:meth:`add_edge_force`), serially."""
         ti.loop_config(serialize=True)
         for e in range(self.e):
-            i, j = self.edge_ends[e][0], self.edge_ends[e][1]
-            f = self.edge_force(e, i, j, et_muscle, et_tendon, viscosity, spring_damping,
+            self.add_edge_force(e, out, et_muscle, et_tendon, viscosity, spring_damping,
                                 spring_model, k2_ratio, limit)
-            out[i] = out[i] + f
-            out[j] = out[j] - f
+
+    @ti.func
+    def add_edge_force(self, e, out: ti.template(), et_muscle, et_tendon, viscosity,
+                       spring_damping, spring_model, k2_ratio, limit):
+        """out_i += f_ij, out_j -= f_ij for edge e = ij (:meth:`edge_force`)."""
+        i, j = self.edge_ends[e][0], self.edge_ends[e][1]
+        f = self.edge_force(e, i, j, et_muscle, et_tendon, viscosity, spring_damping,
+                            spring_model, k2_ratio, limit)
+        out[i] = out[i] + f
+        out[j] = out[j] - f
 
     @ti.func
     def forces_into(self, out: ti.template(), et_muscle, et_tendon, viscosity,
@@ -141,55 +149,75 @@ class SerialSolver(SolverBase):
 
     @ti.func
     def add_distance_corrections(self, muscle_on, tendon_on):
-        """One Jacobi CDM iteration's corrections into ``dx``: every active edge adds its
-        two (eqs. 45-46, :func:`distance_correction`), all from the same iterate ``x``."""
+        """One Jacobi CDM iteration's corrections into ``dx``, every edge's
+        (:meth:`add_distance_correction`) from the same iterate ``x``."""
         ti.loop_config(serialize=True)
         for e in range(self.e):
-            i, j = self.edge_ends[e][0], self.edge_ends[e][1]
-            wi, wj = self.inv_mass[i], self.inv_mass[j]
-            if self.edge_active(e, muscle_on, tendon_on) and wi + wj > 0.0:
-                xij = self.x[i] - self.x[j]
-                rest = self.rest_length(e)
-                self.dx[i] = self.dx[i] + distance_correction(xij, rest, wi, wj)
-                self.dx[j] = self.dx[j] + distance_correction(-xij, rest, wj, wi)
+            self.add_distance_correction(e, self.dx, muscle_on, tendon_on)
+
+    @ti.func
+    def add_distance_correction(self, e, out: ti.template(), muscle_on, tendon_on):
+        """Edge e = ij, if active, adds its CDM corrections of i and j into ``out``
+        (eqs. 45-46, :func:`distance_correction`)."""
+        i, j = self.edge_ends[e][0], self.edge_ends[e][1]
+        wi, wj = self.inv_mass[i], self.inv_mass[j]
+        if self.edge_active(e, muscle_on, tendon_on) and wi + wj > 0.0:
+            xij = self.x[i] - self.x[j]
+            rest = self.rest_length(e)
+            out[i] = out[i] + distance_correction(xij, rest, wi, wj)
+            out[j] = out[j] + distance_correction(-xij, rest, wj, wi)
 
     @ti.func
     def apply_averaged_corrections(self, muscle_on, tendon_on, omega):
-        """x_i += omega / n_i sum_j dx_i over i's n_i active edges, the CDM's average
-        (kinematic vertices stay, w = 0); dx = 0."""
+        """Every vertex to its :meth:`averaged_position` from ``dx``; dx = 0."""
         ti.loop_config(serialize=True)
         for i in range(self.n):
-            count = self.active_degree(i, muscle_on, tendon_on)
-            if count > 0 and self.inv_mass[i] > 0.0:
-                self.x[i] = self.x[i] + omega / count * self.dx[i]
+            self.x[i] = self.averaged_position(i, self.dx[i], muscle_on, tendon_on, omega)
             self.dx[i] = ti.Vector([0.0, 0.0, 0.0])
+
+    @ti.func
+    def averaged_position(self, i, acc, muscle_on, tendon_on, omega):
+        """x_i + omega / n_i acc, acc = sum_j dx_i over i's n_i active edges: the CDM's
+        average (eq. 46); kinematic vertices stay (w = 0)."""
+        x_new = self.x[i]
+        count = self.active_degree(i, muscle_on, tendon_on)
+        if count > 0 and self.inv_mass[i] > 0.0:
+            x_new = x_new + omega / count * acc
+        return x_new
 
     @ti.func
     def add_compliant_corrections(self, muscle_on, tendon_on, omega, first, alpha_muscle,
                                   alpha_tendon, links_from):
-        """One Jacobi XPBD iteration's corrections into ``dx``: per active edge before
-        ``links_from``, d_lambda = s (-C - alpha~ lambda) / (w_i + w_j + alpha~)
-        (:func:`compliant_multiplier_step`) with s = omega / max(deg_i, deg_j), as
-        :meth:`ParallelSolver.xpbd_position`; lambda += d_lambda, and
-        dx_i += w_i d_lambda n_ij, dx_j -= w_j d_lambda n_ij, all from the same iterate.
-        ``first`` starts the step at lambda = 0."""
+        """One Jacobi XPBD iteration's corrections into ``dx``, every edge's before
+        ``links_from`` (:meth:`add_compliant_correction`) from the same iterate."""
         ti.loop_config(serialize=True)
         for e in range(links_from):
-            i, j = self.edge_ends[e][0], self.edge_ends[e][1]
-            wi, wj = self.inv_mass[i], self.inv_mass[j]
-            if self.edge_active(e, muscle_on, tendon_on) and wi + wj > 0.0:
-                lam = 0.0
-                if first == 0:
-                    lam = self.lam[e]
-                xij = self.x[i] - self.x[j]
-                length = xij.norm()
-                d_lam = omega / ti.max(self.total_degree(i), self.total_degree(j)) \
-                    * self.distance_multiplier_step(e, length, wi + wj, lam, alpha_muscle,
-                                                    alpha_tendon)
-                self.lam[e] = lam + d_lam
-                g = d_lam / ti.max(length, 1e-12) * xij
-                self.dx[i] = self.dx[i] + wi * g
-                self.dx[j] = self.dx[j] - wj * g
+            self.add_compliant_correction(e, self.dx, muscle_on, tendon_on, omega, first,
+                                          alpha_muscle, alpha_tendon)
+
+    @ti.func
+    def add_compliant_correction(self, e, out: ti.template(), muscle_on, tendon_on, omega,
+                                 first, alpha_muscle, alpha_tendon):
+        """Edge e = ij, if active, one Jacobi XPBD iteration: d_lambda = s (-C - alpha~
+        lambda) / (w_i + w_j + alpha~) (:func:`compliant_multiplier_step`) with
+        s = omega / max(deg_i, deg_j), as :meth:`ParallelSolver.xpbd_position`;
+        lambda += d_lambda, out_i += w_i d_lambda n_ij, out_j -= w_j d_lambda n_ij.
+        ``first`` starts the step at lambda = 0."""
+        i, j = self.edge_ends[e][0], self.edge_ends[e][1]
+        wi, wj = self.inv_mass[i], self.inv_mass[j]
+        if self.edge_active(e, muscle_on, tendon_on) and wi + wj > 0.0:
+            lam = 0.0
+            if first == 0:
+                lam = self.lam[e]
+            xij = self.x[i] - self.x[j]
+            length = xij.norm()
+            d_lam = omega / ti.max(self.total_degree(i), self.total_degree(j)) \
+                * self.distance_multiplier_step(e, length, wi + wj, lam, alpha_muscle,
+                                                alpha_tendon)
+            self.lam[e] = lam + d_lam
+            g = d_lam / ti.max(length, 1e-12) * xij
+            out[i] = out[i] + wi * g
+            out[j] = out[j] - wj * g
 
     @ti.func
     def apply_corrections(self):

@@ -30,24 +30,26 @@ from .stability import SimulationDiverged, check_time_step
 #: steps that ``step`` hands the solver at once (one launch on the serial schedule)
 HEALTH_CHECK_EVERY = 10
 INTEGRATORS = {"verlet": 0, "symplectic_euler": 1, "explicit_euler": 2}
-#: ``solver.schedule: auto`` runs the serial schedule on the CPU up to this many vertices.
-#: On 2 cores it was faster at every linked mesh measured (up to 59k vertices: 68 against
-#: 52 steps/s in f32), as fast at 245k unlinked (33 against 32) and slower at 979k (7.6
-#: against 11.3), where two threads share the DRAM bandwidth (``scripts/bench.py``,
-#: docs/benchmarks.md)
+#: ``solver.schedule: auto`` runs the serial schedule on the CPU up to this many vertices,
+#: and the split one above. On 2 cores serial was the fastest at every linked mesh
+#: measured (up to 59k vertices: 80.8 steps/s in f32, against 63 parallel), and split at
+#: 245k and 979k unlinked (43.4 against 34.7 serial and 34.6 parallel; 11.7 against 9.7
+#: parallel), where one thread's scatter costs more than the wake-ups of a launch a pass
+#: (``scripts/bench.py``, docs/benchmarks.md)
 SERIAL_MAX_VERTICES = 200_000
 CPU_BACKENDS = ("x64", "arm64", "cpu")
 
 
 def pick_schedule(solver: config.SolverParams, n_vertices: int, backend: str) -> str:
-    """'serial' or 'parallel': ``solver.schedule``, or for 'auto' serial on a CPU
-    backend with Jacobi sweeps and at most :data:`SERIAL_MAX_VERTICES` vertices. A GPU
-    would run a serial loop on one of its thousands of threads."""
+    """'serial', 'split' or 'parallel': ``solver.schedule``, or for 'auto' on a CPU
+    backend with Jacobi sweeps serial up to :data:`SERIAL_MAX_VERTICES` vertices and split
+    above; parallel elsewhere. A GPU would run a serial loop on one of its thousands of
+    threads."""
     if solver.schedule != "auto":
         return solver.schedule
-    serial = (backend in CPU_BACKENDS and solver.sweep == "jacobi"
-              and n_vertices <= SERIAL_MAX_VERTICES)
-    return "serial" if serial else "parallel"
+    if backend not in CPU_BACKENDS or solver.sweep != "jacobi":
+        return "parallel"
+    return "serial" if n_vertices <= SERIAL_MAX_VERTICES else "split"
 
 
 def support_stiffening(p: Params) -> float:
@@ -122,9 +124,9 @@ class Simulation:
 
     @property
     def schedule(self) -> str:
-        """'serial' or 'parallel': the schedule of the running solver (:func:`pick_schedule`)."""
-        from .serial import SerialSolver
-        return "serial" if isinstance(self.solver, SerialSolver) else "parallel"
+        """'serial', 'split' or 'parallel': the schedule of the running solver
+        (:func:`pick_schedule`)."""
+        return self.solver.SCHEDULE
 
     @property
     def through_thickness_sweep(self) -> str | None:
@@ -140,10 +142,12 @@ class Simulation:
         allocated (about 200 B a vertex) until Taichi restarts."""
         from .serial import SerialSolver  # imports taichi only once a backend is chosen
         from .solver import ParallelSolver
+        from .split import SplitSolver
 
         kind = pick_schedule(self.params.solver, self.model.n_vertices, self.backend)
         old = self.solver
-        self.solver = (SerialSolver if kind == "serial" else ParallelSolver)(self.model)
+        self.solver = {"serial": SerialSolver, "split": SplitSolver,
+                       "parallel": ParallelSolver}[kind](self.model)
         if old is not None:
             for name in ("x", "x_prev", "v"):
                 getattr(self.solver, name).copy_from(getattr(old, name))
@@ -252,7 +256,8 @@ class Simulation:
     def _advance(self, block: ControlBlock) -> None:
         """The state through the steps of ``block``: on the serial schedule in one
         launch (:meth:`~taichi_diaphragm.serial.SerialSolver.advance_steps`), on the
-        parallel one a prediction (``integrate_vertices``) and the passes per step."""
+        split and parallel ones a prediction (``integrate_vertices``) and the passes per
+        step."""
         s, p = self.solver, self.params
         sp, t = p.solver, p.tissues
         counts = (t.muscle.relaxations, t.tendon.relaxations)

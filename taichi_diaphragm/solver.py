@@ -170,6 +170,8 @@ class SolverBase:
     steps in one launch), ``measure_health``, and ``relax``, the constraint passes alone.
     """
 
+    #: the schedule's name (``solver.schedule``)
+    SCHEDULE = ""
     #: whether the schedule's loops run on one thread (a compile-time constant)
     SERIAL_LOOPS = False
 
@@ -386,6 +388,8 @@ class ParallelSolver(SolverBase):
     Jacobi passes ping-pong between ``x_pred`` and ``x``; the XPBD multipliers keep one
     copy per edge end, both updated from the same inputs.
     """
+
+    SCHEDULE = "parallel"
 
     def __init__(self, model: Model):
         super().__init__(model)

@@ -40,7 +40,7 @@ def test_every_choice_is_accepted_by_the_default_parameters():
     for _label, path, options in C.CHOICES:
         for v in options:
             assert C.get_value(C.with_value(p, path, v), path) == v
-    assert ("schedule", "solver.schedule", ("auto", "serial", "parallel")) in C.CHOICES
+    assert ("schedule", "solver.schedule", ("auto", "serial", "split", "parallel")) in C.CHOICES
 
 
 def test_with_value_copies_converts_and_validates():

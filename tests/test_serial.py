@@ -14,29 +14,34 @@ from taichi_diaphragm.sim import SERIAL_MAX_VERTICES, Simulation, pick_schedule
 from conftest import small_dome
 
 
-def test_auto_picks_serial_for_small_meshes_on_the_cpu_only():
+def test_auto_picks_serial_then_split_on_the_cpu_only():
     s = Params().solver
     assert s.schedule == "auto"
     assert pick_schedule(s, 7000, "x64") == "serial"
     assert pick_schedule(s, SERIAL_MAX_VERTICES, "arm64") == "serial"
-    assert pick_schedule(s, SERIAL_MAX_VERTICES + 1, "x64") == "parallel"
+    assert pick_schedule(s, SERIAL_MAX_VERTICES + 1, "x64") == "split"
     for gpu in ("cuda", "vulkan", "metal"):
         assert pick_schedule(s, 7000, gpu) == "parallel", gpu
+        assert pick_schedule(s, 10**6, gpu) == "parallel", gpu
     s.sweep = "gauss_seidel"
     assert pick_schedule(s, 7000, "x64") == "parallel", "Gauss-Seidel runs parallel only"
+    assert pick_schedule(s, 10**6, "x64") == "parallel", "Gauss-Seidel runs parallel only"
     s.sweep, s.schedule = "jacobi", "parallel"
     assert pick_schedule(s, 10, "x64") == "parallel"
     s.schedule = "serial"
     assert pick_schedule(s, 10**6, "cuda") == "serial", "an explicit choice is kept"
 
 
-def test_serial_gauss_seidel_is_refused_with_the_fix():
+@pytest.mark.parametrize("schedule", ["serial", "split"])
+def test_gauss_seidel_on_the_edge_loops_is_refused_with_the_fix(schedule):
     d = to_dict(Params())
-    d["solver"].update(schedule="serial", sweep="gauss_seidel")
-    with pytest.raises(PresetError, match=r"solver.schedule: serial runs Jacobi sweeps only"):
+    d["solver"].update(schedule=schedule, sweep="gauss_seidel")
+    with pytest.raises(PresetError,
+                       match=rf"solver.schedule: {schedule} runs Jacobi sweeps only.*auto or "
+                             "parallel, or solver.sweep: jacobi"):
         from_dict(Params, d)
     d["solver"]["schedule"] = "fastest"
-    with pytest.raises(PresetError, match=r"solver.schedule.*auto, serial, parallel"):
+    with pytest.raises(PresetError, match=r"solver.schedule.*auto, serial, split, parallel"):
         from_dict(Params, d)
 
 
@@ -59,12 +64,13 @@ def _sim(schedule: str, mesh, precision="f64", **solver):
     return Simulation(mesh, p, arch="cpu", precision=precision, warn=lambda *_: None)
 
 
-def test_forces_health_and_relaxation_agree_between_schedules():
+@pytest.mark.parametrize("other", ["split", "parallel"])
+def test_forces_health_and_relaxation_agree_between_schedules(other):
     """The inspection forces, the health check and the CDM alone give the same numbers
-    on both schedules, from the same state."""
+    on the serial schedule and the others, from the same state."""
     mesh = small_dome()
-    a, b = _sim("serial", mesh), _sim("parallel", mesh)
-    assert (a.schedule, b.schedule) == ("serial", "parallel")
+    a, b = _sim("serial", mesh), _sim(other, mesh)
+    assert (a.schedule, b.schedule) == ("serial", other)
     for s in (a, b):
         s.step(30)
     np.testing.assert_allclose(a.positions(), b.positions(), rtol=0, atol=1e-9)
@@ -79,6 +85,25 @@ def test_forces_health_and_relaxation_agree_between_schedules():
     for s in (a, b):
         s.relax_positions(2, 5)
     np.testing.assert_allclose(a.positions(), b.positions(), rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("constraints,through", [("xpbd", True), ("xpbd", False),
+                                                 ("cdm", False)])
+def test_the_split_schedule_steps_as_the_serial_one(constraints, through):
+    """Each half of the edges on a thread of its own, into its own accumulator: the
+    serial schedule's positions and velocities to rounding, with the through-thickness
+    element or without, XPBD or the CDM."""
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+
+    mesh = generate_diaphragm(500)  # linked: two sheets
+    a, b = (_sim(s, mesh, constraints=constraints, through_thickness=through)
+            for s in ("serial", "split"))
+    assert (a.through_thickness_element() is None) == (not through)
+    for sim in (a, b):
+        sim.step(40)
+    assert np.abs(a.positions() - mesh.vertices).max() > 0.1, "the dome moved"
+    np.testing.assert_allclose(b.positions(), a.positions(), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b.velocities(), a.velocities(), rtol=0, atol=1e-7)
 
 
 def test_switching_the_schedule_while_running_keeps_the_state():
@@ -106,9 +131,9 @@ def test_switching_the_schedule_while_running_keeps_the_state():
     np.testing.assert_allclose(sim.positions(), ref.positions(), rtol=0, atol=1e-12)
 
 
-def test_attachments_follow_their_transform_exactly_on_both_schedules():
+def test_attachments_follow_their_transform_exactly_on_every_schedule():
     mesh = small_dome()
-    for schedule in ("serial", "parallel"):
+    for schedule in ("serial", "split", "parallel"):
         sim = _sim(schedule, mesh)
         sim.step(37)
         kin = sim.model.kinematic
@@ -119,7 +144,7 @@ def test_attachments_follow_their_transform_exactly_on_both_schedules():
                                    err_msg=schedule)
 
 
-@pytest.mark.parametrize("schedule", ["serial", "parallel"])
+@pytest.mark.parametrize("schedule", ["serial", "split", "parallel"])
 def test_a_block_of_steps_gives_its_steps_one_at_a_time(schedule):
     """``step(n)`` runs blocks of up to 10 steps (one launch on the serial schedule);
     the positions, the velocities, the lung model and a parameter change that waits for
@@ -238,7 +263,7 @@ def test_the_coloured_sweep_gives_the_serial_sweeps_positions():
     assert np.abs(runs[True] - mesh.vertices).max() > 0.5, "the wall moved"
 
 
-@pytest.mark.parametrize("schedule", ["serial", "parallel"])
+@pytest.mark.parametrize("schedule", ["serial", "split", "parallel"])
 def test_a_non_finite_position_is_caught_and_rolled_back(schedule):
     """One NaN position is reported as such at the next health check, on both
     schedules, and the state goes back to the last good one."""
