@@ -32,10 +32,10 @@ HEALTH_CHECK_EVERY = 10
 INTEGRATORS = {"verlet": 0, "symplectic_euler": 1, "explicit_euler": 2}
 #: ``solver.schedule: auto`` runs the serial schedule on the CPU up to this many vertices,
 #: and the split one above. On 2 cores serial was the fastest at every linked mesh
-#: measured (up to 59k vertices: 80.8 steps/s in f32, against 63 parallel), and split at
-#: 245k and 979k unlinked (43.4 against 34.7 serial and 34.6 parallel; 11.7 against 9.7
-#: parallel), where one thread's scatter costs more than the wake-ups of a launch a pass
-#: (``scripts/bench.py``, docs/benchmarks.md)
+#: measured (up to 59k vertices: 80.7 steps/s in f32, against 64.4 split and parallel),
+#: the three were within the noise at 245k unlinked, split leading in 2 of 4 runs, and
+#: split was the fastest at 979k (12.2 against 8.86 parallel), where one thread's scatter
+#: costs more than the wake-ups of a launch a pass (docs/benchmarks.md)
 SERIAL_MAX_VERTICES = 200_000
 CPU_BACKENDS = ("x64", "arm64", "cpu")
 
