@@ -131,6 +131,27 @@ def test_switching_the_schedule_while_running_keeps_the_state():
     np.testing.assert_allclose(sim.positions(), ref.positions(), rtol=0, atol=1e-12)
 
 
+def test_switching_to_the_split_schedule_while_running_goes_on_as_serial():
+    """A slider or preset may pick ``solver.schedule: split`` mid-run: the state moves to
+    the new solver, and the run goes on as the serial one would, to rounding."""
+    mesh = small_dome()
+    sim, ref = _sim("serial", mesh), _sim("serial", mesh)
+    for s in (sim, ref):
+        s.step(15)
+    x, v = sim.positions(), sim.velocities()
+    p = sim.params
+    p.breathing.instant_change = True
+    p.solver.schedule = "split"
+    assert sim.set_params(p) is True
+    assert sim.schedule == "split"
+    np.testing.assert_array_equal(sim.positions(), x)
+    np.testing.assert_array_equal(sim.velocities(), v)
+    for s in (sim, ref):
+        s.step(25)
+    assert np.abs(ref.positions() - x).max() > 0.01, "the dome moved"
+    np.testing.assert_allclose(sim.positions(), ref.positions(), rtol=0, atol=1e-9)
+
+
 def test_attachments_follow_their_transform_exactly_on_every_schedule():
     mesh = small_dome()
     for schedule in ("serial", "split", "parallel"):
