@@ -14,8 +14,8 @@ as in the parallel schedule.
 
 Since nothing here is parallel, a whole block of steps, forces, passes and velocities,
 is one launch (:meth:`SerialSolver.advance_steps`) over the stacked controls of its
-steps (:class:`~taichi_diaphragm.drivers.ControlBlock`): at the thesis's 7k vertices one
-launch a pass cost more than a third of the step (docs/benchmarks.md).
+steps (:class:`~taichi_diaphragm.drivers.ControlBlock`): at the thesis's 7k vertices,
+one launch a pass ran 472 steps/s against 667 (docs/benchmarks.md, "Steps per launch").
 
 The sums run over the edges in a fixed order, so the same inputs give bit-identical
 positions on the same backend. They differ from :class:`ParallelSolver`'s only by the

@@ -16,7 +16,7 @@ Per step (thesis Algorithm 1, "MSM followed by CDM"):
    (:mod:`taichi_diaphragm.gauss_seidel`).
 3. the velocity, v = (x - x_prev) / dt, from the step's motion.
 
-Two schedules run these same equations (``solver.schedule``, picked by mesh size):
+Three schedules run these same equations (``solver.schedule``, picked by mesh size):
 
 - :class:`ParallelSolver` (here): every pass is a parallel loop over the vertices, each
   gathering its edge terms over its adjacency in a fixed order, so no floating-point
@@ -25,10 +25,13 @@ Two schedules run these same equations (``solver.schedule``, picked by mesh size
   edges, each computed once and added to both ends, then one over the vertices. No thread
   wakes, which is what a parallel loop costs at the thesis's mesh sizes, and a block of
   whole steps is one launch (``advance_steps``).
+- :class:`~taichi_diaphragm.split.SplitSolver`: the serial schedule's edge loops in two
+  halves, each on a thread of its own with its own accumulator, for large meshes.
 
-Either gives the same positions from the same inputs on the same backend, every time.
+Each gives the same positions from the same inputs on the same backend, every time.
 Tunable parameters are kernel arguments; relaxation counts are a Python loop here and a
-run-time loop bound on the serial schedule; nothing recompiles when they change. Units: mm, kg, s; forces in mN, stiffness in N/m (= mN/mm).
+run-time loop bound on the serial schedule; nothing recompiles when they change.
+Units: mm, kg, s; forces in mN, stiffness in N/m (= mN/mm).
 
 Memory is kept to what a step needs: the tendon flag rides on the sign of the rest length,
 the attachment flag is w = 0, a pair's reduced mass is 1 / (w_i + w_j) from the inverse
@@ -165,9 +168,10 @@ class SolverBase:
 
     A schedule adds its topology (:meth:`upload_topology`), the ``@ti.func``
     ``forces_into`` that :meth:`accumulate_spring_forces` calls, the kernels that advance
-    the state (:class:`ParallelSolver`: ``integrate_vertices`` and one launch a pass, per
-    step; :class:`~taichi_diaphragm.serial.SerialSolver`: ``advance_steps``, a block of
-    steps in one launch), ``measure_health``, and ``relax``, the constraint passes alone.
+    the state (:class:`ParallelSolver` and :class:`~taichi_diaphragm.split.SplitSolver`:
+    ``integrate_vertices`` and one launch a pass, per step;
+    :class:`~taichi_diaphragm.serial.SerialSolver`: ``advance_steps``, a block of steps in
+    one launch), ``measure_health``, and ``relax``, the constraint passes alone.
     """
 
     #: the schedule's name (``solver.schedule``)
