@@ -166,10 +166,11 @@ class SolverBase:
     """The fields both schedules share (the model's per-vertex and per-edge values and
     the state) and the per-vertex and per-edge maths on them.
 
-    A schedule adds its topology (:meth:`upload_topology`), the ``@ti.func``
-    ``forces_into`` that :meth:`accumulate_spring_forces` calls, the kernels that advance
-    the state (:class:`ParallelSolver` and :class:`~taichi_diaphragm.split.SplitSolver`:
-    ``integrate_vertices`` and one launch a pass, per step;
+    A schedule adds its topology (:meth:`upload_topology`), the ``@ti.func``s
+    ``forces_into`` and ``predict_vertices`` that :meth:`accumulate_spring_forces` and
+    :meth:`integrate_vertices` call, the kernels of its passes
+    (:class:`ParallelSolver` and :class:`~taichi_diaphragm.split.SplitSolver`: one
+    launch a pass, after ``integrate_vertices``, per step;
     :class:`~taichi_diaphragm.serial.SerialSolver`: ``advance_steps``, a block of steps in
     one launch), ``measure_health``, and ``relax``, the constraint passes alone.
     """
@@ -262,6 +263,21 @@ class SolverBase:
         self.forces_into(out, et_muscle, et_tendon, viscosity, spring_damping, drag,
                          spring_model, k2_ratio, limit, load_caudal, load_normal, support,
                          stiffening)
+
+    @ti.kernel
+    def integrate_vertices(self, transforms: ti.types.ndarray(ndim=4),
+                           loads: ti.types.ndarray(ndim=2), k: ti.i32, integrator: ti.i32,
+                           dt: float, et_muscle: float, et_tendon: float, viscosity: float,
+                           spring_damping: float, drag: float, spring_model: ti.i32,
+                           k2_ratio: float, limit: float, support: float, stiffening: float):
+        """Step k of a :class:`~taichi_diaphragm.drivers.ControlBlock` (``transforms``
+        its (K, N_REGIONS, 3, 4) [R | t] per region, ``loads`` its (K, 2) caudal and
+        normal loads, mN): the prediction of every vertex from the forces at x_n, laid out
+        by the schedule's ``predict_vertices``. The serial schedule runs its
+        ``predict_vertices`` inside ``advance_steps`` instead."""
+        self.predict_vertices(transforms, k, integrator, dt, et_muscle, et_tendon, viscosity,
+                              spring_damping, drag, spring_model, k2_ratio, limit,
+                              loads[k, 0], loads[k, 1], support, stiffening)
 
     # ------------------------------------------------------------------ per vertex
     @ti.func
@@ -453,20 +469,6 @@ class ParallelSolver(SolverBase):
             x_new, x_from = self.integrate_vertex(i, force, integrator, dt, transforms, k)
             self.x_prev[i] = x_from
             self.x_pred[i] = x_new
-
-    @ti.kernel
-    def integrate_vertices(self, transforms: ti.types.ndarray(ndim=4),
-                           loads: ti.types.ndarray(ndim=2), k: ti.i32, integrator: ti.i32,
-                           dt: float, et_muscle: float, et_tendon: float, viscosity: float,
-                           spring_damping: float, drag: float, spring_model: ti.i32,
-                           k2_ratio: float, limit: float, support: float, stiffening: float):
-        """Step k of a :class:`~taichi_diaphragm.drivers.ControlBlock` (``transforms``
-        its (K, N_REGIONS, 3, 4) [R | t] per region, ``loads`` its (K, 2) caudal and
-        normal loads, mN): the prediction of every vertex from the forces at x_n
-        (:meth:`predict_vertices`)."""
-        self.predict_vertices(transforms, k, integrator, dt, et_muscle, et_tendon, viscosity,
-                              spring_damping, drag, spring_model, k2_ratio, limit,
-                              loads[k, 0], loads[k, 1], support, stiffening)
 
     @ti.func
     def cdm_position(self, i, src: ti.template(), muscle_on, tendon_on, omega):

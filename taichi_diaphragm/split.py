@@ -33,7 +33,8 @@ class SplitSolver(SerialSolver):
     """The split schedule: :class:`~taichi_diaphragm.serial.SerialSolver`'s fields and
     per-edge maths, plus the second half's accumulator ``dx2``; one launch a pass
     (:meth:`relax_constraint_pass`) and one for the prediction
-    (:meth:`integrate_vertices`), as :class:`~taichi_diaphragm.solver.ParallelSolver`.
+    (:meth:`integrate_vertices`, with :meth:`predict_vertices` here), as
+    :class:`~taichi_diaphragm.solver.ParallelSolver`.
     """
 
     SCHEDULE = "split"
@@ -54,18 +55,14 @@ class SplitSolver(SerialSolver):
         mid = end // 2
         return h * mid, mid + h * (end - mid)
 
-    @ti.kernel
-    def integrate_vertices(self, transforms: ti.types.ndarray(ndim=4),
-                           loads: ti.types.ndarray(ndim=2), k: ti.i32, integrator: ti.i32,
-                           dt: float, et_muscle: float, et_tendon: float, viscosity: float,
-                           spring_damping: float, drag: float, spring_model: ti.i32,
-                           k2_ratio: float, limit: float, support: float, stiffening: float):
-        """Step k of a :class:`~taichi_diaphragm.drivers.ControlBlock`, as
-        :meth:`ParallelSolver.integrate_vertices
-        <taichi_diaphragm.solver.ParallelSolver.integrate_vertices>`: each half's edge
-        forces (:meth:`add_edge_force`) into its accumulator, then per vertex, in
-        parallel, the prediction (:meth:`integrate_vertex`) from their sum into ``x``
-        and the velocity's origin into ``x_prev``."""
+    @ti.func
+    def predict_vertices(self, transforms: ti.template(), k, integrator, dt, et_muscle,
+                         et_tendon, viscosity, spring_damping, drag, spring_model, k2_ratio,
+                         limit, load_caudal, load_normal, support, stiffening):
+        """Each half's edge forces (:meth:`add_edge_force`) into its accumulator, then per
+        vertex, in parallel, the prediction (:meth:`integrate_vertex`, at step k of the
+        block ``transforms``) from their sum into ``x`` and the velocity's origin into
+        ``x_prev``; for :meth:`integrate_vertices`, where both loops are top-level."""
         for u in range(2 * HALF_STRIDE):
             for h in ti.static(range(2)):
                 if u == h * HALF_STRIDE:
@@ -76,7 +73,7 @@ class SplitSolver(SerialSolver):
                                             spring_model, k2_ratio, limit)
         for i in range(self.n):
             force = self.dx[i] + self.dx2[i] + self.external_force(
-                i, drag, loads[k, 0], loads[k, 1], support, stiffening)
+                i, drag, load_caudal, load_normal, support, stiffening)
             x_new, x_from = self.integrate_vertex(i, force, integrator, dt, transforms, k)
             self.x_prev[i] = x_from
             self.x[i] = x_new
