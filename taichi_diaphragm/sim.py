@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 
 import numpy as np
 
 from . import config
-from .backend import init_backend, on_gpu_hardware
+from .backend import current_threads, init_backend, on_gpu_hardware
 from .config import Params
 from .drivers import (CMH2O_PA, AttachmentAxes, Control, ControlBlock, advance_phase,
                       compute_control)
@@ -31,25 +32,27 @@ from .stability import SimulationDiverged, check_time_step
 HEALTH_CHECK_EVERY = 10
 INTEGRATORS = {"verlet": 0, "symplectic_euler": 1, "explicit_euler": 2}
 #: ``solver.schedule: auto`` runs the serial schedule on the CPU up to this many vertices,
-#: and the split one above. On 2 cores serial was the fastest at every linked mesh
-#: measured (up to 59k vertices: 80.7 steps/s in f32, against 64.4 split and parallel),
-#: the three were within the noise at 245k unlinked, split leading in 2 of 4 runs, and
-#: split was the fastest at 979k (12.2 against 8.86 parallel), where one thread's scatter
-#: costs more than the wake-ups of a launch a pass (docs/benchmarks.md)
-SERIAL_MAX_VERTICES = 200_000
+#: and the split one above, given two CPU threads or more. On 2 cores serial was the
+#: faster on the 2k mesh and split, with a block of steps in one launch, from 3.5k on
+#: (docs/benchmarks.md, "The schedules against each other")
+SERIAL_MAX_VERTICES = 3_000
 CPU_BACKENDS = ("x64", "arm64", "cpu")
 
 
-def pick_schedule(solver: config.SolverParams, n_vertices: int, backend: str) -> str:
+def pick_schedule(solver: config.SolverParams, n_vertices: int, backend: str,
+                  threads: int | None = None) -> str:
     """'serial', 'split' or 'parallel': ``solver.schedule``, or for 'auto' on a CPU
-    backend with Jacobi sweeps serial up to :data:`SERIAL_MAX_VERTICES` vertices and split
-    above; parallel elsewhere. A GPU would run a serial loop on one of its thousands of
+    backend with Jacobi sweeps serial up to :data:`SERIAL_MAX_VERTICES` vertices or on
+    one thread (``threads``, the backend's cap; None: every core), and split above;
+    parallel elsewhere. A GPU would run a serial loop on one of its thousands of
     threads."""
     if solver.schedule != "auto":
         return solver.schedule
     if backend not in CPU_BACKENDS or solver.sweep != "jacobi":
         return "parallel"
-    return "serial" if n_vertices <= SERIAL_MAX_VERTICES else "split"
+    if n_vertices <= SERIAL_MAX_VERTICES or (threads or os.cpu_count() or 1) < 2:
+        return "serial"
+    return "split"
 
 
 def support_stiffening(p: Params) -> float:
@@ -77,6 +80,7 @@ class Simulation:
         self.model = mesh if isinstance(mesh, Model) else build_model(
             mesh, params.solver.pressures)
         self._check_pressures(params)
+        self._check_schedule(params)
         self.warn = warn
         self.stability = check_time_step(self.model, params, warn=warn)
         self.params = copy.deepcopy(params)
@@ -103,6 +107,7 @@ class Simulation:
         """
         config.check(params)
         self._check_pressures(params)
+        self._check_schedule(params)
         check_time_step(self.model, params, warn=self.warn)
         params = copy.deepcopy(params)
         if params.breathing.instant_change:
@@ -121,6 +126,13 @@ class Simulation:
                              f"model's ({self.model.pressures}); a Simulation built from a "
                              "Model cannot rebuild its loads: build the Model with "
                              "build_model(mesh, pressures) or pass the mesh")
+
+    def _check_schedule(self, params: Params) -> None:
+        if params.solver.schedule == "split" and self.backend not in CPU_BACKENDS:
+            raise config.PresetError(
+                f"solver.schedule: split runs on the CPU only (its two threads wait on "
+                f"each other, which {self.backend} does not order); use "
+                "solver.schedule: auto or parallel, or --arch cpu")
 
     @property
     def schedule(self) -> str:
@@ -144,7 +156,8 @@ class Simulation:
         from .solver import ParallelSolver
         from .split import SplitSolver
 
-        kind = pick_schedule(self.params.solver, self.model.n_vertices, self.backend)
+        kind = pick_schedule(self.params.solver, self.model.n_vertices, self.backend,
+                             current_threads())
         old = self.solver
         self.solver = {"serial": SerialSolver, "split": SplitSolver,
                        "parallel": ParallelSolver}[kind](self.model)
@@ -161,7 +174,8 @@ class Simulation:
         self._pending = None
         if params.solver.pressures != self.model.pressures:
             self._rebuild(self.mesh)
-        if pick_schedule(params.solver, self.model.n_vertices, self.backend) != self.schedule:
+        if pick_schedule(params.solver, self.model.n_vertices, self.backend,
+                         current_threads()) != self.schedule:
             self._make_solver()
         self.stability = check_time_step(self.model, params, warn=lambda *_: None)
         self._apply_masses()
@@ -262,7 +276,7 @@ class Simulation:
         sp, t = p.solver, p.tissues
         counts = (t.muscle.relaxations, t.tendon.relaxations)
         compliant = t if sp.constraints == "xpbd" else None
-        if self.schedule == "serial":
+        if self.schedule in ("serial", "split"):
             from .solver import tissue_compliance_dt2, volume_compliance_dt2
             alpha, beta = ((tissue_compliance_dt2(t, sp.dt), volume_compliance_dt2(t, sp.dt))
                            if compliant else ((0.0, 0.0), (0.0, 0.0)))

@@ -670,6 +670,11 @@ class ThroughThickness:
                                  "colour (build_model lists them so)")
         self.link_colours = np.asarray(model.link_colour_ptr).tolist()
         self.column_colours = np.asarray(model.column_colour_ptr).tolist()
+        # the same colour starts, for a kernel that loops over the colours
+        self.link_colour_start = ti.field(ti.i32, shape=len(self.link_colours))
+        self.column_colour_start = ti.field(ti.i32, shape=len(self.column_colours))
+        self.link_colour_start.from_numpy(np.asarray(self.link_colours, np.int32))
+        self.column_colour_start.from_numpy(np.asarray(self.column_colours, np.int32))
         if getattr(solver, "edge_ends", None) is not None:
             # the serial solver's edge list and per-edge multipliers hold the links too
             self.link_ends, self.link_lam = solver.edge_ends, solver.lam
@@ -765,8 +770,8 @@ class ThroughThickness:
             d_lam = s.distance_multiplier_step(e, length, wi + wj, lam, alpha_muscle,
                                                alpha_tendon)
             n = xij / ti.max(length, 1e-12)
-            x[i] += wi * d_lam * n
-            x[j] -= wj * d_lam * n
+            x[i] = x[i] + wi * d_lam * n  # plain stores: no atomics in a parallel loop
+            x[j] = x[j] - wj * d_lam * n
             lam += d_lam
         self.link_lam[k] = lam
 
@@ -793,6 +798,6 @@ class ThroughThickness:
             volume = (x[q[1]] - x[q[0]]).dot(g[:, 1])
             d_lam = compliant_multiplier_step(volume - v0, w_sum, lam, beta * v0)
             for k in ti.static(range(4)):
-                x[q[k]] += s.inv_mass[q[k]] * d_lam * g[:, k]
+                x[q[k]] = x[q[k]] + s.inv_mass[q[k]] * d_lam * g[:, k]
             lam += d_lam
         self.column_lam[c] = lam

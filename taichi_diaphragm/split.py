@@ -1,143 +1,287 @@
-"""The split schedule: the serial schedule's edge loops cut in two, one half a thread.
+"""The split schedule: the serial schedule's loops cut in two, one half a thread, a block
+of steps in one launch.
 
 The equations and the per-edge and per-vertex ``@ti.func``s are the serial schedule's
-(:mod:`taichi_diaphragm.serial`); only the loops change. Each pass runs the first half of
-the edges on one thread and the second half on the other, each half adding its terms
-to its own accumulator (``dx`` and ``dx2``), so nothing needs atomics and every edge is
-still computed once; an edge's XPBD multiplier belongs to its half. The vertex loops,
-which add the two accumulators, are parallel; the through-thickness sweep stays one
-serial loop.
+(:mod:`taichi_diaphragm.serial`); only the loops change. Each loop of a step is a
+*phase* of two *tasks*, its two halves: the edge loops add each half's terms to the
+half's own accumulator (``dx`` and ``dx2``), so nothing needs atomics and every edge is
+still computed once (an edge's XPBD multiplier belongs to its half); the vertex loops
+apply their sum; the through-thickness sweep runs colour by colour
+(:func:`~taichi_diaphragm.model.order_by_colour`), each colour's halves at once, which
+is the serial sweep's order, since no two constraints of a colour share a vertex.
 
-Taichi parallelises only a kernel's top-level loops, so a pass is a launch, as on the
-parallel schedule, and each of its parallel loops pays a thread wake-up (about 65 us on
-these 2 cores). That loses to the serial schedule's one launch a block on small meshes
-and wins on large ones, where each thread's half of the scatter costs more than the
-wake-up (``sim.pick_schedule``, docs/benchmarks.md).
+Taichi parallelises only a kernel's top-level loops, and each parallel loop costs a
+thread wake-up (about 65 us on these 2 cores), more than a whole serial pass over the
+thesis's 7k vertices. So the whole block is one parallel loop with two workers
+(:meth:`SplitSolver.advance_steps`), which go through the same phases in the same order
+and meet after each one (:meth:`SplitSolver.run_phase`):
 
-Taichi's CPU runtime keeps a short parallel range on one thread, so the two halves are
+- phase g's task h is claimed by whichever worker first raises ``claimed[h]`` to g
+  (``ti.atomic_max``; each worker tries its own half first, so the halves stay in their
+  cores' caches), and marked done by raising ``done[h]`` to g;
+- a worker leaves phase g once both ``done`` are at least g.
+
+Phases are numbered on from launch to launch (``phase_gen``), so a worker that lags
+behind finds its phases claimed and done and catches up, and the counters never need
+clearing. A worker waits only for a task that the other has claimed, so this cannot
+dead-lock: when the runtime gives both workers to one thread (one CPU thread, or both
+iterations in one chunk), the first does every task and the second finds them done. The
+results do not depend on who did what: the tasks' data are fixed by the phase.
+
+Taichi's CPU runtime keeps a short parallel range on one thread, so the two workers are
 iterations 0 and :data:`HALF_STRIDE` of a loop over 2 x ``HALF_STRIDE`` iterations, whose
-others do nothing: the runtime then gives them to different threads. Where it does not,
-the halves run one after the other, with the same results.
+others do nothing: the runtime then gives them to different threads. The workers spin
+while they wait, so this is for the CPU only: on a GPU nothing orders one thread's plain
+writes before another's reads, and the parallel schedule runs there.
 """
 import taichi as ti
 
 from .model import Model
 from .serial import SerialSolver, is_element, sheet_edges
 
-#: the second half's iteration in the loop over the halves (see the module docstring)
+#: the second worker's iteration in the loop over the workers (see the module docstring)
 HALF_STRIDE = 1024
+#: phases are numbered from 1 up to this, then the counters start again from 0
+PHASE_WRAP = 1 << 30
 
 
 @ti.data_oriented
 class SplitSolver(SerialSolver):
     """The split schedule: :class:`~taichi_diaphragm.serial.SerialSolver`'s fields and
-    per-edge maths, plus the second half's accumulator ``dx2``; one launch a pass
-    (:meth:`relax_constraint_pass`) and one for the prediction
-    (:meth:`integrate_vertices`, with :meth:`predict_vertices` here), as
-    :class:`~taichi_diaphragm.solver.ParallelSolver`.
-    """
+    per-edge maths, plus the second half's accumulator ``dx2`` and the phase counters.
+    ``advance_steps`` and ``relax_constraints`` have the serial schedule's arguments, so
+    ``relax`` and the simulation drive both alike."""
 
     SCHEDULE = "split"
     SERIAL_LOOPS = False
 
     def __init__(self, model: Model):
         self.dx2 = ti.Vector.field(3, float, shape=model.n_vertices)
+        self.claimed = ti.field(ti.i32, shape=2)  # the last phase whose task h is claimed
+        self.done = ti.field(ti.i32, shape=2)  # the last phase whose task h is done
+        self.phase_gen = ti.field(ti.i32, shape=())  # the last phase of the last launch
+        self.phase_next = ti.field(ti.i32, shape=())  # ... of this launch
         super().__init__(model)
-        self.accumulators = (self.dx, self.dx2)  # half h adds into accumulators[h]
+        self.accumulators = (self.dx, self.dx2)
 
     def reset(self) -> None:
         super().reset()
         self.dx2.fill(0.0)
 
+    # ------------------------------------------------------------------ the meeting
     @ti.func
-    def half_edges(self, h, end):
-        """The edges [lo, hi) of half h (0 or 1) of the first ``end`` edges."""
-        mid = end // 2
-        return h * mid, mid + h * (end - mid)
+    def run_phase(self, g, t, task: ti.template(), args: ti.template()):
+        """Phase g for worker t (0 or 1): ``task(h, *args)`` for each half h it claims,
+        its own first (``claimed[h]`` raised to g), then the wait until both halves of
+        the phase are done. Returns g + 1, the next phase."""
+        for r in range(2):
+            h = (t + r) % 2
+            if ti.atomic_max(self.claimed[h], g) < g:
+                task(h, *args)
+                ti.atomic_max(self.done[h], g)
+        # the atomics read the counters from memory on every turn
+        while ti.atomic_max(self.done[0], 0) < g or ti.atomic_max(self.done[1], 0) < g:
+            pass
+        return g + 1
 
     @ti.func
-    def predict_vertices(self, transforms: ti.template(), k, integrator, dt, et_muscle,
-                         et_tendon, viscosity, spring_damping, drag, spring_model, k2_ratio,
-                         limit, load_caudal, load_normal, support, stiffening):
-        """Each half's edge forces (:meth:`add_edge_force`) into its accumulator, then per
-        vertex, in parallel, the prediction (:meth:`integrate_vertex`, at step k of the
-        block ``transforms``) from their sum into ``x`` and the velocity's origin into
-        ``x_prev``; for :meth:`integrate_vertices`, where both loops are top-level."""
-        for u in range(2 * HALF_STRIDE):
-            for h in ti.static(range(2)):
-                if u == h * HALF_STRIDE:
-                    lo, hi = self.half_edges(h, self.e)
-                    for e in range(lo, hi):
-                        self.add_edge_force(e, ti.static(self.accumulators[h]), et_muscle,
-                                            et_tendon, viscosity, spring_damping,
-                                            spring_model, k2_ratio, limit)
-        for i in range(self.n):
-            force = self.dx[i] + self.dx2[i] + self.external_force(
-                i, drag, load_caudal, load_normal, support, stiffening)
+    def first_phase(self):
+        """The number of this launch's first phase."""
+        return self.phase_gen[None] + 1
+
+    @ti.func
+    def end_launch(self):
+        """After the workers: the next launch numbers on from here, or from 1 once the
+        numbers pass :data:`PHASE_WRAP` (both workers are done, so the counters can
+        start again)."""
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            g = self.phase_next[None]
+            if g > PHASE_WRAP:
+                g = 0
+                for h in ti.static(range(2)):
+                    self.claimed[h] = 0
+                    self.done[h] = 0
+            self.phase_gen[None] = g
+
+    @ti.func
+    def half_range(self, h, n):
+        """Items [lo, hi) of half h (0 or 1) of n items."""
+        mid = n // 2
+        return h * mid, mid + h * (n - mid)
+
+    # ------------------------------------------------------------------ the tasks
+    @ti.func
+    def scatter_half(self, h, end, edge_term: ti.template(), args: ti.template()):
+        """``edge_term(e, out, *args)`` for the edges of half h of the first ``end``,
+        into half h's accumulator ``out``."""
+        lo, hi = self.half_range(h, end)
+        if h == 0:
+            for e in range(lo, hi):
+                edge_term(e, self.dx, *args)
+        else:
+            for e in range(lo, hi):
+                edge_term(e, self.dx2, *args)
+
+    @ti.func
+    def take_sum(self, i):
+        """dx_i + dx2_i, and both cleared."""
+        acc = self.dx[i] + self.dx2[i]
+        self.dx[i] = ti.Vector([0.0, 0.0, 0.0])
+        self.dx2[i] = ti.Vector([0.0, 0.0, 0.0])
+        return acc
+
+    @ti.func
+    def add_forces_half(self, h, et_muscle, et_tendon, viscosity, spring_damping,
+                        spring_model, k2_ratio, limit):
+        """Half h's edge forces (:meth:`add_edge_force`) into its accumulator."""
+        self.scatter_half(h, self.e, self.add_edge_force,
+                          (et_muscle, et_tendon, viscosity, spring_damping, spring_model,
+                           k2_ratio, limit))
+
+    @ti.func
+    def predict_half(self, h, transforms: ti.template(), k, integrator, dt, drag,
+                     load_caudal, load_normal, support, stiffening):
+        """Half h's vertices: the prediction (:meth:`integrate_vertex`, at step k of the
+        block ``transforms``) from the summed edge forces and the external force into
+        ``x``, the velocity's origin into ``x_prev``."""
+        lo, hi = self.half_range(h, self.n)
+        for i in range(lo, hi):
+            force = self.take_sum(i) + self.external_force(i, drag, load_caudal,
+                                                           load_normal, support, stiffening)
             x_new, x_from = self.integrate_vertex(i, force, integrator, dt, transforms, k)
             self.x_prev[i] = x_from
             self.x[i] = x_new
-            self.dx[i] = ti.Vector([0.0, 0.0, 0.0])
-            self.dx2[i] = ti.Vector([0.0, 0.0, 0.0])
 
-    @ti.kernel
-    def relax_constraint_pass(self, through: ti.template(), compliant: ti.i32,
-                              muscle_on: ti.i32, tendon_on: ti.i32, omega: float,
-                              first: ti.i32, finalize: ti.i32, dt: float,
-                              alpha_muscle: float, alpha_tendon: float, beta_muscle: float,
-                              beta_tendon: float):
-        """One Jacobi pass in place on ``x``, as the serial schedule's
-        (:meth:`~taichi_diaphragm.serial.SerialSolver.relax_pass`): each half's CDM
-        (``compliant`` 0, :meth:`add_distance_correction`) or XPBD
-        (:meth:`add_compliant_correction`) corrections into its accumulator; per vertex,
-        in parallel, their sum applied (the CDM's average,
-        :meth:`averaged_position`); ``through``'s serial sweep when it is an element;
-        then, with ``finalize``, the velocity."""
-        end = ti.static(sheet_edges(self, through))
-        for u in range(2 * HALF_STRIDE):
-            for h in ti.static(range(2)):
-                if u == h * HALF_STRIDE:
-                    lo, hi = self.half_edges(h, end)
-                    for e in range(lo, hi):
-                        if compliant == 0:
-                            self.add_distance_correction(
-                                e, ti.static(self.accumulators[h]), muscle_on, tendon_on)
-                        else:
-                            self.add_compliant_correction(
-                                e, ti.static(self.accumulators[h]), muscle_on, tendon_on,
-                                omega, first, alpha_muscle, alpha_tendon)
-        for i in range(self.n):
-            acc = self.dx[i] + self.dx2[i]
+    @ti.func
+    def add_corrections_half(self, h, end, compliant, muscle_on, tendon_on, omega, first,
+                             alpha_muscle, alpha_tendon):
+        """Half h's CDM (``compliant`` 0, :meth:`add_distance_correction`) or XPBD
+        (:meth:`add_compliant_correction`) corrections of the first ``end`` edges into its
+        accumulator."""
+        if compliant == 0:
+            self.scatter_half(h, end, self.add_distance_correction, (muscle_on, tendon_on))
+        else:
+            self.scatter_half(h, end, self.add_compliant_correction,
+                              (muscle_on, tendon_on, omega, first, alpha_muscle,
+                               alpha_tendon))
+
+    @ti.func
+    def apply_half(self, h, compliant, muscle_on, tendon_on, omega):
+        """Half h's vertices take the summed corrections: the CDM's average
+        (:meth:`averaged_position`) or XPBD's sum."""
+        lo, hi = self.half_range(h, self.n)
+        for i in range(lo, hi):
+            acc = self.take_sum(i)
             if compliant == 0:
                 self.x[i] = self.averaged_position(i, acc, muscle_on, tendon_on, omega)
             else:
                 self.x[i] = self.x[i] + acc
-            self.dx[i] = ti.Vector([0.0, 0.0, 0.0])
-            self.dx2[i] = ti.Vector([0.0, 0.0, 0.0])
-        if ti.static(is_element(through)):
-            through.sweep(self.x, first, alpha_muscle, alpha_tendon, beta_muscle,
-                          beta_tendon)
-        for i in range(self.n):
-            if finalize != 0:
-                self.finalize_vertex(i, self.x[i], dt)
 
-    @ti.kernel
-    def update_velocities(self, dt: float):
-        """v = (x - x_prev) / dt, in parallel: the velocity of a step without passes."""
-        for i in range(self.n):
+    @ti.func
+    def project_links_half(self, h, through: ti.template(), lo, hi, first, alpha_muscle,
+                           alpha_tendon):
+        """Half h of the links lo .. hi - 1, one colour (``project_link``)."""
+        a, b = self.half_range(h, hi - lo)
+        for l in range(lo + a, lo + b):
+            through.project_link(self.x, l, first, alpha_muscle, alpha_tendon)
+
+    @ti.func
+    def project_columns_half(self, h, through: ti.template(), lo, hi, first, beta_muscle,
+                             beta_tendon):
+        """Half h of the columns lo .. hi - 1, one colour (``project_column``)."""
+        a, b = self.half_range(h, hi - lo)
+        for c in range(lo + a, lo + b):
+            through.project_column(self.x, c, first, beta_muscle, beta_tendon)
+
+    @ti.func
+    def finalize_half(self, h, dt):
+        """v = (x - x_prev) / dt on half h's vertices (:meth:`finalize_vertex`)."""
+        lo, hi = self.half_range(h, self.n)
+        for i in range(lo, hi):
             self.finalize_vertex(i, self.x[i], dt)
 
-    def relax(self, n_muscle: int, n_tendon: int, omega: float, dt: float, alpha=None,
-              through=None, beta=None, finalize: bool = True) -> None:
-        """Python-side loop of Jacobi passes in place on ``x`` (the prediction), one
-        launch a pass (:meth:`relax_constraint_pass`), as
-        :meth:`~taichi_diaphragm.serial.SerialSolver.relax`; the last one sets the
-        velocity, and ``finalize=False`` leaves it alone."""
-        iters = max(n_muscle, n_tendon)
-        for k in range(iters):
-            self.relax_constraint_pass(through, int(alpha is not None), int(k < n_muscle),
-                                       int(k < n_tendon), omega, int(k == 0),
-                                       int(finalize and k == iters - 1), dt,
-                                       *(alpha or (0.0, 0.0)), *(beta or (0.0, 0.0)))
-        if finalize and iters == 0:
-            self.update_velocities(dt)
+    # ------------------------------------------------------------------ a worker's phases
+    @ti.func
+    def relax_passes_split(self, g, t, through: ti.template(), compliant, n_muscle,
+                           n_tendon, omega, alpha_muscle, alpha_tendon, beta_muscle,
+                           beta_tendon):
+        """Worker t's phases of max(n_muscle, n_tendon) Jacobi passes from phase g, as
+        the serial schedule's :meth:`relax_passes`: the corrections, their sum, then
+        with ``through`` its links and columns colour by colour. Returns the next
+        phase."""
+        end = ti.static(sheet_edges(self, through))
+        for p in range(ti.max(n_muscle, n_tendon)):
+            muscle_on, tendon_on = 1 if p < n_muscle else 0, 1 if p < n_tendon else 0
+            first = 1 if p == 0 else 0
+            g = self.run_phase(g, t, self.add_corrections_half,
+                               (end, compliant, muscle_on, tendon_on, omega, first,
+                                alpha_muscle, alpha_tendon))
+            g = self.run_phase(g, t, self.apply_half,
+                               (compliant, muscle_on, tendon_on, omega))
+            if ti.static(is_element(through)):
+                if compliant != 0:
+                    links = ti.static(through.link_colour_start)
+                    columns = ti.static(through.column_colour_start)
+                    for c in range(links.shape[0] - 1):
+                        g = self.run_phase(g, t, self.project_links_half,
+                                           (through, links[c], links[c + 1], first,
+                                            alpha_muscle, alpha_tendon))
+                    for c in range(columns.shape[0] - 1):
+                        g = self.run_phase(g, t, self.project_columns_half,
+                                           (through, columns[c], columns[c + 1], first,
+                                            beta_muscle, beta_tendon))
+        return g
+
+    # ------------------------------------------------------------------ kernels
+    @ti.kernel
+    def relax_constraints(self, through: ti.template(), compliant: ti.i32, n_muscle: ti.i32,
+                          n_tendon: ti.i32, omega: float, finalize: ti.i32, dt: float,
+                          alpha_muscle: float, alpha_tendon: float, beta_muscle: float,
+                          beta_tendon: float):
+        """The constraint passes alone (:meth:`relax_passes_split`) in place on ``x``,
+        in one launch; ``finalize`` then sets the velocity (:meth:`finalize_half`)."""
+        for u in range(2 * HALF_STRIDE):
+            if u % HALF_STRIDE == 0:
+                t = u // HALF_STRIDE
+                g = self.relax_passes_split(self.first_phase(), t, through, compliant,
+                                            n_muscle, n_tendon, omega, alpha_muscle,
+                                            alpha_tendon, beta_muscle, beta_tendon)
+                if finalize != 0:
+                    g = self.run_phase(g, t, self.finalize_half, (dt,))
+                if t == 0:
+                    self.phase_next[None] = g - 1
+        self.end_launch()
+
+    @ti.kernel
+    def advance_steps(self, through: ti.template(), transforms: ti.types.ndarray(ndim=4),
+                      loads: ti.types.ndarray(ndim=2), n_steps: ti.i32, integrator: ti.i32,
+                      dt: float, et_muscle: float, et_tendon: float, viscosity: float,
+                      spring_damping: float, drag: float, spring_model: ti.i32,
+                      k2_ratio: float, limit: float, support: float, stiffening: float,
+                      compliant: ti.i32, n_muscle: ti.i32, n_tendon: ti.i32, omega: float,
+                      alpha_muscle: float, alpha_tendon: float, beta_muscle: float,
+                      beta_tendon: float):
+        """``n_steps`` whole steps in one launch on two workers, with the serial
+        schedule's arguments (:meth:`SerialSolver.advance_steps`). Step k: the edge
+        forces and the prediction under step k's control (:meth:`add_forces_half`,
+        :meth:`predict_half`), the passes (:meth:`relax_passes_split`) and the velocity
+        (:meth:`finalize_half`), each a phase (:meth:`run_phase`)."""
+        for u in range(2 * HALF_STRIDE):
+            if u % HALF_STRIDE == 0:
+                t = u // HALF_STRIDE
+                g = self.first_phase()
+                for k in range(n_steps):
+                    g = self.run_phase(g, t, self.add_forces_half,
+                                       (et_muscle, et_tendon, viscosity, spring_damping,
+                                        spring_model, k2_ratio, limit))
+                    g = self.run_phase(g, t, self.predict_half,
+                                       (transforms, k, integrator, dt, drag, loads[k, 0],
+                                        loads[k, 1], support, stiffening))
+                    g = self.relax_passes_split(g, t, through, compliant, n_muscle,
+                                                n_tendon, omega, alpha_muscle, alpha_tendon,
+                                                beta_muscle, beta_tendon)
+                    g = self.run_phase(g, t, self.finalize_half, (dt,))
+                if t == 0:
+                    self.phase_next[None] = g - 1
+        self.end_launch()

@@ -17,9 +17,10 @@ from conftest import small_dome
 def test_auto_picks_serial_then_split_on_the_cpu_only():
     s = Params().solver
     assert s.schedule == "auto"
-    assert pick_schedule(s, 7000, "x64") == "serial"
-    assert pick_schedule(s, SERIAL_MAX_VERTICES, "arm64") == "serial"
-    assert pick_schedule(s, SERIAL_MAX_VERTICES + 1, "x64") == "split"
+    assert pick_schedule(s, 2000, "x64", 2) == "serial"
+    assert pick_schedule(s, SERIAL_MAX_VERTICES, "arm64", 2) == "serial"
+    assert pick_schedule(s, SERIAL_MAX_VERTICES + 1, "x64", 2) == "split"
+    assert pick_schedule(s, 10**6, "x64", 1) == "serial", "split needs two threads"
     for gpu in ("cuda", "vulkan", "metal"):
         assert pick_schedule(s, 7000, gpu) == "parallel", gpu
         assert pick_schedule(s, 10**6, gpu) == "parallel", gpu
@@ -104,6 +105,49 @@ def test_the_split_schedule_steps_as_the_serial_one(constraints, through):
     assert np.abs(a.positions() - mesh.vertices).max() > 0.1, "the dome moved"
     np.testing.assert_allclose(b.positions(), a.positions(), rtol=0, atol=1e-9)
     np.testing.assert_allclose(b.velocities(), a.velocities(), rtol=0, atol=1e-7)
+
+
+SPLIT_ON_ONE_THREAD = """
+import sys
+import numpy as np
+from taichi_diaphragm.backend import init_backend
+init_backend("cpu", "f64", threads=1)
+from taichi_diaphragm.config import load_preset
+from taichi_diaphragm.mesh.procedural import generate_diaphragm
+from taichi_diaphragm.sim import Simulation
+p = load_preset("quiet_breathing")
+p.solver.schedule = "split"
+sim = Simulation(generate_diaphragm(500), p, arch="cpu", precision="f64", warn=print)
+sim.step(30)
+np.save(sys.argv[1], sim.positions())
+"""
+
+
+def test_the_split_schedule_gives_the_same_bits_on_one_thread_and_after_a_wrap(tmp_path):
+    """The two workers claim the phases' halves as they come, so which thread did what
+    varies from run to run; the positions must not. On one CPU thread the first worker
+    does every task and the second finds them done (no dead-lock: the subprocess has a
+    time limit). The phase numbers start again past PHASE_WRAP without a change."""
+    import subprocess
+    import sys
+
+    from taichi_diaphragm.backend import current_threads
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+    from taichi_diaphragm.split import PHASE_WRAP
+
+    assert current_threads() is None or current_threads() >= 2, "needs the two workers"
+    out = tmp_path / "one_thread.npy"
+    subprocess.run([sys.executable, "-c", SPLIT_ON_ONE_THREAD, str(out)], check=True,
+                   timeout=300)
+    mesh = generate_diaphragm(500)
+    runs = [_sim("split", mesh) for _ in range(2)]
+    runs[1].solver.phase_gen[None] = PHASE_WRAP - 100  # wraps within the first block
+    for sim in runs:
+        sim.step(30)
+    assert 0 < runs[1].solver.phase_gen[None] < PHASE_WRAP // 2, "the numbers wrapped"
+    assert np.abs(runs[0].positions() - mesh.vertices).max() > 0.1, "the dome moved"
+    np.testing.assert_array_equal(runs[1].positions(), runs[0].positions())
+    np.testing.assert_array_equal(np.load(out), runs[0].positions())
 
 
 def test_switching_the_schedule_while_running_keeps_the_state():
