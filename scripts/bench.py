@@ -197,7 +197,7 @@ def bytes_per_step(n_vertices: int, n_edges: int, sweeps: int, fbytes: int,
       per edge: forces 2i + 2f (edge_ends, edge_rest, edge_inv_geom), each sweep 2i + 4f,
       health (2i + f)/10.
     split: as serial, plus the second accumulator dx2 read and cleared per vertex in the
-      prediction and in each sweep, 6f each.
+      prediction and in each sweep, 6f each (the phase counters are a few bytes).
     All: the health check every 10 steps per vertex (21f + i)/10 (measure_health reads
     x; the backup copies x, x_prev, v to NumPy); the through-thickness element
     (solver.through_thickness, each sweep) per link 2i + 4f (ends, edge_rest,
@@ -628,9 +628,9 @@ def markdown(R: dict) -> str:
              "is bounded by the cache figure, not the DRAM one.")
     L.append("- schedule (`solver.schedule`): serial runs each pass as loops over the edges "
              "on one thread, each edge once, and a block of up to 10 steps in one launch "
-             "(`scripts/bench_block.py`); split runs each half of those edge loops on a "
-             "thread of its own, one launch a pass; parallel gathers per vertex on every "
-             "thread, one launch a pass. "
+             "(`scripts/bench_block.py`); split runs each half of every loop on a "
+             "thread of its own, the two meeting after each loop, and a block in one "
+             "launch; parallel gathers per vertex on every thread, one launch a pass. "
              "Other backends than the CPU run the parallel one. The through-thickness "
              "sweep is one serial loop, except on a hardware GPU, where it runs one launch "
              "per colour (marked \"coloured sweep\"; `scripts/bench_sweep.py`).")
@@ -720,7 +720,8 @@ def markdown(R: dict) -> str:
                  "with `ti.sync()` while `Simulation.step` runs; ms per step (launches per step). "
                  "\"Python and the rest\" is the step minus its kernels: control, the "
                  "health check every 10 steps, launch overhead. A count of 0.1 is once every "
-                 "10 steps: the serial schedule's `advance_steps` runs 10 steps a launch.")
+                 "10 steps: the serial and split schedules' `advance_steps` runs 10 steps a "
+                 "launch.")
         L.append("")
         sizes = [p["size"] for p in R["profiles"]]
         names = []

@@ -159,10 +159,11 @@ class SolverParams:
                        doc="how a step's work is laid out on the device (the same "
                            "equations either way): 'serial' loops over the edges on one "
                            "thread, each edge once, with no thread wake-ups (Jacobi sweeps "
-                           "only); 'split' runs each half of those edge loops on a thread "
-                           "of its own (Jacobi sweeps only); 'parallel' gathers per vertex "
-                           "on every thread; 'auto' takes serial on the CPU backend for "
-                           "meshes of up to sim.SERIAL_MAX_VERTICES vertices and split "
+                           "only); 'split' runs each half of those loops on a CPU thread "
+                           "of its own, the two meeting after each loop (Jacobi sweeps, "
+                           "CPU only); 'parallel' gathers per vertex on every thread; "
+                           "'auto' takes serial on the CPU backend for meshes of up to "
+                           "sim.SERIAL_MAX_VERTICES vertices or on one thread, split "
                            "above, where they were measured faster, and parallel on "
                            "other backends (docs/benchmarks.md)")
 

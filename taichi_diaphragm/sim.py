@@ -28,14 +28,16 @@ from .model import Model, build_model
 from .stability import SimulationDiverged, check_time_step
 
 #: steps between NaN / runaway-strain checks (and backups); also the longest block of
-#: steps that ``step`` hands the solver at once (one launch on the serial schedule)
+#: steps that ``step`` hands the solver at once (one launch on the serial and split
+#: schedules)
 HEALTH_CHECK_EVERY = 10
 INTEGRATORS = {"verlet": 0, "symplectic_euler": 1, "explicit_euler": 2}
 #: ``solver.schedule: auto`` runs the serial schedule on the CPU up to this many vertices,
-#: and the split one above, given two CPU threads or more. On 2 cores serial was the
-#: faster on the 2k mesh and split, with a block of steps in one launch, from 3.5k on
-#: (docs/benchmarks.md, "The schedules against each other")
-SERIAL_MAX_VERTICES = 3_000
+#: and the split one above, given two CPU threads or more. On 2 cores, with a block of
+#: steps a launch on both, serial was the faster up to the 6k default mesh (686 against
+#: 615 steps/s there) and split from the 7k mesh on (761 against 643; docs/benchmarks.md,
+#: "The schedules against each other")
+SERIAL_MAX_VERTICES = 6_500
 CPU_BACKENDS = ("x64", "arm64", "cpu")
 
 
@@ -268,10 +270,9 @@ class Simulation:
                 support_stiffening(p))
 
     def _advance(self, block: ControlBlock) -> None:
-        """The state through the steps of ``block``: on the serial schedule in one
-        launch (:meth:`~taichi_diaphragm.serial.SerialSolver.advance_steps`), on the
-        split and parallel ones a prediction (``integrate_vertices``) and the passes per
-        step."""
+        """The state through the steps of ``block``: on the serial and split schedules
+        in one launch (:meth:`~taichi_diaphragm.serial.SerialSolver.advance_steps`), on
+        the parallel one a prediction (``integrate_vertices``) and the passes per step."""
         s, p = self.solver, self.params
         sp, t = p.solver, p.tissues
         counts = (t.muscle.relaxations, t.tendon.relaxations)

@@ -25,8 +25,9 @@ Three schedules run these same equations (``solver.schedule``, picked by mesh si
   edges, each computed once and added to both ends, then one over the vertices. No thread
   wakes, which is what a parallel loop costs at the thesis's mesh sizes, and a block of
   whole steps is one launch (``advance_steps``).
-- :class:`~taichi_diaphragm.split.SplitSolver`: the serial schedule's edge loops in two
-  halves, each on a thread of its own with its own accumulator, for large meshes.
+- :class:`~taichi_diaphragm.split.SplitSolver`: the serial schedule's loops in two
+  halves, each on a thread of its own (the edge loops with their own accumulators), the
+  two meeting after each loop, and a block of steps in one launch.
 
 Each gives the same positions from the same inputs on the same backend, every time.
 Tunable parameters are kernel arguments; relaxation counts are a Python loop here and a
@@ -169,9 +170,9 @@ class SolverBase:
     A schedule adds its topology (:meth:`upload_topology`), the ``@ti.func``s
     ``forces_into`` and ``predict_vertices`` that :meth:`accumulate_spring_forces` and
     :meth:`integrate_vertices` call, the kernels of its passes
-    (:class:`ParallelSolver` and :class:`~taichi_diaphragm.split.SplitSolver`: one
-    launch a pass, after ``integrate_vertices``, per step;
-    :class:`~taichi_diaphragm.serial.SerialSolver`: ``advance_steps``, a block of steps in
+    (:class:`ParallelSolver`: one launch a pass, after ``integrate_vertices``, per step;
+    :class:`~taichi_diaphragm.serial.SerialSolver` and
+    :class:`~taichi_diaphragm.split.SplitSolver`: ``advance_steps``, a block of steps in
     one launch), ``measure_health``, and ``relax``, the constraint passes alone.
     """
 

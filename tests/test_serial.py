@@ -365,12 +365,22 @@ through = sim.through_thickness_element()
 through.coloured = True  # as on a GPU; lavapipe would take the serial sweep
 sim.step(30)
 np.save(sys.argv[1], sim.positions())
+from taichi_diaphragm.config import PresetError
+p.solver.schedule = "split"
+for make in (lambda: sim.set_params(p),
+             lambda: Simulation(generate_diaphragm(500), p, arch="vulkan", precision="f64")):
+    try:
+        make()
+    except PresetError as exc:
+        print("REFUSED:", exc)
 """
 
 
 def test_the_coloured_sweep_runs_on_vulkan_and_agrees_with_the_cpu(tmp_path):
     """The launches per colour, compiled for Vulkan (lavapipe here, as a GPU would run
-    them), give the CPU serial schedule's positions in f64."""
+    them), give the CPU serial schedule's positions in f64. The split schedule, whose
+    threads spin on each other, is refused there, mid-run or at the start, with the
+    fix."""
     import subprocess
     import sys
 
@@ -380,6 +390,10 @@ def test_the_coloured_sweep_runs_on_vulkan_and_agrees_with_the_cpu(tmp_path):
     proc = subprocess.run([sys.executable, "-c", _VULKAN_COLOURED, str(out)],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    refused = [ln for ln in proc.stdout.splitlines() if ln.startswith("REFUSED:")]
+    assert len(refused) == 2, proc.stdout[-3000:]
+    for line in refused:
+        assert "split runs on the CPU only" in line and "auto or parallel" in line, line
     sim = _sim("serial", generate_diaphragm(500))
     sim.step(30)
     got = np.load(out)
