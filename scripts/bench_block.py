@@ -1,16 +1,16 @@
 #!/usr/bin/env python
 """Steps per launch: physics steps per second when ``Simulation.step`` is called with
-1, 2, 5, 8 or 10 steps at a time, on the serial schedule.
+1, 2, 5, 8 or 10 steps at a time, on the serial or the split schedule.
 
 ``Simulation.step(n)`` runs its steps in blocks that end at the health checks, every
-10 steps, and the serial schedule runs a block in one launch
-(``SerialSolver.advance_steps``). The GUI calls it with its steps per frame
+10 steps, and the serial and split schedules run a block in one launch
+(``advance_steps``). The GUI calls it with its steps per frame
 (``--steps-per-frame``, 8 by default), a headless run with many. One ``quiet_breathing``
 simulation per mesh size goes through the call sizes in turn, round after round, so
 that all see the same machine noise; the median of the rounds is shown. A benchmark,
 not a test.
 
-    python scripts/bench_block.py --sizes 2000 7000 60000
+    python scripts/bench_block.py --sizes 2000 7000 60000 [--schedule split]
 """
 from __future__ import annotations
 
@@ -31,6 +31,7 @@ def main() -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[2000, 7000, 60000],
                     help="vertices of the linked procedural meshes")
     ap.add_argument("--precision", choices=["f32", "f64"], default="f32")
+    ap.add_argument("--schedule", choices=["serial", "split"], default="serial")
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--block-s", type=float, default=0.4,
                     help="seconds of stepping per call size and round")
@@ -46,7 +47,7 @@ def main() -> int:
         model = build_model(generate_diaphragm(size, link=True))
         params = load_preset("quiet_breathing")
         params.solver.dt = time_step_report(model, params).stable_dt()
-        params.solver.schedule = "serial"
+        params.solver.schedule = args.schedule
         sim = Simulation(model, params, arch="cpu", precision=args.precision,
                          warn=lambda *_: None)
         import taichi as ti
@@ -69,7 +70,7 @@ def main() -> int:
                 rates[k].append(calls * k / (time.perf_counter() - t0))
         med = {k: float(np.median(v)) for k, v in rates.items()}
         rows.append((model.n_vertices, med))
-        print(f"{model.n_vertices:,} vertices: " + ", ".join(
+        print(f"{model.n_vertices:,} vertices, {args.schedule}: " + ", ".join(
             f"step({k}) {med[k]:.4g} steps/s" for k in CALL_SIZES), flush=True)
     print("\n| vertices | " + " | ".join(f"step({k}) steps/s" for k in CALL_SIZES)
           + " | step(10) / step(1) |")

@@ -37,16 +37,22 @@ def machine() -> str:
             f"Taichi {m['taichi']}, commit {m['git'].get('head', '?')}")
 
 
-def run_size(n: int, frames: int, steps_per_frame: int, res: str, tmp: Path) -> dict:
+def run_size(n: int, frames: int, steps_per_frame: int, res: str, tmp: Path,
+             schedule: str = "auto") -> dict:
+    from taichi_diaphragm.config import load_preset, to_dict
     from taichi_diaphragm.mesh.procedural import generate_diaphragm
 
     mesh = generate_diaphragm(n)
     path = tmp / f"mesh_{n}.npz"
     mesh.save(path)
     dump = tmp / f"dump_{n}.yaml"
+    params = load_preset("quiet_breathing")
+    params.solver.schedule = schedule
+    preset = tmp / f"preset_{schedule}.yaml"
+    preset.write_text(yaml.safe_dump(to_dict(params)))
     cmd = [sys.executable, "-m", "taichi_diaphragm.cli", "gui", "--arch", "cpu", "--mesh",
-           str(path), "--frames", str(frames), "--steps-per-frame", str(steps_per_frame),
-           "--res", res, "--dump", str(dump)]
+           str(path), "--preset", str(preset), "--frames", str(frames),
+           "--steps-per-frame", str(steps_per_frame), "--res", res, "--dump", str(dump)]
     r = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp)
     if r.returncode != 0:
         raise SystemExit(f"gui failed for {n} vertices:\n{r.stderr[-2000:]}")
@@ -65,6 +71,8 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--steps-per-frame", type=int, default=1)
     ap.add_argument("--res", default="1280x800")
+    ap.add_argument("--schedule", choices=["auto", "serial", "split", "parallel"],
+                    default="auto", help="solver.schedule of the physics")
     ap.add_argument("--json", type=Path, default=ROOT / "out" / "bench_gui.json")
     ap.add_argument("--markdown", action="store_true", help="print the markdown table")
     args = ap.parse_args()
@@ -74,7 +82,8 @@ def main() -> int:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.sizes:
-            row = run_size(n, args.frames, args.steps_per_frame, args.res, Path(tmp))
+            row = run_size(n, args.frames, args.steps_per_frame, args.res, Path(tmp),
+                           args.schedule)
             thesis = THESIS.get(n)
             row["thesis_fps"] = thesis
             row["ratio_to_thesis"] = row["fps"] / thesis if thesis else None
@@ -83,13 +92,14 @@ def main() -> int:
                   f"(physics {row['physics_ms']:.1f} ms, render+UI {row['render_and_ui_ms']:.1f} ms"
                   f" per frame){'' if not thesis else f'; thesis {thesis} FPS'}", flush=True)
     result = {"machine": machine(), "res": args.res, "steps_per_frame": args.steps_per_frame,
+              "schedule": args.schedule,
               "relaxations": "2 muscle + 5 tendon", "renderer": "GGUI on Vulkan (lavapipe "
               "when there is no GPU)", "rows": rows}
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=2))
     if args.markdown:
         print(f"\nMachine: {result['machine']}; window {args.res}; {args.steps_per_frame} "
-              "physics step(s) per frame; 7 relaxations.\n")
+              f"physics step(s) per frame; 7 relaxations; solver.schedule: {args.schedule}.\n")
         print("| vertices | faces | GUI FPS | thesis FPS | ratio | physics ms/frame | "
               "render + UI ms/frame |")
         print("| --- | --- | --- | --- | --- | --- | --- |")

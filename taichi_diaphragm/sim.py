@@ -33,10 +33,10 @@ from .stability import SimulationDiverged, check_time_step
 HEALTH_CHECK_EVERY = 10
 INTEGRATORS = {"verlet": 0, "symplectic_euler": 1, "explicit_euler": 2}
 #: ``solver.schedule: auto`` runs the serial schedule on the CPU up to this many vertices,
-#: and the split one above, given two CPU threads or more. On 2 cores, with a block of
-#: steps a launch on both, serial was the faster up to the 6k default mesh (686 against
-#: 615 steps/s there) and split from the 7k mesh on (761 against 643; docs/benchmarks.md,
-#: "The schedules against each other")
+#: and the split one above, given two CPU threads or more. On 2 cores serial was the
+#: faster on the 2k mesh (2,086 against 1,410 steps/s, f32), the two tied at 3.5k, serial
+#: led on the 6k default mesh (686 against 615) and split from the 7k mesh on (936
+#: against 662; docs/benchmarks.md, "The schedules against each other")
 SERIAL_MAX_VERTICES = 6_500
 CPU_BACKENDS = ("x64", "arm64", "cpu")
 
