@@ -62,7 +62,6 @@ class SplitSolver(SerialSolver):
         self.phase_gen = ti.field(ti.i32, shape=())  # the last phase of the last launch
         self.phase_next = ti.field(ti.i32, shape=())  # ... of this launch
         super().__init__(model)
-        self.accumulators = (self.dx, self.dx2)
 
     def reset(self) -> None:
         super().reset()
@@ -179,20 +178,13 @@ class SplitSolver(SerialSolver):
                 self.x[i] = self.x[i] + acc
 
     @ti.func
-    def project_links_half(self, h, through: ti.template(), lo, hi, first, alpha_muscle,
-                           alpha_tendon):
-        """Half h of the links lo .. hi - 1, one colour (``project_link``)."""
+    def project_half(self, h, project: ti.template(), lo, hi, args: ti.template()):
+        """Half h of the constraints lo .. hi - 1, one colour of the through-thickness
+        element: ``project(x, k, *args)`` for each, its ``project_link`` or
+        ``project_column``."""
         a, b = self.half_range(h, hi - lo)
-        for l in range(lo + a, lo + b):
-            through.project_link(self.x, l, first, alpha_muscle, alpha_tendon)
-
-    @ti.func
-    def project_columns_half(self, h, through: ti.template(), lo, hi, first, beta_muscle,
-                             beta_tendon):
-        """Half h of the columns lo .. hi - 1, one colour (``project_column``)."""
-        a, b = self.half_range(h, hi - lo)
-        for c in range(lo + a, lo + b):
-            through.project_column(self.x, c, first, beta_muscle, beta_tendon)
+        for k in range(lo + a, lo + b):
+            project(self.x, k, *args)
 
     @ti.func
     def finalize_half(self, h, dt):
@@ -224,13 +216,13 @@ class SplitSolver(SerialSolver):
                     links = ti.static(through.link_colour_start)
                     columns = ti.static(through.column_colour_start)
                     for c in range(links.shape[0] - 1):
-                        g = self.run_phase(g, t, self.project_links_half,
-                                           (through, links[c], links[c + 1], first,
-                                            alpha_muscle, alpha_tendon))
+                        g = self.run_phase(g, t, self.project_half,
+                                           (through.project_link, links[c], links[c + 1],
+                                            (first, alpha_muscle, alpha_tendon)))
                     for c in range(columns.shape[0] - 1):
-                        g = self.run_phase(g, t, self.project_columns_half,
-                                           (through, columns[c], columns[c + 1], first,
-                                            beta_muscle, beta_tendon))
+                        g = self.run_phase(g, t, self.project_half,
+                                           (through.project_column, columns[c],
+                                            columns[c + 1], (first, beta_muscle, beta_tendon)))
         return g
 
     # ------------------------------------------------------------------ kernels
