@@ -86,6 +86,12 @@ def test_forces_health_and_relaxation_agree_between_schedules(other):
     for s in (a, b):
         s.relax_positions(2, 5)
     np.testing.assert_allclose(a.positions(), b.positions(), rtol=0, atol=1e-9)
+    v = a.velocities()
+    for s in (a, b):  # the solvers' own passes, which then set v = (x - x_prev) / dt
+        s.solver.start_from_positions()
+        s.solver.relax(2, 5, 1.0, s.params.solver.dt)
+    assert np.abs(a.velocities() - v).max() > 1e-3, "the velocities were not set"
+    np.testing.assert_allclose(a.velocities(), b.velocities(), rtol=0, atol=1e-7)
 
 
 @pytest.mark.parametrize("constraints,through", [("xpbd", True), ("xpbd", False),
