@@ -191,9 +191,9 @@ def bytes_per_step(n_vertices: int, n_edges: int, sweeps: int, fbytes: int,
       per edge: forces 2 (2i + 2f) (adj_edge, adj_other, edge_rest, edge_inv_geom), each
       sweep 2 (2i + 4f) (also lambda read and written), health 2 (2i + f)/10.
     serial (edge loops that add to both ends, then vertex loops):
-      per vertex: the prediction (predict_vertices) 28f + i (as above, with dx read and
-      cleared instead of adj_ptr, writing x in place), each sweep 13f (x and dx read and
-      written, inv_mass), the velocity 6f;
+      per vertex: the prediction (predict_vertices) 25f + i (as above without v, which
+      is (x - x_prev) / dt here, with dx read and cleared instead of adj_ptr, writing x
+      in place), each sweep 13f (x and dx read and written, inv_mass), no velocity pass;
       per edge: forces 2i + 2f (edge_ends, edge_rest, edge_inv_geom), each sweep 2i + 4f,
       health (2i + f)/10.
     split: as serial, plus the second accumulator dx2 read and cleared per vertex in the
@@ -211,9 +211,9 @@ def bytes_per_step(n_vertices: int, n_edges: int, sweeps: int, fbytes: int,
         velocity = 6 * f if sweeps % 2 else 12 * f
     else:
         extra = 6 * f if schedule == "split" else 0   # dx2 read and cleared
-        per_vertex_fixed = (28 * f + i) + extra + (21 * f + i) / 10
+        per_vertex_fixed = (25 * f + i) + extra + (21 * f + i) / 10
         per_vertex_sweep = 13 * f + extra
-        velocity = 6 * f
+        velocity = 0
     per_edge_force = ends * (2 * i + 2 * f) + ends * (2 * i + f) / 10
     per_edge_sweep = ends * (2 * i + 4 * f)
     per_link_sweep, per_column_sweep = 2 * i + 4 * f, 4 * i + 3 * f

@@ -12,8 +12,12 @@ pass comes from the same iterate. The positions are relaxed in place on ``x``, a
 through-thickness sweep (:class:`~taichi_diaphragm.solver.ThroughThickness`) runs on it
 as in the parallel schedule.
 
-Since nothing here is parallel, a whole block of steps, forces, passes and velocities,
-is one launch (:meth:`SerialSolver.advance_steps`) over the stacked controls of its
+The velocity is not stored: the state is x and x_prev, and a force that needs v reads
+(x - x_prev) / dt (:meth:`~taichi_diaphragm.solver.SolverBase.velocity`), which saves
+12 B a vertex and the loop that would set it.
+
+Since nothing here is parallel, a whole block of steps, forces and passes, is one
+launch (:meth:`SerialSolver.advance_steps`) over the stacked controls of its
 steps (:class:`~taichi_diaphragm.drivers.ControlBlock`): at the thesis's 7k vertices,
 one launch a pass ran 472 steps/s against 667 (docs/benchmarks.md, "Steps per launch").
 
@@ -62,7 +66,8 @@ class SerialSolver(SolverBase):
     Fields beyond :class:`SolverBase`'s: the edge list, the packed vertex degrees, one
     XPBD multiplier per edge and the accumulator ``dx`` (zero between loops). Within a
     step, after :meth:`predict_vertices`, ``x`` holds the prediction and ``x_prev`` the
-    velocity's origin; the passes relax ``x`` in place.
+    velocity's origin; the passes relax ``x`` in place, and v = (x - x_prev) / dt
+    follows without a loop of its own.
     """
 
     SCHEDULE = "serial"
@@ -99,35 +104,35 @@ class SerialSolver(SolverBase):
     # ------------------------------------------------------------------ kernels
     @ti.func
     def add_edge_forces(self, out: ti.template(), et_muscle, et_tendon, viscosity,
-                        spring_damping, spring_model, k2_ratio, limit):
+                        spring_damping, spring_model, k2_ratio, limit, inv_dt):
         """out_i += f_ij, out_j -= f_ij for every edge (:meth:`add_edge_force`), serially."""
         ti.loop_config(serialize=True)
         for e in range(self.e):
             self.add_edge_force(e, out, et_muscle, et_tendon, viscosity, spring_damping,
-                                spring_model, k2_ratio, limit)
+                                spring_model, k2_ratio, limit, inv_dt)
 
     @ti.func
     def add_edge_force(self, e, out: ti.template(), et_muscle, et_tendon, viscosity,
-                       spring_damping, spring_model, k2_ratio, limit):
+                       spring_damping, spring_model, k2_ratio, limit, inv_dt):
         """out_i += f_ij, out_j -= f_ij for edge e = ij (:meth:`edge_force`)."""
         i, j = self.edge_ends[e][0], self.edge_ends[e][1]
         f = self.edge_force(e, i, j, et_muscle, et_tendon, viscosity, spring_damping,
-                            spring_model, k2_ratio, limit)
+                            spring_model, k2_ratio, limit, inv_dt)
         out[i] = out[i] + f
         out[j] = out[j] - f
 
     @ti.func
     def forces_into(self, out: ti.template(), et_muscle, et_tendon, viscosity,
                     spring_damping, drag, spring_model, k2_ratio, limit, load_caudal,
-                    load_normal, support, stiffening):
+                    load_normal, support, stiffening, inv_dt):
         """Every vertex's external force into ``out``, then every edge's added to both
         ends (:meth:`add_edge_forces`)."""
         ti.loop_config(serialize=True)
         for i in range(self.n):
             out[i] = self.external_force(i, drag, load_caudal, load_normal, support,
-                                         stiffening)
+                                         stiffening, inv_dt)
         self.add_edge_forces(out, et_muscle, et_tendon, viscosity, spring_damping,
-                             spring_model, k2_ratio, limit)
+                             spring_model, k2_ratio, limit, inv_dt)
 
     @ti.func
     def predict_vertices(self, transforms: ti.template(), k, integrator, dt, et_muscle,
@@ -136,12 +141,13 @@ class SerialSolver(SolverBase):
         """The edge forces at x_n into ``dx``, then per vertex the prediction
         (:meth:`integrate_vertex`, at step k of the block ``transforms``) into ``x``, and
         the velocity's origin into ``x_prev``."""
+        inv_dt = 1.0 / dt
         self.add_edge_forces(self.dx, et_muscle, et_tendon, viscosity, spring_damping,
-                             spring_model, k2_ratio, limit)
+                             spring_model, k2_ratio, limit, inv_dt)
         ti.loop_config(serialize=True)
         for i in range(self.n):
             force = self.dx[i] + self.external_force(i, drag, load_caudal, load_normal,
-                                                     support, stiffening)
+                                                     support, stiffening, inv_dt)
             x_new, x_from = self.integrate_vertex(i, force, integrator, dt, transforms, k)
             self.x_prev[i] = x_from
             self.x[i] = x_new
@@ -261,24 +267,14 @@ class SerialSolver(SolverBase):
                             1 if p < n_tendon else 0, omega, 1 if p == 0 else 0,
                             alpha_muscle, alpha_tendon, beta_muscle, beta_tendon)
 
-    @ti.func
-    def finalize_vertices(self, dt):
-        """v = (x - x_prev) / dt for every vertex (:meth:`finalize_vertex`)."""
-        ti.loop_config(serialize=True)
-        for i in range(self.n):
-            self.finalize_vertex(i, self.x[i], dt)
-
     @ti.kernel
     def relax_constraints(self, through: ti.template(), compliant: ti.i32, n_muscle: ti.i32,
-                          n_tendon: ti.i32, omega: float, finalize: ti.i32, dt: float,
-                          alpha_muscle: float, alpha_tendon: float, beta_muscle: float,
-                          beta_tendon: float):
+                          n_tendon: ti.i32, omega: float, alpha_muscle: float,
+                          alpha_tendon: float, beta_muscle: float, beta_tendon: float):
         """The constraint passes alone (:meth:`relax_passes`) in place on ``x``, in one
-        launch; ``finalize`` then sets the velocity (:meth:`finalize_vertices`)."""
+        launch."""
         self.relax_passes(through, compliant, n_muscle, n_tendon, omega, alpha_muscle,
                           alpha_tendon, beta_muscle, beta_tendon)
-        if finalize != 0:
-            self.finalize_vertices(dt)
 
     @ti.kernel
     def advance_steps(self, through: ti.template(), transforms: ti.types.ndarray(ndim=4),
@@ -292,9 +288,8 @@ class SerialSolver(SolverBase):
         """``n_steps`` whole steps in one launch, the first ``n_steps`` of a
         :class:`~taichi_diaphragm.drivers.ControlBlock` (``transforms`` (K, N_REGIONS,
         3, 4), ``loads`` (K, 2) caudal and normal, mN). Step k: the prediction from the
-        forces at x_n under step k's control (:meth:`predict_vertices`), the constraint
-        passes (:meth:`relax_passes`), and v = (x - x_prev) / dt
-        (:meth:`finalize_vertices`).
+        forces at x_n under step k's control (:meth:`predict_vertices`), then the
+        constraint passes (:meth:`relax_passes`); v = (x - x_prev) / dt follows.
 
         One launch instead of one a pass: on 2 CPU cores a launch with its arguments
         costs tens of microseconds, and each of a kernel's top-level loops is a task of
@@ -306,7 +301,6 @@ class SerialSolver(SolverBase):
                                   limit, loads[k, 0], loads[k, 1], support, stiffening)
             self.relax_passes(through, compliant, n_muscle, n_tendon, omega, alpha_muscle,
                               alpha_tendon, beta_muscle, beta_tendon)
-            self.finalize_vertices(dt)
 
     @ti.kernel
     def measure_health(self):
@@ -330,8 +324,8 @@ class SerialSolver(SolverBase):
               through=None, beta=None, finalize: bool = True) -> None:
         """The Jacobi passes in place on ``x`` (the prediction), in one launch
         (:meth:`relax_constraints`): the CDM, or with ``alpha`` XPBD followed by
-        ``through``'s sweep after each pass, as :meth:`ParallelSolver.relax`. Then the
-        velocity; ``finalize=False`` leaves it alone."""
+        ``through``'s sweep after each pass, as :meth:`ParallelSolver.relax`. The
+        velocity, (x - x_prev) / dt, moves with x, so ``dt`` and ``finalize`` change
+        nothing here (:meth:`Simulation.relax_positions` moves x_prev along)."""
         self.relax_constraints(through, int(alpha is not None), n_muscle, n_tendon, omega,
-                               int(finalize), dt, *(alpha or (0.0, 0.0)),
-                               *(beta or (0.0, 0.0)))
+                               *(alpha or (0.0, 0.0)), *(beta or (0.0, 0.0)))

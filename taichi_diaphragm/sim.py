@@ -67,7 +67,7 @@ class Simulation:
     """A running diaphragm simulation.
 
     The static :class:`~taichi_diaphragm.model.Model` is built once from the mesh; the
-    state (x, x_prev, v) lives in Taichi fields; :attr:`params` may be replaced while
+    state (x and x_prev, whence v = (x - x_prev) / dt) lives in Taichi fields; :attr:`params` may be replaced while
     running with :meth:`set_params` (no recompilation); the per-step
     :class:`~taichi_diaphragm.drivers.Control` comes from the breath phase.
     """
@@ -86,6 +86,7 @@ class Simulation:
         self.warn = warn
         self.stability = check_time_step(self.model, params, warn=warn)
         self.params = copy.deepcopy(params)
+        self._state_dt = self.params.solver.dt  # the dt of the velocity x - x_prev
         self._pending: Params | None = None
         self.solver = None
         self._make_solver()
@@ -96,7 +97,6 @@ class Simulation:
         self.phase = 0.0
         self.lung = LungModel()
         self.control: Control = compute_control(self.params.breathing, 0.0, self.axes)
-        self._good = [np.empty(0)] * 3
         self._save_good()
 
     # ------------------------------------------------------------------ parameters
@@ -160,12 +160,11 @@ class Simulation:
 
         kind = pick_schedule(self.params.solver, self.model.n_vertices, self.backend,
                              current_threads())
-        old = self.solver
+        state = None if self.solver is None else self._export_state()
         self.solver = {"serial": SerialSolver, "split": SplitSolver,
                        "parallel": ParallelSolver}[kind](self.model)
-        if old is not None:
-            for name in ("x", "x_prev", "v"):
-                getattr(self.solver, name).copy_from(getattr(old, name))
+        if state is not None:
+            self.solver.load_state(*state)
         self._gs = None
         self._through = None
         self._mass_key = None
@@ -275,6 +274,7 @@ class Simulation:
         the parallel one a prediction (``integrate_vertices``) and the passes per step."""
         s, p = self.solver, self.params
         sp, t = p.solver, p.tissues
+        self._match_time_step()
         counts = (t.muscle.relaxations, t.tendon.relaxations)
         compliant = t if sp.constraints == "xpbd" else None
         if self.schedule in ("serial", "split"):
@@ -290,6 +290,15 @@ class Simulation:
             s.integrate_vertices(block.transforms, block.loads, k, *forces)
             self._relax(*counts, sp.relaxation_factor, sp.dt, compliant,
                         sp.sweep == "gauss_seidel")
+
+    def _match_time_step(self) -> None:
+        """After a change of ``solver.dt``, x_prev = x - v dt_new, so that the velocity
+        (x - x_prev) / dt stays what it was: Verlet's x - x_prev would otherwise carry
+        v dt_old into steps of dt_new."""
+        dt = self.params.solver.dt
+        if dt != self._state_dt:
+            self.solver.rescale_velocity_origin(dt / self._state_dt)
+            self._state_dt = dt
 
     def _relax(self, n_muscle: int, n_tendon: int, omega: float, dt: float,
                compliant=None, gauss_seidel: bool = False, finalize: bool = True) -> None:
@@ -328,9 +337,12 @@ class Simulation:
 
     def relax_positions(self, n_muscle: int, n_tendon: int, omega: float = 1.0) -> None:
         """Run the CDM alone on the current positions (no forces, no time step; the
-        velocities are left as they are)."""
-        self.solver.start_from_positions()
-        self._relax(n_muscle, n_tendon, omega, self.params.solver.dt, finalize=False)
+        velocities are left as they are: x_prev moves with x)."""
+        s = self.solver
+        before = s.x.to_numpy()
+        s.start_from_positions()
+        self._relax(n_muscle, n_tendon, omega, self._state_dt, finalize=False)
+        s.x_prev.from_numpy(s.x_prev.to_numpy() + (s.x.to_numpy() - before))
 
     def forces(self) -> np.ndarray:
         """(N, 3) forces (mN) of eq. 22 at the current state, for inspection."""
@@ -341,7 +353,7 @@ class Simulation:
             out, t.muscle.membrane_stiffness, t.tendon.membrane_stiffness, sp.viscosity, sp.spring_damping, sp.drag,
             0 if sp.spring_model == "hooke" else 1, sp.basafa_k2_ratio, sp.basafa_limit_strain,
             self.control.load_caudal, self.control.load_normal,
-            p.abdomen.support_stiffness * 1e3, support_stiffening(p))
+            p.abdomen.support_stiffness * 1e3, support_stiffening(p), self._state_dt)
         return out.to_numpy().astype(np.float64)
 
     def check_health(self) -> None:
@@ -361,18 +373,19 @@ class Simulation:
                 "breath force or stiffness.")
         self._save_good()
 
+    def _export_state(self) -> np.ndarray:
+        """(3, N, 3): x, x_prev and v, in one launch."""
+        state = np.empty((3, self.solver.n, 3), self._float)
+        self.solver.export_state(state, self._state_dt)
+        return state
+
     def _save_good(self) -> None:
-        s = self.solver
-        state = np.empty((3, s.n, 3), self._float)
-        s.export_state(state)
-        self._good = [*state, self.step_count, self.time, self.phase]
+        self._good = [self._export_state(), self._state_dt, self.step_count, self.time,
+                      self.phase]
 
     def _restore_good(self) -> None:
-        s = self.solver
-        x, xp, v, self.step_count, self.time, self.phase = self._good
-        s.x.from_numpy(x)
-        s.x_prev.from_numpy(xp)
-        s.v.from_numpy(v)
+        state, self._state_dt, self.step_count, self.time, self.phase = self._good
+        self.solver.load_state(*state)
 
     def set_regions(self, region: np.ndarray) -> None:
         """Relabel the vertices while running (e.g. after painting regions).
@@ -422,7 +435,8 @@ class Simulation:
         return self.solver.x.to_numpy().astype(np.float64)
 
     def velocities(self) -> np.ndarray:
-        return self.solver.v.to_numpy().astype(np.float64)
+        """(N, 3) float64 velocities in mm/s, (x - x_prev) / dt."""
+        return self._export_state()[2].astype(np.float64)
 
     @property
     def regions(self) -> np.ndarray:

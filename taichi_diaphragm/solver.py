@@ -14,7 +14,10 @@ Per step (thesis Algorithm 1, "MSM followed by CDM"):
    launch per colour).
    With ``solver.sweep: gauss_seidel`` the constraints are swept by colour instead
    (:mod:`taichi_diaphragm.gauss_seidel`).
-3. the velocity, v = (x - x_prev) / dt, from the step's motion.
+3. the velocity, v = (x - x_prev) / dt, from the step's motion: the state is x and
+   x_prev, as in position Verlet. The serial and split schedules derive v from them
+   where a force needs it; the parallel one keeps a copy in ``v``, because its
+   prediction overwrites ``x_prev`` while other threads still gather from it.
 
 Three schedules run these same equations (``solver.schedule``, picked by mesh size):
 
@@ -37,8 +40,9 @@ Units: mm, kg, s; forces in mN, stiffness in N/m (= mN/mm).
 Memory is kept to what a step needs: the tendon flag rides on the sign of the rest length,
 the attachment flag is w = 0, a pair's reduced mass is 1 / (w_i + w_j) from the inverse
 masses, the caudal load is a scalar share, explicit Euler's velocity offset rides on
-``x_prev`` (:meth:`SolverBase.integrate_vertex`), and the forces for inspection get a
-field only when :meth:`SolverBase.forces_field` is first asked for.
+``x_prev`` (:meth:`SolverBase.integrate_vertex`), the velocity itself is (x - x_prev) /
+dt on the serial and split schedules (:meth:`SolverBase.velocity`), and the forces for
+inspection get a field only when :meth:`SolverBase.forces_field` is first asked for.
 """
 
 import numpy as np
@@ -195,10 +199,10 @@ class SolverBase:
         self.support_area = ti.field(float, shape=n)
         self.edge_rest = ti.field(float, shape=e)  # rest length, negative on tendon edges
         self.edge_inv_geom = ti.field(float, shape=e)  # 1 / g_e (k_e = E t / this)
-        # state: v = (x - x_prev) / dt after every step (integrate_vertex)
+        # state: x and the velocity's origin x_prev, v = (x - x_prev) / dt after every
+        # step (integrate_vertex, velocity)
         self.x = vec(3, float, shape=n)
         self.x_prev = vec(3, float, shape=n)
-        self.v = vec(3, float, shape=n)
         self.force = None                       # allocated by forces_field()
         # diagnostics
         # largest edge strain, inf for non-finite positions; f32 whatever the precision,
@@ -231,7 +235,20 @@ class SolverBase:
     def reset(self) -> None:
         self.x.copy_from(self.x_rest)
         self.x_prev.copy_from(self.x_rest)
-        self.v.fill(0.0)
+
+    def load_state(self, x: np.ndarray, x_prev: np.ndarray, v: np.ndarray) -> None:
+        """Set the state from (N, 3) arrays, as :meth:`export_state` gives them; ``v``
+        must be (x - x_prev) / dt (the schedules that keep no ``v`` derive it)."""
+        self.x.from_numpy(x)
+        self.x_prev.from_numpy(x_prev)
+
+    @ti.kernel
+    def rescale_velocity_origin(self, ratio: float):
+        """x_prev = x - ratio (x - x_prev): with ratio = dt_new / dt_old the velocity
+        (x - x_prev) / dt stays the same when the time step changes."""
+        ti.loop_config(serialize=self.SERIAL_LOOPS)
+        for i in range(self.n):
+            self.x_prev[i] = self.x[i] - ratio * (self.x[i] - self.x_prev[i])
 
     def forces_field(self):
         """The (N,) vec3 field that ``accumulate_spring_forces`` fills, made on first use."""
@@ -241,29 +258,34 @@ class SolverBase:
 
     # ------------------------------------------------------------------ kernels
     @ti.kernel
-    def export_state(self, out: ti.types.ndarray(ndim=3)):
-        """x, x_prev and v into out[0], out[1] and out[2], a (3, N, 3) array, in one
-        launch: the health check's backup, ten times faster than three ``to_numpy``
-        at 6k vertices (serially where the schedule's loops are, :attr:`SERIAL_LOOPS`)."""
+    def export_state(self, out: ti.types.ndarray(ndim=3), dt: float):
+        """x, x_prev and v (:meth:`velocity`) into out[0], out[1] and out[2], a
+        (3, N, 3) array, in one launch: the health check's backup, ten times faster than
+        three ``to_numpy`` at 6k vertices (serially where the schedule's loops are,
+        :attr:`SERIAL_LOOPS`)."""
+        inv_dt = 1.0 / dt
         ti.loop_config(serialize=self.SERIAL_LOOPS)
         for i in range(self.n):
+            v = self.velocity(i, inv_dt)
             for c in ti.static(range(3)):
                 out[0, i, c] = self.x[i][c]
                 out[1, i, c] = self.x_prev[i][c]
-                out[2, i, c] = self.v[i][c]
+                out[2, i, c] = v[c]
 
     @ti.kernel
     def accumulate_spring_forces(self, out: ti.template(), et_muscle: float, et_tendon: float,
                                  viscosity: float,
                                  spring_damping: float, drag: float, spring_model: ti.i32,
                                  k2_ratio: float, limit: float, load_caudal: float,
-                                 load_normal: float, support: float, stiffening: float):
+                                 load_normal: float, support: float, stiffening: float,
+                                 dt: float):
         """The forces of the current state into ``out`` (:meth:`forces_field`), for
         inspection only: the step computes them while it predicts the positions. The
-        schedule's ``forces_into`` lays out the work."""
+        schedule's ``forces_into`` lays out the work; ``dt`` gives the velocities
+        (:meth:`velocity`)."""
         self.forces_into(out, et_muscle, et_tendon, viscosity, spring_damping, drag,
                          spring_model, k2_ratio, limit, load_caudal, load_normal, support,
-                         stiffening)
+                         stiffening, 1.0 / dt)
 
     @ti.kernel
     def integrate_vertices(self, transforms: ti.types.ndarray(ndim=4),
@@ -282,25 +304,28 @@ class SolverBase:
 
     # ------------------------------------------------------------------ per vertex
     @ti.func
-    def external_force(self, i, drag, load_caudal, load_normal, support, stiffening):
+    def external_force(self, i, drag, load_caudal, load_normal, support, stiffening,
+                       inv_dt):
         """F_ext - drag m_i v_i + the abdomen's reaction under the loaded area
         (:func:`abdominal_reaction`, A_i = ``support_area``, zero elsewhere): eq. 22
-        without its edge terms."""
+        without its edge terms; v_i from :meth:`velocity`."""
         f = load_normal * self.load_normal[i]
         f[2] -= load_caudal * self.load_caudal[i]
-        f -= drag * self.mass[i] * self.v[i]
+        f -= drag * self.mass[i] * self.velocity(i, inv_dt)
         f += abdominal_reaction(self.x[i] - self.x_rest[i], self.support_area[i], support,
                                 stiffening)
         return f
 
     @ti.func
     def edge_force(self, e, i, j, et_muscle, et_tendon, viscosity, spring_damping,
-                   spring_model, k2_ratio, limit):
+                   spring_model, k2_ratio, limit, inv_dt):
         """Force on i of edge e = ij at the current state (:func:`spring_damper_force`):
         k_ij = E t g_ij, with ``et_*`` the tissue's E t and g_ij the edge's geometry;
-        gamma and delta are fractions of the critical 2 sqrt(m_ij k_ij)."""
+        gamma and delta are fractions of the critical 2 sqrt(m_ij k_ij); v_ij from
+        :meth:`relative_velocity`."""
         k = (et_tendon if self.is_tendon(e) else et_muscle) / self.edge_inv_geom[e]
-        return spring_damper_force(self.x[i] - self.x[j], self.v[i] - self.v[j],
+        xij = self.x[i] - self.x[j]
+        return spring_damper_force(xij, self.relative_velocity(i, j, xij, inv_dt),
                                    self.rest_length(e), k, self.reduced_mass(i, j),
                                    viscosity, spring_damping, spring_model, k2_ratio,
                                    limit)
@@ -317,10 +342,22 @@ class SolverBase:
                           for r in ti.static(range(3))])
 
     @ti.func
+    def velocity(self, i, inv_dt):
+        """v_i = (x_i - x_prev_i) / dt, with ``inv_dt`` = 1 / dt; the parallel schedule
+        reads its copy instead."""
+        return (self.x[i] - self.x_prev[i]) * inv_dt
+
+    @ti.func
+    def relative_velocity(self, i, j, xij, inv_dt):
+        """v_i - v_j = (x_ij - (x_prev_i - x_prev_j)) / dt, from x_ij = x_i - x_j (as
+        :meth:`velocity`, in fewer operations)."""
+        return (xij - (self.x_prev[i] - self.x_prev[j])) * inv_dt
+
+    @ti.func
     def integrate_vertex(self, i, force, integrator, dt, transforms: ti.template(), k):
         """Prediction x_{n+1} of vertex i from the force F_n at x_n, and the position the
         step's velocity is measured from, x_prev, so that v = (x - x_prev) / dt once the
-        constraints moved x (:meth:`finalize_vertex`):
+        constraints moved x:
 
         - Verlet (eq. 42): x_{n+1} = 2 x_n - x_{n-1} + dt^2 w F_n, x_prev = x_n;
         - symplectic Euler (eq. 41): x_{n+1} = x_n + dt (v_n + dt w F_n), x_prev = x_n;
@@ -328,6 +365,8 @@ class SolverBase:
           x_prev = x_n - dt^2 w F_n (then 2 x - x_prev is also Verlet's next step);
         - attachments (w = 0): x_{n+1} = R_g x^rest + t_g (:meth:`attachment_position`
           at step k of the block), x_prev = x_n.
+
+        v_n is :meth:`velocity`; it must be read before x_prev_i is written.
         """
         x = self.x[i]
         x_new, x_from = x, x
@@ -339,16 +378,11 @@ class SolverBase:
             if integrator == 0:
                 x_new = 2.0 * x - self.x_prev[i] + dt * dt * a
             elif integrator == 1:
-                x_new = x + dt * (self.v[i] + dt * a)
+                x_new = x + dt * (self.velocity(i, 1.0 / dt) + dt * a)
             else:
-                x_new = x + dt * self.v[i]
+                x_new = x + dt * self.velocity(i, 1.0 / dt)
                 x_from = x - dt * dt * a
         return x_new, x_from
-
-    @ti.func
-    def finalize_vertex(self, i, x_new, dt):
-        """The velocity takes the step's motion: v = (x - x_prev) / dt."""
-        self.v[i] = (x_new - self.x_prev[i]) / dt
 
     @ti.func
     def is_finite(self, p):
@@ -408,11 +442,16 @@ class ParallelSolver(SolverBase):
     same inputs give bit-identical positions on the same backend without atomics. The
     Jacobi passes ping-pong between ``x_pred`` and ``x``; the XPBD multipliers keep one
     copy per edge end, both updated from the same inputs.
+
+    The velocity has a field of its own, ``v`` = (x - x_prev) / dt, set at the end of
+    each step (:meth:`finalize_vertex`): the prediction writes x_prev_i while other
+    threads still gather the velocities of i's neighbours.
     """
 
     SCHEDULE = "parallel"
 
     def __init__(self, model: Model):
+        self.v = ti.Vector.field(3, float, shape=model.n_vertices)
         super().__init__(model)
         n, e = model.n_vertices, model.n_edges
         self.adj_ptr = ti.field(ti.i32, shape=n + 1)
@@ -428,30 +467,55 @@ class ParallelSolver(SolverBase):
         self.adj_edge.from_numpy(m.adj_edge)
         self.adj_other.from_numpy(m.adj_other)
 
+    def reset(self) -> None:
+        super().reset()
+        self.v.fill(0.0)
+
+    def load_state(self, x: np.ndarray, x_prev: np.ndarray, v: np.ndarray) -> None:
+        super().load_state(x, x_prev, v)
+        self.v.from_numpy(v)
+
+    @ti.func
+    def velocity(self, i, inv_dt):
+        """v_i, the copy set at the end of the last step."""
+        return self.v[i]
+
+    @ti.func
+    def relative_velocity(self, i, j, xij, inv_dt):
+        """v_i - v_j, from the copies."""
+        return self.v[i] - self.v[j]
+
+    @ti.func
+    def finalize_vertex(self, i, x_new, dt):
+        """The velocity takes the step's motion: v = (x - x_prev) / dt, computed as
+        :meth:`SolverBase.velocity` computes it."""
+        self.v[i] = (x_new - self.x_prev[i]) * (1.0 / dt)
+
     # ------------------------------------------------------------------ kernels
     @ti.func
     def vertex_force(self, i, et_muscle, et_tendon, viscosity, spring_damping, drag,
                      spring_model, k2_ratio, limit, load_caudal, load_normal, support,
-                     stiffening):
+                     stiffening, inv_dt):
         """F_i = external (:meth:`external_force`) + sum_j f_ij (:meth:`edge_force`),
         gathered over i's adjacency."""
-        f = self.external_force(i, drag, load_caudal, load_normal, support, stiffening)
+        f = self.external_force(i, drag, load_caudal, load_normal, support, stiffening,
+                                inv_dt)
         for a in range(self.adj_ptr[i], self.adj_ptr[i + 1]):
             f += self.edge_force(self.adj_edge[a], i, self.adj_other[a], et_muscle,
                                  et_tendon, viscosity, spring_damping, spring_model,
-                                 k2_ratio, limit)
+                                 k2_ratio, limit, inv_dt)
         return f
 
     @ti.func
     def forces_into(self, out: ti.template(), et_muscle, et_tendon, viscosity,
                     spring_damping, drag, spring_model, k2_ratio, limit, load_caudal,
-                    load_normal, support, stiffening):
+                    load_normal, support, stiffening, inv_dt):
         """Every vertex's force gathered into ``out`` (:meth:`vertex_force`)."""
         for i in range(self.n):
             out[i] = self.vertex_force(i, et_muscle, et_tendon, viscosity,
                                        spring_damping, drag, spring_model, k2_ratio,
                                        limit, load_caudal, load_normal, support,
-                                       stiffening)
+                                       stiffening, inv_dt)
 
     @ti.func
     def predict_vertices(self, transforms: ti.template(), k, integrator, dt, et_muscle,
@@ -466,7 +530,7 @@ class ParallelSolver(SolverBase):
                 force = self.vertex_force(i, et_muscle, et_tendon, viscosity,
                                           spring_damping, drag, spring_model, k2_ratio,
                                           limit, load_caudal, load_normal, support,
-                                          stiffening)
+                                          stiffening, 1.0 / dt)
             x_new, x_from = self.integrate_vertex(i, force, integrator, dt, transforms, k)
             self.x_prev[i] = x_from
             self.x_pred[i] = x_new

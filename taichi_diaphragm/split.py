@@ -132,11 +132,11 @@ class SplitSolver(SerialSolver):
 
     @ti.func
     def add_forces_half(self, h, et_muscle, et_tendon, viscosity, spring_damping,
-                        spring_model, k2_ratio, limit):
+                        spring_model, k2_ratio, limit, inv_dt):
         """Half h's edge forces (:meth:`add_edge_force`) into its accumulator."""
         self.scatter_half(h, self.e, self.add_edge_force,
                           (et_muscle, et_tendon, viscosity, spring_damping, spring_model,
-                           k2_ratio, limit))
+                           k2_ratio, limit, inv_dt))
 
     @ti.func
     def predict_half(self, h, transforms: ti.template(), k, integrator, dt, drag,
@@ -147,7 +147,8 @@ class SplitSolver(SerialSolver):
         lo, hi = self.half_range(h, self.n)
         for i in range(lo, hi):
             force = self.take_sum(i) + self.external_force(i, drag, load_caudal,
-                                                           load_normal, support, stiffening)
+                                                           load_normal, support, stiffening,
+                                                           1.0 / dt)
             x_new, x_from = self.integrate_vertex(i, force, integrator, dt, transforms, k)
             self.x_prev[i] = x_from
             self.x[i] = x_new
@@ -186,13 +187,6 @@ class SplitSolver(SerialSolver):
         for k in range(lo + a, lo + b):
             project(self.x, k, *args)
 
-    @ti.func
-    def finalize_half(self, h, dt):
-        """v = (x - x_prev) / dt on half h's vertices (:meth:`finalize_vertex`)."""
-        lo, hi = self.half_range(h, self.n)
-        for i in range(lo, hi):
-            self.finalize_vertex(i, self.x[i], dt)
-
     # ------------------------------------------------------------------ a worker's phases
     @ti.func
     def relax_passes_split(self, g, t, through: ti.template(), compliant, n_muscle,
@@ -228,19 +222,16 @@ class SplitSolver(SerialSolver):
     # ------------------------------------------------------------------ kernels
     @ti.kernel
     def relax_constraints(self, through: ti.template(), compliant: ti.i32, n_muscle: ti.i32,
-                          n_tendon: ti.i32, omega: float, finalize: ti.i32, dt: float,
-                          alpha_muscle: float, alpha_tendon: float, beta_muscle: float,
-                          beta_tendon: float):
+                          n_tendon: ti.i32, omega: float, alpha_muscle: float,
+                          alpha_tendon: float, beta_muscle: float, beta_tendon: float):
         """The constraint passes alone (:meth:`relax_passes_split`) in place on ``x``,
-        in one launch; ``finalize`` then sets the velocity (:meth:`finalize_half`)."""
+        in one launch."""
         for u in range(2 * HALF_STRIDE):
             if u % HALF_STRIDE == 0:
                 t = u // HALF_STRIDE
                 g = self.relax_passes_split(self.first_phase(), t, through, compliant,
                                             n_muscle, n_tendon, omega, alpha_muscle,
                                             alpha_tendon, beta_muscle, beta_tendon)
-                if finalize != 0:
-                    g = self.run_phase(g, t, self.finalize_half, (dt,))
                 if t == 0:
                     self.phase_next[None] = g - 1
         self.end_launch()
@@ -257,8 +248,8 @@ class SplitSolver(SerialSolver):
         """``n_steps`` whole steps in one launch on two workers, with the serial
         schedule's arguments (:meth:`SerialSolver.advance_steps`). Step k: the edge
         forces and the prediction under step k's control (:meth:`add_forces_half`,
-        :meth:`predict_half`), the passes (:meth:`relax_passes_split`) and the velocity
-        (:meth:`finalize_half`), each a phase (:meth:`run_phase`)."""
+        :meth:`predict_half`), then the passes (:meth:`relax_passes_split`), each a
+        phase (:meth:`run_phase`)."""
         for u in range(2 * HALF_STRIDE):
             if u % HALF_STRIDE == 0:
                 t = u // HALF_STRIDE
@@ -266,14 +257,13 @@ class SplitSolver(SerialSolver):
                 for k in range(n_steps):
                     g = self.run_phase(g, t, self.add_forces_half,
                                        (et_muscle, et_tendon, viscosity, spring_damping,
-                                        spring_model, k2_ratio, limit))
+                                        spring_model, k2_ratio, limit, 1.0 / dt))
                     g = self.run_phase(g, t, self.predict_half,
                                        (transforms, k, integrator, dt, drag, loads[k, 0],
                                         loads[k, 1], support, stiffening))
                     g = self.relax_passes_split(g, t, through, compliant, n_muscle,
                                                 n_tendon, omega, alpha_muscle, alpha_tendon,
                                                 beta_muscle, beta_tendon)
-                    g = self.run_phase(g, t, self.finalize_half, (dt,))
                 if t == 0:
                     self.phase_next[None] = g - 1
         self.end_launch()

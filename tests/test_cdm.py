@@ -32,9 +32,7 @@ def bare_params(relaxations: int = 1, stiffness: float = 0.0) -> Params:
 
 def set_state(sim: Simulation, x: np.ndarray) -> None:
     x = np.asarray(x, np.float32)
-    sim.solver.x.from_numpy(x)
-    sim.solver.x_prev.from_numpy(x)
-    sim.solver.v.from_numpy(np.zeros_like(x))
+    sim.solver.load_state(x, x, np.zeros_like(x))
 
 
 def lone_edge(masses, kinematic):

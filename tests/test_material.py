@@ -95,7 +95,7 @@ def test_springs_are_a_membrane_of_the_modulus(n):
     x = x0.copy()
     x[:, 0] *= 1.0 - eps / 3.0
     x[:, 2] = top + (x0[:, 2] - top) * (1.0 + eps)
-    sim.solver.x.from_numpy(x)
+    sim.solver.load_state(x, x, np.zeros_like(x))  # at rest: no damping force
     f = sim.forces()
     expected = E * 1.0 * WIDTH * eps           # mN
     assert f[bottom, 2].sum() == pytest.approx(expected, rel=2e-3)

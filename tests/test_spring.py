@@ -6,6 +6,7 @@ No damping, drag, support, load or CDM relaxation: a bare harmonic oscillator.
 """
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -54,9 +55,7 @@ def make_sim(params: Params, warnings: list | None = None) -> Simulation:
 def displace(sim: Simulation, stretch: float) -> None:
     """Put vertex 1 at rest length + ``stretch`` on X, at rest (x = x_prev, v = 0)."""
     x = np.array([[0.0, 0.0, 0.0], [L0 + stretch, 0.0, 0.0]], np.float32)
-    sim.solver.x.from_numpy(x)
-    sim.solver.x_prev.from_numpy(x)
-    sim.solver.v.from_numpy(np.zeros_like(x))
+    sim.solver.load_state(x, x, np.zeros_like(x))
     sim._save_good()
 
 
@@ -242,11 +241,10 @@ def spring_force(sim: Simulation, strain: float, model: int, k2_ratio: float,
                  limit: float) -> float:
     """X force (mN) on vertex 1 at the given strain, from the solver kernel."""
     x = np.array([[0.0, 0.0, 0.0], [L0 * (1 + strain), 0.0, 0.0]], np.float32)
-    sim.solver.x.from_numpy(x)
-    sim.solver.v.from_numpy(np.zeros_like(x))
+    sim.solver.load_state(x, x, np.zeros_like(x))
     out = sim.solver.forces_field()
     sim.solver.accumulate_spring_forces(out, K, K, 0.0, 0.0, 0.0, model, k2_ratio, limit,
-                                        0.0, 0.0, 0.0, 0.0)
+                                        0.0, 0.0, 0.0, 0.0, sim.params.solver.dt)
     return float(out.to_numpy()[1, 0])
 
 
@@ -287,3 +285,41 @@ def test_basafa_force_law_and_continuity_at_limit():
                  - spring_force(sim, sign * lc, 1, k2_ratio, lc)) / (lc * d)
         assert s_out == pytest.approx(s_in, rel=0.05), (
             f"Basafa stiffness changes across Lc: {s_in:.4g} inside, {s_out:.4g} outside")
+
+
+@pytest.mark.parametrize("schedule", ["serial", "parallel"])
+@pytest.mark.parametrize("integrator", ["verlet", "symplectic_euler"])
+def test_a_new_time_step_keeps_the_velocity(schedule, integrator):
+    """Halving dt mid-swing keeps the oscillator's energy: the state is x and x_prev,
+    so the velocity's origin x_prev must be rescaled, or Verlet's x - x_prev would
+    carry twice the velocity into the smaller steps."""
+    dt = 0.02 * DT_BOUND
+    params = bare_params(dt, integrator)
+    params.solver.schedule = schedule
+    sim = make_sim(params)
+    assert sim.schedule == schedule
+    displace(sim, 0.5)
+    e0 = 0.5 * K * 0.5 ** 2
+
+    def energy() -> float:
+        u, v = sim.positions()[1, 0] - L0, sim.velocities()[1, 0]
+        return 0.5 * K * u ** 2 + 0.5 * M * v ** 2
+
+    sim.step(10 * round(0.03 * T_EXACT / dt))         # mid-swing: v far from 0
+    v_before, e_before = sim.velocities()[1, 0], energy()
+    assert abs(v_before) > 0.5 * OMEGA * 0.5, "not mid-swing"
+    new = copy.deepcopy(sim.params)
+    new.solver.dt = dt / 2
+    new.breathing.instant_change = True
+    assert sim.set_params(new)
+    assert sim.velocities()[1, 0] == pytest.approx(v_before, rel=1e-5), (
+        "the velocity changed with the time step")
+    sim.step(3)
+    sim._restore_good()  # as a roll-back does: to the last check, under the old dt
+    assert sim.velocities()[1, 0] == pytest.approx(v_before, rel=1e-5), (
+        "the velocity changed when the state saved under the old dt came back")
+    x = run_x(sim, int(2 * T_EXACT / (dt / 2)))
+    amplitude = np.abs(x - L0).max()
+    assert amplitude == pytest.approx(0.5, rel=0.01), (
+        f"amplitude {amplitude:.4g} mm after dt was halved, 0.5 mm before")
+    assert energy() == pytest.approx(e0, rel=0.02) and e_before == pytest.approx(e0, rel=0.02)
