@@ -67,9 +67,10 @@ class Simulation:
     """A running diaphragm simulation.
 
     The static :class:`~taichi_diaphragm.model.Model` is built once from the mesh; the
-    state (x and x_prev, whence v = (x - x_prev) / dt) lives in Taichi fields; :attr:`params` may be replaced while
-    running with :meth:`set_params` (no recompilation); the per-step
-    :class:`~taichi_diaphragm.drivers.Control` comes from the breath phase.
+    state (x and x_prev, whence v = (x - x_prev) / dt) lives in Taichi fields;
+    :attr:`params` may be replaced while running with :meth:`set_params` (no
+    recompilation); the per-step :class:`~taichi_diaphragm.drivers.Control` comes from
+    the breath phase.
     """
 
     def __init__(self, mesh: DiaphragmMesh | Model, params: Params, arch: str = "cpu",
