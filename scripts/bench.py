@@ -3,7 +3,9 @@
 
 For each procedural mesh size, each Taichi backend that starts on this machine, f32/f64
 and, on the CPU backend, each schedule of the step (``solver.schedule``: serial edge
-loops or parallel vertex gathers; other backends run the parallel one), one subprocess (one ``ti.init`` per process) builds a :class:`taichi_diaphragm.Simulation`
+loops, split halves on two threads or parallel vertex gathers; other backends run the
+parallel one), one subprocess (one ``ti.init`` per process) builds a
+:class:`taichi_diaphragm.Simulation`
 with the ``quiet_breathing`` preset (2 muscle + 5 tendon relaxations), steps it a few
 times (compilation and warm-up excluded), then times blocks of ``Simulation.step(n)``
 ended by ``ti.sync()``; the median of the repeats is reported with the min-max spread.
@@ -11,7 +13,10 @@ The same run measures the plain NumPy step (``taichi_diaphragm.reference``) as t
 baseline, a relaxation sweep at one size, a per-kernel profile, the agreement of the
 backends, precisions and schedules on positions, the memory of the solver's fields and
 the process peak RSS, the memory bandwidth with the floor it puts on steps per second,
-and which schedule ``auto`` picks at each size against which one was faster.
+and which schedule ``auto`` picks at each size against which one was faster. That last
+comparison is a duel (:func:`duel`): the CPU schedules in one process per size and
+precision, their timed blocks alternating (``--duel-rounds``), because the rows' own
+processes run minutes apart on a noisy machine.
 
     python scripts/bench.py                      # all sizes, about 5-10 minutes on 2 cores
     python scripts/bench.py --quick              # 2k and 7k only
@@ -408,6 +413,8 @@ def worker(spec: dict) -> dict:
             np.save(spec["positions_out"], ref.x)
         return res
 
+    if spec.get("duel"):
+        return dict(res, duel=duel(model, params, spec))
     t0 = time.perf_counter()
     if spec.get("threads") is not None:
         from taichi_diaphragm.backend import init_backend
@@ -475,6 +482,56 @@ def worker(spec: dict) -> dict:
                           "diverged_and_reset": resets[0]})
         res["sweep"] = sweep
     return res
+
+
+def duel(model, params, spec: dict) -> dict:
+    """The schedules ``spec["duel"]`` on one model in one process, their timed blocks
+    alternating over ``spec["duel_rounds"]`` rounds, so that all see the same machine
+    noise (the per-row runs each have a process, and a time, of their own): per
+    schedule, the median and spread of seconds per step over its blocks. A run that
+    diverges is restarted from rest, so the work per step stays the same."""
+    import copy
+
+    import taichi as ti
+
+    import taichi_diaphragm.sim as simmod
+    from taichi_diaphragm.stability import SimulationDiverged
+
+    sims = {}
+    for sched in spec["duel"]:
+        p = copy.deepcopy(params)
+        p.solver.schedule = sched
+        sims[sched] = simmod.Simulation(model, p, arch=spec["arch"],
+                                        precision=spec["precision"])
+
+    def step(sim, n):
+        done = 0
+        while done < n:
+            k = min(n - done, 10)
+            try:
+                sim.step(k)
+            except SimulationDiverged:
+                sim.reset()
+            done += k
+
+    one = {}
+    for sched, sim in sims.items():
+        step(sim, 12)          # compiles every kernel of a step and the health check
+        ti.sync()
+        t0 = time.perf_counter()
+        step(sim, 10)
+        ti.sync()
+        one[sched] = (time.perf_counter() - t0) / 10
+    per = {sched: [] for sched in sims}
+    for rnd in range(spec["duel_rounds"]):
+        order = list(sims) if rnd % 2 == 0 else list(sims)[::-1]
+        for sched in order:
+            n = max(10, int(math.ceil(spec["block_s"] / max(one[sched], 1e-9) / 10)) * 10)
+            t0 = time.perf_counter()
+            step(sims[sched], n)
+            ti.sync()
+            per[sched].append((time.perf_counter() - t0) / n)
+    return {sched: stats(v) for sched, v in per.items()}
 
 
 def worker_main(spec_path: str) -> int:
@@ -545,7 +602,8 @@ def probe_backend(arch: str, timeout: float = 120) -> dict:
 
 
 def run_worker(spec: dict, tmp: Path, timeout: float) -> dict:
-    tag = f"{spec['arch']}_{spec['precision']}_{spec['size']}_{spec.get('threads', 'default')}"
+    what = "duel" if spec.get("duel") else spec.get("schedule", "auto")
+    tag = f"{spec['arch']}_{spec['precision']}_{spec['size']}_{spec.get('threads', 'default')}_{what}"
     spec = dict(spec, result_out=str(tmp / f"res_{tag}.json"))
     sp = tmp / f"spec_{tag}.json"
     sp.write_text(json.dumps(spec))
@@ -664,7 +722,13 @@ def markdown(R: dict) -> str:
         L.append("")
         scheds = [sc for sc in ("serial", "split", "parallel")
                   if any(sc in a["steps_per_s"] for a in R["auto"])]
-        L.append("The schedules against each other on the CPU backend, and what "
+        duel_note = (f"measured against each other in one process per size and precision, "
+                     f"their timed blocks alternating over {R.get('duel_rounds')} rounds so "
+                     f"that all see the same noise (median per schedule; the rows above "
+                     f"each ran in a process of their own)"
+                     if any(a.get("source") == "duel" for a in R["auto"])
+                     else "from the rows above")
+        L.append(f"The schedules on the CPU backend, {duel_note}, and what "
                  "`solver.schedule: auto` picks (serial up to `sim.SERIAL_MAX_VERTICES` "
                  "vertices, split above):")
         L.append("")
@@ -957,6 +1021,9 @@ def main() -> int:
     ap.add_argument("--profile-sizes", type=int, nargs="*", default=[7000, 60000, 1000000])
     ap.add_argument("--numpy-max", type=int, default=60000, help="largest size for the NumPy baseline")
     ap.add_argument("--link-max", type=int, default=60000, help="largest size generated with links")
+    ap.add_argument("--duel-rounds", type=int, default=5,
+                    help="alternating rounds of the schedules against each other, one process "
+                    "per size and precision (0: compare the per-row runs)")
     ap.add_argument("--worker-timeout", type=float, default=240, help="time box per process (s)")
     ap.add_argument("--threads", nargs="+", type=int, metavar="N",
                     help="compare CPU thread counts (ti.init cpu_max_num_threads) by mesh size "
@@ -1017,7 +1084,7 @@ def main() -> int:
         tmp = Path(tmpd)
         log("meshes ...")
         R["meshes"] = {str(n): prepare_mesh(n, args.link_max, tmp, log) for n in sizes}
-        runs, numpy_runs, sweeps, profiles, positions = [], {}, [], [], {}
+        runs, numpy_runs, sweeps, profiles, positions, duels = [], {}, [], [], {}, []
         for n in sizes:
             m = R["meshes"][str(n)]
             reps = args.repeats if m["vertices"] < 200_000 else min(args.repeats, 3)
@@ -1067,6 +1134,19 @@ def main() -> int:
                     else:
                         log(f"  {m['vertices']:>8,} {arch:>6} {prec} {sched:>8}: {r['error']}")
                     runs.append(r)
+            cpu_schedules = list(args.schedules) if "cpu" in avail else []
+            if len(cpu_schedules) >= 2 and args.duel_rounds > 0:
+                for prec in args.precisions:
+                    spec = dict(base, arch="cpu", precision=prec, duel=cpu_schedules,
+                                duel_rounds=args.duel_rounds)
+                    r = run_worker(spec, tmp, args.worker_timeout)
+                    duels.append(r)
+                    if "error" in r:
+                        log(f"  {m['vertices']:>8,}    cpu {prec}    duel: {r['error']}")
+                    else:
+                        log(f"  {m['vertices']:>8,}    cpu {prec}    duel: " + ", ".join(
+                            f"{sc} {1 / t['median']:.4g}" for sc, t in r["duel"].items())
+                            + " steps/s")
             if m["vertices"] <= args.numpy_max:
                 spec = dict(base, arch="numpy", precision="f64")
                 if n == args.check_size and args.check_steps:
@@ -1113,16 +1193,21 @@ def main() -> int:
                 return r, 1 / r["timing"]["median"], R["meshes"][str(r["size"])]
         return None, None, None
 
-    # which schedule auto picks at each size, against which was faster
-    R["auto"] = []
+    # which schedule auto picks at each size, against which was faster in the duel
+    # (the per-row runs where there was none)
+    R["auto"], R["duel_rounds"] = [], args.duel_rounds
     for n in sizes:
         m = R["meshes"][str(n)]
         for prec in args.precisions:
-            t = {r["schedule"]: 1 / r["timing"]["median"] for r in runs
-                 if (r["arch"], r["precision"], r["size"]) == ("cpu", prec, n) and "timing" in r}
+            d = next((r["duel"] for r in duels if (r["precision"], r["size"]) == (prec, n)
+                      and "duel" in r), None)
+            t = ({sc: 1 / v["median"] for sc, v in d.items()} if d else
+                 {r["schedule"]: 1 / r["timing"]["median"] for r in runs
+                  if (r["arch"], r["precision"], r["size"]) == ("cpu", prec, n) and "timing" in r})
             if len(t) >= 2:
                 R["auto"].append({"vertices": m["vertices"], "precision": prec,
-                                  "steps_per_s": t, "auto": auto_schedule(m)})
+                                  "steps_per_s": t, "auto": auto_schedule(m),
+                                  "source": "duel" if d else "rows"})
 
     tg = []
     r7, s7, m7 = sps(lambda m: 5000 <= m["vertices"] <= 9000)
