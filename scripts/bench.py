@@ -486,8 +486,9 @@ def worker(spec: dict) -> dict:
 
 def duel(model, params, spec: dict) -> dict:
     """The schedules ``spec["duel"]`` on one model in one process, their timed blocks
-    alternating over ``spec["duel_rounds"]`` rounds, so that all see the same machine
-    noise (the per-row runs each have a process, and a time, of their own): per
+    alternating over ``spec["duel_rounds"]`` rounds of ``spec["duel_block_s"]`` seconds
+    each (short, so that a burst of the machine's noise falls on all of them), so that
+    all see the same machine noise (the per-row runs each have a process, and a time, of their own): per
     schedule, the median and spread of seconds per step over its blocks. A run that
     diverges is restarted from rest, so the work per step stays the same."""
     import copy
@@ -526,7 +527,7 @@ def duel(model, params, spec: dict) -> dict:
     for rnd in range(spec["duel_rounds"]):
         order = list(sims) if rnd % 2 == 0 else list(sims)[::-1]
         for sched in order:
-            n = max(10, int(math.ceil(spec["block_s"] / max(one[sched], 1e-9) / 10)) * 10)
+            n = max(10, int(math.ceil(spec["duel_block_s"] / max(one[sched], 1e-9) / 10)) * 10)
             t0 = time.perf_counter()
             step(sims[sched], n)
             ti.sync()
@@ -1021,7 +1022,7 @@ def main() -> int:
     ap.add_argument("--profile-sizes", type=int, nargs="*", default=[7000, 60000, 1000000])
     ap.add_argument("--numpy-max", type=int, default=60000, help="largest size for the NumPy baseline")
     ap.add_argument("--link-max", type=int, default=60000, help="largest size generated with links")
-    ap.add_argument("--duel-rounds", type=int, default=5,
+    ap.add_argument("--duel-rounds", type=int, default=10,
                     help="alternating rounds of the schedules against each other, one process "
                     "per size and precision (0: compare the per-row runs)")
     ap.add_argument("--worker-timeout", type=float, default=240, help="time box per process (s)")
@@ -1138,7 +1139,7 @@ def main() -> int:
             if len(cpu_schedules) >= 2 and args.duel_rounds > 0:
                 for prec in args.precisions:
                     spec = dict(base, arch="cpu", precision=prec, duel=cpu_schedules,
-                                duel_rounds=args.duel_rounds)
+                                duel_rounds=args.duel_rounds, duel_block_s=args.block_s / 2)
                     r = run_worker(spec, tmp, args.worker_timeout)
                     duels.append(r)
                     if "error" in r:
