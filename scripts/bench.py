@@ -384,7 +384,7 @@ def worker(spec: dict) -> dict:
     """One backend, one precision, one size: everything measured in this process."""
     import taichi_diaphragm.sim as simmod
     from taichi_diaphragm.config import load_preset
-    from taichi_diaphragm.stability import SimulationDiverged, StabilityReport
+    from taichi_diaphragm.stability import StabilityReport
 
     res = {"arch": spec["arch"], "precision": spec["precision"], "size": spec["size"]}
     model = model_from_npz(Path(spec["model_path"]))
@@ -464,17 +464,8 @@ def worker(spec: dict) -> dict:
 
             def step(n):
                 # few relaxations leave the soft springs to stretch without bound under the
-                # load (k = 0 runs away within ~1.5 s): restart from rest and go on, so
-                # the work per step stays the same; the count of restarts is recorded
-                done = 0
-                while done < n:
-                    m = min(n - done, 10)
-                    try:
-                        sim.step(m)
-                    except SimulationDiverged:
-                        sim.reset()
-                        resets[0] += 1
-                    done += m
+                # load (k = 0 runs away within ~1.5 s): the count of restarts is recorded
+                resets[0] += step_restarting(sim, n)
             step(12)
             ti.sync()
             t = time_blocks(step, ti.sync, spec["block_s"], spec["repeats"])
@@ -482,6 +473,23 @@ def worker(spec: dict) -> dict:
                           "diverged_and_reset": resets[0]})
         res["sweep"] = sweep
     return res
+
+
+def step_restarting(sim, n: int) -> int:
+    """``n`` steps of ``sim``, 10 at a time; a run that diverges restarts from rest and
+    goes on, so the work per step stays the same. Returns the number of restarts."""
+    from taichi_diaphragm.stability import SimulationDiverged
+
+    done = restarts = 0
+    while done < n:
+        k = min(n - done, 10)
+        try:
+            sim.step(k)
+        except SimulationDiverged:
+            sim.reset()
+            restarts += 1
+        done += k
+    return restarts
 
 
 def duel(model, params, spec: dict) -> dict:
@@ -496,7 +504,6 @@ def duel(model, params, spec: dict) -> dict:
     import taichi as ti
 
     import taichi_diaphragm.sim as simmod
-    from taichi_diaphragm.stability import SimulationDiverged
 
     sims = {}
     for sched in spec["duel"]:
@@ -505,22 +512,12 @@ def duel(model, params, spec: dict) -> dict:
         sims[sched] = simmod.Simulation(model, p, arch=spec["arch"],
                                         precision=spec["precision"])
 
-    def step(sim, n):
-        done = 0
-        while done < n:
-            k = min(n - done, 10)
-            try:
-                sim.step(k)
-            except SimulationDiverged:
-                sim.reset()
-            done += k
-
     one = {}
     for sched, sim in sims.items():
-        step(sim, 12)          # compiles every kernel of a step and the health check
+        step_restarting(sim, 12)          # compiles every kernel of a step and the health check
         ti.sync()
         t0 = time.perf_counter()
-        step(sim, 10)
+        step_restarting(sim, 10)
         ti.sync()
         one[sched] = (time.perf_counter() - t0) / 10
     per = {sched: [] for sched in sims}
@@ -529,7 +526,7 @@ def duel(model, params, spec: dict) -> dict:
         for sched in order:
             n = max(10, int(math.ceil(spec["duel_block_s"] / max(one[sched], 1e-9) / 10)) * 10)
             t0 = time.perf_counter()
-            step(sims[sched], n)
+            step_restarting(sims[sched], n)
             ti.sync()
             per[sched].append((time.perf_counter() - t0) / n)
     return {sched: stats(v) for sched, v in per.items()}
