@@ -405,3 +405,16 @@ def test_the_coloured_sweep_runs_on_vulkan_and_agrees_with_the_cpu(tmp_path):
     got = np.load(out)
     assert np.abs(got - sim.positions()).max() < 1e-8
     assert np.abs(got - sim.model.rest_positions).max() > 0.3, "the wall moved"
+
+
+@pytest.mark.parametrize("schedule", ["serial", "split", "parallel"])
+def test_relaxing_the_positions_alone_keeps_the_velocities(schedule):
+    """``relax_positions`` moves x but not v: on the schedules that derive
+    v = (x - x_prev) / dt, x_prev must move with x."""
+    sim = _sim(schedule, small_dome())
+    sim.step(20)
+    x, v = sim.positions(), sim.velocities()
+    assert np.abs(v).max() > 1.0, "the dome should be moving"
+    sim.relax_positions(5, 5)
+    assert np.abs(sim.positions() - x).max() > 1e-4, "the relaxation moved nothing"
+    np.testing.assert_allclose(sim.velocities(), v, rtol=0, atol=1e-6 * np.abs(v).max())
