@@ -75,10 +75,14 @@ class Model:
         return ~self.free
 
     @property
+    def n_sheet_edges(self) -> int:
+        """How many edges are the sheets': the first ones, before the links."""
+        return self.n_edges if self.n_membrane_edges < 0 else self.n_membrane_edges
+
+    @property
     def link_edges(self) -> np.ndarray:
-        """Indices of the links between the sheets: the edges from ``n_membrane_edges`` on."""
-        start = self.n_edges if self.n_membrane_edges < 0 else self.n_membrane_edges
-        return np.arange(start, self.n_edges)
+        """Indices of the links between the sheets: the edges from ``n_sheet_edges`` on."""
+        return np.arange(self.n_sheet_edges, self.n_edges)
 
     def masses(self, tissues, added_mass_kg: float):
         """Vertex masses m_i, inverse masses w_i and per-edge reduced masses (kg).

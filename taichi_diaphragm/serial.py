@@ -12,6 +12,11 @@ pass comes from the same iterate. The positions are relaxed in place on ``x``, a
 through-thickness sweep (:class:`~taichi_diaphragm.solver.ThroughThickness`) runs on it
 as in the parallel schedule.
 
+The edges are in the solver's own order (:func:`tissue_order`): the sheets' muscle
+edges, then their tendon edges, then the links. A pass over the tissues still relaxing
+is then one range of edges, all of them active, and the three tendon-only passes of the
+thesis's 2/5 step skip the muscle edges without looking at them (docs/benchmarks.md).
+
 The velocity is not stored: the state is x and x_prev, and a force that needs v reads
 (x - x_prev) / dt (:meth:`~taichi_diaphragm.solver.SolverBase.velocity`), which saves
 12 B a vertex and the loop that would set it.
@@ -29,10 +34,21 @@ import numpy as np
 import taichi as ti
 
 from .model import Model
+from .regions import TISSUE_TENDON
 from .solver import SolverBase, distance_correction
 
 #: ``degree`` packs a vertex's muscle edges in its low bits and its tendon edges above
 DEGREE_SHIFT = 16
+
+
+def tissue_order(m: Model) -> np.ndarray:
+    """(E,) the model's edge of each of the serial schedule's edges: the sheets' muscle
+    edges, then their tendon edges, each in the model's order, then the links as the
+    model lists them (colour by colour, as :class:`~taichi_diaphragm.solver.ThroughThickness`
+    reads them)."""
+    tendon = m.edge_tissue[:m.n_sheet_edges] == TISSUE_TENDON
+    return np.concatenate([np.flatnonzero(~tendon), np.flatnonzero(tendon),
+                           np.arange(m.n_sheet_edges, m.n_edges)])
 
 
 def packed_degrees(m: Model) -> np.ndarray:
@@ -53,18 +69,19 @@ def is_element(through) -> bool:
     return through is not None
 
 
-def sheet_edges(solver, through) -> int:
-    """How many of ``solver``'s edges (the first ones) the Jacobi passes relax: all, or
-    those before ``through``'s links."""
-    return through.links_from if is_element(through) else solver.e
+def relaxed_links_from(solver, through) -> int:
+    """The first of ``solver``'s links that the Jacobi passes relax: the first link, or
+    none (the edge count) when ``through``'s sweep relaxes them."""
+    return solver.e if is_element(through) else solver.sheets
 
 
 @ti.data_oriented
 class SerialSolver(SolverBase):
     """The serial schedule: edge loops that add to both ends, then vertex loops.
 
-    Fields beyond :class:`SolverBase`'s: the edge list, the packed vertex degrees, one
-    XPBD multiplier per edge and the accumulator ``dx`` (zero between loops). Within a
+    Fields beyond :class:`SolverBase`'s: the edge list in :func:`tissue_order`, where
+    its tendon edges start (``tendon_from``), the packed vertex degrees, one XPBD
+    multiplier per edge and the accumulator ``dx`` (zero between loops). Within a
     step, after :meth:`predict_vertices`, ``x`` holds the prediction and ``x_prev`` the
     velocity's origin; the passes relax ``x`` in place, and v = (x - x_prev) / dt
     follows without a loop of its own.
@@ -76,15 +93,26 @@ class SerialSolver(SolverBase):
     def __init__(self, model: Model):
         super().__init__(model)
         n, e = model.n_vertices, model.n_edges
+        self.sheets = model.n_sheet_edges  # edges [0, sheets) are the sheets'
         self.edge_ends = ti.Vector.field(2, ti.i32, shape=e)
+        self.tendon_from = ti.field(ti.i32, shape=())  # the first tendon edge of the sheets
         self.degree = ti.field(ti.i32, shape=n)
         self.dx = ti.Vector.field(3, float, shape=n)
         self.lam = ti.field(float, shape=e)  # XPBD multiplier of each edge
         self.upload(model)
         self.reset()
 
-    def upload_topology(self, m: Model) -> None:
-        self.edge_ends.from_numpy(m.edges.astype(np.int32))
+    def edge_order(self, m: Model) -> np.ndarray:
+        """:func:`tissue_order`; new regions give a new order, in the same fields."""
+        if m.n_sheet_edges != self.sheets:
+            raise ValueError(f"the model has {m.n_sheet_edges} sheet edges, the solver "
+                             f"{self.sheets}")
+        return tissue_order(m)
+
+    def upload_topology(self, m: Model, order: np.ndarray) -> None:
+        self.edge_ends.from_numpy(m.edges[order].astype(np.int32))
+        self.tendon_from[None] = int(np.count_nonzero(m.edge_tissue[:self.sheets]
+                                                      != TISSUE_TENDON))
         self.degree.from_numpy(packed_degrees(m))
 
     def reset(self) -> None:
@@ -154,20 +182,46 @@ class SerialSolver(SolverBase):
             self.dx[i] = ti.Vector([0.0, 0.0, 0.0])
 
     @ti.func
-    def add_distance_corrections(self, muscle_on, tendon_on):
-        """One Jacobi CDM iteration's corrections into ``dx``, every edge's
-        (:meth:`add_distance_correction`) from the same iterate ``x``."""
-        ti.loop_config(serialize=True)
-        for e in range(self.e):
-            self.add_distance_correction(e, self.dx, muscle_on, tendon_on)
+    def relaxed_sheet_edges(self, muscle_on, tendon_on):
+        """[lo, hi): the sheets' edges of the active tissues, all of them active (the
+        muscle edges, then the tendon edges from ``tendon_from``: :func:`tissue_order`)."""
+        lo = self.tendon_from[None]
+        hi = lo
+        if muscle_on != 0:
+            lo = 0
+        if tendon_on != 0:
+            hi = self.sheets
+        return lo, hi
 
     @ti.func
-    def add_distance_correction(self, e, out: ti.template(), muscle_on, tendon_on):
-        """Edge e = ij, if active, adds its CDM corrections of i and j into ``out``
-        (eqs. 45-46, :func:`distance_correction`)."""
+    def add_corrections(self, out: ti.template(), lo, hi, link_lo, link_hi, compliant,
+                        muscle_on, tendon_on, omega, first, alpha_muscle, alpha_tendon):
+        """One Jacobi iteration's corrections into ``out``, each from the same iterate
+        ``x``: of the sheets' edges [lo, hi), all active (:meth:`relaxed_sheet_edges`),
+        and of the links [link_lo, link_hi) whose tissue is active. The CDM
+        (``compliant`` 0, :meth:`add_distance_correction`) or XPBD
+        (:meth:`add_compliant_correction`)."""
+        for e in range(lo, hi):
+            if compliant == 0:
+                self.add_distance_correction(e, out)
+            else:
+                self.add_compliant_correction(e, out, omega, first, alpha_muscle,
+                                              alpha_tendon)
+        for e in range(link_lo, link_hi):
+            if self.edge_active(e, muscle_on, tendon_on):
+                if compliant == 0:
+                    self.add_distance_correction(e, out)
+                else:
+                    self.add_compliant_correction(e, out, omega, first, alpha_muscle,
+                                                  alpha_tendon)
+
+    @ti.func
+    def add_distance_correction(self, e, out: ti.template()):
+        """Edge e = ij adds its CDM corrections of i and j into ``out`` (eqs. 45-46,
+        :func:`distance_correction`), unless both ends are kinematic."""
         i, j = self.edge_ends[e][0], self.edge_ends[e][1]
         wi, wj = self.inv_mass[i], self.inv_mass[j]
-        if self.edge_active(e, muscle_on, tendon_on) and wi + wj > 0.0:
+        if wi + wj > 0.0:
             xij = self.x[i] - self.x[j]
             rest = self.rest_length(e)
             out[i] = out[i] + distance_correction(xij, rest, wi, wj)
@@ -192,38 +246,37 @@ class SerialSolver(SolverBase):
         return x_new
 
     @ti.func
-    def add_compliant_corrections(self, muscle_on, tendon_on, omega, first, alpha_muscle,
-                                  alpha_tendon, links_from):
-        """One Jacobi XPBD iteration's corrections into ``dx``, every edge's before
-        ``links_from`` (:meth:`add_compliant_correction`) from the same iterate."""
-        ti.loop_config(serialize=True)
-        for e in range(links_from):
-            self.add_compliant_correction(e, self.dx, muscle_on, tendon_on, omega, first,
-                                          alpha_muscle, alpha_tendon)
-
-    @ti.func
-    def add_compliant_correction(self, e, out: ti.template(), muscle_on, tendon_on, omega,
-                                 first, alpha_muscle, alpha_tendon):
-        """Edge e = ij, if active, one Jacobi XPBD iteration: d_lambda = s (-C - alpha~
-        lambda) / (w_i + w_j + alpha~) (:func:`compliant_multiplier_step`) with
-        s = omega / max(deg_i, deg_j), as :meth:`ParallelSolver.xpbd_position`;
-        lambda += d_lambda, out_i += w_i d_lambda n_ij, out_j -= w_j d_lambda n_ij.
+    def compliant_correction(self, e, omega, first, alpha_muscle, alpha_tendon):
+        """Edge e = ij's Jacobi XPBD iteration, without a store: d_lambda = s (-C -
+        alpha~ lambda) / (w_i + w_j + alpha~) (:func:`compliant_multiplier_step`) with
+        s = omega / max(deg_i, deg_j), as :meth:`ParallelSolver.xpbd_position`. Returns
+        i, j, their corrections w_i d_lambda n_ij and -w_j d_lambda n_ij, and the new
+        lambda + d_lambda; nothing moves, and lambda stays, if both ends are kinematic.
         ``first`` starts the step at lambda = 0."""
         i, j = self.edge_ends[e][0], self.edge_ends[e][1]
         wi, wj = self.inv_mass[i], self.inv_mass[j]
-        if self.edge_active(e, muscle_on, tendon_on) and wi + wj > 0.0:
-            lam = 0.0
-            if first == 0:
-                lam = self.lam[e]
-            xij = self.x[i] - self.x[j]
-            length = xij.norm()
-            d_lam = omega / ti.max(self.total_degree(i), self.total_degree(j)) \
-                * self.distance_multiplier_step(e, length, wi + wj, lam, alpha_muscle,
-                                                alpha_tendon)
-            self.lam[e] = lam + d_lam
-            g = d_lam / ti.max(length, 1e-12) * xij
-            out[i] = out[i] + wi * g
-            out[j] = out[j] - wj * g
+        lam_stored = self.lam[e]
+        lam = ti.select(first == 0, lam_stored, 0.0)
+        xij = self.x[i] - self.x[j]
+        length = xij.norm()
+        d_lam = omega / ti.max(self.total_degree(i), self.total_degree(j)) \
+            * self.distance_multiplier_step(e, length, wi + wj, lam, alpha_muscle,
+                                            alpha_tendon)
+        moves = wi + wj > 0.0
+        d_lam = ti.select(moves, d_lam, 0.0)  # a select: d_lam may be 0 / 0 there
+        g = d_lam / ti.max(length, 1e-12) * xij
+        return i, j, wi * g, -wj * g, ti.select(moves, lam + d_lam, lam_stored)
+
+    @ti.func
+    def add_compliant_correction(self, e, out: ti.template(), omega, first, alpha_muscle,
+                                 alpha_tendon):
+        """Edge e = ij's XPBD iteration (:meth:`compliant_correction`): lambda_e, and its
+        corrections added into ``out``."""
+        i, j, gi, gj, lam = self.compliant_correction(e, omega, first, alpha_muscle,
+                                                      alpha_tendon)
+        self.lam[e] = lam
+        out[i] = out[i] + gi
+        out[j] = out[j] + gj
 
     @ti.func
     def apply_corrections(self):
@@ -236,19 +289,20 @@ class SerialSolver(SolverBase):
     @ti.func
     def relax_pass(self, through: ti.template(), compliant, muscle_on, tendon_on, omega,
                    first, alpha_muscle, alpha_tendon, beta_muscle, beta_tendon):
-        """One Jacobi pass in place on ``x``: the CDM (``compliant`` 0,
-        :meth:`add_distance_corrections` then :meth:`apply_averaged_corrections`) or XPBD
-        (:meth:`add_compliant_corrections` then :meth:`apply_corrections`) over the
-        sheets' edges; then, when ``through`` is a
+        """One Jacobi pass in place on ``x``: the corrections of the active edges
+        (:meth:`add_corrections`, the links too unless ``through`` relaxes them), then
+        the CDM's average (``compliant`` 0, :meth:`apply_averaged_corrections`) or XPBD's
+        sum (:meth:`apply_corrections`); then, when ``through`` is a
         :class:`~taichi_diaphragm.solver.ThroughThickness` and not None, its serial
         Gauss-Seidel sweep over the links and columns
         (:meth:`~taichi_diaphragm.solver.ThroughThickness.sweep`)."""
+        lo, hi = self.relaxed_sheet_edges(muscle_on, tendon_on)
+        self.add_corrections(self.dx, lo, hi, ti.static(relaxed_links_from(self, through)),
+                             self.e, compliant, muscle_on, tendon_on, omega, first,
+                             alpha_muscle, alpha_tendon)
         if compliant == 0:
-            self.add_distance_corrections(muscle_on, tendon_on)
             self.apply_averaged_corrections(muscle_on, tendon_on, omega)
         else:
-            self.add_compliant_corrections(muscle_on, tendon_on, omega, first, alpha_muscle,
-                                           alpha_tendon, ti.static(sheet_edges(self, through)))
             self.apply_corrections()
             if ti.static(is_element(through)):
                 through.sweep(self.x, first, alpha_muscle, alpha_tendon, beta_muscle,

@@ -219,11 +219,18 @@ class SolverBase:
         self.load_caudal.from_numpy(-m.load_caudal[:, 2])
         self.load_normal.from_numpy(m.load_normal)
         self.support_area.from_numpy(m.support_area_m2)
-        self.edge_rest.from_numpy(np.where(m.edge_tissue == 1, -m.rest_length, m.rest_length))
-        self.edge_inv_geom.from_numpy(1.0 / np.maximum(m.edge_geometry, 1e-9))
-        self.upload_topology(m)
+        order = self.edge_order(m)
+        rest = np.where(m.edge_tissue == 1, -m.rest_length, m.rest_length)
+        self.edge_rest.from_numpy(rest[order])
+        self.edge_inv_geom.from_numpy(1.0 / np.maximum(m.edge_geometry[order], 1e-9))
+        self.upload_topology(m, order)
 
-    def upload_topology(self, m: Model) -> None:
+    def edge_order(self, m: Model) -> np.ndarray:
+        """(E,) the model's edge of each of the solver's edges: the model's order."""
+        return np.arange(m.n_edges)
+
+    def upload_topology(self, m: Model, order: np.ndarray) -> None:
+        """The schedule's topology fields, its edges in ``order`` (:meth:`edge_order`)."""
         raise NotImplementedError
 
     def set_masses(self, mass: np.ndarray, inv_mass: np.ndarray) -> None:
@@ -462,7 +469,7 @@ class ParallelSolver(SolverBase):
         self.upload(model)
         self.reset()
 
-    def upload_topology(self, m: Model) -> None:
+    def upload_topology(self, m: Model, order: np.ndarray) -> None:
         self.adj_ptr.from_numpy(m.adj_ptr)
         self.adj_edge.from_numpy(m.adj_edge)
         self.adj_other.from_numpy(m.adj_other)
@@ -719,7 +726,7 @@ class ThroughThickness:
     def __init__(self, solver: SolverBase, model: Model, coloured: bool = False):
         self.solver = solver
         self.coloured = coloured
-        self.links_from = model.n_edges if model.n_membrane_edges < 0 else model.n_membrane_edges
+        self.links_from = model.n_sheet_edges
         links = model.link_edges
         if len(links) and links[0] != self.links_from:
             raise ValueError("the links must be the model's last edges (build_model)")

@@ -37,7 +37,7 @@ writes before another's reads, and the parallel schedule runs there.
 import taichi as ti
 
 from .model import Model
-from .serial import SerialSolver, is_element, sheet_edges
+from .serial import SerialSolver, is_element, relaxed_links_from
 
 #: the second worker's iteration in the loop over the workers (see the module docstring)
 HALF_STRIDE = 1024
@@ -104,17 +104,17 @@ class SplitSolver(SerialSolver):
             self.phase_gen[None] = g
 
     @ti.func
-    def half_range(self, h, n):
-        """Items [lo, hi) of half h (0 or 1) of n items."""
-        mid = n // 2
-        return h * mid, mid + h * (n - mid)
+    def half_range(self, h, lo, hi):
+        """Items [a, b) of half h (0 or 1) of the items [lo, hi)."""
+        mid = lo + (hi - lo) // 2
+        return lo + h * (mid - lo), mid + h * (hi - mid)
 
     # ------------------------------------------------------------------ the tasks
     @ti.func
     def scatter_half(self, h, end, edge_term: ti.template(), args: ti.template()):
         """``edge_term(e, out, *args)`` for the edges of half h of the first ``end``,
         into half h's accumulator ``out``."""
-        lo, hi = self.half_range(h, end)
+        lo, hi = self.half_range(h, 0, end)
         if h == 0:
             for e in range(lo, hi):
                 edge_term(e, self.dx, *args)
@@ -144,7 +144,7 @@ class SplitSolver(SerialSolver):
         """Half h's vertices: the prediction (:meth:`integrate_vertex`, at step k of the
         block ``transforms``) from the summed edge forces and the external force into
         ``x``, the velocity's origin into ``x_prev``."""
-        lo, hi = self.half_range(h, self.n)
+        lo, hi = self.half_range(h, 0, self.n)
         for i in range(lo, hi):
             force = self.take_sum(i) + self.external_force(i, drag, load_caudal,
                                                            load_normal, support, stiffening,
@@ -154,23 +154,26 @@ class SplitSolver(SerialSolver):
             self.x[i] = x_new
 
     @ti.func
-    def add_corrections_half(self, h, end, compliant, muscle_on, tendon_on, omega, first,
-                             alpha_muscle, alpha_tendon):
-        """Half h's CDM (``compliant`` 0, :meth:`add_distance_correction`) or XPBD
-        (:meth:`add_compliant_correction`) corrections of the first ``end`` edges into its
-        accumulator."""
-        if compliant == 0:
-            self.scatter_half(h, end, self.add_distance_correction, (muscle_on, tendon_on))
+    def add_corrections_half(self, h, links_from, compliant, muscle_on, tendon_on, omega,
+                             first, alpha_muscle, alpha_tendon):
+        """Half h's CDM (``compliant`` 0) or XPBD corrections into its accumulator
+        (:meth:`add_corrections`): of half the active sheet edges
+        (:meth:`relaxed_sheet_edges`), and of half the links from ``links_from``."""
+        lo, hi = self.relaxed_sheet_edges(muscle_on, tendon_on)
+        a, b = self.half_range(h, lo, hi)
+        link_a, link_b = self.half_range(h, links_from, self.e)
+        if h == 0:
+            self.add_corrections(self.dx, a, b, link_a, link_b, compliant, muscle_on,
+                                 tendon_on, omega, first, alpha_muscle, alpha_tendon)
         else:
-            self.scatter_half(h, end, self.add_compliant_correction,
-                              (muscle_on, tendon_on, omega, first, alpha_muscle,
-                               alpha_tendon))
+            self.add_corrections(self.dx2, a, b, link_a, link_b, compliant, muscle_on,
+                                 tendon_on, omega, first, alpha_muscle, alpha_tendon)
 
     @ti.func
     def apply_half(self, h, compliant, muscle_on, tendon_on, omega):
         """Half h's vertices take the summed corrections: the CDM's average
         (:meth:`averaged_position`) or XPBD's sum."""
-        lo, hi = self.half_range(h, self.n)
+        lo, hi = self.half_range(h, 0, self.n)
         for i in range(lo, hi):
             acc = self.take_sum(i)
             if compliant == 0:
@@ -183,8 +186,8 @@ class SplitSolver(SerialSolver):
         """Half h of the constraints lo .. hi - 1, one colour of the through-thickness
         element: ``project(x, k, *args)`` for each, its ``project_link`` or
         ``project_column``."""
-        a, b = self.half_range(h, hi - lo)
-        for k in range(lo + a, lo + b):
+        a, b = self.half_range(h, lo, hi)
+        for k in range(a, b):
             project(self.x, k, *args)
 
     # ------------------------------------------------------------------ a worker's phases
@@ -196,12 +199,12 @@ class SplitSolver(SerialSolver):
         the serial schedule's :meth:`relax_passes`: the corrections, their sum, then
         with ``through`` its links and columns colour by colour. Returns the next
         phase."""
-        end = ti.static(sheet_edges(self, through))
+        links_from = ti.static(relaxed_links_from(self, through))
         for p in range(ti.max(n_muscle, n_tendon)):
             muscle_on, tendon_on = 1 if p < n_muscle else 0, 1 if p < n_tendon else 0
             first = 1 if p == 0 else 0
             g = self.run_phase(g, t, self.add_corrections_half,
-                               (end, compliant, muscle_on, tendon_on, omega, first,
+                               (links_from, compliant, muscle_on, tendon_on, omega, first,
                                 alpha_muscle, alpha_tendon))
             g = self.run_phase(g, t, self.apply_half,
                                (compliant, muscle_on, tendon_on, omega))

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from taichi_diaphragm.config import Params, PresetError, from_dict, load_preset, to_dict
+from taichi_diaphragm import regions as R
 from taichi_diaphragm.model import build_model
-from taichi_diaphragm.serial import packed_degrees
+from taichi_diaphragm.serial import packed_degrees, tissue_order
 from taichi_diaphragm.sim import SERIAL_MAX_VERTICES, Simulation, pick_schedule
 
 from conftest import small_dome
@@ -55,6 +56,20 @@ def test_packed_degrees_count_each_tissue():
         assert packed[i] & 0xFFFF == np.sum(incident & ~tendon)
         assert packed[i] >> 16 == np.sum(incident & tendon)
     assert np.array_equal((packed & 0xFFFF) + (packed >> 16), np.diff(model.adj_ptr))
+
+
+def test_tissue_order_lists_the_sheets_muscle_then_tendon_then_the_links():
+    model = build_model(small_dome())
+    order, sheets = tissue_order(model), model.n_sheet_edges
+    assert 0 < sheets < model.n_edges, "the mesh needs sheets and links"
+    assert np.array_equal(np.sort(order), np.arange(model.n_edges))
+    tendon = model.edge_tissue[order[:sheets]] == R.TISSUE_TENDON
+    n_muscle = int(np.sum(~tendon))
+    assert 0 < n_muscle < sheets, "the sheets need both tissues"
+    assert not tendon[:n_muscle].any() and tendon[n_muscle:].all()
+    for part in (order[:n_muscle], order[n_muscle:sheets]):
+        assert np.all(np.diff(part) > 0), "each tissue keeps the model's order"
+    assert np.array_equal(order[sheets:], model.link_edges), "the links stay last"
 
 
 def _sim(schedule: str, mesh, precision="f64", **solver):
@@ -127,6 +142,26 @@ sim = Simulation(generate_diaphragm(500), p, arch="cpu", precision="f64", warn=p
 sim.step(30)
 np.save(sys.argv[1], sim.positions())
 """
+
+
+@pytest.mark.parametrize("schedule", ["serial", "split"])
+def test_new_tendon_reorders_the_edges_and_the_step_agrees_with_parallel(schedule):
+    """Painting tendon over muscle while running gives the edge loops a new tissue order
+    in the same fields; they go on giving the parallel schedule's positions, on the
+    passes that relax both tissues and on those that relax the tendon alone."""
+    mesh = small_dome()
+    a, b = _sim(schedule, mesh), _sim("parallel", mesh)
+    for s in (a, b):
+        s.step(20)
+    tendon_from = int(a.solver.tendon_from[None])
+    region = a.regions.copy()
+    region[(region == R.MUSCLE) & (mesh.vertices[:, 0] > 0.0)] = R.CENTRAL_TENDON
+    for s in (a, b):
+        s.set_regions(region)
+        s.step(30)
+    assert int(a.solver.tendon_from[None]) < tendon_from, "no muscle edge became tendon"
+    assert np.abs(a.positions() - mesh.vertices).max() > 1.0, "nothing moved"
+    np.testing.assert_allclose(a.positions(), b.positions(), rtol=0, atol=1e-9)
 
 
 def test_the_split_schedule_gives_the_same_bits_on_one_thread_and_after_a_wrap(tmp_path):
