@@ -197,23 +197,28 @@ class SerialSolver(SolverBase):
     def add_corrections(self, out: ti.template(), lo, hi, link_lo, link_hi, compliant,
                         muscle_on, tendon_on, omega, first, alpha_muscle, alpha_tendon):
         """One Jacobi iteration's corrections into ``out``, each from the same iterate
-        ``x``: of the sheets' edges [lo, hi), all active (:meth:`relaxed_sheet_edges`),
-        and of the links [link_lo, link_hi) whose tissue is active. The CDM
-        (``compliant`` 0, :meth:`add_distance_correction`) or XPBD
+        ``x`` (:meth:`scatter_relaxed` over [lo, hi) and the links [link_lo, link_hi)):
+        the CDM's (``compliant`` 0, :meth:`add_distance_correction`) or XPBD's
         (:meth:`add_compliant_correction`)."""
+        if compliant == 0:
+            self.scatter_relaxed(out, lo, hi, link_lo, link_hi, muscle_on, tendon_on,
+                                 self.add_distance_correction, ())
+        else:
+            self.scatter_relaxed(out, lo, hi, link_lo, link_hi, muscle_on, tendon_on,
+                                 self.add_compliant_correction,
+                                 (omega, first, alpha_muscle, alpha_tendon))
+
+    @ti.func
+    def scatter_relaxed(self, out: ti.template(), lo, hi, link_lo, link_hi, muscle_on,
+                        tendon_on, edge_term: ti.template(), args: ti.template()):
+        """``edge_term(e, out, *args)`` for the sheets' edges [lo, hi), all active
+        (:meth:`relaxed_sheet_edges`), then for the links [link_lo, link_hi) whose tissue
+        is active."""
         for e in range(lo, hi):
-            if compliant == 0:
-                self.add_distance_correction(e, out)
-            else:
-                self.add_compliant_correction(e, out, omega, first, alpha_muscle,
-                                              alpha_tendon)
+            edge_term(e, out, *args)
         for e in range(link_lo, link_hi):
             if self.edge_active(e, muscle_on, tendon_on):
-                if compliant == 0:
-                    self.add_distance_correction(e, out)
-                else:
-                    self.add_compliant_correction(e, out, omega, first, alpha_muscle,
-                                                  alpha_tendon)
+                edge_term(e, out, *args)
 
     @ti.func
     def add_distance_correction(self, e, out: ti.template()):
