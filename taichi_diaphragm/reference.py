@@ -135,7 +135,7 @@ class ReferenceSimulation:
         scale = omega / np.maximum(deg[i], deg[j])
         alpha_t = 1.0 / (m.edge_stiffness(self.params.tissues, constraint=True) * dt * dt)
         through = self.params.solver.through_thickness and len(m.columns) > 0
-        jacobi = np.arange(m.n_edges) < (m.n_membrane_edges if through else m.n_edges)
+        jacobi = np.arange(m.n_edges) < (m.n_sheet_edges if through else m.n_edges)
         lam = np.zeros(m.n_edges)
         lam_column = np.zeros(len(m.columns))
         for it in range(max(n_muscle, n_tendon)):
