@@ -139,12 +139,13 @@ class SolverParams:
                               "'xpbd': compliant constraints (Macklin et al. 2016) with "
                               "the stiffness of tissues.*.constraint_modulus")
     through_thickness: bool = _p(True, doc="solve the links between the sheets and a "
-                                 "signed volume per link column in one serial "
-                                 "Gauss-Seidel sweep after each Jacobi pass, so that the "
-                                 "wall cannot turn inside out (XPBD with Jacobi sweeps "
-                                 "only; otherwise the links are relaxed with the rest). "
-                                 "Off, 1.7% of the columns of the 6k mesh turned inside "
-                                 "out in quiet breathing")
+                                 "signed volume per link column, which keeps at least "
+                                 "0.2 of its rest value, in one serial Gauss-Seidel "
+                                 "sweep after each Jacobi pass, so that the wall does "
+                                 "not turn inside out (XPBD with Jacobi sweeps only; "
+                                 "otherwise the links are relaxed with the rest). Off, "
+                                 "1.7% of the columns of the 6k mesh turned inside out "
+                                 "in quiet breathing")
     pressures: str = _p("wall", choices=PRESSURES,
                         doc="where the pleural and abdominal pressures act: 'wall' on the "
                             "wall as a whole, half on each sheet (a thin wall, rigid "

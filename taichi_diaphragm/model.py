@@ -186,6 +186,11 @@ def load_taper(x: np.ndarray, kinematic: np.ndarray, width_mm: float = LOAD_TAPE
 #: plane rather than the bottom vertex along the normal: on the 2k mesh one 0.08 mm top
 #: edge stretched 6-fold in a breath at dt 5 ms. 2% of the columns fall below.
 COLUMN_MIN_QUALITY = 0.3
+#: the least volume a link column keeps, as a fraction of its rest volume V0: a hard floor
+#: under its compliant volume constraint (:func:`taichi_diaphragm.solver.volume_floor_step`)
+#: that stops the few columns with three attached corners turning inside out where a
+#: strong contraction folds the wall at the ribs
+COLUMN_VOLUME_FLOOR = 0.2
 
 
 def order_by_colour(rows: np.ndarray, n_vertices: int):

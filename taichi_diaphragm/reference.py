@@ -10,7 +10,7 @@ import numpy as np
 
 from .config import Params
 from .drivers import AttachmentAxes, advance_phase, compute_control
-from .model import Model
+from .model import COLUMN_VOLUME_FLOOR, Model
 
 
 class ReferenceSimulation:
@@ -159,7 +159,9 @@ class ReferenceSimulation:
         """One Gauss-Seidel sweep over the links, then over the link columns, in order:
         links as in :meth:`relax_compliant` without the scale; columns C = V - V0 with
         alpha~ = V0 / (E_c dt^2) and d_lambda = (-C - alpha~ lambda) /
-        (sum_k w_k |grad_k V|^2 + alpha~), x_k += w_k d_lambda grad_k V.
+        (sum_k w_k |grad_k V|^2 + alpha~), x_k += w_k d grad_k V with d the larger of
+        d_lambda and the volume floor's (V_min - V) / sum_k w_k |grad_k V|^2,
+        V_min = ``COLUMN_VOLUME_FLOOR`` V0.
 
         The model lists them colour by colour (``Model.link_colour_ptr`` and
         ``column_colour_ptr``), and the constraints of a colour share no vertex, so each
@@ -197,11 +199,12 @@ class ReferenceSimulation:
             v0 = m.column_volume[c]
             alpha = v0 / (modulus[m.column_tissue[c]] * dt * dt)
             volume = np.sum((p1 - p0) * g1, axis=1)
-            d = np.where(ok, (-(volume - v0) - alpha * lam_column[c])
-                         / np.where(ok, w_sum + alpha, 1.0), 0.0)
+            safe = np.where(ok, w_sum, 1.0)
+            d = np.where(ok, (-(volume - v0) - alpha * lam_column[c]) / (safe + alpha), 0.0)
             lam_column[c] += d
+            push = np.where(ok, np.maximum(d, (COLUMN_VOLUME_FLOOR * v0 - volume) / safe), 0.0)
             for k, g in enumerate(grads):
-                x[q[:, k]] += (w[q[:, k]] * d)[:, None] * g
+                x[q[:, k]] += (w[q[:, k]] * push)[:, None] * g
         return x
 
     def _active(self, it: int, n_muscle: int, n_tendon: int) -> np.ndarray:

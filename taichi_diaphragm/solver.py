@@ -48,7 +48,7 @@ inspection get a field only when :meth:`SolverBase.forces_field` is first asked 
 import numpy as np
 import taichi as ti
 
-from .model import Model
+from .model import COLUMN_VOLUME_FLOOR, Model
 
 
 @ti.func
@@ -148,6 +148,19 @@ def compliant_multiplier_step(c, w_sum, lam, alpha_tilde):
     however many iterations it took to converge.
     """
     return (-c - alpha_tilde * lam) / (w_sum + alpha_tilde)
+
+
+@ti.func
+def volume_floor_step(volume, v_min, w_sum):
+    """The hard, one-sided constraint C = V - V_min >= 0 (zero compliance), on the
+    linearisation V + d sum_k w_k |grad_k V|^2 of the volume after a step d along
+    x_k += w_k d grad_k V: the least step that meets it,
+
+    d_min = (V_min - V) / sum_k w_k |grad_k V|^2,
+
+    negative while V is above V_min; exact when one vertex moves (V is affine in each).
+    """
+    return (v_min - volume) / w_sum
 
 
 @ti.func
@@ -705,9 +718,11 @@ class ThroughThickness:
     vertex's corrections over all its edges, leave the links far from converged. So the
     top sheet could pass through the bottom one: 1.7% of the columns of the 6k mesh in
     quiet breathing, and 15% on the 2k mesh with the pressures on the faces, where the
-    load must cross the wall. The signed column volume cannot flip, and one
+    load must cross the wall. The signed column volume keeps the sheets apart, one
     Gauss-Seidel sweep over the links and then the columns after each Jacobi pass
-    carries the load.
+    carries the load, and a hard floor under each column's volume
+    (:data:`~taichi_diaphragm.model.COLUMN_VOLUME_FLOOR`) stops the strong pull of a
+    deep inspiration squeezing it through zero.
 
     The links and the columns are listed colour by colour
     (:func:`~taichi_diaphragm.model.order_by_colour`): no two of a colour share a
@@ -854,7 +869,10 @@ class ThroughThickness:
         (``beta_*``, :func:`volume_compliance_dt2`), the energy E_c (V - V0)^2 / (2 V0) of
         a through-thickness strain (V - V0) / V0 at modulus E_c; d_lambda from
         :func:`compliant_multiplier_step` with sum_k w_k |grad_k C|^2, and
-        x_k += w_k d_lambda grad_k C; ``first`` starts its multiplier at 0."""
+        x_k += w_k d grad_k C with d = max(d_lambda, d_min): the column also keeps
+        :data:`~taichi_diaphragm.model.COLUMN_VOLUME_FLOOR` V0 at least, a hard constraint (d_min,
+        :func:`volume_floor_step`) whose push does not enter lambda, the compliant
+        constraint's multiplier; ``first`` starts that at 0."""
         s = self.solver
         q = self.column[c]
         g = tet_volume_gradients(x[q[0]], x[q[1]], x[q[2]], x[q[3]])
@@ -869,7 +887,8 @@ class ThroughThickness:
         if w_sum > 0.0:
             volume = (x[q[1]] - x[q[0]]).dot(g[:, 1])
             d_lam = compliant_multiplier_step(volume - v0, w_sum, lam, beta * v0)
+            d = ti.max(d_lam, volume_floor_step(volume, COLUMN_VOLUME_FLOOR * v0, w_sum))
             for k in ti.static(range(4)):
-                x[q[k]] = x[q[k]] + s.inv_mass[q[k]] * d_lam * g[:, k]
+                x[q[k]] = x[q[k]] + s.inv_mass[q[k]] * d * g[:, k]
             lam += d_lam
         self.column_lam[c] = lam

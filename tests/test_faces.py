@@ -8,7 +8,7 @@ from taichi_diaphragm import Simulation, load_preset
 from taichi_diaphragm.config import Params, PresetError, from_dict, to_dict
 from taichi_diaphragm.mesh.bundle import BOTTOM, TOP
 from taichi_diaphragm.mesh.procedural import generate_diaphragm
-from taichi_diaphragm.model import build_model
+from taichi_diaphragm.model import COLUMN_VOLUME_FLOOR, build_model
 from taichi_diaphragm.reference import ReferenceSimulation
 from taichi_diaphragm.runner import per_breath
 from taichi_diaphragm.stability import UnstableTimeStep
@@ -67,21 +67,36 @@ def test_faces_refuses_a_large_dt(mesh_2k):
         Simulation(mesh_2k, p, arch="cpu", warn=lambda *_: None)
 
 
-@pytest.mark.parametrize("schedule", ["serial", "parallel"])
-def test_taichi_matches_numpy_faces_f64(schedule):
+@pytest.mark.parametrize("schedule", ["serial", "split", "parallel"])
+@pytest.mark.parametrize("modulus", [60.0, 5.0])
+def test_taichi_matches_numpy_faces_f64(schedule, modulus):
+    """A strong breath on the 500 mesh with the pressures on the faces: every schedule
+    gives NumPy's positions to 1e-9 mm in f64. At E_c 5 kPa the columns are soft, and
+    dozens are squeezed down to the volume floor (COLUMN_VOLUME_FLOOR V0), none further
+    than the floor's linearisation allows (measured 0.1993 V0); at 60 kPa none reach it."""
     mesh = generate_diaphragm(500)
     p = Params()
     p.solver.pressures, p.solver.dt, p.solver.schedule = "faces", 0.0025, schedule
     p.breathing.breath_force, p.breathing.period, p.breathing.waveform = 40.0, 0.2, "sine"
+    p.tissues.muscle.constraint_modulus = p.tissues.tendon.constraint_modulus = modulus
     sim = Simulation(mesh, p, arch="cpu", precision="f64", warn=lambda *_: None)
     ref = ReferenceSimulation(build_model(mesh, "faces"), p)
+    floored, lowest = 0, np.inf
     for _ in range(40):
         sim.step(1)
         ref.step()
+        v = signed_column_volumes(sim.model, sim.positions()) / sim.model.column_volume
+        floored, lowest = max(floored, int(np.sum(v < COLUMN_VOLUME_FLOOR + 1e-3))), \
+            min(lowest, float(v.min()))
     moved = np.abs(ref.x - sim.model.rest_positions).max()
     assert moved > 0.2, f"the reference barely moved ({moved} mm): the comparison is void"
     err = np.abs(sim.positions() - ref.x).max()
     assert err < 1e-9, f"faces, {schedule}: Taichi f64 differs from NumPy by {err} mm"
+    if modulus < 10.0:
+        assert floored >= 10, f"only {floored} columns reached the floor: the test is void"
+        assert lowest > 0.99 * COLUMN_VOLUME_FLOOR, f"a column was squeezed to {lowest:.3f} V0"
+    else:
+        assert lowest > 0.5, f"a column was squeezed to {lowest:.3f} V0"
 
 
 def test_faces_converges_in_dt_and_never_inverts(mesh_2k):
@@ -134,6 +149,26 @@ def test_the_wall_never_turns_inside_out(through_thickness):
         assert lowest > 0.5, f"a column was squeezed to {lowest:.2f} of its volume or turned"
     else:
         assert lowest < 0.0, "no column turned inside out without the element"
+
+
+def test_deep_inspiration_stops_the_columns_at_the_volume_floor():
+    """deep_breathing on the default mesh, through its peak (step 770-800 of 2,000): the
+    contraction folds the wall at the costal attachments, where a column has three of
+    its corners on a rib. Those columns are squeezed against the volume floor and stop
+    there; without the floor one turned inside out, to -0.02 of its volume."""
+    from taichi_diaphragm import default_mesh
+
+    mesh = default_mesh()
+    p = load_preset("deep_breathing")
+    sim = Simulation(mesh, p, arch="cpu", warn=lambda *_: None)
+    columns = build_model(mesh, "faces")
+    lowest = np.inf
+    for _ in range(100):  # steps 10 .. 1,000, every 10
+        sim.step(10)
+        v = signed_column_volumes(columns, sim.positions()) / columns.column_volume
+        lowest = min(lowest, float(v.min()))
+    assert 0.99 * COLUMN_VOLUME_FLOOR < lowest < 1.5 * COLUMN_VOLUME_FLOOR, \
+        f"the lowest column kept {lowest:.3f} of its volume (the floor is {COLUMN_VOLUME_FLOOR})"
 
 
 def test_switching_pressures_while_running_rebuilds_the_loads(mesh_2k):
