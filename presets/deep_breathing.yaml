@@ -11,7 +11,7 @@ breathing:
   sternal_forward: 6.0
   sternal_up: 4.0
 solver:
-  # a 6 cm descent stretches the short anterior muscle next to the sternum up to about
-  # 3x its rest length (the thesis's buckling artefact, section 10.1): raise the
-  # runaway limit further so only a real blow-up stops the run
+  # a 6 cm descent stretches the short anterior muscle next to the sternum to a strain
+  # of 3.9 on the default mesh and 2.2 on the BodyParts3D 6k one (the thesis's buckling
+  # artefact, section 10.1): raise the runaway limit so only a real blow-up stops the run
   max_strain: 6.0

@@ -9,10 +9,11 @@ breathing:
   sternal_forward: 6.0
   sternal_up: 4.0
 solver:
-  # a 5 cm descent stretches the short anterior muscle next to the sternum up to about
-  # 6x its rest length (the thesis's buckling artefact, section 10.1; 5x without the
-  # through-thickness element, which keeps the sheets from slipping through each other)
-  max_strain: 8.0
+  # a 5 cm descent stretches the short anterior muscle next to the sternum to a strain
+  # of 7.0 on the default mesh and 8.7 on the BodyParts3D 6k one (the thesis's buckling
+  # artefact, section 10.1; less without the through-thickness element, which keeps the
+  # sheets from slipping through each other)
+  max_strain: 10.0
 ventilation:
   mode: spontaneous
   muscle_pressure: 24.0

@@ -125,7 +125,8 @@ class SolverParams:
                                     "cubic law turns linear")
     max_strain: float = _p(4.0, 0.05, 10.0, "",
                            "runaway detection: stop when any edge strain |L - L0| / L0 "
-                           "exceeds this (4 = an edge five times its rest length)")
+                           "exceeds this (4 = an edge five times its rest length); edges "
+                           "between two attachments do not count")
     sweep: str = _p("jacobi", choices=SWEEPS,
                     doc="order of the constraint relaxations: 'jacobi' (all vertices at "
                         "once from the previous iterate, one kernel launch) or "

@@ -25,7 +25,7 @@ from .lung import LungModel
 from .mesh.bundle import DiaphragmMesh
 from .metrics import Probes, mean_abdominal_pressure_cmh2o, measure
 from .model import Model, build_model
-from .stability import SimulationDiverged, check_time_step
+from .stability import SimulationDiverged, check_time_step, describe_divergence
 
 #: steps between NaN / runaway-strain checks (and backups); also the longest block of
 #: steps that ``step`` hands the solver at once (one launch on the serial and split
@@ -362,16 +362,14 @@ class Simulation:
         s.measure_health()
         strain = float(s.max_strain[None])
         if not math.isfinite(strain) or strain > self.params.solver.max_strain:
-            what = ("non-finite positions (NaN or Inf)" if not math.isfinite(strain)
-                    else f"runaway strain {strain:.3g} > solver.max_strain "
-                         f"{self.params.solver.max_strain}")
+            what, fix = describe_divergence(self.model, self.params, self.stability,
+                                            self.positions(), strain)
             bad_step, bad_time = self.step_count, self.time
             self._restore_good()
             raise SimulationDiverged(
                 f"simulation diverged at step {bad_step} (t = {bad_time:.4g} s): {what}. "
-                f"The state was rolled back to step {self.step_count}. {self.stability.describe()}. "
-                "Fix: lower solver.dt, raise the relaxation counts or damping, or lower the "
-                "breath force or stiffness.")
+                f"The state was rolled back to step {self.step_count}. "
+                f"{self.stability.describe()}. {fix}")
         self._save_good()
 
     def _export_state(self) -> np.ndarray:

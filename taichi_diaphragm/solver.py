@@ -449,9 +449,11 @@ class SolverBase:
 
     @ti.func
     def strain(self, e, i, j):
-        """|L - L0| / L0 of edge e = ij."""
+        """|L - L0| / L0 of edge e = ij; 0 between two attachments, whose transforms
+        alone set its length (:func:`~taichi_diaphragm.stability.edge_strains`)."""
         rest = self.rest_length(e)
-        return ti.abs((self.x[i] - self.x[j]).norm() - rest) / rest
+        s = ti.abs((self.x[i] - self.x[j]).norm() - rest) / rest
+        return ti.select(self.inv_mass[i] + self.inv_mass[j] > 0.0, s, 0.0)
 
 
 @ti.data_oriented

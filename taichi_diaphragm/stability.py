@@ -8,7 +8,7 @@ import numpy as np
 
 from .config import Params
 from .model import Model
-from .regions import TISSUE_NAMES
+from .regions import REGION_NAMES, TISSUE_NAMES
 
 
 #: the largest dt allowed with ``solver.pressures: faces`` (2k mesh, quiet breathing:
@@ -139,3 +139,57 @@ def check_time_step(model: Model, params: Params, warn=print) -> StabilityReport
         warn("warning: explicit Euler is unstable for undamped springs at any dt "
              "(thesis appendix B); it is here for comparison only")
     return rep
+
+
+def edge_strains(model: Model, x: np.ndarray) -> np.ndarray:
+    """(E,) strain |L - L0| / L0 of every edge at positions ``x`` (mm), 0 for an edge
+    between two attachments: its length is whatever their transforms make it, so it
+    says nothing of the step's health (the solvers' ``measure_health`` skips it too)."""
+    a, b = model.edges[:, 0], model.edges[:, 1]
+    with np.errstate(invalid="ignore"):
+        strain = np.abs(np.linalg.norm(x[a] - x[b], axis=1) - model.rest_length) \
+            / model.rest_length
+    return np.where(model.free[a] | model.free[b], strain, 0.0)
+
+
+def describe_divergence(model: Model, params: Params, report: StabilityReport,
+                        x: np.ndarray, strain: float) -> tuple[str, str]:
+    """(what, fix) for :class:`SimulationDiverged`, from the positions ``x`` that failed
+    the health check with largest edge strain ``strain`` (inf: not finite); the strain
+    reported is that of the worst edge in ``x`` (:func:`edge_strains`).
+
+    A runaway strain names its edge. Where that edge ends on an attachment and dt is
+    within the stability bound (and the integrator is not explicit Euler, unstable at
+    any dt), the step is most likely not diverging: the attachments' prescribed motion
+    and the load pull the wall apart there, and a smaller dt would not help."""
+    s = params.solver
+    generic = ("Fix: lower solver.dt, raise the relaxation counts or damping, or lower "
+               "the breath force or stiffness.")
+    if not math.isfinite(strain):
+        return "non-finite positions (NaN or Inf)", generic
+    strains = edge_strains(model, x)
+    e = int(np.nanargmax(strains))
+    i, j = (int(v) for v in model.edges[e])
+    kind = "link between the sheets" if model.edge_is_link[e] else \
+        f"{TISSUE_NAMES[int(model.edge_tissue[e])]} edge"
+
+    def end(v: int) -> str:
+        name = REGION_NAMES[int(model.region[v])]
+        return f"vertex {v} ({name}{'' if model.free[v] else ' attachment'})"
+
+    what = (f"runaway strain {strains[e]:.3g} > solver.max_strain {s.max_strain}, on the "
+            f"{kind} from {end(i)} to {end(j)}")
+    attached = [REGION_NAMES[int(model.region[v])] for v in (i, j) if not model.free[v]]
+    stable = s.dt <= min(report.dt_spring, report.dt_network) \
+        and s.integrator != "explicit_euler"
+    if not (attached and stable):
+        return what, generic
+    return what, (
+        f"That edge ends on the {attached[0]} attachment and dt is within the stability "
+        "bound, so the step is most likely not diverging: the attachments' prescribed "
+        "motion and the load pull the wall apart there, and a smaller dt will not help. "
+        "Fix: raise solver.max_strain (at most 10) if so large a stretch is expected, or "
+        "lower the attachments' motion (breathing.bucket, breathing.pump, "
+        "breathing.sternal_forward, breathing.sternal_up; the lung-model modes scale "
+        "them with the lung volume, up to 3 times) or the load (breathing.breath_force, "
+        "or ventilation.muscle_pressure with the lung model).")

@@ -211,6 +211,26 @@ def test_without_bones_and_lungs_falls_back_to_geometry():
     assert mesh.loaded.any() and rep["linked_fraction"] > 0.9
 
 
+def test_deep_spontaneous_runs_through_its_peak_on_the_real_mesh(prepared):
+    """deep_spontaneous on the prepared 6k mesh, one breath: at peak inspiration the
+    muscle next to the sternum stretches to a strain of about 8.7 (the thesis's
+    buckling artefact), under the preset's limit of 10, and by the end of the breath
+    the largest strain is back under 1."""
+    from taichi_diaphragm.config import load_preset
+    from taichi_diaphragm.sim import Simulation
+    from taichi_diaphragm.stability import edge_strains
+
+    mesh, _ = prepared
+    p = load_preset("deep_spontaneous")
+    sim = Simulation(mesh, p, arch="cpu", warn=lambda *_: None)
+    peak = 0.0
+    for _ in range(20):  # the breath's 2,000 steps; the health check runs every 10
+        sim.step(100)
+        peak = max(peak, float(edge_strains(sim.model, sim.positions()).max()))
+    assert 5.0 < peak < p.solver.max_strain, peak
+    assert edge_strains(sim.model, sim.positions()).max() < 1.0
+
+
 def test_14k_prepares_and_runs(tmp_path):
     from taichi_diaphragm.backend import init_backend
     from taichi_diaphragm.config import load_preset

@@ -392,6 +392,44 @@ def test_a_non_finite_position_is_caught_and_rolled_back(schedule):
     np.testing.assert_array_equal(sim.positions(), ref.positions())
 
 
+def _pulled(x, m, v, away_from, by):
+    """``x`` with vertex v moved ``by`` times the rest length of edge (v, away_from) along
+    it, away from that neighbour: that edge's strain is then ``by``."""
+    e = np.flatnonzero(((m.edges[:, 0] == v) & (m.edges[:, 1] == away_from))
+                       | ((m.edges[:, 1] == v) & (m.edges[:, 0] == away_from)))[0]
+    d = x[v] - x[away_from]
+    x = x.copy()
+    x[v] = x[away_from] + d / np.linalg.norm(d) * m.rest_length[e] * (1.0 + by)
+    return x
+
+
+@pytest.mark.parametrize("schedule", ["serial", "split", "parallel"])
+def test_an_edge_between_two_attachments_is_not_a_runaway_strain(schedule):
+    """An attachment vertex whose neighbours are all attachments, pulled to a strain of
+    0.5 on one edge: the transforms alone set such an edge's length, so the health check
+    (limit 0.2) passes. A free vertex pulled so fails it (its short link to the other
+    sheet stretches most), and the message names the edge and its regions."""
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+    from taichi_diaphragm.stability import SimulationDiverged, edge_strains
+
+    sim = _sim(schedule, generate_diaphragm(500), max_strain=0.2)
+    sim.step(10)
+    m, x = sim.model, sim.positions()
+    ends = {v: m.edges[(m.edges == v).any(axis=1)].ravel() for v in range(m.n_vertices)}
+    inner = [v for v in np.flatnonzero(~m.free) if not m.free[ends[v]].any()]
+    v = inner[0]
+    pulled = _pulled(x, m, v, next(u for u in ends[v] if u != v), 0.5)
+    assert edge_strains(m, pulled).max() < 0.2  # NumPy's view of the same rule
+    sim.solver.x.from_numpy(pulled)
+    sim.check_health()
+    sim.solver.x.from_numpy(x)
+    f = int(np.flatnonzero(m.free & (m.region == R.MUSCLE))[0])
+    sim.solver.x.from_numpy(_pulled(x, m, f, next(u for u in ends[f] if u != f), 0.5))
+    with pytest.raises(SimulationDiverged, match=rf"runaway strain [0-9.]+ > solver.max_strain"
+                                                 rf" 0.2, on the .*vertex {f} \(muscle\)"):
+        sim.check_health()
+
+
 _VULKAN_COLOURED = """
 import sys
 import numpy as np

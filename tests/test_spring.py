@@ -323,3 +323,42 @@ def test_a_new_time_step_keeps_the_velocity(schedule, integrator):
     assert amplitude == pytest.approx(0.5, rel=0.01), (
         f"amplitude {amplitude:.4g} mm after dt was halved, 0.5 mm before")
     assert energy() == pytest.approx(e0, rel=0.02) and e_before == pytest.approx(e0, rel=0.02)
+
+
+def test_a_strain_at_an_attachment_within_the_dt_bound_is_blamed_on_the_motion():
+    """describe_divergence: a muscle vertex pulled off its sternal attachment to a strain
+    of 3, at a dt within the bound, points at the attachments' motion and the load and
+    says a smaller dt will not help; explicit Euler (unstable at any dt), a strain
+    between two free vertices and non-finite positions get the usual fix."""
+    from taichi_diaphragm import regions as R
+    from taichi_diaphragm.config import load_preset
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+    from taichi_diaphragm.model import build_model
+    from taichi_diaphragm.stability import describe_divergence
+
+    # no links, whose short rest length would make them the worst edge of a pulled vertex
+    m = build_model(generate_diaphragm(500, link=False))
+    p = load_preset("quiet_breathing")
+    rep = time_step_report(m, p)
+    assert p.solver.dt <= min(rep.dt_spring, rep.dt_network)
+    a, b = m.edges[:, 0], m.edges[:, 1]
+    e = int(np.flatnonzero(m.free[a] & (m.region[b] == R.STERNAL))[0])
+    free_end, attached = int(a[e]), int(b[e])
+    x = m.rest_positions.copy()
+    x[free_end] = x[attached] + 4.0 * (x[free_end] - x[attached])  # strain 3
+    what, fix = describe_divergence(m, p, rep, x, 3.0)
+    assert what.startswith("runaway strain 3 > solver.max_strain")
+    assert f"vertex {attached} (sternal attachment)" in what
+    assert "ends on the sternal attachment" in fix and "a smaller dt will not help" in fix
+    assert "breathing.sternal_forward" in fix and "solver.max_strain" in fix
+    euler = copy.deepcopy(p)
+    euler.solver.integrator = "explicit_euler"
+    assert describe_divergence(m, euler, rep, x, 3.0)[1].startswith("Fix: lower solver.dt")
+    inner = int(np.flatnonzero(m.free[a] & m.free[b] & (m.region[a] == R.MUSCLE)
+                               & (m.region[b] == R.MUSCLE))[0])
+    y = m.rest_positions.copy()
+    y[a[inner]] = y[b[inner]] + 4.0 * (y[a[inner]] - y[b[inner]])
+    what, fix = describe_divergence(m, p, rep, y, 3.0)
+    assert "(muscle) to vertex" in what and fix.startswith("Fix: lower solver.dt")
+    y[0] = np.nan
+    assert describe_divergence(m, p, rep, y, math.inf)[0] == "non-finite positions (NaN or Inf)"
