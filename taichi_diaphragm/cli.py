@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -29,6 +30,16 @@ def cmd_presets(args) -> int:
         b = p.breathing
         print(f"{name:24s} {b.mode:13s} T={b.period:g}s F={b.breath_force:g}N  {p.description}")
     return 0
+
+
+def _positive_mm(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not value > 0 or not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a length in mm above 0, got {text!r}")
+    return value
 
 
 def _inputs(args):
@@ -83,11 +94,15 @@ def cmd_run(args) -> int:
           f"breath force {params.breathing.breath_force:g} N = "
           f"{sim.equivalent_pressure_cmH2O:.2f} cmH2O on {sim.model.loaded_area_mm2 / 100:.0f} cm^2")
     print(f"taichi-diaphragm: writing to {out.resolve()}", flush=True)
+    displacement = args.colour == "displacement" and not args.no_frames
+    if displacement:
+        print(f"taichi-diaphragm: frames coloured by displacement from rest, viridis from "
+              f"0 to {args.disp_max:g} mm (--disp-max), clipped above")
     from .runner import run
 
     res = run(sim, params, out, n_steps, frame_every, frames=not args.no_frames,
-              colour=args.colour, view=args.view, progress=not args.no_progress,
-              context_meshes=context)
+              colour=args.colour, disp_max_mm=args.disp_max, view=args.view,
+              progress=not args.no_progress, context_meshes=context)
     s = res.summary
     sps = res.steps / res.physics_s if res.physics_s > 0 else float("nan")
     print(f"taichi-diaphragm: {res.status}: {res.steps} steps, {res.frames} frames in "
@@ -96,6 +111,11 @@ def cmd_run(args) -> int:
         print(f"taichi-diaphragm: dome excursion over the last breath: right "
               f"{s['dome_excursion_right_mm']:.1f} mm, left {s['dome_excursion_left_mm']:.1f} mm; "
               f"displaced volume {s['displaced_volume_mL']:.0f} mL")
+    if displacement and res.above_scale > 0.2:
+        fit = 10.0 * math.ceil(res.displacement_p95_mm / 10.0)
+        print(f"taichi-diaphragm: note: in one frame {100 * res.above_scale:.0f}% of the "
+              f"wall moved more than the colour scale's {args.disp_max:g} mm, and those "
+              f"parts saturate; --disp-max {fit:g} fits 95% of it")
     print(f"taichi-diaphragm: output in {out.resolve()}", flush=True)
     if res.status == "diverged":
         return _fail(res.message, EXIT_DIVERGED)
@@ -251,6 +271,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="steps between saved frames (default: 40 frames a breath)")
     r.add_argument("--no-frames", action="store_true", help="skip PNG frames (no Vulkan needed)")
     r.add_argument("--colour", choices=("region", "displacement"), default="region")
+    r.add_argument("--disp-max", type=_positive_mm, default=20.0, metavar="MM",
+                   help="top of the displacement colour scale, mm, the same in every "
+                        "frame (default 20; a deep breath moves the dome 50-100 mm)")
     r.add_argument("--view", default="oblique",
                    choices=("anterior", "posterior", "left", "right", "superior", "oblique"))
     r.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -46,6 +46,10 @@ class RunResult:
     status: str = "complete"          # complete | interrupted | diverged
     message: str = ""
     summary: dict = field(default_factory=dict)
+    #: displacement colours: the largest share of the vertices in a frame above the
+    #: scale's top, and the largest 95th percentile of a frame's displacements (mm)
+    above_scale: float = 0.0
+    displacement_p95_mm: float = 0.0
 
 
 class _Outputs:
@@ -201,8 +205,11 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
         m = sim.metrics()
         if renderer is not None:
             if colour == "displacement":
-                c = colour_by_scalar(np.linalg.norm(x - sim.model.rest_positions, axis=1),
-                                     0.0, disp_max_mm)
+                d = np.linalg.norm(x - sim.model.rest_positions, axis=1)
+                result.above_scale = max(result.above_scale, float(np.mean(d > disp_max_mm)))
+                result.displacement_p95_mm = max(result.displacement_p95_mm,
+                                                 float(np.percentile(d, 95)))
+                c = colour_by_scalar(d, 0.0, disp_max_mm)
             else:
                 c = region_colours
             renderer.render(x, c)

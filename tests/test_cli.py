@@ -98,6 +98,33 @@ def test_colour_by_displacement(tmp_path, small_mesh, quiet_run):
     assert np.abs(disp_frames[1] - region_frame).mean() > 5.0, "displacement looks like regions"
 
 
+def test_the_displacement_scale_is_set_and_a_saturated_one_is_reported(tmp_path, small_mesh):
+    """--disp-max sets the top of the colour scale in every frame: at 0.001 mm the moved
+    wall is all the map's top (yellow) and the run says what --disp-max would fit; at
+    1000 mm it is all the bottom (dark) and nothing is said. A scale of 0 is refused."""
+    def run(top):
+        out = tmp_path / f"scale_{top}"
+        r = cli("run", "--mesh", small_mesh, "--arch", "cpu", "--steps", 100,
+                "--frame-every", 100, "--colour", "displacement", "--disp-max", top,
+                "--no-progress", "--out", out)
+        assert r.returncode == 0, r.stderr
+        img = read_png(out / "frames" / "frame_00001.png").astype(float)
+        mesh = np.abs(img - BACKGROUND).sum(axis=2) > 30
+        yellow = (img[..., 0] > 1.3 * img[..., 2]) & (img[..., 1] > 1.3 * img[..., 2])
+        return r.stdout, yellow[mesh].mean()
+
+    said, yellow_small = run(0.001)
+    assert "viridis from 0 to 0.001 mm" in said
+    assert "--disp-max" in said.split("note:")[1], said
+    said, yellow_large = run(1000)
+    assert "note:" not in said
+    assert yellow_small > 0.8 and yellow_large < 0.1, (yellow_small, yellow_large)
+    r = cli("run", "--mesh", small_mesh, "--steps", 10, "--colour", "displacement",
+            "--disp-max", 0, "--out", tmp_path / "zero")
+    assert r.returncode == 2 and "expected a length in mm above 0" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
 def test_dome_descends_on_inspiration_and_returns(quiet_run):
     _, out = quiet_run
     m = read_metrics(out / "metrics.csv")
