@@ -122,6 +122,12 @@ def test_script_parsing(tmp_path):
     f.write_text("frame: 3\n")
     with pytest.raises(PresetError, match="list"):
         load_script(f)
+    f.write_text("- frame: 3\n  colour: displacement\n  colour_top: 60\n")
+    assert load_script(f)[0].colour_top == 60
+    for bad in ("0", "-5", "wide", "true", ".inf"):
+        f.write_text(f"- frame: 3\n  colour_top: {bad}\n")
+        with pytest.raises(PresetError, match="colour_top must be a number above 0"):
+            load_script(f)
 
 
 def test_strain_per_vertex():

@@ -517,3 +517,29 @@ def test_switching_the_schedule_in_the_window_keeps_the_run_going(display, tmp_p
     m = dump["metrics"]
     assert all(np.isfinite(v) for v in m.values()), m
     assert dump["chart_min_right_mm"] < -1.0, "the dome descended during the run"
+
+
+def test_the_legend_sets_the_top_of_the_displacement_scale(display, tmp_path):
+    """The displacement colours' scale in the real window, near peak inspiration: with
+    its top at 1 mm (a script's ``colour_top``, as the Legend's slider sets it) the
+    moving dome is the colour map's top (yellow), at 150 mm its bottom (dark)."""
+    low, high = tmp_path / "top_1mm.png", tmp_path / "top_150mm.png"
+    script = write_script(tmp_path / "scale.yaml", [
+        {"frame": 2, "colour": "displacement", "colour_top": 1.0},
+        {"frame": 30, "screenshot": str(low)},
+        {"frame": 31, "colour_top": 150.0},
+        {"frame": 33, "screenshot": str(high)},
+        {"frame": 35, "quit": True}])
+    proc = start_gui(tmp_path, display, "--script", script)
+    code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert dump["colour_mode"] == "displacement" and dump["colour_top"]["displacement"] == 150.0
+
+    def yellow(img):
+        view = img[int(0.3 * H):int(0.75 * H), int(0.31 * W):int(0.8 * W)].astype(float)
+        r, g, b = view[..., 0], view[..., 1], view[..., 2]
+        return int(np.sum((r > 120) & (r > 1.5 * b) & (g > 1.5 * b)))
+
+    a, b = yellow(read_png(low)), yellow(read_png(high))
+    assert a > 20000 and b < a / 20, (a, b)

@@ -5,6 +5,7 @@ over the 3-D view (right of the panels). Keys: space pauses, ``.`` single-steps.
 """
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
@@ -26,8 +27,11 @@ from .paint import PaintSession, brush, camera_ray, pick
 PANEL_W = 0.30            #: width of the left panels, as a fraction of the window
 RIGHT_W = 0.19            #: width of the right column (legend, run controls)
 COLOUR_MODES = ("region", "displacement", "strain")
-DISP_MAX_MM = 20.0
-STRAIN_MAX = 0.3
+#: the scalar colour modes' scale: (default top, slider range, unit). The top is the same
+#: in every frame, and the Legend panel's slider (or a script's ``colour_top``) moves it:
+#: a deep breath moves the dome 50-100 mm
+COLOUR_SCALES = {"displacement": (20.0, (1.0, 150.0), " mm"),
+                 "strain": (0.3, (0.02, 10.0), "")}
 READOUT_EVERY = 10        #: frames between full measurements for the readouts
 
 
@@ -54,6 +58,7 @@ class ScriptStep:
     set: dict = field(default_factory=dict)
     screenshot: str | None = None
     colour: str | None = None
+    colour_top: float | None = None  # the top of the current scalar colour mode's scale
     pause: bool | None = None
     paint: dict | None = None     # {x, y (window 0..1, y up), region, radius_mm}
     save_regions: bool = False
@@ -62,8 +67,8 @@ class ScriptStep:
 
 def load_script(path: str | os.PathLike) -> list[ScriptStep]:
     """A YAML list of steps: ``{frame: N, set: {dotted.path: value}, screenshot: FILE,
-    colour: region|displacement|strain, pause: bool, paint: {x, y, region, radius_mm},
-    save_regions: bool, quit: bool}``."""
+    colour: region|displacement|strain, colour_top: number (mm, or strain), pause: bool,
+    paint: {x, y, region, radius_mm}, save_regions: bool, quit: bool}``."""
     try:
         data = yaml.safe_load(Path(path).read_text())
     except (OSError, yaml.YAMLError) as exc:
@@ -74,10 +79,15 @@ def load_script(path: str | os.PathLike) -> list[ScriptStep]:
     for i, item in enumerate(data):
         if not isinstance(item, dict) or "frame" not in item:
             raise PresetError(f"script {path}: step {i} needs a 'frame'")
-        unknown = set(item) - {"frame", "set", "screenshot", "colour", "pause", "paint",
-                               "save_regions", "quit"}
+        unknown = set(item) - {"frame", "set", "screenshot", "colour", "colour_top", "pause",
+                               "paint", "save_regions", "quit"}
         if unknown:
             raise PresetError(f"script {path}: step {i}: unknown key(s) {sorted(unknown)}")
+        top = item.get("colour_top")
+        if top is not None and (isinstance(top, bool) or not isinstance(top, (int, float))
+                                or not 0 < top < math.inf):
+            raise PresetError(f"script {path}: step {i}: colour_top must be a number above "
+                              f"0, got {top!r}")
         steps.append(ScriptStep(**item))
     return sorted(steps, key=lambda s: s.frame)
 
@@ -134,6 +144,7 @@ class App:
         self._frame_field = ti.Vector.field(2, ti.f32, shape=10)
         self.running = True
         self.colour_mode = "region"
+        self.colour_top = {mode: top for mode, (top, _, _) in COLOUR_SCALES.items()}
         self.frame = 0
         self.message = ""
         self.recording: Path | None = None
@@ -331,9 +342,10 @@ class App:
 
         if self.colour_mode == "displacement":
             return colour_by_scalar(np.linalg.norm(x - self.sim.model.rest_positions, axis=1),
-                                    0.0, DISP_MAX_MM)
+                                    0.0, self.colour_top["displacement"])
         if self.colour_mode == "strain":
-            return colour_by_scalar(strain_per_vertex(self.sim.model, x), 0.0, STRAIN_MAX)
+            return colour_by_scalar(strain_per_vertex(self.sim.model, x), 0.0,
+                                    self.colour_top["strain"])
         if self.region_colours is None:
             self.region_colours = colour_by_region(self.paint.region)
         return self.region_colours
@@ -462,8 +474,11 @@ class App:
             else:
                 from ..render import colour_by_scalar
 
-                top = DISP_MAX_MM if self.colour_mode == "displacement" else STRAIN_MAX
-                unit = " mm" if self.colour_mode == "displacement" else ""
+                _, (lo, hi), unit = COLOUR_SCALES[self.colour_mode]
+                top = w.slider_float(f"top{unit}", self.colour_top[self.colour_mode], lo, hi)
+                if changed(top, self.colour_top[self.colour_mode]):
+                    self.colour_top[self.colour_mode] = top
+                top = self.colour_top[self.colour_mode]
                 for v in np.linspace(top, 0.0, 6):
                     c = colour_by_scalar(np.array([v]), 0.0, top)[0]
                     w.text(f"# {v:.2f}{unit}", color=tuple(float(x) for x in c))
@@ -492,6 +507,8 @@ class App:
                 self.edit(path, value)
             if s.colour:
                 self.colour_mode = s.colour
+            if s.colour_top is not None:
+                self.colour_top[self.colour_mode] = s.colour_top
             if s.pause is not None:
                 self.running = not s.pause
             if s.paint:
@@ -558,6 +575,7 @@ class App:
                  "schedule": self.sim.schedule,
                  "through_thickness_sweep": self.sim.through_thickness_sweep,
                  "panel_params": to_dict(self.params),
+                 "colour_mode": self.colour_mode, "colour_top": dict(self.colour_top),
                  "metrics": {k: float(v) for k, v in self.metrics.items()},
                  "region_counts": {R.REGION_NAMES[i]: int(c) for i, c in enumerate(
                      np.bincount(self.sim.regions, minlength=R.N_REGIONS))},
