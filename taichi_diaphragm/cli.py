@@ -238,12 +238,14 @@ def cmd_report(args) -> int:
 def cmd_validate(args) -> int:
     from .backend import BackendError, init_backend
     from .config import PresetError
+    from .mesh.io import load_mesh
     from .validate import validate
 
     try:
+        mesh = load_mesh(args.mesh) if args.mesh else None
         init_backend(args.arch, "f32")
-        rows = validate(Path(args.out), args.presets, args.breaths, args.arch)
-    except (BackendError, PresetError, ValueError) as exc:
+        rows = validate(Path(args.out), args.presets, args.breaths, args.arch, mesh=mesh)
+    except (BackendError, PresetError, ValueError) as exc:  # a MeshError, an unstable dt
         return _fail(str(exc))
     failed = [r for r in rows if not r["pass"]]
     print(f"taichi-diaphragm: validation written to {Path(args.out).resolve()}: "
@@ -287,6 +289,8 @@ def build_parser() -> argparse.ArgumentParser:
     va = sub.add_parser("validate", help="run the presets against literature bands")
     va.add_argument("--out", default="runs/validation", help="output folder")
     va.add_argument("--presets", nargs="+", help="only these presets (default: all)")
+    va.add_argument("--mesh", help="mesh bundle (.npz) or surface file (default: the "
+                                   "embedded procedural mesh)")
     va.add_argument("--breaths", type=int, default=2, help="breaths per preset (>= 1)")
     va.add_argument("--arch", choices=ARCHES, default="auto")
     va.set_defaults(func=cmd_validate)

@@ -1,7 +1,8 @@
 """`taichi-diaphragm validate`: every preset against the literature bands it models.
 
-Each preset runs on the default mesh, headless; its last complete breath is compared
-with the bands in :data:`BANDS` (sources in ``../shared/physiology.md``). Writes
+Each preset runs headless on the default mesh, or on the one given (e.g. the prepared
+BodyParts3D diaphragm); its last complete breath is compared with the bands in
+:data:`BANDS` (sources in ``../shared/physiology.md``). Writes
 ``validation.csv``, ``validation.md`` and ``validation.png`` (simulated values against
 their bands) into the output folder, and returns the rows.
 """
@@ -81,12 +82,15 @@ def quantities(params, rows: list[dict]) -> dict:
 
 
 def validate(out: Path, presets: list[str] | None = None, breaths: int = 2,
-             arch: str = "cpu", progress=print) -> list[dict]:
+             arch: str = "cpu", progress=print, mesh=None) -> list[dict]:
+    """Run ``presets`` (default: all) for ``breaths`` breaths each on ``mesh`` (a
+    :class:`~taichi_diaphragm.mesh.bundle.DiaphragmMesh`; default: the embedded one) and
+    write the tables and the plot, which name the mesh; returns the rows."""
     from .sim import Simulation
     from .stability import SimulationDiverged
 
     out.mkdir(parents=True, exist_ok=True)
-    mesh = default_mesh()
+    mesh = mesh or default_mesh()
     names = presets or list_presets()
     rows = []
     spontaneous = []   # (VT L, excursion cm) of the spontaneous-mode presets
@@ -128,11 +132,11 @@ def validate(out: Path, presets: list[str] | None = None, breaths: int = 2,
                      "pass": bool(SLOPE.lo <= slope <= SLOPE.hi), "source": SLOPE.source})
         progress(f"validate: excursion-volume slope over {len(spontaneous)} spontaneous "
                  f"presets: {slope:.2f} cm/L")
-    _write(out, rows)
+    _write(out, rows, f"{mesh.name} ({mesh.n_vertices} vertices)")
     return rows
 
 
-def _write(out: Path, rows: list[dict]) -> None:
+def _write(out: Path, rows: list[dict], mesh_name: str) -> None:
     import io
 
     import matplotlib
@@ -146,7 +150,7 @@ def _write(out: Path, rows: list[dict]) -> None:
     w.writerows(rows)
     with atomic_write(out / "validation.csv", "w", newline="") as fh:
         fh.write(buf.getvalue())
-    lines = ["# Validation against published measurements", "",
+    lines = ["# Validation against published measurements", "", f"Mesh: {mesh_name}.", "",
              "| preset | quantity | simulated | band | result | source |",
              "| --- | --- | --- | --- | --- | --- |"]
     for r in rows:
@@ -168,7 +172,8 @@ def _write(out: Path, rows: list[dict]) -> None:
     ax.set_yticklabels([f"{r['preset']}: {r['quantity']}" for r in banded], fontsize=8)
     ax.set_xlim(-0.5, 1.5)
     ax.set_xlabel("position in the literature band (0 = low end, 1 = high end)")
-    ax.set_title("Simulated values against their literature bands")
+    ax.set_title(f"Simulated values against their literature bands\n{mesh_name}",
+                 fontsize=10)
     fig.tight_layout()
     try:
         with atomic_write(out / "validation.png") as fh:

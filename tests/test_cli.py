@@ -278,3 +278,20 @@ def test_breaths_csv_and_report(quiet_run, tmp_path):
         assert img.std() > 10, f"{name} is blank"
     r = cli("report", tmp_path)
     assert r.returncode == 2 and "not a run folder" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_validate_runs_on_the_mesh_given(tmp_path, small_mesh):
+    """`validate --mesh` runs the presets on that mesh and says so in validation.md; a
+    missing mesh file is refused before anything runs."""
+    from taichi_diaphragm.mesh.bundle import DiaphragmMesh
+
+    r = cli("validate", "--arch", "cpu", "--mesh", small_mesh, "--presets", "quiet_breathing",
+            "--breaths", 1, "--out", tmp_path / "v")
+    assert r.returncode in (0, 1) and "Traceback" not in r.stderr, r.stderr
+    mesh = DiaphragmMesh.load(small_mesh)
+    md = (tmp_path / "v" / "validation.md").read_text()
+    assert f"Mesh: {mesh.name} ({mesh.n_vertices} vertices)." in md
+    assert "| quiet_breathing | excursion_cm |" in md
+    r = cli("validate", "--mesh", tmp_path / "nope.ply", "--out", tmp_path / "w")
+    assert r.returncode == 2 and "no such file" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "w").exists()
