@@ -104,6 +104,30 @@ class Model:
         edge_mass = np.where(wi + wj > 0, 1.0 / np.maximum(wi + wj, 1e-300), np.minimum(mi, mj))
         return mass, inv, edge_mass
 
+    def attached_columns(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(ids, colour_ptr)``: the columns with one to three of their corners on an
+        attachment, which the through-thickness sweep holds at the volume floor again
+        after all the columns, :data:`ATTACHED_FLOOR_PASSES` times
+        (:meth:`~taichi_diaphragm.solver.ThroughThickness.sweep`).
+
+        There the attachments' motion can press a column's free corners against it, and
+        two such columns may need their shared corner on opposite sides, so the one
+        pass of the columns leaves one of them inside out. They are listed by how many
+        corners are attached, most first (so the columns with more free corners have
+        the last word), each count colour by colour (:func:`order_by_colour`: no two of
+        a colour share a vertex); ``colour_ptr`` (K + 1,) bounds the K colours in
+        ``ids``. A column with all four corners attached cannot move and is left out."""
+        attached = (~self.free[self.columns]).sum(axis=1) if len(self.columns) else \
+            np.zeros(0, np.int64)
+        ids, ptr = [np.zeros(0, np.int64)], [0]
+        for count in (3, 2, 1):
+            group = np.flatnonzero(attached == count)
+            if len(group):
+                order, colours = order_by_colour(self.columns[group], self.n_vertices)
+                ids.append(group[order])
+                ptr.extend(ptr[-1] + colours[1:])
+        return np.concatenate(ids).astype(np.int32), np.asarray(ptr, np.int32)
+
     def edge_stiffness(self, tissues, constraint: bool = False) -> np.ndarray:
         """k_e = E t g_e (N/m) of every edge; ``constraint``: with E_c, the XPBD modulus."""
         et = np.array([t.constraint_stiffness if constraint else t.membrane_stiffness
@@ -188,9 +212,15 @@ def load_taper(x: np.ndarray, kinematic: np.ndarray, width_mm: float = LOAD_TAPE
 COLUMN_MIN_QUALITY = 0.3
 #: the least volume a link column keeps, as a fraction of its rest volume V0: a hard floor
 #: under its compliant volume constraint (:func:`taichi_diaphragm.solver.volume_floor_step`)
-#: that stops the few columns with three attached corners turning inside out where a
-#: strong contraction folds the wall at the ribs
+#: that stops a column turning inside out where a strong contraction folds the wall at
+#: the ribs or stretches it at the sternum (see :meth:`Model.attached_columns`)
 COLUMN_VOLUME_FLOOR = 0.2
+#: how many times a sweep holds the attached columns at the floor after all the columns
+#: (:meth:`Model.attached_columns`). Two columns that need their shared corner on
+#: opposite sides meet only in a narrow wedge, which alternating projections approach
+#: pass by pass: deep_spontaneous's worst column kept -0.11 V0 after one pass, 0.13
+#: after two, 0.16 after three (default mesh, every 5 steps)
+ATTACHED_FLOOR_PASSES = 2
 
 
 def order_by_colour(rows: np.ndarray, n_vertices: int):

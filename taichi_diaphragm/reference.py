@@ -10,7 +10,7 @@ import numpy as np
 
 from .config import Params
 from .drivers import AttachmentAxes, advance_phase, compute_control
-from .model import COLUMN_VOLUME_FLOOR, Model
+from .model import ATTACHED_FLOOR_PASSES, COLUMN_VOLUME_FLOOR, Model
 
 
 class ReferenceSimulation:
@@ -161,7 +161,9 @@ class ReferenceSimulation:
         alpha~ = V0 / (E_c dt^2) and d_lambda = (-C - alpha~ lambda) /
         (sum_k w_k |grad_k V|^2 + alpha~), x_k += w_k d grad_k V with d the larger of
         d_lambda and the volume floor's (V_min - V) / sum_k w_k |grad_k V|^2,
-        V_min = ``COLUMN_VOLUME_FLOOR`` V0.
+        V_min = ``COLUMN_VOLUME_FLOOR`` V0; then the attached columns
+        (``Model.attached_columns``, colour by colour) are held at the floor again,
+        ``ATTACHED_FLOOR_PASSES`` times.
 
         The model lists them colour by colour (``Model.link_colour_ptr`` and
         ``column_colour_ptr``), and the constraints of a colour share no vertex, so each
@@ -189,23 +191,38 @@ class ReferenceSimulation:
                             self.params.tissues.tendon.constraint_modulus])
         for c in column_colours:
             q = m.columns[c]
-            p0, p1, p2, p3 = (x[q[:, k]] for k in range(4))
-            g1 = np.cross(p2 - p0, p3 - p0) / 6
-            g2 = np.cross(p3 - p0, p1 - p0) / 6
-            g3 = np.cross(p1 - p0, p2 - p0) / 6
-            grads = (-(g1 + g2 + g3), g1, g2, g3)
-            w_sum = sum(w[q[:, k]] * np.sum(g * g, axis=1) for k, g in enumerate(grads))
+            grads, w_sum, volume = self.column_state(x, q)
             ok = w_sum > 0
             v0 = m.column_volume[c]
             alpha = v0 / (modulus[m.column_tissue[c]] * dt * dt)
-            volume = np.sum((p1 - p0) * g1, axis=1)
             safe = np.where(ok, w_sum, 1.0)
             d = np.where(ok, (-(volume - v0) - alpha * lam_column[c]) / (safe + alpha), 0.0)
             lam_column[c] += d
             push = np.where(ok, np.maximum(d, (COLUMN_VOLUME_FLOOR * v0 - volume) / safe), 0.0)
             for k, g in enumerate(grads):
                 x[q[:, k]] += (w[q[:, k]] * push)[:, None] * g
+        ids, ptr = m.attached_columns()
+        for lo, hi in list(zip(ptr[:-1], ptr[1:])) * ATTACHED_FLOOR_PASSES:
+            c = ids[lo:hi]
+            grads, w_sum, volume = self.column_state(x, m.columns[c])
+            v_min = COLUMN_VOLUME_FLOOR * m.column_volume[c]
+            push = np.where((w_sum > 0) & (volume < v_min),
+                            (v_min - volume) / np.where(w_sum > 0, w_sum, 1.0), 0.0)
+            for k, g in enumerate(grads):
+                x[m.columns[c, k]] += (w[m.columns[c, k]] * push)[:, None] * g
         return x
+
+    def column_state(self, x, q):
+        """(grad_k V for k = 0..3, sum_k w_k |grad_k V|^2, V) of the columns with corners
+        q (C, 4) at ``x``."""
+        w = self.w
+        p0, p1, p2, p3 = (x[q[:, k]] for k in range(4))
+        g1 = np.cross(p2 - p0, p3 - p0) / 6
+        g2 = np.cross(p3 - p0, p1 - p0) / 6
+        g3 = np.cross(p1 - p0, p2 - p0) / 6
+        grads = (-(g1 + g2 + g3), g1, g2, g3)
+        w_sum = sum(w[q[:, k]] * np.sum(g * g, axis=1) for k, g in enumerate(grads))
+        return grads, w_sum, np.sum((p1 - p0) * g1, axis=1)
 
     def _active(self, it: int, n_muscle: int, n_tendon: int) -> np.ndarray:
         m = self.model

@@ -48,7 +48,7 @@ inspection get a field only when :meth:`SolverBase.forces_field` is first asked 
 import numpy as np
 import taichi as ti
 
-from .model import COLUMN_VOLUME_FLOOR, Model
+from .model import ATTACHED_FLOOR_PASSES, COLUMN_VOLUME_FLOOR, Model
 
 
 @ti.func
@@ -724,7 +724,9 @@ class ThroughThickness:
     Gauss-Seidel sweep over the links and then the columns after each Jacobi pass
     carries the load, and a hard floor under each column's volume
     (:data:`~taichi_diaphragm.model.COLUMN_VOLUME_FLOOR`) stops the strong pull of a
-    deep inspiration squeezing it through zero.
+    deep inspiration squeezing it through zero; the columns at the attachments are held
+    at it again after all the columns
+    (:meth:`~taichi_diaphragm.model.Model.attached_columns`).
 
     The links and the columns are listed colour by colour
     (:func:`~taichi_diaphragm.model.order_by_colour`): no two of a colour share a
@@ -775,6 +777,10 @@ class ThroughThickness:
         self.column = ti.Vector.field(4, ti.i32, shape=self.n_columns)
         self.column_volume = ti.field(float, shape=self.n_columns)  # V0, negative: tendon
         self.column_lam = ti.field(float, shape=self.n_columns)
+        # Model.attached_columns, room for all: painted attachments change them
+        self.attached = ti.field(ti.i32, shape=self.n_columns)
+        self.n_attached = ti.field(ti.i32, shape=())
+        self.attached_colours = [0]
         self.upload(model)
 
     def fits(self, model: Model) -> bool:
@@ -792,6 +798,10 @@ class ThroughThickness:
         self.column.from_numpy(model.columns.astype(np.int32))
         self.column_volume.from_numpy(np.where(model.column_tissue == 1, -1.0, 1.0)
                                       * model.column_volume)
+        ids, ptr = model.attached_columns()
+        self.attached.from_numpy(np.pad(ids, (0, self.n_columns - len(ids))))
+        self.n_attached[None] = len(ids)
+        self.attached_colours = ptr.tolist()
 
     def relax(self, x, first: bool, alpha, beta) -> None:
         """One Gauss-Seidel sweep in place on ``x`` (:meth:`sweep`): serially, or colour
@@ -803,6 +813,9 @@ class ThroughThickness:
             self.relax_link_colour(x, lo, hi, int(first), *alpha)
         for lo, hi in zip(self.column_colours[:-1], self.column_colours[1:]):
             self.relax_column_colour(x, lo, hi, int(first), *beta)
+        for _ in range(ATTACHED_FLOOR_PASSES):
+            for lo, hi in zip(self.attached_colours[:-1], self.attached_colours[1:]):
+                self.floor_attached_colour(x, lo, hi)
 
     @ti.kernel
     def relax_through_thickness(self, x: ti.template(), first: ti.i32, alpha_muscle: float,
@@ -826,18 +839,38 @@ class ThroughThickness:
         for c in range(lo, hi):
             self.project_column(x, c, first, beta_muscle, beta_tendon)
 
+    @ti.kernel
+    def floor_attached_colour(self, x: ti.template(), lo: ti.i32, hi: ti.i32):
+        """The attached columns lo .. hi - 1 (one colour of
+        :meth:`~taichi_diaphragm.model.Model.attached_columns`) held at the volume floor
+        at once, in place on ``x`` (:meth:`floor_column`)."""
+        for k in range(lo, hi):
+            self.floor_column(x, self.attached[k])
+
     @ti.func
     def sweep(self, x: ti.template(), first, alpha_muscle, alpha_tendon, beta_muscle,
               beta_tendon):
         """One serial Gauss-Seidel sweep in place on ``x``: every link
         (:meth:`project_link`), then every column (:meth:`project_column`), in the
-        model's order; ``first`` starts the step's multipliers at 0."""
+        model's order, then the attached columns at the floor again
+        (:meth:`floor_attached`); ``first`` starts the step's multipliers at 0."""
         ti.loop_config(serialize=True)
         for l in range(self.n_links):
             self.project_link(x, l, first, alpha_muscle, alpha_tendon)
         ti.loop_config(serialize=True)
         for c in range(self.n_columns):
             self.project_column(x, c, first, beta_muscle, beta_tendon)
+        self.floor_attached(x, self.n_attached[None])
+
+    @ti.func
+    def floor_attached(self, x: ti.template(), n):
+        """The n attached columns, most attached corners first
+        (:meth:`~taichi_diaphragm.model.Model.attached_columns`), held at the volume
+        floor serially, :data:`~taichi_diaphragm.model.ATTACHED_FLOOR_PASSES` times, in
+        place on ``x`` (:meth:`floor_column`)."""
+        ti.loop_config(serialize=True)
+        for r in range(ATTACHED_FLOOR_PASSES * n):
+            self.floor_column(x, self.attached[r % n])
 
     @ti.func
     def project_link(self, x: ti.template(), l, first, alpha_muscle, alpha_tendon):
@@ -875,22 +908,43 @@ class ThroughThickness:
         :data:`~taichi_diaphragm.model.COLUMN_VOLUME_FLOOR` V0 at least, a hard constraint (d_min,
         :func:`volume_floor_step`) whose push does not enter lambda, the compliant
         constraint's multiplier; ``first`` starts that at 0."""
-        s = self.solver
         q = self.column[c]
-        g = tet_volume_gradients(x[q[0]], x[q[1]], x[q[2]], x[q[3]])
+        g, w_sum, volume = self.column_state(x, q)
         v0 = ti.abs(self.column_volume[c])
         beta = beta_tendon if self.column_volume[c] < 0.0 else beta_muscle
         lam = 0.0
         if first == 0:
             lam = self.column_lam[c]
-        w_sum = 0.0
-        for k in ti.static(range(4)):
-            w_sum += s.inv_mass[q[k]] * g[:, k].dot(g[:, k])
         if w_sum > 0.0:
-            volume = (x[q[1]] - x[q[0]]).dot(g[:, 1])
             d_lam = compliant_multiplier_step(volume - v0, w_sum, lam, beta * v0)
             d = ti.max(d_lam, volume_floor_step(volume, COLUMN_VOLUME_FLOOR * v0, w_sum))
-            for k in ti.static(range(4)):
-                x[q[k]] = x[q[k]] + s.inv_mass[q[k]] * d * g[:, k]
+            self.move_column(x, q, d, g)
             lam += d_lam
         self.column_lam[c] = lam
+
+    @ti.func
+    def floor_column(self, x: ti.template(), c):
+        """Column c held at the volume floor alone, in place on ``x``: where V <
+        :data:`~taichi_diaphragm.model.COLUMN_VOLUME_FLOOR` V0, x_k += w_k d_min grad_k V
+        (:func:`volume_floor_step`); its multiplier stays."""
+        q = self.column[c]
+        g, w_sum, volume = self.column_state(x, q)
+        v_min = COLUMN_VOLUME_FLOOR * ti.abs(self.column_volume[c])
+        if w_sum > 0.0 and volume < v_min:
+            self.move_column(x, q, volume_floor_step(volume, v_min, w_sum), g)
+
+    @ti.func
+    def column_state(self, x: ti.template(), q):
+        """(grad V as a 3 x 4 matrix, sum_k w_k |grad_k V|^2, V) of the column with
+        corners q at ``x`` (:func:`tet_volume_gradients`)."""
+        g = tet_volume_gradients(x[q[0]], x[q[1]], x[q[2]], x[q[3]])
+        w_sum = 0.0
+        for k in ti.static(range(4)):
+            w_sum += self.solver.inv_mass[q[k]] * g[:, k].dot(g[:, k])
+        return g, w_sum, (x[q[1]] - x[q[0]]).dot(g[:, 1])
+
+    @ti.func
+    def move_column(self, x: ti.template(), q, d, g):
+        """x_k += w_k d grad_k V for the corners q of a column."""
+        for k in ti.static(range(4)):
+            x[q[k]] = x[q[k]] + self.solver.inv_mass[q[k]] * d * g[:, k]

@@ -190,6 +190,14 @@ class SplitSolver(SerialSolver):
         for k in range(a, b):
             project(self.x, k, *args)
 
+    @ti.func
+    def floor_half(self, h, floor: ti.template(), n):
+        """Half 0 holds the n attached columns at the volume floor, in the serial sweep's
+        order (``floor``: :meth:`~taichi_diaphragm.solver.ThroughThickness.floor_attached`);
+        half 1 has none: they are few (88 of the 6k mesh's 2,971 columns)."""
+        if h == 0:
+            floor(self.x, n)
+
     # ------------------------------------------------------------------ a worker's phases
     @ti.func
     def relax_passes_split(self, g, t, through: ti.template(), compliant, n_muscle,
@@ -197,8 +205,8 @@ class SplitSolver(SerialSolver):
                            beta_tendon):
         """Worker t's phases of max(n_muscle, n_tendon) Jacobi passes from phase g, as
         the serial schedule's :meth:`relax_passes`: the corrections, their sum, then
-        with ``through`` its links and columns colour by colour. Returns the next
-        phase."""
+        with ``through`` its links and columns colour by colour and its attached columns'
+        floors. Returns the next phase."""
         links_from = ti.static(relaxed_links_from(self, through))
         for p in range(ti.max(n_muscle, n_tendon)):
             muscle_on, tendon_on = 1 if p < n_muscle else 0, 1 if p < n_tendon else 0
@@ -220,6 +228,8 @@ class SplitSolver(SerialSolver):
                         g = self.run_phase(g, t, self.project_half,
                                            (through.project_column, columns[c],
                                             columns[c + 1], (first, beta_muscle, beta_tendon)))
+                    g = self.run_phase(g, t, self.floor_half,
+                                       (through.floor_attached, through.n_attached[None]))
         return g
 
     # ------------------------------------------------------------------ kernels

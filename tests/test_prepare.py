@@ -215,20 +215,29 @@ def test_deep_spontaneous_runs_through_its_peak_on_the_real_mesh(prepared):
     """deep_spontaneous on the prepared 6k mesh, one breath: at peak inspiration the
     muscle next to the sternum stretches to a strain of about 8.7 (the thesis's
     buckling artefact), under the preset's limit of 10, and by the end of the breath
-    the largest strain is back under 1."""
+    the largest strain is back under 1. No column turns inside out (measured: none
+    under 0.17 of its volume; -0.83 before the attached columns' passes)."""
     from taichi_diaphragm.config import load_preset
+    from taichi_diaphragm.model import COLUMN_VOLUME_FLOOR
     from taichi_diaphragm.sim import Simulation
     from taichi_diaphragm.stability import edge_strains
 
     mesh, _ = prepared
     p = load_preset("deep_spontaneous")
     sim = Simulation(mesh, p, arch="cpu", warn=lambda *_: None)
-    peak = 0.0
-    for _ in range(20):  # the breath's 2,000 steps; the health check runs every 10
-        sim.step(100)
-        peak = max(peak, float(edge_strains(sim.model, sim.positions()).max()))
+    m = sim.model
+    peak, lowest = 0.0, np.inf
+    for _ in range(100):  # the breath's 2,000 steps; the health check runs every 10
+        sim.step(20)
+        x = sim.positions()
+        peak = max(peak, float(edge_strains(m, x).max()))
+        q = x[m.columns]
+        v = np.einsum("ij,ij->i", q[:, 1] - q[:, 0],
+                      np.cross(q[:, 2] - q[:, 0], q[:, 3] - q[:, 0])) / 6.0
+        lowest = min(lowest, float((v / m.column_volume).min()))
     assert 5.0 < peak < p.solver.max_strain, peak
-    assert edge_strains(sim.model, sim.positions()).max() < 1.0
+    assert edge_strains(m, x).max() < 1.0
+    assert lowest > 0.5 * COLUMN_VOLUME_FLOOR, f"a column kept {lowest:.3f} of its volume"
 
 
 def test_14k_prepares_and_runs(tmp_path):

@@ -342,6 +342,37 @@ def test_the_model_lists_links_and_columns_by_colour():
             assert len(np.unique(v)) == len(v), "two constraints of a colour share a vertex"
 
 
+def test_the_attached_columns_most_attached_first_colour_by_colour():
+    """Model.attached_columns lists exactly the columns with one to three corners on an
+    attachment, three first, then two, then one, each count colour by colour (no two
+    of a colour share a vertex); a running simulation's element takes the new list
+    when regions are painted, in the same fields."""
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+
+    mesh = generate_diaphragm(500)
+    sim = _sim("serial", mesh)
+    m, through = sim.model, sim.through_thickness_element()
+    ids, ptr = m.attached_columns()
+    attached = (~m.free[m.columns]).sum(axis=1)
+    assert sorted(ids) == sorted(np.flatnonzero((attached > 0) & (attached < 4)))
+    assert len(ids) >= 5 and np.all(np.diff(attached[ids]) <= 0)
+    assert ptr[0] == 0 and ptr[-1] == len(ids) and np.all(np.diff(ptr) > 0)
+    for lo, hi in zip(ptr[:-1], ptr[1:]):
+        corners = m.columns[ids[lo:hi]].ravel()
+        assert len(np.unique(corners)) == len(corners), "a colour shares a vertex"
+        assert len(np.unique(attached[ids[lo:hi]])) == 1, "a colour mixes counts"
+    assert through.n_attached[None] == len(ids)
+    region = sim.regions.copy()
+    near = np.flatnonzero(m.free & (m.region == R.MUSCLE))
+    region[near[::3]] = R.STERNAL  # a third of the muscle becomes attachment
+    sim.set_regions(region)
+    assert sim.through_thickness_element() is through
+    ids2, ptr2 = sim.model.attached_columns()
+    assert len(ids2) != len(ids) and through.n_attached[None] == len(ids2)
+    np.testing.assert_array_equal(through.attached.to_numpy()[:len(ids2)], ids2)
+    assert through.attached_colours == ptr2.tolist()
+
+
 def test_a_mesh_without_links_gets_no_colours():
     from taichi_diaphragm.mesh.procedural import generate_diaphragm
 
