@@ -33,6 +33,7 @@ import numpy as np
 import taichi as ti
 
 from .coloring import Colouring, colour_constraints
+from .fields import field, vector_field
 from .solver import ParallelSolver, tissue_compliance_dt2
 
 
@@ -61,7 +62,7 @@ class ColouredGaussSeidel:
                              f"{solver.n}")
         self.solver = solver
         self.colouring = colouring
-        self.order = ti.field(ti.i32, shape=max(solver.n, 1))
+        self.order = field(ti.i32, shape=max(solver.n, 1))
         if solver.n:
             self.order.from_numpy(np.ascontiguousarray(colouring.order, np.int32))
         #: (start, count) in ``order`` of each colour, in sweep order
@@ -77,9 +78,9 @@ class ColouredGaussSeidel:
                              "(ColouredGaussSeidel(solver, colouring, edges=model.edges))")
         ec = colour_constraints(self._edges, self.solver.n)
         e = max(len(self._edges), 1)
-        self.edge_order = ti.field(ti.i32, shape=e)
-        self.edge_ends = ti.Vector.field(2, ti.i32, shape=e)
-        self.edge_lam = ti.field(float, shape=e)
+        self.edge_order = field(ti.i32, shape=e)
+        self.edge_ends = vector_field(2, ti.i32, shape=e)
+        self.edge_lam = field(float, shape=e)
         if len(self._edges):
             self.edge_order.from_numpy(np.ascontiguousarray(ec.order, np.int32))
             self.edge_ends.from_numpy(self._edges)

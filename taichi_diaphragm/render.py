@@ -26,6 +26,7 @@ import numpy as np
 
 from . import regions as R
 from .atomic import atomic_write
+from .fields import field, vector_field
 
 __all__ = [
     "VulkanUnavailable",
@@ -435,15 +436,15 @@ class Renderer:
         self.camera.fov(FOV_DEG)
 
         f32 = ti.f32
-        self._x = ti.Vector.field(3, f32, shape=n_vertices)
-        self._n = ti.Vector.field(3, f32, shape=n_vertices)
-        self._c = ti.Vector.field(3, f32, shape=n_vertices)
-        self._idx = ti.field(ti.i32, shape=faces.size)
+        self._x = vector_field(3, f32, shape=n_vertices)
+        self._n = vector_field(3, f32, shape=n_vertices)
+        self._c = vector_field(3, f32, shape=n_vertices)
+        self._idx = field(ti.i32, shape=faces.size)
         self._idx.from_numpy(faces.reshape(-1))
         self._edge_idx = None
         if edges is not None and len(edges):
             edges = np.ascontiguousarray(edges, dtype=np.int32).reshape(-1)
-            self._edge_idx = ti.field(ti.i32, shape=edges.size)
+            self._edge_idx = field(ti.i32, shape=edges.size)
             self._edge_idx.from_numpy(edges)
 
         self._att_index = np.zeros(0, dtype=np.int64)
@@ -454,8 +455,8 @@ class Renderer:
                 raise ValueError(f"attachment_mask must have {n_vertices} entries, got {mask.shape}")
             self._att_index = np.flatnonzero(mask)
             if len(self._att_index):
-                self._att_x = ti.Vector.field(3, f32, shape=len(self._att_index))
-                self._att_c = ti.Vector.field(3, f32, shape=len(self._att_index))
+                self._att_x = vector_field(3, f32, shape=len(self._att_index))
+                self._att_c = vector_field(3, f32, shape=len(self._att_index))
 
         self._context: list = []  # (vertices mm, x field, idx field, n field, rgb)
         self.set_context_meshes(context_meshes)
@@ -473,10 +474,10 @@ class Renderer:
                 raise ValueError("context mesh faces must index its vertices")
             rgb = np.asarray(rgb, dtype=np.float64).reshape(3)
             muted = tuple(float(c) for c in 0.55 * rgb + 0.45 * np.array([0.6, 0.6, 0.6]))
-            xf = ti.Vector.field(3, ti.f32, shape=len(verts))
-            nf = ti.Vector.field(3, ti.f32, shape=len(verts))
+            xf = vector_field(3, ti.f32, shape=len(verts))
+            nf = vector_field(3, ti.f32, shape=len(verts))
             nf.from_numpy(_vertex_normals(verts, cfaces))
-            idf = ti.field(ti.i32, shape=cfaces.size)
+            idf = field(ti.i32, shape=cfaces.size)
             idf.from_numpy(cfaces.reshape(-1))
             if self._transform is not None:
                 xf.from_numpy(self._normalise(verts).astype(np.float32))

@@ -33,6 +33,7 @@ order of the floating-point additions (``tests/test_serial.py``).
 import numpy as np
 import taichi as ti
 
+from .fields import field, vector_field
 from .model import Model
 from .regions import TISSUE_TENDON
 from .solver import SolverBase, distance_correction
@@ -94,11 +95,11 @@ class SerialSolver(SolverBase):
         super().__init__(model)
         n, e = model.n_vertices, model.n_edges
         self.sheets = model.n_sheet_edges  # edges [0, sheets) are the sheets'
-        self.edge_ends = ti.Vector.field(2, ti.i32, shape=e)
-        self.tendon_from = ti.field(ti.i32, shape=())  # the first tendon edge of the sheets
-        self.degree = ti.field(ti.i32, shape=n)
-        self.dx = ti.Vector.field(3, float, shape=n)
-        self.lam = ti.field(float, shape=e)  # XPBD multiplier of each edge
+        self.edge_ends = vector_field(2, ti.i32, shape=e)
+        self.tendon_from = field(ti.i32, shape=())  # the first tendon edge of the sheets
+        self.degree = field(ti.i32, shape=n)
+        self.dx = vector_field(3, float, shape=n)
+        self.lam = field(float, shape=e)  # XPBD multiplier of each edge
         self.upload(model)
         self.reset()
 

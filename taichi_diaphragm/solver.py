@@ -48,6 +48,7 @@ inspection get a field only when :meth:`SolverBase.forces_field` is first asked 
 import numpy as np
 import taichi as ti
 
+from .fields import field, vector_field
 from .model import ATTACHED_FLOOR_PASSES, COLUMN_VOLUME_FLOOR, Model
 
 
@@ -204,14 +205,14 @@ class SolverBase:
         vec = ti.Vector.field
         # static model
         self.x_rest = vec(3, float, shape=n)
-        self.inv_mass = ti.field(float, shape=n)
-        self.mass = ti.field(float, shape=n)
-        self.region = ti.field(ti.i32, shape=n)
-        self.load_caudal = ti.field(float, shape=n)  # share of the caudal (-Z) load
+        self.inv_mass = field(float, shape=n)
+        self.mass = field(float, shape=n)
+        self.region = field(ti.i32, shape=n)
+        self.load_caudal = field(float, shape=n)  # share of the caudal (-Z) load
         self.load_normal = vec(3, float, shape=n)
-        self.support_area = ti.field(float, shape=n)
-        self.edge_rest = ti.field(float, shape=e)  # rest length, negative on tendon edges
-        self.edge_inv_geom = ti.field(float, shape=e)  # 1 / g_e (k_e = E t / this)
+        self.support_area = field(float, shape=n)
+        self.edge_rest = field(float, shape=e)  # rest length, negative on tendon edges
+        self.edge_inv_geom = field(float, shape=e)  # 1 / g_e (k_e = E t / this)
         # state: x and the velocity's origin x_prev, v = (x - x_prev) / dt after every
         # step (integrate_vertex, velocity)
         self.x = vec(3, float, shape=n)
@@ -221,7 +222,7 @@ class SolverBase:
         # largest edge strain, inf for non-finite positions; f32 whatever the precision,
         # because an f64 atomic_max on Vulkan (lavapipe) wrote garbage into it and into
         # the 4 bytes beside it, while the positions were right
-        self.max_strain = ti.field(ti.f32, shape=())
+        self.max_strain = field(ti.f32, shape=())
 
     def upload(self, m: Model) -> None:
         """Copy the static model into the fields (same sizes); the state is kept."""
@@ -273,7 +274,7 @@ class SolverBase:
     def forces_field(self):
         """The (N,) vec3 field that ``accumulate_spring_forces`` fills, made on first use."""
         if self.force is None:
-            self.force = ti.Vector.field(3, float, shape=self.n)
+            self.force = vector_field(3, float, shape=self.n)
         return self.force
 
     # ------------------------------------------------------------------ kernels
@@ -473,14 +474,14 @@ class ParallelSolver(SolverBase):
     SCHEDULE = "parallel"
 
     def __init__(self, model: Model):
-        self.v = ti.Vector.field(3, float, shape=model.n_vertices)
+        self.v = vector_field(3, float, shape=model.n_vertices)
         super().__init__(model)
         n, e = model.n_vertices, model.n_edges
-        self.adj_ptr = ti.field(ti.i32, shape=n + 1)
-        self.adj_edge = ti.field(ti.i32, shape=2 * e)
-        self.adj_other = ti.field(ti.i32, shape=2 * e)
-        self.x_pred = ti.Vector.field(3, float, shape=n)
-        self.lam = ti.field(float, shape=2 * e)  # XPBD multiplier, one copy per edge end
+        self.adj_ptr = field(ti.i32, shape=n + 1)
+        self.adj_edge = field(ti.i32, shape=2 * e)
+        self.adj_other = field(ti.i32, shape=2 * e)
+        self.x_pred = vector_field(3, float, shape=n)
+        self.lam = field(float, shape=2 * e)  # XPBD multiplier, one copy per edge end
         self.upload(model)
         self.reset()
 
@@ -762,8 +763,8 @@ class ThroughThickness:
         self.link_colours = np.asarray(model.link_colour_ptr).tolist()
         self.column_colours = np.asarray(model.column_colour_ptr).tolist()
         # the same colour starts, for a kernel that loops over the colours
-        self.link_colour_start = ti.field(ti.i32, shape=len(self.link_colours))
-        self.column_colour_start = ti.field(ti.i32, shape=len(self.column_colours))
+        self.link_colour_start = field(ti.i32, shape=len(self.link_colours))
+        self.column_colour_start = field(ti.i32, shape=len(self.column_colours))
         self.link_colour_start.from_numpy(np.asarray(self.link_colours, np.int32))
         self.column_colour_start.from_numpy(np.asarray(self.column_colours, np.int32))
         if getattr(solver, "edge_ends", None) is not None:
@@ -771,15 +772,15 @@ class ThroughThickness:
             self.link_ends, self.link_lam = solver.edge_ends, solver.lam
             self.link_offset, self.owns_links = self.links_from, False
         else:
-            self.link_ends = ti.Vector.field(2, ti.i32, shape=self.n_links)
-            self.link_lam = ti.field(float, shape=self.n_links)
+            self.link_ends = vector_field(2, ti.i32, shape=self.n_links)
+            self.link_lam = field(float, shape=self.n_links)
             self.link_offset, self.owns_links = 0, True
-        self.column = ti.Vector.field(4, ti.i32, shape=self.n_columns)
-        self.column_volume = ti.field(float, shape=self.n_columns)  # V0, negative: tendon
-        self.column_lam = ti.field(float, shape=self.n_columns)
+        self.column = vector_field(4, ti.i32, shape=self.n_columns)
+        self.column_volume = field(float, shape=self.n_columns)  # V0, negative: tendon
+        self.column_lam = field(float, shape=self.n_columns)
         # Model.attached_columns, room for all: painted attachments change them
-        self.attached = ti.field(ti.i32, shape=self.n_columns)
-        self.n_attached = ti.field(ti.i32, shape=())
+        self.attached = field(ti.i32, shape=self.n_columns)
+        self.n_attached = field(ti.i32, shape=())
         self.attached_colours = [0]
         self.upload(model)
 

@@ -36,6 +36,7 @@ writes before another's reads, and the parallel schedule runs there.
 """
 import taichi as ti
 
+from .fields import field, vector_field
 from .model import Model
 from .serial import SerialSolver, is_element, relaxed_links_from
 
@@ -56,11 +57,11 @@ class SplitSolver(SerialSolver):
     SERIAL_LOOPS = False
 
     def __init__(self, model: Model):
-        self.dx2 = ti.Vector.field(3, float, shape=model.n_vertices)
-        self.claimed = ti.field(ti.i32, shape=2)  # the last phase whose task h is claimed
-        self.done = ti.field(ti.i32, shape=2)  # the last phase whose task h is done
-        self.phase_gen = ti.field(ti.i32, shape=())  # the last phase of the last launch
-        self.phase_next = ti.field(ti.i32, shape=())  # ... of this launch
+        self.dx2 = vector_field(3, float, shape=model.n_vertices)
+        self.claimed = field(ti.i32, shape=2)  # the last phase whose task h is claimed
+        self.done = field(ti.i32, shape=2)  # the last phase whose task h is done
+        self.phase_gen = field(ti.i32, shape=())  # the last phase of the last launch
+        self.phase_next = field(ti.i32, shape=())  # ... of this launch
         super().__init__(model)
 
     def reset(self) -> None:

@@ -17,6 +17,7 @@ import yaml
 
 from .. import regions as R
 from ..config import Params, PresetError, list_presets, load_preset, save_preset
+from ..fields import vector_field
 from ..metrics import dome_dz
 from ..stability import SimulationDiverged, UnstableTimeStep
 from . import controls as C
@@ -139,9 +140,9 @@ class App:
         self.renderer.normalise(sim.model.rest_positions)
         self.camera = OrbitCamera()
         self.chart = StripChart(2, window_s=3 * params.breathing.period)
-        self._chart_fields = [ti.Vector.field(2, ti.f32, shape=2 * (self.chart.capacity - 1))
+        self._chart_fields = [vector_field(2, ti.f32, shape=2 * (self.chart.capacity - 1))
                               for _ in range(2)]
-        self._frame_field = ti.Vector.field(2, ti.f32, shape=10)
+        self._frame_field = vector_field(2, ti.f32, shape=10)
         self.running = True
         self.colour_mode = "region"
         self.colour_top = {mode: top for mode, (top, _, _) in COLOUR_SCALES.items()}
