@@ -202,7 +202,7 @@ class SolverBase:
     def __init__(self, model: Model):
         n, e = model.n_vertices, model.n_edges
         self.n, self.e = n, e
-        vec = ti.Vector.field
+        vec = vector_field
         # static model
         self.x_rest = vec(3, float, shape=n)
         self.inv_mass = field(float, shape=n)
@@ -906,9 +906,9 @@ class ThroughThickness:
         a through-thickness strain (V - V0) / V0 at modulus E_c; d_lambda from
         :func:`compliant_multiplier_step` with sum_k w_k |grad_k C|^2, and
         x_k += w_k d grad_k C with d = max(d_lambda, d_min): the column also keeps
-        :data:`~taichi_diaphragm.model.COLUMN_VOLUME_FLOOR` V0 at least, a hard constraint (d_min,
-        :func:`volume_floor_step`) whose push does not enter lambda, the compliant
-        constraint's multiplier; ``first`` starts that at 0."""
+        :data:`~taichi_diaphragm.model.COLUMN_VOLUME_FLOOR` V0 at least, a hard
+        constraint (d_min, :func:`volume_floor_step`) whose push does not enter lambda,
+        the compliant constraint's multiplier; ``first`` starts that at 0."""
         q = self.column[c]
         g, w_sum, volume = self.column_state(x, q)
         v0 = ti.abs(self.column_volume[c])
