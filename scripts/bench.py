@@ -186,42 +186,51 @@ def bytes_per_step(n_vertices: int, n_edges: int, sweeps: int, fbytes: int,
     """Estimated memory traffic of one Simulation.step (XPBD constraints, the default),
     counting every field a kernel streams through once and neighbour accesses (x[j], v[j],
     inv_mass[j], dx[j]) as cache hits (the mesh is ordered ring by ring, so neighbours are
-    close in memory). f = float bytes, i = 4 (int).
+    close in memory). f = float bytes, p = 4f (a point: x, x_prev, v, x_pred, dx and dx2
+    have four lanes, taichi_diaphragm/fields.py), i = 4 (int), u = the serial and split
+    schedules' vertex index in their edge list, 2 under 65,536 vertices, else 4.
 
     parallel (per-vertex gathers, each edge seen from both ends):
-      per vertex: integrate_vertices 25f + 2i (reads x, x_prev, v, x_rest, load_normal,
-      load_caudal, mass, inv_mass, support_area, region, adj_ptr; writes x_prev, x_pred);
-      each sweep 7f + i (src, inv_mass, adj_ptr; writes dst); the velocity 6f (x_prev;
-      writes v), or 12f for finalize_step after an even count;
+      per vertex: integrate_vertices 5p + 10f + 2i (reads x, x_prev, v, x_rest,
+      load_normal, load_caudal, mass, inv_mass, support_area, region, adj_ptr; writes
+      x_prev, x_pred); each sweep 2p + f + i (src, inv_mass, adj_ptr; writes dst); the
+      velocity 2p (x_prev; writes v), or 4p for finalize_step after an even count;
       per edge: forces 2 (2i + 2f) (adj_edge, adj_other, edge_rest, edge_inv_geom), each
       sweep 2 (2i + 4f) (also lambda read and written), health 2 (2i + f)/10.
     serial (edge loops that add to both ends, then vertex loops):
-      per vertex: the prediction (predict_vertices) 25f + i (as above without v, which
-      is (x - x_prev) / dt here, with dx read and cleared instead of adj_ptr, writing x
-      in place), each sweep 13f (x and dx read and written, inv_mass), no velocity pass;
-      per edge: forces 2i + 2f (edge_ends, edge_rest, edge_inv_geom), each sweep 2i + 4f,
-      health (2i + f)/10.
+      per vertex: the prediction (predict_vertices) 6p + 10f + i (as above without v,
+      which is (x - x_prev) / dt here, with dx read and cleared instead of adj_ptr,
+      writing x in place), each sweep 4p + f (x and dx read and written, inv_mass), no
+      velocity pass;
+      per edge: forces 2u + 2f (edge_ends, edge_rest, edge_inv_geom), each sweep
+      2u + 4f, health (2u + f)/10.
     split: as serial, plus the second accumulator dx2 read and cleared per vertex in the
-      prediction and in each sweep, 6f each (the phase counters are a few bytes).
-    All: the health check every 10 steps per vertex (21f + i)/10 (measure_health reads
-    x; the backup copies x, x_prev, v to NumPy); the through-thickness element
-    (solver.through_thickness, each sweep) per link 2i + 4f (ends, edge_rest,
-    edge_inv_geom, lambda read and written), per column 4i + 3f (vertices, V0, lambda).
+      prediction and in each sweep, 2p each (the phase counters are a few bytes).
+    All: the health check every 10 steps per vertex (3p + 9f + i)/10 (measure_health
+    reads x; the backup reads x and x_prev and writes x, x_prev and v into NumPy); the
+    through-thickness element (solver.through_thickness, each sweep) per link 2u + 4f
+    (ends, edge_rest, edge_inv_geom, lambda read and written; u = 4 on the parallel
+    schedule, whose element keeps its own i32 ends), per column 4i + 3f (vertices, V0,
+    lambda).
     """
     f, i = fbytes, 4
-    ends = 2 if schedule == "parallel" else 1   # edge terms computed per end or per edge
+    p = 4 * f
+    u = 2 if schedule != "parallel" and n_vertices < 1 << 16 else 4
+    health = (3 * p + 9 * f + i) / 10
     if schedule == "parallel":
-        per_vertex_fixed = (25 * f + 2 * i) + (21 * f + i) / 10
-        per_vertex_sweep = 7 * f + i
-        velocity = 6 * f if sweeps % 2 else 12 * f
+        ends, u = 2, 4   # edge terms computed per end; the adjacency is i32
+        per_vertex_fixed = (5 * p + 10 * f + 2 * i) + health
+        per_vertex_sweep = 2 * p + f + i
+        velocity = 2 * p if sweeps % 2 else 4 * p
     else:
-        extra = 6 * f if schedule == "split" else 0   # dx2 read and cleared
-        per_vertex_fixed = (25 * f + i) + extra + (21 * f + i) / 10
-        per_vertex_sweep = 13 * f + extra
+        ends = 1
+        extra = 2 * p if schedule == "split" else 0   # dx2 read and cleared
+        per_vertex_fixed = (6 * p + 10 * f + i) + extra + health
+        per_vertex_sweep = 4 * p + f + extra
         velocity = 0
-    per_edge_force = ends * (2 * i + 2 * f) + ends * (2 * i + f) / 10
-    per_edge_sweep = ends * (2 * i + 4 * f)
-    per_link_sweep, per_column_sweep = 2 * i + 4 * f, 4 * i + 3 * f
+    per_edge_force = ends * (2 * u + 2 * f) + ends * (2 * u + f) / 10
+    per_edge_sweep = ends * (2 * u + 4 * f)
+    per_link_sweep, per_column_sweep = 2 * u + 4 * f, 4 * i + 3 * f
     total = (n_vertices * (per_vertex_fixed + sweeps * per_vertex_sweep + velocity)
              + n_edges * (per_edge_force + sweeps * per_edge_sweep)
              + sweeps * (n_links * per_link_sweep + n_columns * per_column_sweep))
@@ -679,7 +688,9 @@ def markdown(R: dict) -> str:
              f"link {tm['serial']['f32']['per_link_sweep']:.0f} / "
              f"{tm['serial']['f64']['per_link_sweep']:.0f} B and per column "
              f"{tm['serial']['f32']['per_column_sweep']:.0f} / "
-             f"{tm['serial']['f64']['per_column_sweep']:.0f} B a sweep; neighbour "
+             f"{tm['serial']['f64']['per_column_sweep']:.0f} B a sweep; positions and "
+             "accumulators as points of four lanes; the serial and split figures with "
+             "2-byte edge ends (meshes under 65,536 vertices; 4 above); neighbour "
              "accesses counted as cache hits. A step whose working set fits in the caches "
              "is bounded by the cache figure, not the DRAM one.")
     L.append("- schedule (`solver.schedule`): serial runs each pass as loops over the edges "

@@ -96,6 +96,7 @@ def main() -> int:
     from taichi_diaphragm.coloring import colour_model
     from taichi_diaphragm.config import load_preset
     from taichi_diaphragm.drivers import peak_phase
+    from taichi_diaphragm.fields import point_field, points_from_numpy, points_to_numpy
     from taichi_diaphragm.mesh.procedural import generate_diaphragm
     from taichi_diaphragm.model import build_model
     from taichi_diaphragm.stability import time_step_report
@@ -134,16 +135,16 @@ def main() -> int:
     finally:
         sim._relax = relax
     ti.sync()
-    x_pred = s.x_pred.to_numpy()
+    x_pred = points_to_numpy(s.x_pred)
     phase, drive = sim.phase, sim.control.drive
     log(f"prediction at step {sim.step_count}, t = {sim.time:.3f} s, phase {phase:.3f}, "
         f"drive {drive:.2f} ({time.perf_counter() - T0:.1f} s)")
 
     edges, rest = model.edges, model.rest_length
     tissue = model.edge_tissue.astype(int)
-    res = lambda f: residuals(f.to_numpy(), edges, rest, tissue)  # noqa: E731
-    a = ti.Vector.field(3, float, shape=model.n_vertices)
-    bb = ti.Vector.field(3, float, shape=model.n_vertices)
+    res = lambda f: residuals(points_to_numpy(f), edges, rest, tissue)  # noqa: E731
+    a = point_field(float, shape=model.n_vertices)
+    bb = point_field(float, shape=model.n_vertices)
     t_col = time.perf_counter()
     colouring = colour_model(model)
     colour_s = time.perf_counter() - t_col
@@ -152,7 +153,7 @@ def main() -> int:
     kinematic = ~model.free
 
     def jacobi(n_muscle, n_tendon, w, record=True):
-        a.from_numpy(x_pred)
+        points_from_numpy(a, x_pred)
         src, dst = a, bb
         curve = [res(src)] if record else []
         for k in range(max(n_muscle, n_tendon)):
@@ -163,7 +164,7 @@ def main() -> int:
         return curve, src
 
     def gauss_seidel(n_muscle, n_tendon, w, record=True):
-        a.from_numpy(x_pred)
+        points_from_numpy(a, x_pred)
         curve = [res(a)] if record else []
         for k in range(max(n_muscle, n_tendon)):
             gs.sweep(a, k < n_muscle, k < n_tendon, w)
@@ -180,8 +181,8 @@ def main() -> int:
     for w in gs_omegas:
         c, f = gauss_seidel(N, N, w)
         curves[f"gs omega={w:g}"] = c
-        moved = np.abs(f.to_numpy()[kinematic] - x_pred[kinematic]).max(initial=0.0)
-        assert moved == 0.0 and np.isfinite(f.to_numpy()).all()
+        moved = np.abs(points_to_numpy(f)[kinematic] - x_pred[kinematic]).max(initial=0.0)
+        assert moved == 0.0 and np.isfinite(points_to_numpy(f)).all()
     thesis = jacobi(n_m, n_t, omega)[0]
     target_res = thesis[-1]
     log(f"Jacobi {n_m}/{n_t} (omega {omega:g}): " + ", ".join(
@@ -278,7 +279,7 @@ def main() -> int:
             f"{steady[-1]['residual']['all']['rms']:.4f}, {steady[-1]['steps_per_s']:.0f} steps/s")
     sim.set_params(params)
 
-    a.from_numpy(x_pred)
+    points_from_numpy(a, x_pred)
     n_time = args.time_iterations
     (jb, jm), (gb, gm) = time_both([run_jacobi, run_gs], n_time)
     timing = {"jacobi_s_per_iteration": jb, "gs_s_per_iteration": gb,

@@ -33,7 +33,7 @@ order of the floating-point additions (``tests/test_serial.py``).
 import numpy as np
 import taichi as ti
 
-from .fields import field, vector_field
+from .fields import field, point_field, vector_field, vertex_index_type, zero_point
 from .model import Model
 from .regions import TISSUE_TENDON
 from .solver import SolverBase, distance_correction
@@ -95,10 +95,10 @@ class SerialSolver(SolverBase):
         super().__init__(model)
         n, e = model.n_vertices, model.n_edges
         self.sheets = model.n_sheet_edges  # edges [0, sheets) are the sheets'
-        self.edge_ends = vector_field(2, ti.i32, shape=e)
+        self.edge_ends = vector_field(2, vertex_index_type(n), shape=e)
         self.tendon_from = field(ti.i32, shape=())  # the first tendon edge of the sheets
         self.degree = field(ti.i32, shape=n)
-        self.dx = vector_field(3, float, shape=n)
+        self.dx = point_field(float, shape=n)
         self.lam = field(float, shape=e)  # XPBD multiplier of each edge
         self.upload(model)
         self.reset()
@@ -111,7 +111,7 @@ class SerialSolver(SolverBase):
         return tissue_order(m)
 
     def upload_topology(self, m: Model, order: np.ndarray) -> None:
-        self.edge_ends.from_numpy(m.edges[order].astype(np.int32))
+        self.edge_ends.from_numpy(m.edges[order].astype(np.int32))  # cast to its type
         self.tendon_from[None] = int(np.count_nonzero(m.edge_tissue[:self.sheets]
                                                       != TISSUE_TENDON))
         self.degree.from_numpy(packed_degrees(m))
@@ -180,7 +180,7 @@ class SerialSolver(SolverBase):
             x_new, x_from = self.integrate_vertex(i, force, integrator, dt, transforms, k)
             self.x_prev[i] = x_from
             self.x[i] = x_new
-            self.dx[i] = ti.Vector([0.0, 0.0, 0.0])
+            self.dx[i] = zero_point()
 
     @ti.func
     def relaxed_sheet_edges(self, muscle_on, tendon_on):
@@ -239,7 +239,7 @@ class SerialSolver(SolverBase):
         ti.loop_config(serialize=True)
         for i in range(self.n):
             self.x[i] = self.averaged_position(i, self.dx[i], muscle_on, tendon_on, omega)
-            self.dx[i] = ti.Vector([0.0, 0.0, 0.0])
+            self.dx[i] = zero_point()
 
     @ti.func
     def averaged_position(self, i, acc, muscle_on, tendon_on, omega):
@@ -290,7 +290,7 @@ class SerialSolver(SolverBase):
         ti.loop_config(serialize=True)
         for i in range(self.n):
             self.x[i] = self.x[i] + self.dx[i]
-            self.dx[i] = ti.Vector([0.0, 0.0, 0.0])
+            self.dx[i] = zero_point()
 
     @ti.func
     def relax_pass(self, through: ti.template(), compliant, muscle_on, tendon_on, omega,

@@ -21,6 +21,7 @@ from .backend import current_threads, init_backend, on_gpu_hardware
 from .config import Params
 from .drivers import (CMH2O_PA, AttachmentAxes, Control, ControlBlock, advance_phase,
                       compute_control)
+from .fields import points_to_numpy
 from .lung import LungModel
 from .mesh.bundle import DiaphragmMesh
 from .metrics import Probes, mean_abdominal_pressure_cmh2o, measure
@@ -355,7 +356,7 @@ class Simulation:
             0 if sp.spring_model == "hooke" else 1, sp.basafa_k2_ratio, sp.basafa_limit_strain,
             self.control.load_caudal, self.control.load_normal,
             p.abdomen.support_stiffness * 1e3, support_stiffening(p), self._state_dt)
-        return out.to_numpy().astype(np.float64)
+        return points_to_numpy(out).astype(np.float64)
 
     def check_health(self) -> None:
         s = self.solver
@@ -431,7 +432,7 @@ class Simulation:
     # ------------------------------------------------------------------ reading
     def positions(self) -> np.ndarray:
         """(N, 3) float64 positions in mm, BodyParts3D frame."""
-        return self.solver.x.to_numpy().astype(np.float64)
+        return points_to_numpy(self.solver.x).astype(np.float64)
 
     def velocities(self) -> np.ndarray:
         """(N, 3) float64 velocities in mm/s, (x - x_prev) / dt."""

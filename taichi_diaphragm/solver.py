@@ -48,7 +48,8 @@ inspection get a field only when :meth:`SolverBase.forces_field` is first asked 
 import numpy as np
 import taichi as ti
 
-from .fields import field, vector_field
+from .fields import (cross_points, field, point, point_field, points_from_numpy, vector_field,
+                     zero_point)
 from .model import ATTACHED_FLOOR_PASSES, COLUMN_VOLUME_FLOOR, Model
 
 
@@ -167,15 +168,16 @@ def volume_floor_step(volume, v_min, w_sum):
 @ti.func
 def tet_volume_gradients(p0, p1, p2, p3):
     """Gradients of V = (p1 - p0) . ((p2 - p0) x (p3 - p0)) / 6, the signed volume of
-    tetrahedron p0 p1 p2 p3, as the columns of a 3 x 4 matrix:
+    tetrahedron p0 p1 p2 p3 (points, :func:`~taichi_diaphragm.fields.point`), as the
+    columns of a 4 x 4 matrix (its last row 0):
 
     grad_1 = (p2 - p0) x (p3 - p0) / 6, grad_2 = (p3 - p0) x (p1 - p0) / 6,
     grad_3 = (p1 - p0) x (p2 - p0) / 6, grad_0 = -(grad_1 + grad_2 + grad_3);
     V = (p1 - p0) . grad_1.
     """
-    g1 = (p2 - p0).cross(p3 - p0) / 6.0
-    g2 = (p3 - p0).cross(p1 - p0) / 6.0
-    g3 = (p1 - p0).cross(p2 - p0) / 6.0
+    g1 = cross_points(p2 - p0, p3 - p0) / 6.0
+    g2 = cross_points(p3 - p0, p1 - p0) / 6.0
+    g3 = cross_points(p1 - p0, p2 - p0) / 6.0
     g0 = -(g1 + g2 + g3)
     return ti.Matrix.cols([g0, g1, g2, g3])
 
@@ -203,7 +205,7 @@ class SolverBase:
         n, e = model.n_vertices, model.n_edges
         self.n, self.e = n, e
         vec = vector_field
-        # static model
+        # static model (its vectors are read once a vertex a step, and stay 3-vectors)
         self.x_rest = vec(3, float, shape=n)
         self.inv_mass = field(float, shape=n)
         self.mass = field(float, shape=n)
@@ -214,9 +216,9 @@ class SolverBase:
         self.edge_rest = field(float, shape=e)  # rest length, negative on tendon edges
         self.edge_inv_geom = field(float, shape=e)  # 1 / g_e (k_e = E t / this)
         # state: x and the velocity's origin x_prev, v = (x - x_prev) / dt after every
-        # step (integrate_vertex, velocity)
-        self.x = vec(3, float, shape=n)
-        self.x_prev = vec(3, float, shape=n)
+        # step (integrate_vertex, velocity); points, (x, y, z, 0) (fields.point_field)
+        self.x = point_field(float, shape=n)
+        self.x_prev = point_field(float, shape=n)
         self.force = None                       # allocated by forces_field()
         # diagnostics
         # largest edge strain, inf for non-finite positions; f32 whatever the precision,
@@ -254,14 +256,21 @@ class SolverBase:
         self.inv_mass.from_numpy(inv_mass)
 
     def reset(self) -> None:
-        self.x.copy_from(self.x_rest)
-        self.x_prev.copy_from(self.x_rest)
+        self.start_at_rest()
 
     def load_state(self, x: np.ndarray, x_prev: np.ndarray, v: np.ndarray) -> None:
         """Set the state from (N, 3) arrays, as :meth:`export_state` gives them; ``v``
         must be (x - x_prev) / dt (the schedules that keep no ``v`` derive it)."""
-        self.x.from_numpy(x)
-        self.x_prev.from_numpy(x_prev)
+        points_from_numpy(self.x, x)
+        points_from_numpy(self.x_prev, x_prev)
+
+    @ti.kernel
+    def start_at_rest(self):
+        """x = x_prev = x_rest: at rest."""
+        ti.loop_config(serialize=self.SERIAL_LOOPS)
+        for i in range(self.n):
+            self.x[i] = point(self.x_rest[i])
+            self.x_prev[i] = self.x[i]
 
     @ti.kernel
     def rescale_velocity_origin(self, ratio: float):
@@ -272,9 +281,10 @@ class SolverBase:
             self.x_prev[i] = self.x[i] - ratio * (self.x[i] - self.x_prev[i])
 
     def forces_field(self):
-        """The (N,) vec3 field that ``accumulate_spring_forces`` fills, made on first use."""
+        """The (N,) point field that ``accumulate_spring_forces`` fills, made on first
+        use."""
         if self.force is None:
-            self.force = vector_field(3, float, shape=self.n)
+            self.force = point_field(float, shape=self.n)
         return self.force
 
     # ------------------------------------------------------------------ kernels
@@ -330,11 +340,11 @@ class SolverBase:
         """F_ext - drag m_i v_i + the abdomen's reaction under the loaded area
         (:func:`abdominal_reaction`, A_i = ``support_area``, zero elsewhere): eq. 22
         without its edge terms; v_i from :meth:`velocity`."""
-        f = load_normal * self.load_normal[i]
+        f = load_normal * point(self.load_normal[i])
         f[2] -= load_caudal * self.load_caudal[i]
         f -= drag * self.mass[i] * self.velocity(i, inv_dt)
-        f += abdominal_reaction(self.x[i] - self.x_rest[i], self.support_area[i], support,
-                                stiffening)
+        f += abdominal_reaction(self.x[i] - point(self.x_rest[i]), self.support_area[i],
+                                support, stiffening)
         return f
 
     @ti.func
@@ -355,12 +365,12 @@ class SolverBase:
     def attachment_position(self, i, transforms: ti.template(), k):
         """x_i = R_g x_i^rest + t_g, the rigid transform [R | t] of vertex i's region g at
         step k of the block (``transforms``: the (K, N_REGIONS, 3, 4) array of a
-        :class:`~taichi_diaphragm.drivers.ControlBlock`, a kernel argument)."""
+        :class:`~taichi_diaphragm.drivers.ControlBlock`, a kernel argument), as a point."""
         g = self.region[i]
         p = self.x_rest[i]
-        return ti.Vector([transforms[k, g, r, 0] * p[0] + transforms[k, g, r, 1] * p[1]
-                          + transforms[k, g, r, 2] * p[2] + transforms[k, g, r, 3]
-                          for r in ti.static(range(3))])
+        return point(ti.Vector([transforms[k, g, r, 0] * p[0] + transforms[k, g, r, 1] * p[1]
+                                + transforms[k, g, r, 2] * p[2] + transforms[k, g, r, 3]
+                                for r in ti.static(range(3))]))
 
     @ti.func
     def velocity(self, i, inv_dt):
@@ -474,13 +484,13 @@ class ParallelSolver(SolverBase):
     SCHEDULE = "parallel"
 
     def __init__(self, model: Model):
-        self.v = vector_field(3, float, shape=model.n_vertices)
+        self.v = point_field(float, shape=model.n_vertices)
         super().__init__(model)
         n, e = model.n_vertices, model.n_edges
         self.adj_ptr = field(ti.i32, shape=n + 1)
         self.adj_edge = field(ti.i32, shape=2 * e)
         self.adj_other = field(ti.i32, shape=2 * e)
-        self.x_pred = vector_field(3, float, shape=n)
+        self.x_pred = point_field(float, shape=n)
         self.lam = field(float, shape=2 * e)  # XPBD multiplier, one copy per edge end
         self.upload(model)
         self.reset()
@@ -496,7 +506,7 @@ class ParallelSolver(SolverBase):
 
     def load_state(self, x: np.ndarray, x_prev: np.ndarray, v: np.ndarray) -> None:
         super().load_state(x, x_prev, v)
-        self.v.from_numpy(v)
+        points_from_numpy(self.v, v)
 
     @ti.func
     def velocity(self, i, inv_dt):
@@ -548,7 +558,7 @@ class ParallelSolver(SolverBase):
         the block ``transforms``) from the gathered forces; ``x`` is only read, so the
         gathers see one consistent state, and ``x_prev`` takes the velocity's origin."""
         for i in range(self.n):
-            force = ti.Vector([0.0, 0.0, 0.0])
+            force = zero_point()
             if self.inv_mass[i] != 0.0:
                 force = self.vertex_force(i, et_muscle, et_tendon, viscosity,
                                           spring_damping, drag, spring_model, k2_ratio,
@@ -564,7 +574,7 @@ class ParallelSolver(SolverBase):
         (eqs. 45-46) over its n_i active edges; kinematic vertices stay."""
         xi = src[i]
         wi = self.inv_mass[i]
-        acc = ti.Vector([0.0, 0.0, 0.0])
+        acc = zero_point()
         count = 0
         if wi > 0.0:
             for a in range(self.adj_ptr[i], self.adj_ptr[i + 1]):
@@ -595,7 +605,7 @@ class ParallelSolver(SolverBase):
         """
         xi = src[i]
         wi = self.inv_mass[i]
-        acc = ti.Vector([0.0, 0.0, 0.0])
+        acc = zero_point()
         if wi > 0.0:
             deg_i = self.adj_ptr[i + 1] - self.adj_ptr[i]
             for a in range(self.adj_ptr[i], self.adj_ptr[i + 1]):
@@ -936,7 +946,7 @@ class ThroughThickness:
 
     @ti.func
     def column_state(self, x: ti.template(), q):
-        """(grad V as a 3 x 4 matrix, sum_k w_k |grad_k V|^2, V) of the column with
+        """(grad V as a 4 x 4 matrix, sum_k w_k |grad_k V|^2, V) of the column with
         corners q at ``x`` (:func:`tet_volume_gradients`)."""
         g = tet_volume_gradients(x[q[0]], x[q[1]], x[q[2]], x[q[3]])
         w_sum = 0.0

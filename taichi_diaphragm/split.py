@@ -36,7 +36,7 @@ writes before another's reads, and the parallel schedule runs there.
 """
 import taichi as ti
 
-from .fields import field, vector_field
+from .fields import field, point_field, zero_point
 from .model import Model
 from .serial import SerialSolver, is_element, relaxed_links_from
 
@@ -57,7 +57,7 @@ class SplitSolver(SerialSolver):
     SERIAL_LOOPS = False
 
     def __init__(self, model: Model):
-        self.dx2 = vector_field(3, float, shape=model.n_vertices)
+        self.dx2 = point_field(float, shape=model.n_vertices)
         self.claimed = field(ti.i32, shape=2)  # the last phase whose task h is claimed
         self.done = field(ti.i32, shape=2)  # the last phase whose task h is done
         self.phase_gen = field(ti.i32, shape=())  # the last phase of the last launch
@@ -127,8 +127,8 @@ class SplitSolver(SerialSolver):
     def take_sum(self, i):
         """dx_i + dx2_i, and both cleared."""
         acc = self.dx[i] + self.dx2[i]
-        self.dx[i] = ti.Vector([0.0, 0.0, 0.0])
-        self.dx2[i] = ti.Vector([0.0, 0.0, 0.0])
+        self.dx[i] = zero_point()
+        self.dx2[i] = zero_point()
         return acc
 
     @ti.func

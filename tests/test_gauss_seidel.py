@@ -6,6 +6,7 @@ import pytest
 
 from taichi_diaphragm.backend import init_backend
 from taichi_diaphragm.coloring import colour_model
+from taichi_diaphragm.fields import points_from_numpy, points_to_numpy
 from taichi_diaphragm.model import model_from_springs
 
 
@@ -52,10 +53,10 @@ def gs_run(network, sweeps, muscle_on=True, tendon_on=True, omega=1.0):
 
     model, solver, x0 = network
     gs = ColouredGaussSeidel(solver, colour_model(model))
-    solver.x.from_numpy(x0)
+    points_from_numpy(solver.x, x0)
     for _ in range(sweeps):
         gs.sweep(solver.x, muscle_on, tendon_on, omega)
-    return solver.x.to_numpy(), gs
+    return points_to_numpy(solver.x), gs
 
 
 def test_sweep_reduces_residual_keeps_attachments_no_nan(network):
@@ -87,13 +88,13 @@ def test_relax_schedule_and_velocities(network):
 
     model, s, x0 = network
     gs = ColouredGaussSeidel(s, colour_model(model))
-    s.x_prev.from_numpy(x0)
-    s.x.from_numpy(x0)
+    points_from_numpy(s.x_prev, x0)
+    points_from_numpy(s.x, x0)
     assert gs.relax(s.x, 2, 5, 1.0) == 5
     dt = 1e-3
     s.update_velocities(dt)
-    x = s.x.to_numpy()
-    np.testing.assert_allclose(s.v.to_numpy(), (x - x0) / dt, rtol=1e-4, atol=1e-2)
+    x = points_to_numpy(s.x)
+    np.testing.assert_allclose(points_to_numpy(s.v), (x - x0) / dt, rtol=1e-4, atol=1e-2)
     with pytest.raises(ValueError):
         ColouredGaussSeidel(s, colour_model(model_from_springs(
             np.zeros((2, 3)) + [[0, 0, 0], [1, 0, 0]], [[0, 1]], mass=[1.0, 1.0],

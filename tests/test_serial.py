@@ -8,6 +8,7 @@ import pytest
 
 from taichi_diaphragm.config import Params, PresetError, from_dict, load_preset, to_dict
 from taichi_diaphragm import regions as R
+from taichi_diaphragm.fields import points_from_numpy
 from taichi_diaphragm.model import build_model
 from taichi_diaphragm.serial import packed_degrees, tissue_order
 from taichi_diaphragm.sim import SERIAL_MAX_VERTICES, Simulation, pick_schedule
@@ -411,7 +412,7 @@ def test_a_non_finite_position_is_caught_and_rolled_back(schedule):
     good, good_v = sim.positions(), sim.velocities()
     x = good.copy()
     x[int(np.flatnonzero(sim.model.free)[3])] = np.nan
-    sim.solver.x.from_numpy(x)
+    points_from_numpy(sim.solver.x, x)
     with pytest.raises(SimulationDiverged, match="non-finite positions"):
         sim.step(10)
     assert sim.step_count == 10
@@ -451,11 +452,11 @@ def test_an_edge_between_two_attachments_is_not_a_runaway_strain(schedule):
     v = inner[0]
     pulled = _pulled(x, m, v, next(u for u in ends[v] if u != v), 0.5)
     assert edge_strains(m, pulled).max() < 0.2  # NumPy's view of the same rule
-    sim.solver.x.from_numpy(pulled)
+    points_from_numpy(sim.solver.x, pulled)
     sim.check_health()
-    sim.solver.x.from_numpy(x)
+    points_from_numpy(sim.solver.x, x)
     f = int(np.flatnonzero(m.free & (m.region == R.MUSCLE))[0])
-    sim.solver.x.from_numpy(_pulled(x, m, f, next(u for u in ends[f] if u != f), 0.5))
+    points_from_numpy(sim.solver.x, _pulled(x, m, f, next(u for u in ends[f] if u != f), 0.5))
     with pytest.raises(SimulationDiverged, match=rf"runaway strain [0-9.]+ > solver.max_strain"
                                                  rf" 0.2, on the .*vertex {f} \(muscle\)"):
         sim.check_health()
