@@ -19,7 +19,7 @@ thesis's 2/5 step skip the muscle edges without looking at them (docs/benchmarks
 
 The velocity is not stored: the state is x and x_prev, and a force that needs v reads
 (x - x_prev) / dt (:meth:`~taichi_diaphragm.solver.SolverBase.velocity`), which saves
-12 B a vertex and the loop that would set it.
+a point (16 B in f32) a vertex and the loop that would set it.
 
 Since nothing here is parallel, a whole block of steps, forces and passes, is one
 launch (:meth:`SerialSolver.advance_steps`) over the stacked controls of its
