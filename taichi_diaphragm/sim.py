@@ -21,7 +21,7 @@ from .backend import current_threads, init_backend, on_gpu_hardware
 from .config import Params
 from .drivers import (CMH2O_PA, AttachmentAxes, Control, ControlBlock, advance_phase,
                       compute_control)
-from .fields import points_to_numpy
+from .fields import points_from_numpy, points_to_numpy
 from .lung import LungModel
 from .mesh.bundle import DiaphragmMesh
 from .metrics import Probes, mean_abdominal_pressure_cmh2o, measure
@@ -341,10 +341,11 @@ class Simulation:
         """Run the CDM alone on the current positions (no forces, no time step; the
         velocities are left as they are: x_prev moves with x)."""
         s = self.solver
-        before = s.x.to_numpy()
+        before = points_to_numpy(s.x)
         s.start_from_positions()
         self._relax(n_muscle, n_tendon, omega, self._state_dt, finalize=False)
-        s.x_prev.from_numpy(s.x_prev.to_numpy() + (s.x.to_numpy() - before))
+        moved = points_to_numpy(s.x) - before
+        points_from_numpy(s.x_prev, points_to_numpy(s.x_prev) + moved)
 
     def forces(self) -> np.ndarray:
         """(N, 3) forces (mN) of eq. 22 at the current state, for inspection."""
