@@ -166,6 +166,13 @@ def volume_floor_step(volume, v_min, w_sum):
 
 
 @ti.func
+def tet_volume(p0, p1, p2, p3):
+    """V = (p1 - p0) . ((p2 - p0) x (p3 - p0)) / 6, the signed volume of tetrahedron
+    p0 p1 p2 p3 (points), as :func:`tet_volume_gradients` gives it with its grad_1."""
+    return (p1 - p0).dot(cross_points(p2 - p0, p3 - p0) / 6.0)
+
+
+@ti.func
 def tet_volume_gradients(p0, p1, p2, p3):
     """Gradients of V = (p1 - p0) . ((p2 - p0) x (p3 - p0)) / 6, the signed volume of
     tetrahedron p0 p1 p2 p3 (points, :func:`~taichi_diaphragm.fields.point`), as the
@@ -937,12 +944,14 @@ class ThroughThickness:
     def floor_column(self, x: ti.template(), c):
         """Column c held at the volume floor alone, in place on ``x``: where V <
         :data:`~taichi_diaphragm.model.COLUMN_VOLUME_FLOOR` V0, x_k += w_k d_min grad_k V
-        (:func:`volume_floor_step`); its multiplier stays."""
+        (:func:`volume_floor_step`); its multiplier stays. The volume alone
+        (:func:`tet_volume`) decides; the gradients follow only under the floor."""
         q = self.column[c]
-        g, w_sum, volume = self.column_state(x, q)
         v_min = COLUMN_VOLUME_FLOOR * ti.abs(self.column_volume[c])
-        if w_sum > 0.0 and volume < v_min:
-            self.move_column(x, q, volume_floor_step(volume, v_min, w_sum), g)
+        if tet_volume(x[q[0]], x[q[1]], x[q[2]], x[q[3]]) < v_min:
+            g, w_sum, volume = self.column_state(x, q)
+            if w_sum > 0.0 and volume < v_min:
+                self.move_column(x, q, volume_floor_step(volume, v_min, w_sum), g)
 
     @ti.func
     def column_state(self, x: ti.template(), q):
