@@ -699,8 +699,8 @@ def markdown(R: dict) -> str:
              "thread of its own, the two meeting after each loop, and a block in one "
              "launch; parallel gathers per vertex on every thread, one launch a pass. "
              "Other backends than the CPU run the parallel one. The through-thickness "
-             "sweep is one serial loop, except on a hardware GPU, where it runs one launch "
-             "per colour (marked \"coloured sweep\"; `scripts/bench_sweep.py`).")
+             "sweep is one serial loop, except on a hardware GPU, where it runs one parallel "
+             "loop per colour in one launch (marked \"coloured sweep\"; `scripts/bench_sweep.py`).")
     L.append("")
     L.append("| vertices | edges | links | backend | prec | schedule | steps/s | spread (min-max) "
              "| ms/step | ns/edge-iter | NumPy steps/s | vs NumPy | fields B/vertex "

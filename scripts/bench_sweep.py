@@ -1,6 +1,7 @@
 #!/usr/bin/env python
-"""The through-thickness sweep, serial (one launch) against colour by colour (one
-parallel launch per colour, as on a GPU), physics steps per second on one backend.
+"""The through-thickness sweep, serial (one loop) against colour by colour (one
+parallel loop per colour, as on a GPU), each one launch a sweep, physics steps per
+second on one backend.
 
 One ``quiet_breathing`` simulation on the parallel schedule switches
 ``ThroughThickness.coloured`` between timed blocks, so both see the same machine noise;

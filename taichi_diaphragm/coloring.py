@@ -125,6 +125,20 @@ def colour_constraints(rows: np.ndarray, n_vertices: int) -> Colouring:
     return Colouring(colour=colour, order=grouped, ptr=gptr)
 
 
+def colour_bound(rows: np.ndarray, n_vertices: int) -> int:
+    """The most colours :func:`colour_constraints` can give any subset of ``rows``:
+    1 + the most rows that one row shares a vertex with, sum over its vertices v of
+    (rows at v - 1). A row takes the lowest colour that none of those has, and a subset
+    has no more of them. 0 for no rows."""
+    r = np.asarray(rows, np.int64)
+    if r.ndim == 1:
+        r = r[:, None]
+    if not r.size:
+        return 0
+    at = np.bincount(r.ravel(), minlength=n_vertices)
+    return int((at[r] - 1).sum(axis=1).max()) + 1
+
+
 def conflicts(edges: np.ndarray, colour: np.ndarray) -> np.ndarray:
     """Indices of the edges whose two ends have the same colour (empty for a valid
     colouring; self-loops are not counted)."""

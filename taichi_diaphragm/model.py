@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import regions as R
-from .coloring import colour_constraints
+from .coloring import colour_bound, colour_constraints
 from .config import PRESSURES
 from .mesh.bundle import BOTTOM, TOP, DiaphragmMesh, MeshError
 
@@ -120,13 +120,19 @@ class Model:
         attached = (~self.free[self.columns]).sum(axis=1) if len(self.columns) else \
             np.zeros(0, np.int64)
         ids, ptr = [np.zeros(0, np.int64)], [0]
-        for count in (3, 2, 1):
+        for count in ATTACHED_CORNERS:
             group = np.flatnonzero(attached == count)
             if len(group):
                 order, colours = order_by_colour(self.columns[group], self.n_vertices)
                 ids.append(group[order])
                 ptr.extend(ptr[-1] + colours[1:])
         return np.concatenate(ids).astype(np.int32), np.asarray(ptr, np.int32)
+
+    def attached_colour_bound(self) -> int:
+        """The most colours :meth:`attached_columns` can have, whatever the regions: a
+        :func:`~taichi_diaphragm.coloring.colour_bound` of all the columns for each
+        count of attached corners."""
+        return len(ATTACHED_CORNERS) * colour_bound(self.columns, self.n_vertices)
 
     def edge_stiffness(self, tissues, constraint: bool = False) -> np.ndarray:
         """k_e = E t g_e (N/m) of every edge; ``constraint``: with E_c, the XPBD modulus."""
@@ -221,6 +227,8 @@ COLUMN_VOLUME_FLOOR = 0.2
 #: pass by pass: deep_spontaneous's worst column kept -0.11 V0 after one pass, 0.13
 #: after two, 0.16 after three (default mesh, every 5 steps)
 ATTACHED_FLOOR_PASSES = 2
+#: the counts of attached corners that :meth:`Model.attached_columns` lists, in its order
+ATTACHED_CORNERS = (3, 2, 1)
 
 
 def order_by_colour(rows: np.ndarray, n_vertices: int):
@@ -230,7 +238,7 @@ def order_by_colour(rows: np.ndarray, n_vertices: int):
 
     No two constraints of a colour share a vertex, so a serial Gauss-Seidel sweep in
     this order does for every constraint the arithmetic of projecting each colour at
-    once, in parallel: the CPU's serial sweep and a GPU's launch per colour agree. Consecutive
+    once, in parallel: the CPU's serial sweep and a GPU's loop per colour agree. Consecutive
     rows of a colour share no vertex either, so a CPU overlaps their arithmetic instead
     of waiting for each one's result."""
     c = colour_constraints(rows, n_vertices)

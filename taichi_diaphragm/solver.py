@@ -11,7 +11,7 @@ Per step (thesis Algorithm 1, "MSM followed by CDM"):
    (``relax_compliant_constraints``). With ``solver.through_thickness`` (XPBD) the Jacobi
    passes leave the links out, and after each one a Gauss-Seidel sweep solves the links
    and the column volumes (:class:`ThroughThickness`: one serial loop, or on a GPU one
-   launch per colour).
+   parallel loop per colour, in one launch).
    With ``solver.sweep: gauss_seidel`` the constraints are swept by colour instead
    (:mod:`taichi_diaphragm.gauss_seidel`).
 3. the velocity, v = (x - x_prev) / dt, from the step's motion: the state is x and
@@ -749,9 +749,9 @@ class ThroughThickness:
     The links and the columns are listed colour by colour
     (:func:`~taichi_diaphragm.model.order_by_colour`): no two of a colour share a
     vertex. A sweep is either one serial loop over them (:meth:`relax_through_thickness`,
-    one launch, for the CPU) or one parallel launch per colour (:meth:`relax_link_colour`,
-    :meth:`relax_column_colour`, for a GPU, which would run a serial loop on one of its
-    threads); both do the same arithmetic for every constraint, so they agree to
+    for the CPU) or one parallel loop per colour (:meth:`relax_colour_by_colour`, for a
+    GPU, which would run a serial loop on one of its threads), each one launch; both do
+    the same arithmetic for every constraint, so they agree to
     rounding (5e-12 mm after 40 steps in f64, ``tests/test_serial.py``). :attr:`coloured`
     picks one and may change at any time.
 
@@ -799,6 +799,8 @@ class ThroughThickness:
         self.attached = field(ti.i32, shape=self.n_columns)
         self.n_attached = field(ti.i32, shape=())
         self.attached_colours = [0]
+        # ... and where their colours start, room for as many as they can have
+        self.attached_colour_start = field(ti.i32, shape=model.attached_colour_bound() + 1)
         self.upload(model)
 
     def fits(self, model: Model) -> bool:
@@ -820,20 +822,18 @@ class ThroughThickness:
         self.attached.from_numpy(np.pad(ids, (0, self.n_columns - len(ids))))
         self.n_attached[None] = len(ids)
         self.attached_colours = ptr.tolist()
+        self.attached_colour_start.from_numpy(
+            np.pad(ptr, (0, self.attached_colour_start.shape[0] - len(ptr))))
 
     def relax(self, x, first: bool, alpha, beta) -> None:
         """One Gauss-Seidel sweep in place on ``x`` (:meth:`sweep`): serially, or colour
-        by colour when :attr:`coloured`; ``alpha`` and ``beta`` as in :meth:`sweep`."""
+        by colour when :attr:`coloured` (:meth:`relax_colour_by_colour`); ``alpha`` and
+        ``beta`` as in :meth:`sweep`."""
         if not self.coloured:
             self.relax_through_thickness(x, int(first), *alpha, *beta)
             return
-        for lo, hi in zip(self.link_colours[:-1], self.link_colours[1:]):
-            self.relax_link_colour(x, lo, hi, int(first), *alpha)
-        for lo, hi in zip(self.column_colours[:-1], self.column_colours[1:]):
-            self.relax_column_colour(x, lo, hi, int(first), *beta)
-        for _ in range(ATTACHED_FLOOR_PASSES):
-            for lo, hi in zip(self.attached_colours[:-1], self.attached_colours[1:]):
-                self.floor_attached_colour(x, lo, hi)
+        self.relax_colour_by_colour(x, int(first), *alpha, *beta,
+                                    len(self.attached_colours) - 1)
 
     @ti.kernel
     def relax_through_thickness(self, x: ti.template(), first: ti.i32, alpha_muscle: float,
@@ -842,28 +842,35 @@ class ThroughThickness:
         self.sweep(x, first, alpha_muscle, alpha_tendon, beta_muscle, beta_tendon)
 
     @ti.kernel
-    def relax_link_colour(self, x: ti.template(), lo: ti.i32, hi: ti.i32, first: ti.i32,
-                          alpha_muscle: float, alpha_tendon: float):
-        """The links lo .. hi - 1, one colour, projected at once in place on ``x``
-        (:meth:`project_link`): they share no vertex."""
-        for l in range(lo, hi):
-            self.project_link(x, l, first, alpha_muscle, alpha_tendon)
+    def relax_colour_by_colour(self, x: ti.template(), first: ti.i32, alpha_muscle: float,
+                               alpha_tendon: float, beta_muscle: float, beta_tendon: float,
+                               n_attached_colours: ti.template()):
+        """One Gauss-Seidel sweep in place on ``x`` in one launch of one parallel loop
+        per colour, for a GPU: the links colour by colour (:meth:`project_link`), the
+        columns (:meth:`project_column`), then the attached columns at the floor
+        (:meth:`floor_column`), :data:`~taichi_diaphragm.model.ATTACHED_FLOOR_PASSES`
+        times. No two constraints of a colour share a vertex, so each colour's loop does
+        the arithmetic of the serial sweep (:meth:`sweep`), and the loops of a launch
+        run one after the other.
 
-    @ti.kernel
-    def relax_column_colour(self, x: ti.template(), lo: ti.i32, hi: ti.i32, first: ti.i32,
-                            beta_muscle: float, beta_tendon: float):
-        """The columns lo .. hi - 1, one colour, projected at once in place on ``x``
-        (:meth:`project_column`): they share no vertex."""
-        for c in range(lo, hi):
-            self.project_column(x, c, first, beta_muscle, beta_tendon)
-
-    @ti.kernel
-    def floor_attached_colour(self, x: ti.template(), lo: ti.i32, hi: ti.i32):
-        """The attached columns lo .. hi - 1 (one colour of
-        :meth:`~taichi_diaphragm.model.Model.attached_columns`) held at the volume floor
-        at once, in place on ``x`` (:meth:`floor_column`)."""
-        for k in range(lo, hi):
-            self.floor_column(x, self.attached[k])
+        The colours' bounds are read from the fields, so new regions recompile nothing,
+        unless they change the number of the attached columns' colours (at most
+        :meth:`~taichi_diaphragm.model.Model.attached_colour_bound`), a template
+        argument. One launch instead of one a colour (32 a sweep on the 7k mesh): on
+        the CPU backend's threads a sweep took 1.1 ms instead of 3.8, each launch from
+        Python costing about 80 us more than a loop inside one (docs/benchmarks.md).
+        """
+        for c in ti.static(range(len(self.link_colours) - 1)):
+            for l in range(self.link_colour_start[c], self.link_colour_start[c + 1]):
+                self.project_link(x, l, first, alpha_muscle, alpha_tendon)
+        for c in ti.static(range(len(self.column_colours) - 1)):
+            for k in range(self.column_colour_start[c], self.column_colour_start[c + 1]):
+                self.project_column(x, k, first, beta_muscle, beta_tendon)
+        for _ in ti.static(range(ATTACHED_FLOOR_PASSES)):
+            for c in ti.static(range(n_attached_colours)):
+                for k in range(self.attached_colour_start[c],
+                               self.attached_colour_start[c + 1]):
+                    self.floor_column(x, self.attached[k])
 
     @ti.func
     def sweep(self, x: ti.template(), first, alpha_muscle, alpha_tendon, beta_muscle,

@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from taichi_diaphragm.coloring import colour_constraints, colour_model, colour_vertices, conflicts
+from taichi_diaphragm.coloring import (colour_bound, colour_constraints, colour_model, colour_vertices,
+                                       conflicts)
 from taichi_diaphragm.mesh.procedural import generate_diaphragm
 from taichi_diaphragm.model import build_adjacency, build_model
 
@@ -78,3 +79,19 @@ def test_edge_colouring_has_no_shared_vertex_in_a_colour():
     assert np.array_equal(c.colour, again.colour), "the same edges get the same colours"
     with pytest.raises(ValueError, match="outside"):
         colour_constraints(np.array([[0, 5]]), 3)
+
+
+def test_no_subset_of_the_columns_takes_more_colours_than_the_bound():
+    """colour_bound: 1 + the most rows a row shares a vertex with bounds the greedy
+    colouring of the columns and of random subsets of them, and is reached on a star
+    (every row shares the centre)."""
+    m = build_model(generate_diaphragm(500))
+    bound = colour_bound(m.columns, m.n_vertices)
+    rng = np.random.default_rng(3)
+    for keep in (1.0, 0.5, 0.1):
+        rows = m.columns[rng.random(len(m.columns)) < keep]
+        assert colour_constraints(rows, m.n_vertices).n_colours <= bound
+    star = np.array([[0, 1], [0, 2], [0, 3], [0, 4]])
+    assert colour_bound(star, 5) == colour_constraints(star, 5).n_colours == 4
+    assert colour_bound(np.zeros((0, 4), int), 5) == 0
+    assert m.attached_colour_bound() == 3 * bound

@@ -398,6 +398,32 @@ def test_the_coloured_sweep_gives_the_serial_sweeps_positions():
         sim.step(40)
         runs[coloured] = sim.positions()
     assert np.abs(runs[True] - runs[False]).max() < 1e-9, "the same arithmetic: rounding"
+
+
+def test_the_coloured_sweep_follows_new_attachments():
+    """Regions painted mid-run give the attached columns new colours, more of them
+    here: the coloured sweep (one launch, the colours' bounds in a field, their number
+    a template argument) still gives the serial sweep's positions."""
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+
+    mesh = generate_diaphragm(500)
+    runs, colours = {}, {}
+    for coloured in (False, True):
+        sim = _sim("parallel", mesh)
+        through = sim.through_thickness_element()
+        through.coloured = coloured
+        sim.step(20)
+        before = len(through.attached_colours)
+        region = sim.regions.copy()
+        m = sim.model
+        region[np.flatnonzero(m.free & (m.region == R.MUSCLE))[::3]] = R.STERNAL
+        sim.set_regions(region)
+        colours[coloured] = (before, len(through.attached_colours))
+        assert len(through.attached_colours) <= m.attached_colour_bound() + 1
+        sim.step(20)
+        runs[coloured] = sim.positions()
+    assert colours[True][1] > colours[True][0], colours
+    assert np.abs(runs[True] - runs[False]).max() < 1e-9, "the same arithmetic: rounding"
     assert np.abs(runs[True] - mesh.vertices).max() > 0.5, "the wall moved"
 
 
