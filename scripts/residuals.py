@@ -9,9 +9,9 @@ one the residual |L - L0| / L0 over the edges of each tissue is recorded (RMS an
 
 - Jacobi (``Solver.relax_distance_constraints``) with the preset's omega and omega = 1;
 - coloured Gauss-Seidel (:class:`taichi_diaphragm.gauss_seidel.ColouredGaussSeidel`),
-  one kernel launch per colour, with the same two omegas and omega = 2 (each vertex's
-  correction w_i / (w_i + w_j) assumes both ends move; in Gauss-Seidel the neighbours
-  stand still while i moves, so omega = 2 is the exact local projection);
+  one launch of one parallel loop per colour, with the same two omegas and omega = 2
+  (each vertex's correction w_i / (w_i + w_j) assumes both ends move; in Gauss-Seidel the
+  neighbours stand still while i moves, so omega = 2 is the exact local projection);
 - (all with ``solver.constraints: cdm``, the thesis's rigid constraints, whatever the
   preset says: that is what the Gauss-Seidel class relaxes);
 - the thesis's schedule, 2 muscle + 5 tendon Jacobi iterations (muscle edges relaxed in
@@ -353,7 +353,8 @@ def markdown(R: dict) -> str:
          f"except the thesis schedule ({n_m} muscle + {n_t} tendon Jacobi iterations, muscle edges "
          f"in the first {n_m} only). The greedy colouring (largest degree first) has "
          f"{R['colouring']['n_colours']} colours (sizes {', '.join(map(str, R['colouring']['sizes']))}); "
-         f"a Gauss-Seidel sweep is one kernel launch per colour. Plot: `out/residuals.png`; "
+         f"a Gauss-Seidel sweep is one launch of one parallel loop per colour. Plot: "
+         "`out/residuals.png`; "
          "numbers: `out/residuals.json`.", ""]
     names = list(R["curves"])
     L.append("RMS residual (max in brackets) after k iterations, muscle / tendon / all edges:")
@@ -421,9 +422,10 @@ def markdown(R: dict) -> str:
     L.append(f"Time per iteration, every tissue active ({R['threads']} threads; blocks of "
              f"{R['args_time_iterations']} iterations of each solver alternating, best and median "
              f"of {tm['rounds']}): Jacobi {tm['jacobi_s_per_iteration'] * 1e3:.3g} ms "
-             f"(median {tm['jacobi_median_s'] * 1e3:.3g}; 1 launch), coloured Gauss-Seidel "
-             f"{tm['gs_s_per_iteration'] * 1e3:.3g} ms (median {tm['gs_median_s'] * 1e3:.3g}; "
-             f"{nc} launches): {tm['gs_over_jacobi']:.2g}x Jacobi's (median "
+             f"(median {tm['jacobi_median_s'] * 1e3:.3g}; 1 launch, 1 parallel loop), coloured "
+             f"Gauss-Seidel {tm['gs_s_per_iteration'] * 1e3:.3g} ms (median "
+             f"{tm['gs_median_s'] * 1e3:.3g}; 1 launch, {nc} parallel loops): "
+             f"{tm['gs_over_jacobi']:.2g}x Jacobi's (median "
              f"{tm['gs_over_jacobi_median']:.2g}x).")
     # the verdict, from the numbers above
     ratios = [v["ratio"] for v in R["reduction_gs_vs_jacobi"].values() if v["ratio"]]
@@ -457,10 +459,11 @@ def markdown(R: dict) -> str:
                          f"{best['muscle']} / {best['tendon']} at omega {best['omega']:g}, ends "
                          f"{rel:+.1%} from it{jtxt}.")
         parts.append(f"A Gauss-Seidel sweep costs {tm['gs_over_jacobi']:.2g}x a Jacobi one on "
-                     f"these {R['threads']} threads ({nc} launches instead of 1), so it does not "
-                     "pay here. Where a launch is cheap next to its work (much larger meshes, a "
-                     "GPU; not measured here) the cost gap narrows, and the gain per iteration "
-                     f"measured above ({min(ratios):.2f}-{max(ratios):.2f}x) would be what is left.")
+                     f"these {R['threads']} threads ({nc} parallel loops instead of 1, each "
+                     "waking the threads), so it does not pay here. Where a loop is cheap next "
+                     "to its work (much larger meshes, a GPU; not measured here) the cost gap "
+                     "narrows, and the gain per iteration measured above "
+                     f"({min(ratios):.2f}-{max(ratios):.2f}x) would be what is left.")
         L.append(" ".join(parts))
     return "\n".join(L)
 

@@ -2,7 +2,7 @@
 
 No two vertices of one colour share an edge, so every vertex of a colour can be relaxed
 at the same time, in place, reading only neighbours of other colours: one parallel
-kernel launch per colour is one exact Gauss-Seidel sweep
+loop per colour, in colour order, is one exact Gauss-Seidel sweep
 (:mod:`taichi_diaphragm.gauss_seidel`).
 
 The colouring is greedy over the vertices in a fixed order (by default largest degree
@@ -98,7 +98,7 @@ def colour_constraints(rows: np.ndarray, n_vertices: int) -> Colouring:
     ((E, 2) edges, (C, 4) columns), so that no two constraints of one colour share a
     vertex: each row, in order, takes the smallest colour none of its vertices has yet.
     Edges need at most 2 max degree - 1 colours. The constraints of a colour can be
-    projected at once, in place, by one parallel launch (constraint-parallel
+    projected at once, in place, by one parallel loop (constraint-parallel
     Gauss-Seidel), and a serial sweep colour by colour gives the same result. The
     returned :class:`Colouring` is over the rows: ``colour[r]``, and ``order``/``ptr``
     group row ids by colour."""

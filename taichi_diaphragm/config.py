@@ -131,9 +131,9 @@ class SolverParams:
                     doc="order of the constraint relaxations: 'jacobi' (all vertices at "
                         "once from the previous iterate, one kernel launch) or "
                         "'gauss_seidel' (graph-coloured, by vertex for the CDM and by "
-                        "edge for XPBD: one launch per colour, each colour reading the "
-                        "updates of the ones before; more converged per sweep, 3-6x "
-                        "slower per step on 2 CPU threads; use relaxation_factor 1)")
+                        "edge for XPBD: one parallel loop per colour, each colour reading "
+                        "the updates of the ones before; slower per step on 2 CPU "
+                        "threads; use relaxation_factor 1)")
     constraints: str = _p("xpbd", choices=CONSTRAINT_SOLVERS,
                           doc="'cdm': the thesis's rigid distance constraints, whose "
                               "stiffness grows with the relaxation count and with 1/dt; "

@@ -7,8 +7,9 @@ A Jacobi iteration (``ParallelSolver.relax_distance_constraints``) computes ever
 correction from the previous iterate. Gauss-Seidel uses each update as soon as it is made. With the
 vertices coloured so that no edge joins two of one colour
 (:mod:`taichi_diaphragm.coloring`), the vertices of a colour only read neighbours of
-other colours: all of them are relaxed at once, in place, by one parallel kernel launch,
-and a sweep is one launch per colour, in colour order. Each vertex gathers the same
+other colours: all of them are relaxed at once, in place, by one parallel loop, and a
+sweep is one launch of one such loop per colour, in colour order (the loops of a launch
+run one after the other). Each vertex gathers the same
 corrections as the Jacobi kernel (``ParallelSolver.cdm_position``, eqs. 45-46) over its
 active edges and moves by ``omega / count`` times their sum, so ``omega = 1`` and one colour per
 vertex would be exactly the Jacobi update; what changes is only which positions it reads.
@@ -91,45 +92,47 @@ class ColouredGaussSeidel:
     def n_colours(self) -> int:
         return len(self.groups)
 
-    @property
-    def launches_per_sweep(self) -> int:
-        return len(self.groups)
+    @ti.kernel
+    def relax_vertex_colours(self, x: ti.template(), muscle_on: ti.i32, tendon_on: ti.i32,
+                             omega: float):
+        """One CDM sweep in place on ``x``, one parallel loop per vertex colour
+        (:attr:`groups`, fixed for this instance) in colour order, in one launch: each
+        vertex of a colour relaxed at once by :meth:`ParallelSolver.cdm_position` (no
+        two of a colour are neighbours); kinematic vertices stay."""
+        s = self.solver
+        for g in ti.static([g for g in self.groups if g[1]]):
+            for k in range(g[0], g[0] + g[1]):
+                i = self.order[k]
+                x[i] = s.cdm_position(i, x, muscle_on, tendon_on, omega)
 
     @ti.kernel
-    def relax_colour_group(self, x: ti.template(), start: ti.i32, count: ti.i32,
-                           muscle_on: ti.i32, tendon_on: ti.i32, omega: float):
-        """Relax the ``count`` vertices ``order[start:start + count]`` (one colour) in place
-        by the CDM (:meth:`ParallelSolver.cdm_position`); kinematic vertices stay."""
+    def relax_compliant_edge_colours(self, x: ti.template(), muscle_on: ti.i32,
+                                     tendon_on: ti.i32, omega: float, first: ti.i32,
+                                     alpha_muscle: float, alpha_tendon: float):
+        """One XPBD sweep in place on ``x``, one parallel loop per edge colour
+        (:attr:`edge_groups`: no two edges of a colour share a vertex) in colour order,
+        in one launch. Each active edge: d_lambda = omega (-C - alpha~ lambda) /
+        (w_i + w_j + alpha~) (:func:`compliant_multiplier_step`), lambda += d_lambda,
+        x_i += w_i d_lambda n, x_j -= w_j d_lambda n (Macklin et al. 2016, eq. 18 and
+        its position update)."""
         s = self.solver
-        for k in range(count):
-            i = self.order[start + k]
-            x[i] = s.cdm_position(i, x, muscle_on, tendon_on, omega)
-
-    @ti.kernel
-    def relax_compliant_edge_group(self, x: ti.template(), start: ti.i32, count: ti.i32,
-                                   muscle_on: ti.i32, tendon_on: ti.i32, omega: float,
-                                   first: ti.i32, alpha_muscle: float, alpha_tendon: float):
-        """XPBD on the ``count`` edges ``edge_order[start:start + count]`` (one colour, no
-        shared vertex) in place: d_lambda = omega (-C - alpha~ lambda) / (w_i + w_j + alpha~)
-        (:func:`compliant_multiplier_step`), lambda += d_lambda, x_i += w_i d_lambda n,
-        x_j -= w_j d_lambda n (Macklin et al. 2016, eq. 18 and its position update)."""
-        s = self.solver
-        for k in range(count):
-            e = self.edge_order[start + k]
-            i, j = self.edge_ends[e][0], self.edge_ends[e][1]
-            wi, wj = s.inv_mass[i], s.inv_mass[j]
-            if s.edge_active(e, muscle_on, tendon_on) and wi + wj > 0.0:
-                lam = 0.0
-                if first == 0:
-                    lam = self.edge_lam[e]
-                xij = x[i] - x[j]
-                length = xij.norm()
-                d_lam = omega * s.distance_multiplier_step(e, length, wi + wj, lam,
-                                                           alpha_muscle, alpha_tendon)
-                self.edge_lam[e] = lam + d_lam
-                n = xij / ti.max(length, 1e-12)
-                x[i] += wi * d_lam * n
-                x[j] -= wj * d_lam * n
+        for g in ti.static([g for g in self.edge_groups if g[1]]):
+            for k in range(g[0], g[0] + g[1]):
+                e = self.edge_order[k]
+                i, j = self.edge_ends[e][0], self.edge_ends[e][1]
+                wi, wj = s.inv_mass[i], s.inv_mass[j]
+                if s.edge_active(e, muscle_on, tendon_on) and wi + wj > 0.0:
+                    lam = 0.0
+                    if first == 0:
+                        lam = self.edge_lam[e]
+                    xij = x[i] - x[j]
+                    length = xij.norm()
+                    d_lam = omega * s.distance_multiplier_step(e, length, wi + wj, lam,
+                                                               alpha_muscle, alpha_tendon)
+                    self.edge_lam[e] = lam + d_lam
+                    n = xij / ti.max(length, 1e-12)
+                    x[i] += wi * d_lam * n
+                    x[j] -= wj * d_lam * n
 
     def sweep(self, x, muscle_on: bool = True, tendon_on: bool = True,
               omega: float = 1.0, compliant=None, first: bool = False,
@@ -140,17 +143,12 @@ class ColouredGaussSeidel:
         ``dt``, ``first`` starting the multipliers at 0."""
         on = (int(bool(muscle_on)), int(bool(tendon_on)))
         if compliant is None:
-            for start, count in self.groups:
-                if count:
-                    self.relax_colour_group(x, start, count, *on, float(omega))
+            self.relax_vertex_colours(x, *on, float(omega))
             return
         if self.edge_groups is None:
             self._colour_edges()
-        for start, count in self.edge_groups:
-            if count:
-                self.relax_compliant_edge_group(
-                    x, start, count, *on, float(omega), int(bool(first)),
-                    *tissue_compliance_dt2(compliant, dt))
+        self.relax_compliant_edge_colours(x, *on, float(omega), int(bool(first)),
+                                          *tissue_compliance_dt2(compliant, dt))
 
     def relax(self, x, n_muscle: int, n_tendon: int, omega: float = 1.0, compliant=None,
               dt: float = 1.0) -> int:

@@ -67,7 +67,7 @@ def test_sweep_reduces_residual_keeps_attachments_no_nan(network):
         assert np.isfinite(x).all()
         assert np.array_equal(x[~model.free], x0[~model.free]), "kinematic vertices stay put"
         r.append(residual(x.astype(float), model))
-    assert gs.n_colours >= 3 and gs.launches_per_sweep == gs.n_colours
+    assert gs.n_colours >= 3
     assert r[1] < r[0] and r[2] < r[1] and r[3] < r[2], r
 
 
