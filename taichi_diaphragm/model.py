@@ -108,7 +108,7 @@ class Model:
         """``(ids, colour_ptr)``: the columns with one to three of their corners on an
         attachment, which the through-thickness sweep holds at the volume floor again
         after all the columns, :data:`ATTACHED_FLOOR_PASSES` times
-        (:meth:`~taichi_diaphragm.solver.ThroughThickness.sweep`).
+        (:meth:`~taichi_diaphragm.through_thickness.ThroughThickness.sweep`).
 
         There the attachments' motion can press a column's free corners against it, and
         two such columns may need their shared corner on opposite sides, so the one
@@ -217,7 +217,7 @@ def load_taper(x: np.ndarray, kinematic: np.ndarray, width_mm: float = LOAD_TAPE
 #: edge stretched 6-fold in a breath at dt 5 ms. 2% of the columns fall below.
 COLUMN_MIN_QUALITY = 0.3
 #: the least volume a link column keeps, as a fraction of its rest volume V0: a hard floor
-#: under its compliant volume constraint (:func:`taichi_diaphragm.solver.volume_floor_step`)
+#: under its compliant volume constraint (:func:`taichi_diaphragm.through_thickness.volume_floor_step`)
 #: that stops a column turning inside out where a strong contraction folds the wall at
 #: the ribs or stretches it at the sternum (see :meth:`Model.attached_columns`)
 COLUMN_VOLUME_FLOOR = 0.2

@@ -9,7 +9,7 @@ threads: on 2 cores a parallel loop costs about 65 us in thread wake-up alone, m
 a whole serial pass over the thesis's 7k vertices (docs/benchmarks.md). The Jacobi
 passes read ``x`` and write only ``dx``, so they are still Jacobi: every correction of a
 pass comes from the same iterate. The positions are relaxed in place on ``x``, and the
-through-thickness sweep (:class:`~taichi_diaphragm.solver.ThroughThickness`) runs on it
+through-thickness sweep (:class:`~taichi_diaphragm.through_thickness.ThroughThickness`) runs on it
 as in the parallel schedule.
 
 The edges are in the solver's own order (:func:`tissue_order`): the sheets' muscle
@@ -45,7 +45,7 @@ DEGREE_SHIFT = 16
 def tissue_order(m: Model) -> np.ndarray:
     """(E,) the model's edge of each of the serial schedule's edges: the sheets' muscle
     edges, then their tendon edges, each in the model's order, then the links as the
-    model lists them (colour by colour, as :class:`~taichi_diaphragm.solver.ThroughThickness`
+    model lists them (colour by colour, as :class:`~taichi_diaphragm.through_thickness.ThroughThickness`
     reads them)."""
     tendon = m.edge_tissue[:m.n_sheet_edges] == TISSUE_TENDON
     return np.concatenate([np.flatnonzero(~tendon), np.flatnonzero(tendon),
@@ -299,9 +299,9 @@ class SerialSolver(SolverBase):
         (:meth:`add_corrections`, the links too unless ``through`` relaxes them), then
         the CDM's average (``compliant`` 0, :meth:`apply_averaged_corrections`) or XPBD's
         sum (:meth:`apply_corrections`); then, when ``through`` is a
-        :class:`~taichi_diaphragm.solver.ThroughThickness` and not None, its serial
+        :class:`~taichi_diaphragm.through_thickness.ThroughThickness` and not None, its serial
         Gauss-Seidel sweep over the links and columns
-        (:meth:`~taichi_diaphragm.solver.ThroughThickness.sweep`)."""
+        (:meth:`~taichi_diaphragm.through_thickness.ThroughThickness.sweep`)."""
         lo, hi = self.relaxed_sheet_edges(muscle_on, tendon_on)
         self.add_corrections(self.dx, lo, hi, ti.static(relaxed_links_from(self, through)),
                              self.e, compliant, muscle_on, tendon_on, omega, first,

@@ -184,7 +184,7 @@ class Simulation:
         self._apply_masses()
 
     def through_thickness_element(self):
-        """The :class:`~taichi_diaphragm.solver.ThroughThickness` element when
+        """The :class:`~taichi_diaphragm.through_thickness.ThroughThickness` element when
         ``solver.through_thickness`` is on, the constraints are XPBD with Jacobi sweeps and
         the mesh has link columns; built on first use (and again after a rebuild). Its
         sweep runs colour by colour on a GPU (:func:`~taichi_diaphragm.backend.on_gpu_hardware`),
@@ -195,7 +195,7 @@ class Simulation:
                 and len(self.model.columns)):
             return None
         if self._through is None:
-            from .solver import ThroughThickness
+            from .through_thickness import ThroughThickness
             self._through = ThroughThickness(self.solver, self.model,
                                              coloured=on_gpu_hardware(self.backend))
         return self._through
@@ -280,7 +280,8 @@ class Simulation:
         counts = (t.muscle.relaxations, t.tendon.relaxations)
         compliant = t if sp.constraints == "xpbd" else None
         if self.schedule in ("serial", "split"):
-            from .solver import tissue_compliance_dt2, volume_compliance_dt2
+            from .solver import tissue_compliance_dt2
+            from .through_thickness import volume_compliance_dt2
             alpha, beta = ((tissue_compliance_dt2(t, sp.dt), volume_compliance_dt2(t, sp.dt))
                            if compliant else ((0.0, 0.0), (0.0, 0.0)))
             s.advance_steps(self.through_thickness_element(), block.transforms, block.loads,
@@ -321,7 +322,8 @@ class Simulation:
         if compliant is None:
             s.relax(n_muscle, n_tendon, omega, dt, finalize=finalize)
             return
-        from .solver import tissue_compliance_dt2, volume_compliance_dt2
+        from .solver import tissue_compliance_dt2
+        from .through_thickness import volume_compliance_dt2
         s.relax(n_muscle, n_tendon, omega, dt, tissue_compliance_dt2(compliant, dt),
                 self.through_thickness_element(), volume_compliance_dt2(compliant, dt),
                 finalize)

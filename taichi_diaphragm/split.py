@@ -194,7 +194,7 @@ class SplitSolver(SerialSolver):
     @ti.func
     def floor_half(self, h, floor: ti.template(), n):
         """Half 0 holds the n attached columns at the volume floor, in the serial sweep's
-        order (``floor``: :meth:`~taichi_diaphragm.solver.ThroughThickness.floor_attached`);
+        order (``floor``: :meth:`~taichi_diaphragm.through_thickness.ThroughThickness.floor_attached`);
         half 1 has none: they are few (88 of the 6k mesh's 2,971 columns)."""
         if h == 0:
             floor(self.x, n)

@@ -1,6 +1,6 @@
 """solver.pressures: faces -- the pleural pressure on the superior sheet, the abdominal
 one on the inferior sheet, carried through the wall by the links and a volume per link
-column (taichi_diaphragm.solver.ThroughThickness)."""
+column (taichi_diaphragm.through_thickness.ThroughThickness)."""
 import numpy as np
 import pytest
 
