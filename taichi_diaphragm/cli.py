@@ -32,14 +32,35 @@ def cmd_presets(args) -> int:
     return 0
 
 
-def _positive_mm(text: str) -> float:
+def _above_zero(convert, what: str):
+    """An argparse type: ``convert`` of the text, refused unless finite and above 0."""
+    def parse(text: str):
+        try:
+            value = convert(text)
+        except ValueError:
+            value = math.nan
+        if not value > 0 or not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"expected {what} above 0, got {text!r}")
+        return value
+    return parse
+
+
+_positive_mm = _above_zero(float, "a length in mm")
+_positive_breaths = _above_zero(float, "a number of breaths")
+_positive_count = _above_zero(int, "a whole number")
+
+
+def _window_size(text: str) -> tuple[int, int]:
+    """An argparse type: WIDTHxHEIGHT in pixels, each 64-16384."""
     try:
-        value = float(text)
+        w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        value = math.nan
-    if not value > 0 or not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"expected a length in mm above 0, got {text!r}")
-    return value
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT in pixels, e.g. 1280x800, "
+                                         f"got {text!r}") from None
+    if not (64 <= w <= 16384 and 64 <= h <= 16384):
+        raise argparse.ArgumentTypeError(f"expected a width and a height of 64-16384 pixels, "
+                                         f"got {text!r}")
+    return w, h
 
 
 def _inputs(args):
@@ -84,7 +105,7 @@ def cmd_run(args) -> int:
         return _fail(str(exc))
     spb = params.steps_per_breath
     n_steps = args.steps if args.steps is not None else max(1, round(args.breaths * spb))
-    frame_every = args.frame_every or max(1, round(spb / 40))
+    frame_every = args.frame_every or max(1, round(spb / 40))  # None: 40 a breath
     out = Path(args.out)
     linked = mesh.meta.get("linked_fraction")
     linked_s = f" ({100 * linked:.1f}% of bottom vertices linked)" if linked is not None else ""
@@ -108,7 +129,9 @@ def cmd_run(args) -> int:
     print(f"taichi-diaphragm: {res.status}: {res.steps} steps, {res.frames} frames in "
           f"{res.wall_s:.1f} s ({sps:.0f} physics steps/s on {sim.backend})")
     if s:
-        print(f"taichi-diaphragm: dome excursion over the last breath: right "
+        span = (f"breath {s['breath']}, the last complete one" if s["breath"] else
+                f"the whole {s['time_s']:.2f} s run, less than one breath")
+        print(f"taichi-diaphragm: dome excursion over {span}: right "
               f"{s['dome_excursion_right_mm']:.1f} mm, left {s['dome_excursion_left_mm']:.1f} mm; "
               f"displaced volume {s['displaced_volume_mL']:.0f} mL")
     if displacement and res.above_scale > 0.2:
@@ -155,8 +178,7 @@ def cmd_gui(args) -> int:
                          warn=lambda m: print(f"taichi-diaphragm: {m}", file=sys.stderr))
     except (UnstableTimeStep, MeshError) as exc:
         return _fail(str(exc))
-    w, h = (int(v) for v in args.res.lower().split("x"))
-    app = App(sim, params, res=(w, h), save_dir=Path(args.save_dir),
+    app = App(sim, params, res=args.res, save_dir=Path(args.save_dir),
               steps_per_frame=args.steps_per_frame, script=script, mesh_path=args.mesh,
               context_meshes=context)
     frames = app.run(max_frames=args.frames, dump=args.dump)
@@ -262,14 +284,16 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
     sub.add_parser("presets", help="list the presets").set_defaults(func=cmd_presets)
     r = sub.add_parser("run", help="run a preset headless, writing frames and numbers")
-    r.add_argument("--preset", default="quiet_breathing", help="preset name or YAML file")
+    r.add_argument("--preset", default="quiet_breathing",
+                   help="preset name or YAML file (default quiet_breathing)")
     r.add_argument("--mesh", help="mesh bundle (.npz) or surface file (PLY, OBJ, STL, GLB)")
     r.add_argument("--arch", choices=ARCHES, default="auto")
     r.add_argument("--precision", choices=PRECISIONS, default="f32")
     g = r.add_mutually_exclusive_group()
-    g.add_argument("--breaths", type=float, default=2.0, help="breaths to simulate (default 2)")
-    g.add_argument("--steps", type=int, help="steps to simulate")
-    r.add_argument("--frame-every", type=int, default=0,
+    g.add_argument("--breaths", type=_positive_breaths, default=2.0,
+                   help="breaths to simulate (default 2)")
+    g.add_argument("--steps", type=_positive_count, help="steps to simulate")
+    r.add_argument("--frame-every", type=_positive_count, metavar="STEPS",
                    help="steps between saved frames (default: 40 frames a breath)")
     r.add_argument("--no-frames", action="store_true", help="skip PNG frames (no Vulkan needed)")
     r.add_argument("--colour", choices=("region", "displacement"), default="region")
@@ -287,24 +311,28 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("run_dir", help="a folder written by 'run'")
     rp.set_defaults(func=cmd_report)
     va = sub.add_parser("validate", help="run the presets against literature bands")
-    va.add_argument("--out", default="runs/validation", help="output folder")
+    va.add_argument("--out", default="runs/validation",
+                    help="output folder (default runs/validation)")
     va.add_argument("--presets", nargs="+", help="only these presets (default: all)")
     va.add_argument("--mesh", help="mesh bundle (.npz) or surface file (default: the "
                                    "embedded procedural mesh)")
-    va.add_argument("--breaths", type=int, default=2, help="breaths per preset (>= 1)")
+    va.add_argument("--breaths", type=_positive_count, default=2,
+                    help="breaths per preset (default 2)")
     va.add_argument("--arch", choices=ARCHES, default="auto")
     va.set_defaults(func=cmd_validate)
     g = sub.add_parser("gui", help="open the interactive window")
-    g.add_argument("--preset", default="quiet_breathing", help="preset name or YAML file")
+    g.add_argument("--preset", default="quiet_breathing",
+                   help="preset name or YAML file (default quiet_breathing)")
     g.add_argument("--mesh", help="mesh bundle (.npz) or surface file")
     g.add_argument("--arch", choices=ARCHES, default="auto")
-    g.add_argument("--res", default="1280x800", help="window size, WIDTHxHEIGHT")
-    g.add_argument("--steps-per-frame", type=int, default=8,
+    g.add_argument("--res", type=_window_size, default=(1280, 800), metavar="WxH",
+                   help="window size in pixels (default 1280x800)")
+    g.add_argument("--steps-per-frame", type=_positive_count, default=8,
                    help="physics steps per displayed frame (default 8)")
     g.add_argument("--save-dir", default=".", help="where presets, screenshots and "
                    "recordings are saved")
     g.add_argument("--script", help="YAML list of timed parameter changes and screenshots")
-    g.add_argument("--frames", type=int, help="close after this many frames")
+    g.add_argument("--frames", type=_positive_count, help="close after this many frames")
     g.add_argument("--dump", help="write the final parameters and metrics to this YAML file")
     g.add_argument("--bones", help="folder of bone meshes shown as context")
     g.add_argument("--lungs", help="lung mesh shown as context")
@@ -327,17 +355,14 @@ def build_parser() -> argparse.ArgumentParser:
     s_.add_argument("--out", help="PNG to write (default: next to the bundle)")
     s_.add_argument("--bones", help="folder of bone meshes drawn as context")
     s_.add_argument("--lungs", help="lung surface drawn as context")
-    s_.add_argument("--size", type=int, default=480, help="pixels per view (default 480)")
+    s_.add_argument("--size", type=_positive_count, default=480,
+                    help="pixels per view (default 480)")
     s_.set_defaults(func=cmd_mesh_show)
     return ap
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    if getattr(args, "steps", None) is not None and args.steps < 1:
-        return _fail("--steps must be at least 1")
-    if getattr(args, "frame_every", 0) < 0:
-        return _fail("--frame-every must be positive")
     return args.func(args)
 
 

@@ -164,7 +164,9 @@ def make_report(run_dir: str | os.PathLike) -> Path:
                 ("peak mean muscle strain", "mean_strain_muscle_peak", ".4f"),
                 ("peak mean tendon strain", "mean_strain_tendon_peak", ".4f"),
                 ("peak abdominal pressure (cmH2O)", "abdominal_pressure_cmH2O_peak", ".2f")]
-        cols = [c for c in cols if c[1] in breaths]
+        lung_keys = () if params.ventilation.mode != "none" else (
+            "lung_volume_mL_range", "diaphragm_share_of_tidal_volume")  # no lung model
+        cols = [c for c in cols if c[1] in breaths and c[1] not in lung_keys]
         lines += ["## Per breath", "", "| breath | " + " | ".join(c[0] for c in cols) + " |",
                   "| --- " * (len(cols) + 1) + "|"]
         for i in range(len(breaths["breath"])):

@@ -104,6 +104,17 @@ PEAK_COLUMNS = ("max_strain_muscle", "max_strain_tendon", "mean_strain_muscle",
                 "mean_strain_tendon", "abdominal_pressure_cmH2O", "airway_pressure_cmH2O")
 
 
+def complete_breaths(t: np.ndarray, period: float) -> int:
+    """How many whole breaths of ``period`` s the frame times ``t`` (s) cover."""
+    return int((t[-1] + 1e-9) // period)
+
+
+def breath_frames(t: np.ndarray, k: int, period: float) -> np.ndarray:
+    """Mask of the frames of breath k (from 0): k T <= t <= (k + 1) T, both ends in, so
+    that a range over it spans the whole breath."""
+    return (t >= k * period - 1e-9) & (t <= (k + 1) * period + 1e-9)
+
+
 def per_breath(rows: list[dict], period: float) -> list[dict]:
     """One row per complete breath: the range (max - min) of each BREATH_COLUMNS series
     and of each regional displacement over the frames of that breath, the peak of each
@@ -114,8 +125,8 @@ def per_breath(rows: list[dict], period: float) -> list[dict]:
     t = np.array([r["time_s"] for r in rows])
     keys = list(BREATH_COLUMNS) + [k for k in rows[0] if k.startswith("regional_")]
     out = []
-    for k in range(int((t[-1] + 1e-9) // period)):
-        sel = (t >= k * period - 1e-9) & (t <= (k + 1) * period + 1e-9)
+    for k in range(complete_breaths(t, period)):
+        sel = breath_frames(t, k, period)
         if sel.sum() < 2:
             continue
         row = {"breath": k + 1, "start_s": k * period}
@@ -160,15 +171,21 @@ def write_breaths(rows: list[dict], period: float, path: Path) -> Path:
 
 
 def summarise(rows: list[dict], params: Params, sim) -> dict:
-    """Dome excursion per side over the last complete breath, and pressures."""
+    """Dome excursion per side, displaced volume and peak descents over the last
+    complete breath, the frames that ``breaths.csv`` gives it (:func:`breath_frames`;
+    ``breath`` = its number), or over the whole run when it is shorter than a breath
+    (``breath`` = 0); the breath force as a pressure, and the loaded area."""
     if not rows:
         return {}
     t = np.array([r["time_s"] for r in rows])
-    last = t >= max(0.0, t[-1] - params.breathing.period + 1e-9)
-    right = np.array([r["dome_right_dz_mm"] for r in rows])[last]
-    left = np.array([r["dome_left_dz_mm"] for r in rows])[last]
-    volume = np.array([r["displaced_volume_mL"] for r in rows])[last]
-    return {"dome_excursion_right_mm": excursion(right),
+    n = complete_breaths(t, params.breathing.period)
+    sel = (breath_frames(t, n - 1, params.breathing.period) if n
+           else np.ones(len(t), dtype=bool))
+    right = np.array([r["dome_right_dz_mm"] for r in rows])[sel]
+    left = np.array([r["dome_left_dz_mm"] for r in rows])[sel]
+    volume = np.array([r["displaced_volume_mL"] for r in rows])[sel]
+    return {"breath": n, "time_s": float(t[-1]),
+            "dome_excursion_right_mm": excursion(right),
             "displaced_volume_mL": excursion(volume),
             "dome_excursion_left_mm": excursion(left),
             "peak_descent_right_mm": float(-right.min()), "peak_descent_left_mm": float(-left.min()),

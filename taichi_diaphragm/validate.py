@@ -145,9 +145,9 @@ def _write(out: Path, rows: list[dict], mesh_name: str) -> None:
     import matplotlib.pyplot as plt
 
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    w = csv.DictWriter(buf, fieldnames=["mesh", *rows[0]])
     w.writeheader()
-    w.writerows(rows)
+    w.writerows({"mesh": mesh_name, **r} for r in rows)
     with atomic_write(out / "validation.csv", "w", newline="") as fh:
         fh.write(buf.getvalue())
     lines = ["# Validation against published measurements", "", f"Mesh: {mesh_name}.", "",

@@ -1,6 +1,7 @@
 """End to end through the ``taichi-diaphragm`` command, in subprocesses, on the CPU."""
 import csv
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -214,6 +215,30 @@ def test_bad_preset_and_unstable_dt_fail_clearly(tmp_path, small_mesh):
     assert r.returncode == 2 and "Traceback" not in r.stderr
 
 
+@pytest.mark.parametrize("args, said", [
+    (["run", "--breaths", "0"], "--breaths: expected a number of breaths above 0, got '0'"),
+    (["run", "--breaths", "-1"], "--breaths: expected a number of breaths above 0"),
+    (["run", "--breaths", "nan"], "--breaths: expected a number of breaths above 0"),
+    (["run", "--steps", "0"], "--steps: expected a whole number above 0, got '0'"),
+    (["run", "--frame-every", "0"], "--frame-every: expected a whole number above 0"),
+    (["validate", "--breaths", "1.5"], "--breaths: expected a whole number above 0"),
+    (["gui", "--res", "12x"], "--res: expected WIDTHxHEIGHT in pixels, e.g. 1280x800"),
+    (["gui", "--res", "10x10"], "--res: expected a width and a height of 64-16384 pixels"),
+    (["gui", "--steps-per-frame", "0"], "--steps-per-frame: expected a whole number above 0"),
+    (["mesh", "show", "b.npz", "--size", "-5"], "--size: expected a whole number above 0"),
+])
+def test_counts_and_sizes_out_of_range_are_refused_before_anything_runs(args, said, capsys):
+    """A count of 0, a negative or NaN one, or a window size that is not WxH is refused
+    by the parser (exit 2, the flag named), not run as a default or a traceback."""
+    from taichi_diaphragm.cli import main
+
+    with pytest.raises(SystemExit) as stop:
+        main([*args, "--out", "unused"] if args[0] == "run" else args)
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert said in err and "Traceback" not in err, err
+
+
 def test_divergence_stops_cleanly_without_nan(tmp_path, small_mesh):
     p = tmp_path / "explode.yaml"
     p.write_text("solver:\n  max_strain: 0.05\nbreathing:\n  breath_force: 600\n")
@@ -260,10 +285,20 @@ def test_bones_and_lungs_as_context_in_frames(tmp_path, small_mesh):
 
 
 def test_breaths_csv_and_report(quiet_run, tmp_path):
-    _, out = quiet_run
+    r, out = quiet_run
     b = read_metrics(out / "breaths.csv")
     m = read_metrics(out / "metrics.csv")
     assert list(b["breath"]) == [1.0]
+    # the printed summary is breaths.csv's last breath, to the digits printed
+    said = re.search(r"over breath 1, the last complete one: right ([\d.]+) mm, left "
+                     r"([\d.]+) mm; displaced volume (\d+) mL", r.stdout)
+    assert said, r.stdout
+    assert float(said[1]) == pytest.approx(b["dome_right_dz_mm_range"][0], abs=0.051)
+    assert float(said[2]) == pytest.approx(b["dome_left_dz_mm_range"][0], abs=0.051)
+    assert float(said[3]) == pytest.approx(b["displaced_volume_mL_range"][0], abs=0.51)
+    # every file can be read as a plain open() would have made it, none private
+    modes = {p.name: p.stat().st_mode & 0o777 for p in out.rglob("*") if p.is_file()}
+    assert len(set(modes.values())) == 1, modes
     assert b["dome_right_dz_mm_range"][0] == pytest.approx(np.ptp(m["dome_right_dz_mm"]))
     assert b["displaced_volume_mL_range"][0] > 50.0, "the dome descent displaced no volume"
     assert b["max_strain_muscle_peak"][0] == pytest.approx(m["max_strain_muscle"].max())
@@ -273,6 +308,7 @@ def test_breaths_csv_and_report(quiet_run, tmp_path):
     assert r.returncode == 0, r.stderr
     md = (out / "report" / "report.md").read_text()
     assert "right dome excursion" in md and "time_series.png" in md
+    assert "tidal volume" not in md, "a run without the lung model has no tidal volume"
     for name in ("time_series.png", "displacement_map.png"):
         img = read_png(out / "report" / name)
         assert img.std() > 10, f"{name} is blank"

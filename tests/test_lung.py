@@ -127,6 +127,9 @@ def test_validate_command_asserts_the_bands(tmp_path):
     assert r.returncode == (0 if slope[0]["pass"] == "True" else 1), r.stdout
     md = (tmp_path / "validation.md").read_text()
     assert md.count("| pass |") >= 6
+    # both tables name the mesh they ran on, once
+    assert {row["mesh"] for row in rows} == {"procedural diaphragm (6048 vertices)"}
+    assert "Mesh: procedural diaphragm (6048 vertices)." in md and md.count("vertices") == 1
     assert (tmp_path / "validation.png").stat().st_size > 5000
     share = [float(row["simulated"]) for row in rows if row["quantity"] == "diaphragm_share"]
     assert share and all(0.5 <= v <= 0.9 for v in share)

@@ -531,5 +531,5 @@ def generate_diaphragm(n_vertices: int = 6000, thickness_mm: float = 3.0,
         meta["n_links"] = int(len(links))
     meta["seconds"] = round(time.perf_counter() - t0, 3)
     return DiaphragmMesh(vertices=V, faces=F, sheet=sheet, region=region, loaded=loaded,
-                         links=links, name=f"procedural diaphragm ({len(V)} vertices)",
+                         links=links, name="procedural diaphragm",
                          meta=meta)
