@@ -461,6 +461,11 @@ class Renderer:
         self._context: list = []  # (vertices mm, x field, idx field, n field, rgb)
         self.set_context_meshes(context_meshes)
 
+    @property
+    def has_context_meshes(self) -> bool:
+        """Whether any static context mesh (bones, lungs) is set."""
+        return bool(self._context)
+
     def set_context_meshes(
         self, context_meshes: Sequence[tuple[np.ndarray, np.ndarray, Sequence[float]]] | None
     ) -> None:

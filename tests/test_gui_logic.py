@@ -1,4 +1,6 @@
 """The GUI's logic without a window: widget-to-parameter mapping, camera, chart, script."""
+import re
+
 import numpy as np
 import pytest
 
@@ -54,6 +56,15 @@ def test_with_value_copies_converts_and_validates():
         C.with_value(p, "breathing.nope", 1)
     with pytest.raises(PresetError, match="mode"):
         C.with_value(p, "breathing.mode", "hfov")
+    # what a script may hand over: no traceback, the parameter named and what it takes
+    for path, value, said in (("solver.dt", "abc", "solver.dt: expected a number"),
+                              ("breathing.instant_change", "no", "expected true or false"),
+                              ("tissues.tendon.relaxations", float("nan"), "an integer"),
+                              ("tissues.muscle.membrane_stiffness", 1, "no such parameter"),
+                              ("solver", 1, "a group of parameters"),
+                              ("solver.dt.x", 1, "solver.dt is one parameter")):
+        with pytest.raises(PresetError, match=re.escape(said)):
+            C.with_value(p, path, value)
 
 
 def test_period_slider_maps_frames_to_seconds():
@@ -62,6 +73,11 @@ def test_period_slider_maps_frames_to_seconds():
     q = C.with_period_frames(p, 150, 8)
     assert q.breathing.period == pytest.approx(150 * 8 * 0.005)
     assert C.PeriodSlider.frames(q, 8) == 150
+    # a period longer than the thesis's 200 frames widens the slider, not clamps it
+    deep = load_preset("deep_breathing")
+    frames = C.PeriodSlider.frames(deep, 8)
+    assert frames > 200 and C.PeriodSlider().bounds(frames) == (1, frames)
+    assert C.PeriodSlider().bounds(150) == (1, 200)
 
 
 def test_gui_edit_then_save_loads_back_identical(tmp_path):
@@ -124,6 +140,11 @@ def test_script_parsing(tmp_path):
         load_script(f)
     f.write_text("- frame: 3\n  colour: displacement\n  colour_top: 60\n")
     assert load_script(f)[0].colour_top == 60
+    for bad, said in (("{solver.bogus: 1}", "solver.bogus: no such parameter"),
+                      ("[1, 2]", "set must map parameter paths")):
+        f.write_text(f"- frame: 3\n  set: {bad}\n")
+        with pytest.raises(PresetError, match=re.escape(f"step 0: {said}")):
+            load_script(f)
     for bad in ("0", "-5", "wide", "true", ".inf"):
         f.write_text(f"- frame: 3\n  colour_top: {bad}\n")
         with pytest.raises(PresetError, match="colour_top must be a number above 0"):

@@ -505,11 +505,16 @@ def test_switching_the_schedule_in_the_window_keeps_the_run_going(display, tmp_p
     script = write_script(tmp_path / "switch.yaml", [
         {"frame": 5, "set": {"solver.schedule": "parallel"}},
         {"frame": 15, "set": {"solver.schedule": "auto", "solver.sweep": "gauss_seidel"}},
+        {"frame": 20, "set": {"solver.dt": 0.05}},  # above the stability bound
         {"frame": 40, "quit": True}])
     proc = start_gui(tmp_path, display, "--script", script)
     code, _, err = finish(proc, tmp_path)
     assert code == 0 and "Traceback" not in err, err[-2000:]
+    # a refused change of a script is said on the terminal too, not only in the window
+    said = [line for line in err.splitlines() if "script, frame 20: refused:" in line]
+    assert said and "solver.dt" in said[0], err[-2000:]
     dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert dump["params"]["solver"]["dt"] == load_preset(PRESET).solver.dt
     assert dump["params"]["solver"]["schedule"] == "auto"
     assert dump["params"]["solver"]["sweep"] == "gauss_seidel"
     assert dump["schedule"] == "parallel", "Gauss-Seidel sweeps run on the parallel schedule"

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+import textwrap
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +28,7 @@ from .paint import PaintSession, brush, camera_ray, pick
 
 PANEL_W = 0.30            #: width of the left panels, as a fraction of the window
 RIGHT_W = 0.19            #: width of the right column (legend, run controls)
+MESSAGE_CHARS = 52        #: a line of the Readouts panel's message (its width, 0.30)
 COLOUR_MODES = ("region", "displacement", "strain")
 #: the scalar colour modes' scale: (default top, slider range, unit). The top is the same
 #: in every frame, and the Legend panel's slider (or a script's ``colour_top``) moves it:
@@ -84,6 +86,15 @@ def load_script(path: str | os.PathLike) -> list[ScriptStep]:
                                "paint", "save_regions", "quit"}
         if unknown:
             raise PresetError(f"script {path}: step {i}: unknown key(s) {sorted(unknown)}")
+        changes = item.get("set") or {}
+        if not isinstance(changes, dict):
+            raise PresetError(f"script {path}: step {i}: set must map parameter paths to "
+                              f"values, got {changes!r}")
+        for name in changes:
+            try:
+                C.parameter_owner(Params(), str(name))
+            except PresetError as exc:
+                raise PresetError(f"script {path}: step {i}: {exc}") from None
         top = item.get("colour_top")
         if top is not None and (isinstance(top, bool) or not isinstance(top, (int, float))
                                 or not 0 < top < math.inf):
@@ -371,7 +382,7 @@ class App:
                     p = self.params
             ps = C.PeriodSlider()
             frames = ps.frames(p, self.steps_per_frame)
-            new = w.slider_int(ps.label, frames, ps.lo, ps.hi)
+            new = w.slider_int(ps.label, frames, *ps.bounds(frames))
             if new != frames:
                 try:
                     self.apply(C.with_period_frames(p, new, self.steps_per_frame))
@@ -460,10 +471,11 @@ class App:
                 if w.button(f"by {mode}"):
                     self.colour_mode = mode
             self.renderer.show_edges = w.checkbox("show springs", self.renderer.show_edges)
-            self.renderer.show_context = w.checkbox("show bones and lungs",
-                                                    self.renderer.show_context)
-            if self.message:
-                w.text(self.message[:300], color=(1.0, 0.55, 0.4))
+            if self.renderer.has_context_meshes:
+                self.renderer.show_context = w.checkbox("show bones and lungs",
+                                                        self.renderer.show_context)
+            for line in textwrap.wrap(self.message, MESSAGE_CHARS):
+                w.text(line, color=(1.0, 0.55, 0.4))
         self.panel_legend(gui)
 
     def panel_legend(self, gui) -> None:
@@ -505,7 +517,9 @@ class App:
         while self.script and self.script[0].frame <= self.frame:
             s = self.script.pop(0)
             for path, value in (s.set or {}).items():
-                self.edit(path, value)
+                if not self.edit(path, value):  # shown in the window, and said here
+                    print(f"taichi-diaphragm: script, frame {s.frame}: {self.message}",
+                          file=sys.stderr)
             if s.colour:
                 self.colour_mode = s.colour
             if s.colour_top is not None:

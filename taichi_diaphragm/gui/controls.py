@@ -8,6 +8,8 @@ and a preset file all pass the same checks.
 from __future__ import annotations
 
 import copy
+import dataclasses
+import math
 from dataclasses import dataclass
 
 from .. import config
@@ -98,6 +100,11 @@ class PeriodSlider:
     def period_for(frames: int, params: Params, steps_per_frame: int) -> float:
         return frames * steps_per_frame * params.solver.dt
 
+    def bounds(self, frames: int) -> tuple[int, int]:
+        """The slider's range, widened to hold ``frames``, the period now (a preset's
+        10 s breath at 8 steps of 5 ms a frame is 250 frames)."""
+        return self.lo, max(self.hi, frames)
+
 
 def get_value(params: Params, path: str):
     obj = params
@@ -106,24 +113,43 @@ def get_value(params: Params, path: str):
     return obj
 
 
-def with_value(params: Params, path: str, value) -> Params:
-    """A copy of ``params`` with ``path`` set to ``value``; raises PresetError if invalid."""
-    new = copy.deepcopy(params)
+def parameter_owner(params: Params, path: str):
+    """The dataclass in ``params`` that holds the dotted ``path``'s last part; raises
+    PresetError, with the names allowed there, unless ``path`` names a parameter."""
+    obj = params
     *parents, leaf = path.split(".")
-    obj = new
-    for part in parents:
-        if not hasattr(obj, part):
-            raise PresetError(f"{path}: no such parameter")
-        obj = getattr(obj, part)
-    if not hasattr(obj, leaf):
-        raise PresetError(f"{path}: no such parameter")
+    for i, part in enumerate([*parents, leaf]):
+        if not dataclasses.is_dataclass(obj):
+            raise PresetError(f"{path}: {'.'.join(parents[:i])} is one parameter, not a group")
+        names = [f.name for f in dataclasses.fields(obj)]
+        if part not in names:
+            where = ".".join(parents[:i]) or "top level"
+            raise PresetError(f"{path}: no such parameter ({where} has {', '.join(names)})")
+        if i < len(parents):
+            obj = getattr(obj, part)
+    if dataclasses.is_dataclass(getattr(obj, leaf)):
+        raise PresetError(f"{path}: a group of parameters, not one; name one of its keys")
+    return obj
+
+
+def with_value(params: Params, path: str, value) -> Params:
+    """A copy of ``params`` with ``path`` set to ``value``; raises PresetError if invalid.
+
+    A number is converted to the parameter's type first, as a widget hands it over (a
+    float slider's 7.6 is the integer 8, 0 is false); anything else must already be of
+    the right type (a preset's rules, :func:`taichi_diaphragm.config.check`)."""
+    new = copy.deepcopy(params)
+    obj = parameter_owner(new, path)
+    leaf = path.split(".")[-1]
     current = getattr(obj, leaf)
-    if isinstance(current, bool):
-        value = bool(value)
-    elif isinstance(current, int):
-        value = int(round(float(value)))
-    elif isinstance(current, float):
-        value = float(value)
+    if (isinstance(value, (int, float)) and not isinstance(current, str)
+            and math.isfinite(value)):
+        if isinstance(current, bool):
+            value = bool(value)
+        elif isinstance(current, int):
+            value = int(round(float(value)))
+        else:
+            value = float(value)
     setattr(obj, leaf, value)
     config.check(new)
     return new
