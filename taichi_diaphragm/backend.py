@@ -26,6 +26,34 @@ def _has_gpu_device() -> bool:
     return bool(glob.glob("/dev/dri/renderD*") or glob.glob("/dev/nvidia[0-9]*"))
 
 
+#: backends whose start can kill the process outright (Taichi 1.7.4's OpenGL back end
+#: segfaults on a machine without a GL context), so they are tried in a child first
+CRASH_PRONE_ARCHES = ("opengl",)
+
+
+def _probe_in_child(arch: str, timeout_s: float = 120.0) -> None:
+    """Start ``arch`` in a child Python; raise :class:`BackendError` if it dies there."""
+    import signal
+    import subprocess
+
+    code = (f"import taichi as ti; ti.init(arch=ti.{arch}, log_level=ti.ERROR); "
+            "ti.lang.impl.current_cfg()")
+    try:
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        raise BackendError(f"backend {arch!r} did not start within {timeout_s:.0f} s; use "
+                           "--arch cpu or --arch auto") from None
+    if r.returncode < 0:
+        try:
+            how = signal.Signals(-r.returncode).name
+        except ValueError:
+            how = f"signal {-r.returncode}"
+        raise BackendError(f"backend {arch!r} crashed on start on this machine ({how}; "
+                           "OpenGL needs a display or EGL driver); use --arch cpu, vulkan "
+                           "or auto")
+
+
 def init_backend(arch: str = "auto", precision: str = "f32", quiet: bool = False,
                  threads: int | None = None) -> str:
     """Start Taichi on ``arch`` and return the name of the backend in use.
@@ -72,6 +100,8 @@ def init_backend(arch: str = "auto", precision: str = "f32", quiet: bool = False
             chosen = ti.cpu
     else:
         want = getattr(ti, arch)
+        if arch in CRASH_PRONE_ARCHES:
+            _probe_in_child(arch)
         try:
             ti.init(arch=want, default_fp=fp, log_level=ti.ERROR, random_seed=0,
                     **(cpu_kw if arch == "cpu" else {}))

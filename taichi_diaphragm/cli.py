@@ -50,6 +50,19 @@ _positive_breaths = _above_zero(float, "a number of breaths")
 _positive_count = _above_zero(int, "a whole number")
 
 
+def _view_size(text: str) -> int:
+    """An argparse type: the side of one rendered view in pixels, 64-4096 (three views
+    side by side stay within a Vulkan image's usual 16384)."""
+    try:
+        side = int(text)
+    except ValueError:
+        side = 0
+    if not 64 <= side <= 4096:
+        raise argparse.ArgumentTypeError(f"expected a whole number of pixels, 64-4096, "
+                                         f"got {text!r}")
+    return side
+
+
 def _window_size(text: str) -> tuple[int, int]:
     """An argparse type: WIDTHxHEIGHT in pixels, each 64-16384."""
     try:
@@ -152,7 +165,8 @@ def cmd_run(args) -> int:
 def cmd_gui(args) -> int:
     from .backend import BackendError, init_backend
     from .config import PresetError
-    from .gui.app import App, NoDisplay, check_display, load_script
+    from .gui.app import App, NoDisplay, check_display
+    from .gui.script import load_script
     from .mesh.bundle import MeshError
     from .render import VulkanUnavailable, check_vulkan
 
@@ -355,8 +369,8 @@ def build_parser() -> argparse.ArgumentParser:
     s_.add_argument("--out", help="PNG to write (default: next to the bundle)")
     s_.add_argument("--bones", help="folder of bone meshes drawn as context")
     s_.add_argument("--lungs", help="lung surface drawn as context")
-    s_.add_argument("--size", type=_positive_count, default=480,
-                    help="pixels per view (default 480)")
+    s_.add_argument("--size", type=_view_size, default=480,
+                    help="pixels per view, 64-4096 (default 480)")
     s_.set_defaults(func=cmd_mesh_show)
     return ap
 

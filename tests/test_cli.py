@@ -225,7 +225,8 @@ def test_bad_preset_and_unstable_dt_fail_clearly(tmp_path, small_mesh):
     (["gui", "--res", "12x"], "--res: expected WIDTHxHEIGHT in pixels, e.g. 1280x800"),
     (["gui", "--res", "10x10"], "--res: expected a width and a height of 64-16384 pixels"),
     (["gui", "--steps-per-frame", "0"], "--steps-per-frame: expected a whole number above 0"),
-    (["mesh", "show", "b.npz", "--size", "-5"], "--size: expected a whole number above 0"),
+    (["mesh", "show", "b.npz", "--size", "-5"], "--size: expected a whole number of pixels"),
+    (["mesh", "show", "b.npz", "--size", "20000"], "64-4096, got '20000'"),
 ])
 def test_counts_and_sizes_out_of_range_are_refused_before_anything_runs(args, said, capsys):
     """A count of 0, a negative or NaN one, or a window size that is not WxH is refused
@@ -237,6 +238,17 @@ def test_counts_and_sizes_out_of_range_are_refused_before_anything_runs(args, sa
     assert stop.value.code == 2
     err = capsys.readouterr().err
     assert said in err and "Traceback" not in err, err
+
+
+def test_a_backend_that_crashes_on_start_is_an_error_not_a_segfault(tmp_path, small_mesh):
+    """Taichi's OpenGL back end segfaults on start on a machine without a GL context
+    (these ones): the run says so and exits 2; where it works, the run runs."""
+    r = cli("run", "--arch", "opengl", "--mesh", small_mesh, "--steps", 5, "--no-frames",
+            "--no-progress", "--out", tmp_path / "gl")
+    assert r.returncode in (0, 2), (r.returncode, r.stderr[-2000:])
+    if r.returncode == 2:
+        assert "backend 'opengl'" in r.stderr and "--arch cpu" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
 
 
 def test_divergence_stops_cleanly_without_nan(tmp_path, small_mesh):

@@ -6,10 +6,11 @@ import pytest
 
 from taichi_diaphragm.config import Params, PresetError, load_preset, save_preset
 from taichi_diaphragm.gui import controls as C
-from taichi_diaphragm.gui.app import (NoDisplay, changed, check_display, load_script,
+from taichi_diaphragm.gui.app import (NoDisplay, changed, check_display, local_x_server_listens,
                                       strain_per_vertex)
 from taichi_diaphragm.gui.camera import OrbitCamera
 from taichi_diaphragm.gui.chart import StripChart
+from taichi_diaphragm.gui.script import load_script
 from taichi_diaphragm.model import model_from_springs
 
 TABLE2 = {  # thesis Table 2: parameter -> (min, max)
@@ -149,6 +150,25 @@ def test_script_parsing(tmp_path):
         f.write_text(f"- frame: 3\n  colour_top: {bad}\n")
         with pytest.raises(PresetError, match="colour_top must be a number above 0"):
             load_script(f)
+    # every step that could not run when its frame comes is refused before the window
+    # opens, with its index (these crashed the window mid-session before)
+    for step, said in (("frame: a", "frame must be a whole number >= 0"),
+                       ("frame: -1", "frame must be a whole number >= 0"),
+                       ("{frame: 3, colour: rainbow}", "colour must be one of region"),
+                       ("{frame: 3, paint: {x: 0.5, y: 0.5}}", "paint needs a region"),
+                       ("{frame: 3, paint: {x: 0.5, y: 2, region: muscle}}", "paint needs y"),
+                       ("{frame: 3, paint: {x: 0.5, y: 0.5, region: spleen}}",
+                        "paint needs a region"),
+                       ("{frame: 3, paint: {x: 0.5, y: 0.5, region: muscle, size: 3}}",
+                        "paint: unknown key(s) ['size']"),
+                       ("{frame: 3, pause: 'no'}", "pause must be true or false"),
+                       ("{frame: 3, screenshot: shot.jpg}", "screenshot must be a .png file"),
+                       ("{frame: 3, quit: 1}", "quit must be true or false")):
+        f.write_text(f"- {{frame: 1}}\n- {step}\n")
+        with pytest.raises(PresetError, match=re.escape(f"step 1: {said}")):
+            load_script(f)
+    f.write_text("- {frame: 3, paint: {x: 0.5, y: 0.5, region: central_tendon}, quit: true}\n")
+    assert load_script(f)[0].paint["region"] == "central_tendon"
 
 
 def test_strain_per_vertex():
@@ -164,6 +184,13 @@ def test_no_display_message(monkeypatch):
     with pytest.raises(NoDisplay) as info:
         check_display()
     assert "taichi-diaphragm run" in str(info.value) and "xvfb-run" in str(info.value)
+    # a DISPLAY that nothing listens on (a stopped Xvfb) is said as such, not as GLFW's
+    # "cannot initialize"
+    monkeypatch.setenv("DISPLAY", ":4093")
+    assert local_x_server_listens(":4093") is False
+    with pytest.raises(NoDisplay, match="DISPLAY=:4093 is set, but no X server listens"):
+        check_display()
+    assert local_x_server_listens("remotehost:10.0") is None  # ssh -X: not checked
 
 
 def test_float32_round_trip_of_a_slider_is_no_edit():

@@ -449,6 +449,13 @@ def test_saved_preset_loads_and_runs(dragged, tmp_path):
     assert load_preset(out / "params.yaml") == p
 
 
+def test_the_running_xvfb_is_found_listening(display):
+    """check_display's probe (gui.app.local_x_server_listens) sees the real server."""
+    from taichi_diaphragm.gui.app import local_x_server_listens
+
+    assert local_x_server_listens(display) is True
+
+
 def test_gui_without_display_says_what_to_do(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     r = subprocess.run([sys.executable, "-m", "taichi_diaphragm.cli", "gui", "--arch", "cpu",

@@ -5,12 +5,11 @@ over the 3-D view (right of the panels). Keys: space pauses, ``.`` single-steps.
 """
 from __future__ import annotations
 
-import math
 import os
 import sys
 import textwrap
 import time
-from dataclasses import dataclass, field
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -25,11 +24,11 @@ from . import controls as C
 from .camera import OrbitCamera
 from .chart import StripChart
 from .paint import PaintSession, brush, camera_ray, pick
+from .script import COLOUR_MODES, ScriptStep
 
 PANEL_W = 0.30            #: width of the left panels, as a fraction of the window
 RIGHT_W = 0.19            #: width of the right column (legend, run controls)
 MESSAGE_CHARS = 52        #: a line of the Readouts panel's message (its width, 0.30)
-COLOUR_MODES = ("region", "displacement", "strain")
 #: the scalar colour modes' scale: (default top, slider range, unit). The top is the same
 #: in every frame, and the Legend panel's slider (or a script's ``colour_top``) moves it:
 #: a deep breath moves the dome 50-100 mm
@@ -42,66 +41,44 @@ class NoDisplay(RuntimeError):
     """There is no display to open a window on."""
 
 
+HEADLESS_HINT = ("For headless runs use 'taichi-diaphragm run --preset NAME --out DIR' "
+                 "(frames, metrics, positions), or start the GUI under a virtual display: "
+                 "xvfb-run -s '-screen 0 1280x800x24' taichi-diaphragm gui")
+
+
+def local_x_server_listens(display: str) -> bool | None:
+    """Whether an X server accepts connections for a local ``display`` such as ``:77``
+    or ``:0.0`` (its socket, abstract or in /tmp/.X11-unix); None for a remote or TCP
+    one (``host:10``, which an ssh -X session sets), which is not checked."""
+    import re
+    import socket
+
+    match = re.fullmatch(r"(?:unix)?:(\d+)(?:\.\d+)?", display)
+    if not match:
+        return None
+    name = f"/tmp/.X11-unix/X{match[1]}"
+    for address in ("\0" + name, name):
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+            try:
+                s.connect(address)
+                return True
+            except OSError:
+                continue
+    return False
+
+
 def check_display() -> None:
     """Raise :class:`NoDisplay` with what to do instead when no display is reachable."""
-    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
-                                                 or os.environ.get("WAYLAND_DISPLAY")):
-        raise NoDisplay(
-            "no display (DISPLAY is not set): the GUI needs a screen. For headless runs use "
-            "'taichi-diaphragm run --preset NAME --out DIR' (frames, metrics, positions), or "
-            "start the GUI under a virtual display: xvfb-run -s '-screen 0 1280x800x24' "
-            "taichi-diaphragm gui")
-
-
-@dataclass
-class ScriptStep:
-    """One timed action of a ``--script`` file (see :func:`load_script`)."""
-
-    frame: int
-    set: dict = field(default_factory=dict)
-    screenshot: str | None = None
-    colour: str | None = None
-    colour_top: float | None = None  # the top of the current scalar colour mode's scale
-    pause: bool | None = None
-    paint: dict | None = None     # {x, y (window 0..1, y up), region, radius_mm}
-    save_regions: bool = False
-    quit: bool = False
-
-
-def load_script(path: str | os.PathLike) -> list[ScriptStep]:
-    """A YAML list of steps: ``{frame: N, set: {dotted.path: value}, screenshot: FILE,
-    colour: region|displacement|strain, colour_top: number (mm, or strain), pause: bool,
-    paint: {x, y, region, radius_mm}, save_regions: bool, quit: bool}``."""
-    try:
-        data = yaml.safe_load(Path(path).read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise PresetError(f"script {path}: cannot read it: {exc}") from None
-    if not isinstance(data, list):
-        raise PresetError(f"script {path}: expected a list of steps")
-    steps = []
-    for i, item in enumerate(data):
-        if not isinstance(item, dict) or "frame" not in item:
-            raise PresetError(f"script {path}: step {i} needs a 'frame'")
-        unknown = set(item) - {"frame", "set", "screenshot", "colour", "colour_top", "pause",
-                               "paint", "save_regions", "quit"}
-        if unknown:
-            raise PresetError(f"script {path}: step {i}: unknown key(s) {sorted(unknown)}")
-        changes = item.get("set") or {}
-        if not isinstance(changes, dict):
-            raise PresetError(f"script {path}: step {i}: set must map parameter paths to "
-                              f"values, got {changes!r}")
-        for name in changes:
-            try:
-                C.parameter_owner(Params(), str(name))
-            except PresetError as exc:
-                raise PresetError(f"script {path}: step {i}: {exc}") from None
-        top = item.get("colour_top")
-        if top is not None and (isinstance(top, bool) or not isinstance(top, (int, float))
-                                or not 0 < top < math.inf):
-            raise PresetError(f"script {path}: step {i}: colour_top must be a number above "
-                              f"0, got {top!r}")
-        steps.append(ScriptStep(**item))
-    return sorted(steps, key=lambda s: s.frame)
+    if not sys.platform.startswith("linux"):
+        return
+    display = os.environ.get("DISPLAY", "")
+    if not display and not os.environ.get("WAYLAND_DISPLAY"):
+        raise NoDisplay(f"no display (DISPLAY is not set): the GUI needs a screen. "
+                        f"{HEADLESS_HINT}")
+    if display and not os.environ.get("WAYLAND_DISPLAY") and \
+            local_x_server_listens(display) is False:
+        raise NoDisplay(f"DISPLAY={display} is set, but no X server listens on it (is Xvfb "
+                        f"or the desktop session still running?). {HEADLESS_HINT}")
 
 
 def changed(new, old) -> bool:
@@ -206,12 +183,23 @@ class App:
             return False
         return self.apply(new)
 
-    def save_current_preset(self) -> Path:
-        self.save_dir.mkdir(parents=True, exist_ok=True)
+    @contextmanager
+    def saving(self, what: str):
+        """Around a write: a failure (a full disk, a folder that is not writable) is said
+        in the window and on the terminal, and the session goes on."""
+        try:
+            yield
+        except (OSError, RuntimeError) as exc:  # GGUI's save_image raises RuntimeError
+            self.message = f"could not save {what}: {exc}"
+            print(f"taichi-diaphragm: {self.message}", file=sys.stderr)
+
+    def save_current_preset(self) -> Path | None:
         path = self.save_dir / f"gui_preset_{time.strftime('%Y%m%d_%H%M%S')}_{self.frame}.yaml"
-        save_preset(self.params, path)
-        self.message = f"saved {path}"
-        return path
+        with self.saving(f"the preset {path}"):
+            self.save_dir.mkdir(parents=True, exist_ok=True)
+            save_preset(self.params, path)
+            self.message = f"saved {path}"
+            return path
 
     def available_presets(self) -> list[str]:
         """The shipped presets, then those saved from this GUI in ``save_dir``."""
@@ -283,16 +271,17 @@ class App:
         self.region_colours = None
         self.message = "regions applied"
 
-    def save_regions(self) -> Path:
+    def save_regions(self) -> Path | None:
         """Write the painted labels back to the bundle it came from (or a new one)."""
         if self.mesh_path is not None and self.mesh_path.suffix == ".npz":
             path = self.mesh_path
         else:
-            self.save_dir.mkdir(parents=True, exist_ok=True)
             path = self.save_dir / f"painted_{time.strftime('%Y%m%d_%H%M%S')}.npz"
-        self.paint.save(self.sim.mesh, path)
-        self.message = f"regions saved to {path}"
-        return path
+        with self.saving(f"the regions to {path}"):
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self.paint.save(self.sim.mesh, path)
+            self.message = f"regions saved to {path}"
+            return path
 
     def paint_widgets(self, w) -> None:
         """Paint controls, at the end of the Run panel (it scrolls)."""
@@ -497,21 +486,25 @@ class App:
                     w.text(f"# {v:.2f}{unit}", color=tuple(float(x) for x in c))
 
     # ---------------------------------------------------------------- output
-    def screenshot(self, path: str | os.PathLike | None = None) -> Path:
-        self.save_dir.mkdir(parents=True, exist_ok=True)
-        path = Path(path) if path else self.save_dir / f"screenshot_{self.frame:06d}.png"
-        self.window.save_image(str(path))
-        self.message = f"screenshot {path}"
-        return path
+    def screenshot(self, path: str | os.PathLike | None = None) -> Path | None:
+        """Save the window as a PNG: ``path`` (relative to ``save_dir``), or a numbered
+        one in ``save_dir``."""
+        path = self.save_dir / (path or f"screenshot_{self.frame:06d}.png")
+        with self.saving(f"the screenshot {path}"):
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self.window.save_image(str(path))
+            self.message = f"screenshot {path}"
+            return path
 
     def toggle_recording(self) -> None:
         if self.recording:
             self.message = f"recorded {self.record_count} frames to {self.recording}"
             self.recording = None
             return
-        self.recording = self.save_dir / f"recording_{time.strftime('%Y%m%d_%H%M%S')}"
-        self.recording.mkdir(parents=True, exist_ok=True)
-        self.record_count = 0
+        folder = self.save_dir / f"recording_{time.strftime('%Y%m%d_%H%M%S')}"
+        with self.saving(f"a recording into {folder}"):
+            folder.mkdir(parents=True, exist_ok=True)
+            self.recording, self.record_count = folder, 0
 
     def run_script(self) -> None:
         while self.script and self.script[0].frame <= self.frame:
@@ -561,8 +554,11 @@ class App:
             if self._pending_screenshot:
                 self.screenshot(self._pending_screenshot)
             if self.recording:
-                self.window.save_image(str(self.recording / f"frame_{self.record_count:05d}.png"))
-                self.record_count += 1
+                frame = self.recording / f"frame_{self.record_count:05d}.png"
+                self.recording = None  # stays off if this frame cannot be written
+                with self.saving(f"the recorded frame {frame}"):
+                    self.window.save_image(str(frame))
+                    self.recording, self.record_count = frame.parent, self.record_count + 1
             self.window.show()
             self.frame += 1
             now = time.perf_counter()
