@@ -1,0 +1,134 @@
+"""Loading bundles (.npz) that are damaged, hand-made or from elsewhere: each is refused
+with a MeshError that names the file and the key, never a traceback from numpy, json or
+scipy, and never loaded into a silently wrong simulation."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from taichi_diaphragm.mesh.bundle import TOP, FORMAT_VERSION, MeshError
+from taichi_diaphragm.mesh.io import load_mesh
+
+from conftest import small_dome
+
+
+@pytest.fixture(scope="module")
+def arrays(tmp_path_factory):
+    """The arrays of a good bundle (the small dome, 200 mm across), as saved."""
+    path = small_dome().save(tmp_path_factory.mktemp("good") / "dome.npz")
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
+
+
+def write(tmp_path, arrays, **changes):
+    """A bundle of ``arrays`` with ``changes`` (None removes a key)."""
+    a = {k: v for k, v in {**arrays, **changes}.items() if v is not None}
+    path = tmp_path / "bundle.npz"
+    np.savez(path, **a)
+    return path
+
+
+def meta_with(arrays, **changes):
+    return np.array(json.dumps({**json.loads(str(arrays["meta"])), **changes}))
+
+
+def refused(path, *parts):
+    with pytest.raises(MeshError) as info:
+        load_mesh(path)
+    msg = str(info.value)
+    assert str(path) in msg, msg
+    for part in parts:
+        assert part in msg, f"{part!r} not in {msg!r}"
+    return msg
+
+
+def test_the_good_bundle_loads(tmp_path, arrays):
+    m = load_mesh(write(tmp_path, arrays))
+    assert m.n_vertices == len(arrays["vertices"]) and m.meta["thickness_mm"] == 3.0
+
+
+def test_an_object_array_names_the_key(tmp_path, arrays):
+    obj = np.array([{"a": 1}], dtype=object)
+    msg = refused(write(tmp_path, arrays, region=obj), "'region'", "Python objects")
+    assert "allow_pickle" not in msg
+
+
+def test_a_text_file_named_npz(tmp_path):
+    p = tmp_path / "notes.npz"
+    p.write_text("vertices: 1 2 3\n")
+    msg = refused(p, "not a mesh bundle", "zip archive", "text")
+    assert "allow_pickle" not in msg and "pickle" not in msg
+
+
+def test_a_single_npy_array_named_npz(tmp_path):
+    p = tmp_path / "array.npz"
+    with open(p, "wb") as fh:
+        np.save(fh, np.zeros((10, 3)))
+    refused(p, "single NumPy array")
+
+
+@pytest.mark.parametrize("meta, parts", [
+    ("{bad json", ["'meta'", "not valid JSON", "line 1, column 2"]),
+    ("[1, 2]", ["'meta'", "JSON object"]),
+])
+def test_malformed_meta(tmp_path, arrays, meta, parts):
+    refused(write(tmp_path, arrays, meta=np.array(meta)), *parts)
+
+
+@pytest.mark.parametrize("value", [0, -1, "abc", True, 1e9, None])
+def test_meta_thickness_must_be_a_positive_number(tmp_path, arrays, value):
+    meta = meta_with(arrays, thickness_mm=value)
+    refused(write(tmp_path, arrays, meta=meta), "'thickness_mm'", repr(value), "above 0")
+
+
+def test_meta_linked_fraction_must_be_a_fraction(tmp_path, arrays):
+    meta = meta_with(arrays, linked_fraction="most")
+    refused(write(tmp_path, arrays, meta=meta), "'linked_fraction'", "'most'", "0 to 1")
+
+
+def test_a_newer_format_version_is_refused(tmp_path, arrays):
+    newer = np.int32(FORMAT_VERSION + 1)
+    refused(write(tmp_path, arrays, format_version=newer), "'format_version'",
+            str(FORMAT_VERSION + 1), "newer", "upgrade")
+    refused(write(tmp_path, arrays, format_version=np.int32(0)), "'format_version'", "0")
+
+
+def test_wrong_kinds_of_arrays(tmp_path, arrays):
+    refused(write(tmp_path, arrays, vertices=arrays["vertices"].astype(str)), "'vertices'",
+            "numbers")
+    refused(write(tmp_path, arrays, faces=arrays["faces"].astype(float)), "'faces'", "integer")
+    refused(write(tmp_path, arrays, links=arrays["links"][:192].reshape(-1, 4)), "'links'",
+            "(M, 2)")
+    refused(write(tmp_path, arrays, sheet=None), "lacks", "sheet")
+
+
+def test_all_vertices_on_one_sheet_with_links(tmp_path, arrays):
+    one = np.full_like(arrays["sheet"], TOP)
+    refused(write(tmp_path, arrays, sheet=one), "'sheet'", "all", "top sheet", "'links'")
+
+
+def test_links_outside_the_vertices(tmp_path, arrays):
+    links = arrays["links"].copy()
+    n = len(arrays["vertices"])
+    links[3, 1] = n + 7
+    refused(write(tmp_path, arrays, links=links), "'links'", "row 3", str(n + 7),
+            f"{n} vertices")
+    links[3, 1] = -1
+    refused(write(tmp_path, arrays, links=links), "'links'", "row 3")
+
+
+def test_links_within_one_sheet(tmp_path, arrays):
+    links = arrays["links"].copy()
+    top = np.flatnonzero(arrays["sheet"] == TOP)
+    links[5] = top[:2]
+    refused(write(tmp_path, arrays, links=links), "'links'", "same sheet", "row 5",
+            f"vertices {top[0]} and {top[1]}")
+
+
+def test_regions_out_of_range_are_not_wrapped(tmp_path, arrays):
+    """An int64 region of 65536 would become 0 (muscle) in int16; it is refused."""
+    region = arrays["region"].astype(np.int64)
+    region[7] = 65536
+    refused(write(tmp_path, arrays, region=region), "'region'", "65536", "vertex 7")
