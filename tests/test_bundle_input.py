@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from taichi_diaphragm.mesh.bundle import TOP, FORMAT_VERSION, MeshError
+from taichi_diaphragm.mesh.bundle import FORMAT_VERSION, TOP, MeshError
 from taichi_diaphragm.mesh.io import load_mesh
 
 from conftest import small_dome
@@ -132,3 +132,15 @@ def test_regions_out_of_range_are_not_wrapped(tmp_path, arrays):
     region = arrays["region"].astype(np.int64)
     region[7] = 65536
     refused(write(tmp_path, arrays, region=region), "'region'", "65536", "vertex 7")
+
+
+@pytest.mark.parametrize("scale, hint", [
+    (0.001, "scale it by 1000 if it is in metres (200 mm)"),
+    (0.1, "scale it by 10 if it is in centimetres (200 mm)"),
+    (1 / 25.4, "scale it by 25.4 if it is in inches (200 mm)"),
+    (100.0, "scale it by 0.01 (to about 200 mm)"),
+])
+def test_a_bundle_not_in_millimetres_is_refused(tmp_path, arrays, scale, hint):
+    """As surface files are: a bundle in metres ran as '30 N = 2e11 cmH2O on 0 cm^2'."""
+    refused(write(tmp_path, arrays, vertices=arrays["vertices"] * scale),
+            "not millimetre-scale", hint)

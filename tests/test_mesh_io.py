@@ -145,8 +145,25 @@ def test_mesh_in_metres(tmp_path):
     t.apply_scale(0.001)
     p = tmp_path / "metres.ply"
     t.export(p)
-    with pytest.raises(MeshError, match=r"not millimetre-scale.*mm.*scale it by 1000"):
+    with pytest.raises(MeshError, match=r"not millimetre-scale.*mm.*scale it by 1000 if it "
+                                        r"is in metres \(243 mm\)$"):
         load_mesh(p)
+
+
+@pytest.mark.parametrize("unit, factor, hint", [
+    ("centimetres", 0.1, "scale it by 10 if it is in centimetres (243 mm)"),
+    ("inches", 1 / 25.4, "scale it by 25.4 if it is in inches (243 mm)"),
+    ("tenths", 10.0, "scale it by 0.1 (to about 243 mm)"),
+])
+def test_mesh_in_other_units_gets_the_right_factor(tmp_path, unit, factor, hint):
+    """A centimetre mesh was told to scale by 1000 'if it is in metres'."""
+    t = trimesh.load(PLY_6K, process=False)
+    t.apply_scale(factor)
+    p = tmp_path / f"{unit}.ply"
+    t.export(p)
+    with pytest.raises(MeshError) as info:
+        load_mesh(p)
+    assert str(info.value).endswith(hint), str(info.value)
 
 
 def test_empty_file(tmp_path):

@@ -82,7 +82,7 @@ SIDECAR_SUFFIX = "_face_is_superior.npy"
 __all__ = [
     "load_mesh", "save_mesh", "split_sheets", "label_regions", "SURFACE_FORMATS",
     "read_surface", "pair_faces", "vertex_sheet", "rim_vertices", "erode_attachments",
-    "MIN_VERTICES", "load_context_meshes",
+    "MIN_VERTICES", "load_context_meshes", "check_millimetres", "scale_hint",
 ]
 
 
@@ -104,7 +104,9 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True) -> DiaphragmMesh:
     if not path.is_file():
         raise MeshError(f"{path}: no such file")
     if ext == ".npz":
-        return DiaphragmMesh.load(path)
+        mesh = DiaphragmMesh.load(path)
+        check_millimetres(mesh.vertices, path)
+        return mesh
     if ext not in SURFACE_FORMATS:
         raise MeshError(
             f"{path}: unknown mesh format {ext or '(no extension)'!r}; use an .npz bundle "
@@ -226,14 +228,40 @@ def check_size(tm, path: Path, min_vertices: int = MIN_VERTICES) -> None:
         )
     if tm.area <= 0:
         raise MeshError(f"{path}: the mesh is degenerate (zero surface area)")
-    extent = float(np.ptp(tm.vertices, axis=0).max())
+    check_millimetres(tm.vertices, path)
+
+
+#: units a mesh may come in, as the factor that turns them into millimetres
+_UNITS = ((1000.0, "metres"), (10.0, "centimetres"), (25.4, "inches"), (0.001, "micrometres"))
+#: a unit is suggested when it makes the largest extent this many mm (a diaphragm ~250)
+_PLAUSIBLE_MM = (100.0, 600.0)
+
+
+def scale_hint(extent: float) -> str:
+    """What to scale a mesh of largest extent ``extent`` by to get millimetres: the
+    units that make it diaphragm-sized, the likeliest first, else a power of ten."""
+    if not extent > 0 or not np.isfinite(extent):
+        return "its vertices all lie at one point; export the mesh again"
+    fits = sorted(((f, u) for f, u in _UNITS
+                   if _PLAUSIBLE_MM[0] <= extent * f <= _PLAUSIBLE_MM[1]),
+                  key=lambda fu: abs(np.log(extent * fu[0] / 250.0)))
+    if fits:
+        return "scale it " + ", or ".join(f"by {f:g} if it is in {u} ({extent * f:.0f} mm)"
+                                          for f, u in fits)
+    f = 10.0 ** round(float(np.log10(250.0 / extent)))
+    return f"scale it by {f:g} (to about {extent * f:.0f} mm)"
+
+
+def check_millimetres(vertices: np.ndarray, path: Path,
+                      what: str = "a diaphragm spans about 250 mm") -> None:
+    """:class:`MeshError` unless the largest extent of ``vertices`` is millimetre-scale
+    (:data:`MIN_EXTENT_MM` .. :data:`MAX_EXTENT_MM`), saying what to scale it by."""
+    extent = float(np.ptp(np.asarray(vertices, np.float64), axis=0).max())
     if not MIN_EXTENT_MM <= extent <= MAX_EXTENT_MM:
-        hint = (f"scale it by {1000.0:g} if it is in metres" if extent < MIN_EXTENT_MM
-                else "scale it down (e.g. by 0.1 if it is in tenths of mm)")
         raise MeshError(
             f"{path}: largest extent is {extent:.4g}, not millimetre-scale "
             f"({MIN_EXTENT_MM:g}..{MAX_EXTENT_MM:g}); the BodyParts3D frame is in mm "
-            f"(a diaphragm spans about 250 mm): {hint}"
+            f"({what}): {scale_hint(extent)}"
         )
 
 
