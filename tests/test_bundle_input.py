@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 
+from taichi_diaphragm import regions as R
 from taichi_diaphragm.mesh.bundle import FORMAT_VERSION, TOP, MeshError
 from taichi_diaphragm.mesh.io import load_mesh
 
@@ -132,6 +133,15 @@ def test_regions_out_of_range_are_not_wrapped(tmp_path, arrays):
     region = arrays["region"].astype(np.int64)
     region[7] = 65536
     refused(write(tmp_path, arrays, region=region), "'region'", "65536", "vertex 7")
+
+
+def test_a_bundle_without_attachments_is_refused(tmp_path, arrays):
+    """Every vertex muscle or tendon: the diaphragm would hang from nothing."""
+    region = np.where(R.is_attachment(arrays["region"]), R.MUSCLE, arrays["region"])
+    refused(write(tmp_path, arrays, region=region), "no attachment vertices",
+            "mesh prepare", "--bones", "paint")
+    refused(write(tmp_path, arrays, region=np.full_like(region, R.STERNAL)),
+            "every vertex is an attachment")
 
 
 @pytest.mark.parametrize("scale, hint", [

@@ -82,7 +82,8 @@ SIDECAR_SUFFIX = "_face_is_superior.npy"
 __all__ = [
     "load_mesh", "save_mesh", "split_sheets", "label_regions", "SURFACE_FORMATS",
     "read_surface", "pair_faces", "vertex_sheet", "rim_vertices", "erode_attachments",
-    "MIN_VERTICES", "load_context_meshes", "check_millimetres", "scale_hint",
+    "MIN_VERTICES", "load_context_meshes", "check_millimetres", "check_attachments",
+    "scale_hint",
 ]
 
 
@@ -106,6 +107,7 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True) -> DiaphragmMesh:
     if ext == ".npz":
         mesh = DiaphragmMesh.load(path)
         check_millimetres(mesh.vertices, path)
+        check_attachments(mesh.region, path)
         return mesh
     if ext not in SURFACE_FORMATS:
         raise MeshError(
@@ -133,6 +135,7 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True) -> DiaphragmMesh:
         )
     sheet = vertex_sheet(len(vertices), faces, face_sup)
     region, loaded, info = label_regions(vertices, faces, sheet)
+    check_attachments(region, path)
 
     meta = {
         "source": str(path), "sheet_source": sheet_source,
@@ -263,6 +266,22 @@ def check_millimetres(vertices: np.ndarray, path: Path,
             f"({MIN_EXTENT_MM:g}..{MAX_EXTENT_MM:g}); the BodyParts3D frame is in mm "
             f"({what}): {scale_hint(extent)}"
         )
+
+
+def check_attachments(region: np.ndarray, path: Path) -> None:
+    """:class:`MeshError` if no vertex is an attachment (lumbar, costal, sternal): the
+    diaphragm would hang from nothing; or if every vertex is one: nothing would move."""
+    att = R.is_attachment(region)
+    how = ("label them with `taichi-diaphragm mesh prepare SURFACE --bones DIR --out "
+           "BUNDLE.npz`, or paint them in the GUI (`taichi-diaphragm gui --mesh SURFACE`, "
+           "paint mode, then 'Save regions to bundle')")
+    if not att.any():
+        raise MeshError(
+            f"{path}: no attachment vertices: every vertex is muscle or central tendon (no "
+            f"lumbar, costal or sternal region), so the diaphragm would hang from nothing; {how}")
+    if att.all():
+        raise MeshError(f"{path}: every vertex is an attachment (lumbar, costal or sternal), "
+                        f"so nothing is free to move; {how}")
 
 
 def orient_outward(tm) -> tuple[np.ndarray, np.ndarray]:
