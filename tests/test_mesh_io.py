@@ -185,3 +185,27 @@ def test_nan_coordinates(tmp_path):
     t.export(p)
     with pytest.raises(MeshError, match="NaN"):
         load_mesh(p)
+
+
+def test_two_separate_sheets_are_refused_not_halved(tmp_path):
+    """The shipped default mesh exported to PLY (two sheets of 3,024 vertices) loaded as
+    one sheet, 10% linked, and diverged; it is pointed to `mesh prepare` instead."""
+    from taichi_diaphragm.mesh.bundle import DiaphragmMesh
+
+    m = DiaphragmMesh.load(Path(__file__).resolve().parents[1] / "meshes" / "default_6k.npz")
+    p = tmp_path / "two_sheets.ply"
+    trimesh.Trimesh(m.vertices, m.faces, process=False).export(p)
+    with pytest.raises(MeshError, match=r"two_sheets.ply: the surface is in 2 pieces.*100% "
+                                        r"of the largest.*two separate sheets.*mesh prepare"):
+        load_mesh(p, link=False)
+
+
+def test_a_small_stray_piece_is_still_dropped(tmp_path):
+    """A piece under a quarter of the largest is dropped, as before (here 1%)."""
+    t = trimesh.load(PLY_6K, process=False)
+    stray = trimesh.creation.icosphere(subdivisions=1, radius=5.0)
+    stray.apply_translation(t.vertices.mean(axis=0) + [0.0, 0.0, 300.0])
+    p = tmp_path / "with_stray.ply"
+    trimesh.util.concatenate([t, stray]).export(p)
+    m = load_mesh(p, link=False)
+    assert m.n_vertices == len(np.unique(t.faces))

@@ -5,7 +5,9 @@ or any surface trimesh can read (PLY, OBJ, STL, OFF, GLB/GLTF...). A surface is 
 into a :class:`DiaphragmMesh` in five steps, all NumPy/SciPy/trimesh (no Taichi):
 
 1. **Clean-up and checks.** Scenes are concatenated, duplicate vertices merged, only the
-   largest connected component kept, faces wound consistently and oriented outward
+   largest connected component kept (but a surface whose second largest piece has more
+   than :data:`MAX_DROPPED_SHARE` of its faces, such as two separate sheets, is refused
+   and pointed to ``mesh prepare``), faces wound consistently and oriented outward
    (positive signed volume about the centroid). Unusable input raises
    :class:`MeshError` saying what is wrong and what to do: unreadable file, unknown
    extension, empty mesh, fewer than :data:`MIN_VERTICES` vertices, NaN/Inf
@@ -78,6 +80,9 @@ MAX_EXTENT_MM = 1000.0
 #: Surface formats accepted (besides the .npz bundle).
 SURFACE_FORMATS = (".ply", ".obj", ".stl", ".off", ".glb", ".gltf")
 SIDECAR_SUFFIX = "_face_is_superior.npy"
+#: A surface is refused when a piece besides the largest has more than this share of
+#: the largest's faces (two sheets, or a mesh in pieces), rather than dropped silently.
+MAX_DROPPED_SHARE = 0.25
 
 __all__ = [
     "load_mesh", "save_mesh", "split_sheets", "label_regions", "SURFACE_FORMATS",
@@ -306,7 +311,17 @@ def _clean(tm, path: Path) -> tuple[np.ndarray, np.ndarray]:
     # largest connected component (by faces), via SciPy (no networkx needed)
     fcomp = face_components(tm.faces, len(tm.vertices))
     if fcomp.max() > 0:
-        keep_faces(tm, fcomp == np.argmax(np.bincount(fcomp)))
+        counts = np.bincount(fcomp)
+        big, second = np.argsort(counts)[::-1][:2]
+        if counts[second] > MAX_DROPPED_SHARE * counts[big]:
+            raise MeshError(
+                f"{path}: the surface is in {len(counts)} pieces and the second largest "
+                f"({counts[second]} faces) is {100 * counts[second] / counts[big]:.0f}% of "
+                f"the largest ({counts[big]}): it looks like two separate sheets, and this "
+                "loader keeps one piece only (a thin closed shell); prepare it first with "
+                f"`taichi-diaphragm mesh prepare {path} [--bones DIR] --out BUNDLE.npz`, "
+                "which handles two-sheet files, and run the bundle")
+        keep_faces(tm, fcomp == big)
     check_size(tm, path)
     return orient_outward(tm)
 
