@@ -202,6 +202,31 @@ def test_too_few_vertices_after_remeshing():
         prepare_mesh(MESH6, target_edge_mm=25.0, min_vertices=1000)
 
 
+def test_a_tiny_target_edge_is_refused_before_remeshing(monkeypatch):
+    """--target-edge 0.01 asked pymeshlab for some 5e9 faces and was killed for memory;
+    the face count is estimated from the area first, and the message gives the
+    smallest edge allowed, which is allowed (and a little less is not)."""
+    import re
+
+    from taichi_diaphragm.mesh import prepare as prep
+
+    def no_remeshing(*args, **kwargs):
+        raise AssertionError("remeshing started")
+
+    monkeypatch.setattr(prep, "_remesh", no_remeshing)
+    with pytest.raises(MeshError) as info:
+        prepare_mesh(MESH6, target_edge_mm=0.01)
+    said = re.search(r"--target-edge 0.01 mm would make about ([\d,]+) faces .*use "
+                     r"--target-edge ([\d.]+) mm or more", str(info.value))
+    assert said, str(info.value)
+    assert int(said[1].replace(",", "")) > 1e9
+    smallest = float(said[2])
+    _, v, f, _ = prep._load_clean(MESH6, prep.MIN_PREPARED_VERTICES)
+    prep._check_face_budget(v, f, MESH6, smallest)
+    with pytest.raises(MeshError, match="would make about 2,0"):
+        prep._check_face_budget(v, f, MESH6, smallest - 0.01)
+
+
 def test_without_bones_and_lungs_falls_back_to_geometry():
     mesh, rep = prepare_mesh(MESH6, target_edge_mm=0)
     assert rep["after"] is None and rep["before"]["vertices"] == mesh.n_vertices

@@ -82,6 +82,10 @@ from .linking import link_sheets
 MIN_PREPARED_VERTICES = 500
 #: Share of faces of a shell that must face another face across a thin wall.
 MIN_THIN_FRACTION = 0.5
+#: Most faces remeshing may aim at (estimated from the area before it starts): about a
+#: million vertices, the largest meshes benchmarked; a 0.01 mm edge on BodyParts3D
+#: would ask for some 3e9 and exhaust the memory.
+MAX_PREPARED_FACES = 2_000_000
 MESH_EXTRA_HINT = "pip install 'taichi-diaphragm[mesh]'"
 COSTAL_MARGIN_RIBS = (7, 8, 9, 10)
 
@@ -458,6 +462,8 @@ def prepare_mesh(
     lung_points = _read_lungs(lungs) if lungs is not None else None
 
     mode, v, f, face_sheet = _load_clean(path, min_vertices)
+    if target_edge_mm > 0:
+        _check_face_budget(v, f, path, target_edge_mm)
     report: dict = {"source": str(path), "mode": mode, "before": quality(v, f),
                     "target_edge_mm": float(target_edge_mm), "after": None}
     if mode == "shell":
@@ -582,6 +588,21 @@ def _costal_distance(v: np.ndarray, region: np.ndarray, bones: dict) -> dict:
         if sel.any():
             out[R.REGION_NAMES[rid]] = float(np.median(cKDTree(pts).query(v[sel])[0]))
     return out
+
+
+def _check_face_budget(v: np.ndarray, f: np.ndarray, path: Path, target: float) -> None:
+    """:class:`MeshError` before remeshing if ``target`` (mm) would make more than
+    :data:`MAX_PREPARED_FACES` faces: area / (sqrt(3)/4 target^2), equilateral faces."""
+    area = float(mio._face_normals(np.asarray(v, np.float64), np.asarray(f, np.int64))[1].sum())
+    per_face = np.sqrt(3.0) / 4.0
+    estimate = area / (per_face * target ** 2)
+    if estimate > MAX_PREPARED_FACES:
+        smallest = np.sqrt(area / (per_face * MAX_PREPARED_FACES))
+        smallest = np.ceil(smallest * 100.0) / 100.0  # rounded up: allowed as printed
+        raise MeshError(
+            f"{path}: --target-edge {target:g} mm would make about {estimate:,.0f} faces from "
+            f"this surface's {area / 100.0:,.0f} cm^2 (at most {MAX_PREPARED_FACES:,}); use "
+            f"--target-edge {smallest:g} mm or more (the default is 6)")
 
 
 def _check_prepared_size(n: int, path: Path, min_vertices: int, target: float) -> None:
