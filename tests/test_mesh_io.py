@@ -209,3 +209,61 @@ def test_a_small_stray_piece_is_still_dropped(tmp_path):
     trimesh.util.concatenate([t, stray]).export(p)
     m = load_mesh(p, link=False)
     assert m.n_vertices == len(np.unique(t.faces))
+
+
+def test_paths_of_the_wrong_kind_say_so(tmp_path):
+    """A missing --lungs file was a FileNotFoundError; a file given as --bones was 'not
+    found'; a folder given as --mesh was 'no such file'."""
+    from taichi_diaphragm.mesh.io import load_context_meshes
+
+    with pytest.raises(MeshError, match="nope.ply: lungs file not found"):
+        load_context_meshes(None, tmp_path / "nope.ply")
+    with pytest.raises(MeshError, match="is a folder, not a lung mesh file"):
+        load_context_meshes(None, tmp_path)
+    with pytest.raises(MeshError, match=r"lungs.ply: is a file, not a folder; --bones takes "
+                                        r"the folder"):
+        load_context_meshes(SHARED / "lungs.ply", None)
+    with pytest.raises(MeshError, match="bones folder not found"):
+        load_context_meshes(tmp_path / "no_such_dir", None)
+    with pytest.raises(MeshError, match=r"is a folder, not a mesh file: pass a bundle"):
+        load_mesh(tmp_path)
+
+
+def test_a_missing_lungs_file_is_exit_2_not_a_traceback(tmp_path):
+    from test_cli import cli
+
+    r = cli("run", "--lungs", tmp_path / "nope.ply", "--no-frames", "--out", tmp_path / "o")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert "nope.ply: lungs file not found" in r.stderr
+
+
+def _sphere(path, radius=150.0, nan=False):
+    t = trimesh.creation.icosphere(subdivisions=2, radius=radius)
+    if nan:
+        t.vertices[5] = np.nan
+    t.export(path)
+    return path
+
+
+def test_context_meshes_must_be_finite_and_in_millimetres(tmp_path):
+    """NaN vertices or lungs in metres were drawn anyway."""
+    from taichi_diaphragm.mesh.io import load_context_meshes
+
+    assert len(load_context_meshes(None, _sphere(tmp_path / "lungs.ply"))) == 1
+    with pytest.raises(MeshError, match="nan.ply: vertex coordinates contain NaN"):
+        load_context_meshes(None, _sphere(tmp_path / "nan.ply", nan=True))
+    with pytest.raises(MeshError, match=r"metres.ply: .*not millimetre-scale.*lungs.*scale it "
+                                        r"by 1000 if it is in metres \(300 mm\)"):
+        load_context_meshes(None, _sphere(tmp_path / "metres.ply", radius=0.15))
+    bones = tmp_path / "bones"
+    bones.mkdir()
+    for name in ("rib07_L.ply", "rib07_R.ply", "xiphoid.ply"):
+        t = trimesh.load(SHARED / "bones" / name, process=False)
+        t.apply_scale(0.1)
+        t.export(bones / name)
+    with pytest.raises(MeshError, match=r"bones: .*not millimetre-scale.*rib cage.*by 10 if it "
+                                        r"is in centimetres"):
+        load_context_meshes(bones, None)
+    _sphere(bones / "xiphoid.ply", radius=10.0, nan=True)
+    with pytest.raises(MeshError, match="xiphoid.ply: vertex coordinates contain NaN"):
+        load_context_meshes(bones, None)

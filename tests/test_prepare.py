@@ -282,3 +282,37 @@ def test_14k_prepares_and_runs(tmp_path):
     assert np.all(np.isfinite(x))
     assert np.abs(x - mesh.vertices).max() > 0.01
 
+
+
+def test_bones_and_lungs_paths_and_contents_are_checked(tmp_path):
+    """The same checks as for the frames' context: a file for --bones, a folder for
+    --lungs, a missing --input, NaN and non-millimetre bones and lungs."""
+    import trimesh
+
+    from taichi_diaphragm.mesh.prepare import _read_lungs
+
+    with pytest.raises(MeshError, match="is a file, not a folder; --bones takes the folder"):
+        load_bones(LUNGS)
+    with pytest.raises(MeshError, match="is a folder, not a lung mesh file"):
+        _read_lungs(tmp_path)
+    with pytest.raises(MeshError, match="is a folder, not a surface file"):
+        prepare_mesh(tmp_path)
+    t = trimesh.load(LUNGS, process=False)
+    t.apply_scale(0.001)
+    t.export(tmp_path / "lungs_m.ply")
+    with pytest.raises(MeshError, match="lungs_m.ply: .*not millimetre-scale.*by 1000 if it is "
+                                        "in metres"):
+        _read_lungs(tmp_path / "lungs_m.ply")
+    bones = tmp_path / "bones"
+    bones.mkdir()
+    for name in ("rib07_L.ply", "rib08_L.ply"):
+        b = trimesh.load(BONES / name, process=False)
+        b.apply_scale(0.1)
+        b.export(bones / name)
+    with pytest.raises(MeshError, match="bones: .*not millimetre-scale.*centimetres"):
+        load_bones(bones)
+    b = trimesh.load(BONES / "rib07_L.ply", process=False)
+    b.vertices[0] = np.nan
+    b.export(bones / "rib07_L.ply")
+    with pytest.raises(MeshError, match="rib07_L.ply: vertex coordinates contain NaN"):
+        load_bones(bones)

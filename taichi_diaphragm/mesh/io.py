@@ -88,7 +88,7 @@ __all__ = [
     "load_mesh", "save_mesh", "split_sheets", "label_regions", "SURFACE_FORMATS",
     "read_surface", "pair_faces", "vertex_sheet", "rim_vertices", "erode_attachments",
     "MIN_VERTICES", "load_context_meshes", "check_millimetres", "check_attachments",
-    "scale_hint",
+    "scale_hint", "check_file", "check_folder", "context_vertices", "check_context_scale",
 ]
 
 
@@ -107,8 +107,7 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True) -> DiaphragmMesh:
     """
     path = Path(path)
     ext = path.suffix.lower()
-    if not path.is_file():
-        raise MeshError(f"{path}: no such file")
+    check_file(path, "a mesh file: pass a bundle (.npz) or a surface file (.ply, .obj, ...)")
     if ext == ".npz":
         mesh = DiaphragmMesh.load(path)
         check_millimetres(mesh.vertices, path)
@@ -161,9 +160,34 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True) -> DiaphragmMesh:
 
 
 # ---------------------------------------------------------------- reading, clean-up
+def check_file(path: Path, what: str = "a mesh file", missing: str = "no such file") -> None:
+    """:class:`MeshError` unless ``path`` is a file: ``missing`` if there is nothing
+    there, 'is a folder, not {what}' if it is a folder."""
+    path = Path(path)
+    if path.is_dir():
+        raise MeshError(f"{path}: is a folder, not {what}")
+    if not path.is_file():
+        raise MeshError(f"{path}: {missing}")
+
+
+def check_folder(path: Path, what: str, missing: str) -> None:
+    """:class:`MeshError` unless ``path`` is a folder (``what`` says what it holds)."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise MeshError(f"{path}: is a file, not a folder; {what}")
+    if not path.is_dir():
+        raise MeshError(f"{path}: {missing}")
+
+
+#: what --bones takes, for its messages
+BONES_FOLDER = ("--bones takes the folder that holds the bone meshes (rib07_L.ply ... "
+                "rib12_R.ply, costal_cartilage07_L.ply, xiphoid.ply, T12_vertebra.ply)")
+
+
 def _read_surface(path: Path):
     import trimesh
 
+    check_file(path)
     if path.stat().st_size == 0:
         raise MeshError(f"{path}: the file is empty; export the mesh again")
     try:
@@ -605,18 +629,38 @@ def load_context_meshes(bones: str | os.PathLike | None,
     ctx = []
     if bones:
         d = Path(bones)
-        if not d.is_dir():
-            raise MeshError(f"{d}: bones folder not found")
+        check_folder(d, BONES_FOLDER, "bones folder not found")
         names = ([f"rib{r:02d}_{s}.ply" for s in "LR" for r in range(7, 13)]
                  + [f"costal_cartilage07_{s}.ply" for s in "LR"]
                  + ["xiphoid.ply", "T12_vertebra.ply"])
         files = [d / n for n in names if (d / n).is_file()] or sorted(d.glob("*.ply"))
         if not files:
             raise MeshError(f"{d}: no bone meshes (.ply) in this folder")
-        for p in files:
-            tm = read_surface(p)
-            ctx.append((np.asarray(tm.vertices), np.asarray(tm.faces), (0.92, 0.90, 0.80)))
+        parts = [context_vertices(read_surface(p), p) for p in files]
+        check_context_scale([v for v, _ in parts], d, "bones")
+        ctx += [(v, f, (0.92, 0.90, 0.80)) for v, f in parts]
     if lungs:
-        tm = read_surface(Path(lungs))
-        ctx.append((np.asarray(tm.vertices), np.asarray(tm.faces), (0.55, 0.70, 0.95)))
+        p = Path(lungs)
+        check_file(p, "a lung mesh file: --lungs takes one surface file (.ply, .obj, ...)",
+                   "lungs file not found")
+        v, f = context_vertices(read_surface(p), p)
+        check_context_scale([v], p, "lungs")
+        ctx.append((v, f, (0.55, 0.70, 0.95)))
     return ctx
+
+
+def context_vertices(tm, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices, faces) of a context mesh (a bone, the lungs); :class:`MeshError` for
+    NaN or Inf coordinates, which would be drawn (or sampled) anyway."""
+    v = np.asarray(tm.vertices, np.float64)
+    if not np.all(np.isfinite(v)):
+        raise MeshError(f"{path}: vertex coordinates contain NaN or Inf; repair the mesh first")
+    return v, np.asarray(tm.faces)
+
+
+def check_context_scale(vertices: list, path: Path, what: str) -> None:
+    """The millimetre check of :func:`check_millimetres` on context meshes taken together
+    (a single bone may be small: the xiphoid is about 20 mm)."""
+    typical = {"bones": "the lower rib cage spans about 270 mm",
+               "lungs": "the lungs span about 340 mm"}[what]
+    check_millimetres(np.vstack(vertices), path, typical)

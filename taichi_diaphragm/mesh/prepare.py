@@ -239,9 +239,9 @@ def load_bones(bones_dir: str | os.PathLike) -> dict:
     import trimesh
 
     d = Path(bones_dir)
-    if not d.is_dir():
-        raise MeshError(f"{d}: bones folder not found")
+    mio.check_folder(d, mio.BONES_FOLDER, "bones folder not found")
     pts, lab, rib_points, bridged = [], [], {}, {}
+    read_vertices = []
 
     def read(p: Path):
         try:
@@ -252,6 +252,7 @@ def load_bones(bones_dir: str | os.PathLike) -> dict:
             m = trimesh.util.concatenate(list(m.dump()))
         if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0:
             raise MeshError(f"{p}: bone file holds no triangles")
+        read_vertices.append(mio.context_vertices(m, p)[0])
         return m
 
     for side in R.SIDES:
@@ -288,6 +289,7 @@ def load_bones(bones_dir: str | os.PathLike) -> dict:
         lab.append(np.full(len(q), R.STERNAL))
     if not rib_points:
         raise MeshError(f"{d}: no rib files (rib07_L.ply ... rib12_R.ply) in the bones folder")
+    mio.check_context_scale(read_vertices, d, "bones")
     return {"points": np.vstack(pts), "label": np.concatenate(lab).astype(np.int16),
             "rib_points": rib_points, "bridged": sorted(sum(bridged.values(), [])),
             "dir": str(d)}
@@ -295,9 +297,10 @@ def load_bones(bones_dir: str | os.PathLike) -> dict:
 
 def _read_lungs(lungs: str | os.PathLike) -> np.ndarray:
     p = Path(lungs)
-    if not p.is_file():
-        raise MeshError(f"{p}: lungs file not found")
+    mio.check_file(p, "a lung mesh file: --lungs takes one surface file (.ply, .obj, ...)",
+                   "lungs file not found")
     tm = mio.read_surface(p)
+    mio.check_context_scale([mio.context_vertices(tm, p)[0]], p, "lungs")
     return _sample_surface(tm, per_mm2=1.0)
 
 
@@ -450,8 +453,7 @@ def prepare_mesh(
     """
     t0 = time.perf_counter()
     path = Path(input)
-    if not path.is_file():
-        raise MeshError(f"{path}: no such file")
+    mio.check_file(path, f"a surface file: pass one of {', '.join(mio.SURFACE_FORMATS)}")
     ext = path.suffix.lower()
     if ext not in mio.SURFACE_FORMATS:
         raise MeshError(f"{path}: unknown surface format {ext or '(no extension)'!r}; "
