@@ -405,10 +405,33 @@ def resolve_preset(name_or_file: str | os.PathLike) -> Path:
                       "or pass a path to a .yaml file")
 
 
+def _read_text(path: Path) -> str:
+    """The preset file as text: UTF-8 (a UTF-8 byte-order mark is allowed), else a
+    :class:`PresetError` that says to save it as UTF-8."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise PresetError(f"{path}: cannot be read ({exc.strerror})") from None
+    fix = "save it as UTF-8"
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise PresetError(f"{path}: not UTF-8 text (it is UTF-16, which Windows Notepad "
+                          f"calls 'Unicode'); {fix}")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise PresetError(f"{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset "
+                          f"{exc.start}; is it a binary file?); {fix}") from None
+    if "\x00" in text:
+        raise PresetError(f"{path}: not UTF-8 text (it holds NUL bytes: UTF-16 without a "
+                          f"byte-order mark, or a binary file); {fix}")
+    return text
+
+
 def load_preset(name_or_file: str | os.PathLike) -> Params:
     path = resolve_preset(name_or_file)
+    text = _read_text(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""

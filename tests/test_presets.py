@@ -89,3 +89,37 @@ def test_partial_preset_fills_defaults(tmp_path):
     p = load_preset(_write(tmp_path, "breathing:\n  period: 5\n"))
     assert p.breathing.period == 5.0 and p.solver == Params().solver
     assert p.steps_per_breath == pytest.approx(5.0 / p.solver.dt)
+
+
+@pytest.mark.parametrize("data, expected", [
+    ("breathing:\n  period: 5\n".encode("utf-16"), "UTF-16, which Windows Notepad calls"),
+    ("breathing:\n  period: 5\n".encode("utf-16-le"), "NUL bytes"),
+    (bytes(range(128, 256)) * 3, "byte 0x80 at offset 0"),
+], ids=["utf16", "utf16_without_bom", "binary"])
+def test_a_preset_that_is_not_utf8(tmp_path, data, expected):
+    """UTF-16 (Notepad's 'Unicode') or binary gave a UnicodeDecodeError."""
+    f = tmp_path / "notepad.yaml"
+    f.write_bytes(data)
+    with pytest.raises(PresetError) as info:
+        load_preset(f)
+    msg = str(info.value)
+    assert msg.startswith(f"{f}: not UTF-8 text") and msg.endswith("save it as UTF-8"), msg
+    assert expected in msg, msg
+
+
+def test_a_utf8_byte_order_mark_is_fine(tmp_path):
+    f = tmp_path / "bom.yaml"
+    f.write_bytes(b"\xef\xbb\xbfbreathing:\n  period: 5\n")
+    assert load_preset(f).breathing.period == 5.0
+
+
+def test_the_presets_command_survives_a_bad_file(tmp_path, monkeypatch, capsys):
+    """One UTF-16 file in presets/ made `taichi-diaphragm presets` crash."""
+    from taichi_diaphragm import cli, config
+
+    (tmp_path / "good.yaml").write_text((PRESET_DIR / "cmv.yaml").read_text())
+    (tmp_path / "notepad.yaml").write_bytes("name: notepad\n".encode("utf-16"))
+    monkeypatch.setattr(config, "PRESET_DIR", tmp_path)
+    assert cli.cmd_presets(None) == 0
+    out = capsys.readouterr().out
+    assert "good" in out and "notepad" in out and "not UTF-8 text" in out, out
