@@ -323,6 +323,25 @@ def _type_name(tp) -> str:
         tp, getattr(tp, "__name__", str(tp)))
 
 
+def _float_hint(value) -> str:
+    """For text that Python reads as a number but YAML does not (PyYAML, YAML 1.1, needs
+    a dot and a signed exponent: 1e-3 is text, 1.0e-3 a number): how to write it."""
+    if not isinstance(value, str):
+        return ""
+    try:
+        number = float(value)
+    except ValueError:
+        return ""
+    if not math.isfinite(number):
+        return ""
+    mantissa, exponent = f"{number:.15e}".split("e")
+    mantissa = mantissa.rstrip("0")
+    mantissa += "0" if mantissa.endswith(".") else ""
+    written = f"{mantissa}e{int(exponent):+d}"
+    return (f" (YAML reads {value} as text, not a number: write {written}, with a dot and "
+            "a signed exponent)")
+
+
 def _convert(path: str, tp, value, meta):
     if tp is bool:
         if not isinstance(value, bool):
@@ -336,7 +355,7 @@ def _convert(path: str, tp, value, meta):
                 raise PresetError(f"{path}: expected an integer, got {value!r}")
     elif tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise PresetError(f"{path}: expected a number, got {value!r}")
+            raise PresetError(f"{path}: expected a number, got {value!r}{_float_hint(value)}")
         value = float(value)
         if not math.isfinite(value):
             raise PresetError(f"{path}: expected a finite number, got {value!r}")
@@ -427,11 +446,39 @@ def _read_text(path: Path) -> str:
     return text
 
 
+def _check_duplicate_keys(node, path: str = "", seen: set | None = None) -> None:
+    """:class:`PresetError` for a key given twice in one mapping of the composed YAML
+    (PyYAML keeps the last one, silently)."""
+    seen = set() if seen is None else seen
+    if id(node) in seen:  # an alias to a node already walked
+        return
+    seen.add(id(node))
+    if isinstance(node, yaml.MappingNode):
+        lines: dict = {}
+        for key, value in node.value:
+            if key.tag == "tag:yaml.org,2002:merge":
+                continue
+            name = key.value if isinstance(key, yaml.ScalarNode) else None
+            sub = f"{path}.{name}" if path and name is not None else (name or path)
+            if name is not None and name in lines:
+                raise PresetError(f"{sub}: the key is given twice, at lines {lines[name]} and "
+                                  f"{key.start_mark.line + 1}; keep one")
+            if name is not None:
+                lines[name] = key.start_mark.line + 1
+            _check_duplicate_keys(value, sub, seen)
+    elif isinstance(node, yaml.SequenceNode):
+        for item in node.value:
+            _check_duplicate_keys(item, path, seen)
+
+
 def load_preset(name_or_file: str | os.PathLike) -> Params:
     path = resolve_preset(name_or_file)
     text = _read_text(path)
     try:
+        _check_duplicate_keys(yaml.compose(text, Loader=yaml.SafeLoader))
         data = yaml.safe_load(text)
+    except PresetError as exc:
+        raise PresetError(f"{path}: {exc}") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""

@@ -123,3 +123,36 @@ def test_the_presets_command_survives_a_bad_file(tmp_path, monkeypatch, capsys):
     assert cli.cmd_presets(None) == 0
     out = capsys.readouterr().out
     assert "good" in out and "notepad" in out and "not UTF-8 text" in out, out
+
+
+@pytest.mark.parametrize("text, written", [
+    ("1e-3", "1.0e-3"), ("5E-3", "5.0e-3"), ("25e-4", "2.5e-3")])
+def test_a_number_yaml_reads_as_text_gets_a_hint(tmp_path, text, written):
+    """PyYAML reads 1e-3 as the string '1e-3' (YAML 1.1 wants a dot and a signed
+    exponent); the message says how to write it, and what it says is read as a number."""
+    with pytest.raises(PresetError) as info:
+        load_preset(_write(tmp_path, f"solver:\n  dt: {text}\n"))
+    msg = str(info.value)
+    assert f"solver.dt: expected a number, got '{text}'" in msg and f"write {written}" in msg
+    assert load_preset(_write(tmp_path, f"solver:\n  dt: {written}\n")).solver.dt == float(text)
+
+
+def test_no_number_hint_for_words(tmp_path):
+    with pytest.raises(PresetError) as info:
+        load_preset(_write(tmp_path, "breathing:\n  period: fast\n"))
+    assert "write" not in str(info.value)
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("solver:\n  dt: 0.001\n  integrator: verlet\n  dt: 0.002\n",
+     "solver.dt: the key is given twice, at lines 2 and 4; keep one"),
+    ("name: a\ndescription: b\nname: c\n", "name: the key is given twice, at lines 1 and 3; keep one"),
+    ("solver:\n  dt: 0.001\nbreathing:\n  period: 5\nsolver:\n  dt: 0.002\n",
+     "solver: the key is given twice, at lines 1 and 5; keep one"),
+])
+def test_duplicate_keys_are_refused(tmp_path, text, expected):
+    """PyYAML keeps the last of two equal keys, silently."""
+    f = _write(tmp_path, text)
+    with pytest.raises(PresetError) as info:
+        load_preset(f)
+    assert str(info.value) == f"{f}: {expected}"
