@@ -412,8 +412,11 @@ def resolve_preset(name_or_file: str | os.PathLike) -> Path:
     p = Path(name_or_file)
     if p.suffix in (".yaml", ".yml") or p.is_file():
         if not p.is_file():
+            hint = ""
+            if not p.exists() and len(p.parts) == 1 and (PRESET_DIR / f"{p.stem}.yaml").is_file():
+                hint = f"; for the preset, give its name without {p.suffix}: {p.stem}"
             raise PresetError(f"preset file {p} "
-                              f"{'is not a file' if p.exists() else 'does not exist'}")
+                              f"{'is not a file' if p.exists() else 'does not exist'}{hint}")
         return p
     candidate = PRESET_DIR / f"{name_or_file}.yaml"
     if candidate.is_file():

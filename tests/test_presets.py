@@ -156,3 +156,15 @@ def test_duplicate_keys_are_refused(tmp_path, text, expected):
     with pytest.raises(PresetError) as info:
         load_preset(f)
     assert str(info.value) == f"{f}: {expected}"
+
+
+def test_a_preset_name_with_its_suffix_is_pointed_to_the_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for given in ("quiet_breathing.yaml", "quiet_breathing.yml"):
+        with pytest.raises(PresetError) as info:
+            load_preset(given)
+        assert str(info.value) == (f"preset file {given} does not exist; for the preset, give "
+                                   f"its name without {given[15:]}: quiet_breathing")
+    with pytest.raises(PresetError) as info:
+        load_preset("no_such_preset.yaml")
+    assert str(info.value) == "preset file no_such_preset.yaml does not exist"
