@@ -262,7 +262,7 @@ def _check_indices(arrays: dict, n: int, path: Path) -> None:
             row, val, count = bad
             raise MeshError(f"{path}: key {key!r}: {count} row(s) index vertices that do not "
                             f"exist (the first, row {row}: {val}; the bundle has {n} "
-                            f"vertices, 0..{n - 1}); {_WRITE_AGAIN}")
+                            f"vertices, numbered from 0); {_WRITE_AGAIN}")
     for key, lo, hi in (("sheet", 0, 1), ("region", 0, R.N_REGIONS - 1), ("loaded", 0, 1)):
         a = arrays[key]
         if a.dtype.kind == "b" or not len(a):
