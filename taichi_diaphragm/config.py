@@ -323,6 +323,25 @@ def _type_name(tp) -> str:
         tp, getattr(tp, "__name__", str(tp)))
 
 
+def _float_hint(value) -> str:
+    """For text that Python reads as a number but YAML does not (PyYAML, YAML 1.1, needs
+    a dot and a signed exponent: 1e-3 is text, 1.0e-3 a number): how to write it."""
+    if not isinstance(value, str):
+        return ""
+    try:
+        number = float(value)
+    except ValueError:
+        return ""
+    if not math.isfinite(number):
+        return ""
+    mantissa, exponent = f"{number:.15e}".split("e")
+    mantissa = mantissa.rstrip("0")
+    mantissa += "0" if mantissa.endswith(".") else ""
+    written = f"{mantissa}e{int(exponent):+d}"
+    return (f" (YAML reads {value} as text, not a number: write {written}, with a dot and "
+            "a signed exponent)")
+
+
 def _convert(path: str, tp, value, meta):
     if tp is bool:
         if not isinstance(value, bool):
@@ -336,7 +355,7 @@ def _convert(path: str, tp, value, meta):
                 raise PresetError(f"{path}: expected an integer, got {value!r}")
     elif tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise PresetError(f"{path}: expected a number, got {value!r}")
+            raise PresetError(f"{path}: expected a number, got {value!r}{_float_hint(value)}")
         value = float(value)
         if not math.isfinite(value):
             raise PresetError(f"{path}: expected a finite number, got {value!r}")
@@ -393,8 +412,11 @@ def resolve_preset(name_or_file: str | os.PathLike) -> Path:
     p = Path(name_or_file)
     if p.suffix in (".yaml", ".yml") or p.is_file():
         if not p.is_file():
+            hint = ""
+            if not p.exists() and len(p.parts) == 1 and (PRESET_DIR / f"{p.stem}.yaml").is_file():
+                hint = f"; for the preset, give its name without {p.suffix}: {p.stem}"
             raise PresetError(f"preset file {p} "
-                              f"{'is not a file' if p.exists() else 'does not exist'}")
+                              f"{'is not a file' if p.exists() else 'does not exist'}{hint}")
         return p
     candidate = PRESET_DIR / f"{name_or_file}.yaml"
     if candidate.is_file():
@@ -405,10 +427,61 @@ def resolve_preset(name_or_file: str | os.PathLike) -> Path:
                       "or pass a path to a .yaml file")
 
 
+def _read_text(path: Path) -> str:
+    """The preset file as text: UTF-8 (a UTF-8 byte-order mark is allowed), else a
+    :class:`PresetError` that says to save it as UTF-8."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise PresetError(f"{path}: cannot be read ({exc.strerror})") from None
+    fix = "save it as UTF-8"
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise PresetError(f"{path}: not UTF-8 text (it is UTF-16, which Windows Notepad "
+                          f"calls 'Unicode'); {fix}")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise PresetError(f"{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset "
+                          f"{exc.start}; is it a binary file?); {fix}") from None
+    if "\x00" in text:
+        raise PresetError(f"{path}: not UTF-8 text (it holds NUL bytes: UTF-16 without a "
+                          f"byte-order mark, or a binary file); {fix}")
+    return text
+
+
+def _check_duplicate_keys(node, path: str = "", seen: set | None = None) -> None:
+    """:class:`PresetError` for a key given twice in one mapping of the composed YAML
+    (PyYAML keeps the last one, silently)."""
+    seen = set() if seen is None else seen
+    if id(node) in seen:  # an alias to a node already walked
+        return
+    seen.add(id(node))
+    if isinstance(node, yaml.MappingNode):
+        lines: dict = {}
+        for key, value in node.value:
+            if key.tag == "tag:yaml.org,2002:merge":
+                continue
+            name = key.value if isinstance(key, yaml.ScalarNode) else None
+            sub = f"{path}.{name}" if path and name is not None else (name or path)
+            if name is not None and name in lines:
+                raise PresetError(f"{sub}: the key is given twice, at lines {lines[name]} and "
+                                  f"{key.start_mark.line + 1}; keep one")
+            if name is not None:
+                lines[name] = key.start_mark.line + 1
+            _check_duplicate_keys(value, sub, seen)
+    elif isinstance(node, yaml.SequenceNode):
+        for item in node.value:
+            _check_duplicate_keys(item, path, seen)
+
+
 def load_preset(name_or_file: str | os.PathLike) -> Params:
     path = resolve_preset(name_or_file)
+    text = _read_text(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        _check_duplicate_keys(yaml.compose(text, Loader=yaml.SafeLoader))
+        data = yaml.safe_load(text)
+    except PresetError as exc:
+        raise PresetError(f"{path}: {exc}") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""

@@ -202,6 +202,31 @@ def test_too_few_vertices_after_remeshing():
         prepare_mesh(MESH6, target_edge_mm=25.0, min_vertices=1000)
 
 
+def test_a_tiny_target_edge_is_refused_before_remeshing(monkeypatch):
+    """--target-edge 0.01 asked pymeshlab for some 5e9 faces and was killed for memory;
+    the face count is estimated from the area first, and the message gives the
+    smallest edge allowed, which is allowed (and a little less is not)."""
+    import re
+
+    from taichi_diaphragm.mesh import prepare as prep
+
+    def no_remeshing(*args, **kwargs):
+        raise AssertionError("remeshing started")
+
+    monkeypatch.setattr(prep, "_remesh", no_remeshing)
+    with pytest.raises(MeshError) as info:
+        prepare_mesh(MESH6, target_edge_mm=0.01)
+    said = re.search(r"--target-edge 0.01 mm would make about ([\d,]+) faces .*use "
+                     r"--target-edge ([\d.]+) mm or more", str(info.value))
+    assert said, str(info.value)
+    assert int(said[1].replace(",", "")) > 1e9
+    smallest = float(said[2])
+    _, v, f, _ = prep._load_clean(MESH6, prep.MIN_PREPARED_VERTICES)
+    prep._check_face_budget(v, f, MESH6, smallest)
+    with pytest.raises(MeshError, match="would make about 2,0"):
+        prep._check_face_budget(v, f, MESH6, smallest - 0.01)
+
+
 def test_without_bones_and_lungs_falls_back_to_geometry():
     mesh, rep = prepare_mesh(MESH6, target_edge_mm=0)
     assert rep["after"] is None and rep["before"]["vertices"] == mesh.n_vertices
@@ -257,3 +282,37 @@ def test_14k_prepares_and_runs(tmp_path):
     assert np.all(np.isfinite(x))
     assert np.abs(x - mesh.vertices).max() > 0.01
 
+
+
+def test_bones_and_lungs_paths_and_contents_are_checked(tmp_path):
+    """The same checks as for the frames' context: a file for --bones, a folder for
+    --lungs, a missing --input, NaN and non-millimetre bones and lungs."""
+    import trimesh
+
+    from taichi_diaphragm.mesh.prepare import _read_lungs
+
+    with pytest.raises(MeshError, match="is a file, not a folder; --bones takes the folder"):
+        load_bones(LUNGS)
+    with pytest.raises(MeshError, match="is a folder, not a lung mesh file"):
+        _read_lungs(tmp_path)
+    with pytest.raises(MeshError, match="is a folder, not a surface file"):
+        prepare_mesh(tmp_path)
+    t = trimesh.load(LUNGS, process=False)
+    t.apply_scale(0.001)
+    t.export(tmp_path / "lungs_m.ply")
+    with pytest.raises(MeshError, match="lungs_m.ply: .*not millimetre-scale.*by 1000 if it is "
+                                        "in metres"):
+        _read_lungs(tmp_path / "lungs_m.ply")
+    bones = tmp_path / "bones"
+    bones.mkdir()
+    for name in ("rib07_L.ply", "rib08_L.ply"):
+        b = trimesh.load(BONES / name, process=False)
+        b.apply_scale(0.1)
+        b.export(bones / name)
+    with pytest.raises(MeshError, match="bones: .*not millimetre-scale.*centimetres"):
+        load_bones(bones)
+    b = trimesh.load(BONES / "rib07_L.ply", process=False)
+    b.vertices[0] = np.nan
+    b.export(bones / "rib07_L.ply")
+    with pytest.raises(MeshError, match="rib07_L.ply: vertex coordinates contain NaN"):
+        load_bones(bones)

@@ -89,3 +89,82 @@ def test_partial_preset_fills_defaults(tmp_path):
     p = load_preset(_write(tmp_path, "breathing:\n  period: 5\n"))
     assert p.breathing.period == 5.0 and p.solver == Params().solver
     assert p.steps_per_breath == pytest.approx(5.0 / p.solver.dt)
+
+
+@pytest.mark.parametrize("data, expected", [
+    ("breathing:\n  period: 5\n".encode("utf-16"), "UTF-16, which Windows Notepad calls"),
+    ("breathing:\n  period: 5\n".encode("utf-16-le"), "NUL bytes"),
+    (bytes(range(128, 256)) * 3, "byte 0x80 at offset 0"),
+], ids=["utf16", "utf16_without_bom", "binary"])
+def test_a_preset_that_is_not_utf8(tmp_path, data, expected):
+    """UTF-16 (Notepad's 'Unicode') or binary gave a UnicodeDecodeError."""
+    f = tmp_path / "notepad.yaml"
+    f.write_bytes(data)
+    with pytest.raises(PresetError) as info:
+        load_preset(f)
+    msg = str(info.value)
+    assert msg.startswith(f"{f}: not UTF-8 text") and msg.endswith("save it as UTF-8"), msg
+    assert expected in msg, msg
+
+
+def test_a_utf8_byte_order_mark_is_fine(tmp_path):
+    f = tmp_path / "bom.yaml"
+    f.write_bytes(b"\xef\xbb\xbfbreathing:\n  period: 5\n")
+    assert load_preset(f).breathing.period == 5.0
+
+
+def test_the_presets_command_survives_a_bad_file(tmp_path, monkeypatch, capsys):
+    """One UTF-16 file in presets/ made `taichi-diaphragm presets` crash."""
+    from taichi_diaphragm import cli, config
+
+    (tmp_path / "good.yaml").write_text((PRESET_DIR / "cmv.yaml").read_text())
+    (tmp_path / "notepad.yaml").write_bytes("name: notepad\n".encode("utf-16"))
+    monkeypatch.setattr(config, "PRESET_DIR", tmp_path)
+    assert cli.cmd_presets(None) == 0
+    out = capsys.readouterr().out
+    assert "good" in out and "notepad" in out and "not UTF-8 text" in out, out
+
+
+@pytest.mark.parametrize("text, written", [
+    ("1e-3", "1.0e-3"), ("5E-3", "5.0e-3"), ("25e-4", "2.5e-3")])
+def test_a_number_yaml_reads_as_text_gets_a_hint(tmp_path, text, written):
+    """PyYAML reads 1e-3 as the string '1e-3' (YAML 1.1 wants a dot and a signed
+    exponent); the message says how to write it, and what it says is read as a number."""
+    with pytest.raises(PresetError) as info:
+        load_preset(_write(tmp_path, f"solver:\n  dt: {text}\n"))
+    msg = str(info.value)
+    assert f"solver.dt: expected a number, got '{text}'" in msg and f"write {written}" in msg
+    assert load_preset(_write(tmp_path, f"solver:\n  dt: {written}\n")).solver.dt == float(text)
+
+
+def test_no_number_hint_for_words(tmp_path):
+    with pytest.raises(PresetError) as info:
+        load_preset(_write(tmp_path, "breathing:\n  period: fast\n"))
+    assert "write" not in str(info.value)
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("solver:\n  dt: 0.001\n  integrator: verlet\n  dt: 0.002\n",
+     "solver.dt: the key is given twice, at lines 2 and 4; keep one"),
+    ("name: a\ndescription: b\nname: c\n", "name: the key is given twice, at lines 1 and 3; keep one"),
+    ("solver:\n  dt: 0.001\nbreathing:\n  period: 5\nsolver:\n  dt: 0.002\n",
+     "solver: the key is given twice, at lines 1 and 5; keep one"),
+])
+def test_duplicate_keys_are_refused(tmp_path, text, expected):
+    """PyYAML keeps the last of two equal keys, silently."""
+    f = _write(tmp_path, text)
+    with pytest.raises(PresetError) as info:
+        load_preset(f)
+    assert str(info.value) == f"{f}: {expected}"
+
+
+def test_a_preset_name_with_its_suffix_is_pointed_to_the_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for given in ("quiet_breathing.yaml", "quiet_breathing.yml"):
+        with pytest.raises(PresetError) as info:
+            load_preset(given)
+        assert str(info.value) == (f"preset file {given} does not exist; for the preset, give "
+                                   f"its name without {given[15:]}: quiet_breathing")
+    with pytest.raises(PresetError) as info:
+        load_preset("no_such_preset.yaml")
+    assert str(info.value) == "preset file no_such_preset.yaml does not exist"

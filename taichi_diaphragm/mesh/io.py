@@ -5,7 +5,9 @@ or any surface trimesh can read (PLY, OBJ, STL, OFF, GLB/GLTF...). A surface is 
 into a :class:`DiaphragmMesh` in five steps, all NumPy/SciPy/trimesh (no Taichi):
 
 1. **Clean-up and checks.** Scenes are concatenated, duplicate vertices merged, only the
-   largest connected component kept, faces wound consistently and oriented outward
+   largest connected component kept (but a surface whose second largest piece has more
+   than :data:`MAX_DROPPED_SHARE` of its faces, such as two separate sheets, is refused
+   and pointed to ``mesh prepare``), faces wound consistently and oriented outward
    (positive signed volume about the centroid). Unusable input raises
    :class:`MeshError` saying what is wrong and what to do: unreadable file, unknown
    extension, empty mesh, fewer than :data:`MIN_VERTICES` vertices, NaN/Inf
@@ -78,11 +80,15 @@ MAX_EXTENT_MM = 1000.0
 #: Surface formats accepted (besides the .npz bundle).
 SURFACE_FORMATS = (".ply", ".obj", ".stl", ".off", ".glb", ".gltf")
 SIDECAR_SUFFIX = "_face_is_superior.npy"
+#: A surface is refused when a piece besides the largest has more than this share of
+#: the largest's faces (two sheets, or a mesh in pieces), rather than dropped silently.
+MAX_DROPPED_SHARE = 0.25
 
 __all__ = [
     "load_mesh", "save_mesh", "split_sheets", "label_regions", "SURFACE_FORMATS",
     "read_surface", "pair_faces", "vertex_sheet", "rim_vertices", "erode_attachments",
-    "MIN_VERTICES", "load_context_meshes",
+    "MIN_VERTICES", "load_context_meshes", "check_millimetres", "check_attachments",
+    "scale_hint", "check_file", "check_folder", "context_vertices", "check_context_scale",
 ]
 
 
@@ -101,10 +107,12 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True) -> DiaphragmMesh:
     """
     path = Path(path)
     ext = path.suffix.lower()
-    if not path.is_file():
-        raise MeshError(f"{path}: no such file")
+    check_file(path, "a mesh file: pass a bundle (.npz) or a surface file (.ply, .obj, ...)")
     if ext == ".npz":
-        return DiaphragmMesh.load(path)
+        mesh = DiaphragmMesh.load(path)
+        check_millimetres(mesh.vertices, path)
+        check_attachments(mesh.region, path)
+        return mesh
     if ext not in SURFACE_FORMATS:
         raise MeshError(
             f"{path}: unknown mesh format {ext or '(no extension)'!r}; use an .npz bundle "
@@ -131,6 +139,7 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True) -> DiaphragmMesh:
         )
     sheet = vertex_sheet(len(vertices), faces, face_sup)
     region, loaded, info = label_regions(vertices, faces, sheet)
+    check_attachments(region, path)
 
     meta = {
         "source": str(path), "sheet_source": sheet_source,
@@ -151,9 +160,34 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True) -> DiaphragmMesh:
 
 
 # ---------------------------------------------------------------- reading, clean-up
+def check_file(path: Path, what: str = "a mesh file", missing: str = "no such file") -> None:
+    """:class:`MeshError` unless ``path`` is a file: ``missing`` if there is nothing
+    there, 'is a folder, not {what}' if it is a folder."""
+    path = Path(path)
+    if path.is_dir():
+        raise MeshError(f"{path}: is a folder, not {what}")
+    if not path.is_file():
+        raise MeshError(f"{path}: {missing}")
+
+
+def check_folder(path: Path, what: str, missing: str) -> None:
+    """:class:`MeshError` unless ``path`` is a folder (``what`` says what it holds)."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise MeshError(f"{path}: is a file, not a folder; {what}")
+    if not path.is_dir():
+        raise MeshError(f"{path}: {missing}")
+
+
+#: what --bones takes, for its messages
+BONES_FOLDER = ("--bones takes the folder that holds the bone meshes (rib07_L.ply ... "
+                "rib12_R.ply, costal_cartilage07_L.ply, xiphoid.ply, T12_vertebra.ply)")
+
+
 def _read_surface(path: Path):
     import trimesh
 
+    check_file(path)
     if path.stat().st_size == 0:
         raise MeshError(f"{path}: the file is empty; export the mesh again")
     try:
@@ -226,15 +260,57 @@ def check_size(tm, path: Path, min_vertices: int = MIN_VERTICES) -> None:
         )
     if tm.area <= 0:
         raise MeshError(f"{path}: the mesh is degenerate (zero surface area)")
-    extent = float(np.ptp(tm.vertices, axis=0).max())
+    check_millimetres(tm.vertices, path)
+
+
+#: units a mesh may come in, as the factor that turns them into millimetres
+_UNITS = ((1000.0, "metres"), (10.0, "centimetres"), (25.4, "inches"), (0.001, "micrometres"))
+#: a unit is suggested when it makes the largest extent this many mm (a diaphragm ~250)
+_PLAUSIBLE_MM = (100.0, 600.0)
+
+
+def scale_hint(extent: float) -> str:
+    """What to scale a mesh of largest extent ``extent`` by to get millimetres: the
+    units that make it diaphragm-sized, the likeliest first, else a power of ten."""
+    if not extent > 0 or not np.isfinite(extent):
+        return "its vertices all lie at one point; export the mesh again"
+    fits = sorted(((f, u) for f, u in _UNITS
+                   if _PLAUSIBLE_MM[0] <= extent * f <= _PLAUSIBLE_MM[1]),
+                  key=lambda fu: abs(np.log(extent * fu[0] / 250.0)))
+    if fits:
+        return "scale it " + ", or ".join(f"by {f:g} if it is in {u} ({extent * f:.0f} mm)"
+                                          for f, u in fits)
+    f = 10.0 ** round(float(np.log10(250.0 / extent)))
+    return f"scale it by {f:g} (to about {extent * f:.0f} mm)"
+
+
+def check_millimetres(vertices: np.ndarray, path: Path,
+                      what: str = "a diaphragm spans about 250 mm") -> None:
+    """:class:`MeshError` unless the largest extent of ``vertices`` is millimetre-scale
+    (:data:`MIN_EXTENT_MM` .. :data:`MAX_EXTENT_MM`), saying what to scale it by."""
+    extent = float(np.ptp(np.asarray(vertices, np.float64), axis=0).max())
     if not MIN_EXTENT_MM <= extent <= MAX_EXTENT_MM:
-        hint = (f"scale it by {1000.0:g} if it is in metres" if extent < MIN_EXTENT_MM
-                else "scale it down (e.g. by 0.1 if it is in tenths of mm)")
         raise MeshError(
             f"{path}: largest extent is {extent:.4g}, not millimetre-scale "
             f"({MIN_EXTENT_MM:g}..{MAX_EXTENT_MM:g}); the BodyParts3D frame is in mm "
-            f"(a diaphragm spans about 250 mm): {hint}"
+            f"({what}): {scale_hint(extent)}"
         )
+
+
+def check_attachments(region: np.ndarray, path: Path) -> None:
+    """:class:`MeshError` if no vertex is an attachment (lumbar, costal, sternal): the
+    diaphragm would hang from nothing; or if every vertex is one: nothing would move."""
+    att = R.is_attachment(region)
+    how = ("label them with `taichi-diaphragm mesh prepare SURFACE --bones DIR --out "
+           "BUNDLE.npz`, or paint them in the GUI (`taichi-diaphragm gui --mesh SURFACE`, "
+           "paint mode, then 'Save regions to bundle')")
+    if not att.any():
+        raise MeshError(
+            f"{path}: no attachment vertices: every vertex is muscle or central tendon (no "
+            f"lumbar, costal or sternal region), so the diaphragm would hang from nothing; {how}")
+    if att.all():
+        raise MeshError(f"{path}: every vertex is an attachment (lumbar, costal or sternal), "
+                        f"so nothing is free to move; {how}")
 
 
 def orient_outward(tm) -> tuple[np.ndarray, np.ndarray]:
@@ -259,7 +335,17 @@ def _clean(tm, path: Path) -> tuple[np.ndarray, np.ndarray]:
     # largest connected component (by faces), via SciPy (no networkx needed)
     fcomp = face_components(tm.faces, len(tm.vertices))
     if fcomp.max() > 0:
-        keep_faces(tm, fcomp == np.argmax(np.bincount(fcomp)))
+        counts = np.bincount(fcomp)
+        big, second = np.argsort(counts)[::-1][:2]
+        if counts[second] > MAX_DROPPED_SHARE * counts[big]:
+            raise MeshError(
+                f"{path}: the surface is in {len(counts)} pieces and the second largest "
+                f"({counts[second]} faces) is {100 * counts[second] / counts[big]:.0f}% of "
+                f"the largest ({counts[big]}): it looks like two separate sheets, and this "
+                "loader keeps one piece only (a thin closed shell); prepare it first with "
+                f"`taichi-diaphragm mesh prepare {path} [--bones DIR] --out BUNDLE.npz`, "
+                "which handles two-sheet files, and run the bundle")
+        keep_faces(tm, fcomp == big)
     check_size(tm, path)
     return orient_outward(tm)
 
@@ -543,18 +629,38 @@ def load_context_meshes(bones: str | os.PathLike | None,
     ctx = []
     if bones:
         d = Path(bones)
-        if not d.is_dir():
-            raise MeshError(f"{d}: bones folder not found")
+        check_folder(d, BONES_FOLDER, "bones folder not found")
         names = ([f"rib{r:02d}_{s}.ply" for s in "LR" for r in range(7, 13)]
                  + [f"costal_cartilage07_{s}.ply" for s in "LR"]
                  + ["xiphoid.ply", "T12_vertebra.ply"])
         files = [d / n for n in names if (d / n).is_file()] or sorted(d.glob("*.ply"))
         if not files:
             raise MeshError(f"{d}: no bone meshes (.ply) in this folder")
-        for p in files:
-            tm = read_surface(p)
-            ctx.append((np.asarray(tm.vertices), np.asarray(tm.faces), (0.92, 0.90, 0.80)))
+        parts = [context_vertices(read_surface(p), p) for p in files]
+        check_context_scale([v for v, _ in parts], d, "bones")
+        ctx += [(v, f, (0.92, 0.90, 0.80)) for v, f in parts]
     if lungs:
-        tm = read_surface(Path(lungs))
-        ctx.append((np.asarray(tm.vertices), np.asarray(tm.faces), (0.55, 0.70, 0.95)))
+        p = Path(lungs)
+        check_file(p, "a lung mesh file: --lungs takes one surface file (.ply, .obj, ...)",
+                   "lungs file not found")
+        v, f = context_vertices(read_surface(p), p)
+        check_context_scale([v], p, "lungs")
+        ctx.append((v, f, (0.55, 0.70, 0.95)))
     return ctx
+
+
+def context_vertices(tm, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices, faces) of a context mesh (a bone, the lungs); :class:`MeshError` for
+    NaN or Inf coordinates, which would be drawn (or sampled) anyway."""
+    v = np.asarray(tm.vertices, np.float64)
+    if not np.all(np.isfinite(v)):
+        raise MeshError(f"{path}: vertex coordinates contain NaN or Inf; repair the mesh first")
+    return v, np.asarray(tm.faces)
+
+
+def check_context_scale(vertices: list, path: Path, what: str) -> None:
+    """The millimetre check of :func:`check_millimetres` on context meshes taken together
+    (a single bone may be small: the xiphoid is about 20 mm)."""
+    typical = {"bones": "the lower rib cage spans about 270 mm",
+               "lungs": "the lungs span about 340 mm"}[what]
+    check_millimetres(np.vstack(vertices), path, typical)
