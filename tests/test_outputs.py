@@ -1,0 +1,82 @@
+"""Outputs that survive: an --out folder is checked before anything runs, a run never
+mixes with an earlier one, signals and full disks leave complete files, and a run's
+status is recorded in its folder and shown by `report`."""
+import os
+
+import pytest
+
+from taichi_diaphragm.atomic import (OutputError, WriteError, check_output_dir,
+                                     check_output_file)
+
+IS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
+
+
+def sys_refuses_files() -> bool:
+    """Whether /sys (sysfs) refuses a new file, as it does even to root."""
+    import tempfile
+
+    if not os.path.isdir("/sys"):
+        return False
+    try:
+        fd, tmp = tempfile.mkstemp(dir="/sys")
+    except OSError:
+        return True
+    os.close(fd)
+    os.unlink(tmp)
+    return False
+
+
+# ------------------------------------------------------------- 5: unusable places
+def test_output_checks_name_the_problem(tmp_path):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    with pytest.raises(OutputError, match="is a file, not a folder"):
+        check_output_dir(a_file)
+    with pytest.raises(OutputError, match="a_file is a file, so no folder"):
+        check_output_dir(a_file / "sub" / "deeper")
+    with pytest.raises(OutputError, match="the path is empty"):
+        check_output_dir("")
+    assert check_output_dir(tmp_path / "x" / "y") == tmp_path / "x" / "y"
+    assert not (tmp_path / "x").exists()
+    with pytest.raises(OutputError, match="is a folder; give a file path ending in .png"):
+        check_output_file(tmp_path, suffix=".png")
+    with pytest.raises(OutputError, match="written as PNG; use a path ending in .png"):
+        check_output_file(tmp_path / "s.jpg", suffix=".png")
+    with pytest.raises(OutputError, match="a_file is a file, not a folder"):
+        check_output_file(a_file / "s.png", suffix=".png")
+    check_output_file(tmp_path / "new" / "S.PNG", suffix=".png")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"], "a check left a file"
+
+
+def test_a_folder_without_write_permission_is_refused(tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        if IS_ROOT:
+            pytest.skip("running as root: chmod 0o500 does not stop root from writing "
+                        "(see test_a_read_only_system_folder_is_refused)")
+        with pytest.raises(OutputError, match=r"cannot write in .*ro \(Permission denied\)"):
+            check_output_dir(ro / "run")
+        with pytest.raises(OutputError, match="Permission denied"):
+            check_output_file(ro / "s.png", suffix=".png")
+    finally:
+        ro.chmod(0o700)
+
+
+def test_a_read_only_system_folder_is_refused():
+    """/sys refuses new files even to root: the write test, not the mode bits, decides."""
+    if not sys_refuses_files():
+        pytest.skip("no /sys that refuses new files here")
+    with pytest.raises(OutputError, match=r"cannot write in /sys \("):
+        check_output_dir("/sys/taichi_diaphragm_run")
+
+
+def test_write_error_names_the_file_not_its_temporary(tmp_path):
+    from taichi_diaphragm.atomic import atomic_write
+
+    (tmp_path / "blocker").write_text("x")
+    with pytest.raises(WriteError) as caught:
+        with atomic_write(tmp_path / "blocker" / "x.png") as fh:
+            fh.write(b"")
+    assert str(caught.value).startswith(f"could not write {tmp_path / 'blocker' / 'x.png'} (")
