@@ -104,6 +104,15 @@ PEAK_COLUMNS = ("max_strain_muscle", "max_strain_tendon", "mean_strain_muscle",
                 "mean_strain_tendon", "abdominal_pressure_cmH2O", "airway_pressure_cmH2O")
 
 
+def breath_columns(metric_keys) -> list[str]:
+    """The columns of :func:`per_breath`'s rows (and of ``breaths.csv``) for frames with
+    the metrics ``metric_keys``."""
+    keys = list(BREATH_COLUMNS) + [k for k in metric_keys if k.startswith("regional_")]
+    return ["breath", "start_s", *(f"{k}_range" for k in keys),
+            *(f"{k}_peak" for k in PEAK_COLUMNS if k in metric_keys),
+            "diaphragm_share_of_tidal_volume"]
+
+
 def complete_breaths(t: np.ndarray, period: float) -> int:
     """How many whole breaths of ``period`` s the frame times ``t`` (s) cover."""
     return int((t[-1] + 1e-9) // period)
@@ -160,13 +169,13 @@ def record(sim, breaths: float, frames_per_breath: int = 40) -> list[dict]:
 
 
 def write_breaths(rows: list[dict], period: float, path: Path) -> Path:
-    """``breaths.csv``: :func:`per_breath`, written atomically."""
+    """``breaths.csv``: :func:`per_breath`, written atomically; a run without a complete
+    breath gets the header row alone."""
     table = per_breath(rows, period)
     with atomic_write(path, "w", newline="") as fh:
-        if table:
-            w = csv.DictWriter(fh, fieldnames=list(table[0]))
-            w.writeheader()
-            w.writerows(table)
+        w = csv.DictWriter(fh, fieldnames=breath_columns(rows[0] if rows else metric_names()))
+        w.writeheader()
+        w.writerows(table)
     return path
 
 

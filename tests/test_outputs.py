@@ -1,12 +1,16 @@
 """Outputs that survive: an --out folder is checked before anything runs, a run never
 mixes with an earlier one, signals and full disks leave complete files, and a run's
 status is recorded in its folder and shown by `report`."""
+import csv
 import os
 
+import numpy as np
 import pytest
 
 from taichi_diaphragm.atomic import (OutputError, WriteError, check_output_dir,
                                      check_output_file)
+from taichi_diaphragm.metrics import metric_names
+from taichi_diaphragm.runner import breath_columns, per_breath, write_breaths
 
 IS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
 
@@ -80,3 +84,21 @@ def test_write_error_names_the_file_not_its_temporary(tmp_path):
         with atomic_write(tmp_path / "blocker" / "x.png") as fh:
             fh.write(b"")
     assert str(caught.value).startswith(f"could not write {tmp_path / 'blocker' / 'x.png'} (")
+
+
+# ------------------------------------------------------------- 7: breaths.csv header
+def _rows(times):
+    names = metric_names()
+    return [{**{k: 0.0 for k in names}, "time_s": t, "dome_right_dz_mm": -t} for t in times]
+
+
+def test_breaths_csv_has_its_header_without_a_complete_breath(tmp_path):
+    path = write_breaths(_rows([0.0, 0.5, 1.0]), 4.0, tmp_path / "breaths.csv")
+    with open(path, newline="") as fh:
+        lines = list(csv.reader(fh))
+    assert lines == [breath_columns(metric_names())]
+    path = write_breaths([], 4.0, tmp_path / "empty.csv")
+    assert path.read_text().startswith("breath,start_s,dome_right_dz_mm_range,")
+    # the header is that of a run with breaths
+    rows = _rows(np.linspace(0, 8, 17))
+    assert list(per_breath(rows, 4.0)[0]) == breath_columns(rows[0])
