@@ -206,9 +206,11 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
         frames: bool = True, colour: str = "region", disp_max_mm: float = 20.0,
         view: str = "oblique", res=(960, 720), progress: bool = True,
         context_meshes=None) -> RunResult:
-    """Step ``sim`` ``n_steps`` times, saving a frame every ``frame_every`` steps."""
+    """Step ``sim`` ``n_steps`` times, saving a frame every ``frame_every`` steps, each
+    from a state that passed the health check."""
     from tqdm import tqdm
 
+    from .sim import HEALTH_CHECK_EVERY
     from .stability import SimulationDiverged
 
     renderer = None
@@ -227,6 +229,8 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
     t0 = time.perf_counter()
 
     def save_frame():
+        if sim.step_count % HEALTH_CHECK_EVERY:
+            sim.check_health()   # step() checks every HEALTH_CHECK_EVERY steps only
         x = sim.positions()
         m = sim.metrics()
         if renderer is not None:

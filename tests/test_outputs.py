@@ -3,14 +3,19 @@ mixes with an earlier one, signals and full disks leave complete files, and a ru
 status is recorded in its folder and shown by `report`."""
 import csv
 import os
+import re
 
 import numpy as np
 import pytest
 
+import test_cli
 from taichi_diaphragm.atomic import (OutputError, WriteError, check_output_dir,
                                      check_output_file)
 from taichi_diaphragm.metrics import metric_names
 from taichi_diaphragm.runner import breath_columns, per_breath, write_breaths
+
+cli, read_metrics = test_cli.cli, test_cli.read_metrics
+small_mesh = test_cli.small_mesh   # the module-scoped 2k procedural mesh fixture
 
 IS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
 
@@ -28,6 +33,37 @@ def sys_refuses_files() -> bool:
     os.close(fd)
     os.unlink(tmp)
     return False
+
+
+def run_args(mesh, out, *extra):
+    return ["run", "--mesh", mesh, "--arch", "cpu", "--no-progress", *extra, "--out", out]
+
+
+def no_traceback(r):
+    assert "Traceback" not in r.stderr, r.stderr
+
+
+# ------------------------------------------------------------- 3: only checked states
+def test_a_diverging_run_writes_no_frame_past_its_last_good_state(tmp_path, small_mesh):
+    """The health check runs every 10 steps; frames saved in between are checked first,
+    so none holds a strain above solver.max_strain, and the summary printed is that of
+    the frames written."""
+    preset = tmp_path / "explode.yaml"
+    preset.write_text("breathing:\n  period: 0.2\n  breath_force: 600\n")
+    out = tmp_path / "div"
+    r = cli(*run_args(small_mesh, out, "--preset", preset, "--steps", 100,
+                      "--frame-every", 1, "--no-frames"))
+    assert r.returncode == 3, (r.returncode, r.stderr)
+    no_traceback(r)
+    back = int(re.search(r"rolled back to step (\d+)", r.stderr)[1])
+    m = read_metrics(out / "metrics.csv")
+    assert list(m["step"]) == list(range(back + 1)), (list(m["step"]), back)
+    limit = 4.0   # solver.max_strain's default
+    assert m["max_strain_muscle"].max() <= limit and m["max_strain_tendon"].max() <= limit
+    z = np.load(out / "positions.npz")
+    np.testing.assert_array_equal(z["steps"], m["step"])
+    said = re.search(r"right ([\d.]+) mm", r.stdout)
+    assert said and float(said[1]) == pytest.approx(np.ptp(m["dome_right_dz_mm"]), abs=0.051)
 
 
 # ------------------------------------------------------------- 5: unusable places
