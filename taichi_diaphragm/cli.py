@@ -50,6 +50,14 @@ _positive_breaths = _above_zero(float, "a number of breaths")
 _positive_count = _above_zero(int, "a whole number")
 
 
+def _out_path(text: str) -> str:
+    """An argparse type: a path that is not empty (an empty one would mean the current
+    folder)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a path, got an empty one")
+    return text
+
+
 def _window_size(text: str) -> tuple[int, int]:
     """An argparse type: WIDTHxHEIGHT in pixels, each 64-16384."""
     try:
@@ -76,10 +84,16 @@ def _inputs(args):
 
 
 def cmd_run(args) -> int:
+    from .atomic import OutputError
     from .backend import BackendError, init_backend
     from .config import PresetError
     from .mesh.bundle import MeshError
+    from .runner import check_run_dir
 
+    try:
+        check_run_dir(args.out, args.overwrite)
+    except OutputError as exc:
+        return _fail(str(exc))
     try:
         params, mesh, context = _inputs(args)
     except (PresetError, MeshError) as exc:
@@ -121,9 +135,13 @@ def cmd_run(args) -> int:
               f"0 to {args.disp_max:g} mm (--disp-max), clipped above")
     from .runner import run
 
-    res = run(sim, params, out, n_steps, frame_every, frames=not args.no_frames,
-              colour=args.colour, disp_max_mm=args.disp_max, view=args.view,
-              progress=not args.no_progress, context_meshes=context)
+    try:
+        res = run(sim, params, out, n_steps, frame_every, frames=not args.no_frames,
+                  colour=args.colour, disp_max_mm=args.disp_max, view=args.view,
+                  progress=not args.no_progress, context_meshes=context,
+                  overwrite=args.overwrite)
+    except OutputError as exc:
+        return _fail(str(exc))
     s = res.summary
     sps = res.steps / res.physics_s if res.physics_s > 0 else float("nan")
     print(f"taichi-diaphragm: {res.status}: {res.steps} steps, {res.frames} frames in "
@@ -305,7 +323,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--bones", help="folder of bone meshes drawn as context in the frames")
     r.add_argument("--lungs", help="lung mesh drawn as context in the frames")
-    r.add_argument("--out", required=True, help="output folder")
+    r.add_argument("--out", required=True, type=_out_path,
+                   help="output folder: new or empty, unless --overwrite")
+    r.add_argument("--overwrite", action="store_true",
+                   help="the --out folder holds a previous run: remove its outputs "
+                        "(frames/, metrics.csv, positions.npz, ..., report/) first")
     r.set_defaults(func=cmd_run)
     rp = sub.add_parser("report", help="plots and a markdown summary of a run folder")
     rp.add_argument("run_dir", help="a folder written by 'run'")

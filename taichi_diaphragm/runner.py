@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import signal
 import threading
 import time
@@ -19,12 +20,17 @@ from pathlib import Path
 import numpy as np
 
 from . import regions as R
-from .atomic import atomic_write
+from .atomic import OutputError, atomic_write, check_output_dir
 from .config import Params, dump_preset, save_preset
 from .mesh.bundle import DiaphragmMesh
 from .metrics import excursion, metric_names
 
 DEFAULT_MESH = Path(__file__).resolve().parent.parent / "meshes" / "default_6k.npz"
+#: the files a run writes into its folder (``report`` adds report/): ``--overwrite``
+#: removes these, the frames and the report, and nothing else
+RUN_FILES = ("metrics.csv", "positions.npz", "params.yaml", "breaths.csv", "dome.png")
+RUN_FOLDERS = {"frames": ("frame_*.png",),
+               "report": ("report.md", "time_series.png", "displacement_map.png")}
 
 
 def default_mesh() -> DiaphragmMesh:
@@ -50,6 +56,56 @@ class RunResult:
     #: scale's top, and the largest 95th percentile of a frame's displacements (mm)
     above_scale: float = 0.0
     displacement_p95_mm: float = 0.0
+
+
+def check_run_dir(out: str | os.PathLike, overwrite: bool = False) -> Path:
+    """Refuse, with an :class:`~taichi_diaphragm.atomic.OutputError` that says what to
+    change, an ``--out`` folder that cannot be written
+    (:func:`~taichi_diaphragm.atomic.check_output_dir`) or, unless ``overwrite``, one
+    that holds anything: a new run would mix its files with what is there. Creates
+    nothing; returns the path."""
+    out = check_output_dir(out, "--out")
+    if out.is_dir() and not overwrite:
+        names = sorted(p.name for p in out.iterdir())
+        if names:
+            shown = ", ".join(names[:3]) + (f" and {len(names) - 3} more"
+                                            if len(names) > 3 else "")
+            raise OutputError(f"--out {out}: the folder is not empty ({shown}); give a new "
+                              "or empty folder, or add --overwrite to replace the previous "
+                              "run's outputs in it")
+    return out
+
+
+def _previous_outputs(folder: Path, patterns) -> list[Path]:
+    """The files in ``folder`` that match ``patterns``, and their temporary files."""
+    found = []
+    for pattern in patterns:
+        for path in (*folder.glob(pattern), *folder.glob(f".{pattern}.*.tmp")):
+            if path.is_file() or path.is_symlink():
+                found.append(path)
+    return found
+
+
+def remove_previous_run(out: Path) -> None:
+    """Remove what an earlier run and its report wrote in ``out``: :data:`RUN_FILES`,
+    the frames and the report (:data:`RUN_FOLDERS`, each folder too once empty) and
+    their temporary files; nothing else."""
+    if not out.is_dir():
+        return
+    try:
+        for path in _previous_outputs(out, RUN_FILES):
+            path.unlink()
+        for name, patterns in RUN_FOLDERS.items():
+            folder = out / name
+            if folder.is_dir() and not folder.is_symlink():
+                for path in _previous_outputs(folder, patterns):
+                    path.unlink()
+                if not any(folder.iterdir()):
+                    folder.rmdir()   # a folder that holds something else is kept
+    except OSError as exc:
+        raise OutputError(f"--out {out}: cannot remove the previous run's outputs "
+                          f"({exc.strerror or exc}: {exc.filename}); remove them by hand "
+                          "or choose another folder") from None
 
 
 class _Outputs:
@@ -205,14 +261,19 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
 def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
         frames: bool = True, colour: str = "region", disp_max_mm: float = 20.0,
         view: str = "oblique", res=(960, 720), progress: bool = True,
-        context_meshes=None) -> RunResult:
+        context_meshes=None, overwrite: bool = False) -> RunResult:
     """Step ``sim`` ``n_steps`` times, saving a frame every ``frame_every`` steps, each
-    from a state that passed the health check."""
+    from a state that passed the health check.
+
+    ``out`` must be new or empty, or with ``overwrite`` hold a previous run, whose
+    outputs are removed first (:func:`check_run_dir`, :func:`remove_previous_run`;
+    an :class:`~taichi_diaphragm.atomic.OutputError` otherwise)."""
     from tqdm import tqdm
 
     from .sim import HEALTH_CHECK_EVERY
     from .stability import SimulationDiverged
 
+    out = check_run_dir(out, overwrite)
     renderer = None
     if frames:
         from .render import Renderer, colour_by_region, colour_by_scalar
@@ -222,6 +283,8 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
                             context_meshes=context_meshes or None)
         renderer.lock_camera(sim.model.rest_positions, view=view)
         region_colours = colour_by_region(sim.model.region)
+    if overwrite:
+        remove_previous_run(out)
     outputs = _Outputs(out, sim, params, frames)
     result = RunResult(out_dir=out, steps=0, frames=0, wall_s=0.0)
     bar = tqdm(total=n_steps, unit="step", disable=not progress, dynamic_ncols=True,

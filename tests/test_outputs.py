@@ -12,7 +12,8 @@ import test_cli
 from taichi_diaphragm.atomic import (OutputError, WriteError, check_output_dir,
                                      check_output_file)
 from taichi_diaphragm.metrics import metric_names
-from taichi_diaphragm.runner import breath_columns, per_breath, write_breaths
+from taichi_diaphragm.runner import (breath_columns, check_run_dir, per_breath,
+                                     remove_previous_run, write_breaths)
 
 cli, read_metrics = test_cli.cli, test_cli.read_metrics
 small_mesh = test_cli.small_mesh   # the module-scoped 2k procedural mesh fixture
@@ -41,6 +42,94 @@ def run_args(mesh, out, *extra):
 
 def no_traceback(r):
     assert "Traceback" not in r.stderr, r.stderr
+
+
+def one_line_error(r, code=2) -> str:
+    """The error of a refused command: exit ``code``, one error line, no traceback."""
+    assert r.returncode == code, (r.returncode, r.stdout, r.stderr)
+    no_traceback(r)
+    errors = [line for line in r.stderr.splitlines() if "error:" in line]
+    assert len(errors) == 1, r.stderr
+    return errors[0]
+
+
+# ------------------------------------------------------------- 1: a folder of its own
+def test_a_folder_that_holds_files_is_refused_unless_overwrite(tmp_path, small_mesh):
+    """A second run into a run's folder is refused (exit 2, the folder and --overwrite
+    named) and changes nothing; with --overwrite the old run's files go, frames and
+    report included, and a file of the user's stays."""
+    out = tmp_path / "run"
+    r = cli(*run_args(small_mesh, out, "--steps", 30, "--frame-every", 10))
+    assert r.returncode == 0, r.stderr
+    (out / "report").mkdir()
+    (out / "report" / "report.md").write_text("old report\n")
+    (out / "notes.txt").write_text("mine\n")
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert len(list((out / "frames").glob("*.png"))) == 4
+
+    r = cli(*run_args(small_mesh, out, "--steps", 10, "--frame-every", 10))
+    said = one_line_error(r)
+    assert str(out) in said and "--overwrite" in said and "not empty" in said, said
+    assert "preset" not in r.stdout, "refused only after the simulation was built"
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+
+    lone = tmp_path / "lone"
+    lone.mkdir()
+    (lone / "notes.txt").write_text("mine\n")
+    r = cli(*run_args(small_mesh, lone, "--steps", 10, "--no-frames"))
+    assert "not empty" in one_line_error(r)
+
+    r = cli(*run_args(small_mesh, out, "--steps", 10, "--frame-every", 10, "--overwrite"))
+    assert r.returncode == 0, r.stderr
+    assert len(list((out / "frames").glob("*.png"))) == 2, "old frames were left in"
+    m = read_metrics(out / "metrics.csv")
+    assert list(m["step"]) == [0, 10]
+    assert len(np.load(out / "positions.npz")["positions"]) == 2
+    assert not (out / "report").exists(), "the old run's report was kept"
+    assert (out / "notes.txt").read_text() == "mine\n"
+    r = cli("report", out)
+    assert r.returncode == 0, r.stderr
+
+
+def test_overwrite_removes_the_known_outputs_and_nothing_else(tmp_path):
+    for name in ("metrics.csv", "positions.npz", "params.yaml", "breaths.csv", "dome.png",
+                 ".positions.npz.x1.tmp", "notes.txt",
+                 "metrics.csv.bak"):
+        (tmp_path / name).write_text("x")
+    for sub, names in (("frames", ["frame_00000.png", "frame_00001.png", "mine.txt"]),
+                       ("report", ["report.md", "time_series.png",
+                                   "displacement_map.png"])):
+        (tmp_path / sub).mkdir()
+        for name in names:
+            (tmp_path / sub / name).write_text("x")
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "metrics.csv").write_text("x")
+    remove_previous_run(tmp_path)
+    left = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*"))
+    assert left == ["data", "data/metrics.csv", "frames", "frames/mine.txt",
+                    "metrics.csv.bak", "notes.txt"], left
+
+
+def test_run_folder_checks(tmp_path):
+    assert check_run_dir(tmp_path / "new") == tmp_path / "new"
+    assert not (tmp_path / "new").exists(), "a check must create nothing"
+    check_run_dir(tmp_path)                       # empty
+    (tmp_path / "a").write_text("x")
+    with pytest.raises(OutputError, match="not empty.*--overwrite"):
+        check_run_dir(tmp_path)
+    check_run_dir(tmp_path, overwrite=True)
+
+
+@pytest.mark.parametrize("command", ["run"])
+def test_an_empty_out_is_refused(command, capsys):
+    from taichi_diaphragm.cli import main
+
+    args = {"run": ["run", "--out", ""], "validate": ["validate", "--out", " "],
+            "report": ["report", ""]}[command]
+    with pytest.raises(SystemExit) as stop:
+        main(args)
+    assert stop.value.code == 2
+    assert "expected a path, got an empty one" in capsys.readouterr().err
 
 
 # ------------------------------------------------------------- 3: only checked states
@@ -110,6 +199,20 @@ def test_a_read_only_system_folder_is_refused():
         pytest.skip("no /sys that refuses new files here")
     with pytest.raises(OutputError, match=r"cannot write in /sys \("):
         check_output_dir("/sys/taichi_diaphragm_run")
+
+
+def test_an_unusable_run_out_fails_in_one_line_before_anything_runs(tmp_path, small_mesh):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    for out, said in ((a_file, "is a file, not a folder"),
+                      (a_file / "sub", "a_file is a file, so no folder")):
+        r = cli(*run_args(small_mesh, out, "--steps", 10, "--no-frames"))
+        assert said in one_line_error(r)
+        assert "preset" not in r.stdout, "refused only after the simulation was built"
+    if sys_refuses_files():   # a place no one may write in, root included
+        r = cli(*run_args(small_mesh, "/sys/taichi_diaphragm_run", "--steps", 10,
+                          "--no-frames"))
+        assert "cannot write in /sys" in one_line_error(r)
 
 
 def test_write_error_names_the_file_not_its_temporary(tmp_path):
