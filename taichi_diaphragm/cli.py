@@ -10,7 +10,8 @@ from .backend import ARCHES, PRECISIONS
 
 EXIT_BAD_INPUT = 2
 EXIT_DIVERGED = 3
-EXIT_INTERRUPTED = 130
+EXIT_WRITE_FAILED = 4
+EXIT_INTERRUPTED = 130  # Ctrl-C; SIGTERM gives 128 + 15 = 143
 
 
 def _fail(msg: str, code: int = EXIT_BAD_INPUT) -> int:
@@ -84,7 +85,9 @@ def _inputs(args):
 
 
 def cmd_run(args) -> int:
-    from .atomic import OutputError
+    import shlex
+
+    from .atomic import OutputError, WriteError
     from .backend import BackendError, init_backend
     from .config import PresetError
     from .mesh.bundle import MeshError
@@ -133,15 +136,26 @@ def cmd_run(args) -> int:
     if displacement:
         print(f"taichi-diaphragm: frames coloured by displacement from rest, viridis from "
               f"0 to {args.disp_max:g} mm (--disp-max), clipped above")
-    from .runner import run
+    from .runner import ignoring_signals, run
 
-    try:
-        res = run(sim, params, out, n_steps, frame_every, frames=not args.no_frames,
-                  colour=args.colour, disp_max_mm=args.disp_max, view=args.view,
-                  progress=not args.no_progress, context_meshes=context,
-                  overwrite=args.overwrite)
-    except OutputError as exc:
-        return _fail(str(exc))
+    # the run takes Ctrl-C and SIGTERM as a request to stop; once it has finalised its
+    # files, one more is only noted, not a traceback in the lines below
+    with ignoring_signals("finishing (please wait)"):
+        try:
+            res = run(sim, params, out, n_steps, frame_every, frames=not args.no_frames,
+                      colour=args.colour, disp_max_mm=args.disp_max, view=args.view,
+                      progress=not args.no_progress, context_meshes=context,
+                      overwrite=args.overwrite,
+                      command=shlex.join(["taichi-diaphragm", *sys.argv[1:]]))
+        except OutputError as exc:
+            return _fail(str(exc))
+        except WriteError as exc:  # params.yaml, metrics.csv or status.yaml at the start
+            return _fail(f"{exc}; nothing was simulated", EXIT_WRITE_FAILED)
+        return _said_run(res, args, sim, out, displacement)
+
+
+def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
+    """cmd_run's last lines: what the run did and where, and its exit code."""
     s = res.summary
     sps = res.steps / res.physics_s if res.physics_s > 0 else float("nan")
     print(f"taichi-diaphragm: {res.status}: {res.steps} steps, {res.frames} frames in "
@@ -158,12 +172,14 @@ def cmd_run(args) -> int:
               f"wall moved more than the colour scale's {args.disp_max:g} mm, and those "
               f"parts saturate; --disp-max {fit:g} fits 95% of it")
     print(f"taichi-diaphragm: output in {out.resolve()}", flush=True)
+    if res.status == "failed":
+        return _fail(res.message, EXIT_WRITE_FAILED)
     if res.status == "diverged":
         return _fail(res.message, EXIT_DIVERGED)
     if res.status == "interrupted":
         print(f"taichi-diaphragm: {res.message}; the {res.frames} frames written are complete",
               file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return 128 + res.signum if res.signum else EXIT_INTERRUPTED
     return 0
 
 

@@ -1,34 +1,46 @@
 """Headless runs: step a preset on a mesh and write frames, metrics, positions, params,
-a per-breath summary (``breaths.csv``) and a plot of the dome's displacement
-(``dome.png``).
+a per-breath summary (``breaths.csv``), a plot of the dome's displacement (``dome.png``)
+and the run's status (``status.yaml``).
 
-Every file is complete at all times: PNG frames and ``positions.npz`` are written to a
-temporary name and renamed, ``metrics.csv`` is appended one whole row at a time and
-flushed. A run stopped by Ctrl-C or by divergence still finalises what it has.
+Every file is complete at all times: PNG frames, ``positions.npz`` and ``status.yaml``
+are written to a temporary name and renamed; ``metrics.csv`` and the positions so far
+(``positions.partial.f32``, assembled into ``positions.npz`` at the end) grow one whole
+frame at a time. A run stopped by Ctrl-C, SIGTERM or divergence still finalises what it
+has; one killed outright leaves ``status.yaml`` saying ``running`` and its positions in
+``positions.partial.f32``.
 """
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
+import shlex
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from . import regions as R
-from .atomic import OutputError, atomic_write, check_output_dir
+from .atomic import OutputError, WriteError, atomic_write, check_output_dir
 from .config import Params, dump_preset, save_preset
 from .mesh.bundle import DiaphragmMesh
 from .metrics import excursion, metric_names
 
 DEFAULT_MESH = Path(__file__).resolve().parent.parent / "meshes" / "default_6k.npz"
+STATUS_FILE = "status.yaml"
+#: the positions of the frames so far, float32 (frames x vertices x 3), one frame per
+#: row of metrics.csv; removed once positions.npz holds them
+PARTIAL_POSITIONS = "positions.partial.f32"
 #: the files a run writes into its folder (``report`` adds report/): ``--overwrite``
 #: removes these, the frames and the report, and nothing else
-RUN_FILES = ("metrics.csv", "positions.npz", "params.yaml", "breaths.csv", "dome.png")
+RUN_FILES = ("metrics.csv", "positions.npz", "params.yaml", "breaths.csv", "dome.png",
+             STATUS_FILE, PARTIAL_POSITIONS)
 RUN_FOLDERS = {"frames": ("frame_*.png",),
                "report": ("report.md", "time_series.png", "displacement_map.png")}
 
@@ -49,13 +61,17 @@ class RunResult:
     frames: int
     wall_s: float
     physics_s: float = 0.0
-    status: str = "complete"          # complete | interrupted | diverged
+    status: str = "complete"          # complete | interrupted | diverged | failed
     message: str = ""
     summary: dict = field(default_factory=dict)
     #: displacement colours: the largest share of the vertices in a frame above the
     #: scale's top, and the largest 95th percentile of a frame's displacements (mm)
     above_scale: float = 0.0
     displacement_p95_mm: float = 0.0
+    #: the signal that stopped an interrupted run (SIGINT or SIGTERM)
+    signum: int | None = None
+    #: the files that could not be written, each "could not write PATH (reason)"
+    write_errors: list = field(default_factory=list)
 
 
 def check_run_dir(out: str | os.PathLike, overwrite: bool = False) -> Path:
@@ -108,48 +124,136 @@ def remove_previous_run(out: Path) -> None:
                           "or choose another folder") from None
 
 
+def read_status(run_dir: str | os.PathLike) -> dict | None:
+    """The run's ``status.yaml`` as a dict, or None where there is none (or it cannot
+    be read: a run from before the file existed)."""
+    try:
+        data = yaml.safe_load((Path(run_dir) / STATUS_FILE).read_text())
+    except (OSError, yaml.YAMLError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def write_status(out: Path, status: dict) -> Path:
+    """``status.yaml``, atomically."""
+    with atomic_write(out / STATUS_FILE, "w") as fh:
+        fh.write(yaml.safe_dump(status, sort_keys=False, allow_unicode=True))
+    return out / STATUS_FILE
+
+
+class _AppendOnly:
+    """A file that grows one whole record at a time: a record that cannot be written in
+    full (disk full) is cut off again, so the file ends on a whole record; the failure
+    comes out as a :class:`~taichi_diaphragm.atomic.WriteError`. Unbuffered: a record is
+    in the file (the operating system's cache) once :meth:`append` returns."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        try:
+            self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+        except OSError as exc:
+            raise WriteError(path, exc) from None
+        self.size = 0
+
+    def append(self, data: bytes) -> None:
+        view = memoryview(data)
+        try:
+            while view:
+                view = view[os.write(self.fd, view):]
+        except OSError as exc:
+            self.truncate(self.size)
+            raise WriteError(self.path, exc) from None
+        self.size += len(data)
+
+    def truncate(self, size: int) -> None:
+        try:
+            os.ftruncate(self.fd, size)
+            self.size = size
+        except OSError:
+            pass
+
+    def close(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+
 class _Outputs:
     """The files of one run, kept complete after every frame."""
 
-    def __init__(self, out: Path, sim, params: Params, frames: bool):
+    def __init__(self, out: Path, sim, params: Params, frames: bool, status: dict):
         self.out = out
-        out.mkdir(parents=True, exist_ok=True)
         self.frames_dir = out / "frames"
-        if frames:
-            self.frames_dir.mkdir(exist_ok=True)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            if frames:
+                self.frames_dir.mkdir(exist_ok=True)
+        except OSError as exc:
+            raise WriteError(exc.filename or out, exc) from None
+        write_status(out, status)
         save_preset(params, out / "params.yaml")
         self.sim = sim
         self.params = params
         self.names = metric_names()
-        self.csv_fh = open(out / "metrics.csv", "w", newline="")
-        self.csv = csv.DictWriter(self.csv_fh, fieldnames=self.names)
-        self.csv.writeheader()
-        self.csv_fh.flush()
-        self.positions: list[np.ndarray] = []
+        self.metrics = _AppendOnly(out / "metrics.csv")
+        self.positions = _AppendOnly(out / PARTIAL_POSITIONS)
+        self.frame_bytes = sim.model.n_vertices * 3 * 4
+        self.metrics.append(self._line(None))
         self.rows: list[dict] = []
 
+    def _line(self, metrics: dict | None) -> bytes:
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=self.names)
+        if metrics is None:
+            w.writeheader()
+        else:
+            w.writerow({k: metrics[k] for k in self.names})
+        return buf.getvalue().encode()
+
     def add(self, metrics: dict, x: np.ndarray) -> None:
+        """One frame: its positions, then its metrics row; where the row cannot be
+        written the positions are cut off again, so both hold the same frames."""
         if not np.all(np.isfinite(x)) or not all(
                 math.isfinite(float(metrics[k])) for k in self.names):
             raise FloatingPointError("refusing to write a non-finite frame")
-        self.csv.writerow({k: metrics[k] for k in self.names})
-        self.csv_fh.flush()
-        self.positions.append(x.astype(np.float32))
+        line = self._line(metrics)
+        size = self.positions.size
+        self.positions.append(np.ascontiguousarray(x, np.float32).tobytes())
+        try:
+            self.metrics.append(line)
+        except WriteError:
+            self.positions.truncate(size)
+            raise
         self.rows.append(metrics)
 
-    def close(self) -> None:
-        self.csv_fh.close()
+    def close(self) -> list[WriteError]:
+        """``positions.npz`` from the frames so far; ``positions.partial.f32`` is removed
+        once it is written, and kept where it could not be. Returns the failures."""
+        self.metrics.close()
+        self.positions.close()
         model = self.sim.model
-        with atomic_write(self.out / "positions.npz") as fh:
-            np.savez_compressed(
-                fh,
-                positions=np.array(self.positions, np.float32).reshape(-1, model.n_vertices, 3),
-                times=np.array([r["time_s"] for r in self.rows], np.float64),
-                steps=np.array([r["step"] for r in self.rows], np.int64),
-                faces=model.faces, regions=model.region.astype(np.int16),
-                region_names=np.array(R.REGION_NAMES), sheet=model.sheet,
-                rest_positions=model.rest_positions.astype(np.float32),
-                params=np.array(dump_preset(self.params)))
+        n = len(self.rows)
+        raw = self.out / PARTIAL_POSITIONS
+        try:
+            with atomic_write(self.out / "positions.npz") as fh:
+                positions = (np.memmap(raw, np.float32, "r", shape=(n, model.n_vertices, 3))
+                             if n else np.zeros((0, model.n_vertices, 3), np.float32))
+                np.savez_compressed(
+                    fh, positions=positions,
+                    times=np.array([r["time_s"] for r in self.rows], np.float64),
+                    steps=np.array([r["step"] for r in self.rows], np.int64),
+                    faces=model.faces, regions=model.region.astype(np.int16),
+                    region_names=np.array(R.REGION_NAMES), sheet=model.sheet,
+                    rest_positions=model.rest_positions.astype(np.float32),
+                    params=np.array(dump_preset(self.params)))
+                del positions
+        except WriteError as exc:
+            return [exc]
+        try:
+            raw.unlink()
+        except OSError:
+            pass
+        return []
 
 
 BREATH_COLUMNS = ("dome_right_dz_mm", "dome_left_dz_mm", "displaced_volume_mL",
@@ -258,38 +362,114 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
             "loaded_area_cm2": sim.model.loaded_area_mm2 / 100.0}
 
 
+#: what an interrupted run says, by the signal that stopped it
+STOPPED_BY = {signal.SIGINT: "interrupted by the user (Ctrl-C)",
+              signal.SIGTERM: "stopped by SIGTERM"}
+
+
+def _note(text: str) -> None:
+    """A line on stderr from a signal handler: one unbuffered write, which cannot clash
+    with a print that the handler interrupted."""
+    try:
+        os.write(2, f"taichi-diaphragm: {text}\n".encode())
+    except OSError:
+        pass
+
+
+class _Signals:
+    """SIGINT (Ctrl-C) and SIGTERM while a run steps and writes, in the main thread.
+
+    The first one only records itself (:attr:`signum`) and the loop stops at its next
+    check, at most one health-check block later, so no file is cut mid-write. A later
+    one while :attr:`state` is ``"stepping"`` stops at once (KeyboardInterrupt: the
+    frames saved stay, the current block is lost); while a frame is written or the
+    outputs are finalised (``"writing"``, ``"finalising"``) it is ignored, with a
+    note on stderr."""
+
+    def __init__(self):
+        self.signum: int | None = None
+        self.state = "writing"
+        self._previous: dict = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                self._previous[s] = signal.signal(s, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for s, handler in self._previous.items():
+            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+
+    def _handle(self, signum, frame) -> None:
+        if self.state == "finalising":
+            _note("finalising the outputs (please wait)")
+        elif self.signum is None:
+            self.signum = signum
+            _note(f"{STOPPED_BY.get(signum, 'stopped')}: stopping at the next frame "
+                  "(press Ctrl-C again to stop at once)")
+        elif self.state == "stepping":
+            raise KeyboardInterrupt
+        else:
+            _note("writing a frame, then stopping (please wait)")
+
+
+class ignoring_signals:
+    """SIGINT and SIGTERM ignored, each with ``note`` on stderr, while the block writes
+    files that must not be cut (main thread only)."""
+
+    def __init__(self, note: str = "finalising the outputs (please wait)"):
+        self.note = note
+        self._previous: dict = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                self._previous[s] = signal.signal(s, lambda *_: _note(self.note))
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for s, handler in self._previous.items():
+            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+
+
+
+def _version() -> str:
+    from . import __version__
+    return __version__
+
+
 def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
         frames: bool = True, colour: str = "region", disp_max_mm: float = 20.0,
         view: str = "oblique", res=(960, 720), progress: bool = True,
-        context_meshes=None, overwrite: bool = False) -> RunResult:
-    """Step ``sim`` ``n_steps`` times, saving a frame every ``frame_every`` steps, each
-    from a state that passed the health check.
+        context_meshes=None, overwrite: bool = False, command: str | None = None
+        ) -> RunResult:
+    """Step ``sim`` ``n_steps`` times, saving a frame every ``frame_every`` steps (and
+    the last one), each from a state that passed the health check.
 
     ``out`` must be new or empty, or with ``overwrite`` hold a previous run, whose
     outputs are removed first (:func:`check_run_dir`, :func:`remove_previous_run`;
-    an :class:`~taichi_diaphragm.atomic.OutputError` otherwise)."""
+    an :class:`~taichi_diaphragm.atomic.OutputError` otherwise). ``command``: the
+    command line recorded in ``status.yaml`` (default: this process's). A file that
+    cannot be written stops the run (status ``failed``) and is named in
+    :attr:`RunResult.write_errors`; what was written stays."""
     from tqdm import tqdm
 
     from .sim import HEALTH_CHECK_EVERY
     from .stability import SimulationDiverged
 
     out = check_run_dir(out, overwrite)
-    renderer = None
-    if frames:
-        from .render import Renderer, colour_by_region, colour_by_scalar
-
-        renderer = Renderer(sim.model.faces, sim.model.n_vertices, res=res,
-                            attachment_mask=sim.model.kinematic,
-                            context_meshes=context_meshes or None)
-        renderer.lock_camera(sim.model.rest_positions, view=view)
-        region_colours = colour_by_region(sim.model.region)
-    if overwrite:
-        remove_previous_run(out)
-    outputs = _Outputs(out, sim, params, frames)
+    status = {"status": "running", "message": "", "steps": 0, "frames": 0, "wall_s": 0.0,
+              "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+              "command": command or shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]]),
+              "version": _version(), "preset": params.name,
+              "vertices": int(sim.model.n_vertices),
+              "positions_so_far": f"{PARTIAL_POSITIONS}: float32, frames x "
+                                  f"{sim.model.n_vertices} x 3, one frame per row of "
+                                  "metrics.csv (until positions.npz is written)"}
     result = RunResult(out_dir=out, steps=0, frames=0, wall_s=0.0)
-    bar = tqdm(total=n_steps, unit="step", disable=not progress, dynamic_ncols=True,
-               desc="simulating")
-    t0 = time.perf_counter()
+    saved_at = [None]   # the step of the last frame saved
+    failed: list[WriteError] = []   # the files that could not be written
 
     def save_frame():
         if sim.step_count % HEALTH_CHECK_EVERY:
@@ -309,50 +489,139 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
             renderer.save(outputs.frames_dir / f"frame_{result.frames:05d}.png")
         outputs.add(m, x)
         result.frames += 1
+        saved_at[0] = sim.step_count
 
-    # Ctrl-C sets a flag that the loop reads between frames, so no file is ever cut
-    # mid-write; a second Ctrl-C interrupts at once (the default handler is back).
-    stop = {"requested": False}
+    # from here on a signal is a request to stop (a first one during the set-up too)
+    with _Signals() as signals:
+        renderer = None
+        try:
+            if frames:
+                from .render import Renderer, colour_by_region, colour_by_scalar
 
-    def on_sigint(signum, frame):
-        stop["requested"] = True
-        signal.signal(signal.SIGINT, previous)
+                renderer = Renderer(sim.model.faces, sim.model.n_vertices, res=res,
+                                    attachment_mask=sim.model.kinematic,
+                                    context_meshes=context_meshes or None)
+                renderer.lock_camera(sim.model.rest_positions, view=view)
+                region_colours = colour_by_region(sim.model.region)
+            if overwrite:
+                remove_previous_run(out)
+            outputs = _Outputs(out, sim, params, frames, status)
+        except BaseException:
+            if renderer is not None:
+                renderer.close()
+            raise
+        bar = tqdm(total=n_steps, unit="step", disable=not progress, dynamic_ncols=True,
+                   desc="simulating")
+        t0 = time.perf_counter()
+        try:
+            save_frame()
+            done = 0
+            while done < n_steps and signals.signum is None:
+                # up to the next frame, the end or the next health check, whichever
+                # comes first: the blocks sim.step would make, and a signal is seen
+                # within one
+                k = min(frame_every - done % frame_every, n_steps - done,
+                        HEALTH_CHECK_EVERY - sim.step_count % HEALTH_CHECK_EVERY)
+                signals.state = "stepping"
+                t1 = time.perf_counter()
+                sim.step(k)
+                result.physics_s += time.perf_counter() - t1
+                signals.state = "writing"
+                done += k
+                bar.update(k)
+                if done % frame_every == 0 or done == n_steps:
+                    save_frame()
+            if signals.signum is not None and saved_at[0] != sim.step_count:
+                save_frame()   # where it stopped
+        except KeyboardInterrupt:
+            signals.state = "finalising"
+            signals.signum = signals.signum or signal.SIGINT
+        except (SimulationDiverged, FloatingPointError) as exc:
+            result.status, result.message = "diverged", str(exc)
+        except WriteError as exc:
+            failed.append(exc)
+            result.status, result.message = "failed", f"stopped at step {sim.step_count}"
+        except BaseException as exc:   # a bug: status.yaml says so, the caller sees it
+            result.status, result.message = "failed", f"{type(exc).__name__}: {exc}"
+            raise
+        finally:
+            signals.state = "finalising"
+            bar.close()
+            if signals.signum is not None and result.status == "complete":
+                result.status, result.signum = "interrupted", signals.signum
+                result.message = STOPPED_BY.get(signals.signum, "stopped")
+            if result.status != "complete":
+                _note(f"finalising {result.frames} frames in {out} (please wait)")
+            result.steps = sim.step_count
+            result.wall_s = time.perf_counter() - t0
+            if renderer is not None:
+                renderer.close()
+            _finalise(outputs, result, params, sim, status, failed)
+    return result
 
-    in_main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGINT, on_sigint) if in_main else None
+
+def _describe_failures(errors: list[WriteError], out: Path) -> str:
+    """'could not write a, b (reason); c (other reason) in OUT': the files by reason."""
+    by_reason: dict[str, list[str]] = {}
+    for e in errors:
+        path = Path(e.filename)
+        name = str(path.relative_to(out)) if path.is_relative_to(out) else str(path)
+        by_reason.setdefault(e.strerror, []).append(name)
+    return "could not write " + "; ".join(f"{', '.join(names)} ({reason})"
+                                          for reason, names in by_reason.items()) + \
+        f" in {out}"
+
+
+def _finalise(outputs: _Outputs, result: RunResult, params: Params, sim,
+              status: dict, errors: list[WriteError]) -> None:
+    """positions.npz, breaths.csv, dome.png and status.yaml from the frames saved; a
+    file that cannot be written (``errors``: those that already failed) is named in
+    ``result.write_errors`` and the message (status ``failed``), and the others are
+    still written."""
+    out = outputs.out
+    errors = errors + outputs.close()
+    rows = outputs.rows
+    result.summary = summarise(rows, params, sim)
     try:
-        save_frame()
-        done = 0
-        while done < n_steps and not stop["requested"]:
-            k = min(frame_every, n_steps - done)
-            t1 = time.perf_counter()
-            sim.step(k)
-            result.physics_s += time.perf_counter() - t1
-            done += k
-            bar.update(k)
-            if done % frame_every == 0 or done == n_steps:
-                save_frame()
-        result.steps = done
-        if stop["requested"]:
-            result.status, result.message = "interrupted", "interrupted by the user (Ctrl-C)"
-    except KeyboardInterrupt:
-        result.status, result.message = "interrupted", "interrupted by the user (Ctrl-C)"
-    except SimulationDiverged as exc:
-        result.status, result.message = "diverged", str(exc)
-    finally:
-        if in_main and not stop["requested"]:
-            signal.signal(signal.SIGINT, previous)
-        bar.close()
-        result.steps = sim.step_count
-        result.wall_s = time.perf_counter() - t0
-        outputs.close()
-        if renderer is not None:
-            renderer.close()
-    result.summary = summarise(outputs.rows, params, sim)
-    write_breaths(outputs.rows, params.breathing.period, out / "breaths.csv")
-    if len(outputs.rows) > 1:
+        write_breaths(rows, params.breathing.period, out / "breaths.csv")
+    except WriteError as exc:
+        errors.append(exc)
+    if len(rows) > 1:
         from .plots import plot_dome_series
 
-        plot_dome_series(outputs.rows, out / "dome.png",
-                         title=f"{params.name}: dome displacement (negative = caudal)")
-    return result
+        try:
+            plot_dome_series(rows, out / "dome.png",
+                             title=f"{params.name}: dome displacement (negative = caudal)")
+        except WriteError as exc:
+            errors.append(exc)
+    kept = (out / PARTIAL_POSITIONS).exists()
+    was, why = result.status, result.message
+
+    def describe() -> str:
+        said = _describe_failures(errors, out)
+        if was == "failed":                 # stopped by the failure
+            said += f"; the run {why}"
+        else:                               # finalising a run that ended as it did
+            said += f"; the run itself: {why or was}"
+        if kept:
+            said += (f"; the positions stay in {PARTIAL_POSITIONS} (float32, frames x "
+                     f"{sim.model.n_vertices} x 3, one frame per row of metrics.csv)")
+        return said
+
+    if errors:
+        result.message, result.status = describe(), "failed"
+    status.update(status=result.status, message=result.message, steps=int(result.steps),
+                  frames=int(result.frames), wall_s=round(float(result.wall_s), 3),
+                  finished=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+    if result.signum is not None:
+        status["signal"] = signal.Signals(result.signum).name
+    if errors:
+        status["write_errors"] = [str(e) for e in errors]
+    if not kept:
+        status.pop("positions_so_far", None)
+    try:
+        write_status(out, status)
+    except WriteError as exc:
+        errors.append(exc)
+        result.message, result.status = describe(), "failed"
+    result.write_errors = [str(e) for e in errors]

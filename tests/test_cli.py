@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from taichi_diaphragm.config import load_preset
 from taichi_diaphragm.mesh.procedural import generate_diaphragm
@@ -74,6 +75,9 @@ def test_run_writes_everything(quiet_run):
     assert load_preset(out / "params.yaml") == load_preset("quiet_breathing")
     plot = read_png(out / "dome.png")
     assert plot.shape[0] > 200 and plot.std() > 10, "dome.png is blank"
+    status = yaml.safe_load((out / "status.yaml").read_text())
+    assert status["status"] == "complete" and status["frames"] == 11, status
+    assert not (out / "positions.partial.f32").exists(), "the partial positions were left"
 
 
 def test_frames_show_the_mesh(quiet_run):
@@ -198,6 +202,9 @@ def test_ctrl_c_leaves_complete_files(tmp_path, small_mesh):
     z = np.load(out / "positions.npz")
     assert len(z["positions"]) == len(m["step"]) >= len(frames) - 1
     assert np.all(np.isfinite(z["positions"]))
+    status = yaml.safe_load((out / "status.yaml").read_text())
+    assert status["status"] == "interrupted" and status["signal"] == "SIGINT", status
+    assert status["frames"] == len(m["step"])
 
 
 def test_bad_preset_and_unstable_dt_fail_clearly(tmp_path, small_mesh):

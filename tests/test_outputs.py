@@ -4,16 +4,25 @@ status is recorded in its folder and shown by `report`."""
 import csv
 import os
 import re
+import resource
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 import test_cli
+from conftest import ROOT
 from taichi_diaphragm.atomic import (OutputError, WriteError, check_output_dir,
                                      check_output_file)
 from taichi_diaphragm.metrics import metric_names
-from taichi_diaphragm.runner import (breath_columns, check_run_dir, per_breath,
-                                     remove_previous_run, write_breaths)
+from taichi_diaphragm.runner import (PARTIAL_POSITIONS, STATUS_FILE, breath_columns,
+                                     check_run_dir, per_breath, remove_previous_run,
+                                     write_breaths)
 
 cli, read_metrics = test_cli.cli, test_cli.read_metrics
 small_mesh = test_cli.small_mesh   # the module-scoped 2k procedural mesh fixture
@@ -51,6 +60,26 @@ def one_line_error(r, code=2) -> str:
     errors = [line for line in r.stderr.splitlines() if "error:" in line]
     assert len(errors) == 1, r.stderr
     return errors[0]
+
+
+def popen(*args, env=None):
+    e = dict(os.environ, PYTHONUNBUFFERED="1", **(env or {}))
+    return subprocess.Popen([sys.executable, "-m", "taichi_diaphragm.cli", *map(str, args)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=ROOT, env=e)
+
+
+def wait_for_rows(path: Path, n: int, proc, timeout=120.0) -> None:
+    deadline = time.time() + timeout
+    while time.time() < deadline and proc.poll() is None:
+        if path.is_file() and path.read_text().count("\n") > n:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"{path} did not reach {n} rows (exit {proc.poll()})")
+
+
+def status_of(out: Path) -> dict:
+    return yaml.safe_load((out / STATUS_FILE).read_text())
 
 
 # ------------------------------------------------------------- 1: a folder of its own
@@ -93,7 +122,7 @@ def test_a_folder_that_holds_files_is_refused_unless_overwrite(tmp_path, small_m
 
 def test_overwrite_removes_the_known_outputs_and_nothing_else(tmp_path):
     for name in ("metrics.csv", "positions.npz", "params.yaml", "breaths.csv", "dome.png",
-                 ".positions.npz.x1.tmp", "notes.txt",
+                 STATUS_FILE, PARTIAL_POSITIONS, ".positions.npz.x1.tmp", "notes.txt",
                  "metrics.csv.bak"):
         (tmp_path / name).write_text("x")
     for sub, names in (("frames", ["frame_00000.png", "frame_00001.png", "mine.txt"]),
@@ -132,6 +161,78 @@ def test_an_empty_out_is_refused(command, capsys):
     assert "expected a path, got an empty one" in capsys.readouterr().err
 
 
+# ------------------------------------------------------------- 2: signals, kills
+def test_sigterm_finalises_like_ctrl_c(tmp_path, small_mesh):
+    """`timeout 60 taichi-diaphragm run` sends SIGTERM: the run stops at the next frame
+    and writes everything, as for Ctrl-C, and exits 128 + 15."""
+    out = tmp_path / "term"
+    proc = popen(*run_args(small_mesh, out, "--breaths", 50, "--frame-every", 5,
+                           "--no-frames"))
+    wait_for_rows(out / "metrics.csv", 5, proc)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, (proc.returncode, err)
+    assert "Traceback" not in err and "stopped by SIGTERM" in err, err
+    m = read_metrics(out / "metrics.csv")
+    z = np.load(out / "positions.npz")
+    assert len(z["positions"]) == len(m["step"]) >= 5
+    np.testing.assert_array_equal(z["steps"], m["step"])
+    assert z["positions"].dtype == np.float32 and np.all(np.isfinite(z["positions"]))
+    assert not (out / PARTIAL_POSITIONS).exists(), "the partial positions were left"
+    assert (out / "breaths.csv").is_file() and (out / "dome.png").is_file()
+    s = status_of(out)
+    assert s["status"] == "interrupted" and s["signal"] == "SIGTERM", s
+    assert s["frames"] == len(m["step"])
+
+
+def test_signals_while_finalising_are_ignored(tmp_path, small_mesh):
+    """Ctrl-C again while the files are written at the end is noted, not obeyed: no
+    traceback, and positions.npz holds every frame."""
+    out = tmp_path / "again"
+    proc = popen(*run_args(small_mesh, out, "--breaths", 50, "--frame-every", 1,
+                           "--no-frames"))
+    wait_for_rows(out / "metrics.csv", 1500, proc)  # ~36 MB of positions to compress
+    proc.send_signal(signal.SIGINT)
+    err = []
+    for line in proc.stderr:
+        err.append(line)
+        if "finalising" in line:
+            break
+    for _ in range(3):
+        time.sleep(0.03)
+        proc.send_signal(signal.SIGINT)
+    rest = proc.communicate(timeout=120)[1]
+    err = "".join(err) + rest
+    assert proc.returncode == 130, (proc.returncode, err)
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert "finalising the outputs (please wait)" in err, err
+    m = read_metrics(out / "metrics.csv")
+    z = np.load(out / "positions.npz")
+    assert len(z["positions"]) == len(m["step"]) >= 1500
+    assert status_of(out)["status"] == "interrupted"
+
+
+def test_a_killed_run_leaves_its_positions_and_says_running(tmp_path, small_mesh):
+    """SIGKILL cannot be caught: status.yaml still says 'running', the positions so far
+    are in positions.partial.f32, one frame per metrics row."""
+    out = tmp_path / "killed"
+    proc = popen(*run_args(small_mesh, out, "--breaths", 50, "--frame-every", 5,
+                           "--no-frames"))
+    wait_for_rows(out / "metrics.csv", 20, proc)
+    assert status_of(out)["status"] == "running"
+    proc.kill()
+    proc.communicate(timeout=60)
+    s = status_of(out)
+    assert s["status"] == "running" and s["vertices"] > 0
+    rows = read_metrics(out / "metrics.csv")
+    raw = np.fromfile(out / PARTIAL_POSITIONS, np.float32)
+    assert raw.size % (s["vertices"] * 3) == 0, "a frame was cut in half"
+    raw = raw.reshape(-1, s["vertices"], 3)
+    # the positions of a frame are written just before its metrics row
+    assert len(rows["step"]) <= len(raw) <= len(rows["step"]) + 1
+    assert np.all(np.isfinite(raw))
+
+
 # ------------------------------------------------------------- 3: only checked states
 def test_a_diverging_run_writes_no_frame_past_its_last_good_state(tmp_path, small_mesh):
     """The health check runs every 10 steps; frames saved in between are checked first,
@@ -153,6 +254,21 @@ def test_a_diverging_run_writes_no_frame_past_its_last_good_state(tmp_path, smal
     np.testing.assert_array_equal(z["steps"], m["step"])
     said = re.search(r"right ([\d.]+) mm", r.stdout)
     assert said and float(said[1]) == pytest.approx(np.ptp(m["dome_right_dz_mm"]), abs=0.051)
+    s = status_of(out)
+    assert s["status"] == "diverged" and "diverged at step" in s["message"]
+
+
+# ------------------------------------------------------------- 4: the status file
+def test_the_status_file_of_a_run(tmp_path, small_mesh):
+    """status.yaml: how the run ended, its size, time, command line and version."""
+    out = tmp_path / "ok"
+    r = cli(*run_args(small_mesh, out, "--steps", 20, "--frame-every", 10, "--no-frames"))
+    assert r.returncode == 0, r.stderr
+    s = status_of(out)
+    from taichi_diaphragm import __version__
+    assert s["status"] == "complete" and s["steps"] == 20 and s["frames"] == 3
+    assert s["version"] == __version__ and "--steps 20" in s["command"]
+    assert s["wall_s"] > 0 and PARTIAL_POSITIONS not in str(s)
 
 
 # ------------------------------------------------------------- 5: unusable places
@@ -213,6 +329,61 @@ def test_an_unusable_run_out_fails_in_one_line_before_anything_runs(tmp_path, sm
         r = cli(*run_args(small_mesh, "/sys/taichi_diaphragm_run", "--steps", 10,
                           "--no-frames"))
         assert "cannot write in /sys" in one_line_error(r)
+
+
+# ------------------------------------------------------------- 6: disk full
+def _file_size_limit(n_bytes):
+    def limit():   # Python ignores SIGXFSZ, so a write past the limit fails with EFBIG
+        resource.setrlimit(resource.RLIMIT_FSIZE, (n_bytes, resource.RLIM_INFINITY))
+    return limit
+
+
+def test_a_file_that_cannot_be_written_is_named_and_the_rest_kept(tmp_path, small_mesh):
+    """A write that fails at the end (here: positions.npz over a file-size limit, as a
+    full disk would) is one line naming the file and the reason, exit 4; the files
+    written stay whole, and the positions stay in positions.partial.f32."""
+    out = tmp_path / "full"
+    args = [sys.executable, "-m", "taichi_diaphragm.cli",
+            *map(str, run_args(small_mesh, out, "--steps", 20, "--frame-every", 10,
+                               "--no-frames"))]
+    # 3 frames: positions.partial.f32 72 kB, positions.npz ~100 kB, dome.png ~50 kB
+    r = subprocess.run(args, capture_output=True, text=True, cwd=ROOT, timeout=300,
+                       preexec_fn=_file_size_limit(80_000))
+    said = one_line_error(r, code=4)
+    assert "could not write positions.npz (File too large)" in said, said
+    assert PARTIAL_POSITIONS in said
+    m = read_metrics(out / "metrics.csv")
+    assert len(m["step"]) == 3
+    raw = np.fromfile(out / PARTIAL_POSITIONS, np.float32).reshape(3, -1, 3)
+    assert np.all(np.isfinite(raw))
+    assert not (out / "positions.npz").exists() and not list(out.rglob("*.tmp"))
+    assert (out / "breaths.csv").read_text().startswith("breath,start_s,")
+    assert (out / "dome.png").stat().st_size > 1000
+    s = status_of(out)
+    assert s["status"] == "failed" and "positions.npz" in s["write_errors"][0], s
+
+
+def test_a_record_that_does_not_fit_is_cut_off_again(tmp_path):
+    """metrics.csv and the partial positions grow whole records: one cut short by a full
+    disk is removed, and the failure names the file."""
+    script = (
+        "import resource, sys\n"
+        "from pathlib import Path\n"
+        "from taichi_diaphragm.runner import _AppendOnly\n"
+        "from taichi_diaphragm.atomic import WriteError\n"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (1000, resource.RLIM_INFINITY))\n"
+        "f = _AppendOnly(Path(sys.argv[1]))\n"
+        "f.append(b'a' * 600)\n"
+        "try:\n"
+        "    f.append(b'b' * 600)\n"
+        "except WriteError as exc:\n"
+        "    print(exc)\n")
+    path = tmp_path / "metrics.csv"
+    r = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True,
+                       text=True, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines()[-1] == f"could not write {path} (File too large)"
+    assert path.read_bytes() == b"a" * 600
 
 
 def test_write_error_names_the_file_not_its_temporary(tmp_path):
