@@ -281,13 +281,20 @@ def cmd_mesh_show(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from .report import ReportError, make_report
+    from .atomic import OutputError, WriteError
+    from .report import ReportError, make_report, status_note
+    from .runner import read_status
 
     try:
         md = make_report(args.run_dir)
-    except ReportError as exc:
+    except (ReportError, OutputError) as exc:
         return _fail(str(exc))
+    except WriteError as exc:
+        return _fail(f"{exc}; the report is incomplete", EXIT_WRITE_FAILED)
     print(f"taichi-diaphragm: report written to {md} (plots beside it)")
+    note = status_note(read_status(args.run_dir), detail=False)
+    if note:
+        print(f"taichi-diaphragm: note: {note}; report.md says so at the top, with why")
     return 0
 
 
@@ -346,7 +353,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(frames/, metrics.csv, positions.npz, ..., report/) first")
     r.set_defaults(func=cmd_run)
     rp = sub.add_parser("report", help="plots and a markdown summary of a run folder")
-    rp.add_argument("run_dir", help="a folder written by 'run'")
+    rp.add_argument("run_dir", type=_out_path, help="a folder written by 'run'")
     rp.set_defaults(func=cmd_report)
     va = sub.add_parser("validate", help="run the presets against literature bands")
     va.add_argument("--out", default="runs/validation",

@@ -1,9 +1,10 @@
 """`taichi-diaphragm report RUN_DIR`: plots and a markdown summary of a finished run.
 
-Reads what `run` wrote (metrics.csv, breaths.csv, positions.npz, params.yaml) and writes
-into RUN_DIR/report/: time series of dome excursion, displaced volume, pressure and
-regional displacement, a displacement map on the mesh at peak inspiration, and
-report.md. Needs matplotlib only (no Vulkan).
+Reads what `run` wrote (metrics.csv, breaths.csv, positions.npz, params.yaml,
+status.yaml) and writes into RUN_DIR/report/: time series of dome excursion, displaced
+volume, pressure and regional displacement, a displacement map on the mesh at peak
+inspiration, and report.md, which opens with the run's status where the run did not
+complete. Needs matplotlib only (no Vulkan).
 """
 from __future__ import annotations
 
@@ -13,14 +14,29 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_write
+from .atomic import atomic_write, check_output_dir
 from .config import PresetError, load_preset
 from .metrics import REGIONAL
+from .runner import PARTIAL_POSITIONS, STATUS_FILE, read_status
 
 
 class ReportError(ValueError):
     """The folder is not a complete run; the message says what is missing."""
 
+
+def status_note(status: dict | None, detail: bool = True) -> str | None:
+    """One line on a run that did not complete, from its ``status.yaml``
+    (:func:`~taichi_diaphragm.runner.read_status`), with its message where ``detail``;
+    None for a complete run, or one without the file (written before it existed)."""
+    if not status or status.get("status") == "complete":
+        return None
+    state = status.get("status", "unknown")
+    if state == "running":
+        return (f"the run did not finish: {STATUS_FILE} still says 'running' (started "
+                f"{status.get('started', '?')}), so it was killed or is still running")
+    said = f": {status['message']}" if status.get("message") and detail else ""
+    return (f"the run did not complete ({state}{said}); it stopped after "
+            f"{status.get('steps', '?')} steps and {status.get('frames', '?')} frames")
 
 
 def drive_line(params) -> str:
@@ -62,24 +78,40 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     from matplotlib.tri import Triangulation
 
     run = Path(run_dir)
+    status = read_status(run)
     need = ["metrics.csv", "positions.npz", "params.yaml"]
     missing = [n for n in need if not (run / n).is_file()]
+    if missing == ["positions.npz"] and status and status.get("status") == "running":
+        raise ReportError(f"{run}: {status_note(status)}; positions.npz is written at the "
+                          f"end, the positions so far are in {PARTIAL_POSITIONS}. Rerun it "
+                          "('taichi-diaphragm run --overwrite --out DIR')")
     if missing:
         raise ReportError(f"{run}: not a run folder: missing {', '.join(missing)} "
                           "(write one with 'taichi-diaphragm run --out DIR')")
+    check_output_dir(run / "report", "report", fix="copy the run folder somewhere "
+                     "writable and report on the copy")
     try:
         params = load_preset(run / "params.yaml")
     except PresetError as exc:
         raise ReportError(str(exc)) from None
-    m = _read_csv(run / "metrics.csv")
+    try:
+        m = _read_csv(run / "metrics.csv")
+    except (KeyError, ValueError, TypeError):
+        raise ReportError(f"{run}/metrics.csv: a row is cut short or not numbers; "
+                          "rerun the run ('taichi-diaphragm run --overwrite --out DIR')") from None
     if len(m.get("step", [])) < 2:
         raise ReportError(f"{run}/metrics.csv has fewer than two frames: nothing to plot")
     breaths = _read_csv(run / "breaths.csv") if (run / "breaths.csv").is_file() else {}
-    out = run / "report"
-    out.mkdir(exist_ok=True)
     t = m["time_s"]
     with np.load(run / "positions.npz") as z:
         pos, rest, faces, sheet = z["positions"], z["rest_positions"], z["faces"], z["sheet"]
+        steps = z["steps"] if "steps" in z else None
+    if len(pos) != len(t) or (steps is not None and not np.array_equal(steps, m["step"])):
+        raise ReportError(f"{run}: metrics.csv has {len(t)} frames and positions.npz "
+                          f"{len(pos)}, of other steps: the folder mixes two runs. Rerun "
+                          "into a new folder, or with 'run --overwrite'")
+    out = run / "report"
+    out.mkdir(exist_ok=True)
 
     # --- time series
     fig, ax = plt.subplots(4, 1, figsize=(8, 10), dpi=100, sharex=True)
@@ -138,23 +170,28 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     def rng(k):
         return float(m[k].max() - m[k].min())
 
-    lines = [f"# Report: {params.name}", "", params.description, "",
-             f"- run folder: `{run}`", f"- {drive_line(params)}; period "
-             f"{params.breathing.period:g} s ({params.steps_per_breath:g} steps of dt "
-             f"{params.solver.dt:g} s); constraints {params.solver.constraints} "
-             f"({params.solver.sweep}), relaxations {params.tissues.muscle.relaxations} muscle / "
-             f"{params.tissues.tendon.relaxations} tendon",
-             f"- frames: {len(t)}, simulated {t[-1]:.2f} s", "",
-             "| quantity | over the run |", "| --- | --- |",
-             f"| right dome excursion | {rng('dome_right_dz_mm'):.1f} mm |",
-             f"| left dome excursion | {rng('dome_left_dz_mm'):.1f} mm |",
-             f"| displaced volume (peak to trough) | {rng('displaced_volume_mL'):.0f} mL |",
-             f"| costal margin, lateral diameter change | "
-             f"{m['costal_lateral_diameter_change_mm'].max():+.1f} mm |",
-             f"| costal margin, antero-posterior diameter change | "
-             f"{m['costal_ap_diameter_change_mm'].max():+.1f} mm |",
-             f"| largest muscle strain | {m['max_strain_muscle'].max():.2f} |",
-             f"| largest tendon strain | {m['max_strain_tendon'].max():.2f} |", ""]
+    note = status_note(status)
+    lines = [f"# Report: {params.name}", ""]
+    if note:
+        lines += [f"> **Status: {status.get('status', 'unknown')}.** {note[0].upper()}"
+                  f"{note[1:]}. The figures below cover only the frames it wrote.", ""]
+    lines += [params.description, "",
+              f"- run folder: `{run}`", f"- {drive_line(params)}; period "
+              f"{params.breathing.period:g} s ({params.steps_per_breath:g} steps of dt "
+              f"{params.solver.dt:g} s); constraints {params.solver.constraints} "
+              f"({params.solver.sweep}), relaxations {params.tissues.muscle.relaxations} muscle / "
+              f"{params.tissues.tendon.relaxations} tendon",
+              f"- frames: {len(t)}, simulated {t[-1]:.2f} s", "",
+              "| quantity | over the run |", "| --- | --- |",
+              f"| right dome excursion | {rng('dome_right_dz_mm'):.1f} mm |",
+              f"| left dome excursion | {rng('dome_left_dz_mm'):.1f} mm |",
+              f"| displaced volume (peak to trough) | {rng('displaced_volume_mL'):.0f} mL |",
+              f"| costal margin, lateral diameter change | "
+              f"{m['costal_lateral_diameter_change_mm'].max():+.1f} mm |",
+              f"| costal margin, antero-posterior diameter change | "
+              f"{m['costal_ap_diameter_change_mm'].max():+.1f} mm |",
+              f"| largest muscle strain | {m['max_strain_muscle'].max():.2f} |",
+              f"| largest tendon strain | {m['max_strain_tendon'].max():.2f} |", ""]
     if breaths:
         cols = [("right (mm)", "dome_right_dz_mm_range", ".1f"),
                 ("left (mm)", "dome_left_dz_mm_range", ".1f"),

@@ -149,7 +149,7 @@ def test_run_folder_checks(tmp_path):
     check_run_dir(tmp_path, overwrite=True)
 
 
-@pytest.mark.parametrize("command", ["run"])
+@pytest.mark.parametrize("command", ["run", "report"])
 def test_an_empty_out_is_refused(command, capsys):
     from taichi_diaphragm.cli import main
 
@@ -214,7 +214,8 @@ def test_signals_while_finalising_are_ignored(tmp_path, small_mesh):
 
 def test_a_killed_run_leaves_its_positions_and_says_running(tmp_path, small_mesh):
     """SIGKILL cannot be caught: status.yaml still says 'running', the positions so far
-    are in positions.partial.f32, one frame per metrics row."""
+    are in positions.partial.f32, one frame per metrics row, and `report` says what
+    happened instead of a traceback."""
     out = tmp_path / "killed"
     proc = popen(*run_args(small_mesh, out, "--breaths", 50, "--frame-every", 5,
                            "--no-frames"))
@@ -231,6 +232,9 @@ def test_a_killed_run_leaves_its_positions_and_says_running(tmp_path, small_mesh
     # the positions of a frame are written just before its metrics row
     assert len(rows["step"]) <= len(raw) <= len(rows["step"]) + 1
     assert np.all(np.isfinite(raw))
+    r = cli("report", out)
+    said = one_line_error(r)
+    assert "did not finish" in said and PARTIAL_POSITIONS in said, said
 
 
 # ------------------------------------------------------------- 3: only checked states
@@ -269,6 +273,40 @@ def test_the_status_file_of_a_run(tmp_path, small_mesh):
     assert s["status"] == "complete" and s["steps"] == 20 and s["frames"] == 3
     assert s["version"] == __version__ and "--steps 20" in s["command"]
     assert s["wall_s"] > 0 and PARTIAL_POSITIONS not in str(s)
+
+
+def test_report_shows_a_run_that_did_not_complete(tmp_path, small_mesh):
+    out = tmp_path / "ok"
+    r = cli(*run_args(small_mesh, out, "--steps", 20, "--frame-every", 10, "--no-frames"))
+    assert r.returncode == 0, r.stderr
+    r = cli("report", out)
+    assert r.returncode == 0 and "note:" not in r.stdout, r.stdout
+    assert "Status:" not in (out / "report" / "report.md").read_text()
+
+    preset = tmp_path / "explode.yaml"
+    preset.write_text("breathing:\n  period: 0.2\n  breath_force: 600\n")
+    bad = tmp_path / "div"
+    r = cli(*run_args(small_mesh, bad, "--preset", preset, "--steps", 100,
+                      "--frame-every", 1, "--no-frames"))
+    assert r.returncode == 3
+    r = cli("report", bad)
+    assert r.returncode == 0, r.stderr
+    assert "did not complete (diverged)" in r.stdout, r.stdout
+    md = (bad / "report" / "report.md").read_text()
+    assert "**Status: diverged.**" in md.split("\n## ")[0] and "rolled back" in md
+
+
+def test_report_refuses_a_folder_that_mixes_two_runs(tmp_path, small_mesh):
+    """metrics.csv of one run beside positions.npz of another (what a killed second run
+    left before --overwrite existed) is refused, not an IndexError."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    for out, steps in ((a, 20), (b, 40)):
+        r = cli(*run_args(small_mesh, out, "--steps", steps, "--frame-every", 10,
+                          "--no-frames"))
+        assert r.returncode == 0, r.stderr
+    (a / "metrics.csv").write_bytes((b / "metrics.csv").read_bytes())
+    said = one_line_error(cli("report", a))
+    assert "mixes two runs" in said and "--overwrite" in said, said
 
 
 # ------------------------------------------------------------- 5: unusable places
@@ -329,6 +367,24 @@ def test_an_unusable_run_out_fails_in_one_line_before_anything_runs(tmp_path, sm
         r = cli(*run_args(small_mesh, "/sys/taichi_diaphragm_run", "--steps", 10,
                           "--no-frames"))
         assert "cannot write in /sys" in one_line_error(r)
+
+
+def test_report_on_a_folder_it_cannot_write_to(tmp_path, small_mesh):
+    out = tmp_path / "run"
+    r = cli(*run_args(small_mesh, out, "--steps", 20, "--frame-every", 10, "--no-frames"))
+    assert r.returncode == 0, r.stderr
+    (out / "report").write_text("in the way")
+    said = one_line_error(cli("report", out))
+    assert "report" in said and "is a file, not a folder" in said, said
+    (out / "report").unlink()
+    if IS_ROOT:
+        return   # root writes through chmod 0o500: the test above covers the check
+    out.chmod(0o500)
+    try:
+        said = one_line_error(cli("report", out))
+        assert "Permission denied" in said and "copy the run folder" in said, said
+    finally:
+        out.chmod(0o700)
 
 
 # ------------------------------------------------------------- 6: disk full
