@@ -299,17 +299,30 @@ def cmd_report(args) -> int:
 
 
 def cmd_validate(args) -> int:
+    from .atomic import WriteError, check_output_dir
     from .backend import BackendError, init_backend
     from .config import PresetError
     from .mesh.io import load_mesh
-    from .validate import validate
+    from .validate import ValidationInterrupted, load_presets, validate
 
     try:
+        check_output_dir(args.out, "--out")
+        if args.presets:
+            load_presets(args.presets)   # every name, before anything runs
         mesh = load_mesh(args.mesh) if args.mesh else None
         init_backend(args.arch, "f32")
         rows = validate(Path(args.out), args.presets, args.breaths, args.arch, mesh=mesh)
-    except (BackendError, PresetError, ValueError) as exc:  # a MeshError, an unstable dt
-        return _fail(str(exc))
+    except ValidationInterrupted as exc:
+        where = (f"the tables of the {len(exc.done)} presets finished are in "
+                 f"{Path(args.out).resolve()}, marked partial" if exc.done else
+                 "no preset had finished, nothing was written")
+        print(f"taichi-diaphragm: validation interrupted after {len(exc.done)} of "
+              f"{len(exc.done) + len(exc.pending)} presets; {where}", file=sys.stderr)
+        return 128 + exc.signum if exc.signum else EXIT_INTERRUPTED
+    except WriteError as exc:
+        return _fail(str(exc), EXIT_WRITE_FAILED)
+    except (BackendError, PresetError, ValueError) as exc:  # a MeshError, an unstable dt,
+        return _fail(str(exc))                              # an unusable --out
     failed = [r for r in rows if not r["pass"]]
     print(f"taichi-diaphragm: validation written to {Path(args.out).resolve()}: "
           f"{len(rows) - len(failed)} within their band, {len(failed)} outside")
@@ -356,7 +369,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("run_dir", type=_out_path, help="a folder written by 'run'")
     rp.set_defaults(func=cmd_report)
     va = sub.add_parser("validate", help="run the presets against literature bands")
-    va.add_argument("--out", default="runs/validation",
+    va.add_argument("--out", default="runs/validation", type=_out_path,
                     help="output folder (default runs/validation)")
     va.add_argument("--presets", nargs="+", help="only these presets (default: all)")
     va.add_argument("--mesh", help="mesh bundle (.npz) or surface file (default: the "

@@ -433,6 +433,28 @@ class ignoring_signals:
             signal.signal(s, handler if handler is not None else signal.SIG_DFL)
 
 
+class interrupting_signals:
+    """SIGINT and SIGTERM raise KeyboardInterrupt at once while the block runs (main
+    thread only); :attr:`signum` says which came."""
+
+    def __init__(self):
+        self.signum: int | None = None
+        self._previous: dict = {}
+
+    def _handle(self, signum, frame) -> None:
+        self.signum = self.signum or signum
+        raise KeyboardInterrupt
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                self._previous[s] = signal.signal(s, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for s, handler in self._previous.items():
+            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+
 
 def _version() -> str:
     from . import __version__

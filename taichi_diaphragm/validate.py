@@ -4,7 +4,9 @@ Each preset runs headless on the default mesh, or on the one given (e.g. the pre
 BodyParts3D diaphragm); its last complete breath is compared with the bands in
 :data:`BANDS` (sources in ``../shared/physiology.md``). Writes
 ``validation.csv``, ``validation.md`` and ``validation.png`` (simulated values against
-their bands) into the output folder, and returns the rows.
+their bands) into the output folder, and returns the rows. Every preset name is checked
+before the first one runs; Ctrl-C or SIGTERM writes the tables of the presets finished,
+marked partial, and raises :class:`ValidationInterrupted`.
 """
 from __future__ import annotations
 
@@ -14,10 +16,22 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_write
-from .config import list_presets, load_preset
+from .atomic import atomic_write, check_output_dir
+from .config import PresetError, list_presets, load_preset
 from .lung import predicted_body_weight
-from .runner import default_mesh, per_breath, record
+from .runner import (default_mesh, ignoring_signals, interrupting_signals, per_breath,
+                     record)
+
+
+class ValidationInterrupted(Exception):
+    """Ctrl-C or SIGTERM stopped ``validate``: ``rows`` of the presets in ``done`` were
+    written (marked partial) unless ``done`` is empty; ``pending`` did not run."""
+
+    def __init__(self, rows: list[dict], done: list[str], pending: list[str],
+                 signum: int | None):
+        super().__init__(f"interrupted after {len(done)} of {len(done) + len(pending)} "
+                         "presets")
+        self.rows, self.done, self.pending, self.signum = rows, done, pending, signum
 
 
 @dataclass(frozen=True)
@@ -86,42 +100,90 @@ def validate(out: Path, presets: list[str] | None = None, breaths: int = 2,
     """Run ``presets`` (default: all) for ``breaths`` breaths each on ``mesh`` (a
     :class:`~taichi_diaphragm.mesh.bundle.DiaphragmMesh`; default: the embedded one) and
     write the tables and the plot, which name the mesh; returns the rows."""
+    out = check_output_dir(out, "--out")
+    names = list(presets or list_presets())
+    loaded = load_presets(names)
+    mesh = mesh or default_mesh()
+    out.mkdir(parents=True, exist_ok=True)
+    finished = []   # (name, rows, (VT L, excursion cm) or None), one append a preset
+    with interrupting_signals() as signals:
+        try:
+            for name, params in zip(names, loaded):
+                finished.append((name, *_run_preset(name, params, mesh, arch, breaths,
+                                                    progress)))
+            interrupted = False
+        except KeyboardInterrupt:
+            interrupted = True
+    done = [name for name, _, _ in finished]
+    rows = [row for _, preset_rows, _ in finished for row in preset_rows]
+    # (VT L, excursion cm) of the spontaneous-mode presets
+    spontaneous = [point for _, _, point in finished if point is not None]
+    with ignoring_signals("writing the validation tables (please wait)"):
+        if interrupted:
+            pending = names[len(done):]
+            progress(f"validate: interrupted; writing the {len(done)} presets finished")
+            if done:
+                _slope(rows, spontaneous, progress)
+                _write(out, rows, f"{mesh.name} ({mesh.n_vertices} vertices)",
+                       partial=(done, pending))
+            raise ValidationInterrupted(rows, done, pending, signals.signum)
+        _slope(rows, spontaneous, progress)
+        _write(out, rows, f"{mesh.name} ({mesh.n_vertices} vertices)")
+    return rows
+
+
+def load_presets(names: list[str]) -> list:
+    """The presets ``names``, every one checked before any runs: a PresetError naming
+    each that cannot be used."""
+    loaded, errors = [], []
+    for name in names:
+        try:
+            loaded.append(load_preset(name))
+        except PresetError as exc:
+            errors.append(str(exc))
+    if len(errors) == 1:
+        raise PresetError(f"--presets: {errors[0]}")
+    if errors:
+        raise PresetError(f"--presets: {len(errors)} cannot be used: " + "; ".join(errors))
+    return loaded
+
+
+def _run_preset(name: str, params, mesh, arch: str, breaths: int, progress):
+    """Run one preset: (its rows, its (VT L, excursion cm) for the slope or None)."""
     from .sim import Simulation
     from .stability import SimulationDiverged
 
-    out.mkdir(parents=True, exist_ok=True)
-    mesh = mesh or default_mesh()
-    names = presets or list_presets()
+    sim = Simulation(mesh, params, arch=arch, warn=lambda *_: None)
+    try:
+        frames = record(sim, breaths)
+    except SimulationDiverged as exc:
+        progress(f"validate: {name}: diverged")
+        return [{"preset": name, "quantity": "run", "simulated": float("nan"),
+                 "lo": 0.0, "hi": 0.0, "unit": "", "pass": False,
+                 "source": f"diverged: {exc}"}], None
+    q = quantities(params, frames)
+    point = ((q["vt_mL"] / 1000.0, q["excursion_cm"])
+             if params.ventilation.mode == "spontaneous" else None)
     rows = []
-    spontaneous = []   # (VT L, excursion cm) of the spontaneous-mode presets
-    for name in names:
-        params = load_preset(name)
-        sim = Simulation(mesh, params, arch=arch, warn=lambda *_: None)
-        try:
-            frames = record(sim, breaths)
-        except SimulationDiverged as exc:
-            rows.append({"preset": name, "quantity": "run", "simulated": float("nan"),
-                         "lo": 0.0, "hi": 0.0, "unit": "", "pass": False,
-                         "source": f"diverged: {exc}"})
-            progress(f"validate: {name}: diverged")
-            continue
-        q = quantities(params, frames)
-        if params.ventilation.mode == "spontaneous":
-            spontaneous.append((q["vt_mL"] / 1000.0, q["excursion_cm"]))
-        bands = BANDS.get(name, [])
-        for b in bands:
-            val = q[b.quantity]
-            rows.append({"preset": name, "quantity": b.quantity, "simulated": val,
-                         "lo": b.lo, "hi": b.hi, "unit": b.unit,
-                         "pass": bool(b.lo <= val <= b.hi), "source": b.source})
-        if not bands:
-            rows.append({"preset": name, "quantity": "excursion_cm", "simulated": q["excursion_cm"],
-                         "lo": float("nan"), "hi": float("nan"), "unit": "cm", "pass": True,
-                         "source": "no literature band for this preset"})
-        progress(f"validate: {name}: excursion {q['excursion_cm']:.2f} cm, displaced "
-                 f"{q['displaced_volume_mL']:.0f} mL" + (
-                     f", VT {q['vt_mL']:.0f} mL ({q['vt_ml_per_kg']:.1f} mL/kg), share "
-                     f"{q['diaphragm_share']:.0%}" if not np.isnan(q['vt_mL']) else ""))
+    bands = BANDS.get(name, [])
+    for b in bands:
+        val = q[b.quantity]
+        rows.append({"preset": name, "quantity": b.quantity, "simulated": val,
+                     "lo": b.lo, "hi": b.hi, "unit": b.unit,
+                     "pass": bool(b.lo <= val <= b.hi), "source": b.source})
+    if not bands:
+        rows.append({"preset": name, "quantity": "excursion_cm", "simulated": q["excursion_cm"],
+                     "lo": float("nan"), "hi": float("nan"), "unit": "cm", "pass": True,
+                     "source": "no literature band for this preset"})
+    progress(f"validate: {name}: excursion {q['excursion_cm']:.2f} cm, displaced "
+             f"{q['displaced_volume_mL']:.0f} mL" + (
+                 f", VT {q['vt_mL']:.0f} mL ({q['vt_ml_per_kg']:.1f} mL/kg), share "
+                 f"{q['diaphragm_share']:.0%}" if not np.isnan(q['vt_mL']) else ""))
+    return rows, point
+
+
+def _slope(rows: list[dict], spontaneous: list, progress) -> None:
+    """The excursion-volume slope row, given two spontaneous presets or more."""
     if len(spontaneous) >= 2:
         # the excursion-volume relation across the spontaneous presets: the slope of a
         # least-squares line through (VT, excursion)
@@ -132,11 +194,11 @@ def validate(out: Path, presets: list[str] | None = None, breaths: int = 2,
                      "pass": bool(SLOPE.lo <= slope <= SLOPE.hi), "source": SLOPE.source})
         progress(f"validate: excursion-volume slope over {len(spontaneous)} spontaneous "
                  f"presets: {slope:.2f} cm/L")
-    _write(out, rows, f"{mesh.name} ({mesh.n_vertices} vertices)")
-    return rows
 
 
-def _write(out: Path, rows: list[dict], mesh_name: str) -> None:
+def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
+    """validation.csv, .md and .png; ``partial``: (presets done, presets not run) of an
+    interrupted validation, said at the top of validation.md."""
     import io
 
     import matplotlib
@@ -150,8 +212,12 @@ def _write(out: Path, rows: list[dict], mesh_name: str) -> None:
     w.writerows({"mesh": mesh_name, **r} for r in rows)
     with atomic_write(out / "validation.csv", "w", newline="") as fh:
         fh.write(buf.getvalue())
-    lines = ["# Validation against published measurements", "", f"Mesh: {mesh_name}.", "",
-             "| preset | quantity | simulated | band | result | source |",
+    lines = ["# Validation against published measurements", "", f"Mesh: {mesh_name}.", ""]
+    if partial:
+        done, pending = partial
+        lines += [f"> **Partial: interrupted after {len(done)} of "
+                  f"{len(done) + len(pending)} presets.** Not run: {', '.join(pending)}.", ""]
+    lines += ["| preset | quantity | simulated | band | result | source |",
              "| --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         band = "-" if np.isnan(r["lo"]) else f"{r['lo']:g}-{r['hi']:g} {r['unit']}"

@@ -149,7 +149,7 @@ def test_run_folder_checks(tmp_path):
     check_run_dir(tmp_path, overwrite=True)
 
 
-@pytest.mark.parametrize("command", ["run", "report"])
+@pytest.mark.parametrize("command", ["run", "validate", "report"])
 def test_an_empty_out_is_refused(command, capsys):
     from taichi_diaphragm.cli import main
 
@@ -369,6 +369,17 @@ def test_an_unusable_run_out_fails_in_one_line_before_anything_runs(tmp_path, sm
         assert "cannot write in /sys" in one_line_error(r)
 
 
+def test_an_unusable_validate_out_fails_in_one_line(tmp_path, small_mesh):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    for out, said in ((a_file, "is a file, not a folder"),
+                      (a_file / "sub", "a_file is a file, so no folder")):
+        r = cli("validate", "--arch", "cpu", "--presets", "quiet_breathing", "--breaths", 1,
+                "--mesh", small_mesh, "--out", out)
+        assert said in one_line_error(r)
+        assert "validate: quiet_breathing" not in r.stdout
+
+
 def test_report_on_a_folder_it_cannot_write_to(tmp_path, small_mesh):
     out = tmp_path / "run"
     r = cli(*run_args(small_mesh, out, "--steps", 20, "--frame-every", 10, "--no-frames"))
@@ -468,3 +479,33 @@ def test_breaths_csv_has_its_header_without_a_complete_breath(tmp_path):
     # the header is that of a run with breaths
     rows = _rows(np.linspace(0, 8, 17))
     assert list(per_breath(rows, 4.0)[0]) == breath_columns(rows[0])
+
+
+# ------------------------------------------------------------- 8: validate
+def test_validate_checks_every_preset_name_first(tmp_path, small_mesh):
+    out = tmp_path / "v"
+    r = cli("validate", "--arch", "cpu", "--mesh", small_mesh, "--breaths", 1,
+            "--presets", "quiet_breathing", "nope", "--out", out)
+    said = one_line_error(r)
+    assert "no preset named 'nope'" in said and "--presets" in said
+    assert "validate: quiet_breathing" not in r.stdout, "a preset ran before the check"
+    assert not out.exists()
+
+
+def test_ctrl_c_during_validate_writes_the_presets_finished(tmp_path, small_mesh):
+    out = tmp_path / "v"
+    proc = popen("validate", "--arch", "cpu", "--mesh", small_mesh, "--breaths", 3,
+                 "--presets", "quiet_breathing", "deep_breathing", "--out", out)
+    for line in proc.stdout:
+        if line.startswith("validate: quiet_breathing:"):
+            break
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, (proc.returncode, err)
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert "interrupted after 1 of 2 presets" in err, err
+    md = (out / "validation.md").read_text()
+    assert "Partial: interrupted after 1 of 2 presets" in md and "Not run: deep_breathing" in md
+    assert "| quiet_breathing | excursion_cm |" in md
+    rows = list(csv.DictReader(open(out / "validation.csv")))
+    assert {row["preset"] for row in rows} == {"quiet_breathing"}
