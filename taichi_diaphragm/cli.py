@@ -250,8 +250,16 @@ def cmd_mesh_show(args) -> int:
     from .mesh.bundle import MeshError
     from .mesh.io import load_context_meshes, load_mesh
     from .mesh.prepare import format_regions, region_table
+    from .atomic import OutputError, WriteError, check_output_file
     from .render import Renderer, VulkanUnavailable, check_vulkan, colour_by_region, write_png
 
+    given = args.out is not None
+    out = Path(args.out) if given else Path(args.bundle).with_suffix(".png")
+    try:
+        check_output_file(args.out if given else out, "--out" if given else "--out (default)",
+                          suffix=".png")
+    except OutputError as exc:
+        return _fail(str(exc))
     try:
         mesh = load_mesh(args.bundle, link=False)
         ctx = load_context_meshes(args.bones, args.lungs)
@@ -259,7 +267,6 @@ def cmd_mesh_show(args) -> int:
         return _fail(str(exc))
     print(f"taichi-diaphragm: {mesh.name}: {mesh.n_vertices} vertices, {len(mesh.faces)} faces")
     print(format_regions(region_table(mesh)))
-    out = Path(args.out) if args.out else Path(args.bundle).with_suffix(".png")
     try:
         init_backend("cpu", "f32", quiet=True)
         check_vulkan()
@@ -275,7 +282,10 @@ def cmd_mesh_show(args) -> int:
                 images.append(r.render(mesh.vertices, colours, view=view))
     except VulkanUnavailable as exc:
         return _fail(str(exc))
-    write_png(out, np.concatenate(images, axis=1))
+    try:
+        write_png(out, np.concatenate(images, axis=1))
+    except WriteError as exc:
+        return _fail(str(exc), EXIT_WRITE_FAILED)
     print(f"taichi-diaphragm: anterior, superior and left views written to {out.resolve()}")
     return 0
 

@@ -380,6 +380,18 @@ def test_an_unusable_validate_out_fails_in_one_line(tmp_path, small_mesh):
         assert "validate: quiet_breathing" not in r.stdout
 
 
+def test_an_unusable_mesh_show_out_fails_in_one_line(tmp_path, small_mesh):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    for out, said in ((tmp_path, "is a folder; give a file path ending in .png"),
+                      (tmp_path / "s.jpg", "use a path ending in .png"),
+                      (a_file / "s.png", "a_file is a file, not a folder")):
+        r = cli("mesh", "show", small_mesh, "--out", out)
+        assert said in one_line_error(r)
+        assert "vertices" not in r.stdout, "refused only after the mesh was loaded"
+    assert not (tmp_path / "s.jpg").exists()
+
+
 def test_report_on_a_folder_it_cannot_write_to(tmp_path, small_mesh):
     out = tmp_path / "run"
     r = cli(*run_args(small_mesh, out, "--steps", 20, "--frame-every", 10, "--no-frames"))
