@@ -10,7 +10,8 @@ from .backend import ARCHES, PRECISIONS
 
 EXIT_BAD_INPUT = 2
 EXIT_DIVERGED = 3
-EXIT_INTERRUPTED = 130
+EXIT_WRITE_FAILED = 4
+EXIT_INTERRUPTED = 130  # Ctrl-C; SIGTERM gives 128 + 15 = 143
 
 
 def _fail(msg: str, code: int = EXIT_BAD_INPUT) -> int:
@@ -63,6 +64,14 @@ def _view_size(text: str) -> int:
     return side
 
 
+def _out_path(text: str) -> str:
+    """An argparse type: a path that is not empty (an empty one would mean the current
+    folder)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a path, got an empty one")
+    return text
+
+
 def _window_size(text: str) -> tuple[int, int]:
     """An argparse type: WIDTHxHEIGHT in pixels, each 64-16384."""
     try:
@@ -89,10 +98,18 @@ def _inputs(args):
 
 
 def cmd_run(args) -> int:
+    import shlex
+
+    from .atomic import OutputError, WriteError
     from .backend import BackendError, init_backend
     from .config import PresetError
     from .mesh.bundle import MeshError
+    from .runner import check_run_dir
 
+    try:
+        check_run_dir(args.out, args.overwrite)
+    except OutputError as exc:
+        return _fail(str(exc))
     try:
         params, mesh, context = _inputs(args)
     except (PresetError, MeshError) as exc:
@@ -132,11 +149,26 @@ def cmd_run(args) -> int:
     if displacement:
         print(f"taichi-diaphragm: frames coloured by displacement from rest, viridis from "
               f"0 to {args.disp_max:g} mm (--disp-max), clipped above")
-    from .runner import run
+    from .runner import ignoring_signals, run
 
-    res = run(sim, params, out, n_steps, frame_every, frames=not args.no_frames,
-              colour=args.colour, disp_max_mm=args.disp_max, view=args.view,
-              progress=not args.no_progress, context_meshes=context)
+    # the run takes Ctrl-C and SIGTERM as a request to stop; once it has finalised its
+    # files, one more is only noted, not a traceback in the lines below
+    with ignoring_signals("finishing (please wait)"):
+        try:
+            res = run(sim, params, out, n_steps, frame_every, frames=not args.no_frames,
+                      colour=args.colour, disp_max_mm=args.disp_max, view=args.view,
+                      progress=not args.no_progress, context_meshes=context,
+                      overwrite=args.overwrite,
+                      command=shlex.join(["taichi-diaphragm", *sys.argv[1:]]))
+        except OutputError as exc:
+            return _fail(str(exc))
+        except WriteError as exc:  # params.yaml, metrics.csv or status.yaml at the start
+            return _fail(f"{exc}; nothing was simulated", EXIT_WRITE_FAILED)
+        return _said_run(res, args, sim, out, displacement)
+
+
+def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
+    """cmd_run's last lines: what the run did and where, and its exit code."""
     s = res.summary
     sps = res.steps / res.physics_s if res.physics_s > 0 else float("nan")
     print(f"taichi-diaphragm: {res.status}: {res.steps} steps, {res.frames} frames in "
@@ -153,12 +185,14 @@ def cmd_run(args) -> int:
               f"wall moved more than the colour scale's {args.disp_max:g} mm, and those "
               f"parts saturate; --disp-max {fit:g} fits 95% of it")
     print(f"taichi-diaphragm: output in {out.resolve()}", flush=True)
+    if res.status == "failed":
+        return _fail(res.message, EXIT_WRITE_FAILED)
     if res.status == "diverged":
         return _fail(res.message, EXIT_DIVERGED)
     if res.status == "interrupted":
         print(f"taichi-diaphragm: {res.message}; the {res.frames} frames written are complete",
               file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return 128 + res.signum if res.signum else EXIT_INTERRUPTED
     return 0
 
 
@@ -230,8 +264,16 @@ def cmd_mesh_show(args) -> int:
     from .mesh.bundle import MeshError
     from .mesh.io import load_context_meshes, load_mesh
     from .mesh.prepare import format_regions, region_table
+    from .atomic import OutputError, WriteError, check_output_file
     from .render import Renderer, VulkanUnavailable, check_vulkan, colour_by_region, write_png
 
+    given = args.out is not None
+    out = Path(args.out) if given else Path(args.bundle).with_suffix(".png")
+    try:
+        check_output_file(args.out if given else out, "--out" if given else "--out (default)",
+                          suffix=".png")
+    except OutputError as exc:
+        return _fail(str(exc))
     try:
         mesh = load_mesh(args.bundle, link=False)
         ctx = load_context_meshes(args.bones, args.lungs)
@@ -239,7 +281,6 @@ def cmd_mesh_show(args) -> int:
         return _fail(str(exc))
     print(f"taichi-diaphragm: {mesh.name}: {mesh.n_vertices} vertices, {len(mesh.faces)} faces")
     print(format_regions(region_table(mesh)))
-    out = Path(args.out) if args.out else Path(args.bundle).with_suffix(".png")
     try:
         init_backend("cpu", "f32", quiet=True)
         check_vulkan()
@@ -255,34 +296,57 @@ def cmd_mesh_show(args) -> int:
                 images.append(r.render(mesh.vertices, colours, view=view))
     except VulkanUnavailable as exc:
         return _fail(str(exc))
-    write_png(out, np.concatenate(images, axis=1))
+    try:
+        write_png(out, np.concatenate(images, axis=1))
+    except WriteError as exc:
+        return _fail(str(exc), EXIT_WRITE_FAILED)
     print(f"taichi-diaphragm: anterior, superior and left views written to {out.resolve()}")
     return 0
 
 
 def cmd_report(args) -> int:
-    from .report import ReportError, make_report
+    from .atomic import OutputError, WriteError
+    from .report import ReportError, make_report, status_note
+    from .runner import read_status
 
     try:
         md = make_report(args.run_dir)
-    except ReportError as exc:
+    except (ReportError, OutputError) as exc:
         return _fail(str(exc))
+    except WriteError as exc:
+        return _fail(f"{exc}; the report is incomplete", EXIT_WRITE_FAILED)
     print(f"taichi-diaphragm: report written to {md} (plots beside it)")
+    note = status_note(read_status(args.run_dir), detail=False)
+    if note:
+        print(f"taichi-diaphragm: note: {note}; report.md says so at the top, with why")
     return 0
 
 
 def cmd_validate(args) -> int:
+    from .atomic import WriteError, check_output_dir
     from .backend import BackendError, init_backend
     from .config import PresetError
     from .mesh.io import load_mesh
-    from .validate import validate
+    from .validate import ValidationInterrupted, load_presets, validate
 
     try:
+        check_output_dir(args.out, "--out")
+        if args.presets:
+            load_presets(args.presets)   # every name, before anything runs
         mesh = load_mesh(args.mesh) if args.mesh else None
         init_backend(args.arch, "f32")
         rows = validate(Path(args.out), args.presets, args.breaths, args.arch, mesh=mesh)
-    except (BackendError, PresetError, ValueError) as exc:  # a MeshError, an unstable dt
-        return _fail(str(exc))
+    except ValidationInterrupted as exc:
+        where = (f"the tables of the {len(exc.done)} presets finished are in "
+                 f"{Path(args.out).resolve()}, marked partial" if exc.done else
+                 "no preset had finished, nothing was written")
+        print(f"taichi-diaphragm: validation interrupted after {len(exc.done)} of "
+              f"{len(exc.done) + len(exc.pending)} presets; {where}", file=sys.stderr)
+        return 128 + exc.signum if exc.signum else EXIT_INTERRUPTED
+    except WriteError as exc:
+        return _fail(str(exc), EXIT_WRITE_FAILED)
+    except (BackendError, PresetError, ValueError) as exc:  # a MeshError, an unstable dt,
+        return _fail(str(exc))                              # an unusable --out
     failed = [r for r in rows if not r["pass"]]
     print(f"taichi-diaphragm: validation written to {Path(args.out).resolve()}: "
           f"{len(rows) - len(failed)} within their band, {len(failed)} outside")
@@ -319,13 +383,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--bones", help="folder of bone meshes drawn as context in the frames")
     r.add_argument("--lungs", help="lung mesh drawn as context in the frames")
-    r.add_argument("--out", required=True, help="output folder")
+    r.add_argument("--out", required=True, type=_out_path,
+                   help="output folder: new or empty, unless --overwrite")
+    r.add_argument("--overwrite", action="store_true",
+                   help="the --out folder holds a previous run: remove its outputs "
+                        "(frames/, metrics.csv, positions.npz, ..., report/) first")
     r.set_defaults(func=cmd_run)
     rp = sub.add_parser("report", help="plots and a markdown summary of a run folder")
-    rp.add_argument("run_dir", help="a folder written by 'run'")
+    rp.add_argument("run_dir", type=_out_path, help="a folder written by 'run'")
     rp.set_defaults(func=cmd_report)
     va = sub.add_parser("validate", help="run the presets against literature bands")
-    va.add_argument("--out", default="runs/validation",
+    va.add_argument("--out", default="runs/validation", type=_out_path,
                     help="output folder (default runs/validation)")
     va.add_argument("--presets", nargs="+", help="only these presets (default: all)")
     va.add_argument("--mesh", help="mesh bundle (.npz) or surface file (default: the "

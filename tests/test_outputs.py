@@ -1,0 +1,523 @@
+"""Outputs that survive: an --out folder is checked before anything runs, a run never
+mixes with an earlier one, signals and full disks leave complete files, and a run's
+status is recorded in its folder and shown by `report`."""
+import csv
+import os
+import re
+import resource
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+import test_cli
+from conftest import ROOT
+from taichi_diaphragm.atomic import (OutputError, WriteError, check_output_dir,
+                                     check_output_file)
+from taichi_diaphragm.metrics import metric_names
+from taichi_diaphragm.runner import (PARTIAL_POSITIONS, STATUS_FILE, breath_columns,
+                                     check_run_dir, per_breath, remove_previous_run,
+                                     write_breaths)
+
+cli, read_metrics = test_cli.cli, test_cli.read_metrics
+small_mesh = test_cli.small_mesh   # the module-scoped 2k procedural mesh fixture
+
+IS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
+
+
+def sys_refuses_files() -> bool:
+    """Whether /sys (sysfs) refuses a new file, as it does even to root."""
+    import tempfile
+
+    if not os.path.isdir("/sys"):
+        return False
+    try:
+        fd, tmp = tempfile.mkstemp(dir="/sys")
+    except OSError:
+        return True
+    os.close(fd)
+    os.unlink(tmp)
+    return False
+
+
+def run_args(mesh, out, *extra):
+    return ["run", "--mesh", mesh, "--arch", "cpu", "--no-progress", *extra, "--out", out]
+
+
+def no_traceback(r):
+    assert "Traceback" not in r.stderr, r.stderr
+
+
+def one_line_error(r, code=2) -> str:
+    """The error of a refused command: exit ``code``, one error line, no traceback."""
+    assert r.returncode == code, (r.returncode, r.stdout, r.stderr)
+    no_traceback(r)
+    errors = [line for line in r.stderr.splitlines() if "error:" in line]
+    assert len(errors) == 1, r.stderr
+    return errors[0]
+
+
+def popen(*args, env=None):
+    e = dict(os.environ, PYTHONUNBUFFERED="1", **(env or {}))
+    return subprocess.Popen([sys.executable, "-m", "taichi_diaphragm.cli", *map(str, args)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=ROOT, env=e)
+
+
+def wait_for_rows(path: Path, n: int, proc, timeout=120.0) -> None:
+    deadline = time.time() + timeout
+    while time.time() < deadline and proc.poll() is None:
+        if path.is_file() and path.read_text().count("\n") > n:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"{path} did not reach {n} rows (exit {proc.poll()})")
+
+
+def status_of(out: Path) -> dict:
+    return yaml.safe_load((out / STATUS_FILE).read_text())
+
+
+# ------------------------------------------------------------- 1: a folder of its own
+def test_a_folder_that_holds_files_is_refused_unless_overwrite(tmp_path, small_mesh):
+    """A second run into a run's folder is refused (exit 2, the folder and --overwrite
+    named) and changes nothing; with --overwrite the old run's files go, frames and
+    report included, and a file of the user's stays."""
+    out = tmp_path / "run"
+    r = cli(*run_args(small_mesh, out, "--steps", 30, "--frame-every", 10))
+    assert r.returncode == 0, r.stderr
+    (out / "report").mkdir()
+    (out / "report" / "report.md").write_text("old report\n")
+    (out / "notes.txt").write_text("mine\n")
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert len(list((out / "frames").glob("*.png"))) == 4
+
+    r = cli(*run_args(small_mesh, out, "--steps", 10, "--frame-every", 10))
+    said = one_line_error(r)
+    assert str(out) in said and "--overwrite" in said and "not empty" in said, said
+    assert "preset" not in r.stdout, "refused only after the simulation was built"
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+
+    lone = tmp_path / "lone"
+    lone.mkdir()
+    (lone / "notes.txt").write_text("mine\n")
+    r = cli(*run_args(small_mesh, lone, "--steps", 10, "--no-frames"))
+    assert "not empty" in one_line_error(r)
+
+    r = cli(*run_args(small_mesh, out, "--steps", 10, "--frame-every", 10, "--overwrite"))
+    assert r.returncode == 0, r.stderr
+    assert len(list((out / "frames").glob("*.png"))) == 2, "old frames were left in"
+    m = read_metrics(out / "metrics.csv")
+    assert list(m["step"]) == [0, 10]
+    assert len(np.load(out / "positions.npz")["positions"]) == 2
+    assert not (out / "report").exists(), "the old run's report was kept"
+    assert (out / "notes.txt").read_text() == "mine\n"
+    r = cli("report", out)
+    assert r.returncode == 0, r.stderr
+
+
+def test_overwrite_removes_the_known_outputs_and_nothing_else(tmp_path):
+    for name in ("metrics.csv", "positions.npz", "params.yaml", "breaths.csv", "dome.png",
+                 STATUS_FILE, PARTIAL_POSITIONS, ".positions.npz.x1.tmp", "notes.txt",
+                 "metrics.csv.bak"):
+        (tmp_path / name).write_text("x")
+    for sub, names in (("frames", ["frame_00000.png", "frame_00001.png", "mine.txt"]),
+                       ("report", ["report.md", "time_series.png",
+                                   "displacement_map.png"])):
+        (tmp_path / sub).mkdir()
+        for name in names:
+            (tmp_path / sub / name).write_text("x")
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "metrics.csv").write_text("x")
+    remove_previous_run(tmp_path)
+    left = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*"))
+    assert left == ["data", "data/metrics.csv", "frames", "frames/mine.txt",
+                    "metrics.csv.bak", "notes.txt"], left
+
+
+def test_run_folder_checks(tmp_path):
+    assert check_run_dir(tmp_path / "new") == tmp_path / "new"
+    assert not (tmp_path / "new").exists(), "a check must create nothing"
+    check_run_dir(tmp_path)                       # empty
+    (tmp_path / "a").write_text("x")
+    with pytest.raises(OutputError, match="not empty.*--overwrite"):
+        check_run_dir(tmp_path)
+    check_run_dir(tmp_path, overwrite=True)
+
+
+@pytest.mark.parametrize("command", ["run", "validate", "report"])
+def test_an_empty_out_is_refused(command, capsys):
+    from taichi_diaphragm.cli import main
+
+    args = {"run": ["run", "--out", ""], "validate": ["validate", "--out", " "],
+            "report": ["report", ""]}[command]
+    with pytest.raises(SystemExit) as stop:
+        main(args)
+    assert stop.value.code == 2
+    assert "expected a path, got an empty one" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------- 2: signals, kills
+def test_sigterm_finalises_like_ctrl_c(tmp_path, small_mesh):
+    """`timeout 60 taichi-diaphragm run` sends SIGTERM: the run stops at the next frame
+    and writes everything, as for Ctrl-C, and exits 128 + 15."""
+    out = tmp_path / "term"
+    proc = popen(*run_args(small_mesh, out, "--breaths", 50, "--frame-every", 5,
+                           "--no-frames"))
+    wait_for_rows(out / "metrics.csv", 5, proc)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, (proc.returncode, err)
+    assert "Traceback" not in err and "stopped by SIGTERM" in err, err
+    m = read_metrics(out / "metrics.csv")
+    z = np.load(out / "positions.npz")
+    assert len(z["positions"]) == len(m["step"]) >= 5
+    np.testing.assert_array_equal(z["steps"], m["step"])
+    assert z["positions"].dtype == np.float32 and np.all(np.isfinite(z["positions"]))
+    assert not (out / PARTIAL_POSITIONS).exists(), "the partial positions were left"
+    assert (out / "breaths.csv").is_file() and (out / "dome.png").is_file()
+    s = status_of(out)
+    assert s["status"] == "interrupted" and s["signal"] == "SIGTERM", s
+    assert s["frames"] == len(m["step"])
+
+
+def test_signals_while_finalising_are_ignored(tmp_path, small_mesh):
+    """Ctrl-C again while the files are written at the end is noted, not obeyed: no
+    traceback, and positions.npz holds every frame."""
+    out = tmp_path / "again"
+    proc = popen(*run_args(small_mesh, out, "--breaths", 50, "--frame-every", 1,
+                           "--no-frames"))
+    wait_for_rows(out / "metrics.csv", 1500, proc)  # ~36 MB of positions to compress
+    proc.send_signal(signal.SIGINT)
+    err = []
+    for line in proc.stderr:
+        err.append(line)
+        if "finalising" in line:
+            break
+    for _ in range(3):
+        time.sleep(0.03)
+        proc.send_signal(signal.SIGINT)
+    rest = proc.communicate(timeout=120)[1]
+    err = "".join(err) + rest
+    assert proc.returncode == 130, (proc.returncode, err)
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert "finalising the outputs (please wait)" in err, err
+    m = read_metrics(out / "metrics.csv")
+    z = np.load(out / "positions.npz")
+    assert len(z["positions"]) == len(m["step"]) >= 1500
+    assert status_of(out)["status"] == "interrupted"
+
+
+def test_a_killed_run_leaves_its_positions_and_says_running(tmp_path, small_mesh):
+    """SIGKILL cannot be caught: status.yaml still says 'running', the positions so far
+    are in positions.partial.f32, one frame per metrics row, and `report` says what
+    happened instead of a traceback."""
+    out = tmp_path / "killed"
+    proc = popen(*run_args(small_mesh, out, "--breaths", 50, "--frame-every", 5,
+                           "--no-frames"))
+    wait_for_rows(out / "metrics.csv", 20, proc)
+    assert status_of(out)["status"] == "running"
+    proc.kill()
+    proc.communicate(timeout=60)
+    s = status_of(out)
+    assert s["status"] == "running" and s["vertices"] > 0
+    rows = read_metrics(out / "metrics.csv")
+    raw = np.fromfile(out / PARTIAL_POSITIONS, np.float32)
+    assert raw.size % (s["vertices"] * 3) == 0, "a frame was cut in half"
+    raw = raw.reshape(-1, s["vertices"], 3)
+    # the positions of a frame are written just before its metrics row
+    assert len(rows["step"]) <= len(raw) <= len(rows["step"]) + 1
+    assert np.all(np.isfinite(raw))
+    r = cli("report", out)
+    said = one_line_error(r)
+    assert "did not finish" in said and PARTIAL_POSITIONS in said, said
+
+
+# ------------------------------------------------------------- 3: only checked states
+def test_a_diverging_run_writes_no_frame_past_its_last_good_state(tmp_path, small_mesh):
+    """The health check runs every 10 steps; frames saved in between are checked first,
+    so none holds a strain above solver.max_strain, and the summary printed is that of
+    the frames written."""
+    preset = tmp_path / "explode.yaml"
+    preset.write_text("breathing:\n  period: 0.2\n  breath_force: 600\n")
+    out = tmp_path / "div"
+    r = cli(*run_args(small_mesh, out, "--preset", preset, "--steps", 100,
+                      "--frame-every", 1, "--no-frames"))
+    assert r.returncode == 3, (r.returncode, r.stderr)
+    no_traceback(r)
+    back = int(re.search(r"rolled back to step (\d+)", r.stderr)[1])
+    m = read_metrics(out / "metrics.csv")
+    assert list(m["step"]) == list(range(back + 1)), (list(m["step"]), back)
+    limit = 4.0   # solver.max_strain's default
+    assert m["max_strain_muscle"].max() <= limit and m["max_strain_tendon"].max() <= limit
+    z = np.load(out / "positions.npz")
+    np.testing.assert_array_equal(z["steps"], m["step"])
+    said = re.search(r"right ([\d.]+) mm", r.stdout)
+    assert said and float(said[1]) == pytest.approx(np.ptp(m["dome_right_dz_mm"]), abs=0.051)
+    s = status_of(out)
+    assert s["status"] == "diverged" and "diverged at step" in s["message"]
+
+
+# ------------------------------------------------------------- 4: the status file
+def test_the_status_file_of_a_run(tmp_path, small_mesh):
+    """status.yaml: how the run ended, its size, time, command line and version."""
+    out = tmp_path / "ok"
+    r = cli(*run_args(small_mesh, out, "--steps", 20, "--frame-every", 10, "--no-frames"))
+    assert r.returncode == 0, r.stderr
+    s = status_of(out)
+    from taichi_diaphragm import __version__
+    assert s["status"] == "complete" and s["steps"] == 20 and s["frames"] == 3
+    assert s["version"] == __version__ and "--steps 20" in s["command"]
+    assert s["wall_s"] > 0 and PARTIAL_POSITIONS not in str(s)
+
+
+def test_report_shows_a_run_that_did_not_complete(tmp_path, small_mesh):
+    out = tmp_path / "ok"
+    r = cli(*run_args(small_mesh, out, "--steps", 20, "--frame-every", 10, "--no-frames"))
+    assert r.returncode == 0, r.stderr
+    r = cli("report", out)
+    assert r.returncode == 0 and "note:" not in r.stdout, r.stdout
+    assert "Status:" not in (out / "report" / "report.md").read_text()
+
+    preset = tmp_path / "explode.yaml"
+    preset.write_text("breathing:\n  period: 0.2\n  breath_force: 600\n")
+    bad = tmp_path / "div"
+    r = cli(*run_args(small_mesh, bad, "--preset", preset, "--steps", 100,
+                      "--frame-every", 1, "--no-frames"))
+    assert r.returncode == 3
+    r = cli("report", bad)
+    assert r.returncode == 0, r.stderr
+    assert "did not complete (diverged)" in r.stdout, r.stdout
+    md = (bad / "report" / "report.md").read_text()
+    assert "**Status: diverged.**" in md.split("\n## ")[0] and "rolled back" in md
+
+
+def test_report_refuses_a_folder_that_mixes_two_runs(tmp_path, small_mesh):
+    """metrics.csv of one run beside positions.npz of another (what a killed second run
+    left before --overwrite existed) is refused, not an IndexError."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    for out, steps in ((a, 20), (b, 40)):
+        r = cli(*run_args(small_mesh, out, "--steps", steps, "--frame-every", 10,
+                          "--no-frames"))
+        assert r.returncode == 0, r.stderr
+    (a / "metrics.csv").write_bytes((b / "metrics.csv").read_bytes())
+    said = one_line_error(cli("report", a))
+    assert "mixes two runs" in said and "--overwrite" in said, said
+
+
+# ------------------------------------------------------------- 5: unusable places
+def test_output_checks_name_the_problem(tmp_path):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    with pytest.raises(OutputError, match="is a file, not a folder"):
+        check_output_dir(a_file)
+    with pytest.raises(OutputError, match="a_file is a file, so no folder"):
+        check_output_dir(a_file / "sub" / "deeper")
+    with pytest.raises(OutputError, match="the path is empty"):
+        check_output_dir("")
+    assert check_output_dir(tmp_path / "x" / "y") == tmp_path / "x" / "y"
+    assert not (tmp_path / "x").exists()
+    with pytest.raises(OutputError, match="is a folder; give a file path ending in .png"):
+        check_output_file(tmp_path, suffix=".png")
+    with pytest.raises(OutputError, match="written as PNG; use a path ending in .png"):
+        check_output_file(tmp_path / "s.jpg", suffix=".png")
+    with pytest.raises(OutputError, match="a_file is a file, not a folder"):
+        check_output_file(a_file / "s.png", suffix=".png")
+    check_output_file(tmp_path / "new" / "S.PNG", suffix=".png")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"], "a check left a file"
+
+
+def test_a_folder_without_write_permission_is_refused(tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        if IS_ROOT:
+            pytest.skip("running as root: chmod 0o500 does not stop root from writing "
+                        "(see test_a_read_only_system_folder_is_refused)")
+        with pytest.raises(OutputError, match=r"cannot write in .*ro \(Permission denied\)"):
+            check_output_dir(ro / "run")
+        with pytest.raises(OutputError, match="Permission denied"):
+            check_output_file(ro / "s.png", suffix=".png")
+    finally:
+        ro.chmod(0o700)
+
+
+def test_a_read_only_system_folder_is_refused():
+    """/sys refuses new files even to root: the write test, not the mode bits, decides."""
+    if not sys_refuses_files():
+        pytest.skip("no /sys that refuses new files here")
+    with pytest.raises(OutputError, match=r"cannot write in /sys \("):
+        check_output_dir("/sys/taichi_diaphragm_run")
+
+
+def test_an_unusable_run_out_fails_in_one_line_before_anything_runs(tmp_path, small_mesh):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    for out, said in ((a_file, "is a file, not a folder"),
+                      (a_file / "sub", "a_file is a file, so no folder")):
+        r = cli(*run_args(small_mesh, out, "--steps", 10, "--no-frames"))
+        assert said in one_line_error(r)
+        assert "preset" not in r.stdout, "refused only after the simulation was built"
+    if sys_refuses_files():   # a place no one may write in, root included
+        r = cli(*run_args(small_mesh, "/sys/taichi_diaphragm_run", "--steps", 10,
+                          "--no-frames"))
+        assert "cannot write in /sys" in one_line_error(r)
+
+
+def test_an_unusable_validate_out_fails_in_one_line(tmp_path, small_mesh):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    for out, said in ((a_file, "is a file, not a folder"),
+                      (a_file / "sub", "a_file is a file, so no folder")):
+        r = cli("validate", "--arch", "cpu", "--presets", "quiet_breathing", "--breaths", 1,
+                "--mesh", small_mesh, "--out", out)
+        assert said in one_line_error(r)
+        assert "validate: quiet_breathing" not in r.stdout
+
+
+def test_an_unusable_mesh_show_out_fails_in_one_line(tmp_path, small_mesh):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    for out, said in ((tmp_path, "is a folder; give a file path ending in .png"),
+                      (tmp_path / "s.jpg", "use a path ending in .png"),
+                      (a_file / "s.png", "a_file is a file, not a folder")):
+        r = cli("mesh", "show", small_mesh, "--out", out)
+        assert said in one_line_error(r)
+        assert "vertices" not in r.stdout, "refused only after the mesh was loaded"
+    assert not (tmp_path / "s.jpg").exists()
+
+
+def test_report_on_a_folder_it_cannot_write_to(tmp_path, small_mesh):
+    out = tmp_path / "run"
+    r = cli(*run_args(small_mesh, out, "--steps", 20, "--frame-every", 10, "--no-frames"))
+    assert r.returncode == 0, r.stderr
+    (out / "report").write_text("in the way")
+    said = one_line_error(cli("report", out))
+    assert "report" in said and "is a file, not a folder" in said, said
+    (out / "report").unlink()
+    if IS_ROOT:
+        return   # root writes through chmod 0o500: the test above covers the check
+    out.chmod(0o500)
+    try:
+        said = one_line_error(cli("report", out))
+        assert "Permission denied" in said and "copy the run folder" in said, said
+    finally:
+        out.chmod(0o700)
+
+
+# ------------------------------------------------------------- 6: disk full
+def _file_size_limit(n_bytes):
+    def limit():   # Python ignores SIGXFSZ, so a write past the limit fails with EFBIG
+        resource.setrlimit(resource.RLIMIT_FSIZE, (n_bytes, resource.RLIM_INFINITY))
+    return limit
+
+
+def test_a_file_that_cannot_be_written_is_named_and_the_rest_kept(tmp_path, small_mesh):
+    """A write that fails at the end (here: positions.npz over a file-size limit, as a
+    full disk would) is one line naming the file and the reason, exit 4; the files
+    written stay whole, and the positions stay in positions.partial.f32."""
+    out = tmp_path / "full"
+    args = [sys.executable, "-m", "taichi_diaphragm.cli",
+            *map(str, run_args(small_mesh, out, "--steps", 20, "--frame-every", 10,
+                               "--no-frames"))]
+    # 3 frames: positions.partial.f32 72 kB, positions.npz ~100 kB, dome.png ~50 kB
+    r = subprocess.run(args, capture_output=True, text=True, cwd=ROOT, timeout=300,
+                       preexec_fn=_file_size_limit(80_000))
+    said = one_line_error(r, code=4)
+    assert "could not write positions.npz (File too large)" in said, said
+    assert PARTIAL_POSITIONS in said
+    m = read_metrics(out / "metrics.csv")
+    assert len(m["step"]) == 3
+    raw = np.fromfile(out / PARTIAL_POSITIONS, np.float32).reshape(3, -1, 3)
+    assert np.all(np.isfinite(raw))
+    assert not (out / "positions.npz").exists() and not list(out.rglob("*.tmp"))
+    assert (out / "breaths.csv").read_text().startswith("breath,start_s,")
+    assert (out / "dome.png").stat().st_size > 1000
+    s = status_of(out)
+    assert s["status"] == "failed" and "positions.npz" in s["write_errors"][0], s
+
+
+def test_a_record_that_does_not_fit_is_cut_off_again(tmp_path):
+    """metrics.csv and the partial positions grow whole records: one cut short by a full
+    disk is removed, and the failure names the file."""
+    script = (
+        "import resource, sys\n"
+        "from pathlib import Path\n"
+        "from taichi_diaphragm.runner import _AppendOnly\n"
+        "from taichi_diaphragm.atomic import WriteError\n"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (1000, resource.RLIM_INFINITY))\n"
+        "f = _AppendOnly(Path(sys.argv[1]))\n"
+        "f.append(b'a' * 600)\n"
+        "try:\n"
+        "    f.append(b'b' * 600)\n"
+        "except WriteError as exc:\n"
+        "    print(exc)\n")
+    path = tmp_path / "metrics.csv"
+    r = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True,
+                       text=True, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines()[-1] == f"could not write {path} (File too large)"
+    assert path.read_bytes() == b"a" * 600
+
+
+def test_write_error_names_the_file_not_its_temporary(tmp_path):
+    from taichi_diaphragm.atomic import atomic_write
+
+    (tmp_path / "blocker").write_text("x")
+    with pytest.raises(WriteError) as caught:
+        with atomic_write(tmp_path / "blocker" / "x.png") as fh:
+            fh.write(b"")
+    assert str(caught.value).startswith(f"could not write {tmp_path / 'blocker' / 'x.png'} (")
+
+
+# ------------------------------------------------------------- 7: breaths.csv header
+def _rows(times):
+    names = metric_names()
+    return [{**{k: 0.0 for k in names}, "time_s": t, "dome_right_dz_mm": -t} for t in times]
+
+
+def test_breaths_csv_has_its_header_without_a_complete_breath(tmp_path):
+    path = write_breaths(_rows([0.0, 0.5, 1.0]), 4.0, tmp_path / "breaths.csv")
+    with open(path, newline="") as fh:
+        lines = list(csv.reader(fh))
+    assert lines == [breath_columns(metric_names())]
+    path = write_breaths([], 4.0, tmp_path / "empty.csv")
+    assert path.read_text().startswith("breath,start_s,dome_right_dz_mm_range,")
+    # the header is that of a run with breaths
+    rows = _rows(np.linspace(0, 8, 17))
+    assert list(per_breath(rows, 4.0)[0]) == breath_columns(rows[0])
+
+
+# ------------------------------------------------------------- 8: validate
+def test_validate_checks_every_preset_name_first(tmp_path, small_mesh):
+    out = tmp_path / "v"
+    r = cli("validate", "--arch", "cpu", "--mesh", small_mesh, "--breaths", 1,
+            "--presets", "quiet_breathing", "nope", "--out", out)
+    said = one_line_error(r)
+    assert "no preset named 'nope'" in said and "--presets" in said
+    assert "validate: quiet_breathing" not in r.stdout, "a preset ran before the check"
+    assert not out.exists()
+
+
+def test_ctrl_c_during_validate_writes_the_presets_finished(tmp_path, small_mesh):
+    out = tmp_path / "v"
+    proc = popen("validate", "--arch", "cpu", "--mesh", small_mesh, "--breaths", 3,
+                 "--presets", "quiet_breathing", "deep_breathing", "--out", out)
+    for line in proc.stdout:
+        if line.startswith("validate: quiet_breathing:"):
+            break
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, (proc.returncode, err)
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert "interrupted after 1 of 2 presets" in err, err
+    md = (out / "validation.md").read_text()
+    assert "Partial: interrupted after 1 of 2 presets" in md and "Not run: deep_breathing" in md
+    assert "| quiet_breathing | excursion_cm |" in md
+    rows = list(csv.DictReader(open(out / "validation.csv")))
+    assert {row["preset"] for row in rows} == {"quiet_breathing"}
