@@ -197,6 +197,7 @@ def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
 
 
 def cmd_gui(args) -> int:
+    from .atomic import OutputError, check_output_dir, check_output_file
     from .backend import BackendError, init_backend
     from .config import PresetError
     from .gui.app import App, NoDisplay, check_display
@@ -211,7 +212,10 @@ def cmd_gui(args) -> int:
     try:
         params, mesh, context = _inputs(args)
         script = load_script(args.script) if args.script else None
-    except (PresetError, MeshError) as exc:
+        check_output_dir(args.save_dir, "--save-dir")
+        if args.dump:
+            check_output_file(args.dump, "--dump", ".yaml")
+    except (PresetError, MeshError, OutputError) as exc:
         return _fail(str(exc))
     try:
         init_backend(args.arch, "f32")
@@ -275,7 +279,7 @@ def cmd_mesh_show(args) -> int:
     except OutputError as exc:
         return _fail(str(exc))
     try:
-        mesh = load_mesh(args.bundle, link=False)
+        mesh = load_mesh(args.bundle, link=False, simulate=False)
         ctx = load_context_meshes(args.bones, args.lungs)
     except MeshError as exc:
         return _fail(str(exc))

@@ -142,6 +142,9 @@ def test_a_bundle_without_attachments_is_refused(tmp_path, arrays):
             "mesh prepare", "--bones", "paint")
     refused(write(tmp_path, arrays, region=np.full_like(region, R.STERNAL)),
             "every vertex is an attachment")
+    # it can still be looked at (mesh show), just not simulated
+    assert load_mesh(write(tmp_path, arrays, region=region), simulate=False).n_vertices == \
+        len(arrays["vertices"])
 
 
 @pytest.mark.parametrize("scale, hint", [

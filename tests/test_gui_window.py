@@ -456,6 +456,29 @@ def test_the_running_xvfb_is_found_listening(display):
     assert local_x_server_listens(display) is True
 
 
+def test_unusable_save_dir_or_dump_is_refused_before_the_window_opens(display, tmp_path):
+    """Where the GUI would save (--save-dir) or dump (--dump) is checked up front, and a
+    dump into a folder that does not exist yet (lost at exit, after the session, before)
+    makes the folder."""
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    for flag, value, said in (("--dump", a_file / "d.yaml", "--dump"),
+                              ("--dump", tmp_path / "d.txt", "the file is written as YAML"),
+                              ("--save-dir", a_file, "is a file, not a folder")):
+        cmd = [sys.executable, "-m", "taichi_diaphragm.cli", "gui", "--arch", "cpu",
+               "--frames", "2", flag, str(value)]
+        r = subprocess.run(cmd, cwd=tmp_path, env=gui_env(display), capture_output=True,
+                           text=True, timeout=120)
+        assert r.returncode == 2 and said in r.stderr, (flag, r.returncode, r.stderr[-1500:])
+        assert "Traceback" not in r.stderr
+    assert not list(tmp_path.glob("imgui.ini")), "a window was opened anyway"
+    dump = tmp_path / "new_dir" / "d.yaml"
+    r = subprocess.run([sys.executable, "-m", "taichi_diaphragm.cli", "gui", "--arch", "cpu",
+                        "--frames", "2", "--dump", str(dump)], cwd=tmp_path,
+                       env=gui_env(display), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and yaml.safe_load(dump.read_text())["frames"] == 2, r.stderr
+
+
 def test_gui_without_display_says_what_to_do(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     r = subprocess.run([sys.executable, "-m", "taichi_diaphragm.cli", "gui", "--arch", "cpu",

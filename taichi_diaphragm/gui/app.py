@@ -16,6 +16,7 @@ import numpy as np
 import yaml
 
 from .. import regions as R
+from ..atomic import atomic_write
 from ..config import Params, PresetError, list_presets, load_preset, save_preset
 from ..fields import vector_field
 from ..metrics import dome_dz
@@ -592,4 +593,5 @@ class App:
                      np.bincount(self.sim.regions, minlength=R.N_REGIONS))},
                  "chart_min_right_mm": float(min((y[0] for y in self.chart.y), default=0.0)),
                  "fps": self._fps, "physics_steps_per_s": self._sps, "timing": self.timing}
-        Path(path).write_text(yaml.safe_dump(state, sort_keys=False))
+        with atomic_write(path, "w") as fh:
+            fh.write(yaml.safe_dump(state, sort_keys=False))

@@ -100,10 +100,13 @@ def save_mesh(mesh: DiaphragmMesh, path: str | os.PathLike) -> Path:
     return mesh.save(path)
 
 
-def load_mesh(path: str | os.PathLike, *, link: bool = True) -> DiaphragmMesh:
+def load_mesh(path: str | os.PathLike, *, link: bool = True,
+              simulate: bool = True) -> DiaphragmMesh:
     """Load a diaphragm mesh: an ``.npz`` bundle, or a surface file (see module doc).
 
-    ``link=False`` skips the inter-sheet links (for quick inspection).
+    ``link=False`` skips the inter-sheet links (for quick inspection); ``simulate=False``
+    accepts a mesh without attachments or without free vertices
+    (:func:`check_attachments`), to look at it rather than simulate it.
     """
     path = Path(path)
     ext = path.suffix.lower()
@@ -111,7 +114,8 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True) -> DiaphragmMesh:
     if ext == ".npz":
         mesh = DiaphragmMesh.load(path)
         check_millimetres(mesh.vertices, path)
-        check_attachments(mesh.region, path)
+        if simulate:
+            check_attachments(mesh.region, path)
         return mesh
     if ext not in SURFACE_FORMATS:
         raise MeshError(
@@ -139,7 +143,8 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True) -> DiaphragmMesh:
         )
     sheet = vertex_sheet(len(vertices), faces, face_sup)
     region, loaded, info = label_regions(vertices, faces, sheet)
-    check_attachments(region, path)
+    if simulate:
+        check_attachments(region, path)
 
     meta = {
         "source": str(path), "sheet_source": sheet_source,
