@@ -16,7 +16,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from taichi_diaphragm import Simulation, load_preset  # noqa: E402
 from taichi_diaphragm.mesh.procedural import generate_diaphragm  # noqa: E402
-from taichi_diaphragm.runner import per_breath, record  # noqa: E402
+from taichi_diaphragm.breaths import per_breath  # noqa: E402
+from taichi_diaphragm.runner import record  # noqa: E402
 
 
 def excursion(mesh, params, breaths: int = 2) -> tuple[float, float, float, float]:

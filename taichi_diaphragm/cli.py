@@ -149,7 +149,8 @@ def cmd_run(args) -> int:
     if displacement:
         print(f"taichi-diaphragm: frames coloured by displacement from rest, viridis from "
               f"0 to {args.disp_max:g} mm (--disp-max), clipped above")
-    from .runner import ignoring_signals, run
+    from .runner import run
+    from .signals import ignoring_signals
 
     # the run takes Ctrl-C and SIGTERM as a request to stop; once it has finalised its
     # files, one more is only noted, not a traceback in the lines below

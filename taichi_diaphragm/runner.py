@@ -18,7 +18,6 @@ import os
 import shlex
 import signal
 import sys
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,9 +27,11 @@ import yaml
 
 from . import regions as R
 from .atomic import OutputError, WriteError, atomic_write, check_output_dir
+from .breaths import summarise, write_breaths
 from .config import Params, dump_preset, save_preset
 from .mesh.bundle import DiaphragmMesh
-from .metrics import excursion, metric_names
+from .metrics import metric_names
+from .signals import STOPPED_BY, RunSignals, note
 
 DEFAULT_MESH = Path(__file__).resolve().parent.parent / "meshes" / "default_6k.npz"
 STATUS_FILE = "status.yaml"
@@ -256,63 +257,6 @@ class _Outputs:
         return []
 
 
-BREATH_COLUMNS = ("dome_right_dz_mm", "dome_left_dz_mm", "displaced_volume_mL",
-                  "lung_volume_mL", "costal_lateral_diameter_change_mm",
-                  "costal_ap_diameter_change_mm")
-#: series summarised per breath by their peak (max) instead of their range
-PEAK_COLUMNS = ("max_strain_muscle", "max_strain_tendon", "mean_strain_muscle",
-                "mean_strain_tendon", "abdominal_pressure_cmH2O", "airway_pressure_cmH2O")
-
-
-def breath_columns(metric_keys) -> list[str]:
-    """The columns of :func:`per_breath`'s rows (and of ``breaths.csv``) for frames with
-    the metrics ``metric_keys``."""
-    keys = list(BREATH_COLUMNS) + [k for k in metric_keys if k.startswith("regional_")]
-    return ["breath", "start_s", *(f"{k}_range" for k in keys),
-            *(f"{k}_peak" for k in PEAK_COLUMNS if k in metric_keys),
-            "diaphragm_share_of_tidal_volume"]
-
-
-def complete_breaths(t: np.ndarray, period: float) -> int:
-    """How many whole breaths of ``period`` s the frame times ``t`` (s) cover."""
-    return int((t[-1] + 1e-9) // period)
-
-
-def breath_frames(t: np.ndarray, k: int, period: float) -> np.ndarray:
-    """Mask of the frames of breath k (from 0): k T <= t <= (k + 1) T, both ends in, so
-    that a range over it spans the whole breath."""
-    return (t >= k * period - 1e-9) & (t <= (k + 1) * period + 1e-9)
-
-
-def per_breath(rows: list[dict], period: float) -> list[dict]:
-    """One row per complete breath: the range (max - min) of each BREATH_COLUMNS series
-    and of each regional displacement over the frames of that breath, the peak of each
-    PEAK_COLUMNS series (strain per tissue, pressures), and the diaphragm's share of
-    the tidal volume (displaced volume / lung volume range)."""
-    if not rows:
-        return []
-    t = np.array([r["time_s"] for r in rows])
-    keys = list(BREATH_COLUMNS) + [k for k in rows[0] if k.startswith("regional_")]
-    out = []
-    for k in range(complete_breaths(t, period)):
-        sel = breath_frames(t, k, period)
-        if sel.sum() < 2:
-            continue
-        row = {"breath": k + 1, "start_s": k * period}
-        for key in keys:
-            v = np.array([r[key] for r, s in zip(rows, sel) if s])
-            row[f"{key}_range"] = float(v.max() - v.min())
-        for key in PEAK_COLUMNS:
-            if key in rows[0]:
-                row[f"{key}_peak"] = float(max(r[key] for r, s in zip(rows, sel) if s))
-        vt = row["lung_volume_mL_range"]
-        # the diaphragm's share of the tidal volume (lung-model modes only)
-        row["diaphragm_share_of_tidal_volume"] = (row["displaced_volume_mL_range"] / vt
-                                                  if vt > 1.0 else 0.0)
-        out.append(row)
-    return out
-
-
 def record(sim, breaths: float, frames_per_breath: int = 40) -> list[dict]:
     """Step ``sim`` for ``breaths`` breaths in memory, returning the metrics of about
     ``frames_per_breath`` frames a breath (and of the start)."""
@@ -326,134 +270,6 @@ def record(sim, breaths: float, frames_per_breath: int = 40) -> list[dict]:
         remaining -= k
         rows.append(sim.metrics())
     return rows
-
-
-def write_breaths(rows: list[dict], period: float, path: Path) -> Path:
-    """``breaths.csv``: :func:`per_breath`, written atomically; a run without a complete
-    breath gets the header row alone."""
-    table = per_breath(rows, period)
-    with atomic_write(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=breath_columns(rows[0] if rows else metric_names()))
-        w.writeheader()
-        w.writerows(table)
-    return path
-
-
-def summarise(rows: list[dict], params: Params, sim) -> dict:
-    """Dome excursion per side, displaced volume and peak descents over the last
-    complete breath, the frames that ``breaths.csv`` gives it (:func:`breath_frames`;
-    ``breath`` = its number), or over the whole run when it is shorter than a breath
-    (``breath`` = 0); the breath force as a pressure, and the loaded area."""
-    if not rows:
-        return {}
-    t = np.array([r["time_s"] for r in rows])
-    n = complete_breaths(t, params.breathing.period)
-    sel = (breath_frames(t, n - 1, params.breathing.period) if n
-           else np.ones(len(t), dtype=bool))
-    right = np.array([r["dome_right_dz_mm"] for r in rows])[sel]
-    left = np.array([r["dome_left_dz_mm"] for r in rows])[sel]
-    volume = np.array([r["displaced_volume_mL"] for r in rows])[sel]
-    return {"breath": n, "time_s": float(t[-1]),
-            "dome_excursion_right_mm": excursion(right),
-            "displaced_volume_mL": excursion(volume),
-            "dome_excursion_left_mm": excursion(left),
-            "peak_descent_right_mm": float(-right.min()), "peak_descent_left_mm": float(-left.min()),
-            "equivalent_pressure_cmH2O": sim.equivalent_pressure_cmH2O,
-            "loaded_area_cm2": sim.model.loaded_area_mm2 / 100.0}
-
-
-#: what an interrupted run says, by the signal that stopped it
-STOPPED_BY = {signal.SIGINT: "interrupted by the user (Ctrl-C)",
-              signal.SIGTERM: "stopped by SIGTERM"}
-
-
-def _note(text: str) -> None:
-    """A line on stderr from a signal handler: one unbuffered write, which cannot clash
-    with a print that the handler interrupted."""
-    try:
-        os.write(2, f"taichi-diaphragm: {text}\n".encode())
-    except OSError:
-        pass
-
-
-class _Signals:
-    """SIGINT (Ctrl-C) and SIGTERM while a run steps and writes, in the main thread.
-
-    The first one only records itself (:attr:`signum`) and the loop stops at its next
-    check, at most one health-check block later, so no file is cut mid-write. A later
-    one while :attr:`state` is ``"stepping"`` stops at once (KeyboardInterrupt: the
-    frames saved stay, the current block is lost); while a frame is written or the
-    outputs are finalised (``"writing"``, ``"finalising"``) it is ignored, with a
-    note on stderr."""
-
-    def __init__(self):
-        self.signum: int | None = None
-        self.state = "writing"
-        self._previous: dict = {}
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            for s in (signal.SIGINT, signal.SIGTERM):
-                self._previous[s] = signal.signal(s, self._handle)
-        return self
-
-    def __exit__(self, *exc) -> None:
-        for s, handler in self._previous.items():
-            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
-
-    def _handle(self, signum, frame) -> None:
-        if self.state == "finalising":
-            _note("finalising the outputs (please wait)")
-        elif self.signum is None:
-            self.signum = signum
-            _note(f"{STOPPED_BY.get(signum, 'stopped')}: stopping at the next frame "
-                  "(press Ctrl-C again to stop at once)")
-        elif self.state == "stepping":
-            raise KeyboardInterrupt
-        else:
-            _note("writing a frame, then stopping (please wait)")
-
-
-class ignoring_signals:
-    """SIGINT and SIGTERM ignored, each with ``note`` on stderr, while the block writes
-    files that must not be cut (main thread only)."""
-
-    def __init__(self, note: str = "finalising the outputs (please wait)"):
-        self.note = note
-        self._previous: dict = {}
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            for s in (signal.SIGINT, signal.SIGTERM):
-                self._previous[s] = signal.signal(s, lambda *_: _note(self.note))
-        return self
-
-    def __exit__(self, *exc) -> None:
-        for s, handler in self._previous.items():
-            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
-
-
-class interrupting_signals:
-    """SIGINT and SIGTERM raise KeyboardInterrupt at once while the block runs (main
-    thread only); :attr:`signum` says which came."""
-
-    def __init__(self):
-        self.signum: int | None = None
-        self._previous: dict = {}
-
-    def _handle(self, signum, frame) -> None:
-        self.signum = self.signum or signum
-        raise KeyboardInterrupt
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            for s in (signal.SIGINT, signal.SIGTERM):
-                self._previous[s] = signal.signal(s, self._handle)
-        return self
-
-    def __exit__(self, *exc) -> None:
-        for s, handler in self._previous.items():
-            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
 
 
 def _version() -> str:
@@ -514,7 +330,7 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
         saved_at[0] = sim.step_count
 
     # from here on a signal is a request to stop (a first one during the set-up too)
-    with _Signals() as signals:
+    with RunSignals() as signals:
         renderer = None
         try:
             if frames:
@@ -573,7 +389,7 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
                 result.status, result.signum = "interrupted", signals.signum
                 result.message = STOPPED_BY.get(signals.signum, "stopped")
             if result.status != "complete":
-                _note(f"finalising {result.frames} frames in {out} (please wait)")
+                note(f"finalising {result.frames} frames in {out} (please wait)")
             result.steps = sim.step_count
             result.wall_s = time.perf_counter() - t0
             if renderer is not None:

@@ -19,8 +19,9 @@ import numpy as np
 from .atomic import atomic_write, check_output_dir
 from .config import PresetError, list_presets, load_preset
 from .lung import predicted_body_weight
-from .runner import (default_mesh, ignoring_signals, interrupting_signals, per_breath,
-                     record)
+from .breaths import per_breath
+from .runner import default_mesh, record
+from .signals import ignoring_signals, interrupting_signals
 
 
 class ValidationInterrupted(Exception):

@@ -10,7 +10,7 @@ from taichi_diaphragm.mesh.bundle import BOTTOM, TOP
 from taichi_diaphragm.mesh.procedural import generate_diaphragm
 from taichi_diaphragm.model import COLUMN_VOLUME_FLOOR, build_model
 from taichi_diaphragm.reference import ReferenceSimulation
-from taichi_diaphragm.runner import per_breath
+from taichi_diaphragm.breaths import per_breath
 from taichi_diaphragm.stability import UnstableTimeStep
 
 

@@ -11,7 +11,8 @@ import pytest
 
 from taichi_diaphragm import Simulation, load_preset
 from taichi_diaphragm.mesh.procedural import generate_diaphragm
-from taichi_diaphragm.runner import per_breath, record
+from taichi_diaphragm.breaths import per_breath
+from taichi_diaphragm.runner import record
 
 
 def excursion(mesh, params, breaths):

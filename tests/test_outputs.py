@@ -20,9 +20,9 @@ from conftest import ROOT
 from taichi_diaphragm.atomic import (OutputError, WriteError, check_output_dir,
                                      check_output_file)
 from taichi_diaphragm.metrics import metric_names
-from taichi_diaphragm.runner import (PARTIAL_POSITIONS, STATUS_FILE, breath_columns,
-                                     check_run_dir, per_breath, remove_previous_run,
-                                     write_breaths)
+from taichi_diaphragm.breaths import breath_columns, per_breath, write_breaths
+from taichi_diaphragm.runner import (PARTIAL_POSITIONS, STATUS_FILE, check_run_dir,
+                                     remove_previous_run)
 
 cli, read_metrics = test_cli.cli, test_cli.read_metrics
 small_mesh = test_cli.small_mesh   # the module-scoped 2k procedural mesh fixture

@@ -1,0 +1,109 @@
+"""A run's metrics breath by breath: the ranges and peaks of ``breaths.csv``
+(:func:`per_breath`) and the closing summary of ``run`` (:func:`summarise`), over the
+same frames of each breath (:func:`breath_frames`). NumPy only."""
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import atomic_write
+from .config import Params
+from .metrics import excursion, metric_names
+
+#: series summarised per breath by their range (max - min)
+BREATH_COLUMNS = ("dome_right_dz_mm", "dome_left_dz_mm", "displaced_volume_mL",
+                  "lung_volume_mL", "costal_lateral_diameter_change_mm",
+                  "costal_ap_diameter_change_mm")
+#: series summarised per breath by their peak (max) instead of their range
+PEAK_COLUMNS = ("max_strain_muscle", "max_strain_tendon", "mean_strain_muscle",
+                "mean_strain_tendon", "abdominal_pressure_cmH2O", "airway_pressure_cmH2O")
+
+
+def range_keys(metric_keys) -> list[str]:
+    """The series :func:`per_breath` takes the range of: BREATH_COLUMNS and each
+    regional displacement among ``metric_keys``."""
+    return list(BREATH_COLUMNS) + [k for k in metric_keys if k.startswith("regional_")]
+
+
+def breath_columns(metric_keys) -> list[str]:
+    """The columns of :func:`per_breath`'s rows (and of ``breaths.csv``) for frames with
+    the metrics ``metric_keys``."""
+    return ["breath", "start_s", *(f"{k}_range" for k in range_keys(metric_keys)),
+            *(f"{k}_peak" for k in PEAK_COLUMNS if k in metric_keys),
+            "diaphragm_share_of_tidal_volume"]
+
+
+def complete_breaths(t: np.ndarray, period: float) -> int:
+    """How many whole breaths of ``period`` s the frame times ``t`` (s) cover."""
+    return int((t[-1] + 1e-9) // period)
+
+
+def breath_frames(t: np.ndarray, k: int, period: float) -> np.ndarray:
+    """Mask of the frames of breath k (from 0): k T <= t <= (k + 1) T, both ends in, so
+    that a range over it spans the whole breath."""
+    return (t >= k * period - 1e-9) & (t <= (k + 1) * period + 1e-9)
+
+
+def per_breath(rows: list[dict], period: float) -> list[dict]:
+    """One row per complete breath: the range (max - min) of each BREATH_COLUMNS series
+    and of each regional displacement over the frames of that breath, the peak of each
+    PEAK_COLUMNS series (strain per tissue, pressures), and the diaphragm's share of
+    the tidal volume (displaced volume / lung volume range)."""
+    if not rows:
+        return []
+    t = np.array([r["time_s"] for r in rows])
+    keys = range_keys(rows[0])
+    out = []
+    for k in range(complete_breaths(t, period)):
+        sel = breath_frames(t, k, period)
+        if sel.sum() < 2:
+            continue
+        row = {"breath": k + 1, "start_s": k * period}
+        for key in keys:
+            v = np.array([r[key] for r, s in zip(rows, sel) if s])
+            row[f"{key}_range"] = float(v.max() - v.min())
+        for key in PEAK_COLUMNS:
+            if key in rows[0]:
+                row[f"{key}_peak"] = float(max(r[key] for r, s in zip(rows, sel) if s))
+        vt = row["lung_volume_mL_range"]
+        # the diaphragm's share of the tidal volume (lung-model modes only)
+        row["diaphragm_share_of_tidal_volume"] = (row["displaced_volume_mL_range"] / vt
+                                                  if vt > 1.0 else 0.0)
+        out.append(row)
+    return out
+
+
+def write_breaths(rows: list[dict], period: float, path: Path) -> Path:
+    """``breaths.csv``: :func:`per_breath`, written atomically; a run without a complete
+    breath gets the header row alone."""
+    table = per_breath(rows, period)
+    with atomic_write(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=breath_columns(rows[0] if rows else metric_names()))
+        w.writeheader()
+        w.writerows(table)
+    return path
+
+
+def summarise(rows: list[dict], params: Params, sim) -> dict:
+    """Dome excursion per side, displaced volume and peak descents over the last
+    complete breath, the frames that ``breaths.csv`` gives it (:func:`breath_frames`;
+    ``breath`` = its number), or over the whole run when it is shorter than a breath
+    (``breath`` = 0); the breath force as a pressure, and the loaded area."""
+    if not rows:
+        return {}
+    t = np.array([r["time_s"] for r in rows])
+    n = complete_breaths(t, params.breathing.period)
+    sel = (breath_frames(t, n - 1, params.breathing.period) if n
+           else np.ones(len(t), dtype=bool))
+    right = np.array([r["dome_right_dz_mm"] for r in rows])[sel]
+    left = np.array([r["dome_left_dz_mm"] for r in rows])[sel]
+    volume = np.array([r["displaced_volume_mL"] for r in rows])[sel]
+    return {"breath": n, "time_s": float(t[-1]),
+            "dome_excursion_right_mm": excursion(right),
+            "displaced_volume_mL": excursion(volume),
+            "dome_excursion_left_mm": excursion(left),
+            "peak_descent_right_mm": float(-right.min()), "peak_descent_left_mm": float(-left.min()),
+            "equivalent_pressure_cmH2O": sim.equivalent_pressure_cmH2O,
+            "loaded_area_cm2": sim.model.loaded_area_mm2 / 100.0}
