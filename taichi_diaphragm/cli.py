@@ -450,7 +450,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        # Ctrl-C before a run or validation has taken over the signals (loading the
+        # mesh, compiling): nothing has been written yet
+        print("taichi-diaphragm: interrupted by the user (Ctrl-C) before anything was "
+              "written", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

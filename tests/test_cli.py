@@ -258,6 +258,20 @@ def test_a_backend_that_crashes_on_start_is_an_error_not_a_segfault(tmp_path, sm
     assert "Traceback" not in r.stderr
 
 
+def test_ctrl_c_before_a_run_takes_over_is_one_line_not_a_traceback(monkeypatch, capsys):
+    """Ctrl-C while the mesh loads or the kernels compile, before run() handles the
+    signals itself: exit 130 with a line saying nothing was written."""
+    import taichi_diaphragm.cli as command_line
+
+    def interrupted(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(command_line, "cmd_presets", interrupted)
+    assert command_line.main(["presets"]) == 130
+    assert "interrupted by the user (Ctrl-C) before anything was written" in \
+        capsys.readouterr().err
+
+
 def test_divergence_stops_cleanly_without_nan(tmp_path, small_mesh):
     p = tmp_path / "explode.yaml"
     p.write_text("solver:\n  max_strain: 0.05\nbreathing:\n  breath_force: 600\n")
