@@ -450,7 +450,9 @@ class Simulation:
         area_pa = self.model.loaded_area_mm2 * 1e-6 * CMH2O_PA * 1e3  # mN per cmH2O
         lung = self.lung.state
         lung_on = self.params.ventilation.mode != "none"
-        m = {"step": self.step_count, "time_s": self.time, "phase": self.phase,
+        # the time is a running sum of dt (which may change live), so it drifts in the
+        # last digits (3.999999999999937 s); to 0.1 ns it is exact for any dt here
+        m = {"step": self.step_count, "time_s": round(self.time, 10), "phase": self.phase,
              "drive": self.control.drive,
              "load_active_cmH2O": self.control.load_caudal / area_pa,
              "load_passive_cmH2O": self.control.load_normal / area_pa,

@@ -72,6 +72,9 @@ def test_run_writes_everything(quiet_run):
     assert z["positions"].dtype == np.float32 and np.all(np.isfinite(z["positions"]))
     assert len(z["region_names"]) == z["regions"].max() + 1 or z["regions"].max() < len(z["region_names"])
     np.testing.assert_allclose(z["times"], m["time_s"])
+    # the times are the steps times dt, not a running sum's last-digit drift
+    dt = load_preset("quiet_breathing").solver.dt
+    assert list(m["time_s"]) == [round(s * dt, 10) for s in m["step"]], m["time_s"]
     assert load_preset(out / "params.yaml") == load_preset("quiet_breathing")
     plot = read_png(out / "dome.png")
     assert plot.shape[0] > 200 and plot.std() > 10, "dome.png is blank"
