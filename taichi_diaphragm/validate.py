@@ -152,16 +152,22 @@ def load_presets(names: list[str]) -> list:
 def _run_preset(name: str, params, mesh, arch: str, breaths: int, progress):
     """Run one preset: (its rows, its (VT L, excursion cm) for the slope or None)."""
     from .sim import Simulation
-    from .stability import SimulationDiverged
+    from .stability import SimulationDiverged, UnstableTimeStep
 
-    sim = Simulation(mesh, params, arch=arch, warn=lambda *_: None)
+    def failed(why: str, exc: Exception):
+        progress(f"validate: {name}: {why}")
+        return [{"preset": name, "quantity": "run", "simulated": float("nan"),
+                 "lo": 0.0, "hi": 0.0, "unit": "", "pass": False,
+                 "source": f"{why}: {exc}"}], None
+
+    try:  # a preset whose dt is unstable on this mesh fails alone; the others still run
+        sim = Simulation(mesh, params, arch=arch, warn=lambda *_: None)
+    except UnstableTimeStep as exc:
+        return failed("not run, unstable time step", exc)
     try:
         frames = record(sim, breaths)
     except SimulationDiverged as exc:
-        progress(f"validate: {name}: diverged")
-        return [{"preset": name, "quantity": "run", "simulated": float("nan"),
-                 "lo": 0.0, "hi": 0.0, "unit": "", "pass": False,
-                 "source": f"diverged: {exc}"}], None
+        return failed("diverged", exc)
     q = quantities(params, frames)
     point = ((q["vt_mL"] / 1000.0, q["excursion_cm"])
              if params.ventilation.mode == "spontaneous" else None)

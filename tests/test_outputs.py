@@ -504,6 +504,23 @@ def test_validate_checks_every_preset_name_first(tmp_path, small_mesh):
     assert not out.exists()
 
 
+def test_a_preset_that_cannot_run_fails_alone_in_validate(tmp_path, small_mesh):
+    """A preset whose dt is above this mesh's stability bound is a failing row of the
+    tables, with why; the presets after it still run (it used to lose them all)."""
+    unstable = tmp_path / "unstable.yaml"
+    unstable.write_text("solver:\n  dt: 0.05\n")
+    out = tmp_path / "v"
+    r = cli("validate", "--arch", "cpu", "--mesh", small_mesh, "--breaths", 1,
+            "--presets", unstable, "quiet_breathing", "--out", out)
+    assert r.returncode == 1 and "Traceback" not in r.stderr, (r.returncode, r.stderr)
+    rows = list(csv.DictReader(open(out / "validation.csv")))
+    failed = [row for row in rows if row["pass"] == "False"]
+    assert len(failed) == 1 and failed[0]["quantity"] == "run", rows
+    assert "not run, unstable time step" in failed[0]["source"]
+    assert "solver.dt <=" in failed[0]["source"]
+    assert any(row["preset"] == "quiet_breathing" and row["pass"] == "True" for row in rows)
+
+
 def test_ctrl_c_during_validate_writes_the_presets_finished(tmp_path, small_mesh):
     out = tmp_path / "v"
     proc = popen("validate", "--arch", "cpu", "--mesh", small_mesh, "--breaths", 3,
