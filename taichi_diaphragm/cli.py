@@ -160,7 +160,7 @@ def cmd_run(args) -> int:
                       colour=args.colour, disp_max_mm=args.disp_max, view=args.view,
                       progress=not args.no_progress, context_meshes=context,
                       overwrite=args.overwrite,
-                      command=shlex.join(["taichi-diaphragm", *sys.argv[1:]]))
+                      command=shlex.join(["taichi-diaphragm", *args.argv]))
         except OutputError as exc:
             return _fail(str(exc))
         except WriteError as exc:  # params.yaml, metrics.csv or status.yaml at the start
@@ -266,10 +266,10 @@ def cmd_mesh_show(args) -> int:
     import numpy as np
 
     from .backend import BackendError, init_backend
+    from .atomic import OutputError, WriteError, check_output_file
     from .mesh.bundle import MeshError
     from .mesh.io import load_context_meshes, load_mesh
     from .mesh.prepare import format_regions, region_table
-    from .atomic import OutputError, WriteError, check_output_file
     from .render import Renderer, VulkanUnavailable, check_vulkan, colour_by_region, write_png
 
     given = args.out is not None
@@ -449,7 +449,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else [str(a) for a in argv]
     args = build_parser().parse_args(argv)
+    args.argv = argv  # as given, for the run's status.yaml
     try:
         return args.func(args)
     except KeyboardInterrupt:

@@ -273,6 +273,13 @@ def test_the_status_file_of_a_run(tmp_path, small_mesh):
     assert s["status"] == "complete" and s["steps"] == 20 and s["frames"] == 3
     assert s["version"] == __version__ and "--steps 20" in s["command"]
     assert s["wall_s"] > 0 and PARTIAL_POSITIONS not in str(s)
+    # called in-process (main(argv)), the command is the one given, not the host's argv
+    from taichi_diaphragm.cli import main
+
+    inner = tmp_path / "in_process"
+    assert main(run_args(small_mesh, inner, "--steps", 10, "--no-frames")) == 0
+    assert status_of(inner)["command"] == "taichi-diaphragm " + " ".join(
+        str(a) for a in run_args(small_mesh, inner, "--steps", 10, "--no-frames"))
 
 
 def test_report_shows_a_run_that_did_not_complete(tmp_path, small_mesh):
