@@ -63,6 +63,29 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
 
+def _read_positions(path: Path):
+    """(positions, rest positions, faces, sheet, steps or None) from a run's
+    positions.npz; :class:`ReportError` for a file that is cut short, damaged or not
+    the shapes a run writes."""
+    damaged = (f"{path}: damaged or not a run's positions ({{}}); rerun the run "
+               "('taichi-diaphragm run --overwrite --out DIR')")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            pos, rest, faces, sheet = (z["positions"], z["rest_positions"], z["faces"],
+                                       z["sheet"])
+            steps = z["steps"] if "steps" in z.files else None
+    except Exception as exc:  # noqa: BLE001 - zip, EOF, pickle, missing key: all one fix
+        raise ReportError(damaged.format(f"{type(exc).__name__}: {exc}")) from None
+    n = len(rest)
+    if (pos.ndim != 3 or pos.shape[1:] != (n, 3) or rest.shape != (n, 3)
+            or sheet.shape != (n,) or faces.ndim != 2 or faces.shape[1] != 3
+            or (len(faces) and not 0 <= faces.min() <= faces.max() < n)):
+        raise ReportError(damaged.format(
+            f"positions {pos.shape}, rest_positions {rest.shape}, faces {faces.shape}, "
+            f"sheet {sheet.shape}"))
+    return pos, rest, faces, sheet, steps
+
+
 def _save(fig, path: Path) -> Path:
     with atomic_write(path) as fh:
         fig.savefig(fh, format="png")
@@ -103,9 +126,7 @@ def make_report(run_dir: str | os.PathLike) -> Path:
         raise ReportError(f"{run}/metrics.csv has fewer than two frames: nothing to plot")
     breaths = _read_csv(run / "breaths.csv") if (run / "breaths.csv").is_file() else {}
     t = m["time_s"]
-    with np.load(run / "positions.npz") as z:
-        pos, rest, faces, sheet = z["positions"], z["rest_positions"], z["faces"], z["sheet"]
-        steps = z["steps"] if "steps" in z else None
+    pos, rest, faces, sheet, steps = _read_positions(run / "positions.npz")
     if len(pos) != len(t) or (steps is not None and not np.array_equal(steps, m["step"])):
         raise ReportError(f"{run}: metrics.csv has {len(t)} frames and positions.npz "
                           f"{len(pos)}, of other steps: the folder mixes two runs. Rerun "

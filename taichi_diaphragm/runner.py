@@ -17,6 +17,7 @@ import math
 import os
 import shlex
 import signal
+import socket
 import sys
 import time
 from dataclasses import dataclass, field
@@ -82,15 +83,44 @@ def check_run_dir(out: str | os.PathLike, overwrite: bool = False) -> Path:
     that holds anything: a new run would mix its files with what is there. Creates
     nothing; returns the path."""
     out = check_output_dir(out, "--out")
-    if out.is_dir() and not overwrite:
-        names = sorted(p.name for p in out.iterdir())
-        if names:
-            shown = ", ".join(names[:3]) + (f" and {len(names) - 3} more"
-                                            if len(names) > 3 else "")
-            raise OutputError(f"--out {out}: the folder is not empty ({shown}); give a new "
-                              "or empty folder, or add --overwrite to replace the previous "
-                              "run's outputs in it")
+    names = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
+    if not names:
+        return out
+    if not overwrite:
+        shown = ", ".join(names[:3]) + (f" and {len(names) - 3} more"
+                                        if len(names) > 3 else "")
+        raise OutputError(f"--out {out}: the folder is not empty ({shown}); give a new "
+                          "or empty folder, or add --overwrite to replace the previous "
+                          "run's outputs in it")
+    status = read_status(out)
+    if status is None:
+        raise OutputError(f"--out {out}: --overwrite replaces a previous run, and this "
+                          f"folder holds no readable {STATUS_FILE}, so what is in it was "
+                          "not written by a run (or is damaged); give a new or empty "
+                          "folder, or remove its files by hand")
+    if status.get("status") == "running" and _still_running(status):
+        raise OutputError(f"--out {out}: the run writing there is still going (process "
+                          f"{status['pid']} on {status['host']}, started "
+                          f"{status.get('started', '?')}); stop it first, or give another "
+                          "folder")
     return out
+
+
+def _still_running(status: dict) -> bool:
+    """Whether the process that wrote a 'running' status is alive on this machine (on
+    another one, assume it is)."""
+    pid = status.get("pid")
+    if not isinstance(pid, int):
+        return False
+    if status.get("host") != socket.gethostname():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, someone else's
+        return True
+    return True
 
 
 def _previous_outputs(folder: Path, patterns) -> list[Path]:
@@ -300,7 +330,8 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
     status = {"status": "running", "message": "", "steps": 0, "frames": 0, "wall_s": 0.0,
               "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
               "command": command or shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]]),
-              "version": _version(), "preset": params.name,
+              "version": _version(), "pid": os.getpid(), "host": socket.gethostname(),
+              "preset": params.name,
               "vertices": int(sim.model.n_vertices),
               "positions_so_far": f"{PARTIAL_POSITIONS}: float32, frames x "
                                   f"{sim.model.n_vertices} x 3, one frame per row of "

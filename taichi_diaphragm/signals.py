@@ -1,4 +1,4 @@
-"""SIGINT (Ctrl-C) and SIGTERM around the work of ``run`` and ``validate``, so that no
+"""SIGINT (Ctrl-C), SIGTERM and SIGHUP around the work of ``run`` and ``validate``, so that no
 file is cut mid-write: a run stops at its next frame (:class:`RunSignals`), a block that
 writes files ignores them (:class:`ignoring_signals`), and one that may simply stop
 raises KeyboardInterrupt (:class:`interrupting_signals`). Handlers can be installed only
@@ -11,8 +11,11 @@ import threading
 
 #: what an interrupted run says, by the signal that stopped it
 STOPPED_BY = {signal.SIGINT: "interrupted by the user (Ctrl-C)",
-              signal.SIGTERM: "stopped by SIGTERM"}
-HANDLED = (signal.SIGINT, signal.SIGTERM)
+              signal.SIGTERM: "stopped by SIGTERM",
+              getattr(signal, "SIGHUP", None): "stopped by SIGHUP (its terminal closed)"}
+#: the signals a scope takes over (SIGHUP: a closed terminal or a dropped ssh session)
+HANDLED = tuple(s for s in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None))
+                if s is not None)
 
 
 def note(text: str) -> None:

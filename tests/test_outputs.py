@@ -6,6 +6,7 @@ import os
 import re
 import resource
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -19,8 +20,8 @@ import test_cli
 from conftest import ROOT
 from taichi_diaphragm.atomic import (OutputError, WriteError, check_output_dir,
                                      check_output_file)
-from taichi_diaphragm.metrics import metric_names
 from taichi_diaphragm.breaths import breath_columns, per_breath, write_breaths
+from taichi_diaphragm.metrics import metric_names
 from taichi_diaphragm.runner import (PARTIAL_POSITIONS, STATUS_FILE, check_run_dir,
                                      remove_previous_run)
 
@@ -146,7 +147,21 @@ def test_run_folder_checks(tmp_path):
     (tmp_path / "a").write_text("x")
     with pytest.raises(OutputError, match="not empty.*--overwrite"):
         check_run_dir(tmp_path)
+    # --overwrite replaces a run, never a folder of the user's own files (report/,
+    # metrics.csv of their own would have gone)
+    with pytest.raises(OutputError, match="holds no readable status.yaml"):
+        check_run_dir(tmp_path, overwrite=True)
+    (tmp_path / STATUS_FILE).write_text(yaml.safe_dump({"status": "complete"}))
     check_run_dir(tmp_path, overwrite=True)
+    # ... nor one whose run is still going here (this process plays it)
+    alive = {"status": "running", "pid": os.getpid(), "host": socket.gethostname()}
+    (tmp_path / STATUS_FILE).write_text(yaml.safe_dump(alive))
+    with pytest.raises(OutputError, match="still going"):
+        check_run_dir(tmp_path, overwrite=True)
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()
+    (tmp_path / STATUS_FILE).write_text(yaml.safe_dump({**alive, "pid": int(dead)}))
+    check_run_dir(tmp_path, overwrite=True)   # a killed run's folder can be replaced
 
 
 @pytest.mark.parametrize("command", ["run", "validate", "report"])
@@ -162,17 +177,20 @@ def test_an_empty_out_is_refused(command, capsys):
 
 
 # ------------------------------------------------------------- 2: signals, kills
-def test_sigterm_finalises_like_ctrl_c(tmp_path, small_mesh):
-    """`timeout 60 taichi-diaphragm run` sends SIGTERM: the run stops at the next frame
-    and writes everything, as for Ctrl-C, and exits 128 + 15."""
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP], ids=["TERM", "HUP"])
+def test_sigterm_finalises_like_ctrl_c(tmp_path, small_mesh, signum):
+    """`timeout 60 taichi-diaphragm run` sends SIGTERM, a closed terminal or a dropped
+    ssh session SIGHUP: the run stops at the next frame and writes everything, as for
+    Ctrl-C, and exits 128 + the signal."""
     out = tmp_path / "term"
     proc = popen(*run_args(small_mesh, out, "--breaths", 50, "--frame-every", 5,
                            "--no-frames"))
     wait_for_rows(out / "metrics.csv", 5, proc)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(signum)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 143, (proc.returncode, err)
-    assert "Traceback" not in err and "stopped by SIGTERM" in err, err
+    name = signal.Signals(signum).name
+    assert proc.returncode == 128 + signum, (proc.returncode, err)
+    assert "Traceback" not in err and f"stopped by {name}" in err, err
     m = read_metrics(out / "metrics.csv")
     z = np.load(out / "positions.npz")
     assert len(z["positions"]) == len(m["step"]) >= 5
@@ -181,7 +199,7 @@ def test_sigterm_finalises_like_ctrl_c(tmp_path, small_mesh):
     assert not (out / PARTIAL_POSITIONS).exists(), "the partial positions were left"
     assert (out / "breaths.csv").is_file() and (out / "dome.png").is_file()
     s = status_of(out)
-    assert s["status"] == "interrupted" and s["signal"] == "SIGTERM", s
+    assert s["status"] == "interrupted" and s["signal"] == name, s
     assert s["frames"] == len(m["step"])
 
 
@@ -314,6 +332,22 @@ def test_report_refuses_a_folder_that_mixes_two_runs(tmp_path, small_mesh):
     (a / "metrics.csv").write_bytes((b / "metrics.csv").read_bytes())
     said = one_line_error(cli("report", a))
     assert "mixes two runs" in said and "--overwrite" in said, said
+    # a positions.npz cut short, emptied, of text, without a key, or of other shapes
+    good = (b / "positions.npz").read_bytes()
+    with np.load(b / "positions.npz") as z:
+        arrays = dict(z)
+    wrecks = {"cut short": good[: len(good) // 2], "empty": b"", "text": b"positions\n"}
+    for what, data in wrecks.items():
+        (b / "positions.npz").write_bytes(data)
+        said = one_line_error(cli("report", b))
+        assert "positions.npz: damaged or not a run's positions" in said, (what, said)
+    for what, change in (("no faces", {"faces": None}),
+                         ("other shape", {"positions": arrays["positions"][:, :10]})):
+        changed = {k: v for k, v in {**arrays, **change}.items() if v is not None}
+        np.savez(b / "positions.npz", **changed)
+        said = one_line_error(cli("report", b))
+        assert "damaged or not a run's positions" in said and "--overwrite" in said, \
+            (what, said)
 
 
 # ------------------------------------------------------------- 5: unusable places
