@@ -205,6 +205,7 @@ def cmd_gui(args) -> int:
     from .gui.script import load_script
     from .mesh.bundle import MeshError
     from .render import VulkanUnavailable, check_vulkan
+    from .signals import STOPPED_BY, interrupting_signals
 
     try:
         check_display()
@@ -234,7 +235,14 @@ def cmd_gui(args) -> int:
     app = App(sim, params, res=args.res, save_dir=Path(args.save_dir),
               steps_per_frame=args.steps_per_frame, script=script, mesh_path=args.mesh,
               context_meshes=context)
-    frames = app.run(max_frames=args.frames, dump=args.dump)
+    with interrupting_signals() as signals:
+        try:
+            frames = app.run(max_frames=args.frames, dump=args.dump)
+        except KeyboardInterrupt:
+            print(f"taichi-diaphragm: gui {STOPPED_BY.get(signals.signum, 'stopped')} after "
+                  f"{app.frame} frames" + (f"; the state is in {args.dump}" if args.dump
+                                           else ""), file=sys.stderr)
+            return 128 + (signals.signum or 2)
     print(f"taichi-diaphragm: gui closed after {frames} frames")
     return 0
 
@@ -455,10 +463,9 @@ def main(argv=None) -> int:
     try:
         return args.func(args)
     except KeyboardInterrupt:
-        # Ctrl-C before a run or validation has taken over the signals (loading the
-        # mesh, compiling): nothing has been written yet
-        print("taichi-diaphragm: interrupted by the user (Ctrl-C) before anything was "
-              "written", file=sys.stderr)
+        # Ctrl-C before a command has taken over the signals (loading the mesh,
+        # compiling), when nothing has been written yet
+        print("taichi-diaphragm: interrupted by the user (Ctrl-C)", file=sys.stderr)
         return EXIT_INTERRUPTED
 
 

@@ -342,7 +342,9 @@ def _float_hint(value) -> str:
             "a signed exponent)")
 
 
-def _convert(path: str, tp, value, meta):
+def convert_value(path: str, tp, value, meta):
+    """``value`` as the type ``tp`` of the field at dotted ``path`` with metadata ``meta``
+    (range, choices), strictly, as a preset file gives it; PresetError otherwise."""
     if tp is bool:
         if not isinstance(value, bool):
             raise PresetError(f"{path}: expected true or false, got {value!r}")
@@ -393,7 +395,7 @@ def from_dict(cls, data, path: str = ""):
         if dataclasses.is_dataclass(tp):
             kwargs[name] = from_dict(tp, value, sub)
         else:
-            kwargs[name] = _convert(sub, tp, value, fields[name].metadata)
+            kwargs[name] = convert_value(sub, tp, value, fields[name].metadata)
     return cls(**kwargs)
 
 

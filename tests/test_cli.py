@@ -263,7 +263,7 @@ def test_a_backend_that_crashes_on_start_is_an_error_not_a_segfault(tmp_path, sm
 
 def test_ctrl_c_before_a_run_takes_over_is_one_line_not_a_traceback(monkeypatch, capsys):
     """Ctrl-C while the mesh loads or the kernels compile, before run() handles the
-    signals itself: exit 130 with a line saying nothing was written."""
+    signals itself: exit 130 with one line."""
     import taichi_diaphragm.cli as command_line
 
     def interrupted(args):
@@ -271,8 +271,8 @@ def test_ctrl_c_before_a_run_takes_over_is_one_line_not_a_traceback(monkeypatch,
 
     monkeypatch.setattr(command_line, "cmd_presets", interrupted)
     assert command_line.main(["presets"]) == 130
-    assert "interrupted by the user (Ctrl-C) before anything was written" in \
-        capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "interrupted by the user (Ctrl-C)" in err and "Traceback" not in err
 
 
 def test_divergence_stops_cleanly_without_nan(tmp_path, small_mesh):

@@ -163,7 +163,14 @@ def test_script_parsing(tmp_path):
                         "paint: unknown key(s) ['size']"),
                        ("{frame: 3, pause: 'no'}", "pause must be true or false"),
                        ("{frame: 3, screenshot: shot.jpg}", "screenshot must be a .png file"),
-                       ("{frame: 3, quit: 1}", "quit must be true or false")):
+                       ("{frame: 3, quit: 1}", "quit must be true or false"),
+                       # a value as strictly as a preset file takes it
+                       ("{frame: 3, set: {solver.dt: x}}", "solver.dt: expected a number"),
+                       ("{frame: 3, set: {tissues.muscle.relaxations: 2.7}}",
+                        "tissues.muscle.relaxations: expected an integer, got 2.7"),
+                       ("{frame: 3, set: {breathing.instant_change: 'false'}}",
+                        "breathing.instant_change: expected true or false"),
+                       ("{frame: 3, set: {solver.dt: 0.5}}", "solver.dt: 0.5 is out of range")):
         f.write_text(f"- {{frame: 1}}\n- {step}\n")
         with pytest.raises(PresetError, match=re.escape(f"step 1: {said}")):
             load_script(f)

@@ -479,6 +479,23 @@ def test_unusable_save_dir_or_dump_is_refused_before_the_window_opens(display, t
     assert r.returncode == 0 and yaml.safe_load(dump.read_text())["frames"] == 2, r.stderr
 
 
+def test_sigterm_ends_the_session_with_its_dump_written(display, tmp_path):
+    """SIGTERM (a logout, a timeout) used to kill the GUI silently, without --dump; it
+    now ends the session with a line, exit 143, and the dump of where it was."""
+    script = write_script(tmp_path / "ready.yaml", [{"frame": 5, "screenshot": "ready.png"}])
+    proc = start_gui(tmp_path, display, "--script", script)
+    deadline = time.monotonic() + 120
+    while not (tmp_path / "ready.png").exists() and proc.poll() is None:
+        assert time.monotonic() < deadline, "the window did not show 5 frames"
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    code, _, err = finish(proc, tmp_path)
+    assert code == 143 and "Traceback" not in err, (code, err[-2000:])
+    assert "gui stopped by SIGTERM after" in err, err[-2000:]
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert 0 < dump["frames"] < FRAMES, dump["frames"]
+
+
 def test_gui_without_display_says_what_to_do(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     r = subprocess.run([sys.executable, "-m", "taichi_diaphragm.cli", "gui", "--arch", "cpu",

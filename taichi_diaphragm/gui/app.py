@@ -538,6 +538,15 @@ class App:
         self.reset_view("oblique")
         self.metrics = self.sim.metrics()
         gui = self.window.get_gui()
+        try:
+            self._loop(gui, max_frames)
+        finally:  # also when Ctrl-C or SIGTERM ends the session
+            if dump:
+                self.dump_state(dump)
+        return self.frame
+
+    def _loop(self, gui, max_frames: int | None) -> None:
+        """Frames until the window closes, a script quits or ``max_frames``."""
         while self.window.running and not self._quit:
             self._pending_screenshot = None
             self.run_script()
@@ -574,9 +583,6 @@ class App:
             self._t_last = now
             if max_frames is not None and self.frame >= max_frames:
                 break
-        if dump:
-            self.dump_state(dump)
-        return self.frame
 
     def dump_state(self, path: str | os.PathLike) -> None:
         """Write what a test or a script wants to check: parameters and last metrics."""

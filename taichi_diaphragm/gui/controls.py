@@ -10,6 +10,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import typing
 from dataclasses import dataclass
 
 from .. import config
@@ -130,6 +131,17 @@ def parameter_owner(params: Params, path: str):
     if dataclasses.is_dataclass(getattr(obj, leaf)):
         raise PresetError(f"{path}: a group of parameters, not one; name one of its keys")
     return obj
+
+
+def check_value(path: str, value) -> None:
+    """PresetError unless ``value`` is one a preset file could give the parameter at
+    ``path``: its type, strictly (2.7 is no integer, "no" no boolean), and its range;
+    for a ``--script`` step, checked before the window opens."""
+    owner = parameter_owner(Params(), path)
+    leaf = path.split(".")[-1]
+    field_ = next(f for f in dataclasses.fields(owner) if f.name == leaf)
+    config.convert_value(path, typing.get_type_hints(type(owner))[leaf], value,
+                         field_.metadata)
 
 
 def with_value(params: Params, path: str, value) -> Params:

@@ -4,9 +4,10 @@ Each step is ``{frame: N, set: {dotted.path: value}, screenshot: FILE, colour:
 region|displacement|strain, colour_top: number (mm, or strain), pause: bool, paint: {x,
 y, region, radius_mm}, save_regions: bool, quit: bool}``. A step that could not run when
 its frame comes (an unknown key or parameter, a wrong type, a region that does not
-exist) is refused here with its index, so a demo or a test never stops half way; only a
-value the parameters refuse at that moment (a ``dt`` above the stability bound, which
-depends on what was set before) is left to the window, which says so.
+exist, a value of the wrong type or out of its range, as a preset file would be) is
+refused here with its index, so a demo or a test never stops half way; only a value the
+parameters refuse at that moment (a ``dt`` above the stability bound, or a combination
+with what was set before) is left to the window, which says so.
 """
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from pathlib import Path
 import yaml
 
 from .. import regions as R
-from ..config import Params, PresetError
+from ..config import PresetError
 from . import controls as C
 
 COLOUR_MODES = ("region", "displacement", "strain")
@@ -51,9 +52,9 @@ def _check_frame(value):
 def _check_set(value):
     if not isinstance(value, dict):
         return f"set must map parameter paths to values, got {value!r}"
-    for name in value:
+    for name, setting in value.items():
         try:
-            C.parameter_owner(Params(), str(name))
+            C.check_value(str(name), setting)
         except PresetError as exc:
             return str(exc)
 
