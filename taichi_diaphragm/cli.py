@@ -137,7 +137,7 @@ def cmd_run(args) -> int:
     n_steps = args.steps if args.steps is not None else max(1, round(args.breaths * spb))
     frame_every = args.frame_every or max(1, round(spb / 40))  # None: 40 a breath
     out = Path(args.out)
-    linked = mesh.meta.get("linked_fraction")
+    linked = mesh.linked_fraction()  # what the links give, not what the meta says
     linked_s = f" ({100 * linked:.1f}% of bottom vertices linked)" if linked is not None else ""
     print(f"taichi-diaphragm: preset {params.name} ({params.breathing.mode}), mesh "
           f"{mesh.name}: {mesh.n_vertices} vertices, {sim.model.n_edges} springs{linked_s}; "
@@ -248,11 +248,13 @@ def cmd_gui(args) -> int:
 
 
 def cmd_mesh_prepare(args) -> int:
+    from .atomic import OutputError, check_output_file
     from .mesh.bundle import MeshError
 
-    out = Path(args.out)
-    if out.suffix.lower() != ".npz":
-        return _fail(f"{out}: the bundle is written as .npz; use a path ending in .npz")
+    try:  # before the remeshing, which can take minutes
+        out = check_output_file(args.out, "--out", suffix=".npz")
+    except OutputError as exc:
+        return _fail(str(exc))
     try:
         from .mesh.prepare import format_report, prepare_mesh
 
@@ -360,13 +362,21 @@ def cmd_validate(args) -> int:
         return _fail(str(exc), EXIT_WRITE_FAILED)
     except (BackendError, PresetError, ValueError) as exc:  # a MeshError, an unstable dt,
         return _fail(str(exc))                              # an unusable --out
-    failed = [r for r in rows if not r["pass"]]
+    not_run = [r for r in rows if r["quantity"] == "run"]
+    unbanded = [r for r in rows if math.isnan(r["lo"])]
+    banded = [r for r in rows if r not in not_run and r not in unbanded]
+    outside = [r for r in banded if not r["pass"]]
     print(f"taichi-diaphragm: validation written to {Path(args.out).resolve()}: "
-          f"{len(rows) - len(failed)} within their band, {len(failed)} outside")
-    for r in failed:
+          f"{len(banded) - len(outside)} within their band, {len(outside)} outside"
+          + (f", {len(unbanded)} without a band" if unbanded else "")
+          + (f", {len(not_run)} preset{'s' * (len(not_run) > 1)} did not run through"
+             if not_run else ""))
+    for r in outside:
         print(f"  outside: {r['preset']} {r['quantity']} = {r['simulated']:.3g} "
               f"(band {r['lo']:g}-{r['hi']:g} {r['unit']})")
-    return 1 if failed else 0
+    for r in not_run:
+        print(f"  {r['preset']}: {r['source']}")
+    return 1 if outside or not_run else 0
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -47,8 +47,8 @@ _INSTALL_HINT = (
     "Frames are rendered with Taichi GGUI, which needs Vulkan. On Debian/Ubuntu install "
     "a Vulkan driver and loader with\n"
     "    sudo apt-get install mesa-vulkan-drivers libvulkan1\n"
-    "(mesa's lavapipe renders on the CPU, no GPU needed), or run without frames by "
-    "passing --no-frames."
+    "(mesa's lavapipe renders on the CPU, no GPU needed). `taichi-diaphragm run` can "
+    "also go without frames (--no-frames); the GUI and `mesh show` cannot."
 )
 
 

@@ -221,6 +221,9 @@ class Simulation:
         The steps go in blocks that end at the health checks, every
         :data:`HEALTH_CHECK_EVERY` steps (:meth:`_next_block`); a block gives the same
         positions as its steps one at a time."""
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+            raise ValueError(f"step(n): n is a number of steps, a whole number >= 0, "
+                             f"not {n!r}")
         done = 0
         while done < n:
             room = HEALTH_CHECK_EVERY - self.step_count % HEALTH_CHECK_EVERY

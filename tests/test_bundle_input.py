@@ -157,3 +157,13 @@ def test_a_bundle_not_in_millimetres_is_refused(tmp_path, arrays, scale, hint):
     """As surface files are: a bundle in metres ran as '30 N = 2e11 cmH2O on 0 cm^2'."""
     refused(write(tmp_path, arrays, vertices=arrays["vertices"] * scale),
             "not millimetre-scale", hint)
+
+
+def test_the_linked_fraction_comes_from_the_links_not_the_meta(tmp_path, arrays):
+    """run's banner said '99.8% of bottom vertices linked' for a bundle whose links were
+    removed, because it read the meta."""
+    full = load_mesh(write(tmp_path, arrays))
+    assert full.linked_fraction() > 0.9
+    bare = load_mesh(write(tmp_path, arrays, links=np.zeros((0, 2), np.int32),
+                           meta=meta_with(arrays, linked_fraction=0.998)))
+    assert bare.linked_fraction() == 0.0

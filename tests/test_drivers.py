@@ -215,3 +215,15 @@ def test_deferred_change_waits_for_period_boundary(dt, period):
         f"params applied after step {switched_at}; the period boundary is step {steps}")
     assert sim.pending_params is None
     assert sim.control.load_caudal == 0.0, "at the boundary the drive must be back at 0"
+
+
+def test_step_takes_a_whole_number_of_steps():
+    """sim.step(-5) did nothing and said nothing; step(0) is a no-op."""
+    sim = spring_sim(spring_params(PERIOD, DT))
+    sim.step(0)
+    assert sim.step_count == 0
+    for bad in (-5, 2.5, True, "3"):
+        with pytest.raises(ValueError, match="a whole number >= 0"):
+            sim.step(bad)
+    sim.step(np.int64(3))
+    assert sim.step_count == 3

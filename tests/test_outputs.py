@@ -433,6 +433,20 @@ def test_an_unusable_mesh_show_out_fails_in_one_line(tmp_path, small_mesh):
     assert not (tmp_path / "s.jpg").exists()
 
 
+def test_an_unusable_mesh_prepare_out_is_refused_before_the_remeshing(tmp_path):
+    """mesh prepare remeshed for minutes, then could not write its --out (and under a
+    file said 'File exists'); the place is checked first."""
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    surface = ROOT.parent / "shared" / "meshes" / "bodyparts3d" / "diaphragm_FJ3131_6k.ply"
+    for out, said in ((tmp_path / "b.ply", "use a path ending in .npz"),
+                      (a_file / "b.npz", "a_file is a file, not a folder"),
+                      (tmp_path, "is a folder; give a file path ending in .npz")):
+        r = cli("mesh", "prepare", surface, "--out", out)
+        assert said in one_line_error(r), r.stderr
+        assert "remesh" not in r.stdout.lower(), "refused only after the work"
+
+
 def test_report_on_a_folder_it_cannot_write_to(tmp_path, small_mesh):
     out = tmp_path / "run"
     r = cli(*run_args(small_mesh, out, "--steps", 20, "--frame-every", 10, "--no-frames"))
@@ -560,6 +574,8 @@ def test_a_preset_that_cannot_run_fails_alone_in_validate(tmp_path, small_mesh):
     assert "not run, unstable time step" in failed[0]["source"]
     assert "solver.dt <=" in failed[0]["source"]
     assert any(row["preset"] == "quiet_breathing" and row["pass"] == "True" for row in rows)
+    assert "1 within their band, 0 outside, 1 preset did not run through" in r.stdout
+    assert f"{unstable}: not run, unstable time step" in r.stdout, r.stdout
 
 
 def test_ctrl_c_during_validate_writes_the_presets_finished(tmp_path, small_mesh):

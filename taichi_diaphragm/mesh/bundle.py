@@ -104,6 +104,15 @@ class DiaphragmMesh:
                     "bottom-sheet vertex to a top-sheet one: prepare the mesh again with "
                     "`taichi-diaphragm mesh prepare`")
 
+    def linked_fraction(self) -> float | None:
+        """The share of bottom-sheet vertices that have a link to the top sheet, from the
+        links themselves; None for a mesh without a bottom sheet."""
+        bottom = self.sheet == BOTTOM
+        if not bottom.any():
+            return None
+        ends = np.unique(self.links.ravel()) if len(self.links) else np.zeros(0, int)
+        return float(bottom[ends].sum() / bottom.sum())
+
     def edges(self) -> np.ndarray:
         """Unique undirected mesh edges (E, 2), i < j, sorted."""
         f = self.faces
