@@ -167,3 +167,12 @@ def test_the_linked_fraction_comes_from_the_links_not_the_meta(tmp_path, arrays)
     bare = load_mesh(write(tmp_path, arrays, links=np.zeros((0, 2), np.int32),
                            meta=meta_with(arrays, linked_fraction=0.998)))
     assert bare.linked_fraction() == 0.0
+
+
+def test_a_bundle_on_one_sheet_is_refused_for_a_run(tmp_path, arrays):
+    """All vertices on the superior sheet and no links ran, with a displaced volume of
+    the whole closed surface (439 mL in the audit)."""
+    path = write(tmp_path, arrays, sheet=np.full_like(arrays["sheet"], TOP),
+                 links=np.zeros((0, 2), np.int32))
+    refused(path, "every vertex is on the superior sheet", "mesh prepare")
+    assert load_mesh(path, simulate=False).n_vertices == len(arrays["vertices"])

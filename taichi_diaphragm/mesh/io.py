@@ -116,6 +116,7 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True,
         check_millimetres(mesh.vertices, path)
         if simulate:
             check_attachments(mesh.region, path)
+            check_two_sheets(mesh.sheet, path)
         return mesh
     if ext not in SURFACE_FORMATS:
         raise MeshError(
@@ -300,6 +301,18 @@ def check_millimetres(vertices: np.ndarray, path: Path,
             f"({MIN_EXTENT_MM:g}..{MAX_EXTENT_MM:g}); the BodyParts3D frame is in mm "
             f"({what}): {scale_hint(extent)}"
         )
+
+
+def check_two_sheets(sheet: np.ndarray, path: Path) -> None:
+    """:class:`MeshError` unless vertices lie on both sheets: the wall's thickness, its
+    links and the displaced volume of the superior sheet all need the two."""
+    n_top = int(np.sum(sheet == TOP))
+    if n_top in (0, len(sheet)):
+        raise MeshError(
+            f"{path}: every vertex is on the {'superior' if n_top else 'inferior'} sheet "
+            f"('sheet' all {TOP if n_top else BOTTOM}); the wall needs both, superior (0) "
+            "and inferior (1): prepare the surface with `taichi-diaphragm mesh prepare`, "
+            "which splits and links them")
 
 
 def check_attachments(region: np.ndarray, path: Path) -> None:
