@@ -6,8 +6,8 @@ import pytest
 
 from taichi_diaphragm.config import Params, PresetError, load_preset, save_preset
 from taichi_diaphragm.gui import controls as C
-from taichi_diaphragm.gui.app import (NoDisplay, changed, check_display, local_x_server_listens,
-                                      strain_per_vertex)
+from taichi_diaphragm.gui.app import (NoDisplay, changed, check_display, strain_per_vertex,
+                                      x_server_listens)
 from taichi_diaphragm.gui.camera import OrbitCamera
 from taichi_diaphragm.gui.chart import StripChart
 from taichi_diaphragm.gui.script import load_script
@@ -194,10 +194,15 @@ def test_no_display_message(monkeypatch):
     # a DISPLAY that nothing listens on (a stopped Xvfb) is said as such, not as GLFW's
     # "cannot initialize"
     monkeypatch.setenv("DISPLAY", ":4093")
-    assert local_x_server_listens(":4093") is False
+    assert x_server_listens(":4093") is False
     with pytest.raises(NoDisplay, match="DISPLAY=:4093 is set, but no X server listens"):
         check_display()
-    assert local_x_server_listens("remotehost:10.0") is None  # ssh -X: not checked
+    # a dead ssh -X tunnel: nothing on localhost's port 6000 + 4093
+    monkeypatch.setenv("DISPLAY", "localhost:4093.0")
+    assert x_server_listens("localhost:4093.0") is False
+    with pytest.raises(NoDisplay, match="ssh -X tunnel"):
+        check_display()
+    assert x_server_listens("not a display") is None  # left to GLFW
 
 
 def test_float32_round_trip_of_a_slider_is_no_edit():

@@ -450,10 +450,10 @@ def test_saved_preset_loads_and_runs(dragged, tmp_path):
 
 
 def test_the_running_xvfb_is_found_listening(display):
-    """check_display's probe (gui.app.local_x_server_listens) sees the real server."""
-    from taichi_diaphragm.gui.app import local_x_server_listens
+    """check_display's probe (gui.app.x_server_listens) sees the real server."""
+    from taichi_diaphragm.gui.app import x_server_listens
 
-    assert local_x_server_listens(display) is True
+    assert x_server_listens(display) is True
 
 
 def test_unusable_save_dir_or_dump_is_refused_before_the_window_opens(display, tmp_path):

@@ -47,25 +47,35 @@ HEADLESS_HINT = ("For headless runs use 'taichi-diaphragm run --preset NAME --ou
                  "xvfb-run -s '-screen 0 1280x800x24' taichi-diaphragm gui")
 
 
-def local_x_server_listens(display: str) -> bool | None:
-    """Whether an X server accepts connections for a local ``display`` such as ``:77``
-    or ``:0.0`` (its socket, abstract or in /tmp/.X11-unix); None for a remote or TCP
-    one (``host:10``, which an ssh -X session sets), which is not checked."""
+def x_server_listens(display: str, timeout_s: float = 2.0) -> bool | None:
+    """Whether an X server accepts connections for ``display``: a local one such as
+    ``:77`` or ``:0.0`` by its socket (abstract, or in /tmp/.X11-unix), a TCP one such
+    as ``localhost:10.0`` (what ssh -X sets) on port 6000 + its number. None where that
+    cannot be told: a name of another form, or no answer within ``timeout_s``."""
     import re
     import socket
 
     match = re.fullmatch(r"(?:unix)?:(\d+)(?:\.\d+)?", display)
+    if match:
+        name = f"/tmp/.X11-unix/X{match[1]}"
+        for address in ("\0" + name, name):
+            with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+                try:
+                    s.connect(address)
+                    return True
+                except OSError:
+                    continue
+        return False
+    match = re.fullmatch(r"([\w.-]+):(\d+)(?:\.\d+)?", display)
     if not match:
         return None
-    name = f"/tmp/.X11-unix/X{match[1]}"
-    for address in ("\0" + name, name):
-        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
-            try:
-                s.connect(address)
-                return True
-            except OSError:
-                continue
-    return False
+    try:
+        with socket.create_connection((match[1], 6000 + int(match[2])), timeout=timeout_s):
+            return True
+    except socket.timeout:
+        return None
+    except OSError:  # refused, or a host that does not resolve
+        return False
 
 
 def check_display() -> None:
@@ -77,9 +87,10 @@ def check_display() -> None:
         raise NoDisplay(f"no display (DISPLAY is not set): the GUI needs a screen. "
                         f"{HEADLESS_HINT}")
     if display and not os.environ.get("WAYLAND_DISPLAY") and \
-            local_x_server_listens(display) is False:
-        raise NoDisplay(f"DISPLAY={display} is set, but no X server listens on it (is Xvfb "
-                        f"or the desktop session still running?). {HEADLESS_HINT}")
+            x_server_listens(display) is False:
+        raise NoDisplay(f"DISPLAY={display} is set, but no X server listens on it (is Xvfb, "
+                        f"the desktop session or the ssh -X tunnel still there?). "
+                        f"{HEADLESS_HINT}")
 
 
 def changed(new, old) -> bool:
