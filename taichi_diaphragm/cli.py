@@ -338,19 +338,20 @@ def cmd_report(args) -> int:
 
 
 def cmd_validate(args) -> int:
-    from .atomic import WriteError, check_output_dir
+    from .atomic import WriteError
     from .backend import BackendError, init_backend
     from .config import PresetError
     from .mesh.io import load_mesh
-    from .validate import ValidationInterrupted, load_presets, validate
+    from .validate import ValidationInterrupted, check_validation_dir, load_presets, validate
 
     try:
-        check_output_dir(args.out, "--out")
+        check_validation_dir(args.out, args.overwrite)
         if args.presets:
             load_presets(args.presets)   # every name, before anything runs
         mesh = load_mesh(args.mesh) if args.mesh else None
         init_backend(args.arch, "f32")
-        rows = validate(Path(args.out), args.presets, args.breaths, args.arch, mesh=mesh)
+        rows = validate(Path(args.out), args.presets, args.breaths, args.arch, mesh=mesh,
+                        overwrite=args.overwrite)
     except ValidationInterrupted as exc:
         where = (f"the tables of the {len(exc.done)} presets finished are in "
                  f"{Path(args.out).resolve()}, marked partial" if exc.done else
@@ -417,7 +418,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp.set_defaults(func=cmd_report)
     va = sub.add_parser("validate", help="run the presets against literature bands")
     va.add_argument("--out", default="runs/validation", type=_out_path,
-                    help="output folder (default runs/validation)")
+                    help="output folder (default runs/validation); one that holds an "
+                         "earlier validation is refused unless --overwrite")
+    va.add_argument("--overwrite", action="store_true",
+                    help="replace the earlier validation in --out")
     va.add_argument("--presets", nargs="+", help="only these presets (default: all)")
     va.add_argument("--mesh", help="mesh bundle (.npz) or surface file (default: the "
                                    "embedded procedural mesh)")

@@ -6,7 +6,8 @@ BodyParts3D diaphragm); its last complete breath is compared with the bands in
 ``validation.csv``, ``validation.md`` and ``validation.png`` (simulated values against
 their bands) into the output folder, and returns the rows. Every preset name is checked
 before the first one runs; Ctrl-C or SIGTERM writes the tables of the presets finished,
-marked partial, and raises :class:`ValidationInterrupted`.
+marked partial, and raises :class:`ValidationInterrupted`. A folder that holds an
+earlier validation is refused unless ``overwrite`` (:func:`check_validation_dir`).
 """
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_write, check_output_dir
+from .atomic import OutputError, atomic_write, check_output_dir
 from .config import PresetError, list_presets, load_preset
 from .lung import predicted_body_weight
 from .breaths import per_breath
@@ -96,12 +97,35 @@ def quantities(params, rows: list[dict]) -> dict:
             "peak_airway_cmH2O": max(paw) if lung_on and paw else float("nan")}
 
 
+#: what ``validate`` writes into its folder
+VALIDATION_FILES = ("validation.csv", "validation.md", "validation.png")
+
+
+def check_validation_dir(out, overwrite: bool = False) -> Path:
+    """Refuse, with an :class:`~taichi_diaphragm.atomic.OutputError` that says what to
+    change, an ``--out`` that cannot be written
+    (:func:`~taichi_diaphragm.atomic.check_output_dir`) or, unless ``overwrite``, one
+    that holds any of :data:`VALIDATION_FILES`: a new validation, perhaps of fewer
+    presets or cut short by Ctrl-C, would replace it. Other files are left alone
+    either way. Creates nothing; returns the path."""
+    out = check_output_dir(out, "--out")
+    found = [name for name in VALIDATION_FILES if (out / name).exists()]
+    if found and not overwrite:
+        raise OutputError(f"--out {out}: it holds an earlier validation "
+                          f"({', '.join(found)}); give another folder, or add --overwrite "
+                          "to replace it")
+    return out
+
+
 def validate(out: Path, presets: list[str] | None = None, breaths: int = 2,
-             arch: str = "cpu", progress=print, mesh=None) -> list[dict]:
+             arch: str = "cpu", progress=print, mesh=None,
+             overwrite: bool = False) -> list[dict]:
     """Run ``presets`` (default: all) for ``breaths`` breaths each on ``mesh`` (a
     :class:`~taichi_diaphragm.mesh.bundle.DiaphragmMesh`; default: the embedded one) and
-    write the tables and the plot, which name the mesh; returns the rows."""
-    out = check_output_dir(out, "--out")
+    write the tables and the plot, which name the mesh, into ``out``
+    (:func:`check_validation_dir`; ``overwrite`` replaces an earlier validation there);
+    returns the rows."""
+    out = check_validation_dir(out, overwrite)
     names = list(presets or list_presets())
     loaded = load_presets(names)
     mesh = mesh or default_mesh()

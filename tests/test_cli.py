@@ -354,6 +354,7 @@ def test_breaths_csv_and_report(quiet_run, tmp_path):
 
 def test_validate_runs_on_the_mesh_given(tmp_path, small_mesh):
     """`validate --mesh` runs the presets on that mesh and says so in validation.md; a
+    folder holding that validation is refused for the next unless --overwrite; a
     missing mesh file is refused before anything runs."""
     from taichi_diaphragm.mesh.bundle import DiaphragmMesh
 
@@ -364,6 +365,19 @@ def test_validate_runs_on_the_mesh_given(tmp_path, small_mesh):
     md = (tmp_path / "v" / "validation.md").read_text()
     assert f"Mesh: {mesh.name} ({mesh.n_vertices} vertices)." in md
     assert "| quiet_breathing | excursion_cm |" in md
+    # the folder now holds a validation: another is refused before it runs, unless
+    # --overwrite (here with a preset of its own)
+    r = cli("validate", "--arch", "cpu", "--mesh", small_mesh, "--presets", "deep_breathing",
+            "--breaths", 1, "--out", tmp_path / "v")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert "holds an earlier validation" in r.stderr and "--overwrite" in r.stderr
+    assert "validate: deep_breathing" not in r.stdout, "it ran before the check"
+    assert (tmp_path / "v" / "validation.md").read_text() == md
+    r = cli("validate", "--arch", "cpu", "--mesh", small_mesh, "--presets", "deep_breathing",
+            "--breaths", 1, "--out", tmp_path / "v", "--overwrite")
+    assert r.returncode in (0, 1) and "Traceback" not in r.stderr, r.stderr
+    md = (tmp_path / "v" / "validation.md").read_text()
+    assert "| deep_breathing | excursion_cm |" in md and "quiet_breathing" not in md
     r = cli("validate", "--mesh", tmp_path / "nope.ply", "--out", tmp_path / "w")
     assert r.returncode == 2 and "no such file" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "w").exists()
