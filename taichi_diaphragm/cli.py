@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -12,6 +13,7 @@ EXIT_BAD_INPUT = 2
 EXIT_DIVERGED = 3
 EXIT_WRITE_FAILED = 4
 EXIT_INTERRUPTED = 130  # Ctrl-C; SIGTERM gives 128 + 15 = 143
+EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE: the reader of stdout went away
 
 
 def _fail(msg: str, code: int = EXIT_BAD_INPUT) -> int:
@@ -477,10 +479,16 @@ def main(argv=None) -> int:
     try:
         return args.func(args)
     except KeyboardInterrupt:
-        # Ctrl-C before a command has taken over the signals (loading the mesh,
-        # compiling), when nothing has been written yet
+        # Ctrl-C before a command has taken over the signals (loading the modules or
+        # the mesh, compiling), when nothing has been written yet
         print("taichi-diaphragm: interrupted by the user (Ctrl-C)", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # what reads the output has gone (`taichi-diaphragm presets | head -3`): stop
+        # quietly, as a tool killed by SIGPIPE would; the interpreter's last flush of
+        # stdout must not fail again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
 
 
 if __name__ == "__main__":

@@ -275,6 +275,39 @@ def test_ctrl_c_before_a_run_takes_over_is_one_line_not_a_traceback(monkeypatch,
     assert "interrupted by the user (Ctrl-C)" in err and "Traceback" not in err
 
 
+def test_the_command_line_loads_the_simulator_only_for_a_command_that_needs_it():
+    """The package's names load their modules on first use (PEP 562): importing the
+    command line loads neither Taichi nor NumPy, so `--help` answers at once, without
+    Taichi's banner, and a Ctrl-C while a command loads them is main()'s one line."""
+    heavy = "{'taichi', 'numpy', 'scipy', 'trimesh'}"
+    r = subprocess.run([sys.executable, "-c", "import sys, taichi_diaphragm.cli; "
+                        f"print(sorted({heavy} & set(sys.modules)))"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert r.returncode == 0 and r.stdout.strip() == "[]", (r.stdout, r.stderr)
+    r = subprocess.run([sys.executable, "-m", "taichi_diaphragm", "--help"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert r.returncode == 0 and r.stdout.startswith("usage: taichi-diaphragm"), r
+    assert "[Taichi]" not in r.stdout + r.stderr
+    import taichi_diaphragm
+    from taichi_diaphragm.sim import Simulation
+
+    assert taichi_diaphragm.Simulation is Simulation and "Simulation" in dir(taichi_diaphragm)
+    with pytest.raises(AttributeError, match="no attribute 'Simulaton'"):
+        taichi_diaphragm.Simulaton
+
+
+def test_output_into_a_closed_pipe_ends_quietly():
+    """`taichi-diaphragm presets | head -1`: once the reader has gone, the command stops
+    with 141 (128 + SIGPIPE), as other tools do, and no BrokenPipeError traceback."""
+    proc = subprocess.Popen([sys.executable, "-m", "taichi_diaphragm", "presets"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=ROOT)
+    proc.stdout.close()  # before it writes its first line
+    err = proc.stderr.read()
+    assert proc.wait(timeout=60) == 141, err
+    assert "Traceback" not in err and "BrokenPipe" not in err, err
+
+
 def test_divergence_stops_cleanly_without_nan(tmp_path, small_mesh):
     p = tmp_path / "explode.yaml"
     p.write_text("solver:\n  max_strain: 0.05\nbreathing:\n  breath_force: 600\n")
