@@ -103,8 +103,9 @@ class SolverParams:
 
     dt: float = _p(0.005, 1e-6, 0.1, "s", "time step", lo_open=True)
     integrator: str = _p("verlet", unit="", choices=INTEGRATORS,
-                         doc="position Verlet (eqs. 42-43), symplectic Euler (eq. 41) "
-                             "or explicit Euler (for comparison only)")
+                         doc="position Verlet (eq. 42, with the velocity (x_n - x_{n-1}) "
+                             "/ dt rather than eq. 43's central difference), symplectic "
+                             "Euler (eq. 41) or explicit Euler (for comparison only)")
     viscosity: float = _p(0.1, 0.0, 1.0, "fraction of critical",
                           "viscous damping gamma_ij (eq. 25) as a fraction of each "
                           "spring's critical damping 2 sqrt(m_ij k_ij) (thesis Table 2: 0-1)")
@@ -115,8 +116,11 @@ class SolverParams:
                      "damping of absolute velocity by the surrounding viscera, "
                      "F = -drag m v (not in the thesis; 0 turns it off)")
     relaxation_factor: float = _p(1.5, 0.0, 2.0, "",
-                                  "Jacobi over-relaxation omega applied to the averaged "
-                                  "CDM correction", lo_open=True)
+                                  "over-relaxation omega of the constraint passes: the CDM "
+                                  "moves a vertex by omega times the average of its "
+                                  "corrections, Jacobi XPBD scales each edge's step by "
+                                  "omega / max(deg_i, deg_j), Gauss-Seidel XPBD by omega",
+                                  lo_open=True)
     spring_model: str = _p("hooke", choices=SPRING_MODELS,
                            doc="linear Hooke springs (eq. 24) or the Basafa nonlinear "
                                "spring (eq. 32)")
@@ -196,8 +200,9 @@ class AbdomenParams:
     """What lies under the diaphragm (not in the thesis; both may be set to 0)."""
 
     added_mass: float = _p(3.0, 0.0, 50.0, "kg",
-                           "abdominal contents moved with the diaphragm, spread over the "
-                           "free vertices by area; it dominates the inertia")
+                           "abdominal contents moved with the diaphragm, shared equally "
+                           "by the free vertices (model.Model.masses); it dominates the "
+                           "inertia")
     support_stiffness: float = _p(40.0, 0.0, 1e4, "Pa/mm",
                                   "elastic support of the abdominal contents and wall "
                                   "under the domes: each loaded vertex (top, and bottom "

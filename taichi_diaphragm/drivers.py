@@ -25,7 +25,7 @@ def _table1_extended() -> dict[int, tuple[float, float]]:
     """Table 1 extended to ribs 10-12 by a least-squares line through ribs 6-9.
 
     The table stops at rib 9; the costal attachment reaches rib 12. Both angles fall
-    with rib level in the table (beta by about 1.1 degrees a rib, alpha by about 0.2),
+    with rib level in the table (beta by about 1.0 degree a rib, alpha by about 0.2),
     as rotation falls with rib level in human CT (Wilson 1987, Beyer 2016), so the
     linear trend is continued, floored at 1 degree for the floating ribs.
     """
