@@ -31,10 +31,21 @@ class StabilityReport:
     ``dt_spring``: the thesis bound dt <= 2 sqrt(m/k) (appendix B) for the stiffest single
     spring, with m the pair's reduced mass, tightened for explicit damping of ratio
     zeta to (2/omega)(sqrt(1 + zeta^2) - zeta). Above it that spring alone is unstable.
-    ``dt_network``: the same for the assembled network, with omega^2 the largest
-    eigenvalue of M^-1/2 L M^-1/2, L the graph Laplacian weighted by k_ij on the free
-    vertices (an upper bound of the linearised 3D stiffness, since n n^T <= I), and the
-    same damping factor; below it every mode of the linearised step is stable.
+    ``dt_network``: the same for the assembled network. With the velocity
+    (x_n - x_{n-1}) / dt in the damping, the linearised step x_{n+1} = 2 x_n - x_{n-1}
+    - dt^2 K x_n - dt C (x_n - x_{n-1}) (mass-normalised K and C, both symmetric and
+    >= 0) can leave the unit circle only through z = -1, so it is stable while
+    4 I - dt^2 K - 2 dt C stays positive definite. Its bound here is the root of
+    dt^2 lambda_K + 2 dt lambda_C = 4 (:func:`_max_network_eigenvalue`): lambda_K the
+    largest eigenvalue of K (the springs' k_ij n n^T at rest), lambda_C that of C (the
+    viscous gamma_ij I and the axial delta_ij n n^T, eqs. 25-26, plus the drag); as
+    lambda_max(dt^2 K + 2 dt C) <= dt^2 lambda_K + 2 dt lambda_C, every mode of the
+    linearised step is stable below it. For one spring it is ``dt_spring``. A mode
+    that many springs share takes the damping of all of them: on a vertex with six
+    springs along one line its damping ratio is sqrt 6 times each spring's, and the
+    single-spring factor (sqrt(1 + zeta^2) - zeta) had put the bound 32% too high
+    (``tests/test_spring.py``); on the 6k mesh at viscosity 1 it said 2.9 ms where the
+    step runs away above 1.4 ms.
     """
 
     dt: float
@@ -57,36 +68,82 @@ class StabilityReport:
         return self.dt if self.dt <= limit else float(f"{limit:.2g}")
 
 
-def _max_network_eigenvalue(model: Model, k: np.ndarray, mass: np.ndarray) -> float:
-    """Largest eigenvalue of M^-1/2 L M^-1/2 on the free vertices (1/s^2)."""
-    import scipy.sparse as sp
-    from scipy.sparse.linalg import ArpackNoConvergence, eigsh
+def _max_network_eigenvalue(model: Model, axial: np.ndarray, mass: np.ndarray,
+                            isotropic: np.ndarray | None = None) -> float:
+    """Largest eigenvalue of M^-1/2 A M^-1/2 on the free vertices' 3D displacements u,
+    A u = sum over the edges ij of (a_ij n n^T + b_ij I)(u_i - u_j) at i and its
+    negative at j (u = 0 on attachments), n the rest direction of the edge, a_ij
+    ``axial`` and b_ij ``isotropic`` (None: 0): the linearised stiffness at rest for
+    the springs' k (1/s^2), or the damping for the dampers' coefficients (kg/s, 1/s).
+    Applied edge by edge, so it needs the memory of the edges, not of a matrix."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigsh
 
     free = model.free
-    idx = -np.ones(model.n_vertices, np.int64)
-    idx[free] = np.arange(int(free.sum()))
     n = int(free.sum())
-    if n == 0 or not np.any(k > 0):
+    b = np.zeros_like(axial) if isotropic is None else isotropic
+    if n == 0 or not np.any((axial > 0) | (b > 0)):
         return 0.0
     i, j = model.edges[:, 0], model.edges[:, 1]
-    diag = np.zeros(model.n_vertices)
-    np.add.at(diag, i, k)
-    np.add.at(diag, j, k)
-    both = free[i] & free[j]
+    x = model.rest_positions
+    nv = (x[i] - x[j]) / model.rest_length[:, None]
+    idx = -np.ones(model.n_vertices, np.int64)
+    idx[free] = np.arange(n)
+    # incidence (E, n): +1 at a free i, -1 at a free j, so B u = u_i - u_j
+    rows = np.r_[np.flatnonzero(free[i]), np.flatnonzero(free[j])]
+    cols = np.r_[idx[i[free[i]]], idx[j[free[j]]]]
+    vals = np.r_[np.ones(int(free[i].sum())), -np.ones(int(free[j].sum()))]
+    inc = csr_matrix((vals, (rows, cols)), shape=(len(i), n))
     s = 1.0 / np.sqrt(mass[free])
-    rows = np.r_[idx[i[both]], idx[j[both]], np.arange(n)]
-    cols = np.r_[idx[j[both]], idx[i[both]], np.arange(n)]
-    vals = np.r_[-k[both], -k[both], diag[free]]
-    a = sp.csr_matrix((vals * s[rows] * s[cols], (rows, cols)), shape=(n, n))
+    inc_t = inc.T.tocsr()
+
+    def apply(y):
+        u = y.reshape(n, 3) * s[:, None]
+        du = inc @ u
+        t = b[:, None] * du + (axial * np.einsum("ec,ec->e", nv, du))[:, None] * nv
+        return ((inc_t @ t) * s[:, None]).ravel()
+
+    diag = np.zeros(model.n_vertices)
+    np.add.at(diag, i, axial + b)
+    np.add.at(diag, j, axial + b)
     gershgorin = float(np.max(2.0 * diag[free] / mass[free]))
-    if n < 500:
-        return float(np.linalg.eigvalsh(a.toarray())[-1])
+    if 3 * n < 1500:
+        dense = np.column_stack([apply(e) for e in np.eye(3 * n)])
+        return float(np.linalg.eigvalsh(0.5 * (dense + dense.T))[-1])
+    op = LinearOperator((3 * n, 3 * n), matvec=apply, dtype=float)
+    tol = 1e-2  # a Ritz value within 1% (times 1 + tol above): 0.8 s at 60k, 8 s at 1e-4
     try:
-        lam = float(eigsh(a, k=1, which="LA", tol=1e-4, return_eigenvectors=False,
-                          maxiter=5000)[0])
+        v0 = np.random.default_rng(0).standard_normal(3 * n)  # the same bound every time
+        lam = float(eigsh(op, k=1, which="LA", tol=tol, ncv=8, v0=v0,
+                          return_eigenvectors=False, maxiter=5000)[0])
     except ArpackNoConvergence:
         return gershgorin
-    return min(gershgorin, lam * 1.001)
+    return min(gershgorin, lam * (1.0 + tol))
+
+
+#: the last :func:`_network_eigenvalues`: (model, key, value); a check on every change
+#: of a slider that leaves them alone (the load, the ribs) reuses them
+_LAST_EIGENVALUES: list = [None, None, None]
+
+
+def _network_eigenvalues(model: Model, params: Params, k: np.ndarray, edge_mass: np.ndarray,
+                         mass: np.ndarray) -> tuple[float, float]:
+    """(lambda_K, lambda_C without the drag) of :class:`StabilityReport`'s network
+    bound, for the springs' ``k`` and the dampers gamma + delta =
+    (viscosity + spring_damping) 2 sqrt(m_ij k_ij) (:func:`_max_network_eigenvalue`);
+    the last ones are kept for the same model and the same tissues and damping."""
+    s, t = params.solver, params.tissues
+    key = (s.viscosity, s.spring_damping, params.abdomen.added_mass,
+           *((x.modulus, x.thickness, x.density) for x in (t.muscle, t.tendon)))
+    if _LAST_EIGENVALUES[0] is model and _LAST_EIGENVALUES[1] == key:
+        return _LAST_EIGENVALUES[2]
+    lam = _max_network_eigenvalue(model, k, mass)
+    crit = 2.0 * np.sqrt(edge_mass * k)  # each spring's critical damping, kg/s
+    lam_c = (_max_network_eigenvalue(model, s.spring_damping * crit, mass,
+                                     s.viscosity * crit)
+             if s.viscosity + s.spring_damping > 0 else 0.0)
+    _LAST_EIGENVALUES[:] = [model, key, (lam, lam_c)]
+    return lam, lam_c
 
 
 def time_step_report(model: Model, params: Params) -> StabilityReport:
@@ -101,11 +158,11 @@ def time_step_report(model: Model, params: Params) -> StabilityReport:
     moving = model.free[model.edges[:, 0]] | model.free[model.edges[:, 1]]
     bound = np.where(moving, bound, np.inf)  # an edge between two attachments never moves
     worst = int(np.argmin(bound))
-    lam = _max_network_eigenvalue(model, k, mass)
-    damping_factor = math.sqrt(1 + zeta ** 2) - zeta
-    dt_net = 2.0 / math.sqrt(lam) * damping_factor if lam > 0 else math.inf
-    if s.drag > 0:  # explicit drag: dt drag < 2
-        dt_net = min(dt_net, 2.0 / s.drag)
+    lam, lam_c = _network_eigenvalues(model, params, k, m, mass)
+    lam_c += s.drag
+    # the positive root of dt^2 lam + 2 dt lam_c = 4 (explicit drag alone: dt drag < 2)
+    dt_net = 4.0 / (lam_c + math.sqrt(lam_c ** 2 + 4.0 * lam)) if lam > 0 or lam_c > 0 \
+        else math.inf
     return StabilityReport(dt=s.dt, dt_spring=float(bound[worst]), dt_network=dt_net,
                            stiffest_tissue=TISSUE_NAMES[int(model.edge_tissue[worst])],
                            stiffest_k=float(k[worst]), stiffest_mass=float(m[worst]))

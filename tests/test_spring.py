@@ -194,6 +194,55 @@ def test_network_bound_warns_for_a_chain():
     assert any("may be unstable" in w for w in warnings), warnings
 
 
+def star_model(n_springs: int):
+    """A free vertex of mass M at the origin on ``n_springs`` springs of stiffness K
+    along X to fixed vertices at +-L0, +-2 L0, ...: one mode along X of omega^2 =
+    n K / M, whose springs' dampers all act on it."""
+    ends = [[s * L0 * (1 + r // 2), 0.0, 0.0] for r, s in
+            zip(range(n_springs), [1, -1] * n_springs)]
+    x = np.array([[0.0, 0.0, 0.0]] + ends)
+    return model_from_springs(x, [[0, 1 + r] for r in range(n_springs)],
+                              mass=[M] * (n_springs + 1),
+                              kinematic=[False] + [True] * n_springs)
+
+
+def test_network_bound_counts_the_damping_of_all_springs_on_a_mode():
+    """Six springs on one vertex, each damped at 0.1 + 0.1 of its own critical damping
+    2 sqrt(M K): the mode along X has omega = sqrt(6 K / M) and the damping of all six,
+    a ratio of sqrt(6) x 0.2 = 0.49, not 0.2. With Verlet and the velocity
+    (x_n - x_{n-1}) / dt in the damping, it is stable only for dt < (2 / omega)
+    (sqrt(1 + zeta^2) - zeta). A dt between that and the bound with zeta = 0.2 was
+    accepted without a warning, and the vertex ran away."""
+    n = 6
+    omega = math.sqrt(n * K / M)
+    zeta = math.sqrt(n) * 0.2
+    exact = 2.0 / omega * (math.sqrt(1 + zeta ** 2) - zeta)
+    p = bare_params(1.18 * exact)  # under the old bound, 1.32 x exact
+    p.solver.viscosity = p.solver.spring_damping = 0.1
+    warnings: list = []
+    sim = Simulation(star_model(n), p, arch="cpu", precision="f64",
+                     warn=warnings.append)
+    assert sim.stability.dt_network == pytest.approx(exact, rel=1e-6), (
+        f"network bound {sim.stability.dt_network:.4g} s, exact {exact:.4g} s")
+    assert any("may be unstable" in w for w in warnings), warnings
+    lighter = copy.deepcopy(p)
+    lighter.solver.viscosity = 0.0  # zeta sqrt(6) x 0.1: the bound rises again
+    zeta_light = math.sqrt(n) * 0.1
+    assert time_step_report(sim.model, lighter).dt_network == pytest.approx(
+        2.0 / omega * (math.sqrt(1 + zeta_light ** 2) - zeta_light), rel=1e-6)
+    x = np.array([[0.1, 0.0, 0.0]] + [list(r) for r in sim.model.rest_positions[1:]])
+    sim.solver.load_state(x, x, np.zeros_like(x))
+    sim._save_good()
+    with pytest.raises(SimulationDiverged):  # above the bound it does run away
+        sim.step(200)
+    p.solver.dt = 0.98 * exact  # and just under it, it settles
+    sim = Simulation(star_model(n), p, arch="cpu", precision="f64",
+                     warn=warnings.append)
+    sim.solver.load_state(x, x, np.zeros_like(x))
+    sim.step(2000)
+    assert abs(sim.positions()[0, 0]) < 1e-3
+
+
 @pytest.mark.parametrize("instant", [True, False])
 def test_set_params_refuses_unstable_dt(instant):
     good = bare_params(0.5 * DT_BOUND)
