@@ -207,7 +207,9 @@ class AbdomenParams:
                                   "elastic support of the abdominal contents and wall "
                                   "under the domes: each loaded vertex (top, and bottom "
                                   "linked to it) is pulled back to rest with "
-                                  "k (A_i / 2) (x_i - x_i^rest)")
+                                  "k (A_i / 2) (x_i - x_i^rest), A_i its area faded in "
+                                  "from the attachments (all of it on the bottom sheet "
+                                  "with solver.pressures: faces)")
     support_stiffening: float = _p(120.0, 0.0, 1e4, "mm",
                                    "the support stiffens with displacement d as "
                                    "k (1 + (d / d0)^2), d0 this length (0: linear): the "

@@ -39,7 +39,9 @@ class Model:
     edge_geometry: np.ndarray    # (E,) float64: k_e / (E t), see TissueParams
     added_share: np.ndarray      # (N,) float64: 1 / (number of free vertices) if free, else 0
     free: np.ndarray             # (N,) bool: not an attachment (dynamic)
-    support_area_m2: np.ndarray  # (N,) float64: half the area (m^2) of loaded vertices, else 0
+    support_area_m2: np.ndarray  # (N,) float64: the area (m^2, tapered) the abdomen bears on:
+    #   'wall' half a loaded vertex's (top, and bottom linked to it), 'faces' a bottom one's
+    #   whole, one sheet a top one's whole (build_model); else 0
     support_normal: np.ndarray   # (N, 3) float64: unit rest normal towards the abdomen there
     adj_ptr: np.ndarray          # (N+1,) int32
     adj_edge: np.ndarray         # (2E,) int32
