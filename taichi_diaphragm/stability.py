@@ -209,14 +209,21 @@ def edge_strains(model: Model, x: np.ndarray) -> np.ndarray:
     return np.where(model.free[a] | model.free[b], strain, 0.0)
 
 
+#: a runaway edge shorter than this fraction of the median edge is a sliver
+#: (:func:`describe_divergence`)
+SHORT_EDGE_FRACTION = 0.1
+
+
 def describe_divergence(model: Model, params: Params, report: StabilityReport,
                         x: np.ndarray, strain: float) -> tuple[str, str]:
     """(what, fix) for :class:`SimulationDiverged`, from the positions ``x`` that failed
     the health check with largest edge strain ``strain`` (inf: not finite); the strain
     reported is that of the worst edge in ``x`` (:func:`edge_strains`).
 
-    A runaway strain names its edge. Where that edge ends on an attachment and dt is
-    within the stability bound (and the integrator is not explicit Euler, unstable at
+    A runaway strain names its edge. Where that edge is a sliver (under
+    :data:`SHORT_EDGE_FRACTION` of the median edge) and dt is within the stability
+    bound, a small stretch is a large strain, and the mesh wants remeshing. Where it
+    ends on an attachment and dt is within the stability bound (and the integrator is not explicit Euler, unstable at
     any dt), the step is most likely not diverging: the attachments' prescribed motion
     and the load pull the wall apart there, and a smaller dt would not help."""
     s = params.solver
@@ -239,6 +246,16 @@ def describe_divergence(model: Model, params: Params, report: StabilityReport,
     attached = [REGION_NAMES[int(model.region[v])] for v in (i, j) if not model.free[v]]
     stable = s.dt <= min(report.dt_spring, report.dt_network) \
         and s.integrator != "explicit_euler"
+    rest, typical = float(model.rest_length[e]), float(np.median(model.rest_length))
+    if stable and rest < SHORT_EDGE_FRACTION * typical:
+        return what, (
+            f"That edge is {rest:.2g} mm long at rest, {typical / rest:.0f} times shorter "
+            f"than the median edge ({typical:.2g} mm), so its strain is a stretch of only "
+            f"{strains[e] * rest:.2g} mm; dt is within the stability bound. Such slivers "
+            "come from a surface that was not remeshed. Fix: prepare the mesh first "
+            "(taichi-diaphragm mesh prepare FILE --out BUNDLE.npz, which remeshes it to "
+            "even edges; README 'Preparing anatomical meshes') and run on the bundle, or "
+            "raise solver.max_strain (at most 10).")
     if not (attached and stable):
         return what, generic
     return what, (

@@ -411,3 +411,36 @@ def test_a_strain_at_an_attachment_within_the_dt_bound_is_blamed_on_the_motion()
     assert "(muscle) to vertex" in what and fix.startswith("Fix: lower solver.dt")
     y[0] = np.nan
     assert describe_divergence(m, p, rep, y, math.inf)[0] == "non-finite positions (NaN or Inf)"
+
+
+def test_a_runaway_sliver_within_the_dt_bound_points_to_remeshing():
+    """describe_divergence: a runaway edge a twentieth of the median edge long (as on an
+    unprepared BodyParts3D surface, where a 0.29 mm edge among 5.5 mm ones ran away at
+    strain 4 after a 1.2 mm stretch) says so and points to `mesh prepare`, not to a
+    smaller dt; the same stretch on an ordinary edge still gets the usual fix."""
+    import dataclasses
+
+    from taichi_diaphragm import regions as R
+    from taichi_diaphragm.config import load_preset
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+    from taichi_diaphragm.model import build_model
+    from taichi_diaphragm.stability import describe_divergence
+
+    m = build_model(generate_diaphragm(500, link=False))
+    p = load_preset("quiet_breathing")
+    rep = time_step_report(m, p)
+    a, b = m.edges[:, 0], m.edges[:, 1]
+    e = int(np.flatnonzero(m.free[a] & m.free[b] & (m.region[a] == R.MUSCLE)
+                           & (m.region[b] == R.MUSCLE))[0])
+    typical = float(np.median(m.rest_length))
+    rest = m.rest_length.copy()
+    rest[e] = typical / 20.0
+    sliver = dataclasses.replace(m, rest_length=rest)
+    x = m.rest_positions.copy()
+    x[a[e]] = x[b[e]] + 5.0 * rest[e] * (x[a[e]] - x[b[e]]) / m.rest_length[e]  # strain 4
+    what, fix = describe_divergence(sliver, p, rep, x, 4.0)
+    assert what.startswith("runaway strain 4 > solver.max_strain")
+    assert "20 times shorter than the median edge" in fix, fix
+    assert "mesh prepare" in fix and "lower solver.dt" not in fix
+    _, fix = describe_divergence(m, p, rep, x, 4.0)
+    assert fix.startswith("Fix: lower solver.dt")
