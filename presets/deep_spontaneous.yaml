@@ -4,16 +4,14 @@ breathing:
   period: 10.0
   waveform: physiological
   ie_ratio: 1.5
-  bucket: 6.0
-  pump: 6.3
-  sternal_forward: 6.0
-  sternal_up: 4.0
-solver:
-  # a 5 cm descent stretches the short anterior muscle next to the sternum to a strain
-  # of 7.0 on the default mesh and 8.7 on the BodyParts3D 6k one (the thesis's buckling
-  # artefact, section 10.1; less without the through-thickness element, which keeps the
-  # sheets from slipping through each other)
-  max_strain: 10.0
+  # the chest wall of `spontaneous`: with the lung model the ribs and the sternum follow
+  # the lung volume, these angles and shifts at 0.5 L and up to 3 times them from 1.5 L,
+  # so at this breath's 2.35 L rib 9 turns 6 / 6 degrees (thesis Table 1's maximum) and
+  # rib 7 7.9 / 6.3 (Wilson 1987, FRC to TLC: about 10 / 7)
+  bucket: 2.0
+  pump: 2.0
+  sternal_forward: 1.5
+  sternal_up: 1.0
 ventilation:
   mode: spontaneous
   muscle_pressure: 24.0

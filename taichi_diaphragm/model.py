@@ -226,8 +226,9 @@ COLUMN_VOLUME_FLOOR = 0.2
 #: how many times a sweep holds the attached columns at the floor after all the columns
 #: (:meth:`Model.attached_columns`). Two columns that need their shared corner on
 #: opposite sides meet only in a narrow wedge, which alternating projections approach
-#: pass by pass: deep_spontaneous's worst column kept -0.11 V0 after one pass, 0.13
-#: after two, 0.16 after three (default mesh, every 5 steps)
+#: pass by pass: deep_spontaneous's worst column, when that preset turned the ribs three
+#: times thesis Table 1's maxima, kept -0.11 V0 after one pass, 0.13 after two, 0.16
+#: after three (default mesh, every 5 steps)
 ATTACHED_FLOOR_PASSES = 2
 #: the counts of attached corners that :meth:`Model.attached_columns` lists, in its order
 ATTACHED_CORNERS = (3, 2, 1)

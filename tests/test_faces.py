@@ -158,11 +158,12 @@ def test_deep_inspiration_stops_the_columns_at_the_volume_floor(preset):
     """The deep presets on the default mesh, through their peak (steps 380-800 of 2,000),
     every 5 steps: the contraction folds the wall at the costal attachments, where a
     column may have three of its corners on a rib. Those columns are squeezed against
-    the volume floor and stop there, or a little under it where two of them need their
-    shared corner on opposite sides (deep_spontaneous: 0.13 V0). Without the floor one
-    turned inside out in deep_breathing, to -0.02 of its volume, and three in
-    deep_spontaneous, to -1.12; with the floor but without the attached columns' passes,
-    one still turned in deep_spontaneous, to -0.39, and with one pass to -0.11."""
+    the volume floor and stop there (both: 0.200 V0), or a little under it where two of
+    them need their shared corner on opposite sides (deep_spontaneous, when it turned
+    the ribs three times Table 1's maxima: 0.13 V0). Without the floor one turned inside
+    out in deep_breathing, to -0.02 of its volume, and three in that deep_spontaneous,
+    to -1.12; with the floor but without the attached columns' passes, one still
+    turned there, to -0.39, and with one pass to -0.11."""
     from taichi_diaphragm import default_mesh
 
     mesh = default_mesh()

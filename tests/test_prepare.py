@@ -238,10 +238,11 @@ def test_without_bones_and_lungs_falls_back_to_geometry():
 
 def test_deep_spontaneous_runs_through_its_peak_on_the_real_mesh(prepared):
     """deep_spontaneous on the prepared 6k mesh, one breath: at peak inspiration the
-    muscle next to the sternum stretches to a strain of about 8.7 (the thesis's
-    buckling artefact), under the preset's limit of 10, and by the end of the breath
-    the largest strain is back under 1. No column turns inside out (measured: none
-    under 0.17 of its volume; -0.83 before the attached columns' passes)."""
+    muscle next to the sternum stretches to a strain of about 2.2, under the limit of
+    4 (8.7 when the preset turned the ribs three times Table 1's maxima, the sternum
+    moving 18 mm), and by the end of the breath the largest strain is back under 1. No
+    column turns inside out (measured: none under 0.36 of its volume; -0.83 before the
+    attached columns' passes, with those ribs)."""
     from taichi_diaphragm.config import load_preset
     from taichi_diaphragm.model import COLUMN_VOLUME_FLOOR
     from taichi_diaphragm.sim import Simulation
@@ -260,7 +261,7 @@ def test_deep_spontaneous_runs_through_its_peak_on_the_real_mesh(prepared):
         v = np.einsum("ij,ij->i", q[:, 1] - q[:, 0],
                       np.cross(q[:, 2] - q[:, 0], q[:, 3] - q[:, 0])) / 6.0
         lowest = min(lowest, float((v / m.column_volume).min()))
-    assert 5.0 < peak < p.solver.max_strain, peak
+    assert 1.0 < peak < p.solver.max_strain, peak
     assert edge_strains(m, x).max() < 1.0
     assert lowest > 0.5 * COLUMN_VOLUME_FLOOR, f"a column kept {lowest:.3f} of its volume"
 
