@@ -192,8 +192,8 @@ class AttachmentAxes:
         top_z = rest[near, 2].max() if near.any() else rest[:, 2].max()
         bucket_point = np.array([centre_xy[0], centre_xy[1], top_z])
         lumbar = region == R.LUMBAR
-        z_l1 = rest[lumbar, 2].min() if lumbar.any() else rest[:, 2].min()
-        z_t12 = z_l1 + 60.0  # crura tips lie about 60 mm below T12 (BodyParts3D README)
+        z_crura_tip = rest[lumbar, 2].min() if lumbar.any() else rest[:, 2].min()
+        z_t12 = z_crura_tip + 60.0  # crura tips lie about 60 mm below T12 (BodyParts3D README)
         y_spine = rest[:, 1].max()
         pump_point, pump_dir, bucket_dir = {}, {}, {}
         for rid in R.COSTAL_IDS:
