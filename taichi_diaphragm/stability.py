@@ -68,82 +68,116 @@ class StabilityReport:
         return self.dt if self.dt <= limit else float(f"{limit:.2g}")
 
 
-def _max_network_eigenvalue(model: Model, axial: np.ndarray, mass: np.ndarray,
-                            isotropic: np.ndarray | None = None) -> float:
-    """Largest eigenvalue of M^-1/2 A M^-1/2 on the free vertices' 3D displacements u,
-    A u = sum over the edges ij of (a_ij n n^T + b_ij I)(u_i - u_j) at i and its
-    negative at j (u = 0 on attachments), n the rest direction of the edge, a_ij
-    ``axial`` and b_ij ``isotropic`` (None: 0): the linearised stiffness at rest for
-    the springs' k (1/s^2), or the damping for the dampers' coefficients (kg/s, 1/s).
-    Applied edge by edge, so it needs the memory of the edges, not of a matrix."""
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigsh
+def _edge_operators(model: Model, mass: np.ndarray, coefficients) -> list:
+    """For each (a, b) of per-edge ``coefficients`` (None: 0), the sparse 3n x 3n matrix
+    M^-1/2 A M^-1/2 on the free vertices' 3D displacements u, A u = sum over the edges
+    ij of (a_ij n n^T + b_ij I)(u_i - u_j) at i and its negative at j (u = 0 on
+    attachments), n the rest direction of the edge: the linearised stiffness at rest
+    for the springs' k (1/s^2), or the damping for the dampers' coefficients (kg/s,
+    1/s). A = G^T W G, G the incidence of the edges on the free vertices (x I_3) and W
+    their 3 x 3 blocks."""
+    from scipy.sparse import csr_matrix, diags, identity, kron
 
     free = model.free
     n = int(free.sum())
-    b = np.zeros_like(axial) if isotropic is None else isotropic
-    if n == 0 or not np.any((axial > 0) | (b > 0)):
-        return 0.0
     i, j = model.edges[:, 0], model.edges[:, 1]
     x = model.rest_positions
     nv = (x[i] - x[j]) / model.rest_length[:, None]
     idx = -np.ones(model.n_vertices, np.int64)
     idx[free] = np.arange(n)
-    # incidence (E, n): +1 at a free i, -1 at a free j, so B u = u_i - u_j
+    # incidence (E, n): +1 at a free i, -1 at a free j, so G u = u_i - u_j
     rows = np.r_[np.flatnonzero(free[i]), np.flatnonzero(free[j])]
     cols = np.r_[idx[i[free[i]]], idx[j[free[j]]]]
     vals = np.r_[np.ones(int(free[i].sum())), -np.ones(int(free[j].sum()))]
-    inc = csr_matrix((vals, (rows, cols)), shape=(len(i), n))
-    s = 1.0 / np.sqrt(mass[free])
-    inc_t = inc.T.tocsr()
+    g = kron(csr_matrix((vals, (rows, cols)), shape=(len(i), n)), identity(3), "csr")
+    s = diags(np.repeat(1.0 / np.sqrt(mass[free]), 3))
+    e3 = 3 * np.arange(len(i))
+    block_rows = (e3[:, None, None] + np.arange(3)[None, :, None]).repeat(3, 2).ravel()
+    block_cols = (e3[:, None, None] + np.arange(3)[None, None, :]).repeat(3, 1).ravel()
+    out = []
+    for a, b in coefficients:
+        a = np.zeros(len(i)) if a is None else a
+        b = np.zeros(len(i)) if b is None else b
+        blocks = a[:, None, None] * nv[:, :, None] * nv[:, None, :] \
+            + b[:, None, None] * np.eye(3)[None]
+        w = csr_matrix((blocks.ravel(), (block_rows, block_cols)), shape=(3 * len(i),) * 2)
+        out.append((s @ (g.T @ w @ g) @ s).tocsr())
+    return out
 
-    def apply(y):
-        u = y.reshape(n, 3) * s[:, None]
-        du = inc @ u
-        t = b[:, None] * du + (axial * np.einsum("ec,ec->e", nv, du))[:, None] * nv
-        return ((inc_t @ t) * s[:, None]).ravel()
 
-    diag = np.zeros(model.n_vertices)
-    np.add.at(diag, i, axial + b)
-    np.add.at(diag, j, axial + b)
-    gershgorin = float(np.max(2.0 * diag[free] / mass[free]))
-    if 3 * n < 1500:
-        dense = np.column_stack([apply(e) for e in np.eye(3 * n)])
-        return float(np.linalg.eigvalsh(0.5 * (dense + dense.T))[-1])
-    op = LinearOperator((3 * n, 3 * n), matvec=apply, dtype=float)
-    tol = 1e-2  # a Ritz value within 1% (times 1 + tol above): 0.8 s at 60k, 8 s at 1e-4
+def _largest_eigenvalue(a) -> float:
+    """Largest eigenvalue of the symmetric sparse matrix ``a`` (>= 0), from above: a
+    Ritz value within 1% times 1.01 (8 s at 60k vertices at 1e-4), the Gershgorin
+    bound if that is lower or ARPACK fails; dense below 1,500 rows."""
+    from scipy.sparse.linalg import ArpackNoConvergence, eigsh
+
+    if a.shape[0] == 0 or a.nnz == 0:
+        return 0.0
+    gershgorin = float(np.max(np.abs(a).sum(axis=1)))
+    if a.shape[0] < 1500:
+        return float(np.linalg.eigvalsh(a.toarray())[-1])
+    tol = 1e-2
     try:
-        v0 = np.random.default_rng(0).standard_normal(3 * n)  # the same bound every time
-        lam = float(eigsh(op, k=1, which="LA", tol=tol, ncv=8, v0=v0,
+        v0 = np.random.default_rng(0).standard_normal(a.shape[0])  # the same every time
+        lam = float(eigsh(a, k=1, which="LA", tol=tol, ncv=8, v0=v0,
                           return_eigenvectors=False, maxiter=5000)[0])
     except ArpackNoConvergence:
         return gershgorin
     return min(gershgorin, lam * (1.0 + tol))
 
 
-#: the last :func:`_network_eigenvalues`: (model, key, value); a check on every change
-#: of a slider that leaves them alone (the load, the ribs) reuses them
-_LAST_EIGENVALUES: list = [None, None, None]
+def _max_network_eigenvalue(model: Model, axial: np.ndarray, mass: np.ndarray,
+                            isotropic: np.ndarray | None = None) -> float:
+    """Largest eigenvalue of :func:`_edge_operators`'s matrix for a_ij = ``axial`` and
+    b_ij = ``isotropic``."""
+    return _largest_eigenvalue(_edge_operators(model, mass, [(axial, isotropic)])[0])
 
 
-def _network_eigenvalues(model: Model, params: Params, k: np.ndarray, edge_mass: np.ndarray,
-                         mass: np.ndarray) -> tuple[float, float]:
-    """(lambda_K, lambda_C without the drag) of :class:`StabilityReport`'s network
-    bound, for the springs' ``k`` and the dampers gamma + delta =
-    (viscosity + spring_damping) 2 sqrt(m_ij k_ij) (:func:`_max_network_eigenvalue`);
-    the last ones are kept for the same model and the same tissues and damping."""
-    s, t = params.solver, params.tissues
-    key = (s.viscosity, s.spring_damping, params.abdomen.added_mass,
-           *((x.modulus, x.thickness, x.density) for x in (t.muscle, t.tendon)))
-    if _LAST_EIGENVALUES[0] is model and _LAST_EIGENVALUES[1] == key:
-        return _LAST_EIGENVALUES[2]
-    lam = _max_network_eigenvalue(model, k, mass)
-    crit = 2.0 * np.sqrt(edge_mass * k)  # each spring's critical damping, kg/s
-    lam_c = (_max_network_eigenvalue(model, s.spring_damping * crit, mass,
-                                     s.viscosity * crit)
-             if s.viscosity + s.spring_damping > 0 else 0.0)
-    _LAST_EIGENVALUES[:] = [model, key, (lam, lam_c)]
-    return lam, lam_c
+class _NetworkEigenvalues:
+    """lambda_K, and lambda_C without the drag, of :class:`StabilityReport`'s network
+    bound, for the springs' k_e = (E t) g_e and the dampers gamma + delta = (viscosity
+    + spring_damping) 2 sqrt(m_e k_e).
+
+    k is linear in each tissue's E t, and the critical damping in its square root, so
+    K = sum over the tissues of (E t) K_tissue and the damping's axial and isotropic
+    parts are sums of sqrt(E t) times theirs, for matrices (:func:`_edge_operators`)
+    that depend on the masses only. Those are kept for the last model, thicknesses,
+    densities and added mass; a check after a change of modulus or damping then costs
+    one or two sparse eigenvalues (tens of ms at 6k vertices, where the matrices take
+    a quarter of a second), and one after any other change (the load, the ribs) none.
+    """
+
+    def __init__(self):
+        self._model = self._key = self._last = None
+
+    def __call__(self, model: Model, params: Params, edge_mass: np.ndarray,
+                 mass: np.ndarray) -> tuple[float, float]:
+        s, t = params.solver, params.tissues
+        tissues = (t.muscle, t.tendon)  # in the order of TISSUE_NAMES
+        key = (params.abdomen.added_mass, *((x.thickness, x.density) for x in tissues))
+        if self._model is not model or self._key != key:
+            ops = []
+            for tissue in range(len(tissues)):
+                g = np.where(model.edge_tissue == tissue, model.edge_geometry, 0.0)
+                crit = 2.0 * np.sqrt(edge_mass * g)  # critical damping at E t = 1
+                ops.append(_edge_operators(model, mass, [(g, None), (crit, None),
+                                                         (None, crit)]))
+            self._ops, self._model, self._key, self._last = ops, model, key, None
+        et = tuple(x.membrane_stiffness for x in tissues)
+        damping = (s.spring_damping, s.viscosity)
+        if self._last is None or self._last[0] != et:
+            lam_k = _largest_eigenvalue(sum(e * ops[0] for e, ops in zip(et, self._ops)))
+            self._last = (et, lam_k, None, None)
+        if self._last[2] != damping:
+            lam_c = _largest_eigenvalue(sum(
+                math.sqrt(e) * (s.spring_damping * ops[1] + s.viscosity * ops[2])
+                for e, ops in zip(et, self._ops))) if sum(damping) > 0 else 0.0
+            self._last = (et, self._last[1], damping, lam_c)
+        return self._last[1], self._last[3]
+
+
+#: the last model's :class:`_NetworkEigenvalues`
+_network_eigenvalues = _NetworkEigenvalues()
 
 
 def time_step_report(model: Model, params: Params) -> StabilityReport:
@@ -158,7 +192,7 @@ def time_step_report(model: Model, params: Params) -> StabilityReport:
     moving = model.free[model.edges[:, 0]] | model.free[model.edges[:, 1]]
     bound = np.where(moving, bound, np.inf)  # an edge between two attachments never moves
     worst = int(np.argmin(bound))
-    lam, lam_c = _network_eigenvalues(model, params, k, m, mass)
+    lam, lam_c = _network_eigenvalues(model, params, m, mass)
     lam_c += s.drag
     # the positive root of dt^2 lam + 2 dt lam_c = 4 (explicit drag alone: dt drag < 2)
     dt_net = 4.0 / (lam_c + math.sqrt(lam_c ** 2 + 4.0 * lam)) if lam > 0 or lam_c > 0 \
