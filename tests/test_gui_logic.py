@@ -202,7 +202,10 @@ def test_no_display_message(monkeypatch):
     assert x_server_listens("localhost:4093.0") is False
     with pytest.raises(NoDisplay, match="ssh -X tunnel"):
         check_display()
-    assert x_server_listens("not a display") is None  # left to GLFW
+    assert x_server_listens("not a display") is None
+    monkeypatch.setenv("DISPLAY", "not a display")
+    with pytest.raises(NoDisplay, match="not an X display name: it is HOST:NUMBER"):
+        check_display()
 
 
 def test_float32_round_trip_of_a_slider_is_no_edit():

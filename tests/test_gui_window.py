@@ -496,6 +496,18 @@ def test_sigterm_ends_the_session_with_its_dump_written(display, tmp_path):
     assert 0 < dump["frames"] < FRAMES, dump["frames"]
 
 
+def test_a_screen_the_x_server_lacks_is_said_before_the_window_opens(display, tmp_path):
+    """DISPLAY=:N.7 on a one-screen Xvfb: GLFW would only say "cannot initialize"."""
+    env = {**gui_env(display), "DISPLAY": f"{display}.7"}
+    r = subprocess.run(gui_cmd(tmp_path), cwd=tmp_path, env=env, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
+    assert (f"DISPLAY={display}.7 names screen 7, but the X server on {display} has 1 "
+            f"screen (0): set DISPLAY to {display}.0" in r.stderr), r.stderr
+    assert "GLFW" not in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert not list(tmp_path.glob("imgui.ini")), "a window was opened anyway"
+
+
 def test_gui_without_display_says_what_to_do(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     r = subprocess.run([sys.executable, "-m", "taichi_diaphragm.cli", "gui", "--arch", "cpu",

@@ -78,19 +78,58 @@ def x_server_listens(display: str, timeout_s: float = 2.0) -> bool | None:
         return False
 
 
+def x_screen_count(display: str) -> int | None:
+    """How many screens the X server of ``display`` (``HOST:N``, no screen part) has,
+    asked through Xlib (libX11, which GLFW loads too; it reads the authorization as
+    any X client does). None where libX11 is not found or the server refuses."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        xlib = ctypes.CDLL(ctypes.util.find_library("X11") or "libX11.so.6")
+    except OSError:
+        return None
+    xlib.XOpenDisplay.restype = ctypes.c_void_p
+    xlib.XOpenDisplay.argtypes = [ctypes.c_char_p]
+    xlib.XScreenCount.argtypes = xlib.XCloseDisplay.argtypes = [ctypes.c_void_p]
+    connection = xlib.XOpenDisplay(display.encode())
+    if not connection:
+        return None
+    try:
+        return int(xlib.XScreenCount(connection))
+    finally:
+        xlib.XCloseDisplay(connection)
+
+
 def check_display() -> None:
     """Raise :class:`NoDisplay` with what to do instead when no display is reachable."""
+    import re
+
     if not sys.platform.startswith("linux"):
         return
     display = os.environ.get("DISPLAY", "")
     if not display and not os.environ.get("WAYLAND_DISPLAY"):
         raise NoDisplay(f"no display (DISPLAY is not set): the GUI needs a screen. "
                         f"{HEADLESS_HINT}")
-    if display and not os.environ.get("WAYLAND_DISPLAY") and \
-            x_server_listens(display) is False:
+    if not display or os.environ.get("WAYLAND_DISPLAY"):
+        return
+    name = re.fullmatch(r"(.*:\d+)(?:\.(\d+))?", display)
+    if name is None:
+        raise NoDisplay(f"DISPLAY={display} is not an X display name: it is HOST:NUMBER "
+                        f"with an optional .SCREEN, as :0, :0.0 or localhost:10.0. "
+                        f"{HEADLESS_HINT}")
+    listens = x_server_listens(display)
+    if listens is False:
         raise NoDisplay(f"DISPLAY={display} is set, but no X server listens on it (is Xvfb, "
                         f"the desktop session or the ssh -X tunnel still there?). "
                         f"{HEADLESS_HINT}")
+    server, screen = name[1], int(name[2] or 0)
+    screens = x_screen_count(server) if listens and screen > 0 else None
+    if screens is not None and screen >= screens:
+        raise NoDisplay(f"DISPLAY={display} names screen {screen}, but the X server on "
+                        f"{server} has {screens} screen{'s' if screens > 1 else ''} "
+                        f"(0{f'-{screens - 1}' if screens > 1 else ''}): set DISPLAY to "
+                        f"{server}.0 or {server}")
 
 
 def changed(new, old) -> bool:
