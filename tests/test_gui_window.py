@@ -496,6 +496,30 @@ def test_sigterm_ends_the_session_with_its_dump_written(display, tmp_path):
     assert 0 < dump["frames"] < FRAMES, dump["frames"]
 
 
+def test_keys_single_step_and_close(display, tmp_path):
+    """Real key presses: paused at frame 15, two presses of the single-step key advance
+    one frame's steps each, and Escape closes."""
+    from taichi_diaphragm.gui.app import STEP_KEY
+
+    script = write_script(tmp_path / "pause.yaml", [
+        {"frame": 15, "pause": True}, {"frame": 16, "screenshot": "paused.png"}])
+    x = X(display)
+    proc = start_gui(tmp_path, display, "--script", script)
+    try:
+        wid = x.find_window("taichi_diaphragm", proc, timeout=90)
+        x("windowfocus", "--sync", wid)
+        wait_png(tmp_path / "paused.png", proc, timeout=60)
+        for key in (STEP_KEY, STEP_KEY, "Escape"):
+            x("key", key)
+            time.sleep(0.5)
+    finally:
+        code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert FRAMES > dump["frames"] > 16, dump["frames"]
+    assert dump["metrics"]["step"] == (15 + 2) * STEPS_PER_FRAME, dump["metrics"]["step"]
+
+
 def test_a_screen_the_x_server_lacks_is_said_before_the_window_opens(display, tmp_path):
     """DISPLAY=:N.7 on a one-screen Xvfb: GLFW would only say "cannot initialize"."""
     env = {**gui_env(display), "DISPLAY": f"{display}.7"}

@@ -1,7 +1,8 @@
 """The interactive ``ti.ui`` window: 3-D view, Table 2 sliders, developer panel, chart.
 
 Mouse: left-drag orbits, right-drag pans, middle-drag (or shift + left-drag) zooms,
-over the 3-D view (right of the panels). Keys: space pauses, ``.`` single-steps.
+over the 3-D view (right of the panels). Keys: space pauses, ``s`` single-steps, Escape
+closes (GGUI reports letters, space and a few named keys, not punctuation such as ``.``).
 """
 from __future__ import annotations
 
@@ -36,6 +37,7 @@ MESSAGE_CHARS = 52        #: a line of the Readouts panel's message (its width, 
 COLOUR_SCALES = {"displacement": (20.0, (1.0, 150.0), " mm"),
                  "strain": (0.3, (0.02, 10.0), "")}
 READOUT_EVERY = 10        #: frames between full measurements for the readouts
+STEP_KEY = "s"            #: the single-step key (GGUI names a letter key by its letter)
 
 
 class NoDisplay(RuntimeError):
@@ -352,7 +354,7 @@ class App:
         for e in self.window.get_events(self.ti.ui.PRESS):
             if e.key == self.ti.ui.SPACE:
                 self.running = not self.running
-            elif e.key == ".":
+            elif e.key == STEP_KEY:
                 self.step_once()
             elif e.key == self.ti.ui.ESCAPE:
                 self._quit = True
@@ -466,9 +468,10 @@ class App:
     def panel_controls(self, gui) -> None:
         m = getattr(self, "metrics", None) or self.sim.metrics()
         with gui.sub_window("Run", 1.0 - RIGHT_W, 0.40, RIGHT_W, 0.60) as w:
-            if w.button("resume" if not self.running else "pause"):
+            if w.button("resume (space)###pause" if not self.running
+                        else "pause (space)###pause"):
                 self.running = not self.running
-            if w.button("single step"):
+            if w.button(f"single step ({STEP_KEY})"):
                 self.step_once()
             if w.button("reset"):
                 self.reset()
