@@ -520,6 +520,21 @@ def test_keys_single_step_and_close(display, tmp_path):
     assert dump["metrics"]["step"] == (15 + 2) * STEPS_PER_FRAME, dump["metrics"]["step"]
 
 
+def test_paused_readouts_are_of_the_step_shown(display, tmp_path):
+    """While it runs the Readouts are measured every READOUT_EVERY frames; paused at
+    frame 15 they are measured again, so the numbers are those of the picture."""
+    from taichi_diaphragm.gui.app import READOUT_EVERY
+
+    assert 15 % READOUT_EVERY, "pause where the running readouts were not measured"
+    script = write_script(tmp_path / "pause.yaml", [
+        {"frame": 15, "pause": True}, {"frame": 18, "quit": True}])
+    code, _, err = finish(start_gui(tmp_path, display, "--script", script), tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert dump["metrics"]["step"] == 15 * STEPS_PER_FRAME, dump["metrics"]["step"]
+    assert dump["readouts_step"] == dump["metrics"]["step"], dump["readouts_step"]
+
+
 def test_a_screen_the_x_server_lacks_is_said_before_the_window_opens(display, tmp_path):
     """DISPLAY=:N.7 on a one-screen Xvfb: GLFW would only say "cannot initialize"."""
     env = {**gui_env(display), "DISPLAY": f"{display}.7"}

@@ -607,6 +607,8 @@ class App:
             self.handle_mouse()
             if self.running:
                 self.step_once()
+            elif self.metrics["step"] != self.sim.step_count:  # paused since a frame
+                self.metrics = self.sim.metrics()  # whose readouts were not measured
             x = self._positions if self._positions is not None else self.sim.positions()
             self._positions = None
             self.renderer.draw(x, self.colours(x), camera=self.camera.pose())
@@ -641,6 +643,7 @@ class App:
         """Write what a test or a script wants to check: parameters and last metrics."""
         from ..config import to_dict
 
+        readouts_step = int(self.metrics["step"])
         self.metrics = self.sim.metrics()
         state = {"frames": self.frame, "params": to_dict(self.sim.params),
                  "schedule": self.sim.schedule,
@@ -648,6 +651,7 @@ class App:
                  "panel_params": to_dict(self.params),
                  "colour_mode": self.colour_mode, "colour_top": dict(self.colour_top),
                  "metrics": {k: float(v) for k, v in self.metrics.items()},
+                 "readouts_step": readouts_step,  # the step the Readouts panel showed
                  "region_counts": {R.REGION_NAMES[i]: int(c) for i, c in enumerate(
                      np.bincount(self.sim.regions, minlength=R.N_REGIONS))},
                  "chart_min_right_mm": float(min((y[0] for y in self.chart.y), default=0.0)),
