@@ -37,6 +37,14 @@ def test_every_slider_range_is_accepted_by_the_parameters():
             assert C.get_value(C.with_value(p, s.path, v), s.path) == pytest.approx(v)
 
 
+def test_every_developer_label_shows_whole():
+    """ "muscle rho kg/m3" showed as "muscle rho kg/m", a unit that is not the
+    density's; "physics steps per frame" as "physics steps p"."""
+    labels = [s.label for s in C.DEVELOPER_SLIDERS] + [C.STEPS_PER_FRAME_LABEL]
+    too_long = [label for label in labels if len(label) > C.DEVELOPER_LABEL_CHARS]
+    assert not too_long, too_long
+
+
 def test_every_choice_is_accepted_by_the_default_parameters():
     """Each button of each choice row (schedule included) gives valid parameters."""
     p = Params()

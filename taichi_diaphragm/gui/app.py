@@ -461,7 +461,7 @@ class App:
                 for opt in options:
                     if w.button(f"{opt}##{label}"):
                         self.edit(path, opt)
-            spf = w.slider_int("physics steps per frame", self.steps_per_frame, 1, 64)
+            spf = w.slider_int(C.STEPS_PER_FRAME_LABEL, self.steps_per_frame, 1, 64)
             if spf != self.steps_per_frame:
                 self.steps_per_frame = spf
 

@@ -40,6 +40,9 @@ USER_SLIDERS = (
 INSTANT_CHANGE = Slider("instant change", "breathing.instant_change", "bool")
 PATIENT_FRACTION = Slider("patient fraction", "breathing.patient_fraction", "float", 0.0, 1.0)
 
+#: the characters of a label that the Developer panel shows whole (the 13-px font, at
+#: the default 1280 px window: its label column, beside the scroll bar, is 109 px)
+DEVELOPER_LABEL_CHARS = 15
 #: developer level (compiled in, in the thesis)
 DEVELOPER_SLIDERS = (
     Slider("dt (s)", "solver.dt", "float", 0.0005, 0.02),
@@ -50,7 +53,7 @@ DEVELOPER_SLIDERS = (
     Slider("spring damping", "solver.spring_damping", "float", 0.0, 1.0),
     Slider("omega (relax.)", "solver.relaxation_factor", "float", 0.05, 2.0),
     Slider("muscle t (mm)", "tissues.muscle.thickness", "float", 0.5, 6.0),
-    Slider("muscle rho kg/m3", "tissues.muscle.density", "float", 500.0, 2000.0),
+    Slider("muscle kg/m3", "tissues.muscle.density", "float", 500.0, 2000.0),
     Slider("abdomen mass kg", "abdomen.added_mass", "float", 0.0, 10.0),
     Slider("support Pa/mm", "abdomen.support_stiffness", "float", 0.0, 200.0),
     Slider("drag (1/s)", "solver.drag", "float", 0.0, 100.0),
@@ -78,6 +81,7 @@ CHOICES = (
     ("ventilator", "ventilation.mode", config.VENTILATION_MODES),
     ("flow", "ventilation.flow_waveform", config.FLOW_WAVEFORMS),
 )
+STEPS_PER_FRAME_LABEL = "steps per frame"  #: the Developer panel's slider of them
 
 
 @dataclass(frozen=True)
