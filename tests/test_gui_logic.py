@@ -136,6 +136,18 @@ def test_strip_chart_segments_stay_in_rect_and_follow_data():
     assert len(ch.t) == 1
 
 
+def test_strip_chart_scale_text_names_its_edges():
+    """The chart has no axes: the Readouts say what its bottom and top edges are."""
+    ch = StripChart(2, window_s=12.0, rect=(0.5, 0.1, 0.4, 0.2))
+    for k in range(50):
+        ch.push(0.1 * k, (-12.0 * k / 49, -6.0 * k / 49))
+    lo, hi = ch.y_range()
+    assert lo < -12.0 and hi > 1.0  # the data, at least +-1 mm, padded
+    assert ch.scale_text() == f"{lo:+.1f} to {hi:+.1f} mm, last 12 s"
+    edges = ch.to_canvas(np.array([4.9, 4.9]), np.array([lo, hi]))[:, 1]
+    np.testing.assert_allclose(edges, [0.1, 0.3])  # the rectangle's bottom and top
+
+
 def test_script_parsing(tmp_path):
     f = tmp_path / "s.yaml"
     f.write_text("- frame: 20\n  set: {breathing.breath_force: 200}\n- frame: 5\n  colour: strain\n")

@@ -38,6 +38,8 @@ COLOUR_SCALES = {"displacement": (20.0, (1.0, 150.0), " mm"),
                  "strain": (0.3, (0.02, 10.0), "")}
 READOUT_EVERY = 10        #: frames between full measurements for the readouts
 STEP_KEY = "s"            #: the single-step key (GGUI names a letter key by its letter)
+#: the strip chart's traces, right and left dome; the Readouts' dome lines are in them
+CHART_COLOURS = ((0.9, 0.35, 0.3), (0.35, 0.6, 0.95))
 
 
 class NoDisplay(RuntimeError):
@@ -409,8 +411,8 @@ class App:
             f.from_numpy(seg)
         self._frame_field.from_numpy(self.chart.frame_segments())
         self.canvas.lines(self._frame_field, width=0.002, color=(0.6, 0.6, 0.6))
-        self.canvas.lines(self._chart_fields[0], width=0.003, color=(0.9, 0.35, 0.3))
-        self.canvas.lines(self._chart_fields[1], width=0.003, color=(0.35, 0.6, 0.95))
+        for f, colour in zip(self._chart_fields, CHART_COLOURS):
+            self.canvas.lines(f, width=0.003, color=colour)
 
     def panel_user(self, gui) -> None:
         p = self.params
@@ -495,8 +497,8 @@ class App:
         with gui.sub_window("Readouts", PANEL_W + 0.005, 0.0, 0.30, 0.36) as w:
             w.text(f"{self._fps:6.1f} frames/s   {self._sps:7.0f} physics steps/s")
             w.text(f"t = {m['time_s']:.2f} s   phase {m['phase']:.2f}   drive {m['drive']:.2f}")
-            w.text(f"right dome {m['dome_right_dz_mm']:+6.1f} mm")
-            w.text(f"left dome  {m['dome_left_dz_mm']:+6.1f} mm")
+            w.text(f"right dome {m['dome_right_dz_mm']:+6.1f} mm", color=CHART_COLOURS[0])
+            w.text(f"left dome  {m['dome_left_dz_mm']:+6.1f} mm", color=CHART_COLOURS[1])
             if self.sim.params.ventilation.mode == "none":
                 w.text(f"pressure {self.sim.equivalent_pressure_cmH2O * m['drive']:.1f} of "
                        f"{self.sim.equivalent_pressure_cmH2O:.1f} cmH2O")
@@ -508,7 +510,7 @@ class App:
             w.text(f"backend {self.sim.backend}, {self.sim.schedule} schedule"
                    + (f" ({sweep} wall sweep)" if sweep else "")
                    + f", {self.sim.model.n_vertices} vertices")
-            w.text("chart: dome displacement, red right, blue left")
+            w.text(f"chart: domes, {self.chart.scale_text()}")
             w.text(f"colour: {self.colour_mode}")
             for mode in COLOUR_MODES:
                 if w.button(f"by {mode}"):

@@ -41,6 +41,11 @@ class StripChart:
         pad = 0.08 * (hi - lo)
         return lo - pad, hi + pad
 
+    def scale_text(self) -> str:
+        """The chart's scale in words: its bottom and top edges (mm) and its width."""
+        lo, hi = self.y_range()
+        return f"{lo:+.1f} to {hi:+.1f} mm, last {self.window_s:.0f} s"
+
     def to_canvas(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
         x0, y0, w, h = self.rect
         t_end = self.t[-1] if self.t else 0.0
