@@ -194,7 +194,10 @@ class App:
         self.recording: Path | None = None
         self.record_count = 0
         self.preset_names = self.available_presets()
-        self.preset_index = 0
+        self.loaded = params            # the preset as loaded, to tell edits from it
+        #: the "load preset" button starts at the running preset (reloading drops edits)
+        self.preset_index = (self.preset_names.index(params.name)
+                             if params.name in self.preset_names else 0)
         self._last_cursor = None
         self._fps = 0.0
         self._sps = 0.0
@@ -269,6 +272,7 @@ class App:
             return
         p.breathing.instant_change = True  # a loaded preset applies at once
         if self.apply(p):
+            self.loaded = p
             self.message = f"loaded {name_or_file}"
 
     # ---------------------------------------------------------------- input
@@ -496,6 +500,8 @@ class App:
             self.paint_widgets(w)
         with gui.sub_window("Readouts", PANEL_W + 0.005, 0.0, 0.30, 0.36) as w:
             w.text(f"{self._fps:6.1f} frames/s   {self._sps:7.0f} physics steps/s")
+            w.text(f"preset {self.params.name}"
+                   + (", edited" if self.params != self.loaded else ""))
             w.text(f"t = {m['time_s']:.2f} s   phase {m['phase']:.2f}   drive {m['drive']:.2f}")
             w.text(f"right dome {m['dome_right_dz_mm']:+6.1f} mm", color=CHART_COLOURS[0])
             w.text(f"left dome  {m['dome_left_dz_mm']:+6.1f} mm", color=CHART_COLOURS[1])
