@@ -30,7 +30,7 @@ from .script import COLOUR_MODES, ScriptStep
 
 PANEL_W = 0.30            #: width of the left panels, as a fraction of the window
 RIGHT_W = 0.19            #: width of the right column (legend, run controls)
-MESSAGE_CHARS = 52        #: a line of the Readouts panel's message (its width, 0.30)
+MESSAGE_CHARS = 50        #: a line of the Readouts message (its width, 0.30, beside a scroll bar)
 #: the scalar colour modes' scale: (default top, slider range, unit). The top is the same
 #: in every frame, and the Legend panel's slider (or a script's ``colour_top``) moves it:
 #: a deep breath moves the dome 50-100 mm
@@ -498,7 +498,10 @@ class App:
                 if w.button(f"view {v}"):
                     self.reset_view(v)
             self.paint_widgets(w)
-        with gui.sub_window("Readouts", PANEL_W + 0.005, 0.0, 0.30, 0.36) as w:
+        with gui.sub_window("Readouts", PANEL_W + 0.005, 0.0, 0.30, 0.40) as w:
+            # first, so that a refusal's fix is seen, however many lines it takes
+            for line in textwrap.wrap(self.message, MESSAGE_CHARS):
+                w.text(line, color=(1.0, 0.55, 0.4))
             w.text(f"{self._fps:6.1f} frames/s   {self._sps:7.0f} physics steps/s")
             w.text(f"preset {self.params.name}"
                    + (", edited" if self.params != self.loaded else ""))
@@ -514,10 +517,9 @@ class App:
                        f"{m['muscle_pressure_cmH2O']:.1f} cmH2O")
             sweep = self.sim.through_thickness_sweep
             w.text(f"backend {self.sim.backend}, {self.sim.schedule} schedule"
-                   + (f" ({sweep} wall sweep)" if sweep else "")
-                   + f", {self.sim.model.n_vertices} vertices")
+                   + (f" ({sweep} wall sweep)" if sweep else ""))
+            w.text(f"  {self.sim.model.n_vertices} vertices")
             w.text(f"chart: domes, {self.chart.scale_text()}")
-            w.text(f"colour: {self.colour_mode}")
             for mode in COLOUR_MODES:
                 if w.button(f"by {mode}"):
                     self.colour_mode = mode
@@ -525,12 +527,11 @@ class App:
             if self.renderer.has_context_meshes:
                 self.renderer.show_context = w.checkbox("show bones and lungs",
                                                         self.renderer.show_context)
-            for line in textwrap.wrap(self.message, MESSAGE_CHARS):
-                w.text(line, color=(1.0, 0.55, 0.4))
         self.panel_legend(gui)
 
     def panel_legend(self, gui) -> None:
         with gui.sub_window("Legend", 1.0 - RIGHT_W, 0.0, RIGHT_W, 0.40) as w:
+            w.text(f"colour by {self.colour_mode}")
             if self.colour_mode == "region":
                 present = np.unique(self.sim.model.region)
                 for rid in present:
