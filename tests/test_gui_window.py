@@ -60,7 +60,7 @@ BG_3D = np.array([0.13, 0.14, 0.17]) * 255     # Renderer's default background
 # layout of taichi_diaphragm/gui/app.py: sub_window(name, x, y, w, h) in window fractions
 USER_PANEL = (0.0, 0.0, PANEL_W, 0.45)          # "Breathing (thesis Table 2)"
 RUN_PANEL = (1.0 - RIGHT_W, 0.40, RIGHT_W, 0.60)
-RUN_BUTTONS = ("pause", "single step", "reset", "save preset")
+RUN_BUTTONS = ("pause", "single step", "reset", "save preset", "load preset")
 # ImGui default style (ProggyClean 13 px)
 FONT, FRAME_PAD_Y, ITEM_SPACING_Y, WINDOW_PAD = 13, 3, 4, 8
 FRAME_H = FONT + 2 * FRAME_PAD_Y                # 19: a slider or button row
@@ -494,6 +494,37 @@ def test_sigterm_ends_the_session_with_its_dump_written(display, tmp_path):
     assert "gui stopped by SIGTERM after" in err, err[-2000:]
     dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
     assert 0 < dump["frames"] < FRAMES, dump["frames"]
+
+
+def test_load_preset_reloads_the_running_preset_dropping_edits(display, tmp_path):
+    """A click on "load preset: ..." as the window opens reloads the preset it runs
+    (it offered the first of the list, assisted, and loaded that)."""
+    script = write_script(tmp_path / "edit.yaml", [
+        {"frame": 2, "set": {"breathing.breath_force": 45.0}},
+        {"frame": 4, "screenshot": "edited.png"}])
+    x = X(display)
+    proc = start_gui(tmp_path, display, "--script", script)
+    try:
+        wid = x.find_window("taichi_diaphragm", proc, timeout=90)
+        x("windowmove", "--sync", wid, 0, 0)   # no window manager: keep it all on screen
+        x("windowfocus", "--sync", wid)
+        wait_png(tmp_path / "edited.png", proc, timeout=60)
+        bx = RUN_PANEL[0] * W + WINDOW_PAD + 24
+        by = row_centre_y(RUN_PANEL[1], RUN_BUTTONS.index("load preset"))
+        x("mousemove", "--window", wid, round(bx), round(by))
+        time.sleep(0.3)
+        x("mousedown", 1)
+        time.sleep(0.3)
+        x("mouseup", 1)
+        time.sleep(1.0)
+        x("key", "Escape")
+    finally:
+        code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert dump["params"]["name"] == PRESET, dump["params"]["name"]
+    f0 = load_preset(PRESET).breathing.breath_force
+    assert dump["params"]["breathing"]["breath_force"] == f0 != 45.0
 
 
 def test_keys_single_step_and_close(display, tmp_path):
