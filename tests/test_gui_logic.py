@@ -45,6 +45,51 @@ def test_every_developer_label_shows_whole():
     assert not too_long, too_long
 
 
+def _one_breath(params: Params, axes) -> np.ndarray:
+    """What a breath of ``params`` drives, as the simulation steps it: the lung model's
+    state (with a ventilator) and the controls (loads, rib and sternal transforms)."""
+    from taichi_diaphragm.drivers import compute_control
+    from taichi_diaphragm.lung import LungModel
+
+    b, lung_on, lung, out, dt = params.breathing, params.ventilation.mode != "none", \
+        LungModel(), [], 0.01
+    for k in range(int(b.period / dt)):
+        phase = k * dt / b.period
+        s = lung.step(params.ventilation, b, phase, dt, k == 0) if lung_on else None
+        c = compute_control(b, phase, axes, lung=s, loaded_area_m2=0.05)
+        out += [c.load_caudal, c.load_normal, *c.transforms.ravel()]
+        out += [s.volume, s.p_vent, s.active, s.passive] if lung_on else []
+    return np.array(out)
+
+
+@pytest.mark.parametrize("mode", C.LUNG_MODES + ("none",))
+def test_a_widget_is_shown_under_a_ventilation_mode_iff_it_acts_there(mode):
+    """The panels leave out the widgets that do nothing under the ventilation mode (the
+    breath force with a ventilator, the tidal volume out of volume control): checked
+    against the lung model and the breathing driver themselves."""
+    from taichi_diaphragm.drivers import AttachmentAxes
+
+    from conftest import small_dome
+
+    mesh = small_dome()
+    axes = AttachmentAxes.from_rest(mesh.vertices, mesh.region)
+    base = Params()
+    for path, value in {"ventilation.mode": mode, "ventilation.muscle_pressure": 8.0,
+                        "breathing.mode": "assisted"}.items():  # a patient who breathes
+        base = C.with_value(base, path, value)
+    sliders = {s.path: s for s in (*C.USER_SLIDERS, *C.DEVELOPER_SLIDERS, C.PATIENT_FRACTION)}
+    choices = {path: options for _label, path, options in C.CHOICES}
+    breath = _one_breath(base, axes)
+    for path in C.ACTS_IN:
+        if path in sliders:
+            lo, hi = sliders[path].lo, sliders[path].hi
+            value = lo + 0.6 * (hi - lo)
+        else:
+            value = next(o for o in choices[path] if o != C.get_value(base, path))
+        edited = _one_breath(C.with_value(base, path, value), axes)
+        assert C.acts(base, path) == (not np.array_equal(edited, breath)), (path, mode)
+
+
 def test_every_choice_is_accepted_by_the_default_parameters():
     """Each button of each choice row (schedule included) gives valid parameters."""
     p = Params()

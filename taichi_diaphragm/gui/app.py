@@ -421,7 +421,7 @@ class App:
     def panel_user(self, gui) -> None:
         p = self.params
         with gui.sub_window("Breathing (thesis Table 2)", 0.0, 0.0, PANEL_W, 0.45) as w:
-            for s in C.USER_SLIDERS:
+            for s in filter(lambda s: C.acts(p, s.path), C.USER_SLIDERS):
                 old = C.get_value(p, s.path)
                 new = (w.slider_int(s.label, old, int(s.lo), int(s.hi)) if s.kind == "int"
                        else w.slider_float(s.label, old, s.lo, s.hi))
@@ -442,10 +442,15 @@ class App:
             if ic != p.breathing.instant_change:
                 self.edit(C.INSTANT_CHANGE.path, ic)
                 p = self.params
-            w.text(f"mode: {p.breathing.mode}")
-            for mode in ("physiological", "cmv", "assisted"):
+            label, path, options = C.CHOICES[0]
+            if not C.acts(p, path):
+                w.text(f"force and {label}: from the lung model of")
+                w.text(f"  ventilator {p.ventilation.mode} (Developer panel)")
+                return  # the rest of the panel (mode, patient fraction) does not act
+            w.text(f"{label}: {p.breathing.mode}")
+            for mode in options:
                 if w.button(mode):
-                    self.edit("breathing.mode", mode)
+                    self.edit(path, mode)
             if self.params.breathing.mode == "assisted":
                 s = C.PATIENT_FRACTION
                 old = C.get_value(self.params, s.path)
@@ -456,13 +461,17 @@ class App:
     def panel_developer(self, gui) -> None:
         p = self.params
         with gui.sub_window("Developer", 0.0, 0.45, PANEL_W, 0.55) as w:
-            for s in C.DEVELOPER_SLIDERS:
+            for s in filter(lambda s: C.acts(p, s.path), C.DEVELOPER_SLIDERS):
                 old = C.get_value(p, s.path)
                 new = w.slider_float(s.label, old, s.lo, s.hi)
                 if changed(new, old):
                     self.edit(s.path, new)
                     p = self.params
+            if p.ventilation.mode == "none":
+                w.text("lung model: choose a ventilator below")
             for label, path, options in C.CHOICES[1:]:
+                if not C.acts(p, path):
+                    continue
                 w.text(f"{label}: {C.get_value(p, path)}")
                 for opt in options:
                     if w.button(f"{opt}##{label}"):

@@ -84,6 +84,33 @@ CHOICES = (
 STEPS_PER_FRAME_LABEL = "steps per frame"  #: the Developer panel's slider of them
 
 
+#: the ventilation modes with the single-compartment lung model (all but none)
+LUNG_MODES = tuple(m for m in config.VENTILATION_MODES if m != "none")
+#: the parameters that act under some ventilation modes only, and those modes: with the
+#: lung model the load, the patient share and the ribs come from the lung
+#: (drivers.compute_control), whose equation uses each mode's own settings (lung.py).
+#: The panels leave out the widgets of those that do not act, and say why.
+ACTS_IN = {
+    "breathing.breath_force": ("none",),
+    "breathing.mode": ("none",),
+    "breathing.patient_fraction": ("none",),
+    "ventilation.muscle_pressure": LUNG_MODES,
+    "ventilation.peep": LUNG_MODES,
+    "ventilation.compliance": LUNG_MODES,
+    "ventilation.resistance": LUNG_MODES,
+    "ventilation.tidal_volume_ml_per_kg": ("volume_control",),
+    "ventilation.flow_waveform": ("volume_control",),
+    "ventilation.inspiratory_pressure": ("pressure_control",),
+    "ventilation.support_pressure": ("pressure_support",),
+}
+
+
+def acts(params: Params, path: str) -> bool:
+    """Whether the parameter at ``path`` has an effect under ``params``' ventilation mode."""
+    modes = ACTS_IN.get(path)
+    return modes is None or params.ventilation.mode in modes
+
+
 @dataclass(frozen=True)
 class PeriodSlider:
     """The thesis's ventilation period, 1-200 'steps' a breath.
