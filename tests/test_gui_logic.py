@@ -181,6 +181,18 @@ def test_strip_chart_segments_stay_in_rect_and_follow_data():
     assert len(ch.t) == 1
 
 
+def test_strip_chart_keeps_the_trace_before_a_rollback_and_clears_on_reset():
+    """A divergence rolls the simulation back a few steps: the chart kept nothing."""
+    ch = StripChart(2)
+    for k in range(20):
+        ch.push(0.1 * k, (-k, -k))
+    ch.push(1.45, (-3.0, -3.0))  # rolled back from 1.9 s to 1.45 s
+    assert list(ch.t) == pytest.approx([0.1 * k for k in range(15)] + [1.45])
+    assert len(ch.segments()[0]) and ch.y[-1][0] == -3.0
+    ch.push(0.0, (0.0, 0.0))     # reset
+    assert list(ch.t) == [0.0]
+
+
 def test_strip_chart_scale_text_names_its_edges():
     """The chart has no axes: the Readouts say what its bottom and top edges are."""
     ch = StripChart(2, window_s=12.0, rect=(0.5, 0.1, 0.4, 0.2))

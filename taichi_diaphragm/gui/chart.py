@@ -27,8 +27,11 @@ class StripChart:
 
     def push(self, t: float, values) -> None:
         values = np.asarray(values, dtype=np.float64).reshape(self.n_series)
-        if self.t and t < self.t[-1]:   # time went back (reset): start over
-            self.clear()
+        # time went back (a reset, or the rollback after a divergence): the points from
+        # t on go, and the trace keeps what came before
+        while self.t and t <= self.t[-1]:
+            self.t.pop()
+            self.y.pop()
         self.t.append(float(t))
         self.y.append(values)
 
