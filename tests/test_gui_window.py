@@ -60,7 +60,8 @@ BG_3D = np.array([0.13, 0.14, 0.17]) * 255     # Renderer's default background
 # layout of taichi_diaphragm/gui/app.py: sub_window(name, x, y, w, h) in window fractions
 USER_PANEL = (0.0, 0.0, PANEL_W, 0.45)          # "Breathing (thesis Table 2)"
 RUN_PANEL = (1.0 - RIGHT_W, 0.40, RIGHT_W, 0.60)
-RUN_BUTTONS = ("pause", "single step", "reset", "save preset", "load preset")
+RUN_BUTTONS = ("pause", "single step", "reset", "save preset", "load preset", "next preset",
+               "screenshot")
 # ImGui default style (ProggyClean 13 px)
 FONT, FRAME_PAD_Y, ITEM_SPACING_Y, WINDOW_PAD = 13, 3, 4, 8
 FRAME_H = FONT + 2 * FRAME_PAD_Y                # 19: a slider or button row
@@ -496,6 +497,43 @@ def test_sigterm_ends_the_session_with_its_dump_written(display, tmp_path):
     assert 0 < dump["frames"] < FRAMES, dump["frames"]
 
 
+def click_run_button(x: "X", wid: str, name: str) -> None:
+    """A real click on the Run panel's button ``name``."""
+    bx = RUN_PANEL[0] * W + WINDOW_PAD + 24
+    x("mousemove", "--window", wid, round(bx), round(row_centre_y(RUN_PANEL[1],
+                                                                  RUN_BUTTONS.index(name))))
+    time.sleep(0.3)
+    x("mousedown", 1)
+    time.sleep(0.3)
+    x("mouseup", 1)
+    time.sleep(1.0)
+
+
+def test_the_screenshot_button_saves_the_window_and_the_session_goes_on(display, tmp_path):
+    """A click on "screenshot" killed the GUI (SIGSEGV, exit 139) just after it wrote
+    the file: it saved the image with the Run panel still open."""
+    script = write_script(tmp_path / "ready.yaml", [{"frame": 3, "screenshot": "ready.png"}])
+    x = X(display)
+    proc = start_gui(tmp_path, display, "--script", script)
+    try:
+        wid = x.find_window("taichi_diaphragm", proc, timeout=90)
+        x("windowmove", "--sync", wid, 0, 0)   # no window manager: keep it all on screen
+        x("windowfocus", "--sync", wid)
+        wait_png(tmp_path / "ready.png", proc, timeout=60)
+        for _ in range(2):
+            click_run_button(x, wid, "screenshot")
+        assert proc.poll() is None, f"the GUI ended (exit {proc.poll()})"
+        x("key", "Escape")
+    finally:
+        code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, (code, err[-2000:])
+    shots = sorted(tmp_path.glob("screenshot_*.png"))
+    assert len(shots) == 2, shots
+    for shot in shots:
+        img = read_png(shot)
+        assert img.shape[:2] == (H, W) and is_bluish(img).mean() > 0.01  # the panels
+
+
 def test_load_preset_reloads_the_running_preset_dropping_edits(display, tmp_path):
     """A click on "load preset: ..." as the window opens reloads the preset it runs
     (it offered the first of the list, assisted, and loaded that)."""
@@ -509,14 +547,7 @@ def test_load_preset_reloads_the_running_preset_dropping_edits(display, tmp_path
         x("windowmove", "--sync", wid, 0, 0)   # no window manager: keep it all on screen
         x("windowfocus", "--sync", wid)
         wait_png(tmp_path / "edited.png", proc, timeout=60)
-        bx = RUN_PANEL[0] * W + WINDOW_PAD + 24
-        by = row_centre_y(RUN_PANEL[1], RUN_BUTTONS.index("load preset"))
-        x("mousemove", "--window", wid, round(bx), round(by))
-        time.sleep(0.3)
-        x("mousedown", 1)
-        time.sleep(0.3)
-        x("mouseup", 1)
-        time.sleep(1.0)
+        click_run_button(x, wid, "load preset")
         x("key", "Escape")
     finally:
         code, _, err = finish(proc, tmp_path)

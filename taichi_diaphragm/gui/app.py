@@ -499,8 +499,8 @@ class App:
             if w.button("next preset"):
                 self.preset_names = self.available_presets()
                 self.preset_index = (self.preset_index + 1) % max(1, len(self.preset_names))
-            if w.button("screenshot"):
-                self.screenshot()
+            if w.button("screenshot"):  # saved once the panels are drawn (screenshot())
+                self._pending_screenshot = f"screenshot_{self.frame:06d}.png"
             if w.button("stop recording" if self.recording else "record frames"):
                 self.toggle_recording()
             for v in ("anterior", "left", "superior", "oblique"):
@@ -558,10 +558,11 @@ class App:
                     w.text(f"# {v:.2f}{unit}", color=tuple(float(x) for x in c))
 
     # ---------------------------------------------------------------- output
-    def screenshot(self, path: str | os.PathLike | None = None) -> Path | None:
-        """Save the window as a PNG: ``path`` (relative to ``save_dir``), or a numbered
-        one in ``save_dir``."""
-        path = self.save_dir / (path or f"screenshot_{self.frame:06d}.png")
+    def screenshot(self, path: str | os.PathLike) -> Path | None:
+        """Save the window as a PNG at ``path`` (relative to ``save_dir``). Only once the
+        frame's panels are drawn: GGUI draws the frame to save it, and with a panel
+        still open (a button's click) the process died of a segmentation fault."""
+        path = self.save_dir / path
         with self.saving(f"the screenshot {path}"):
             path.parent.mkdir(parents=True, exist_ok=True)
             self.window.save_image(str(path))
