@@ -509,6 +509,67 @@ def click_run_button(x: "X", wid: str, name: str) -> None:
     time.sleep(1.0)
 
 
+def drag(x: "X", wid: str, start, end, button: int = 1) -> None:
+    """A real press at ``start``, moves to ``end`` across frames, and the release."""
+    x("mousemove", "--window", wid, *map(round, start))
+    time.sleep(0.3)
+    x("mousedown", button)
+    time.sleep(0.2)
+    for t in np.linspace(0.0, 1.0, 8)[1:]:
+        x("mousemove", "--window", wid, *(round(a + t * (b - a)) for a, b in zip(start, end)))
+        time.sleep(0.08)
+    time.sleep(0.2)
+    x("mouseup", button)
+    time.sleep(0.5)
+
+
+def test_a_drag_on_a_panel_slider_leaves_the_camera_and_one_in_the_view_orbits(
+        display, tmp_path):
+    """Dragging the Legend's "top" slider also orbited the 3-D view (only the left
+    panels were kept out of the camera drags)."""
+    from taichi_diaphragm.gui.app import LEGEND_PANEL
+    from taichi_diaphragm.gui.camera import VIEW_ANGLES
+
+    script = write_script(tmp_path / "legend.yaml", [
+        {"frame": 1, "colour": "displacement", "pause": True},
+        {"frame": 3, "screenshot": "ready.png"}])
+    x = X(display)
+    proc = start_gui(tmp_path, display, "--script", script)
+    # the Legend's rows: "colour by displacement" (a text line), then the top slider
+    slider_y = (LEGEND_PANEL[1] * H + TITLE_H + WINDOW_PAD + FONT + ITEM_SPACING_Y
+                + FRAME_H / 2)
+    slider_x = LEGEND_PANEL[0] * W + WINDOW_PAD + 20
+    try:
+        wid = x.find_window("taichi_diaphragm", proc, timeout=90)
+        x("windowmove", "--sync", wid, 0, 0)   # no window manager: keep it all on screen
+        x("windowfocus", "--sync", wid)
+        wait_png(tmp_path / "ready.png", proc, timeout=60)
+        drag(x, wid, (slider_x, slider_y), (slider_x + 100, slider_y))
+        x("key", "Escape")
+    finally:
+        code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, (code, err[-2000:])
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert dump["colour_top"]["displacement"] > 40.0, dump["colour_top"]  # it was 20
+    assert (dump["camera"]["yaw"], dump["camera"]["pitch"]) == VIEW_ANGLES["oblique"], \
+        dump["camera"]
+    # the same drag over the 3-D view turns it
+    (tmp_path / "ready.png").unlink()
+    proc = start_gui(tmp_path, display, "--script", script)
+    try:
+        wid = x.find_window("taichi_diaphragm", proc, timeout=90)
+        x("windowmove", "--sync", wid, 0, 0)
+        x("windowfocus", "--sync", wid)
+        wait_png(tmp_path / "ready.png", proc, timeout=60)
+        drag(x, wid, (0.5 * W, 0.55 * H), (0.5 * W + 100, 0.55 * H))
+        x("key", "Escape")
+    finally:
+        code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, (code, err[-2000:])
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert abs(dump["camera"]["yaw"] - VIEW_ANGLES["oblique"][0]) > 5.0, dump["camera"]
+
+
 def test_the_screenshot_button_saves_the_window_and_the_session_goes_on(display, tmp_path):
     """A click on "screenshot" killed the GUI (SIGSEGV, exit 139) just after it wrote
     the file: it saved the image with the Run panel still open."""

@@ -36,6 +36,12 @@ MESSAGE_CHARS = 50        #: a line of the Readouts message (its width, 0.30, be
 #: a deep breath moves the dome 50-100 mm
 COLOUR_SCALES = {"displacement": (20.0, (1.0, 150.0), " mm"),
                  "strain": (0.3, (0.02, 10.0), "")}
+#: the panels' rectangles, (x, y from the top, width, height) in window fractions
+USER_PANEL = (0.0, 0.0, PANEL_W, 0.45)
+DEVELOPER_PANEL = (0.0, 0.45, PANEL_W, 0.55)
+READOUTS_PANEL = (PANEL_W + 0.005, 0.0, 0.30, 0.40)
+LEGEND_PANEL = (1.0 - RIGHT_W, 0.0, RIGHT_W, 0.40)
+RUN_PANEL = (1.0 - RIGHT_W, 0.40, RIGHT_W, 0.60)
 READOUT_EVERY = 10        #: frames between full measurements for the readouts
 STEP_KEY = "s"            #: the single-step key (GGUI names a letter key by its letter)
 #: the strip chart's traces, right and left dome; the Readouts' dome lines are in them
@@ -136,6 +142,13 @@ def check_display() -> None:
                         f"{server}.0 or {server}")
 
 
+def over_panel(x: float, y: float) -> bool:
+    """Whether window point (x, y) (GGUI's cursor: 0..1, y up) lies on a panel."""
+    return any(x0 <= x <= x0 + w and y0 <= 1.0 - y <= y0 + h
+               for x0, y0, w, h in (USER_PANEL, DEVELOPER_PANEL, READOUTS_PANEL,
+                                    LEGEND_PANEL, RUN_PANEL))
+
+
 def changed(new, old) -> bool:
     """Whether a widget's value differs from the parameter, at the widget's float32
     precision (ImGui hands 0.005 back as 0.004999999888, which is no edit)."""
@@ -199,6 +212,7 @@ class App:
         self.preset_index = (self.preset_names.index(params.name)
                              if params.name in self.preset_names else 0)
         self._last_cursor = None
+        self._drag_in_view = None       # while a button is held: did the press begin there
         self._fps = 0.0
         self._sps = 0.0
         self._t_last = time.perf_counter()
@@ -280,12 +294,18 @@ class App:
         ti, w = self.ti, self.window
         x, y = w.get_cursor_pos()
         last, self._last_cursor = self._last_cursor, (x, y)
-        if last is None or x < PANEL_W:
-            return
+        # a drag is the 3-D view's only if it began there: one on a slider of a panel
+        # (the Legend's, the brush's) moved the camera or painted as well
+        if not w.is_pressed(ti.ui.LMB, ti.ui.RMB, ti.ui.MMB):
+            self._drag_in_view = None
+        elif self._drag_in_view is None:
+            self._drag_in_view = not over_panel(x, y)
         if self.painting:
-            self.handle_paint(x, y, w.is_pressed(ti.ui.LMB))
+            self.handle_paint(x, y, bool(self._drag_in_view) and w.is_pressed(ti.ui.LMB))
             if w.is_pressed(ti.ui.LMB):
                 return
+        if last is None or not self._drag_in_view:
+            return
         dx, dy = x - last[0], y - last[1]
         if dx == 0 and dy == 0:
             return
@@ -420,7 +440,7 @@ class App:
 
     def panel_user(self, gui) -> None:
         p = self.params
-        with gui.sub_window("Breathing (thesis Table 2)", 0.0, 0.0, PANEL_W, 0.45) as w:
+        with gui.sub_window("Breathing (thesis Table 2)", *USER_PANEL) as w:
             for s in filter(lambda s: C.acts(p, s.path), C.USER_SLIDERS):
                 old = C.get_value(p, s.path)
                 new = (w.slider_int(s.label, old, int(s.lo), int(s.hi)) if s.kind == "int"
@@ -460,7 +480,7 @@ class App:
 
     def panel_developer(self, gui) -> None:
         p = self.params
-        with gui.sub_window("Developer", 0.0, 0.45, PANEL_W, 0.55) as w:
+        with gui.sub_window("Developer", *DEVELOPER_PANEL) as w:
             for s in filter(lambda s: C.acts(p, s.path), C.DEVELOPER_SLIDERS):
                 old = C.get_value(p, s.path)
                 new = w.slider_float(s.label, old, s.lo, s.hi)
@@ -482,7 +502,7 @@ class App:
 
     def panel_controls(self, gui) -> None:
         m = getattr(self, "metrics", None) or self.sim.metrics()
-        with gui.sub_window("Run", 1.0 - RIGHT_W, 0.40, RIGHT_W, 0.60) as w:
+        with gui.sub_window("Run", *RUN_PANEL) as w:
             if w.button("resume (space)###pause" if not self.running
                         else "pause (space)###pause"):
                 self.running = not self.running
@@ -507,7 +527,7 @@ class App:
                 if w.button(f"view {v}"):
                     self.reset_view(v)
             self.paint_widgets(w)
-        with gui.sub_window("Readouts", PANEL_W + 0.005, 0.0, 0.30, 0.40) as w:
+        with gui.sub_window("Readouts", *READOUTS_PANEL) as w:
             # first, so that a refusal's fix is seen, however many lines it takes
             for line in textwrap.wrap(self.message, MESSAGE_CHARS):
                 w.text(line, color=(1.0, 0.55, 0.4))
@@ -539,7 +559,7 @@ class App:
         self.panel_legend(gui)
 
     def panel_legend(self, gui) -> None:
-        with gui.sub_window("Legend", 1.0 - RIGHT_W, 0.0, RIGHT_W, 0.40) as w:
+        with gui.sub_window("Legend", *LEGEND_PANEL) as w:
             w.text(f"colour by {self.colour_mode}")
             if self.colour_mode == "region":
                 present = np.unique(self.sim.model.region)
@@ -669,6 +689,8 @@ class App:
                  "through_thickness_sweep": self.sim.through_thickness_sweep,
                  "panel_params": to_dict(self.params),
                  "colour_mode": self.colour_mode, "colour_top": dict(self.colour_top),
+                 "camera": {"yaw": float(self.camera.yaw), "pitch": float(self.camera.pitch),
+                            "distance": float(self.camera.distance)},
                  "metrics": {k: float(v) for k, v in self.metrics.items()},
                  "readouts_step": readouts_step,  # the step the Readouts panel showed
                  "region_counts": {R.REGION_NAMES[i]: int(c) for i, c in enumerate(
