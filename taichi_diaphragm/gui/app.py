@@ -559,15 +559,14 @@ class App:
         self.panel_legend(gui)
 
     def panel_legend(self, gui) -> None:
+        from ..render import colour_by_scalar, legend_for_regions
+
         with gui.sub_window("Legend", *LEGEND_PANEL) as w:
             w.text(f"colour by {self.colour_mode}")
-            if self.colour_mode == "region":
-                present = np.unique(self.sim.model.region)
-                for rid in present:
-                    w.text(f"# {R.REGION_NAMES[rid]}", color=tuple(float(c) for c in R.REGION_COLOURS[rid]))
+            if self.colour_mode == "region":  # the labels drawn, painted ones included
+                for name, colour in legend_for_regions(self.paint.region):
+                    w.text(f"# {name}", color=colour)
             else:
-                from ..render import colour_by_scalar
-
                 _, (lo, hi), unit = COLOUR_SCALES[self.colour_mode]
                 top = w.slider_float(f"top{unit}", self.colour_top[self.colour_mode], lo, hi)
                 if changed(top, self.colour_top[self.colour_mode]):
