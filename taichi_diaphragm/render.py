@@ -134,6 +134,11 @@ def check_vulkan() -> None:
             pass
     except Exception as exc:  # noqa: BLE001 - any failure here means "no GGUI"
         reason = f"GGUI could not create a window ({type(exc).__name__}: {exc})"
+        chosen = [var for var in ("VK_DRIVER_FILES", "VK_ICD_FILENAMES") if os.environ.get(var)]
+        if chosen:  # the installed drivers are not even tried: the likeliest cause
+            reason += (f"; {', '.join(f'{v}={os.environ[v]!r}' for v in chosen)} chose the "
+                       f"driver, and it did not load: unset {' and '.join(chosen)} to use "
+                       f"the installed drivers, or name a working manifest")
     if reason is not None:
         raise VulkanUnavailable(reason)
     _VULKAN_OK = True

@@ -670,6 +670,23 @@ def test_a_screen_the_x_server_lacks_is_said_before_the_window_opens(display, tm
     assert not list(tmp_path.glob("imgui.ini")), "a window was opened anyway"
 
 
+def test_a_vulkan_driver_chosen_by_vk_icd_filenames_that_does_not_load_is_named(
+        display, tmp_path):
+    """The manifest exists but its library does not: the message said to install a
+    driver, when the installed ones were never tried."""
+    manifest = tmp_path / "broken_icd.json"
+    manifest.write_text('{"file_format_version": "1.0.0", "ICD": {"library_path": '
+                        f'"{tmp_path}/libvulkan_missing.so", "api_version": "1.3.0"}}}}')
+    env = {**gui_env(display), "VK_ICD_FILENAMES": str(manifest)}
+    env.pop("VK_DRIVER_FILES", None)
+    r = subprocess.run(gui_cmd(tmp_path), cwd=tmp_path, env=env, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
+    assert (f"VK_ICD_FILENAMES='{manifest}' chose the driver, and it did not load: unset "
+            "VK_ICD_FILENAMES to use the installed drivers" in r.stderr), r.stderr[-2000:]
+    assert "Traceback" not in r.stderr, r.stderr[-2000:]
+
+
 def test_gui_without_display_says_what_to_do(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     r = subprocess.run([sys.executable, "-m", "taichi_diaphragm.cli", "gui", "--arch", "cpu",
