@@ -526,6 +526,7 @@ class App:
             for v in ("anterior", "left", "superior", "oblique"):
                 if w.button(f"view {v}"):
                     self.reset_view(v)
+            w.text("drag: L turn, R pan, M zoom")  # the one hint to the mouse on screen
             self.paint_widgets(w)
         with gui.sub_window("Readouts", *READOUTS_PANEL) as w:
             # first, so that a refusal's fix is seen, however many lines it takes
