@@ -670,6 +670,20 @@ def test_a_screen_the_x_server_lacks_is_said_before_the_window_opens(display, tm
     assert not list(tmp_path.glob("imgui.ini")), "a window was opened anyway"
 
 
+def test_a_window_too_small_for_the_panels_text_is_warned_of(display, tmp_path):
+    """At 1024x640 the labels lose their ends ("E muscle (k"): the panels scale with the
+    window, the font does not."""
+    cmd = [*gui_cmd(tmp_path), "--res", "1024x640", "--frames", "2"]
+    r = subprocess.run(cmd, cwd=tmp_path, env=gui_env(display), capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, (r.returncode, r.stderr[-2000:])
+    assert ("warning: at 1024x640 the panels cut their labels and lines (units too); they "
+            "are laid out for 1280x800 or more" in r.stderr), r.stderr[-2000:]
+    r = subprocess.run([*gui_cmd(tmp_path), "--frames", "2"], cwd=tmp_path,
+                       env=gui_env(display), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "panels cut" not in r.stderr, r.stderr[-2000:]
+
+
 def test_a_vulkan_driver_chosen_by_vk_icd_filenames_that_does_not_load_is_named(
         display, tmp_path):
     """The manifest exists but its library does not: the message said to install a

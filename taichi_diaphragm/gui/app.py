@@ -28,6 +28,7 @@ from .chart import StripChart
 from .paint import PaintSession, brush, camera_ray, pick
 from .script import COLOUR_MODES, ScriptStep
 
+LAYOUT_RES = (1280, 800)  #: the smallest window whose panels show their text whole
 PANEL_W = 0.30            #: width of the left panels, as a fraction of the window
 RIGHT_W = 0.19            #: width of the right column (legend, run controls)
 MESSAGE_CHARS = 50        #: a line of the Readouts message (its width, 0.30, beside a scroll bar)
@@ -179,6 +180,10 @@ class App:
 
         from ..render import Renderer
 
+        if res[0] < LAYOUT_RES[0] or res[1] < LAYOUT_RES[1]:  # the panels scale, the font not
+            print(f"taichi-diaphragm: warning: at {res[0]}x{res[1]} the panels cut their "
+                  f"labels and lines (units too); they are laid out for "
+                  f"{LAYOUT_RES[0]}x{LAYOUT_RES[1]} or more", file=sys.stderr)
         self.ti = ti
         self.sim = sim
         self.params = params            # what the panel shows (may be pending)
