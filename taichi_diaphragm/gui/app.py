@@ -1,7 +1,7 @@
 """The interactive ``ti.ui`` window: 3-D view, Table 2 sliders, developer panel, chart.
 
 Mouse: left-drag orbits, right-drag pans, middle-drag (or shift + left-drag) zooms,
-over the 3-D view (right of the panels). Keys: space pauses, ``s`` single-steps, Escape
+begun over the 3-D view (off the panels). Keys: space pauses, ``s`` single-steps, Escape
 closes (GGUI reports letters, space and a few named keys, not punctuation such as ``.``).
 """
 from __future__ import annotations
