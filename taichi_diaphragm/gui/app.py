@@ -537,7 +537,8 @@ class App:
             # first, so that a refusal's fix is seen, however many lines it takes
             for line in textwrap.wrap(self.message, MESSAGE_CHARS):
                 w.text(line, color=(1.0, 0.55, 0.4))
-            w.text(f"{self._fps:6.1f} frames/s   {self._sps:7.0f} physics steps/s")
+            w.text(f"{self._fps:6.1f} frames/s   " + (f"{self._sps:7.0f} physics steps/s"
+                                                     if self.running else "   paused"))
             w.text(f"preset {self.params.name}"
                    + (", edited" if self.params != self.loaded else ""))
             w.text(f"t = {m['time_s']:.2f} s   phase {m['phase']:.2f}   drive {m['drive']:.2f}")
