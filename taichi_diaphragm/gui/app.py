@@ -462,7 +462,8 @@ class App:
                 except PresetError as exc:
                     self.message = f"refused: {exc}"
                 p = self.params
-            w.text(f"  T = {p.breathing.period:.2f} s = {p.steps_per_breath:.0f} physics steps")
+            w.text(f"  T = {p.breathing.period:.2f} s ({60.0 / p.breathing.period:.1f} /min) = "
+                   f"{p.steps_per_breath:.0f} physics steps")
             ic = w.checkbox(C.INSTANT_CHANGE.label, p.breathing.instant_change)
             if ic != p.breathing.instant_change:
                 self.edit(C.INSTANT_CHANGE.path, ic)
