@@ -37,6 +37,59 @@ def test_every_slider_range_is_accepted_by_the_parameters():
             assert C.get_value(C.with_value(p, s.path, v), s.path) == pytest.approx(v)
 
 
+def test_every_developer_label_shows_whole():
+    """ "muscle rho kg/m3" showed as "muscle rho kg/m", a unit that is not the
+    density's; "physics steps per frame" as "physics steps p"."""
+    labels = [s.label for s in C.DEVELOPER_SLIDERS] + [C.STEPS_PER_FRAME_LABEL]
+    too_long = [label for label in labels if len(label) > C.DEVELOPER_LABEL_CHARS]
+    assert not too_long, too_long
+
+
+def _one_breath(params: Params, axes) -> np.ndarray:
+    """What a breath of ``params`` drives, as the simulation steps it: the lung model's
+    state (with a ventilator) and the controls (loads, rib and sternal transforms)."""
+    from taichi_diaphragm.drivers import compute_control
+    from taichi_diaphragm.lung import LungModel
+
+    b, lung_on, lung, out, dt = params.breathing, params.ventilation.mode != "none", \
+        LungModel(), [], 0.01
+    for k in range(int(b.period / dt)):
+        phase = k * dt / b.period
+        s = lung.step(params.ventilation, b, phase, dt, k == 0) if lung_on else None
+        c = compute_control(b, phase, axes, lung=s, loaded_area_m2=0.05)
+        out += [c.load_caudal, c.load_normal, *c.transforms.ravel()]
+        out += [s.volume, s.p_vent, s.active, s.passive] if lung_on else []
+    return np.array(out)
+
+
+@pytest.mark.parametrize("mode", C.LUNG_MODES + ("none",))
+def test_a_widget_is_shown_under_a_ventilation_mode_iff_it_acts_there(mode):
+    """The panels leave out the widgets that do nothing under the ventilation mode (the
+    breath force with a ventilator, the tidal volume out of volume control): checked
+    against the lung model and the breathing driver themselves."""
+    from taichi_diaphragm.drivers import AttachmentAxes
+
+    from conftest import small_dome
+
+    mesh = small_dome()
+    axes = AttachmentAxes.from_rest(mesh.vertices, mesh.region)
+    base = Params()
+    for path, value in {"ventilation.mode": mode, "ventilation.muscle_pressure": 8.0,
+                        "breathing.mode": "assisted"}.items():  # a patient who breathes
+        base = C.with_value(base, path, value)
+    sliders = {s.path: s for s in (*C.USER_SLIDERS, *C.DEVELOPER_SLIDERS, C.PATIENT_FRACTION)}
+    choices = {path: options for _label, path, options in C.CHOICES}
+    breath = _one_breath(base, axes)
+    for path in C.ACTS_IN:
+        if path in sliders:
+            lo, hi = sliders[path].lo, sliders[path].hi
+            value = lo + 0.6 * (hi - lo)
+        else:
+            value = next(o for o in choices[path] if o != C.get_value(base, path))
+        edited = _one_breath(C.with_value(base, path, value), axes)
+        assert C.acts(base, path) == (not np.array_equal(edited, breath)), (path, mode)
+
+
 def test_every_choice_is_accepted_by_the_default_parameters():
     """Each button of each choice row (schedule included) gives valid parameters."""
     p = Params()
@@ -128,6 +181,30 @@ def test_strip_chart_segments_stay_in_rect_and_follow_data():
     assert len(ch.t) == 1
 
 
+def test_strip_chart_keeps_the_trace_before_a_rollback_and_clears_on_reset():
+    """A divergence rolls the simulation back a few steps: the chart kept nothing."""
+    ch = StripChart(2)
+    for k in range(20):
+        ch.push(0.1 * k, (-k, -k))
+    ch.push(1.45, (-3.0, -3.0))  # rolled back from 1.9 s to 1.45 s
+    assert list(ch.t) == pytest.approx([0.1 * k for k in range(15)] + [1.45])
+    assert len(ch.segments()[0]) and ch.y[-1][0] == -3.0
+    ch.push(0.0, (0.0, 0.0))     # reset
+    assert list(ch.t) == [0.0]
+
+
+def test_strip_chart_scale_text_names_its_edges():
+    """The chart has no axes: the Readouts say what its bottom and top edges are."""
+    ch = StripChart(2, window_s=12.0, rect=(0.5, 0.1, 0.4, 0.2))
+    for k in range(50):
+        ch.push(0.1 * k, (-12.0 * k / 49, -6.0 * k / 49))
+    lo, hi = ch.y_range()
+    assert lo < -12.0 and hi > 1.0  # the data, at least +-1 mm, padded
+    assert ch.scale_text() == f"{lo:+.1f} to {hi:+.1f} mm, last 12 s"
+    edges = ch.to_canvas(np.array([4.9, 4.9]), np.array([lo, hi]))[:, 1]
+    np.testing.assert_allclose(edges, [0.1, 0.3])  # the rectangle's bottom and top
+
+
 def test_script_parsing(tmp_path):
     f = tmp_path / "s.yaml"
     f.write_text("- frame: 20\n  set: {breathing.breath_force: 200}\n- frame: 5\n  colour: strain\n")
@@ -202,7 +279,10 @@ def test_no_display_message(monkeypatch):
     assert x_server_listens("localhost:4093.0") is False
     with pytest.raises(NoDisplay, match="ssh -X tunnel"):
         check_display()
-    assert x_server_listens("not a display") is None  # left to GLFW
+    assert x_server_listens("not a display") is None
+    monkeypatch.setenv("DISPLAY", "not a display")
+    with pytest.raises(NoDisplay, match="not an X display name: it is HOST:NUMBER"):
+        check_display()
 
 
 def test_float32_round_trip_of_a_slider_is_no_edit():

@@ -60,7 +60,8 @@ BG_3D = np.array([0.13, 0.14, 0.17]) * 255     # Renderer's default background
 # layout of taichi_diaphragm/gui/app.py: sub_window(name, x, y, w, h) in window fractions
 USER_PANEL = (0.0, 0.0, PANEL_W, 0.45)          # "Breathing (thesis Table 2)"
 RUN_PANEL = (1.0 - RIGHT_W, 0.40, RIGHT_W, 0.60)
-RUN_BUTTONS = ("pause", "single step", "reset", "save preset")
+RUN_BUTTONS = ("pause", "single step", "reset", "save preset", "load preset", "next preset",
+               "screenshot")
 # ImGui default style (ProggyClean 13 px)
 FONT, FRAME_PAD_Y, ITEM_SPACING_Y, WINDOW_PAD = 13, 3, 4, 8
 FRAME_H = FONT + 2 * FRAME_PAD_Y                # 19: a slider or button row
@@ -494,6 +495,210 @@ def test_sigterm_ends_the_session_with_its_dump_written(display, tmp_path):
     assert "gui stopped by SIGTERM after" in err, err[-2000:]
     dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
     assert 0 < dump["frames"] < FRAMES, dump["frames"]
+
+
+def click_run_button(x: "X", wid: str, name: str) -> None:
+    """A real click on the Run panel's button ``name``."""
+    bx = RUN_PANEL[0] * W + WINDOW_PAD + 24
+    x("mousemove", "--window", wid, round(bx), round(row_centre_y(RUN_PANEL[1],
+                                                                  RUN_BUTTONS.index(name))))
+    time.sleep(0.3)
+    x("mousedown", 1)
+    time.sleep(0.3)
+    x("mouseup", 1)
+    time.sleep(1.0)
+
+
+def drag(x: "X", wid: str, start, end, button: int = 1) -> None:
+    """A real press at ``start``, moves to ``end`` across frames, and the release."""
+    x("mousemove", "--window", wid, *map(round, start))
+    time.sleep(0.3)
+    x("mousedown", button)
+    time.sleep(0.2)
+    for t in np.linspace(0.0, 1.0, 8)[1:]:
+        x("mousemove", "--window", wid, *(round(a + t * (b - a)) for a, b in zip(start, end)))
+        time.sleep(0.08)
+    time.sleep(0.2)
+    x("mouseup", button)
+    time.sleep(0.5)
+
+
+def test_a_drag_on_a_panel_slider_leaves_the_camera_and_one_in_the_view_orbits(
+        display, tmp_path):
+    """Dragging the Legend's "top" slider also orbited the 3-D view (only the left
+    panels were kept out of the camera drags)."""
+    from taichi_diaphragm.gui.app import LEGEND_PANEL
+    from taichi_diaphragm.gui.camera import VIEW_ANGLES
+
+    script = write_script(tmp_path / "legend.yaml", [
+        {"frame": 1, "colour": "displacement", "pause": True},
+        {"frame": 3, "screenshot": "ready.png"}])
+    x = X(display)
+    proc = start_gui(tmp_path, display, "--script", script)
+    # the Legend's rows: "colour by displacement" (a text line), then the top slider
+    slider_y = (LEGEND_PANEL[1] * H + TITLE_H + WINDOW_PAD + FONT + ITEM_SPACING_Y
+                + FRAME_H / 2)
+    slider_x = LEGEND_PANEL[0] * W + WINDOW_PAD + 20
+    try:
+        wid = x.find_window("taichi_diaphragm", proc, timeout=90)
+        x("windowmove", "--sync", wid, 0, 0)   # no window manager: keep it all on screen
+        x("windowfocus", "--sync", wid)
+        wait_png(tmp_path / "ready.png", proc, timeout=60)
+        drag(x, wid, (slider_x, slider_y), (slider_x + 100, slider_y))
+        x("key", "Escape")
+    finally:
+        code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, (code, err[-2000:])
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert dump["colour_top"]["displacement"] > 40.0, dump["colour_top"]  # it was 20
+    assert (dump["camera"]["yaw"], dump["camera"]["pitch"]) == VIEW_ANGLES["oblique"], \
+        dump["camera"]
+    # the same drag over the 3-D view turns it
+    (tmp_path / "ready.png").unlink()
+    proc = start_gui(tmp_path, display, "--script", script)
+    try:
+        wid = x.find_window("taichi_diaphragm", proc, timeout=90)
+        x("windowmove", "--sync", wid, 0, 0)
+        x("windowfocus", "--sync", wid)
+        wait_png(tmp_path / "ready.png", proc, timeout=60)
+        drag(x, wid, (0.5 * W, 0.55 * H), (0.5 * W + 100, 0.55 * H))
+        x("key", "Escape")
+    finally:
+        code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, (code, err[-2000:])
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert abs(dump["camera"]["yaw"] - VIEW_ANGLES["oblique"][0]) > 5.0, dump["camera"]
+
+
+def test_the_screenshot_button_saves_the_window_and_the_session_goes_on(display, tmp_path):
+    """A click on "screenshot" killed the GUI (SIGSEGV, exit 139) just after it wrote
+    the file: it saved the image with the Run panel still open."""
+    script = write_script(tmp_path / "ready.yaml", [{"frame": 3, "screenshot": "ready.png"}])
+    x = X(display)
+    proc = start_gui(tmp_path, display, "--script", script)
+    try:
+        wid = x.find_window("taichi_diaphragm", proc, timeout=90)
+        x("windowmove", "--sync", wid, 0, 0)   # no window manager: keep it all on screen
+        x("windowfocus", "--sync", wid)
+        wait_png(tmp_path / "ready.png", proc, timeout=60)
+        for _ in range(2):
+            click_run_button(x, wid, "screenshot")
+        assert proc.poll() is None, f"the GUI ended (exit {proc.poll()})"
+        x("key", "Escape")
+    finally:
+        code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, (code, err[-2000:])
+    shots = sorted(tmp_path.glob("screenshot_*.png"))
+    assert len(shots) == 2, shots
+    for shot in shots:
+        img = read_png(shot)
+        assert img.shape[:2] == (H, W) and is_bluish(img).mean() > 0.01  # the panels
+
+
+def test_load_preset_reloads_the_running_preset_dropping_edits(display, tmp_path):
+    """A click on "load preset: ..." as the window opens reloads the preset it runs
+    (it offered the first of the list, assisted, and loaded that)."""
+    script = write_script(tmp_path / "edit.yaml", [
+        {"frame": 2, "set": {"breathing.breath_force": 45.0}},
+        {"frame": 4, "screenshot": "edited.png"}])
+    x = X(display)
+    proc = start_gui(tmp_path, display, "--script", script)
+    try:
+        wid = x.find_window("taichi_diaphragm", proc, timeout=90)
+        x("windowmove", "--sync", wid, 0, 0)   # no window manager: keep it all on screen
+        x("windowfocus", "--sync", wid)
+        wait_png(tmp_path / "edited.png", proc, timeout=60)
+        click_run_button(x, wid, "load preset")
+        x("key", "Escape")
+    finally:
+        code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert dump["params"]["name"] == PRESET, dump["params"]["name"]
+    f0 = load_preset(PRESET).breathing.breath_force
+    assert dump["params"]["breathing"]["breath_force"] == f0 != 45.0
+
+
+def test_keys_single_step_and_close(display, tmp_path):
+    """Real key presses: paused at frame 15, two presses of the single-step key advance
+    one frame's steps each, and Escape closes."""
+    from taichi_diaphragm.gui.app import STEP_KEY
+
+    script = write_script(tmp_path / "pause.yaml", [
+        {"frame": 15, "pause": True}, {"frame": 16, "screenshot": "paused.png"}])
+    x = X(display)
+    proc = start_gui(tmp_path, display, "--script", script)
+    try:
+        wid = x.find_window("taichi_diaphragm", proc, timeout=90)
+        x("windowfocus", "--sync", wid)
+        wait_png(tmp_path / "paused.png", proc, timeout=60)
+        for key in (STEP_KEY, STEP_KEY, "Escape"):
+            x("key", key)
+            time.sleep(0.5)
+    finally:
+        code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert FRAMES > dump["frames"] > 16, dump["frames"]
+    assert dump["metrics"]["step"] == (15 + 2) * STEPS_PER_FRAME, dump["metrics"]["step"]
+
+
+def test_paused_readouts_are_of_the_step_shown(display, tmp_path):
+    """While it runs the Readouts are measured every READOUT_EVERY frames; paused at
+    frame 15 they are measured again, so the numbers are those of the picture."""
+    from taichi_diaphragm.gui.app import READOUT_EVERY
+
+    assert 15 % READOUT_EVERY, "pause where the running readouts were not measured"
+    script = write_script(tmp_path / "pause.yaml", [
+        {"frame": 15, "pause": True}, {"frame": 18, "quit": True}])
+    code, _, err = finish(start_gui(tmp_path, display, "--script", script), tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert dump["metrics"]["step"] == 15 * STEPS_PER_FRAME, dump["metrics"]["step"]
+    assert dump["readouts_step"] == dump["metrics"]["step"], dump["readouts_step"]
+
+
+def test_a_screen_the_x_server_lacks_is_said_before_the_window_opens(display, tmp_path):
+    """DISPLAY=:N.7 on a one-screen Xvfb: GLFW would only say "cannot initialize"."""
+    env = {**gui_env(display), "DISPLAY": f"{display}.7"}
+    r = subprocess.run(gui_cmd(tmp_path), cwd=tmp_path, env=env, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
+    assert (f"DISPLAY={display}.7 names screen 7, but the X server on {display} has 1 "
+            f"screen (0): set DISPLAY to {display}.0" in r.stderr), r.stderr
+    assert "GLFW" not in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert not list(tmp_path.glob("imgui.ini")), "a window was opened anyway"
+
+
+def test_a_window_too_small_for_the_panels_text_is_warned_of(display, tmp_path):
+    """At 1024x640 the labels lose their ends ("E muscle (k"): the panels scale with the
+    window, the font does not."""
+    cmd = [*gui_cmd(tmp_path), "--res", "1024x640", "--frames", "2"]
+    r = subprocess.run(cmd, cwd=tmp_path, env=gui_env(display), capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, (r.returncode, r.stderr[-2000:])
+    assert ("warning: at 1024x640 the panels cut their labels and lines (units too); they "
+            "are laid out for 1280x800 or more" in r.stderr), r.stderr[-2000:]
+    r = subprocess.run([*gui_cmd(tmp_path), "--frames", "2"], cwd=tmp_path,
+                       env=gui_env(display), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "panels cut" not in r.stderr, r.stderr[-2000:]
+
+
+def test_a_vulkan_driver_chosen_by_vk_icd_filenames_that_does_not_load_is_named(
+        display, tmp_path):
+    """The manifest exists but its library does not: the message said to install a
+    driver, when the installed ones were never tried."""
+    manifest = tmp_path / "broken_icd.json"
+    manifest.write_text('{"file_format_version": "1.0.0", "ICD": {"library_path": '
+                        f'"{tmp_path}/libvulkan_missing.so", "api_version": "1.3.0"}}}}')
+    env = {**gui_env(display), "VK_ICD_FILENAMES": str(manifest)}
+    env.pop("VK_DRIVER_FILES", None)
+    r = subprocess.run(gui_cmd(tmp_path), cwd=tmp_path, env=env, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
+    assert (f"VK_ICD_FILENAMES='{manifest}' chose the driver, and it did not load: unset "
+            "VK_ICD_FILENAMES to use the installed drivers" in r.stderr), r.stderr[-2000:]
+    assert "Traceback" not in r.stderr, r.stderr[-2000:]
 
 
 def test_gui_without_display_says_what_to_do(tmp_path):

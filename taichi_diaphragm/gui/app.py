@@ -1,7 +1,8 @@
 """The interactive ``ti.ui`` window: 3-D view, Table 2 sliders, developer panel, chart.
 
 Mouse: left-drag orbits, right-drag pans, middle-drag (or shift + left-drag) zooms,
-over the 3-D view (right of the panels). Keys: space pauses, ``.`` single-steps.
+begun over the 3-D view (off the panels). Keys: space pauses, ``s`` single-steps, Escape
+closes (GGUI reports letters, space and a few named keys, not punctuation such as ``.``).
 """
 from __future__ import annotations
 
@@ -27,15 +28,25 @@ from .chart import StripChart
 from .paint import PaintSession, brush, camera_ray, pick
 from .script import COLOUR_MODES, ScriptStep
 
+LAYOUT_RES = (1280, 800)  #: the smallest window whose panels show their text whole
 PANEL_W = 0.30            #: width of the left panels, as a fraction of the window
 RIGHT_W = 0.19            #: width of the right column (legend, run controls)
-MESSAGE_CHARS = 52        #: a line of the Readouts panel's message (its width, 0.30)
+MESSAGE_CHARS = 50        #: a line of the Readouts message (its width, 0.30, beside a scroll bar)
 #: the scalar colour modes' scale: (default top, slider range, unit). The top is the same
 #: in every frame, and the Legend panel's slider (or a script's ``colour_top``) moves it:
 #: a deep breath moves the dome 50-100 mm
 COLOUR_SCALES = {"displacement": (20.0, (1.0, 150.0), " mm"),
                  "strain": (0.3, (0.02, 10.0), "")}
+#: the panels' rectangles, (x, y from the top, width, height) in window fractions
+USER_PANEL = (0.0, 0.0, PANEL_W, 0.45)
+DEVELOPER_PANEL = (0.0, 0.45, PANEL_W, 0.55)
+READOUTS_PANEL = (PANEL_W + 0.005, 0.0, 0.30, 0.40)
+LEGEND_PANEL = (1.0 - RIGHT_W, 0.0, RIGHT_W, 0.40)
+RUN_PANEL = (1.0 - RIGHT_W, 0.40, RIGHT_W, 0.60)
 READOUT_EVERY = 10        #: frames between full measurements for the readouts
+STEP_KEY = "s"            #: the single-step key (GGUI names a letter key by its letter)
+#: the strip chart's traces, right and left dome; the Readouts' dome lines are in them
+CHART_COLOURS = ((0.9, 0.35, 0.3), (0.35, 0.6, 0.95))
 
 
 class NoDisplay(RuntimeError):
@@ -78,19 +89,65 @@ def x_server_listens(display: str, timeout_s: float = 2.0) -> bool | None:
         return False
 
 
+def x_screen_count(display: str) -> int | None:
+    """How many screens the X server of ``display`` (``HOST:N``, no screen part) has,
+    asked through Xlib (libX11, which GLFW loads too; it reads the authorization as
+    any X client does). None where libX11 is not found or the server refuses."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        xlib = ctypes.CDLL(ctypes.util.find_library("X11") or "libX11.so.6")
+    except OSError:
+        return None
+    xlib.XOpenDisplay.restype = ctypes.c_void_p
+    xlib.XOpenDisplay.argtypes = [ctypes.c_char_p]
+    xlib.XScreenCount.argtypes = xlib.XCloseDisplay.argtypes = [ctypes.c_void_p]
+    connection = xlib.XOpenDisplay(display.encode())
+    if not connection:
+        return None
+    try:
+        return int(xlib.XScreenCount(connection))
+    finally:
+        xlib.XCloseDisplay(connection)
+
+
 def check_display() -> None:
     """Raise :class:`NoDisplay` with what to do instead when no display is reachable."""
+    import re
+
     if not sys.platform.startswith("linux"):
         return
     display = os.environ.get("DISPLAY", "")
     if not display and not os.environ.get("WAYLAND_DISPLAY"):
         raise NoDisplay(f"no display (DISPLAY is not set): the GUI needs a screen. "
                         f"{HEADLESS_HINT}")
-    if display and not os.environ.get("WAYLAND_DISPLAY") and \
-            x_server_listens(display) is False:
+    if not display or os.environ.get("WAYLAND_DISPLAY"):
+        return
+    name = re.fullmatch(r"(.*:\d+)(?:\.(\d+))?", display)
+    if name is None:
+        raise NoDisplay(f"DISPLAY={display} is not an X display name: it is HOST:NUMBER "
+                        f"with an optional .SCREEN, as :0, :0.0 or localhost:10.0. "
+                        f"{HEADLESS_HINT}")
+    listens = x_server_listens(display)
+    if listens is False:
         raise NoDisplay(f"DISPLAY={display} is set, but no X server listens on it (is Xvfb, "
                         f"the desktop session or the ssh -X tunnel still there?). "
                         f"{HEADLESS_HINT}")
+    server, screen = name[1], int(name[2] or 0)
+    screens = x_screen_count(server) if listens and screen > 0 else None
+    if screens is not None and screen >= screens:
+        raise NoDisplay(f"DISPLAY={display} names screen {screen}, but the X server on "
+                        f"{server} has {screens} screen{'s' if screens > 1 else ''} "
+                        f"(0{f'-{screens - 1}' if screens > 1 else ''}): set DISPLAY to "
+                        f"{server}.0 or {server}")
+
+
+def over_panel(x: float, y: float) -> bool:
+    """Whether window point (x, y) (GGUI's cursor: 0..1, y up) lies on a panel."""
+    return any(x0 <= x <= x0 + w and y0 <= 1.0 - y <= y0 + h
+               for x0, y0, w, h in (USER_PANEL, DEVELOPER_PANEL, READOUTS_PANEL,
+                                    LEGEND_PANEL, RUN_PANEL))
 
 
 def changed(new, old) -> bool:
@@ -123,6 +180,10 @@ class App:
 
         from ..render import Renderer
 
+        if res[0] < LAYOUT_RES[0] or res[1] < LAYOUT_RES[1]:  # the panels scale, the font not
+            print(f"taichi-diaphragm: warning: at {res[0]}x{res[1]} the panels cut their "
+                  f"labels and lines (units too); they are laid out for "
+                  f"{LAYOUT_RES[0]}x{LAYOUT_RES[1]} or more", file=sys.stderr)
         self.ti = ti
         self.sim = sim
         self.params = params            # what the panel shows (may be pending)
@@ -151,8 +212,12 @@ class App:
         self.recording: Path | None = None
         self.record_count = 0
         self.preset_names = self.available_presets()
-        self.preset_index = 0
+        self.loaded = params            # the preset as loaded, to tell edits from it
+        #: the "load preset" button starts at the running preset (reloading drops edits)
+        self.preset_index = (self.preset_names.index(params.name)
+                             if params.name in self.preset_names else 0)
         self._last_cursor = None
+        self._drag_in_view = None       # while a button is held: did the press begin there
         self._fps = 0.0
         self._sps = 0.0
         self._t_last = time.perf_counter()
@@ -226,6 +291,7 @@ class App:
             return
         p.breathing.instant_change = True  # a loaded preset applies at once
         if self.apply(p):
+            self.loaded = p
             self.message = f"loaded {name_or_file}"
 
     # ---------------------------------------------------------------- input
@@ -233,12 +299,18 @@ class App:
         ti, w = self.ti, self.window
         x, y = w.get_cursor_pos()
         last, self._last_cursor = self._last_cursor, (x, y)
-        if last is None or x < PANEL_W:
-            return
+        # a drag is the 3-D view's only if it began there: one on a slider of a panel
+        # (the Legend's, the brush's) moved the camera or painted as well
+        if not w.is_pressed(ti.ui.LMB, ti.ui.RMB, ti.ui.MMB):
+            self._drag_in_view = None
+        elif self._drag_in_view is None:
+            self._drag_in_view = not over_panel(x, y)
         if self.painting:
-            self.handle_paint(x, y, w.is_pressed(ti.ui.LMB))
+            self.handle_paint(x, y, bool(self._drag_in_view) and w.is_pressed(ti.ui.LMB))
             if w.is_pressed(ti.ui.LMB):
                 return
+        if last is None or not self._drag_in_view:
+            return
         dx, dy = x - last[0], y - last[1]
         if dx == 0 and dy == 0:
             return
@@ -313,7 +385,7 @@ class App:
         for e in self.window.get_events(self.ti.ui.PRESS):
             if e.key == self.ti.ui.SPACE:
                 self.running = not self.running
-            elif e.key == ".":
+            elif e.key == STEP_KEY:
                 self.step_once()
             elif e.key == self.ti.ui.ESCAPE:
                 self._quit = True
@@ -368,13 +440,13 @@ class App:
             f.from_numpy(seg)
         self._frame_field.from_numpy(self.chart.frame_segments())
         self.canvas.lines(self._frame_field, width=0.002, color=(0.6, 0.6, 0.6))
-        self.canvas.lines(self._chart_fields[0], width=0.003, color=(0.9, 0.35, 0.3))
-        self.canvas.lines(self._chart_fields[1], width=0.003, color=(0.35, 0.6, 0.95))
+        for f, colour in zip(self._chart_fields, CHART_COLOURS):
+            self.canvas.lines(f, width=0.003, color=colour)
 
     def panel_user(self, gui) -> None:
         p = self.params
-        with gui.sub_window("Breathing (thesis Table 2)", 0.0, 0.0, PANEL_W, 0.45) as w:
-            for s in C.USER_SLIDERS:
+        with gui.sub_window("Breathing (thesis Table 2)", *USER_PANEL) as w:
+            for s in filter(lambda s: C.acts(p, s.path), C.USER_SLIDERS):
                 old = C.get_value(p, s.path)
                 new = (w.slider_int(s.label, old, int(s.lo), int(s.hi)) if s.kind == "int"
                        else w.slider_float(s.label, old, s.lo, s.hi))
@@ -390,15 +462,21 @@ class App:
                 except PresetError as exc:
                     self.message = f"refused: {exc}"
                 p = self.params
-            w.text(f"  T = {p.breathing.period:.2f} s = {p.steps_per_breath:.0f} physics steps")
+            w.text(f"  T = {p.breathing.period:.2f} s ({60.0 / p.breathing.period:.1f} /min) = "
+                   f"{p.steps_per_breath:.0f} physics steps")
             ic = w.checkbox(C.INSTANT_CHANGE.label, p.breathing.instant_change)
             if ic != p.breathing.instant_change:
                 self.edit(C.INSTANT_CHANGE.path, ic)
                 p = self.params
-            w.text(f"mode: {p.breathing.mode}")
-            for mode in ("physiological", "cmv", "assisted"):
+            label, path, options = C.CHOICES[0]
+            if not C.acts(p, path):
+                w.text(f"force and {label}: from the lung model of")
+                w.text(f"  ventilator {p.ventilation.mode} (Developer panel)")
+                return  # the rest of the panel (mode, patient fraction) does not act
+            w.text(f"{label}: {p.breathing.mode}")
+            for mode in options:
                 if w.button(mode):
-                    self.edit("breathing.mode", mode)
+                    self.edit(path, mode)
             if self.params.breathing.mode == "assisted":
                 s = C.PATIENT_FRACTION
                 old = C.get_value(self.params, s.path)
@@ -408,28 +486,33 @@ class App:
 
     def panel_developer(self, gui) -> None:
         p = self.params
-        with gui.sub_window("Developer", 0.0, 0.45, PANEL_W, 0.55) as w:
-            for s in C.DEVELOPER_SLIDERS:
+        with gui.sub_window("Developer", *DEVELOPER_PANEL) as w:
+            for s in filter(lambda s: C.acts(p, s.path), C.DEVELOPER_SLIDERS):
                 old = C.get_value(p, s.path)
                 new = w.slider_float(s.label, old, s.lo, s.hi)
                 if changed(new, old):
                     self.edit(s.path, new)
                     p = self.params
+            if p.ventilation.mode == "none":
+                w.text("lung model: choose a ventilator below")
             for label, path, options in C.CHOICES[1:]:
+                if not C.acts(p, path):
+                    continue
                 w.text(f"{label}: {C.get_value(p, path)}")
                 for opt in options:
                     if w.button(f"{opt}##{label}"):
                         self.edit(path, opt)
-            spf = w.slider_int("physics steps per frame", self.steps_per_frame, 1, 64)
+            spf = w.slider_int(C.STEPS_PER_FRAME_LABEL, self.steps_per_frame, 1, 64)
             if spf != self.steps_per_frame:
                 self.steps_per_frame = spf
 
     def panel_controls(self, gui) -> None:
         m = getattr(self, "metrics", None) or self.sim.metrics()
-        with gui.sub_window("Run", 1.0 - RIGHT_W, 0.40, RIGHT_W, 0.60) as w:
-            if w.button("resume" if not self.running else "pause"):
+        with gui.sub_window("Run", *RUN_PANEL) as w:
+            if w.button("resume (space)###pause" if not self.running
+                        else "pause (space)###pause"):
                 self.running = not self.running
-            if w.button("single step"):
+            if w.button(f"single step ({STEP_KEY})"):
                 self.step_once()
             if w.button("reset"):
                 self.reset()
@@ -442,19 +525,26 @@ class App:
             if w.button("next preset"):
                 self.preset_names = self.available_presets()
                 self.preset_index = (self.preset_index + 1) % max(1, len(self.preset_names))
-            if w.button("screenshot"):
-                self.screenshot()
+            if w.button("screenshot"):  # saved once the panels are drawn (screenshot())
+                self._pending_screenshot = f"screenshot_{self.frame:06d}.png"
             if w.button("stop recording" if self.recording else "record frames"):
                 self.toggle_recording()
             for v in ("anterior", "left", "superior", "oblique"):
                 if w.button(f"view {v}"):
                     self.reset_view(v)
+            w.text("drag: L turn, R pan, M zoom")  # the one hint to the mouse on screen
             self.paint_widgets(w)
-        with gui.sub_window("Readouts", PANEL_W + 0.005, 0.0, 0.30, 0.36) as w:
-            w.text(f"{self._fps:6.1f} frames/s   {self._sps:7.0f} physics steps/s")
+        with gui.sub_window("Readouts", *READOUTS_PANEL) as w:
+            # first, so that a refusal's fix is seen, however many lines it takes
+            for line in textwrap.wrap(self.message, MESSAGE_CHARS):
+                w.text(line, color=(1.0, 0.55, 0.4))
+            w.text(f"{self._fps:6.1f} frames/s   " + (f"{self._sps:7.0f} physics steps/s"
+                                                     if self.running else "   paused"))
+            w.text(f"preset {self.params.name}"
+                   + (", edited" if self.params != self.loaded else ""))
             w.text(f"t = {m['time_s']:.2f} s   phase {m['phase']:.2f}   drive {m['drive']:.2f}")
-            w.text(f"right dome {m['dome_right_dz_mm']:+6.1f} mm")
-            w.text(f"left dome  {m['dome_left_dz_mm']:+6.1f} mm")
+            w.text(f"right dome {m['dome_right_dz_mm']:+6.1f} mm", color=CHART_COLOURS[0])
+            w.text(f"left dome  {m['dome_left_dz_mm']:+6.1f} mm", color=CHART_COLOURS[1])
             if self.sim.params.ventilation.mode == "none":
                 w.text(f"pressure {self.sim.equivalent_pressure_cmH2O * m['drive']:.1f} of "
                        f"{self.sim.equivalent_pressure_cmH2O:.1f} cmH2O")
@@ -464,10 +554,9 @@ class App:
                        f"{m['muscle_pressure_cmH2O']:.1f} cmH2O")
             sweep = self.sim.through_thickness_sweep
             w.text(f"backend {self.sim.backend}, {self.sim.schedule} schedule"
-                   + (f" ({sweep} wall sweep)" if sweep else "")
-                   + f", {self.sim.model.n_vertices} vertices")
-            w.text("chart: dome displacement, red right, blue left")
-            w.text(f"colour: {self.colour_mode}")
+                   + (f" ({sweep} wall sweep)" if sweep else ""))
+            w.text(f"  {self.sim.model.n_vertices} vertices")
+            w.text(f"chart: domes, {self.chart.scale_text()}")
             for mode in COLOUR_MODES:
                 if w.button(f"by {mode}"):
                     self.colour_mode = mode
@@ -475,19 +564,17 @@ class App:
             if self.renderer.has_context_meshes:
                 self.renderer.show_context = w.checkbox("show bones and lungs",
                                                         self.renderer.show_context)
-            for line in textwrap.wrap(self.message, MESSAGE_CHARS):
-                w.text(line, color=(1.0, 0.55, 0.4))
         self.panel_legend(gui)
 
     def panel_legend(self, gui) -> None:
-        with gui.sub_window("Legend", 1.0 - RIGHT_W, 0.0, RIGHT_W, 0.40) as w:
-            if self.colour_mode == "region":
-                present = np.unique(self.sim.model.region)
-                for rid in present:
-                    w.text(f"# {R.REGION_NAMES[rid]}", color=tuple(float(c) for c in R.REGION_COLOURS[rid]))
-            else:
-                from ..render import colour_by_scalar
+        from ..render import colour_by_scalar, legend_for_regions
 
+        with gui.sub_window("Legend", *LEGEND_PANEL) as w:
+            w.text(f"colour by {self.colour_mode}")
+            if self.colour_mode == "region":  # the labels drawn, painted ones included
+                for name, colour in legend_for_regions(self.paint.region):
+                    w.text(f"# {name}", color=colour)
+            else:
                 _, (lo, hi), unit = COLOUR_SCALES[self.colour_mode]
                 top = w.slider_float(f"top{unit}", self.colour_top[self.colour_mode], lo, hi)
                 if changed(top, self.colour_top[self.colour_mode]):
@@ -498,10 +585,11 @@ class App:
                     w.text(f"# {v:.2f}{unit}", color=tuple(float(x) for x in c))
 
     # ---------------------------------------------------------------- output
-    def screenshot(self, path: str | os.PathLike | None = None) -> Path | None:
-        """Save the window as a PNG: ``path`` (relative to ``save_dir``), or a numbered
-        one in ``save_dir``."""
-        path = self.save_dir / (path or f"screenshot_{self.frame:06d}.png")
+    def screenshot(self, path: str | os.PathLike) -> Path | None:
+        """Save the window as a PNG at ``path`` (relative to ``save_dir``). Only once the
+        frame's panels are drawn: GGUI draws the frame to save it, and with a panel
+        still open (a button's click) the process died of a segmentation fault."""
+        path = self.save_dir / path
         with self.saving(f"the screenshot {path}"):
             path.parent.mkdir(parents=True, exist_ok=True)
             self.window.save_image(str(path))
@@ -565,6 +653,8 @@ class App:
             self.handle_mouse()
             if self.running:
                 self.step_once()
+            elif self.metrics["step"] != self.sim.step_count:  # paused since a frame
+                self.metrics = self.sim.metrics()  # whose readouts were not measured
             x = self._positions if self._positions is not None else self.sim.positions()
             self._positions = None
             self.renderer.draw(x, self.colours(x), camera=self.camera.pose())
@@ -599,13 +689,17 @@ class App:
         """Write what a test or a script wants to check: parameters and last metrics."""
         from ..config import to_dict
 
+        readouts_step = int(self.metrics["step"])
         self.metrics = self.sim.metrics()
         state = {"frames": self.frame, "params": to_dict(self.sim.params),
                  "schedule": self.sim.schedule,
                  "through_thickness_sweep": self.sim.through_thickness_sweep,
                  "panel_params": to_dict(self.params),
                  "colour_mode": self.colour_mode, "colour_top": dict(self.colour_top),
+                 "camera": {"yaw": float(self.camera.yaw), "pitch": float(self.camera.pitch),
+                            "distance": float(self.camera.distance)},
                  "metrics": {k: float(v) for k, v in self.metrics.items()},
+                 "readouts_step": readouts_step,  # the step the Readouts panel showed
                  "region_counts": {R.REGION_NAMES[i]: int(c) for i, c in enumerate(
                      np.bincount(self.sim.regions, minlength=R.N_REGIONS))},
                  "chart_min_right_mm": float(min((y[0] for y in self.chart.y), default=0.0)),

@@ -27,8 +27,11 @@ class StripChart:
 
     def push(self, t: float, values) -> None:
         values = np.asarray(values, dtype=np.float64).reshape(self.n_series)
-        if self.t and t < self.t[-1]:   # time went back (reset): start over
-            self.clear()
+        # time went back (a reset, or the rollback after a divergence): the points from
+        # t on go, and the trace keeps what came before
+        while self.t and t <= self.t[-1]:
+            self.t.pop()
+            self.y.pop()
         self.t.append(float(t))
         self.y.append(values)
 
@@ -40,6 +43,11 @@ class StripChart:
         lo, hi = min(float(y.min()), -1.0), max(float(y.max()), 1.0)
         pad = 0.08 * (hi - lo)
         return lo - pad, hi + pad
+
+    def scale_text(self) -> str:
+        """The chart's scale in words: its bottom and top edges (mm) and its width."""
+        lo, hi = self.y_range()
+        return f"{lo:+.1f} to {hi:+.1f} mm, last {self.window_s:.0f} s"
 
     def to_canvas(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
         x0, y0, w, h = self.rect
