@@ -1,7 +1,9 @@
 """Choosing and starting a Taichi backend. ``ti.init`` is called only from here."""
 from __future__ import annotations
 
+import contextlib
 import glob
+import io
 import sys
 
 ARCHES = ("auto", "cpu", "cuda", "vulkan", "metal", "opengl")
@@ -54,6 +56,15 @@ def _probe_in_child(arch: str, timeout_s: float = 120.0) -> None:
                            "or auto")
 
 
+def _start(ti, **config) -> None:
+    """``ti.init(**config)`` at log level ERROR, seeded, without its "[Taichi] Starting
+    on arch=..." line: ``auto`` tries CUDA and Metal first, which fall back to the CPU,
+    so a start printed that line up to three times; :func:`init_backend` says once
+    which backend runs."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        ti.init(log_level=ti.ERROR, random_seed=0, **config)
+
+
 def init_backend(arch: str = "auto", precision: str = "f32", quiet: bool = False,
                  threads: int | None = None) -> str:
     """Start Taichi on ``arch`` and return the name of the backend in use.
@@ -89,22 +100,21 @@ def init_backend(arch: str = "auto", precision: str = "f32", quiet: bool = False
         candidates = [ti.cuda, ti.metal] + ([ti.vulkan] if _has_gpu_device() else [])
         for a in candidates:
             try:
-                ti.init(arch=a, default_fp=fp, log_level=ti.ERROR, random_seed=0)
+                _start(ti, arch=a, default_fp=fp)
             except Exception:  # noqa: BLE001
                 continue
             if ti.lang.impl.current_cfg().arch == a:
                 chosen = a
                 break
         if chosen is None:
-            ti.init(arch=ti.cpu, default_fp=fp, log_level=ti.ERROR, random_seed=0, **cpu_kw)
+            _start(ti, arch=ti.cpu, default_fp=fp, **cpu_kw)
             chosen = ti.cpu
     else:
         want = getattr(ti, arch)
         if arch in CRASH_PRONE_ARCHES:
             _probe_in_child(arch)
         try:
-            ti.init(arch=want, default_fp=fp, log_level=ti.ERROR, random_seed=0,
-                    **(cpu_kw if arch == "cpu" else {}))
+            _start(ti, arch=want, default_fp=fp, **(cpu_kw if arch == "cpu" else {}))
         except Exception as exc:  # noqa: BLE001
             raise BackendError(f"backend {arch!r} failed to start ({exc}); "
                                "use --arch cpu or --arch auto") from None
