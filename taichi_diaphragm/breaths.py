@@ -46,6 +46,26 @@ def breath_frames(t: np.ndarray, k: int, period: float) -> np.ndarray:
     return (t >= k * period - 1e-9) & (t <= (k + 1) * period + 1e-9)
 
 
+def last_breath(t: np.ndarray, period: float) -> tuple[int, np.ndarray]:
+    """(n, mask): the number of the last complete breath and the mask of its frames
+    (:func:`breath_frames`), or (0, every frame) for a run shorter than a breath. The
+    frames over which ``run``'s summary and ``report``'s headline figures are taken."""
+    n = complete_breaths(t, period)
+    return n, (breath_frames(t, n - 1, period) if n else np.ones(len(t), dtype=bool))
+
+
+def diaphragm_share(displaced_ml: float, tidal_ml: float) -> float:
+    """The diaphragm's share of the tidal volume (displaced volume / lung volume range);
+    0 without one (no lung model, or under 1 mL)."""
+    return displaced_ml / tidal_ml if tidal_ml > 1.0 else 0.0
+
+
+def plateau_pressure(ventilation, tidal_ml: float) -> float:
+    """Plateau pressure (cmH2O) of a single-compartment lung: the alveolar pressure at
+    end-inspiration, PEEP + VT / C."""
+    return ventilation.peep + tidal_ml / 1000.0 / ventilation.compliance
+
+
 def per_breath(rows: list[dict], period: float) -> list[dict]:
     """One row per complete breath: the range (max - min) of each BREATH_COLUMNS series
     and of each regional displacement over the frames of that breath, the peak of each
@@ -67,10 +87,8 @@ def per_breath(rows: list[dict], period: float) -> list[dict]:
         for key in PEAK_COLUMNS:
             if key in rows[0]:
                 row[f"{key}_peak"] = float(max(r[key] for r, s in zip(rows, sel) if s))
-        vt = row["lung_volume_mL_range"]
-        # the diaphragm's share of the tidal volume (lung-model modes only)
-        row["diaphragm_share_of_tidal_volume"] = (row["displaced_volume_mL_range"] / vt
-                                                  if vt > 1.0 else 0.0)
+        row["diaphragm_share_of_tidal_volume"] = diaphragm_share(
+            row["displaced_volume_mL_range"], row["lung_volume_mL_range"])
         out.append(row)
     return out
 
@@ -94,9 +112,7 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
     if not rows:
         return {}
     t = np.array([r["time_s"] for r in rows])
-    n = complete_breaths(t, params.breathing.period)
-    sel = (breath_frames(t, n - 1, params.breathing.period) if n
-           else np.ones(len(t), dtype=bool))
+    n, sel = last_breath(t, params.breathing.period)
     right = np.array([r["dome_right_dz_mm"] for r in rows])[sel]
     left = np.array([r["dome_left_dz_mm"] for r in rows])[sel]
     volume = np.array([r["displaced_volume_mL"] for r in rows])[sel]

@@ -15,7 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_write, check_output_dir
+from .breaths import diaphragm_share, last_breath, plateau_pressure
 from .config import PresetError, load_preset
+from .lung import predicted_body_weight
 from .metrics import REGIONAL
 from .runner import PARTIAL_POSITIONS, STATUS_FILE, read_status
 
@@ -54,6 +56,34 @@ def drive_line(params) -> str:
                                   f"{v.peep:g}, Pmus {v.muscle_pressure:g}"}[v.mode]
     return (f"ventilation {v.mode} ({detail}; C {v.compliance:g} L/cmH2O, "
             f"R {v.resistance:g} cmH2O s/L)")
+
+
+def run_status(status: dict | None) -> str:
+    """The run's status in one phrase, from its ``status.yaml``."""
+    if not status:
+        return f"unknown (no readable {STATUS_FILE})"
+    wall = status.get("wall_s")
+    return (f"{status.get('status', 'unknown')}, {status.get('steps', '?')} steps, "
+            f"{status.get('frames', '?')} frames"
+            + (f", {float(wall):.1f} s wall time" if isinstance(wall, (int, float)) else ""))
+
+
+def clinical_rows(params, m: dict[str, np.ndarray], sel: np.ndarray) -> list[tuple[str, str]]:
+    """(label, value) rows of what the lung model gives a clinician over the frames
+    ``sel``: tidal volume (mL and mL/kg of predicted body weight), the diaphragm's share
+    of it, PEEP, plateau and peak airway pressure; none without the lung model."""
+    v = params.ventilation
+    if v.mode == "none":
+        return []
+    vt = float(np.ptp(m["lung_volume_mL"][sel]))
+    pbw = predicted_body_weight(v.height, v.sex)
+    share = diaphragm_share(float(np.ptp(m["displaced_volume_mL"][sel])), vt)
+    return [("tidal volume", f"{vt:.0f} mL ({vt / pbw:.1f} mL/kg PBW, {pbw:.1f} kg)"),
+            ("diaphragm share of VT", f"{share:.0%}"),
+            ("PEEP", f"{v.peep:g} cmH2O"),
+            ("plateau pressure (PEEP + VT/C)", f"{plateau_pressure(v, vt):.1f} cmH2O"),
+            ("peak airway pressure", f"{m['airway_pressure_cmH2O'][sel].max():.1f} cmH2O")]
+
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
     with open(path, newline="") as fh:
@@ -133,6 +163,11 @@ def make_report(run_dir: str | os.PathLike) -> Path:
                           "into a new folder, or with 'run --overwrite'")
     out = run / "report"
     out.mkdir(exist_ok=True)
+    # the headline figures and the map: the last complete breath, as run's summary
+    # and the last row of breaths.csv give it (the first breath from rest can differ)
+    n_breath, sel = last_breath(t, params.breathing.period)
+    over = (f"breath {n_breath}, the last complete one" if n_breath
+            else "the whole run (shorter than a breath)")
 
     # --- time series
     fig, ax = plt.subplots(4, 1, figsize=(8, 10), dpi=100, sharex=True)
@@ -189,7 +224,7 @@ def make_report(run_dir: str | os.PathLike) -> Path:
 
     # --- markdown
     def rng(k):
-        return float(m[k].max() - m[k].min())
+        return float(np.ptp(m[k][sel]))
 
     note = status_note(status)
     lines = [f"# Report: {params.name}", ""]
@@ -197,22 +232,24 @@ def make_report(run_dir: str | os.PathLike) -> Path:
         lines += [f"> **Status: {status.get('status', 'unknown')}.** {note[0].upper()}"
                   f"{note[1:]}. The figures below cover only the frames it wrote.", ""]
     lines += [params.description, "",
-              f"- run folder: `{run}`", f"- {drive_line(params)}; period "
+              f"- run folder: `{run}`", f"- run status: {run_status(status)}",
+              f"- {drive_line(params)}; period "
               f"{params.breathing.period:g} s ({params.steps_per_breath:g} steps of dt "
               f"{params.solver.dt:g} s); constraints {params.solver.constraints} "
               f"({params.solver.sweep}), relaxations {params.tissues.muscle.relaxations} muscle / "
               f"{params.tissues.tendon.relaxations} tendon",
               f"- frames: {len(t)}, simulated {t[-1]:.2f} s", "",
-              "| quantity | over the run |", "| --- | --- |",
+              f"| quantity | {over} |", "| --- | --- |",
               f"| right dome excursion | {rng('dome_right_dz_mm'):.1f} mm |",
               f"| left dome excursion | {rng('dome_left_dz_mm'):.1f} mm |",
-              f"| displaced volume (peak to trough) | {rng('displaced_volume_mL'):.0f} mL |",
-              f"| costal margin, lateral diameter change | "
-              f"{m['costal_lateral_diameter_change_mm'].max():+.1f} mm |",
-              f"| costal margin, antero-posterior diameter change | "
-              f"{m['costal_ap_diameter_change_mm'].max():+.1f} mm |",
-              f"| largest muscle strain | {m['max_strain_muscle'].max():.2f} |",
-              f"| largest tendon strain | {m['max_strain_tendon'].max():.2f} |", ""]
+              f"| displaced volume (peak to trough) | {rng('displaced_volume_mL'):.0f} mL |"]
+    lines += [f"| {label} | {value} |" for label, value in clinical_rows(params, m, sel)]
+    lines += [f"| costal margin, lateral diameter change (range) | "
+              f"{rng('costal_lateral_diameter_change_mm'):.1f} mm |",
+              f"| costal margin, antero-posterior diameter change (range) | "
+              f"{rng('costal_ap_diameter_change_mm'):.1f} mm |",
+              f"| largest muscle strain | {m['max_strain_muscle'][sel].max():.2f} |",
+              f"| largest tendon strain | {m['max_strain_tendon'][sel].max():.2f} |", ""]
     if breaths:
         cols = [("right (mm)", "dome_right_dz_mm_range", ".1f"),
                 ("left (mm)", "dome_left_dz_mm_range", ".1f"),
@@ -221,9 +258,11 @@ def make_report(run_dir: str | os.PathLike) -> Path:
                 ("diaphragm share of VT", "diaphragm_share_of_tidal_volume", ".0%"),
                 ("peak mean muscle strain", "mean_strain_muscle_peak", ".4f"),
                 ("peak mean tendon strain", "mean_strain_tendon_peak", ".4f"),
-                ("peak abdominal pressure (cmH2O)", "abdominal_pressure_cmH2O_peak", ".2f")]
+                ("peak abdominal pressure (cmH2O)", "abdominal_pressure_cmH2O_peak", ".2f"),
+                ("peak airway pressure (cmH2O)", "airway_pressure_cmH2O_peak", ".1f")]
         lung_keys = () if params.ventilation.mode != "none" else (
-            "lung_volume_mL_range", "diaphragm_share_of_tidal_volume")  # no lung model
+            "lung_volume_mL_range", "diaphragm_share_of_tidal_volume",
+            "airway_pressure_cmH2O_peak")  # no lung model
         cols = [c for c in cols if c[1] in breaths and c[1] not in lung_keys]
         lines += ["## Per breath", "", "| breath | " + " | ".join(c[0] for c in cols) + " |",
                   "| --- " * (len(cols) + 1) + "|"]

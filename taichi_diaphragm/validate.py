@@ -20,7 +20,7 @@ import numpy as np
 from .atomic import OutputError, atomic_write, check_output_dir
 from .config import PresetError, list_presets, load_preset
 from .lung import predicted_body_weight
-from .breaths import per_breath
+from .breaths import per_breath, plateau_pressure
 from .runner import default_mesh, record
 from .signals import ignoring_signals, interrupting_signals
 
@@ -91,8 +91,7 @@ def quantities(params, rows: list[dict]) -> dict:
             "vt_mL": vt if lung_on else float("nan"),
             "vt_ml_per_kg": vt / predicted_body_weight(v.height, v.sex) if lung_on else float("nan"),
             "diaphragm_share": last["diaphragm_share_of_tidal_volume"] if lung_on else float("nan"),
-            # single compartment: the alveolar pressure at end-inspiration, PEEP + V/C
-            "plateau_cmH2O": v.peep + vt / 1000.0 / v.compliance if lung_on else float("nan"),
+            "plateau_cmH2O": plateau_pressure(v, vt) if lung_on else float("nan"),
             "peep_cmH2O": v.peep if lung_on else float("nan"),
             "peak_airway_cmH2O": max(paw) if lung_on and paw else float("nan")}
 

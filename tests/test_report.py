@@ -1,0 +1,80 @@
+"""`report` on a ventilation run: its headline figures are the last complete breath's,
+as `run` prints them and breaths.csv gives them, and it says what a clinician reads
+off a ventilator (tidal volume per kg of predicted body weight, PEEP, plateau and peak
+airway pressure) and how the run ended."""
+import re
+
+import numpy as np
+import pytest
+
+import test_cli
+from taichi_diaphragm.config import load_preset
+from taichi_diaphragm.lung import predicted_body_weight
+
+cli, read_metrics = test_cli.cli, test_cli.read_metrics
+small_mesh = test_cli.small_mesh   # the module-scoped 2k procedural mesh fixture
+
+
+def cell(md: str, label: str) -> str:
+    """The value of the headline table's row ``label``."""
+    found = re.search(rf"^\| {re.escape(label)} \| (.+?) \|$", md, re.M)
+    assert found, f"no row '{label}' in\n{md}"
+    return found[1]
+
+
+@pytest.fixture(scope="module")
+def vc_run(tmp_path_factory, small_mesh):
+    out = tmp_path_factory.mktemp("run") / "vc"
+    r = cli("run", "--preset", "lung_protective_vc", "--mesh", small_mesh, "--arch", "cpu",
+            "--breaths", 2, "--no-frames", "--no-progress", "--out", out)
+    assert r.returncode == 0, r.stderr
+    rep = cli("report", out)
+    assert rep.returncode == 0, rep.stderr
+    return r, out, (out / "report" / "report.md").read_text()
+
+
+def test_the_headline_is_the_last_breath_as_run_prints_it(vc_run):
+    r, out, md = vc_run
+    b = read_metrics(out / "breaths.csv")
+    assert list(b["breath"]) == [1.0, 2.0]
+    # the first breath, from rest onto PEEP, moves the dome further: the headline
+    # must not be the range over the whole run
+    assert b["dome_right_dz_mm_range"][0] > b["dome_right_dz_mm_range"][1] + 1.0
+    assert "| quantity | breath 2, the last complete one |" in md
+    said = re.search(r"right ([\d.]+) mm, left ([\d.]+) mm; displaced volume (\d+) mL",
+                     r.stdout)
+    assert said, r.stdout
+    assert cell(md, "right dome excursion") == f"{said[1]} mm"
+    assert cell(md, "left dome excursion") == f"{said[2]} mm"
+    assert cell(md, "displaced volume (peak to trough)") == f"{said[3]} mL"
+    assert float(said[1]) == pytest.approx(b["dome_right_dz_mm_range"][1], abs=0.051)
+
+
+def test_a_ventilation_report_gives_vt_per_kg_and_the_pressures(vc_run):
+    _, out, md = vc_run
+    v = load_preset("lung_protective_vc").ventilation
+    b = read_metrics(out / "breaths.csv")
+    vt = b["lung_volume_mL_range"][-1]
+    pbw = predicted_body_weight(v.height, v.sex)
+    found = re.fullmatch(r"(\d+) mL \(([\d.]+) mL/kg PBW, ([\d.]+) kg\)",
+                         cell(md, "tidal volume"))
+    assert found, cell(md, "tidal volume")
+    assert float(found[1]) == pytest.approx(vt, abs=0.51)
+    assert float(found[2]) == pytest.approx(vt / pbw, abs=0.051)
+    assert 5.0 < float(found[2]) < 7.0, "volume control at 6 mL/kg PBW"
+    assert cell(md, "PEEP") == f"{v.peep:g} cmH2O"
+    plateau = float(cell(md, "plateau pressure (PEEP + VT/C)").split()[0])
+    assert plateau == pytest.approx(v.peep + vt / 1000.0 / v.compliance, abs=0.051)
+    peak = float(cell(md, "peak airway pressure").split()[0])
+    m = read_metrics(out / "metrics.csv")
+    last = m["time_s"] >= b["start_s"][-1] - 1e-9
+    assert peak == pytest.approx(m["airway_pressure_cmH2O"][last].max(), abs=0.051)
+    assert peak >= plateau - 0.05, "the peak airway pressure includes the resistive part"
+    header = next(line for line in md.splitlines() if line.startswith("| breath |"))
+    assert "peak airway pressure (cmH2O)" in header and "tidal volume (mL)" in header
+
+
+def test_the_report_says_how_the_run_ended(vc_run):
+    _, _, md = vc_run
+    assert re.search(r"^- run status: complete, 1500 steps, \d+ frames, [\d.]+ s wall time$",
+                     md, re.M), md
