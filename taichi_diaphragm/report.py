@@ -175,8 +175,11 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     ax[0].plot(t, m["dome_left_dz_mm"], color="#2471a3", label="left dome")
     ax[0].set_ylabel("apex displacement (mm)")
     ax[0].legend(loc="lower right")
-    ax[1].plot(t, m["displaced_volume_mL"], color="#7d3c98")
-    ax[1].set_ylabel("displaced volume (mL)")
+    ax[1].plot(t, m["displaced_volume_mL"], color="#7d3c98", label="displaced by the diaphragm")
+    if params.ventilation.mode != "none":
+        ax[1].plot(t, m["lung_volume_mL"], color="#1f618d", label="lung volume above FRC")
+    ax[1].set_ylabel("volume (mL)")
+    ax[1].legend(loc="upper right", fontsize=7)
     for key, label, colour in (
             ("load_active_cmH2O", "active load (caudal)", "#117a65"),
             ("load_passive_cmH2O", "pleural-side load", "#d68910"),
@@ -195,22 +198,35 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     for a in ax:
         a.axhline(0, color="0.7", lw=0.7)
         a.grid(alpha=0.3)
-    fig.suptitle(f"{params.name}: time series")
+        if n_breath:
+            a.axvspan((n_breath - 1) * params.breathing.period,
+                      n_breath * params.breathing.period, color="0.93", zorder=0)
+    fig.suptitle(f"{params.name}: time series"
+                 + (f" (shaded: breath {n_breath}, the one report.md summarises)"
+                    if n_breath else ""), fontsize=11)
     fig.tight_layout()
     series = _save(fig, out / "time_series.png")
     plt.close(fig)
 
     # --- displacement map at peak inspiration (top sheet, seen from above)
-    peak = int(np.argmin(m["dome_right_dz_mm"]))
+    peak = int(np.flatnonzero(sel)[np.argmin(m["dome_right_dz_mm"][sel])])
     disp = np.linalg.norm(pos[peak] - rest, axis=1)
     top_faces = faces[np.all(sheet[faces] == 0, axis=1)]
+    # seen from above: where the sheet overlaps itself in plan (the rim turning down),
+    # the part on top is drawn last, over the part under it
+    top_faces = top_faces[np.argsort(rest[top_faces, 2].mean(axis=1), kind="stable")]
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.6), dpi=100)
     tri = Triangulation(rest[:, 0], rest[:, 1], top_faces)
     dz = pos[peak][:, 2] - rest[:, 2]
-    for a, values, cmap, title, label in (
-            (ax[0], disp, "viridis", "displacement magnitude", "mm"),
-            (ax[1], dz, "coolwarm_r", "cranio-caudal displacement", "mm (negative = caudal)")):
-        im = a.tripcolor(tri, values, shading="gouraud", cmap=cmap)
+    # the cranio-caudal scale is symmetric, so that white is no displacement
+    dz_top = float(np.abs(dz[top_faces]).max()) if len(top_faces) else 0.0
+    dz_top = dz_top or 1.0
+    for a, values, cmap, limits, title, label in (
+            (ax[0], disp, "viridis", (0.0, None), "displacement magnitude", "mm"),
+            (ax[1], dz, "coolwarm_r", (-dz_top, dz_top), "cranio-caudal displacement",
+             "mm (negative = caudal)")):
+        im = a.tripcolor(tri, values, shading="gouraud", cmap=cmap, vmin=limits[0],
+                         vmax=limits[1])
         a.set_title(f"{title}, t = {t[peak]:.2f} s", fontsize=10)
         a.set_xlabel("x (mm, + patient left)")
         a.set_ylabel("y (mm, anterior up)")
