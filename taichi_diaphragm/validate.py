@@ -201,9 +201,9 @@ def _run_preset(name: str, params, mesh, arch: str, breaths: int, progress):
         rows.append({"preset": name, "quantity": b.quantity, "simulated": val,
                      "lo": b.lo, "hi": b.hi, "unit": b.unit,
                      "pass": bool(b.lo <= val <= b.hi), "source": b.source})
-    if not bands:
+    if not bands:   # "pass" left empty: nothing to pass
         rows.append({"preset": name, "quantity": "excursion_cm", "simulated": q["excursion_cm"],
-                     "lo": float("nan"), "hi": float("nan"), "unit": "cm", "pass": True,
+                     "lo": float("nan"), "hi": float("nan"), "unit": "cm", "pass": None,
                      "source": "no literature band for this preset"})
     progress(f"validate: {name}: excursion {q['excursion_cm']:.2f} cm, displaced "
              f"{q['displaced_volume_mL']:.0f} mL" + (
@@ -226,14 +226,46 @@ def _slope(rows: list[dict], spontaneous: list, progress) -> None:
                  f"presets: {slope:.2f} cm/L")
 
 
+def band_figure(rows: list[dict], mesh_name: str):
+    """validation.png: each banded value at its place in its band (0 = low end,
+    1 = high end), labelled with the value and the band, first row on top; a preset that
+    did not run through is a row saying so, with no point."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    shown = [r for r in rows if r["quantity"] == "run" or not np.isnan(r["lo"])]
+    fig, ax = plt.subplots(figsize=(9, 0.45 * len(shown) + 1.2), dpi=100)
+    for i, r in enumerate(shown):
+        ax.barh(i, 1.0, left=0.0, color="#d5f5e3", height=0.6)
+        if r["quantity"] == "run":
+            ax.text(0.5, i, "did not run through", ha="center", va="center",
+                    color="#c0392b", fontsize=8)
+            continue
+        span = r["hi"] - r["lo"]
+        x = float(np.clip((r["simulated"] - r["lo"]) / span if span else 0.5, -0.5, 1.5))
+        ax.plot(x, i, "o", color="#1e8449" if r["pass"] else "#c0392b")
+        unit = f" {r['unit']}" if r["unit"] else ""
+        ax.annotate(f"{r['simulated']:.3g} (band {r['lo']:g}-{r['hi']:g}{unit})", (x, i),
+                    xytext=(6, 4), textcoords="offset points", fontsize=7,
+                    ha="right" if x > 1.0 else "left")
+    ax.set_yticks(range(len(shown)))
+    ax.set_yticklabels([f"{r['preset']}: {r['quantity']}" for r in shown], fontsize=8)
+    ax.set_ylim(len(shown) - 0.5, -0.5)   # the table's order, top down
+    ax.set_xlim(-0.5, 1.5)
+    ax.set_xlabel("position in the literature band (0 = low end, 1 = high end)")
+    ax.set_title(f"Simulated values against their literature bands\n{mesh_name}",
+                 fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
 def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
     """validation.csv, .md and .png; ``partial``: (presets done, presets not run) of an
     interrupted validation, said at the top of validation.md."""
     import io
 
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     buf = io.StringIO()
@@ -250,6 +282,9 @@ def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
     lines += ["| preset | quantity | simulated | band | result | source |",
              "| --- | --- | --- | --- | --- | --- |"]
     for r in rows:
+        if r["quantity"] == "run":   # the preset did not run through: no value, no band
+            lines.append(f"| {r['preset']} | run | - | - | **FAIL** | {r['source']} |")
+            continue
         band = "-" if np.isnan(r["lo"]) else f"{r['lo']:g}-{r['hi']:g} {r['unit']}"
         res = "-" if np.isnan(r["lo"]) else ("pass" if r["pass"] else "**FAIL**")
         lines.append(f"| {r['preset']} | {r['quantity']} | {r['simulated']:.3g} | {band} | "
@@ -257,20 +292,7 @@ def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
     lines += ["", "![simulated against bands](validation.png)", ""]
     with atomic_write(out / "validation.md", "w") as fh:
         fh.write("\n".join(lines))
-    banded = [r for r in rows if not np.isnan(r["lo"])]
-    fig, ax = plt.subplots(figsize=(8, 0.45 * len(banded) + 1.2), dpi=100)
-    for i, r in enumerate(banded):
-        span = r["hi"] - r["lo"]
-        ax.barh(i, 1.0, left=0.0, color="#d5f5e3", height=0.6)
-        x = (r["simulated"] - r["lo"]) / span if span else 0.5
-        ax.plot(np.clip(x, -0.5, 1.5), i, "o", color="#1e8449" if r["pass"] else "#c0392b")
-    ax.set_yticks(range(len(banded)))
-    ax.set_yticklabels([f"{r['preset']}: {r['quantity']}" for r in banded], fontsize=8)
-    ax.set_xlim(-0.5, 1.5)
-    ax.set_xlabel("position in the literature band (0 = low end, 1 = high end)")
-    ax.set_title(f"Simulated values against their literature bands\n{mesh_name}",
-                 fontsize=10)
-    fig.tight_layout()
+    fig = band_figure(rows, mesh_name)
     try:
         with atomic_write(out / "validation.png") as fh:
             fig.savefig(fh, format="png")

@@ -1,0 +1,47 @@
+"""validation.md, .csv and .png from the rows of `validate`: a value is shown with its
+band, a preset that did not run through is said so (never drawn as a value inside a
+band), and a value without a band is neither a pass nor a failure."""
+import csv
+import math
+
+from taichi_diaphragm.validate import _write, band_figure
+
+NAN = math.nan
+ROWS = [
+    {"preset": "quiet_breathing", "quantity": "excursion_cm", "simulated": 3.4, "lo": 1.0,
+     "hi": 2.9, "unit": "cm", "pass": False, "source": "Boussuges 2009"},
+    {"preset": "unstable.yaml", "quantity": "run", "simulated": NAN, "lo": 0.0, "hi": 0.0,
+     "unit": "", "pass": False, "source": "not run, unstable time step: solver.dt <= 0.004"},
+    {"preset": "spontaneous", "quantity": "diaphragm_share", "simulated": 0.6, "lo": 0.5,
+     "hi": 0.9, "unit": "", "pass": True, "source": "review"},
+    {"preset": "cmv", "quantity": "excursion_cm", "simulated": 1.6, "lo": NAN, "hi": NAN,
+     "unit": "cm", "pass": None, "source": "no literature band for this preset"},
+]
+
+
+def test_the_band_plot_labels_values_and_does_not_place_a_preset_that_did_not_run():
+    import matplotlib.pyplot as plt
+
+    fig = band_figure(ROWS, "mesh")
+    try:
+        ax = fig.axes[0]
+        labels = [t.get_text() for t in ax.get_yticklabels()]
+        assert labels == ["quiet_breathing: excursion_cm", "unstable.yaml: run",
+                          "spontaneous: diaphragm_share"], "the table's order, unbanded out"
+        assert ax.get_ylim()[0] > ax.get_ylim()[1], "the first row is not on top"
+        texts = [t.get_text() for t in ax.texts]
+        assert "3.4 (band 1-2.9 cm)" in texts and "0.6 (band 0.5-0.9)" in texts, texts
+        assert "did not run through" in texts
+        points = [line.get_ydata()[0] for line in ax.lines]
+        assert sorted(points) == [0, 2], "a point was drawn for the preset that did not run"
+    finally:
+        plt.close(fig)
+
+
+def test_the_tables_say_not_run_and_leave_pass_empty_without_a_band(tmp_path):
+    _write(tmp_path, ROWS, "mesh")
+    md = (tmp_path / "validation.md").read_text()
+    assert "| unstable.yaml | run | - | - | **FAIL** | not run, unstable time step" in md
+    assert "nan" not in md and "0-0" not in md, md
+    rows = list(csv.DictReader(open(tmp_path / "validation.csv")))
+    assert [r["pass"] for r in rows] == ["False", "False", "True", ""]
