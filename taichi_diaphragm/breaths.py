@@ -10,6 +10,7 @@ import numpy as np
 
 from .atomic import atomic_write
 from .config import Params
+from .lung import predicted_body_weight
 from .metrics import excursion, metric_names
 
 #: series summarised per breath by their range (max - min)
@@ -66,6 +67,19 @@ def plateau_pressure(ventilation, tidal_ml: float) -> float:
     return ventilation.peep + tidal_ml / 1000.0 / ventilation.compliance
 
 
+def ventilation_figures(ventilation, lung_volume_ml, displaced_ml, airway_cmh2o) -> dict:
+    """What a clinician reads off the lung model over one breath's frames (the series
+    given): tidal volume (mL, and mL/kg of predicted body weight ``pbw_kg``), the
+    diaphragm's share of it, PEEP, plateau and peak airway pressure (cmH2O)."""
+    vt = float(np.ptp(lung_volume_ml))
+    pbw = predicted_body_weight(ventilation.height, ventilation.sex)
+    return {"tidal_volume_mL": vt, "pbw_kg": pbw, "tidal_volume_mL_per_kg": vt / pbw,
+            "diaphragm_share": diaphragm_share(float(np.ptp(displaced_ml)), vt),
+            "peep_cmH2O": ventilation.peep,
+            "plateau_cmH2O": plateau_pressure(ventilation, vt),
+            "peak_airway_cmH2O": float(np.max(airway_cmh2o))}
+
+
 def per_breath(rows: list[dict], period: float) -> list[dict]:
     """One row per complete breath: the range (max - min) of each BREATH_COLUMNS series
     and of each regional displacement over the frames of that breath, the peak of each
@@ -108,7 +122,8 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
     """Dome excursion per side, displaced volume and peak descents over the last
     complete breath, the frames that ``breaths.csv`` gives it (:func:`breath_frames`;
     ``breath`` = its number), or over the whole run when it is shorter than a breath
-    (``breath`` = 0); the breath force as a pressure, and the loaded area."""
+    (``breath`` = 0); the breath force as a pressure, and the loaded area; with the lung
+    model, ``ventilation``: :func:`ventilation_figures` over the same frames."""
     if not rows:
         return {}
     t = np.array([r["time_s"] for r in rows])
@@ -116,10 +131,15 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
     right = np.array([r["dome_right_dz_mm"] for r in rows])[sel]
     left = np.array([r["dome_left_dz_mm"] for r in rows])[sel]
     volume = np.array([r["displaced_volume_mL"] for r in rows])[sel]
-    return {"breath": n, "time_s": float(t[-1]),
-            "dome_excursion_right_mm": excursion(right),
-            "displaced_volume_mL": excursion(volume),
-            "dome_excursion_left_mm": excursion(left),
-            "peak_descent_right_mm": float(-right.min()), "peak_descent_left_mm": float(-left.min()),
-            "equivalent_pressure_cmH2O": sim.equivalent_pressure_cmH2O,
-            "loaded_area_cm2": sim.model.loaded_area_mm2 / 100.0}
+    out = {"breath": n, "time_s": float(t[-1]),
+           "dome_excursion_right_mm": excursion(right),
+           "displaced_volume_mL": excursion(volume),
+           "dome_excursion_left_mm": excursion(left),
+           "peak_descent_right_mm": float(-right.min()), "peak_descent_left_mm": float(-left.min()),
+           "equivalent_pressure_cmH2O": sim.equivalent_pressure_cmH2O,
+           "loaded_area_cm2": sim.model.loaded_area_mm2 / 100.0}
+    if params.ventilation.mode != "none":
+        out["ventilation"] = ventilation_figures(
+            params.ventilation, np.array([r["lung_volume_mL"] for r in rows])[sel], volume,
+            np.array([r["airway_pressure_cmH2O"] for r in rows])[sel])
+    return out

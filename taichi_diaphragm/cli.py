@@ -139,11 +139,16 @@ def cmd_run(args) -> int:
     out = Path(args.out)
     linked = mesh.linked_fraction()  # what the links give, not what the meta says
     linked_s = f" ({100 * linked:.1f}% of bottom vertices linked)" if linked is not None else ""
+    from .report import drive_line
+
+    drive = (f"breath force {params.breathing.breath_force:g} N = "
+             f"{sim.equivalent_pressure_cmH2O:.2f} cmH2O on "
+             f"{sim.model.loaded_area_mm2 / 100:.0f} cm^2"
+             if params.ventilation.mode == "none" else drive_line(params))  # the lung model's
     print(f"taichi-diaphragm: preset {params.name} ({params.breathing.mode}), mesh "
           f"{mesh.name}: {mesh.n_vertices} vertices, {sim.model.n_edges} springs{linked_s}; "
           f"T = {params.breathing.period:g} s = {spb:g} steps of dt = {params.solver.dt:g} s; "
-          f"breath force {params.breathing.breath_force:g} N = "
-          f"{sim.equivalent_pressure_cmH2O:.2f} cmH2O on {sim.model.loaded_area_mm2 / 100:.0f} cm^2")
+          f"{drive}")
     print(f"taichi-diaphragm: writing to {out.resolve()}", flush=True)
     displacement = args.colour == "displacement" and not args.no_frames
     if displacement:
@@ -180,6 +185,12 @@ def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
         print(f"taichi-diaphragm: dome excursion over {span}: right "
               f"{s['dome_excursion_right_mm']:.1f} mm, left {s['dome_excursion_left_mm']:.1f} mm; "
               f"displaced volume {s['displaced_volume_mL']:.0f} mL")
+        if "ventilation" in s:
+            v = s["ventilation"]
+            print(f"taichi-diaphragm: lung model, same breath: tidal volume {v['tidal_volume_mL']:.0f} mL "
+                  f"({v['tidal_volume_mL_per_kg']:.1f} mL/kg PBW), diaphragm "
+                  f"{v['diaphragm_share']:.0%} of it; PEEP {v['peep_cmH2O']:g}, plateau "
+                  f"{v['plateau_cmH2O']:.1f}, peak airway {v['peak_airway_cmH2O']:.1f} cmH2O")
     if displacement and res.above_scale > 0.2:
         fit = 10.0 * math.ceil(res.displacement_p95_mm / 10.0)
         print(f"taichi-diaphragm: note: in one frame {100 * res.above_scale:.0f}% of the "

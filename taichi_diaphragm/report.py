@@ -15,9 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_write, check_output_dir
-from .breaths import diaphragm_share, last_breath, plateau_pressure
+from .breaths import last_breath, ventilation_figures
 from .config import PresetError, load_preset
-from .lung import predicted_body_weight
 from .metrics import REGIONAL
 from .runner import PARTIAL_POSITIONS, STATUS_FILE, read_status
 
@@ -69,20 +68,18 @@ def run_status(status: dict | None) -> str:
 
 
 def clinical_rows(params, m: dict[str, np.ndarray], sel: np.ndarray) -> list[tuple[str, str]]:
-    """(label, value) rows of what the lung model gives a clinician over the frames
-    ``sel``: tidal volume (mL and mL/kg of predicted body weight), the diaphragm's share
-    of it, PEEP, plateau and peak airway pressure; none without the lung model."""
-    v = params.ventilation
-    if v.mode == "none":
+    """(label, value) rows of :func:`~taichi_diaphragm.breaths.ventilation_figures` over
+    the frames ``sel``; none without the lung model."""
+    if params.ventilation.mode == "none":
         return []
-    vt = float(np.ptp(m["lung_volume_mL"][sel]))
-    pbw = predicted_body_weight(v.height, v.sex)
-    share = diaphragm_share(float(np.ptp(m["displaced_volume_mL"][sel])), vt)
-    return [("tidal volume", f"{vt:.0f} mL ({vt / pbw:.1f} mL/kg PBW, {pbw:.1f} kg)"),
-            ("diaphragm share of VT", f"{share:.0%}"),
-            ("PEEP", f"{v.peep:g} cmH2O"),
-            ("plateau pressure (PEEP + VT/C)", f"{plateau_pressure(v, vt):.1f} cmH2O"),
-            ("peak airway pressure", f"{m['airway_pressure_cmH2O'][sel].max():.1f} cmH2O")]
+    f = ventilation_figures(params.ventilation, m["lung_volume_mL"][sel],
+                            m["displaced_volume_mL"][sel], m["airway_pressure_cmH2O"][sel])
+    return [("tidal volume", f"{f['tidal_volume_mL']:.0f} mL ({f['tidal_volume_mL_per_kg']:.1f} "
+                             f"mL/kg PBW, {f['pbw_kg']:.1f} kg)"),
+            ("diaphragm share of VT", f"{f['diaphragm_share']:.0%}"),
+            ("PEEP", f"{f['peep_cmH2O']:g} cmH2O"),
+            ("plateau pressure (PEEP + VT/C)", f"{f['plateau_cmH2O']:.1f} cmH2O"),
+            ("peak airway pressure", f"{f['peak_airway_cmH2O']:.1f} cmH2O")]
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:

@@ -78,3 +78,18 @@ def test_the_report_says_how_the_run_ended(vc_run):
     _, _, md = vc_run
     assert re.search(r"^- run status: complete, 1500 steps, \d+ frames, [\d.]+ s wall time$",
                      md, re.M), md
+
+
+def test_run_prints_the_ventilator_figures_that_report_gives(vc_run):
+    r, _, md = vc_run
+    assert "breath force" not in r.stdout, "the lung model, not the force, drives it"
+    assert "ventilation volume_control (VT 6 mL/kg PBW" in r.stdout, r.stdout
+    said = re.search(r"lung model, same breath: tidal volume (\d+) mL \(([\d.]+) mL/kg PBW\), "
+                     r"diaphragm (\d+)% of it; PEEP ([\d.]+), plateau ([\d.]+), peak airway "
+                     r"([\d.]+) cmH2O", r.stdout)
+    assert said, r.stdout
+    assert cell(md, "tidal volume").startswith(f"{said[1]} mL ({said[2]} mL/kg PBW")
+    assert cell(md, "diaphragm share of VT") == f"{said[3]}%"
+    assert cell(md, "PEEP") == f"{said[4]} cmH2O"
+    assert cell(md, "plateau pressure (PEEP + VT/C)") == f"{said[5]} cmH2O"
+    assert cell(md, "peak airway pressure") == f"{said[6]} cmH2O"
