@@ -119,6 +119,22 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+def _not_a_run(run: Path, missing: list[str]) -> str:
+    """Why ``run`` is not a run folder, and what to give instead."""
+    if not run.exists():
+        return f"{run}: no such folder; give the --out folder of a 'taichi-diaphragm run'"
+    if not run.is_dir():
+        return (f"{run}: a file, not a run folder; give the --out folder of a "
+                "'taichi-diaphragm run'")
+    runs = sorted(p.name for p in run.iterdir() if (p / "metrics.csv").is_file())
+    if runs:   # the folder of a batch of runs
+        shown = ", ".join(runs[:3]) + (f" and {len(runs) - 3} more" if len(runs) > 3 else "")
+        return (f"{run}: not a run folder, but it holds {len(runs)} runs ({shown}): report on "
+                f"each, e.g. 'for d in {run}/*/; do taichi-diaphragm report \"$d\"; done'")
+    return (f"{run}: not a run folder: missing {', '.join(missing)} (write one with "
+            "'taichi-diaphragm run --out DIR')")
+
+
 def make_report(run_dir: str | os.PathLike) -> Path:
     """Write RUN_DIR/report/ and return the path of report.md."""
     import matplotlib
@@ -136,8 +152,7 @@ def make_report(run_dir: str | os.PathLike) -> Path:
                           f"end, the positions so far are in {PARTIAL_POSITIONS}. Rerun it "
                           "('taichi-diaphragm run --overwrite --out DIR')")
     if missing:
-        raise ReportError(f"{run}: not a run folder: missing {', '.join(missing)} "
-                          "(write one with 'taichi-diaphragm run --out DIR')")
+        raise ReportError(_not_a_run(run, missing))
     check_output_dir(run / "report", "report", fix="copy the run folder somewhere "
                      "writable and report on the copy")
     try:

@@ -93,3 +93,19 @@ def test_run_prints_the_ventilator_figures_that_report_gives(vc_run):
     assert cell(md, "PEEP") == f"{said[4]} cmH2O"
     assert cell(md, "plateau pressure (PEEP + VT/C)") == f"{said[5]} cmH2O"
     assert cell(md, "peak airway pressure") == f"{said[6]} cmH2O"
+
+
+def test_report_on_what_is_not_a_run_says_what_it_is(tmp_path):
+    def said(path):
+        r = cli("report", path)
+        assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+        return r.stderr
+
+    assert "no such folder" in said(tmp_path / "nope")
+    (tmp_path / "notes.txt").write_text("x")
+    assert "a file, not a run folder" in said(tmp_path / "notes.txt")
+    for name in ("quiet", "deep"):   # the folder of a batch of runs
+        (tmp_path / "batch" / name).mkdir(parents=True)
+        (tmp_path / "batch" / name / "metrics.csv").write_text("step\n")
+    text = said(tmp_path / "batch")
+    assert "holds 2 runs (deep, quiet)" in text and "for d in" in text, text
