@@ -67,17 +67,27 @@ def plateau_pressure(ventilation, tidal_ml: float) -> float:
     return ventilation.peep + tidal_ml / 1000.0 / ventilation.compliance
 
 
+#: the lung-model modes in which a ventilator sets the airway pressure, and gives PEEP,
+#: plateau and peak airway pressure
+VENTILATOR_MODES = ("volume_control", "pressure_control", "pressure_support")
+
+
 def ventilation_figures(ventilation, lung_volume_ml, displaced_ml, airway_cmh2o) -> dict:
     """What a clinician reads off the lung model over one breath's frames (the series
-    given): tidal volume (mL, and mL/kg of predicted body weight ``pbw_kg``), the
-    diaphragm's share of it, PEEP, plateau and peak airway pressure (cmH2O)."""
+    given): tidal volume (mL, and mL/kg of predicted body weight ``pbw_kg``) and the
+    diaphragm's share of it; with a ventilator (:data:`VENTILATOR_MODES`) PEEP, plateau
+    and peak airway pressure (cmH2O), with CPAP its pressure as ``peep_cmH2O``; a
+    patient breathing on their own has none of these."""
     vt = float(np.ptp(lung_volume_ml))
     pbw = predicted_body_weight(ventilation.height, ventilation.sex)
-    return {"tidal_volume_mL": vt, "pbw_kg": pbw, "tidal_volume_mL_per_kg": vt / pbw,
-            "diaphragm_share": diaphragm_share(float(np.ptp(displaced_ml)), vt),
-            "peep_cmH2O": ventilation.peep,
-            "plateau_cmH2O": plateau_pressure(ventilation, vt),
-            "peak_airway_cmH2O": float(np.max(airway_cmh2o))}
+    out = {"tidal_volume_mL": vt, "pbw_kg": pbw, "tidal_volume_mL_per_kg": vt / pbw,
+           "diaphragm_share": diaphragm_share(float(np.ptp(displaced_ml)), vt)}
+    if ventilation.mode in VENTILATOR_MODES or ventilation.mode == "cpap":
+        out["peep_cmH2O"] = ventilation.peep
+    if ventilation.mode in VENTILATOR_MODES:
+        out["plateau_cmH2O"] = plateau_pressure(ventilation, vt)
+        out["peak_airway_cmH2O"] = float(np.max(airway_cmh2o))
+    return out
 
 
 def per_breath(rows: list[dict], period: float) -> list[dict]:

@@ -187,10 +187,13 @@ def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
               f"displaced volume {s['displaced_volume_mL']:.0f} mL")
         if "ventilation" in s:
             v = s["ventilation"]
-            print(f"taichi-diaphragm: lung model, same breath: tidal volume {v['tidal_volume_mL']:.0f} mL "
-                  f"({v['tidal_volume_mL_per_kg']:.1f} mL/kg PBW), diaphragm "
-                  f"{v['diaphragm_share']:.0%} of it; PEEP {v['peep_cmH2O']:g}, plateau "
-                  f"{v['plateau_cmH2O']:.1f}, peak airway {v['peak_airway_cmH2O']:.1f} cmH2O")
+            pressures = ", ".join(f"{label} {v[key]:.1f}" for label, key in (
+                ("PEEP", "peep_cmH2O"), ("plateau", "plateau_cmH2O"),
+                ("peak airway", "peak_airway_cmH2O")) if key in v)
+            print(f"taichi-diaphragm: lung model, same breath: tidal volume "
+                  f"{v['tidal_volume_mL']:.0f} mL ({v['tidal_volume_mL_per_kg']:.1f} mL/kg PBW), "
+                  f"diaphragm {v['diaphragm_share']:.0%} of it"
+                  + (f"; {pressures} cmH2O" if pressures else ""))
     if displacement and res.above_scale > 0.2:
         fit = 10.0 * math.ceil(res.displacement_p95_mm / 10.0)
         print(f"taichi-diaphragm: note: in one frame {100 * res.above_scale:.0f}% of the "

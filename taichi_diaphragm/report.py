@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_write, check_output_dir
-from .breaths import last_breath, ventilation_figures
+from .breaths import VENTILATOR_MODES, last_breath, ventilation_figures
 from .config import PresetError, load_preset
 from .metrics import REGIONAL
 from .runner import PARTIAL_POSITIONS, STATUS_FILE, read_status
@@ -74,12 +74,14 @@ def clinical_rows(params, m: dict[str, np.ndarray], sel: np.ndarray) -> list[tup
         return []
     f = ventilation_figures(params.ventilation, m["lung_volume_mL"][sel],
                             m["displaced_volume_mL"][sel], m["airway_pressure_cmH2O"][sel])
-    return [("tidal volume", f"{f['tidal_volume_mL']:.0f} mL ({f['tidal_volume_mL_per_kg']:.1f} "
+    rows = [("tidal volume", f"{f['tidal_volume_mL']:.0f} mL ({f['tidal_volume_mL_per_kg']:.1f} "
                              f"mL/kg PBW, {f['pbw_kg']:.1f} kg)"),
-            ("diaphragm share of VT", f"{f['diaphragm_share']:.0%}"),
-            ("PEEP", f"{f['peep_cmH2O']:g} cmH2O"),
-            ("plateau pressure (PEEP + VT/C)", f"{f['plateau_cmH2O']:.1f} cmH2O"),
-            ("peak airway pressure", f"{f['peak_airway_cmH2O']:.1f} cmH2O")]
+            ("diaphragm share of VT", f"{f['diaphragm_share']:.0%}")]
+    pressures = (("PEEP" if params.ventilation.mode != "cpap" else "CPAP", "peep_cmH2O", "g"),
+                 ("plateau pressure (PEEP + VT/C)", "plateau_cmH2O", ".1f"),
+                 ("peak airway pressure", "peak_airway_cmH2O", ".1f"))
+    return rows + [(label, f"{f[key]:{fmt}} cmH2O") for label, key, fmt in pressures
+                   if key in f]
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
@@ -288,10 +290,11 @@ def make_report(run_dir: str | os.PathLike) -> Path:
                 ("peak mean tendon strain", "mean_strain_tendon_peak", ".4f"),
                 ("peak abdominal pressure (cmH2O)", "abdominal_pressure_cmH2O_peak", ".2f"),
                 ("peak airway pressure (cmH2O)", "airway_pressure_cmH2O_peak", ".1f")]
-        lung_keys = () if params.ventilation.mode != "none" else (
-            "lung_volume_mL_range", "diaphragm_share_of_tidal_volume",
-            "airway_pressure_cmH2O_peak")  # no lung model
-        cols = [c for c in cols if c[1] in breaths and c[1] not in lung_keys]
+        left_out = ((() if params.ventilation.mode != "none" else   # no lung model
+                     ("lung_volume_mL_range", "diaphragm_share_of_tidal_volume"))
+                    + (() if params.ventilation.mode in VENTILATOR_MODES else
+                       ("airway_pressure_cmH2O_peak",)))                # no ventilator
+        cols = [c for c in cols if c[1] in breaths and c[1] not in left_out]
         lines += ["## Per breath", "", "| breath | " + " | ".join(c[0] for c in cols) + " |",
                   "| --- " * (len(cols) + 1) + "|"]
         for i in range(len(breaths["breath"])):

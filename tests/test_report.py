@@ -109,3 +109,24 @@ def test_report_on_what_is_not_a_run_says_what_it_is(tmp_path):
         (tmp_path / "batch" / name / "metrics.csv").write_text("step\n")
     text = said(tmp_path / "batch")
     assert "holds 2 runs (deep, quiet)" in text and "for d in" in text, text
+
+
+@pytest.mark.parametrize("preset, pressures", [
+    ("spontaneous", set()), ("cpap", {"peep_cmH2O"}),
+    ("lung_protective_vc", {"peep_cmH2O", "plateau_cmH2O", "peak_airway_cmH2O"}),
+    ("pressure_support", {"peep_cmH2O", "plateau_cmH2O", "peak_airway_cmH2O"})])
+def test_airway_pressures_only_where_a_ventilator_sets_them(preset, pressures):
+    """A patient breathing on their own has no PEEP, plateau or peak airway pressure to
+    report (the old report gave spontaneous breathing a 'plateau' of PEEP + VT/C)."""
+    from taichi_diaphragm.breaths import ventilation_figures
+
+    v = load_preset(preset).ventilation
+    f = ventilation_figures(v, np.array([0.0, 500.0, 20.0]), np.array([0.0, 300.0, 10.0]),
+                            np.array([5.0, 12.0, 5.0]))
+    assert f["tidal_volume_mL"] == 500.0 and f["diaphragm_share"] == pytest.approx(0.6)
+    assert f["tidal_volume_mL_per_kg"] == pytest.approx(
+        500.0 / predicted_body_weight(v.height, v.sex))
+    assert {k for k in f if k.endswith("cmH2O")} == pressures
+    if "plateau_cmH2O" in f:
+        assert f["plateau_cmH2O"] == pytest.approx(v.peep + 0.5 / v.compliance)
+        assert f["peak_airway_cmH2O"] == 12.0
