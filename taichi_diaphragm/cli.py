@@ -186,10 +186,11 @@ def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
               f"{s['dome_excursion_right_mm']:.1f} mm, left {s['dome_excursion_left_mm']:.1f} mm; "
               f"displaced volume {s['displaced_volume_mL']:.0f} mL")
         if "ventilation" in s:
-            v = s["ventilation"]
-            pressures = ", ".join(f"{label} {v[key]:.1f}" for label, key in (
-                ("PEEP", "peep_cmH2O"), ("plateau", "plateau_cmH2O"),
-                ("peak airway", "peak_airway_cmH2O")) if key in v)
+            v, mode = s["ventilation"], sim.params.ventilation.mode
+            pressures = ", ".join(f"{label} {v[key]:{fmt}}" for label, key, fmt in (
+                ("PEEP" if mode != "cpap" else "CPAP", "peep_cmH2O", "g"),
+                ("plateau", "plateau_cmH2O", ".1f"),
+                ("peak airway", "peak_airway_cmH2O", ".1f")) if key in v)
             print(f"taichi-diaphragm: lung model, same breath: tidal volume "
                   f"{v['tidal_volume_mL']:.0f} mL ({v['tidal_volume_mL_per_kg']:.1f} mL/kg PBW), "
                   f"diaphragm {v['diaphragm_share']:.0%} of it"
