@@ -287,6 +287,44 @@ class _Outputs:
         return []
 
 
+class _LogProgress:
+    """The progress of a run whose stderr is not a terminal (a log file, a pipe): a
+    line at each tenth of the steps, with the time left, at most one every
+    ``every_s`` seconds (a short run prints none), where a bar redrawn in place would
+    fill the log with carriage returns."""
+
+    def __init__(self, total: int, desc: str, every_s: float = 5.0):
+        self.total, self.desc, self.every_s = total, desc, every_s
+        self.done, self.shown = 0, 0
+        self.t0 = self.last = time.perf_counter()
+
+    def update(self, k: int) -> None:
+        self.done += k
+        tenth = 10 * self.done // max(self.total, 1)
+        now = time.perf_counter()
+        if tenth > self.shown and self.done < self.total and now - self.last >= self.every_s:
+            self.shown, self.last = tenth, now
+            spent = now - self.t0
+            left = spent * (self.total - self.done) / self.done
+            print(f"taichi-diaphragm: {self.desc}: {10 * tenth}% ({self.done}/{self.total} "
+                  f"steps, {spent:.0f} s, about {left:.0f} s left)", file=sys.stderr,
+                  flush=True)
+
+    def close(self) -> None:
+        pass
+
+
+def _progress_bar(total: int, progress: bool):
+    """A tqdm bar on a terminal, :class:`_LogProgress` lines elsewhere, nothing
+    without ``progress``."""
+    from tqdm import tqdm
+
+    if progress and not sys.stderr.isatty():
+        return _LogProgress(total, "simulating")
+    return tqdm(total=total, unit="step", disable=not progress, dynamic_ncols=True,
+                desc="simulating")
+
+
 def record(sim, breaths: float, frames_per_breath: int = 40) -> list[dict]:
     """Step ``sim`` for ``breaths`` breaths in memory, returning the metrics of about
     ``frames_per_breath`` frames a breath (and of the start)."""
@@ -321,8 +359,6 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
     command line recorded in ``status.yaml`` (default: this process's). A file that
     cannot be written stops the run (status ``failed``) and is named in
     :attr:`RunResult.write_errors`; what was written stays."""
-    from tqdm import tqdm
-
     from .sim import HEALTH_CHECK_EVERY
     from .stability import SimulationDiverged
 
@@ -379,8 +415,7 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
             if renderer is not None:
                 renderer.close()
             raise
-        bar = tqdm(total=n_steps, unit="step", disable=not progress, dynamic_ncols=True,
-                   desc="simulating")
+        bar = _progress_bar(n_steps, progress)
         t0 = time.perf_counter()
         try:
             save_frame()

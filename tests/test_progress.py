@@ -1,0 +1,33 @@
+"""The progress of a run: a bar on a terminal, plain lines in a log."""
+import pytest
+
+import test_cli
+
+cli = test_cli.cli
+small_mesh = test_cli.small_mesh   # the module-scoped 2k procedural mesh fixture
+
+
+def test_progress_in_a_log_is_lines_not_a_redrawn_bar(capsys, quiet_stderr_run):
+    """Where stderr is a file (a batch's log) the progress is a line per tenth of the
+    steps, with the time left, and no carriage return; a short run prints none."""
+    from taichi_diaphragm.runner import _LogProgress
+
+    bar = _LogProgress(100, "simulating", every_s=0.0)
+    for _ in range(20):
+        bar.update(5)
+    bar.close()
+    lines = capsys.readouterr().err.splitlines()
+    assert [line.split(":")[2].split()[0] for line in lines] == [
+        f"{p}%" for p in range(10, 100, 10)], lines
+    assert "(50/100 steps," in lines[4] and "s left)" in lines[4]
+    assert "\r" not in quiet_stderr_run and "simulating" not in quiet_stderr_run
+
+
+@pytest.fixture(scope="module")
+def quiet_stderr_run(tmp_path_factory, small_mesh):
+    """The stderr of a short run with its progress on, into a pipe."""
+    out = tmp_path_factory.mktemp("run") / "quiet"
+    r = cli("run", "--mesh", small_mesh, "--arch", "cpu", "--steps", 40, "--no-frames",
+            "--out", out)
+    assert r.returncode == 0, r.stderr
+    return r.stderr
