@@ -130,4 +130,3 @@ def test_airway_pressures_only_where_a_ventilator_sets_them(preset, pressures):
     if "plateau_cmH2O" in f:
         assert f["plateau_cmH2O"] == pytest.approx(v.peep + 0.5 / v.compliance)
         assert f["peak_airway_cmH2O"] == 12.0
-
