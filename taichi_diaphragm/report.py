@@ -187,7 +187,7 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     fig, ax = plt.subplots(4, 1, figsize=(8, 10), dpi=100, sharex=True)
     ax[0].plot(t, m["dome_right_dz_mm"], color="#c0392b", label="right dome")
     ax[0].plot(t, m["dome_left_dz_mm"], color="#2471a3", label="left dome")
-    ax[0].set_ylabel("apex displacement (mm)")
+    ax[0].set_ylabel("dome apex, cranio-caudal\n(mm, negative = caudal)")
     ax[0].legend(loc="lower right")
     ax[1].plot(t, m["displaced_volume_mL"], color="#7d3c98", label="displaced by the diaphragm")
     if params.ventilation.mode != "none":
@@ -206,7 +206,7 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     for name in REGIONAL:
         ax[3].plot(t, m[f"regional_{name}_dz_mm"], label=name.replace("_", " "),
                    ls="-" if name.endswith("right") else "--")
-    ax[3].set_ylabel("regional displacement (mm)")
+    ax[3].set_ylabel("regional mean, cranio-caudal\n(mm, negative = caudal)")
     ax[3].set_xlabel("time (s)")
     ax[3].legend(loc="lower right", fontsize=7, ncol=3)
     for a in ax:
