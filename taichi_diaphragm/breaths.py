@@ -47,6 +47,25 @@ def breath_frames(t: np.ndarray, k: int, period: float) -> np.ndarray:
     return (t >= k * period - 1e-9) & (t <= (k + 1) * period + 1e-9)
 
 
+#: fewer frames a breath than this, and the ranges taken over the frames can miss the
+#: peaks between them (quiet breathing at 8 a breath: 14.9 mm of excursion, not 17.3)
+MIN_FRAMES_PER_BREATH = 20
+
+
+def sampling_note(steps: np.ndarray, steps_per_breath: float) -> str | None:
+    """A warning where the frames at ``steps`` are too far apart for the per-breath
+    ranges (fewer than :data:`MIN_FRAMES_PER_BREATH` a breath), saying what
+    ``--frame-every`` samples enough; None otherwise."""
+    if len(steps) < 2:
+        return None
+    per_breath = steps_per_breath / float(np.median(np.diff(steps)))
+    if per_breath >= MIN_FRAMES_PER_BREATH:
+        return None
+    return (f"{per_breath:.0f} frames a breath: the excursion and volumes are ranges over "
+            "the frames and can miss the peaks between them; --frame-every "
+            f"{max(1, round(steps_per_breath / 40))} samples 40 a breath (the default)")
+
+
 def last_breath(t: np.ndarray, period: float) -> tuple[int, np.ndarray]:
     """(n, mask): the number of the last complete breath and the mask of its frames
     (:func:`breath_frames`), or (0, every frame) for a run shorter than a breath. The
@@ -132,8 +151,9 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
     """Dome excursion per side, displaced volume and peak descents over the last
     complete breath, the frames that ``breaths.csv`` gives it (:func:`breath_frames`;
     ``breath`` = its number), or over the whole run when it is shorter than a breath
-    (``breath`` = 0); the breath force as a pressure, and the loaded area; with the lung
-    model, ``ventilation``: :func:`ventilation_figures` over the same frames."""
+    (``breath`` = 0); the breath force as a pressure, and the loaded area;
+    ``sampling_note``: :func:`sampling_note`; with the lung model, ``ventilation``:
+    :func:`ventilation_figures` over the same frames."""
     if not rows:
         return {}
     t = np.array([r["time_s"] for r in rows])
@@ -147,7 +167,9 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
            "dome_excursion_left_mm": excursion(left),
            "peak_descent_right_mm": float(-right.min()), "peak_descent_left_mm": float(-left.min()),
            "equivalent_pressure_cmH2O": sim.equivalent_pressure_cmH2O,
-           "loaded_area_cm2": sim.model.loaded_area_mm2 / 100.0}
+           "loaded_area_cm2": sim.model.loaded_area_mm2 / 100.0,
+           "sampling_note": sampling_note(np.array([r["step"] for r in rows]),
+                                          params.steps_per_breath)}
     if params.ventilation.mode != "none":
         out["ventilation"] = ventilation_figures(
             params.ventilation, np.array([r["lung_volume_mL"] for r in rows])[sel], volume,

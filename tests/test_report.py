@@ -130,3 +130,17 @@ def test_airway_pressures_only_where_a_ventilator_sets_them(preset, pressures):
     if "plateau_cmH2O" in f:
         assert f["plateau_cmH2O"] == pytest.approx(v.peep + 0.5 / v.compliance)
         assert f["peak_airway_cmH2O"] == 12.0
+
+
+def test_frames_too_far_apart_for_the_ranges_are_said(tmp_path, small_mesh, vc_run):
+    """At 8 frames a breath the ranges miss the peaks between frames (quiet breathing:
+    about 15 mm of excursion for 17): run and report.md say so, and what to give."""
+    out = tmp_path / "sparse"
+    r = cli("run", "--mesh", small_mesh, "--arch", "cpu", "--breaths", 1, "--frame-every",
+            100, "--no-frames", "--no-progress", "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert "note: 8 frames a breath" in r.stdout and "--frame-every 20 samples 40" in r.stdout
+    assert cli("report", out).returncode == 0
+    assert "> **Note:** 8 frames a breath" in (out / "report" / "report.md").read_text()
+    run_default, _, md = vc_run
+    assert "frames a breath" not in run_default.stdout and "Note:" not in md
