@@ -152,7 +152,7 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
     complete breath, the frames that ``breaths.csv`` gives it (:func:`breath_frames`;
     ``breath`` = its number), or over the whole run when it is shorter than a breath
     (``breath`` = 0); the breath force as a pressure, and the loaded area;
-    ``sampling_note``: :func:`sampling_note`; with the lung model, ``ventilation``:
+    ``sampling_note``: :func:`sampling_note` where there is a complete breath; with the lung model, ``ventilation``:
     :func:`ventilation_figures` over the same frames."""
     if not rows:
         return {}
@@ -168,8 +168,9 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
            "peak_descent_right_mm": float(-right.min()), "peak_descent_left_mm": float(-left.min()),
            "equivalent_pressure_cmH2O": sim.equivalent_pressure_cmH2O,
            "loaded_area_cm2": sim.model.loaded_area_mm2 / 100.0,
+           # a run shorter than a breath already says its ranges are not a breath's
            "sampling_note": sampling_note(np.array([r["step"] for r in rows]),
-                                          params.steps_per_breath)}
+                                          params.steps_per_breath) if n else None}
     if params.ventilation.mode != "none":
         out["ventilation"] = ventilation_figures(
             params.ventilation, np.array([r["lung_volume_mL"] for r in rows])[sel], volume,

@@ -280,7 +280,7 @@ def make_report(run_dir: str | os.PathLike) -> Path:
               f"{rng('costal_ap_diameter_change_mm'):.1f} mm |",
               f"| largest muscle strain | {m['max_strain_muscle'][sel].max():.2f} |",
               f"| largest tendon strain | {m['max_strain_tendon'][sel].max():.2f} |", ""]
-    sparse = sampling_note(m["step"], params.steps_per_breath)
+    sparse = sampling_note(m["step"], params.steps_per_breath) if n_breath else None
     if sparse:
         lines += [f"> **Note:** {sparse}.", ""]
     if breaths:
