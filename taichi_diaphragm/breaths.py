@@ -66,6 +66,23 @@ def sampling_note(steps: np.ndarray, steps_per_breath: float) -> str | None:
             f"{max(1, round(steps_per_breath / 40))} samples 40 a breath (the default)")
 
 
+def breath_notes(steps: np.ndarray, n_breath: int, params: Params) -> list[str]:
+    """What may make the figures of breath ``n_breath`` (the last complete one of frames
+    at ``steps``; 0: none) not a settled breath's: frames too far apart
+    (:func:`sampling_note`), or, with PEEP, the first breath, which starts from rest
+    and takes the step onto PEEP (cpap: 25 mm of excursion, against 16 in breath 2).
+    Empty for a run shorter than a breath, which says so itself."""
+    if not n_breath:
+        return []
+    notes = [sampling_note(steps, params.steps_per_breath)]
+    v = params.ventilation
+    if n_breath == 1 and v.mode != "none" and v.peep > 0:
+        notes.append(f"breath 1 starts from rest and takes the step onto "
+                     f"{'CPAP' if v.mode == 'cpap' else 'PEEP'} {v.peep:g} cmH2O, so its "
+                     "excursion and volumes exceed a settled breath's; run 2 breaths or more")
+    return [n for n in notes if n]
+
+
 def last_breath(t: np.ndarray, period: float) -> tuple[int, np.ndarray]:
     """(n, mask): the number of the last complete breath and the mask of its frames
     (:func:`breath_frames`), or (0, every frame) for a run shorter than a breath. The
@@ -152,7 +169,7 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
     complete breath, the frames that ``breaths.csv`` gives it (:func:`breath_frames`;
     ``breath`` = its number), or over the whole run when it is shorter than a breath
     (``breath`` = 0); the breath force as a pressure, and the loaded area;
-    ``sampling_note``: :func:`sampling_note` where there is a complete breath; with the lung model, ``ventilation``:
+    ``notes``: :func:`breath_notes`; with the lung model, ``ventilation``:
     :func:`ventilation_figures` over the same frames."""
     if not rows:
         return {}
@@ -168,9 +185,7 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
            "peak_descent_right_mm": float(-right.min()), "peak_descent_left_mm": float(-left.min()),
            "equivalent_pressure_cmH2O": sim.equivalent_pressure_cmH2O,
            "loaded_area_cm2": sim.model.loaded_area_mm2 / 100.0,
-           # a run shorter than a breath already says its ranges are not a breath's
-           "sampling_note": sampling_note(np.array([r["step"] for r in rows]),
-                                          params.steps_per_breath) if n else None}
+           "notes": breath_notes(np.array([r["step"] for r in rows]), n, params)}
     if params.ventilation.mode != "none":
         out["ventilation"] = ventilation_figures(
             params.ventilation, np.array([r["lung_volume_mL"] for r in rows])[sel], volume,

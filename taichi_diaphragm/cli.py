@@ -195,8 +195,8 @@ def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
                   f"{v['tidal_volume_mL']:.0f} mL ({v['tidal_volume_mL_per_kg']:.1f} mL/kg PBW), "
                   f"diaphragm {v['diaphragm_share']:.0%} of it"
                   + (f"; {pressures} cmH2O" if pressures else ""))
-    if s and s["sampling_note"]:
-        print(f"taichi-diaphragm: note: {s['sampling_note']}")
+    for said in s.get("notes", []):
+        print(f"taichi-diaphragm: note: {said}")
     if displacement and res.above_scale > 0.2:
         fit = 10.0 * math.ceil(res.displacement_p95_mm / 10.0)
         print(f"taichi-diaphragm: note: in one frame {100 * res.above_scale:.0f}% of the "

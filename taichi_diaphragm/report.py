@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_write, check_output_dir
-from .breaths import VENTILATOR_MODES, last_breath, sampling_note, ventilation_figures
+from .breaths import VENTILATOR_MODES, breath_notes, last_breath, ventilation_figures
 from .config import PresetError, load_preset
 from .metrics import REGIONAL
 from .runner import PARTIAL_POSITIONS, STATUS_FILE, read_status
@@ -280,9 +280,8 @@ def make_report(run_dir: str | os.PathLike) -> Path:
               f"{rng('costal_ap_diameter_change_mm'):.1f} mm |",
               f"| largest muscle strain | {m['max_strain_muscle'][sel].max():.2f} |",
               f"| largest tendon strain | {m['max_strain_tendon'][sel].max():.2f} |", ""]
-    sparse = sampling_note(m["step"], params.steps_per_breath) if n_breath else None
-    if sparse:
-        lines += [f"> **Note:** {sparse}.", ""]
+    for said in breath_notes(m["step"], n_breath, params):
+        lines += [f"> **Note:** {said}.", ""]
     if breaths:
         cols = [("right (mm)", "dome_right_dz_mm_range", ".1f"),
                 ("left (mm)", "dome_left_dz_mm_range", ".1f"),

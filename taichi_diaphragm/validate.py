@@ -20,7 +20,7 @@ import numpy as np
 from .atomic import OutputError, atomic_write, check_output_dir
 from .config import PresetError, list_presets, load_preset
 from .lung import predicted_body_weight
-from .breaths import per_breath, plateau_pressure
+from .breaths import breath_notes, complete_breaths, per_breath, plateau_pressure
 from .runner import default_mesh, record
 from .signals import ignoring_signals, interrupting_signals
 
@@ -209,6 +209,10 @@ def _run_preset(name: str, params, mesh, arch: str, breaths: int, progress):
              f"{q['displaced_volume_mL']:.0f} mL" + (
                  f", VT {q['vt_mL']:.0f} mL ({q['vt_ml_per_kg']:.1f} mL/kg), share "
                  f"{q['diaphragm_share']:.0%}" if not np.isnan(q['vt_mL']) else ""))
+    t = np.array([r["time_s"] for r in frames])
+    for said in breath_notes(np.array([r["step"] for r in frames]),
+                             complete_breaths(t, params.breathing.period), params):
+        progress(f"validate: {name}: note: {said}")
     return rows, point
 
 

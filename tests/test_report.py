@@ -144,3 +144,24 @@ def test_frames_too_far_apart_for_the_ranges_are_said(tmp_path, small_mesh, vc_r
     assert "> **Note:** 8 frames a breath" in (out / "report" / "report.md").read_text()
     run_default, _, md = vc_run
     assert "frames a breath" not in run_default.stdout and "Note:" not in md
+
+
+def test_a_first_breath_onto_peep_is_said_not_to_be_settled(tmp_path, small_mesh):
+    """Breath 1 of a preset with PEEP starts from rest and takes the step onto it (cpap:
+    25 mm of excursion, 16 in breath 2); summarised alone, run and report.md say so.
+    Quiet breathing, without PEEP, gets no such note."""
+    from taichi_diaphragm.breaths import breath_notes
+
+    out = tmp_path / "cpap"
+    r = cli("run", "--preset", "cpap", "--mesh", small_mesh, "--arch", "cpu", "--breaths", 1,
+            "--no-frames", "--no-progress", "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert "note: breath 1 starts from rest and takes the step onto CPAP 8" in r.stdout
+    assert "run 2 breaths or more" in r.stdout
+    assert cli("report", out).returncode == 0
+    md = (out / "report" / "report.md").read_text()
+    assert "> **Note:** breath 1 starts from rest" in md
+    steps = np.arange(0, 801, 20)
+    assert breath_notes(steps, 1, load_preset("quiet_breathing")) == []
+    assert breath_notes(steps, 2, load_preset("cpap")) == []
+    assert breath_notes(steps, 0, load_preset("cpap")) == [], "a partial run says so itself"
