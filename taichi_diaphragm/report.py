@@ -305,6 +305,10 @@ def make_report(run_dir: str | os.PathLike) -> Path:
         lines.append("")
     lines += ["## Plots", "", f"![time series]({series.name})", "",
               f"![displacement map]({dmap.name})", ""]
+    frame = run / "frames" / f"frame_{peak:05d}.png"   # one frame a metrics row
+    if frame.is_file():
+        lines += [f"The rendered frame at that peak (t = {t[peak]:.2f} s):", "",
+                  f"![frame at peak inspiration](../frames/{frame.name})", ""]
     md = out / "report.md"
     with atomic_write(md, "w") as fh:
         fh.write("\n".join(lines))

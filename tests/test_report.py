@@ -165,3 +165,18 @@ def test_a_first_breath_onto_peep_is_said_not_to_be_settled(tmp_path, small_mesh
     assert breath_notes(steps, 1, load_preset("quiet_breathing")) == []
     assert breath_notes(steps, 2, load_preset("cpap")) == []
     assert breath_notes(steps, 0, load_preset("cpap")) == [], "a partial run says so itself"
+
+
+def test_a_report_on_a_run_with_frames_shows_the_frame_at_the_peak(tmp_path, small_mesh, vc_run):
+    out = tmp_path / "frames_run"
+    r = cli("run", "--mesh", small_mesh, "--arch", "cpu", "--breaths", 1, "--frame-every", 40,
+            "--no-progress", "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert cli("report", out).returncode == 0
+    md = (out / "report" / "report.md").read_text()
+    linked = re.search(r"!\[frame at peak inspiration\]\(\.\./frames/(frame_(\d+)\.png)\)", md)
+    assert linked, md
+    m = read_metrics(out / "metrics.csv")
+    assert int(linked[2]) == int(np.argmin(m["dome_right_dz_mm"])), "not the deepest frame"
+    assert (out / "frames" / linked[1]).is_file()
+    assert "frame at peak" not in vc_run[2], "a run without frames links none"
