@@ -191,7 +191,7 @@ def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
                 ("PEEP" if mode != "cpap" else "CPAP", "peep_cmH2O", "g"),
                 ("plateau", "plateau_cmH2O", ".1f"),
                 ("peak airway", "peak_airway_cmH2O", ".1f")) if key in v)
-            print(f"taichi-diaphragm: lung model, same breath: tidal volume "
+            print(f"taichi-diaphragm: lung model, same frames: tidal volume "
                   f"{v['tidal_volume_mL']:.0f} mL ({v['tidal_volume_mL_per_kg']:.1f} mL/kg PBW), "
                   f"diaphragm {v['diaphragm_share']:.0%} of it"
                   + (f"; {pressures} cmH2O" if pressures else ""))

@@ -84,7 +84,7 @@ def test_run_prints_the_ventilator_figures_that_report_gives(vc_run):
     r, _, md = vc_run
     assert "breath force" not in r.stdout, "the lung model, not the force, drives it"
     assert "ventilation volume_control (VT 6 mL/kg PBW" in r.stdout, r.stdout
-    said = re.search(r"lung model, same breath: tidal volume (\d+) mL \(([\d.]+) mL/kg PBW\), "
+    said = re.search(r"lung model, same frames: tidal volume (\d+) mL \(([\d.]+) mL/kg PBW\), "
                      r"diaphragm (\d+)% of it; PEEP ([\d.]+), plateau ([\d.]+), peak airway "
                      r"([\d.]+) cmH2O", r.stdout)
     assert said, r.stdout
