@@ -188,12 +188,12 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     ax[0].plot(t, m["dome_right_dz_mm"], color="#c0392b", label="right dome")
     ax[0].plot(t, m["dome_left_dz_mm"], color="#2471a3", label="left dome")
     ax[0].set_ylabel("dome apex, cranio-caudal\n(mm, negative = caudal)")
-    ax[0].legend(loc="lower right")
+    ax[0].legend(loc="best")
     ax[1].plot(t, m["displaced_volume_mL"], color="#7d3c98", label="displaced by the diaphragm")
     if params.ventilation.mode != "none":
         ax[1].plot(t, m["lung_volume_mL"], color="#1f618d", label="lung volume above FRC")
     ax[1].set_ylabel("volume (mL)")
-    ax[1].legend(loc="upper right", fontsize=7)
+    ax[1].legend(loc="best", fontsize=7)
     for key, label, colour in (
             ("load_active_cmH2O", "active load (caudal)", "#117a65"),
             ("load_passive_cmH2O", "pleural-side load", "#d68910"),
@@ -202,22 +202,25 @@ def make_report(run_dir: str | os.PathLike) -> Path:
         if key in m and np.any(m[key] != 0):
             ax[2].plot(t, m[key], color=colour, label=label)
     ax[2].set_ylabel("pressure (cmH2O)")
-    ax[2].legend(loc="upper right", fontsize=7)
+    ax[2].legend(loc="best", fontsize=7)
     for name in REGIONAL:
         ax[3].plot(t, m[f"regional_{name}_dz_mm"], label=name.replace("_", " "),
                    ls="-" if name.endswith("right") else "--")
     ax[3].set_ylabel("regional mean, cranio-caudal\n(mm, negative = caudal)")
     ax[3].set_xlabel("time (s)")
-    ax[3].legend(loc="lower right", fontsize=7, ncol=3)
+    ax[3].legend(loc="best", fontsize=7, ncol=3)
     for a in ax:
         a.axhline(0, color="0.7", lw=0.7)
         a.grid(alpha=0.3)
         if n_breath:
             a.axvspan((n_breath - 1) * params.breathing.period,
                       n_breath * params.breathing.period, color="0.93", zorder=0)
+    state = (status or {}).get("status", "complete")
     fig.suptitle(f"{params.name}: time series"
                  + (f" (shaded: breath {n_breath}, the one report.md summarises)"
-                    if n_breath else ""), fontsize=11)
+                    if n_breath else "")
+                 + ("" if state == "complete" else f"\nthe run did not complete: {state}"),
+                 fontsize=11)
     fig.tight_layout()
     series = _save(fig, out / "time_series.png")
     plt.close(fig)
