@@ -266,6 +266,7 @@ def make_report(run_dir: str | os.PathLike) -> Path:
                   f"{note[1:]}. The figures below cover only the frames it wrote.", ""]
     lines += [params.description, "",
               f"- run folder: `{run}`", f"- run status: {run_status(status)}",
+              f"- mesh: {(status or {}).get('mesh', 'not recorded')}, {len(rest)} vertices",
               f"- {drive_line(params)}; period "
               f"{params.breathing.period:g} s ({params.steps_per_breath:g} steps of dt "
               f"{params.solver.dt:g} s); constraints {params.solver.constraints} "

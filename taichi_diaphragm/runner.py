@@ -368,6 +368,7 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
               "command": command or shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]]),
               "version": _version(), "pid": os.getpid(), "host": socket.gethostname(),
               "preset": params.name,
+              "mesh": getattr(sim.mesh, "name", "unknown"),
               "vertices": int(sim.model.n_vertices),
               "positions_so_far": f"{PARTIAL_POSITIONS}: float32, frames x "
                                   f"{sim.model.n_vertices} x 3, one frame per row of "

@@ -74,8 +74,12 @@ def test_a_ventilation_report_gives_vt_per_kg_and_the_pressures(vc_run):
     assert "peak airway pressure (cmH2O)" in header and "tidal volume (mL)" in header
 
 
-def test_the_report_says_how_the_run_ended(vc_run):
+def test_the_report_says_how_the_run_ended_and_on_which_mesh(vc_run, small_mesh):
+    from taichi_diaphragm.mesh.bundle import DiaphragmMesh
+
     _, _, md = vc_run
+    mesh = DiaphragmMesh.load(small_mesh)
+    assert f"- mesh: {mesh.name}, {mesh.n_vertices} vertices" in md, md
     assert re.search(r"^- run status: complete, 1500 steps, \d+ frames, [\d.]+ s wall time$",
                      md, re.M), md
 
