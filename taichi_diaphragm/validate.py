@@ -133,8 +133,10 @@ def validate(out: Path, presets: list[str] | None = None, breaths: int = 2,
     with interrupting_signals() as signals:
         try:
             for name, params in zip(names, loaded):
-                finished.append((name, *_run_preset(name, params, mesh, arch, breaths,
-                                                    progress)))
+                preset_rows, point, said = _run_preset(name, params, mesh, arch, breaths)
+                finished.append((name, preset_rows, point))
+                for line in said:
+                    progress(line)
             interrupted = False
         except KeyboardInterrupt:
             interrupted = True
@@ -172,16 +174,17 @@ def load_presets(names: list[str]) -> list:
     return loaded
 
 
-def _run_preset(name: str, params, mesh, arch: str, breaths: int, progress):
-    """Run one preset: (its rows, its (VT L, excursion cm) for the slope or None)."""
+def _run_preset(name: str, params, mesh, arch: str, breaths: int):
+    """Run one preset: (its rows, its (VT L, excursion cm) for the slope or None, the
+    lines that say how it went). The caller keeps the result before it prints the
+    lines, so that a preset said to be done is in the tables of a Ctrl-C."""
     from .sim import Simulation
     from .stability import SimulationDiverged, UnstableTimeStep
 
     def failed(why: str, exc: Exception):
-        progress(f"validate: {name}: {why}")
         return [{"preset": name, "quantity": "run", "simulated": float("nan"),
                  "lo": 0.0, "hi": 0.0, "unit": "", "pass": False,
-                 "source": f"{why}: {exc}"}], None
+                 "source": f"{why}: {exc}"}], None, [f"validate: {name}: {why}"]
 
     try:  # a preset whose dt is unstable on this mesh fails alone; the others still run
         sim = Simulation(mesh, params, arch=arch, warn=lambda *_: None)
@@ -205,15 +208,14 @@ def _run_preset(name: str, params, mesh, arch: str, breaths: int, progress):
         rows.append({"preset": name, "quantity": "excursion_cm", "simulated": q["excursion_cm"],
                      "lo": float("nan"), "hi": float("nan"), "unit": "cm", "pass": None,
                      "source": "no literature band for this preset"})
-    progress(f"validate: {name}: excursion {q['excursion_cm']:.2f} cm, displaced "
-             f"{q['displaced_volume_mL']:.0f} mL" + (
-                 f", VT {q['vt_mL']:.0f} mL ({q['vt_ml_per_kg']:.1f} mL/kg), share "
-                 f"{q['diaphragm_share']:.0%}" if not np.isnan(q['vt_mL']) else ""))
     t = np.array([r["time_s"] for r in frames])
-    for said in breath_notes(np.array([r["step"] for r in frames]),
-                             complete_breaths(t, params.breathing.period), params):
-        progress(f"validate: {name}: note: {said}")
-    return rows, point
+    notes = breath_notes(np.array([r["step"] for r in frames]),
+                         complete_breaths(t, params.breathing.period), params)
+    said = [f"validate: {name}: excursion {q['excursion_cm']:.2f} cm, displaced "
+            f"{q['displaced_volume_mL']:.0f} mL" + (
+                f", VT {q['vt_mL']:.0f} mL ({q['vt_ml_per_kg']:.1f} mL/kg), share "
+                f"{q['diaphragm_share']:.0%}" if not np.isnan(q['vt_mL']) else "")]
+    return rows, point, said + [f"validate: {name}: note: {n}" for n in notes]
 
 
 def _slope(rows: list[dict], spontaneous: list, progress) -> None:
