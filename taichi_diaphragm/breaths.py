@@ -10,6 +10,7 @@ import numpy as np
 
 from .atomic import atomic_write
 from .config import Params
+from .lung import predicted_body_weight
 from .metrics import excursion, metric_names
 
 #: series summarised per breath by their range (max - min)
@@ -46,6 +47,85 @@ def breath_frames(t: np.ndarray, k: int, period: float) -> np.ndarray:
     return (t >= k * period - 1e-9) & (t <= (k + 1) * period + 1e-9)
 
 
+#: fewer frames a breath than this, and the ranges taken over the frames can miss the
+#: peaks between them (quiet breathing at 8 a breath: 14.9 mm of excursion, not 17.3)
+MIN_FRAMES_PER_BREATH = 20
+
+
+def sampling_note(steps: np.ndarray, steps_per_breath: float) -> str | None:
+    """A warning where the frames at ``steps`` are too far apart for the per-breath
+    ranges (fewer than :data:`MIN_FRAMES_PER_BREATH` a breath), saying what
+    ``--frame-every`` samples enough; None otherwise."""
+    if len(steps) < 2:
+        return None
+    per_breath = steps_per_breath / float(np.median(np.diff(steps)))
+    if per_breath >= MIN_FRAMES_PER_BREATH:
+        return None
+    return (f"{per_breath:.0f} frames a breath: the excursion and volumes are ranges over "
+            "the frames and can miss the peaks between them; --frame-every "
+            f"{max(1, round(steps_per_breath / 40))} samples 40 a breath (the default)")
+
+
+def breath_notes(steps: np.ndarray, n_breath: int, params: Params) -> list[str]:
+    """What may make the figures of breath ``n_breath`` (the last complete one of frames
+    at ``steps``; 0: none) not a settled breath's: frames too far apart
+    (:func:`sampling_note`), or, with PEEP, the first breath, which starts from rest
+    and takes the step onto PEEP (cpap: 25 mm of excursion, against 16 in breath 2).
+    Empty for a run shorter than a breath, which says so itself."""
+    if not n_breath:
+        return []
+    notes = [sampling_note(steps, params.steps_per_breath)]
+    v = params.ventilation
+    if n_breath == 1 and v.mode != "none" and v.peep > 0:
+        notes.append(f"breath 1 starts from rest and takes the step onto "
+                     f"{'CPAP' if v.mode == 'cpap' else 'PEEP'} {v.peep:g} cmH2O, so its "
+                     "excursion and volumes exceed a settled breath's; run 2 breaths or more")
+    return [n for n in notes if n]
+
+
+def last_breath(t: np.ndarray, period: float) -> tuple[int, np.ndarray]:
+    """(n, mask): the number of the last complete breath and the mask of its frames
+    (:func:`breath_frames`), or (0, every frame) for a run shorter than a breath. The
+    frames over which ``run``'s summary and ``report``'s headline figures are taken."""
+    n = complete_breaths(t, period)
+    return n, (breath_frames(t, n - 1, period) if n else np.ones(len(t), dtype=bool))
+
+
+def diaphragm_share(displaced_ml: float, tidal_ml: float) -> float:
+    """The diaphragm's share of the tidal volume (displaced volume / lung volume range);
+    0 without one (no lung model, or under 1 mL)."""
+    return displaced_ml / tidal_ml if tidal_ml > 1.0 else 0.0
+
+
+def plateau_pressure(ventilation, tidal_ml: float) -> float:
+    """Plateau pressure (cmH2O) of a single-compartment lung: the alveolar pressure at
+    end-inspiration, PEEP + VT / C."""
+    return ventilation.peep + tidal_ml / 1000.0 / ventilation.compliance
+
+
+#: the lung-model modes in which a ventilator sets the airway pressure, and gives PEEP,
+#: plateau and peak airway pressure
+VENTILATOR_MODES = ("volume_control", "pressure_control", "pressure_support")
+
+
+def ventilation_figures(ventilation, lung_volume_ml, displaced_ml, airway_cmh2o) -> dict:
+    """What a clinician reads off the lung model over one breath's frames (the series
+    given): tidal volume (mL, and mL/kg of predicted body weight ``pbw_kg``) and the
+    diaphragm's share of it; with a ventilator (:data:`VENTILATOR_MODES`) PEEP, plateau
+    and peak airway pressure (cmH2O), with CPAP its pressure as ``peep_cmH2O``; a
+    patient breathing on their own has none of these."""
+    vt = float(np.ptp(lung_volume_ml))
+    pbw = predicted_body_weight(ventilation.height, ventilation.sex)
+    out = {"tidal_volume_mL": vt, "pbw_kg": pbw, "tidal_volume_mL_per_kg": vt / pbw,
+           "diaphragm_share": diaphragm_share(float(np.ptp(displaced_ml)), vt)}
+    if ventilation.mode in VENTILATOR_MODES or ventilation.mode == "cpap":
+        out["peep_cmH2O"] = ventilation.peep
+    if ventilation.mode in VENTILATOR_MODES:
+        out["plateau_cmH2O"] = plateau_pressure(ventilation, vt)
+        out["peak_airway_cmH2O"] = float(np.max(airway_cmh2o))
+    return out
+
+
 def per_breath(rows: list[dict], period: float) -> list[dict]:
     """One row per complete breath: the range (max - min) of each BREATH_COLUMNS series
     and of each regional displacement over the frames of that breath, the peak of each
@@ -67,10 +147,8 @@ def per_breath(rows: list[dict], period: float) -> list[dict]:
         for key in PEAK_COLUMNS:
             if key in rows[0]:
                 row[f"{key}_peak"] = float(max(r[key] for r, s in zip(rows, sel) if s))
-        vt = row["lung_volume_mL_range"]
-        # the diaphragm's share of the tidal volume (lung-model modes only)
-        row["diaphragm_share_of_tidal_volume"] = (row["displaced_volume_mL_range"] / vt
-                                                  if vt > 1.0 else 0.0)
+        row["diaphragm_share_of_tidal_volume"] = diaphragm_share(
+            row["displaced_volume_mL_range"], row["lung_volume_mL_range"])
         out.append(row)
     return out
 
@@ -90,20 +168,26 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
     """Dome excursion per side, displaced volume and peak descents over the last
     complete breath, the frames that ``breaths.csv`` gives it (:func:`breath_frames`;
     ``breath`` = its number), or over the whole run when it is shorter than a breath
-    (``breath`` = 0); the breath force as a pressure, and the loaded area."""
+    (``breath`` = 0); the breath force as a pressure, and the loaded area;
+    ``notes``: :func:`breath_notes`; with the lung model, ``ventilation``:
+    :func:`ventilation_figures` over the same frames."""
     if not rows:
         return {}
     t = np.array([r["time_s"] for r in rows])
-    n = complete_breaths(t, params.breathing.period)
-    sel = (breath_frames(t, n - 1, params.breathing.period) if n
-           else np.ones(len(t), dtype=bool))
+    n, sel = last_breath(t, params.breathing.period)
     right = np.array([r["dome_right_dz_mm"] for r in rows])[sel]
     left = np.array([r["dome_left_dz_mm"] for r in rows])[sel]
     volume = np.array([r["displaced_volume_mL"] for r in rows])[sel]
-    return {"breath": n, "time_s": float(t[-1]),
-            "dome_excursion_right_mm": excursion(right),
-            "displaced_volume_mL": excursion(volume),
-            "dome_excursion_left_mm": excursion(left),
-            "peak_descent_right_mm": float(-right.min()), "peak_descent_left_mm": float(-left.min()),
-            "equivalent_pressure_cmH2O": sim.equivalent_pressure_cmH2O,
-            "loaded_area_cm2": sim.model.loaded_area_mm2 / 100.0}
+    out = {"breath": n, "time_s": float(t[-1]),
+           "dome_excursion_right_mm": excursion(right),
+           "displaced_volume_mL": excursion(volume),
+           "dome_excursion_left_mm": excursion(left),
+           "peak_descent_right_mm": float(-right.min()), "peak_descent_left_mm": float(-left.min()),
+           "equivalent_pressure_cmH2O": sim.equivalent_pressure_cmH2O,
+           "loaded_area_cm2": sim.model.loaded_area_mm2 / 100.0,
+           "notes": breath_notes(np.array([r["step"] for r in rows]), n, params)}
+    if params.ventilation.mode != "none":
+        out["ventilation"] = ventilation_figures(
+            params.ventilation, np.array([r["lung_volume_mL"] for r in rows])[sel], volume,
+            np.array([r["airway_pressure_cmH2O"] for r in rows])[sel])
+    return out

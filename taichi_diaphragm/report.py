@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_write, check_output_dir
+from .breaths import VENTILATOR_MODES, breath_notes, last_breath, ventilation_figures
 from .config import PresetError, load_preset
 from .metrics import REGIONAL
 from .runner import PARTIAL_POSITIONS, STATUS_FILE, read_status
@@ -55,6 +56,34 @@ def drive_line(params) -> str:
     return (f"ventilation {v.mode} ({detail}; C {v.compliance:g} L/cmH2O, "
             f"R {v.resistance:g} cmH2O s/L)")
 
+
+def run_status(status: dict | None) -> str:
+    """The run's status in one phrase, from its ``status.yaml``."""
+    if not status:
+        return f"unknown (no readable {STATUS_FILE})"
+    wall = status.get("wall_s")
+    return (f"{status.get('status', 'unknown')}, {status.get('steps', '?')} steps, "
+            f"{status.get('frames', '?')} frames"
+            + (f", {float(wall):.1f} s wall time" if isinstance(wall, (int, float)) else ""))
+
+
+def clinical_rows(params, m: dict[str, np.ndarray], sel: np.ndarray) -> list[tuple[str, str]]:
+    """(label, value) rows of :func:`~taichi_diaphragm.breaths.ventilation_figures` over
+    the frames ``sel``; none without the lung model."""
+    if params.ventilation.mode == "none":
+        return []
+    f = ventilation_figures(params.ventilation, m["lung_volume_mL"][sel],
+                            m["displaced_volume_mL"][sel], m["airway_pressure_cmH2O"][sel])
+    rows = [("tidal volume", f"{f['tidal_volume_mL']:.0f} mL ({f['tidal_volume_mL_per_kg']:.1f} "
+                             f"mL/kg PBW, {f['pbw_kg']:.1f} kg)"),
+            ("diaphragm share of VT", f"{f['diaphragm_share']:.0%}")]
+    pressures = (("PEEP" if params.ventilation.mode != "cpap" else "CPAP", "peep_cmH2O", "g"),
+                 ("plateau pressure (PEEP + VT/C)", "plateau_cmH2O", ".1f"),
+                 ("peak airway pressure", "peak_airway_cmH2O", ".1f"))
+    return rows + [(label, f"{f[key]:{fmt}} cmH2O") for label, key, fmt in pressures
+                   if key in f]
+
+
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
     with open(path, newline="") as fh:
         rows = list(csv.DictReader(fh))
@@ -92,6 +121,22 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+def _not_a_run(run: Path, missing: list[str]) -> str:
+    """Why ``run`` is not a run folder, and what to give instead."""
+    if not run.exists():
+        return f"{run}: no such folder; give the --out folder of a 'taichi-diaphragm run'"
+    if not run.is_dir():
+        return (f"{run}: a file, not a run folder; give the --out folder of a "
+                "'taichi-diaphragm run'")
+    runs = sorted(p.name for p in run.iterdir() if (p / "metrics.csv").is_file())
+    if runs:   # the folder of a batch of runs
+        shown = ", ".join(runs[:3]) + (f" and {len(runs) - 3} more" if len(runs) > 3 else "")
+        return (f"{run}: not a run folder, but it holds {len(runs)} runs ({shown}): report on "
+                f"each, e.g. 'for d in {run}/*/; do taichi-diaphragm report \"$d\"; done'")
+    return (f"{run}: not a run folder: missing {', '.join(missing)} (write one with "
+            "'taichi-diaphragm run --out DIR')")
+
+
 def make_report(run_dir: str | os.PathLike) -> Path:
     """Write RUN_DIR/report/ and return the path of report.md."""
     import matplotlib
@@ -109,8 +154,7 @@ def make_report(run_dir: str | os.PathLike) -> Path:
                           f"end, the positions so far are in {PARTIAL_POSITIONS}. Rerun it "
                           "('taichi-diaphragm run --overwrite --out DIR')")
     if missing:
-        raise ReportError(f"{run}: not a run folder: missing {', '.join(missing)} "
-                          "(write one with 'taichi-diaphragm run --out DIR')")
+        raise ReportError(_not_a_run(run, missing))
     check_output_dir(run / "report", "report", fix="copy the run folder somewhere "
                      "writable and report on the copy")
     try:
@@ -133,15 +177,23 @@ def make_report(run_dir: str | os.PathLike) -> Path:
                           "into a new folder, or with 'run --overwrite'")
     out = run / "report"
     out.mkdir(exist_ok=True)
+    # the headline figures and the map: the last complete breath, as run's summary
+    # and the last row of breaths.csv give it (the first breath from rest can differ)
+    n_breath, sel = last_breath(t, params.breathing.period)
+    over = (f"breath {n_breath}, the last complete one" if n_breath
+            else "the whole run (shorter than a breath)")
 
     # --- time series
     fig, ax = plt.subplots(4, 1, figsize=(8, 10), dpi=100, sharex=True)
     ax[0].plot(t, m["dome_right_dz_mm"], color="#c0392b", label="right dome")
     ax[0].plot(t, m["dome_left_dz_mm"], color="#2471a3", label="left dome")
-    ax[0].set_ylabel("apex displacement (mm)")
-    ax[0].legend(loc="lower right")
-    ax[1].plot(t, m["displaced_volume_mL"], color="#7d3c98")
-    ax[1].set_ylabel("displaced volume (mL)")
+    ax[0].set_ylabel("dome apex, cranio-caudal\n(mm, negative = caudal)")
+    ax[0].legend(loc="best")
+    ax[1].plot(t, m["displaced_volume_mL"], color="#7d3c98", label="displaced by the diaphragm")
+    if params.ventilation.mode != "none":
+        ax[1].plot(t, m["lung_volume_mL"], color="#1f618d", label="lung volume above FRC")
+    ax[1].set_ylabel("volume (mL)")
+    ax[1].legend(loc="best", fontsize=7)
     for key, label, colour in (
             ("load_active_cmH2O", "active load (caudal)", "#117a65"),
             ("load_passive_cmH2O", "pleural-side load", "#d68910"),
@@ -150,32 +202,48 @@ def make_report(run_dir: str | os.PathLike) -> Path:
         if key in m and np.any(m[key] != 0):
             ax[2].plot(t, m[key], color=colour, label=label)
     ax[2].set_ylabel("pressure (cmH2O)")
-    ax[2].legend(loc="upper right", fontsize=7)
+    ax[2].legend(loc="best", fontsize=7)
     for name in REGIONAL:
         ax[3].plot(t, m[f"regional_{name}_dz_mm"], label=name.replace("_", " "),
                    ls="-" if name.endswith("right") else "--")
-    ax[3].set_ylabel("regional displacement (mm)")
+    ax[3].set_ylabel("regional mean, cranio-caudal\n(mm, negative = caudal)")
     ax[3].set_xlabel("time (s)")
-    ax[3].legend(loc="lower right", fontsize=7, ncol=3)
+    ax[3].legend(loc="best", fontsize=7, ncol=3)
     for a in ax:
         a.axhline(0, color="0.7", lw=0.7)
         a.grid(alpha=0.3)
-    fig.suptitle(f"{params.name}: time series")
+        if n_breath:
+            a.axvspan((n_breath - 1) * params.breathing.period,
+                      n_breath * params.breathing.period, color="0.93", zorder=0)
+    state = (status or {}).get("status", "complete")
+    fig.suptitle(f"{params.name}: time series"
+                 + (f" (shaded: breath {n_breath}, the one report.md summarises)"
+                    if n_breath else "")
+                 + ("" if state == "complete" else f"\nthe run did not complete: {state}"),
+                 fontsize=11)
     fig.tight_layout()
     series = _save(fig, out / "time_series.png")
     plt.close(fig)
 
     # --- displacement map at peak inspiration (top sheet, seen from above)
-    peak = int(np.argmin(m["dome_right_dz_mm"]))
+    peak = int(np.flatnonzero(sel)[np.argmin(m["dome_right_dz_mm"][sel])])
     disp = np.linalg.norm(pos[peak] - rest, axis=1)
     top_faces = faces[np.all(sheet[faces] == 0, axis=1)]
+    # seen from above: where the sheet overlaps itself in plan (the rim turning down),
+    # the part on top is drawn last, over the part under it
+    top_faces = top_faces[np.argsort(rest[top_faces, 2].mean(axis=1), kind="stable")]
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.6), dpi=100)
     tri = Triangulation(rest[:, 0], rest[:, 1], top_faces)
     dz = pos[peak][:, 2] - rest[:, 2]
-    for a, values, cmap, title, label in (
-            (ax[0], disp, "viridis", "displacement magnitude", "mm"),
-            (ax[1], dz, "coolwarm_r", "cranio-caudal displacement", "mm (negative = caudal)")):
-        im = a.tripcolor(tri, values, shading="gouraud", cmap=cmap)
+    # the cranio-caudal scale is symmetric, so that white is no displacement
+    dz_top = float(np.abs(dz[top_faces]).max()) if len(top_faces) else 0.0
+    dz_top = dz_top or 1.0
+    for a, values, cmap, limits, title, label in (
+            (ax[0], disp, "viridis", (0.0, None), "displacement magnitude", "mm"),
+            (ax[1], dz, "coolwarm_r", (-dz_top, dz_top), "cranio-caudal displacement",
+             "mm (negative = caudal)")):
+        im = a.tripcolor(tri, values, shading="gouraud", cmap=cmap, vmin=limits[0],
+                         vmax=limits[1])
         a.set_title(f"{title}, t = {t[peak]:.2f} s", fontsize=10)
         a.set_xlabel("x (mm, + patient left)")
         a.set_ylabel("y (mm, anterior up)")
@@ -189,7 +257,7 @@ def make_report(run_dir: str | os.PathLike) -> Path:
 
     # --- markdown
     def rng(k):
-        return float(m[k].max() - m[k].min())
+        return float(np.ptp(m[k][sel]))
 
     note = status_note(status)
     lines = [f"# Report: {params.name}", ""]
@@ -197,22 +265,27 @@ def make_report(run_dir: str | os.PathLike) -> Path:
         lines += [f"> **Status: {status.get('status', 'unknown')}.** {note[0].upper()}"
                   f"{note[1:]}. The figures below cover only the frames it wrote.", ""]
     lines += [params.description, "",
-              f"- run folder: `{run}`", f"- {drive_line(params)}; period "
+              f"- run folder: `{run}`", f"- run status: {run_status(status)}",
+              f"- mesh: {(status or {}).get('mesh', 'not recorded')}, {len(rest)} vertices",
+              f"- {drive_line(params)}; period "
               f"{params.breathing.period:g} s ({params.steps_per_breath:g} steps of dt "
               f"{params.solver.dt:g} s); constraints {params.solver.constraints} "
               f"({params.solver.sweep}), relaxations {params.tissues.muscle.relaxations} muscle / "
               f"{params.tissues.tendon.relaxations} tendon",
               f"- frames: {len(t)}, simulated {t[-1]:.2f} s", "",
-              "| quantity | over the run |", "| --- | --- |",
+              f"| quantity | {over} |", "| --- | --- |",
               f"| right dome excursion | {rng('dome_right_dz_mm'):.1f} mm |",
               f"| left dome excursion | {rng('dome_left_dz_mm'):.1f} mm |",
-              f"| displaced volume (peak to trough) | {rng('displaced_volume_mL'):.0f} mL |",
-              f"| costal margin, lateral diameter change | "
-              f"{m['costal_lateral_diameter_change_mm'].max():+.1f} mm |",
-              f"| costal margin, antero-posterior diameter change | "
-              f"{m['costal_ap_diameter_change_mm'].max():+.1f} mm |",
-              f"| largest muscle strain | {m['max_strain_muscle'].max():.2f} |",
-              f"| largest tendon strain | {m['max_strain_tendon'].max():.2f} |", ""]
+              f"| displaced volume (peak to trough) | {rng('displaced_volume_mL'):.0f} mL |"]
+    lines += [f"| {label} | {value} |" for label, value in clinical_rows(params, m, sel)]
+    lines += [f"| costal margin, lateral diameter change (range) | "
+              f"{rng('costal_lateral_diameter_change_mm'):.1f} mm |",
+              f"| costal margin, antero-posterior diameter change (range) | "
+              f"{rng('costal_ap_diameter_change_mm'):.1f} mm |",
+              f"| largest muscle strain | {m['max_strain_muscle'][sel].max():.2f} |",
+              f"| largest tendon strain | {m['max_strain_tendon'][sel].max():.2f} |", ""]
+    for said in breath_notes(m["step"], n_breath, params):
+        lines += [f"> **Note:** {said}.", ""]
     if breaths:
         cols = [("right (mm)", "dome_right_dz_mm_range", ".1f"),
                 ("left (mm)", "dome_left_dz_mm_range", ".1f"),
@@ -221,10 +294,13 @@ def make_report(run_dir: str | os.PathLike) -> Path:
                 ("diaphragm share of VT", "diaphragm_share_of_tidal_volume", ".0%"),
                 ("peak mean muscle strain", "mean_strain_muscle_peak", ".4f"),
                 ("peak mean tendon strain", "mean_strain_tendon_peak", ".4f"),
-                ("peak abdominal pressure (cmH2O)", "abdominal_pressure_cmH2O_peak", ".2f")]
-        lung_keys = () if params.ventilation.mode != "none" else (
-            "lung_volume_mL_range", "diaphragm_share_of_tidal_volume")  # no lung model
-        cols = [c for c in cols if c[1] in breaths and c[1] not in lung_keys]
+                ("peak abdominal pressure (cmH2O)", "abdominal_pressure_cmH2O_peak", ".2f"),
+                ("peak airway pressure (cmH2O)", "airway_pressure_cmH2O_peak", ".1f")]
+        left_out = ((() if params.ventilation.mode != "none" else   # no lung model
+                     ("lung_volume_mL_range", "diaphragm_share_of_tidal_volume"))
+                    + (() if params.ventilation.mode in VENTILATOR_MODES else
+                       ("airway_pressure_cmH2O_peak",)))                # no ventilator
+        cols = [c for c in cols if c[1] in breaths and c[1] not in left_out]
         lines += ["## Per breath", "", "| breath | " + " | ".join(c[0] for c in cols) + " |",
                   "| --- " * (len(cols) + 1) + "|"]
         for i in range(len(breaths["breath"])):
@@ -233,6 +309,10 @@ def make_report(run_dir: str | os.PathLike) -> Path:
         lines.append("")
     lines += ["## Plots", "", f"![time series]({series.name})", "",
               f"![displacement map]({dmap.name})", ""]
+    frame = run / "frames" / f"frame_{peak:05d}.png"   # one frame a metrics row
+    if frame.is_file():
+        lines += [f"The rendered frame at that peak (t = {t[peak]:.2f} s):", "",
+                  f"![frame at peak inspiration](../frames/{frame.name})", ""]
     md = out / "report.md"
     with atomic_write(md, "w") as fh:
         fh.write("\n".join(lines))

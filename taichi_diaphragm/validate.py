@@ -20,7 +20,7 @@ import numpy as np
 from .atomic import OutputError, atomic_write, check_output_dir
 from .config import PresetError, list_presets, load_preset
 from .lung import predicted_body_weight
-from .breaths import per_breath
+from .breaths import breath_notes, complete_breaths, per_breath, plateau_pressure
 from .runner import default_mesh, record
 from .signals import ignoring_signals, interrupting_signals
 
@@ -91,8 +91,7 @@ def quantities(params, rows: list[dict]) -> dict:
             "vt_mL": vt if lung_on else float("nan"),
             "vt_ml_per_kg": vt / predicted_body_weight(v.height, v.sex) if lung_on else float("nan"),
             "diaphragm_share": last["diaphragm_share_of_tidal_volume"] if lung_on else float("nan"),
-            # single compartment: the alveolar pressure at end-inspiration, PEEP + V/C
-            "plateau_cmH2O": v.peep + vt / 1000.0 / v.compliance if lung_on else float("nan"),
+            "plateau_cmH2O": plateau_pressure(v, vt) if lung_on else float("nan"),
             "peep_cmH2O": v.peep if lung_on else float("nan"),
             "peak_airway_cmH2O": max(paw) if lung_on and paw else float("nan")}
 
@@ -134,8 +133,10 @@ def validate(out: Path, presets: list[str] | None = None, breaths: int = 2,
     with interrupting_signals() as signals:
         try:
             for name, params in zip(names, loaded):
-                finished.append((name, *_run_preset(name, params, mesh, arch, breaths,
-                                                    progress)))
+                preset_rows, point, said = _run_preset(name, params, mesh, arch, breaths)
+                finished.append((name, preset_rows, point))
+                for line in said:
+                    progress(line)
             interrupted = False
         except KeyboardInterrupt:
             interrupted = True
@@ -173,16 +174,17 @@ def load_presets(names: list[str]) -> list:
     return loaded
 
 
-def _run_preset(name: str, params, mesh, arch: str, breaths: int, progress):
-    """Run one preset: (its rows, its (VT L, excursion cm) for the slope or None)."""
+def _run_preset(name: str, params, mesh, arch: str, breaths: int):
+    """Run one preset: (its rows, its (VT L, excursion cm) for the slope or None, the
+    lines that say how it went). The caller keeps the result before it prints the
+    lines, so that a preset said to be done is in the tables of a Ctrl-C."""
     from .sim import Simulation
     from .stability import SimulationDiverged, UnstableTimeStep
 
     def failed(why: str, exc: Exception):
-        progress(f"validate: {name}: {why}")
         return [{"preset": name, "quantity": "run", "simulated": float("nan"),
                  "lo": 0.0, "hi": 0.0, "unit": "", "pass": False,
-                 "source": f"{why}: {exc}"}], None
+                 "source": f"{why}: {exc}"}], None, [f"validate: {name}: {why}"]
 
     try:  # a preset whose dt is unstable on this mesh fails alone; the others still run
         sim = Simulation(mesh, params, arch=arch, warn=lambda *_: None)
@@ -202,15 +204,18 @@ def _run_preset(name: str, params, mesh, arch: str, breaths: int, progress):
         rows.append({"preset": name, "quantity": b.quantity, "simulated": val,
                      "lo": b.lo, "hi": b.hi, "unit": b.unit,
                      "pass": bool(b.lo <= val <= b.hi), "source": b.source})
-    if not bands:
+    if not bands:   # "pass" left empty: nothing to pass
         rows.append({"preset": name, "quantity": "excursion_cm", "simulated": q["excursion_cm"],
-                     "lo": float("nan"), "hi": float("nan"), "unit": "cm", "pass": True,
+                     "lo": float("nan"), "hi": float("nan"), "unit": "cm", "pass": None,
                      "source": "no literature band for this preset"})
-    progress(f"validate: {name}: excursion {q['excursion_cm']:.2f} cm, displaced "
-             f"{q['displaced_volume_mL']:.0f} mL" + (
-                 f", VT {q['vt_mL']:.0f} mL ({q['vt_ml_per_kg']:.1f} mL/kg), share "
-                 f"{q['diaphragm_share']:.0%}" if not np.isnan(q['vt_mL']) else ""))
-    return rows, point
+    t = np.array([r["time_s"] for r in frames])
+    notes = breath_notes(np.array([r["step"] for r in frames]),
+                         complete_breaths(t, params.breathing.period), params)
+    said = [f"validate: {name}: excursion {q['excursion_cm']:.2f} cm, displaced "
+            f"{q['displaced_volume_mL']:.0f} mL" + (
+                f", VT {q['vt_mL']:.0f} mL ({q['vt_ml_per_kg']:.1f} mL/kg), share "
+                f"{q['diaphragm_share']:.0%}" if not np.isnan(q['vt_mL']) else "")]
+    return rows, point, said + [f"validate: {name}: note: {n}" for n in notes]
 
 
 def _slope(rows: list[dict], spontaneous: list, progress) -> None:
@@ -227,14 +232,46 @@ def _slope(rows: list[dict], spontaneous: list, progress) -> None:
                  f"presets: {slope:.2f} cm/L")
 
 
+def band_figure(rows: list[dict], mesh_name: str):
+    """validation.png: each banded value at its place in its band (0 = low end,
+    1 = high end), labelled with the value and the band, first row on top; a preset that
+    did not run through is a row saying so, with no point."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    shown = [r for r in rows if r["quantity"] == "run" or not np.isnan(r["lo"])]
+    fig, ax = plt.subplots(figsize=(9, 0.45 * len(shown) + 1.2), dpi=100)
+    for i, r in enumerate(shown):
+        ax.barh(i, 1.0, left=0.0, color="#d5f5e3", height=0.6)
+        if r["quantity"] == "run":
+            ax.text(0.5, i, "did not run through", ha="center", va="center",
+                    color="#c0392b", fontsize=8)
+            continue
+        span = r["hi"] - r["lo"]
+        x = float(np.clip((r["simulated"] - r["lo"]) / span if span else 0.5, -0.5, 1.5))
+        ax.plot(x, i, "o", color="#1e8449" if r["pass"] else "#c0392b")
+        unit = f" {r['unit']}" if r["unit"] else ""
+        ax.annotate(f"{r['simulated']:.3g} (band {r['lo']:g}-{r['hi']:g}{unit})", (x, i),
+                    xytext=(6, 4), textcoords="offset points", fontsize=7,
+                    ha="right" if x > 1.0 else "left")
+    ax.set_yticks(range(len(shown)))
+    ax.set_yticklabels([f"{r['preset']}: {r['quantity']}" for r in shown], fontsize=8)
+    ax.set_ylim(len(shown) - 0.5, -0.5)   # the table's order, top down
+    ax.set_xlim(-0.5, 1.5)
+    ax.set_xlabel("position in the literature band (0 = low end, 1 = high end)")
+    ax.set_title(f"Simulated values against their literature bands\n{mesh_name}",
+                 fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
 def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
     """validation.csv, .md and .png; ``partial``: (presets done, presets not run) of an
     interrupted validation, said at the top of validation.md."""
     import io
 
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     buf = io.StringIO()
@@ -251,6 +288,9 @@ def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
     lines += ["| preset | quantity | simulated | band | result | source |",
              "| --- | --- | --- | --- | --- | --- |"]
     for r in rows:
+        if r["quantity"] == "run":   # the preset did not run through: no value, no band
+            lines.append(f"| {r['preset']} | run | - | - | **FAIL** | {r['source']} |")
+            continue
         band = "-" if np.isnan(r["lo"]) else f"{r['lo']:g}-{r['hi']:g} {r['unit']}"
         res = "-" if np.isnan(r["lo"]) else ("pass" if r["pass"] else "**FAIL**")
         lines.append(f"| {r['preset']} | {r['quantity']} | {r['simulated']:.3g} | {band} | "
@@ -258,20 +298,7 @@ def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
     lines += ["", "![simulated against bands](validation.png)", ""]
     with atomic_write(out / "validation.md", "w") as fh:
         fh.write("\n".join(lines))
-    banded = [r for r in rows if not np.isnan(r["lo"])]
-    fig, ax = plt.subplots(figsize=(8, 0.45 * len(banded) + 1.2), dpi=100)
-    for i, r in enumerate(banded):
-        span = r["hi"] - r["lo"]
-        ax.barh(i, 1.0, left=0.0, color="#d5f5e3", height=0.6)
-        x = (r["simulated"] - r["lo"]) / span if span else 0.5
-        ax.plot(np.clip(x, -0.5, 1.5), i, "o", color="#1e8449" if r["pass"] else "#c0392b")
-    ax.set_yticks(range(len(banded)))
-    ax.set_yticklabels([f"{r['preset']}: {r['quantity']}" for r in banded], fontsize=8)
-    ax.set_xlim(-0.5, 1.5)
-    ax.set_xlabel("position in the literature band (0 = low end, 1 = high end)")
-    ax.set_title(f"Simulated values against their literature bands\n{mesh_name}",
-                 fontsize=10)
-    fig.tight_layout()
+    fig = band_figure(rows, mesh_name)
     try:
         with atomic_write(out / "validation.png") as fh:
             fig.savefig(fh, format="png")

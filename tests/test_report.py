@@ -1,0 +1,186 @@
+"""`report` on a ventilation run: its headline figures are the last complete breath's,
+as `run` prints them and breaths.csv gives them, and it says what a clinician reads
+off a ventilator (tidal volume per kg of predicted body weight, PEEP, plateau and peak
+airway pressure) and how the run ended."""
+import re
+
+import numpy as np
+import pytest
+
+import test_cli
+from taichi_diaphragm.config import load_preset
+from taichi_diaphragm.lung import predicted_body_weight
+
+cli, read_metrics = test_cli.cli, test_cli.read_metrics
+small_mesh = test_cli.small_mesh   # the module-scoped 2k procedural mesh fixture
+
+
+def cell(md: str, label: str) -> str:
+    """The value of the headline table's row ``label``."""
+    found = re.search(rf"^\| {re.escape(label)} \| (.+?) \|$", md, re.M)
+    assert found, f"no row '{label}' in\n{md}"
+    return found[1]
+
+
+@pytest.fixture(scope="module")
+def vc_run(tmp_path_factory, small_mesh):
+    out = tmp_path_factory.mktemp("run") / "vc"
+    r = cli("run", "--preset", "lung_protective_vc", "--mesh", small_mesh, "--arch", "cpu",
+            "--breaths", 2, "--no-frames", "--no-progress", "--out", out)
+    assert r.returncode == 0, r.stderr
+    rep = cli("report", out)
+    assert rep.returncode == 0, rep.stderr
+    return r, out, (out / "report" / "report.md").read_text()
+
+
+def test_the_headline_is_the_last_breath_as_run_prints_it(vc_run):
+    r, out, md = vc_run
+    b = read_metrics(out / "breaths.csv")
+    assert list(b["breath"]) == [1.0, 2.0]
+    # the first breath, from rest onto PEEP, moves the dome further: the headline
+    # must not be the range over the whole run
+    assert b["dome_right_dz_mm_range"][0] > b["dome_right_dz_mm_range"][1] + 1.0
+    assert "| quantity | breath 2, the last complete one |" in md
+    said = re.search(r"right ([\d.]+) mm, left ([\d.]+) mm; displaced volume (\d+) mL",
+                     r.stdout)
+    assert said, r.stdout
+    assert cell(md, "right dome excursion") == f"{said[1]} mm"
+    assert cell(md, "left dome excursion") == f"{said[2]} mm"
+    assert cell(md, "displaced volume (peak to trough)") == f"{said[3]} mL"
+    assert float(said[1]) == pytest.approx(b["dome_right_dz_mm_range"][1], abs=0.051)
+
+
+def test_a_ventilation_report_gives_vt_per_kg_and_the_pressures(vc_run):
+    _, out, md = vc_run
+    v = load_preset("lung_protective_vc").ventilation
+    b = read_metrics(out / "breaths.csv")
+    vt = b["lung_volume_mL_range"][-1]
+    pbw = predicted_body_weight(v.height, v.sex)
+    found = re.fullmatch(r"(\d+) mL \(([\d.]+) mL/kg PBW, ([\d.]+) kg\)",
+                         cell(md, "tidal volume"))
+    assert found, cell(md, "tidal volume")
+    assert float(found[1]) == pytest.approx(vt, abs=0.51)
+    assert float(found[2]) == pytest.approx(vt / pbw, abs=0.051)
+    assert 5.0 < float(found[2]) < 7.0, "volume control at 6 mL/kg PBW"
+    assert cell(md, "PEEP") == f"{v.peep:g} cmH2O"
+    plateau = float(cell(md, "plateau pressure (PEEP + VT/C)").split()[0])
+    assert plateau == pytest.approx(v.peep + vt / 1000.0 / v.compliance, abs=0.051)
+    peak = float(cell(md, "peak airway pressure").split()[0])
+    m = read_metrics(out / "metrics.csv")
+    last = m["time_s"] >= b["start_s"][-1] - 1e-9
+    assert peak == pytest.approx(m["airway_pressure_cmH2O"][last].max(), abs=0.051)
+    assert peak >= plateau - 0.05, "the peak airway pressure includes the resistive part"
+    header = next(line for line in md.splitlines() if line.startswith("| breath |"))
+    assert "peak airway pressure (cmH2O)" in header and "tidal volume (mL)" in header
+
+
+def test_the_report_says_how_the_run_ended_and_on_which_mesh(vc_run, small_mesh):
+    from taichi_diaphragm.mesh.bundle import DiaphragmMesh
+
+    _, _, md = vc_run
+    mesh = DiaphragmMesh.load(small_mesh)
+    assert f"- mesh: {mesh.name}, {mesh.n_vertices} vertices" in md, md
+    assert re.search(r"^- run status: complete, 1500 steps, \d+ frames, [\d.]+ s wall time$",
+                     md, re.M), md
+
+
+def test_run_prints_the_ventilator_figures_that_report_gives(vc_run):
+    r, _, md = vc_run
+    assert "breath force" not in r.stdout, "the lung model, not the force, drives it"
+    assert "ventilation volume_control (VT 6 mL/kg PBW" in r.stdout, r.stdout
+    said = re.search(r"lung model, same frames: tidal volume (\d+) mL \(([\d.]+) mL/kg PBW\), "
+                     r"diaphragm (\d+)% of it; PEEP ([\d.]+), plateau ([\d.]+), peak airway "
+                     r"([\d.]+) cmH2O", r.stdout)
+    assert said, r.stdout
+    assert cell(md, "tidal volume").startswith(f"{said[1]} mL ({said[2]} mL/kg PBW")
+    assert cell(md, "diaphragm share of VT") == f"{said[3]}%"
+    assert cell(md, "PEEP") == f"{said[4]} cmH2O"
+    assert cell(md, "plateau pressure (PEEP + VT/C)") == f"{said[5]} cmH2O"
+    assert cell(md, "peak airway pressure") == f"{said[6]} cmH2O"
+
+
+def test_report_on_what_is_not_a_run_says_what_it_is(tmp_path):
+    def said(path):
+        r = cli("report", path)
+        assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+        return r.stderr
+
+    assert "no such folder" in said(tmp_path / "nope")
+    (tmp_path / "notes.txt").write_text("x")
+    assert "a file, not a run folder" in said(tmp_path / "notes.txt")
+    for name in ("quiet", "deep"):   # the folder of a batch of runs
+        (tmp_path / "batch" / name).mkdir(parents=True)
+        (tmp_path / "batch" / name / "metrics.csv").write_text("step\n")
+    text = said(tmp_path / "batch")
+    assert "holds 2 runs (deep, quiet)" in text and "for d in" in text, text
+
+
+@pytest.mark.parametrize("preset, pressures", [
+    ("spontaneous", set()), ("cpap", {"peep_cmH2O"}),
+    ("lung_protective_vc", {"peep_cmH2O", "plateau_cmH2O", "peak_airway_cmH2O"}),
+    ("pressure_support", {"peep_cmH2O", "plateau_cmH2O", "peak_airway_cmH2O"})])
+def test_airway_pressures_only_where_a_ventilator_sets_them(preset, pressures):
+    """A patient breathing on their own has no PEEP, plateau or peak airway pressure to
+    report (the old report gave spontaneous breathing a 'plateau' of PEEP + VT/C)."""
+    from taichi_diaphragm.breaths import ventilation_figures
+
+    v = load_preset(preset).ventilation
+    f = ventilation_figures(v, np.array([0.0, 500.0, 20.0]), np.array([0.0, 300.0, 10.0]),
+                            np.array([5.0, 12.0, 5.0]))
+    assert f["tidal_volume_mL"] == 500.0 and f["diaphragm_share"] == pytest.approx(0.6)
+    assert f["tidal_volume_mL_per_kg"] == pytest.approx(
+        500.0 / predicted_body_weight(v.height, v.sex))
+    assert {k for k in f if k.endswith("cmH2O")} == pressures
+    if "plateau_cmH2O" in f:
+        assert f["plateau_cmH2O"] == pytest.approx(v.peep + 0.5 / v.compliance)
+        assert f["peak_airway_cmH2O"] == 12.0
+
+
+def test_frames_too_far_apart_for_the_ranges_are_said(tmp_path, small_mesh, vc_run):
+    """At 8 frames a breath the ranges miss the peaks between frames (quiet breathing:
+    about 15 mm of excursion for 17): run and report.md say so, and what to give."""
+    out = tmp_path / "sparse"
+    r = cli("run", "--mesh", small_mesh, "--arch", "cpu", "--breaths", 1, "--frame-every",
+            100, "--no-frames", "--no-progress", "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert "note: 8 frames a breath" in r.stdout and "--frame-every 20 samples 40" in r.stdout
+    assert cli("report", out).returncode == 0
+    assert "> **Note:** 8 frames a breath" in (out / "report" / "report.md").read_text()
+    run_default, _, md = vc_run
+    assert "frames a breath" not in run_default.stdout and "Note:" not in md
+
+
+def test_a_first_breath_onto_peep_is_said_not_to_be_settled(tmp_path, small_mesh):
+    """Breath 1 of a preset with PEEP starts from rest and takes the step onto it (cpap:
+    25 mm of excursion, 16 in breath 2); summarised alone, run and report.md say so.
+    Quiet breathing, without PEEP, gets no such note."""
+    from taichi_diaphragm.breaths import breath_notes
+
+    out = tmp_path / "cpap"
+    r = cli("run", "--preset", "cpap", "--mesh", small_mesh, "--arch", "cpu", "--breaths", 1,
+            "--no-frames", "--no-progress", "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert "note: breath 1 starts from rest and takes the step onto CPAP 8" in r.stdout
+    assert "run 2 breaths or more" in r.stdout
+    assert cli("report", out).returncode == 0
+    md = (out / "report" / "report.md").read_text()
+    assert "> **Note:** breath 1 starts from rest" in md
+    steps = np.arange(0, 801, 20)
+    assert breath_notes(steps, 1, load_preset("quiet_breathing")) == []
+    assert breath_notes(steps, 2, load_preset("cpap")) == []
+    assert breath_notes(steps, 0, load_preset("cpap")) == [], "a partial run says so itself"
+
+
+def test_a_report_on_a_run_with_frames_shows_the_frame_at_the_peak(tmp_path, small_mesh, vc_run):
+    out = tmp_path / "frames_run"
+    r = cli("run", "--mesh", small_mesh, "--arch", "cpu", "--breaths", 1, "--frame-every", 40,
+            "--no-progress", "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert cli("report", out).returncode == 0
+    md = (out / "report" / "report.md").read_text()
+    linked = re.search(r"!\[frame at peak inspiration\]\(\.\./frames/(frame_(\d+)\.png)\)", md)
+    assert linked, md
+    m = read_metrics(out / "metrics.csv")
+    assert int(linked[2]) == int(np.argmin(m["dome_right_dz_mm"])), "not the deepest frame"
+    assert (out / "frames" / linked[1]).is_file()
+    assert "frame at peak" not in vc_run[2], "a run without frames links none"
