@@ -36,6 +36,7 @@ __all__ = [
     "colour_by_region",
     "colour_by_scalar",
     "legend_for_regions",
+    "scale_legend",
     "write_png",
 ]
 
@@ -226,14 +227,39 @@ def colour_by_scalar(
     return out.astype(np.float32)
 
 
-def legend_for_regions(region_ids: np.ndarray | None = None) -> list[tuple[str, tuple[float, float, float]]]:
-    """(name, rgb) for every region, or only those present in ``region_ids``."""
+def scale_legend(top: float, unit: str = "", steps: int = 6,
+                 cmap: str = "viridis") -> list[tuple[str, tuple[float, float, float]]]:
+    """(label, rgb) of ``steps`` values from ``top`` down to 0 on the scale that
+    :func:`colour_by_scalar` draws from 0 to ``top``; the top one is ">=" (values
+    above are drawn in its colour)."""
+    values = np.linspace(top, 0.0, steps)
+    colours = colour_by_scalar(values, 0.0, top, cmap)
+    return [(f"{'>= ' if k == 0 else ''}{v:.3g}{unit}", tuple(float(x) for x in c))
+            for k, (v, c) in enumerate(zip(values, colours))]
+
+
+def legend_for_regions(region_ids: np.ndarray | None = None, join_ribs: bool = False
+                       ) -> list[tuple[str, tuple[float, float, float]]]:
+    """(name, rgb) for every region, or only those present in ``region_ids``;
+    ``join_ribs``: one line a side for its costal regions ("costal_R7-R12, light to
+    dark", in the middle rib's colour), for a legend that must be short."""
     present = None if region_ids is None else set(np.unique(np.asarray(region_ids)).tolist())
-    return [
-        (name, tuple(float(c) for c in R.REGION_COLOURS[i]))
-        for i, name in enumerate(R.REGION_NAMES)
-        if present is None or i in present
-    ]
+    shown = [i for i in range(len(R.REGION_NAMES)) if present is None or i in present]
+    out, joined = [], set()
+    for i in shown:
+        name, colour = R.REGION_NAMES[i], tuple(float(c) for c in R.REGION_COLOURS[i])
+        if join_ribs and i in R.COSTAL_IDS:
+            side = R.costal_side_rib(i)[0]
+            if side in joined:
+                continue
+            ribs = [i2 for i2 in shown if i2 in R.COSTAL_IDS and R.costal_side_rib(i2)[0] == side]
+            joined.add(side)
+            if len(ribs) > 1:
+                first, last = (R.costal_side_rib(r)[1] for r in (ribs[0], ribs[-1]))
+                name = f"costal_{side}{first}-{side}{last}, light to dark"
+                colour = tuple(float(c) for c in R.REGION_COLOURS[ribs[len(ribs) // 2]])
+        out.append((name, colour))
+    return out
 
 
 # --------------------------------------------------------------------------------------
@@ -557,6 +583,7 @@ class Renderer:
         colours: np.ndarray | None = None,
         view: str | Sequence[float] = "anterior",
         caption: str | None = None,
+        legend: Sequence[tuple[str, Sequence[float]]] = (),
     ) -> np.ndarray:
         """Render and return an (H, W, 3) uint8 image (also kept as ``self.image``).
 
@@ -566,6 +593,8 @@ class Renderer:
             view: a name from :data:`VIEWS` or a direction (3,) from the mesh towards the
                 camera.  Ignored while the camera is locked.
             caption: optional text drawn in the top-left corner.
+            legend: (label, rgb) lines drawn under the caption, each in its colour
+                after a swatch (:func:`legend_for_regions`, :func:`scale_legend`).
         """
         if not self._warm:
             # a fresh GGUI window can hand back an incomplete first image: draw one
@@ -574,13 +603,13 @@ class Renderer:
             self.draw(positions_mm, colours, view)
             self.window.get_image_buffer_as_numpy()
         self.draw(positions_mm, colours, view)
-        if caption:
-            self._draw_caption(str(caption))
+        if caption or legend:
+            self._draw_caption(str(caption or ""), legend)
         buf = self.window.get_image_buffer_as_numpy()  # (W, H, 4) float, row 0 = bottom
-        if caption and not self._gui_warm:
+        if (caption or legend) and not self._gui_warm:
             # imgui lays windows out on their first frame and draws them from the second
             self._gui_warm = True
-            return self.render(positions_mm, colours, view, caption)
+            return self.render(positions_mm, colours, view, caption, legend)
         img = np.flipud(np.transpose(buf[:, :, :3], (1, 0, 2)))
         self.image = np.ascontiguousarray(np.clip(img * 255.0 + 0.5, 0, 255).astype(np.uint8))
         return self.image
@@ -662,14 +691,17 @@ class Renderer:
         self.canvas.set_background_color(self.background)
         self.canvas.scene(scene)
 
-    def _draw_caption(self, text: str) -> None:
+    def _draw_caption(self, text: str, legend=()) -> None:
         gui = self.window.get_gui()
-        lines = text.split("\n")
-        width = min(0.98, (max(len(s) for s in lines) * 7 + 20) / self.res[0])
+        lines = (text.split("\n") if text else []) + [f"# {label}" for label, _ in legend]
+        width = min(0.98, (max(len(s) for s in lines) * 8 + 20) / self.res[0])
         height = min(0.95, (len(lines) * 17 + 38) / self.res[1])
         # "###" keeps the imgui window id constant while the title text changes
         with gui.sub_window("###caption", 0.01, 0.01, width, height) as w:
-            w.text(text)
+            if text:
+                w.text(text)
+            for label, colour in legend:
+                w.text(f"# {label}", color=tuple(float(c) for c in colour))
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the last rendered image as PNG, atomically. Returns the path."""

@@ -340,6 +340,19 @@ def record(sim, breaths: float, frames_per_breath: int = 40) -> list[dict]:
     return rows
 
 
+def frame_caption(params: Params, m: dict, colour: str) -> str:
+    """The text in a saved frame's corner: the preset and the time, the breath's phase,
+    the domes' cranio-caudal displacement from rest, and what the colours show (their
+    legend follows it, :meth:`~taichi_diaphragm.render.Renderer.render`)."""
+    shown = ("distance from the rest position" if colour == "displacement"
+             else "regions")
+    return (f"{params.name}   t = {m['time_s']:.2f} s, phase {m['phase']:.2f} of "
+            f"{params.breathing.period:g} s\n"
+            f"domes up/down from rest: right {m['dome_right_dz_mm']:+.1f} mm, "
+            f"left {m['dome_left_dz_mm']:+.1f} mm\n"
+            f"colour: {shown}")
+
+
 def _version() -> str:
     from . import __version__
     return __version__
@@ -391,7 +404,7 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
                 c = colour_by_scalar(d, 0.0, disp_max_mm)
             else:
                 c = region_colours
-            renderer.render(x, c)
+            renderer.render(x, c, caption=frame_caption(params, m, colour), legend=legend)
             renderer.save(outputs.frames_dir / f"frame_{result.frames:05d}.png")
         outputs.add(m, x)
         result.frames += 1
@@ -402,13 +415,16 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
         renderer = None
         try:
             if frames:
-                from .render import Renderer, colour_by_region, colour_by_scalar
+                from .render import (Renderer, colour_by_region, colour_by_scalar,
+                                     legend_for_regions, scale_legend)
 
                 renderer = Renderer(sim.model.faces, sim.model.n_vertices, res=res,
                                     attachment_mask=sim.model.kinematic,
                                     context_meshes=context_meshes or None)
                 renderer.lock_camera(sim.model.rest_positions, view=view)
                 region_colours = colour_by_region(sim.model.region)
+                legend = (scale_legend(disp_max_mm, " mm") if colour == "displacement"
+                          else legend_for_regions(sim.model.region, join_ribs=True))
             if overwrite:
                 remove_previous_run(out)
             outputs = _Outputs(out, sim, params, frames, status)

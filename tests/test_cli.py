@@ -39,6 +39,14 @@ def read_png(path: Path) -> np.ndarray:
     return (mpimg.imread(path)[..., :3] * 255).astype(np.uint8)
 
 
+def caption_box(img: np.ndarray) -> tuple[slice, slice]:
+    """The rows and columns of a frame's caption (its text and legend, in an imgui
+    window that is nearly black, unlike the background and the mesh)."""
+    ys, xs = np.nonzero(img.max(axis=2) < 25)
+    assert len(ys) > 1000, "the frame has no caption"
+    return slice(0, ys.max() + 3), slice(0, xs.max() + 3)
+
+
 @pytest.fixture(scope="module")
 def small_mesh(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("mesh") / "procedural_2k.npz"
@@ -87,11 +95,15 @@ def test_frames_show_the_mesh(quiet_run):
     _, out = quiet_run
     frames = sorted((out / "frames").glob("frame_*.png"))
     first, peak = read_png(frames[0]), read_png(frames[4])
+    box = caption_box(first)  # the preset, time, dome displacement and legend
     for img in (first, peak):
         differs = np.abs(img.astype(float) - BACKGROUND).sum(axis=2) > 30
+        differs[box] = False
         assert differs.mean() > 0.15, f"only {differs.mean():.1%} of the frame shows the mesh"
     assert np.abs(first.astype(float) - peak.astype(float)).mean() > 1.0, \
         "the frame at peak inspiration looks like the first one: nothing moved"
+    assert np.abs(first[box].astype(float) - peak[box].astype(float)).max() > 100, \
+        "the caption did not change with the time"
 
 
 def test_colour_by_displacement(tmp_path, small_mesh, quiet_run):
@@ -118,6 +130,7 @@ def test_the_displacement_scale_is_set_and_a_saturated_one_is_reported(tmp_path,
         assert r.returncode == 0, r.stderr
         img = read_png(out / "frames" / "frame_00001.png").astype(float)
         mesh = np.abs(img - BACKGROUND).sum(axis=2) > 30
+        mesh[caption_box(img)] = False
         yellow = (img[..., 0] > 1.3 * img[..., 2]) & (img[..., 1] > 1.3 * img[..., 2])
         return r.stdout, yellow[mesh].mean()
 

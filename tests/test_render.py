@@ -187,6 +187,37 @@ def test_colour_by_region_and_legend():
     assert [n for n, _ in RD.legend_for_regions(ids[:2])] == ["muscle", "central_tendon"]
 
 
+def test_short_legends_for_frames():
+    """A frame's legend: one line a side for the costal ribs present, in the middle
+    rib's colour, and a scale from its top (">=", the colour of everything above) to 0
+    in the colours colour_by_scalar draws."""
+    ids = np.array([R.MUSCLE, R.STERNAL] + [R.costal_region("R", r) for r in (7, 8, 9)]
+                   + [R.costal_region("L", 11)])
+    joined = RD.legend_for_regions(ids, join_ribs=True)
+    assert [n for n, _ in joined] == ["muscle", "sternal", "costal_R7-R9, light to dark",
+                                      "costal_L11"]
+    np.testing.assert_allclose(joined[2][1], R.REGION_COLOURS[R.costal_region("R", 8)])
+    assert len(RD.legend_for_regions(ids)) == len(ids)
+    scale = RD.scale_legend(20.0, " mm", steps=5)
+    assert [n for n, _ in scale] == [">= 20 mm", "15 mm", "10 mm", "5 mm", "0 mm"]
+    for (label, colour), v in zip(scale, (20.0, 15.0, 10.0, 5.0, 0.0)):
+        np.testing.assert_allclose(colour, RD.colour_by_scalar([v], 0.0, 20.0)[0])
+
+
+def test_frame_caption_says_time_domes_and_colour():
+    from taichi_diaphragm.config import load_preset
+    from taichi_diaphragm.runner import frame_caption
+
+    m = {"time_s": 1.25, "phase": 0.3125, "dome_right_dz_mm": -12.34,
+         "dome_left_dz_mm": -11.06}
+    text = frame_caption(load_preset("quiet_breathing"), m, "displacement")
+    assert text.splitlines() == [
+        "quiet_breathing   t = 1.25 s, phase 0.31 of 4 s",
+        "domes up/down from rest: right -12.3 mm, left -11.1 mm",
+        "colour: distance from the rest position"]
+    assert frame_caption(load_preset("quiet_breathing"), m, "region").endswith("regions")
+
+
 def test_check_vulkan_passes_here():
     RD.check_vulkan()
 

@@ -567,7 +567,7 @@ class App:
         self.panel_legend(gui)
 
     def panel_legend(self, gui) -> None:
-        from ..render import colour_by_scalar, legend_for_regions
+        from ..render import legend_for_regions, scale_legend
 
         with gui.sub_window("Legend", *LEGEND_PANEL) as w:
             w.text(f"colour by {self.colour_mode}")
@@ -580,9 +580,8 @@ class App:
                 if changed(top, self.colour_top[self.colour_mode]):
                     self.colour_top[self.colour_mode] = top
                 top = self.colour_top[self.colour_mode]
-                for v in np.linspace(top, 0.0, 6):
-                    c = colour_by_scalar(np.array([v]), 0.0, top)[0]
-                    w.text(f"# {v:.2f}{unit}", color=tuple(float(x) for x in c))
+                for label, colour in scale_legend(top, unit):
+                    w.text(f"# {label}", color=colour)
 
     # ---------------------------------------------------------------- output
     def screenshot(self, path: str | os.PathLike) -> Path | None:
