@@ -127,7 +127,8 @@ def init_backend(arch: str = "auto", precision: str = "f32", quiet: bool = False
     _current = {"request": arch, "name": name, "precision": precision,
                 "threads": ti.lang.impl.current_cfg().cpu_max_num_threads if on_cpu else None}
     if not quiet:
-        print(f"taichi-diaphragm: backend {name} ({precision})", flush=True)
+        version = ".".join(str(v) for v in ti.__version__)
+        print(f"taichi-diaphragm: backend {name} ({precision}), Taichi {version}", flush=True)
     return name
 
 

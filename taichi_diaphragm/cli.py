@@ -490,6 +490,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    # Taichi prints its version banner to stdout on import, in the middle of what a
+    # script reads (`for p in $(taichi-diaphragm presets | cut -d' ' -f1)`); the
+    # backend line names the version instead (backend.init_backend)
+    os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
     argv = sys.argv[1:] if argv is None else [str(a) for a in argv]
     args = build_parser().parse_args(argv)
     args.argv = argv  # as given, for the run's status.yaml

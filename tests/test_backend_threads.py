@@ -34,11 +34,14 @@ def test_the_backend_is_named_once():
 
     from conftest import ROOT
 
+    import taichi as ti
+
     r = subprocess.run([sys.executable, "-c", "from taichi_diaphragm.backend import "
                         "init_backend; print(init_backend('auto', 'f32'))"],
                        capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
     assert "Starting on arch" not in r.stdout, r.stdout
+    version = ".".join(map(str, ti.__version__))
     assert [line for line in lines if "backend" in line] == \
-        [f"taichi-diaphragm: backend {lines[-1]} (f32)"], r.stdout
+        [f"taichi-diaphragm: backend {lines[-1]} (f32), Taichi {version}"], r.stdout

@@ -67,6 +67,7 @@ def test_run_writes_everything(quiet_run):
     assert r.returncode == 0, r.stderr
     assert "Traceback" not in r.stderr
     assert r.stdout.count("backend x64") == 1, "the backend in use is printed, once"
+    assert "[Taichi]" not in r.stdout, "Taichi's banner is in what a script reads"
     assert str(out) in r.stdout, "the output folder is printed"
     assert "dome excursion" in r.stdout
     assert "of bottom vertices linked" in r.stdout
