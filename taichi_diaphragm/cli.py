@@ -22,7 +22,11 @@ def _fail(msg: str, code: int = EXIT_BAD_INPUT) -> int:
 
 
 def cmd_presets(args) -> int:
+    """A line a preset: its name first (for scripts), the driver (the breathing mode
+    and force, or the lung model's ventilation mode and settings), the period, and
+    its description."""
     from .config import PresetError, list_presets, load_preset
+    from .report import ventilator_settings
 
     for name in list_presets():
         try:
@@ -30,8 +34,11 @@ def cmd_presets(args) -> int:
         except PresetError as exc:
             print(f"{name:24s} (invalid: {exc})")
             continue
-        b = p.breathing
-        print(f"{name:24s} {b.mode:13s} T={b.period:g}s F={b.breath_force:g}N  {p.description}")
+        b, v = p.breathing, p.ventilation
+        mode, drive = ((b.mode, f"F={b.breath_force:g} N") if v.mode == "none" else
+                       (f"lung/{v.mode}", ventilator_settings(v)))
+        period = f"T={b.period:g} s"
+        print(f"{name:24s} {mode:21s} {period:9s} {drive}  - {p.description}")
     return 0
 
 

@@ -40,21 +40,26 @@ def status_note(status: dict | None, detail: bool = True) -> str | None:
             f"{status.get('steps', '?')} steps and {status.get('frames', '?')} frames")
 
 
+def ventilator_settings(v) -> str:
+    """The settings that drive the lung model in ventilation mode ``v.mode`` (not
+    "none"): "Pmus 7 cmH2O", "VT 6 mL/kg PBW, square flow, PEEP 5 cmH2O", ..."""
+    return {"spontaneous": f"Pmus {v.muscle_pressure:g} cmH2O",
+            "cpap": f"Pmus {v.muscle_pressure:g} cmH2O, CPAP {v.peep:g} cmH2O",
+            "volume_control": f"VT {v.tidal_volume_ml_per_kg:g} mL/kg PBW, "
+                              f"{v.flow_waveform} flow, PEEP {v.peep:g} cmH2O",
+            "pressure_control": f"Pinsp {v.inspiratory_pressure:g} cmH2O above PEEP "
+                                f"{v.peep:g}",
+            "pressure_support": f"support {v.support_pressure:g} cmH2O above PEEP "
+                                f"{v.peep:g}, Pmus {v.muscle_pressure:g}"}[v.mode]
+
+
 def drive_line(params) -> str:
     """What drove the run, in its own terms: the lung model's settings, or the force."""
     v, b = params.ventilation, params.breathing
     if v.mode == "none":
         return f"mode {b.mode}, breath force {b.breath_force:g} N"
-    detail = {"spontaneous": f"Pmus {v.muscle_pressure:g} cmH2O",
-              "cpap": f"Pmus {v.muscle_pressure:g} cmH2O, CPAP {v.peep:g} cmH2O",
-              "volume_control": f"VT {v.tidal_volume_ml_per_kg:g} mL/kg PBW, "
-                                f"{v.flow_waveform} flow, PEEP {v.peep:g} cmH2O",
-              "pressure_control": f"Pinsp {v.inspiratory_pressure:g} cmH2O above PEEP "
-                                  f"{v.peep:g}",
-              "pressure_support": f"support {v.support_pressure:g} cmH2O above PEEP "
-                                  f"{v.peep:g}, Pmus {v.muscle_pressure:g}"}[v.mode]
-    return (f"ventilation {v.mode} ({detail}; C {v.compliance:g} L/cmH2O, "
-            f"R {v.resistance:g} cmH2O s/L)")
+    return (f"ventilation {v.mode} ({ventilator_settings(v)}; C {v.compliance:g} "
+            f"L/cmH2O, R {v.resistance:g} cmH2O s/L)")
 
 
 def run_status(status: dict | None) -> str:

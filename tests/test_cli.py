@@ -336,10 +336,19 @@ def test_divergence_stops_cleanly_without_nan(tmp_path, small_mesh):
 
 
 def test_presets_command_lists_them():
+    """A line a preset, its name first; a lung-model preset shows the ventilator's
+    settings, not a breath force that it does not apply."""
+    from taichi_diaphragm.config import list_presets
+
     r = cli("presets")
     assert r.returncode == 0
-    for name in ("quiet_breathing", "deep_breathing", "cmv", "assisted"):
-        assert name in r.stdout
+    lines = r.stdout.splitlines()
+    assert [line.split()[0] for line in lines] == list_presets()
+    row = {line.split()[0]: line for line in lines}
+    assert "physiological" in row["quiet_breathing"] and "F=30 N" in row["quiet_breathing"]
+    assert "lung/volume_control" in row["lung_protective_vc"]
+    assert "VT 6 mL/kg PBW" in row["lung_protective_vc"] and "F=" not in row["lung_protective_vc"]
+    assert "lung/spontaneous" in row["spontaneous"] and "Pmus 7 cmH2O" in row["spontaneous"]
 
 
 def test_bodyparts3d_mesh_runs_a_few_steps(tmp_path):
