@@ -36,7 +36,7 @@ class StabilityReport:
     - dt^2 K x_n - dt C (x_n - x_{n-1}) (mass-normalised K and C, both symmetric and
     >= 0) can leave the unit circle only through z = -1, so it is stable while
     4 I - dt^2 K - 2 dt C stays positive definite. Its bound here is the root of
-    dt^2 lambda_K + 2 dt lambda_C = 4 (:func:`_max_network_eigenvalue`): lambda_K the
+    dt^2 lambda_K + 2 dt lambda_C = 4 (:class:`_EdgeOperator`): lambda_K the
     largest eigenvalue of K (the springs' k_ij n n^T at rest), lambda_C that of C (the
     viscous gamma_ij I and the axial delta_ij n n^T, eqs. 25-26, plus the drag); as
     lambda_max(dt^2 K + 2 dt C) <= dt^2 lambda_K + 2 dt lambda_C, every mode of the
@@ -68,112 +68,100 @@ class StabilityReport:
         return self.dt if self.dt <= limit else float(f"{limit:.2g}")
 
 
-def _edge_operators(model: Model, mass: np.ndarray, coefficients) -> list:
-    """For each (a, b) of per-edge ``coefficients`` (None: 0), the sparse 3n x 3n matrix
-    M^-1/2 A M^-1/2 on the free vertices' 3D displacements u, A u = sum over the edges
-    ij of (a_ij n n^T + b_ij I)(u_i - u_j) at i and its negative at j (u = 0 on
-    attachments), n the rest direction of the edge: the linearised stiffness at rest
-    for the springs' k (1/s^2), or the damping for the dampers' coefficients (kg/s,
-    1/s). A = G^T W G, G the incidence of the edges on the free vertices (x I_3) and W
-    their 3 x 3 blocks."""
-    from scipy.sparse import csr_matrix, diags, identity, kron
+class _EdgeOperator:
+    """M^-1/2 A M^-1/2 on the free vertices' 3D displacements u, for per-edge
+    coefficients a and b: A u = sum over the edges ij of (a_ij n n^T + b_ij I)(u_i -
+    u_j) at i and its negative at j (u = 0 on attachments), n the rest direction of
+    the edge. With a = k it is the linearised stiffness at rest (1/s^2); with the
+    dampers' axial and isotropic coefficients, the damping (1/s). Applied edge by edge,
+    so it needs the memory of the edges, not of a 3n x 3n matrix (1M vertices)."""
 
-    free = model.free
-    n = int(free.sum())
-    i, j = model.edges[:, 0], model.edges[:, 1]
-    x = model.rest_positions
-    nv = (x[i] - x[j]) / model.rest_length[:, None]
-    idx = -np.ones(model.n_vertices, np.int64)
-    idx[free] = np.arange(n)
-    # incidence (E, n): +1 at a free i, -1 at a free j, so G u = u_i - u_j
-    rows = np.r_[np.flatnonzero(free[i]), np.flatnonzero(free[j])]
-    cols = np.r_[idx[i[free[i]]], idx[j[free[j]]]]
-    vals = np.r_[np.ones(int(free[i].sum())), -np.ones(int(free[j].sum()))]
-    g = kron(csr_matrix((vals, (rows, cols)), shape=(len(i), n)), identity(3), "csr")
-    s = diags(np.repeat(1.0 / np.sqrt(mass[free]), 3))
-    e3 = 3 * np.arange(len(i))
-    block_rows = (e3[:, None, None] + np.arange(3)[None, :, None]).repeat(3, 2).ravel()
-    block_cols = (e3[:, None, None] + np.arange(3)[None, None, :]).repeat(3, 1).ravel()
-    out = []
-    for a, b in coefficients:
-        a = np.zeros(len(i)) if a is None else a
-        b = np.zeros(len(i)) if b is None else b
-        blocks = a[:, None, None] * nv[:, :, None] * nv[:, None, :] \
-            + b[:, None, None] * np.eye(3)[None]
-        w = csr_matrix((blocks.ravel(), (block_rows, block_cols)), shape=(3 * len(i),) * 2)
-        out.append((s @ (g.T @ w @ g) @ s).tocsr())
-    return out
+    def __init__(self, model: Model, mass: np.ndarray):
+        from scipy.sparse import csr_matrix
 
+        free = model.free
+        self.n = n = int(free.sum())
+        i, j = model.edges[:, 0], model.edges[:, 1]
+        x = model.rest_positions
+        self.nv = (x[i] - x[j]) / model.rest_length[:, None]
+        idx = -np.ones(model.n_vertices, np.int64)
+        idx[free] = np.arange(n)
+        # incidence (E, n): +1 at a free i, -1 at a free j, so G u = u_i - u_j
+        rows = np.r_[np.flatnonzero(free[i]), np.flatnonzero(free[j])]
+        cols = np.r_[idx[i[free[i]]], idx[j[free[j]]]]
+        vals = np.r_[np.ones(int(free[i].sum())), -np.ones(int(free[j].sum()))]
+        self.g = csr_matrix((vals, (rows, cols)), shape=(len(i), n))
+        self.g_t = self.g.T.tocsr()
+        self.s = 1.0 / np.sqrt(mass[free])
+        self.ends, self.free_mass = (i, j), mass[free]
+        self.free, self.n_vertices = free, model.n_vertices
 
-def _largest_eigenvalue(a) -> float:
-    """Largest eigenvalue of the symmetric sparse matrix ``a`` (>= 0), from above: a
-    Ritz value within 1% times 1.01 (8 s at 60k vertices at 1e-4), the Gershgorin
-    bound if that is lower or ARPACK fails; dense below 1,500 rows."""
-    from scipy.sparse.linalg import ArpackNoConvergence, eigsh
+    def largest_eigenvalue(self, a: np.ndarray, b: np.ndarray | None = None) -> float:
+        """The largest eigenvalue for a_ij = ``a``, b_ij = ``b`` (None: 0), from above:
+        ARPACK's Ritz value within 1%, times 1.01 (1e-4 took 8 s at 60k vertices), or
+        the Gershgorin bound if lower or ARPACK fails; dense under 500 free vertices."""
+        from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigsh
 
-    if a.shape[0] == 0 or a.nnz == 0:
-        return 0.0
-    gershgorin = float(np.max(np.abs(a).sum(axis=1)))
-    if a.shape[0] < 1500:
-        return float(np.linalg.eigvalsh(a.toarray())[-1])
-    tol = 1e-2
-    try:
-        v0 = np.random.default_rng(0).standard_normal(a.shape[0])  # the same every time
-        lam = float(eigsh(a, k=1, which="LA", tol=tol, ncv=8, v0=v0,
-                          return_eigenvectors=False, maxiter=5000)[0])
-    except ArpackNoConvergence:
-        return gershgorin
-    return min(gershgorin, lam * (1.0 + tol))
+        b = np.zeros_like(a) if b is None else b
+        n = self.n
+        if n == 0 or not np.any((a > 0) | (b > 0)):
+            return 0.0
 
+        def apply(y):
+            u = y.reshape(-1, 3) * self.s[:, None]
+            du = self.g @ u
+            t = b[:, None] * du + (a * np.einsum("ec,ec->e", self.nv, du))[:, None] * self.nv
+            return ((self.g_t @ t) * self.s[:, None]).ravel()
 
-def _max_network_eigenvalue(model: Model, axial: np.ndarray, mass: np.ndarray,
-                            isotropic: np.ndarray | None = None) -> float:
-    """Largest eigenvalue of :func:`_edge_operators`'s matrix for a_ij = ``axial`` and
-    b_ij = ``isotropic``."""
-    return _largest_eigenvalue(_edge_operators(model, mass, [(axial, isotropic)])[0])
+        diag = np.zeros(self.n_vertices)
+        for end in self.ends:
+            np.add.at(diag, end, a + b)
+        gershgorin = float(np.max(2.0 * diag[self.free] / self.free_mass))
+        if 3 * n < 1500:
+            dense = np.column_stack([apply(e) for e in np.eye(3 * n)])
+            return float(np.linalg.eigvalsh(0.5 * (dense + dense.T))[-1])
+        tol = 1e-2
+        try:
+            v0 = np.random.default_rng(0).standard_normal(3 * n)  # the same every time
+            lam = float(eigsh(LinearOperator((3 * n, 3 * n), matvec=apply, dtype=float),
+                              k=1, which="LA", tol=tol, ncv=8, v0=v0,
+                              return_eigenvectors=False, maxiter=5000)[0])
+        except ArpackNoConvergence:
+            return gershgorin
+        return min(gershgorin, lam * (1.0 + tol))
 
 
 class _NetworkEigenvalues:
     """lambda_K, and lambda_C without the drag, of :class:`StabilityReport`'s network
-    bound, for the springs' k_e = (E t) g_e and the dampers gamma + delta = (viscosity
-    + spring_damping) 2 sqrt(m_e k_e).
-
-    k is linear in each tissue's E t, and the critical damping in its square root, so
-    K = sum over the tissues of (E t) K_tissue and the damping's axial and isotropic
-    parts are sums of sqrt(E t) times theirs, for matrices (:func:`_edge_operators`)
-    that depend on the masses only. Those are kept for the last model, thicknesses,
-    densities and added mass; a check after a change of modulus or damping then costs
-    one or two sparse eigenvalues (tens of ms at 6k vertices, where the matrices take
-    a quarter of a second), and one after any other change (the load, the ribs) none.
-    """
+    bound, for the springs' k and the dampers gamma + delta = (viscosity +
+    spring_damping) 2 sqrt(m_ij k_ij) (:class:`_EdgeOperator`). The operator is kept
+    for the last model, thicknesses, densities and added mass (the masses), lambda_K
+    for the last moduli too and lambda_C for the last damping, so that a check on a
+    slider that leaves them alone (the load, the ribs) costs nothing, and one on the
+    damping or a modulus one or two eigenvalues (20-50 ms at 6k vertices)."""
 
     def __init__(self):
-        self._model = self._key = self._last = None
+        self._model = self._masses = self._op = self._moduli = self._damping = None
 
-    def __call__(self, model: Model, params: Params, edge_mass: np.ndarray,
+    def __call__(self, model: Model, params: Params, k: np.ndarray, edge_mass: np.ndarray,
                  mass: np.ndarray) -> tuple[float, float]:
         s, t = params.solver, params.tissues
-        tissues = (t.muscle, t.tendon)  # in the order of TISSUE_NAMES
-        key = (params.abdomen.added_mass, *((x.thickness, x.density) for x in tissues))
-        if self._model is not model or self._key != key:
-            ops = []
-            for tissue in range(len(tissues)):
-                g = np.where(model.edge_tissue == tissue, model.edge_geometry, 0.0)
-                crit = 2.0 * np.sqrt(edge_mass * g)  # critical damping at E t = 1
-                ops.append(_edge_operators(model, mass, [(g, None), (crit, None),
-                                                         (None, crit)]))
-            self._ops, self._model, self._key, self._last = ops, model, key, None
-        et = tuple(x.membrane_stiffness for x in tissues)
+        tissues = (t.muscle, t.tendon)
+        masses = (params.abdomen.added_mass, *((x.thickness, x.density) for x in tissues))
+        if self._model is not model or self._masses != masses:
+            self._op, self._model, self._masses = _EdgeOperator(model, mass), model, masses
+            self._moduli = self._damping = None
+        moduli = tuple(x.modulus for x in tissues)
+        if self._moduli != moduli:
+            self._lam_k, self._moduli, self._damping = self._op.largest_eigenvalue(k), moduli, None
         damping = (s.spring_damping, s.viscosity)
-        if self._last is None or self._last[0] != et:
-            lam_k = _largest_eigenvalue(sum(e * ops[0] for e, ops in zip(et, self._ops)))
-            self._last = (et, lam_k, None, None)
-        if self._last[2] != damping:
-            lam_c = _largest_eigenvalue(sum(
-                math.sqrt(e) * (s.spring_damping * ops[1] + s.viscosity * ops[2])
-                for e, ops in zip(et, self._ops))) if sum(damping) > 0 else 0.0
-            self._last = (et, self._last[1], damping, lam_c)
-        return self._last[1], self._last[3]
+        if self._damping != damping:
+            crit = 2.0 * np.sqrt(edge_mass * k)  # each spring's critical damping, kg/s
+            self._lam_c = (self._op.largest_eigenvalue(s.spring_damping * crit,
+                                                        s.viscosity * crit)
+                           if sum(damping) > 0 else 0.0)
+            self._damping = damping
+        return self._lam_k, self._lam_c
 
 
 #: the last model's :class:`_NetworkEigenvalues`
@@ -192,7 +180,7 @@ def time_step_report(model: Model, params: Params) -> StabilityReport:
     moving = model.free[model.edges[:, 0]] | model.free[model.edges[:, 1]]
     bound = np.where(moving, bound, np.inf)  # an edge between two attachments never moves
     worst = int(np.argmin(bound))
-    lam, lam_c = _network_eigenvalues(model, params, m, mass)
+    lam, lam_c = _network_eigenvalues(model, params, k, m, mass)
     lam_c += s.drag
     # the positive root of dt^2 lam + 2 dt lam_c = 4 (explicit drag alone: dt drag < 2)
     dt_net = 4.0 / (lam_c + math.sqrt(lam_c ** 2 + 4.0 * lam)) if lam > 0 or lam_c > 0 \
