@@ -244,6 +244,16 @@ class X:
         pytest.fail(f"no window named {name!r} appeared (GUI exit {proc.poll()})",
                     pytrace=False)
 
+    def ready_window(self, proc: subprocess.Popen, ready: Path) -> str:
+        """The GUI's window, at the screen's corner (there is no window manager to keep
+        it all on screen) and focused, once the GUI has written its screenshot
+        ``ready``; its id."""
+        wid = self.find_window("taichi_diaphragm", proc, timeout=90)
+        self("windowmove", "--sync", wid, 0, 0)
+        self("windowfocus", "--sync", wid)
+        wait_png(ready, proc, timeout=60)
+        return wid
+
     def geometry(self, wid: str) -> dict:
         out = self("getwindowgeometry", "--shell", wid)
         return {k: int(v) for k, v in (ln.split("=") for ln in out.split()) if k != "SCREEN"}
@@ -540,10 +550,7 @@ def test_a_drag_on_a_panel_slider_leaves_the_camera_and_one_in_the_view_orbits(
                 + FRAME_H / 2)
     slider_x = LEGEND_PANEL[0] * W + WINDOW_PAD + 20
     try:
-        wid = x.find_window("taichi_diaphragm", proc, timeout=90)
-        x("windowmove", "--sync", wid, 0, 0)   # no window manager: keep it all on screen
-        x("windowfocus", "--sync", wid)
-        wait_png(tmp_path / "ready.png", proc, timeout=60)
+        wid = x.ready_window(proc, tmp_path / "ready.png")
         drag(x, wid, (slider_x, slider_y), (slider_x + 100, slider_y))
         x("key", "Escape")
     finally:
@@ -557,10 +564,7 @@ def test_a_drag_on_a_panel_slider_leaves_the_camera_and_one_in_the_view_orbits(
     (tmp_path / "ready.png").unlink()
     proc = start_gui(tmp_path, display, "--script", script)
     try:
-        wid = x.find_window("taichi_diaphragm", proc, timeout=90)
-        x("windowmove", "--sync", wid, 0, 0)
-        x("windowfocus", "--sync", wid)
-        wait_png(tmp_path / "ready.png", proc, timeout=60)
+        wid = x.ready_window(proc, tmp_path / "ready.png")
         drag(x, wid, (0.5 * W, 0.55 * H), (0.5 * W + 100, 0.55 * H))
         x("key", "Escape")
     finally:
@@ -577,10 +581,7 @@ def test_the_screenshot_button_saves_the_window_and_the_session_goes_on(display,
     x = X(display)
     proc = start_gui(tmp_path, display, "--script", script)
     try:
-        wid = x.find_window("taichi_diaphragm", proc, timeout=90)
-        x("windowmove", "--sync", wid, 0, 0)   # no window manager: keep it all on screen
-        x("windowfocus", "--sync", wid)
-        wait_png(tmp_path / "ready.png", proc, timeout=60)
+        wid = x.ready_window(proc, tmp_path / "ready.png")
         for _ in range(2):
             click_run_button(x, wid, "screenshot")
         assert proc.poll() is None, f"the GUI ended (exit {proc.poll()})"
@@ -604,10 +605,7 @@ def test_load_preset_reloads_the_running_preset_dropping_edits(display, tmp_path
     x = X(display)
     proc = start_gui(tmp_path, display, "--script", script)
     try:
-        wid = x.find_window("taichi_diaphragm", proc, timeout=90)
-        x("windowmove", "--sync", wid, 0, 0)   # no window manager: keep it all on screen
-        x("windowfocus", "--sync", wid)
-        wait_png(tmp_path / "edited.png", proc, timeout=60)
+        wid = x.ready_window(proc, tmp_path / "edited.png")
         click_run_button(x, wid, "load preset")
         x("key", "Escape")
     finally:
