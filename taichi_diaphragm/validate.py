@@ -211,6 +211,8 @@ def _run_preset(name: str, params, mesh, arch: str, breaths: int):
     t = np.array([r["time_s"] for r in frames])
     notes = breath_notes(np.array([r["step"] for r in frames]),
                          complete_breaths(t, params.breathing.period), params)
+    for row in rows:   # in the tables too, beside the values they qualify
+        row["note"] = "; ".join(notes)
     said = [f"validate: {name}: excursion {q['excursion_cm']:.2f} cm, displaced "
             f"{q['displaced_volume_mL']:.0f} mL" + (
                 f", VT {q['vt_mL']:.0f} mL ({q['vt_ml_per_kg']:.1f} mL/kg), share "
@@ -275,7 +277,9 @@ def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
     import matplotlib.pyplot as plt
 
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=["mesh", *rows[0]])
+    # every row's keys in their order ("note" only on the presets' rows)
+    w = csv.DictWriter(buf, fieldnames=["mesh", *dict.fromkeys(k for r in rows for k in r)],
+                       restval="")
     w.writeheader()
     w.writerows({"mesh": mesh_name, **r} for r in rows)
     with atomic_write(out / "validation.csv", "w", newline="") as fh:
@@ -295,6 +299,9 @@ def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
         res = "-" if np.isnan(r["lo"]) else ("pass" if r["pass"] else "**FAIL**")
         lines.append(f"| {r['preset']} | {r['quantity']} | {r['simulated']:.3g} | {band} | "
                      f"{res} | {r['source']} |")
+    notes = dict.fromkeys((r["preset"], r["note"]) for r in rows if r.get("note"))
+    if notes:
+        lines += ["", "Notes:", ""] + [f"- {preset}: {note}" for preset, note in notes]
     lines += ["", "![simulated against bands](validation.png)", ""]
     with atomic_write(out / "validation.md", "w") as fh:
         fh.write("\n".join(lines))

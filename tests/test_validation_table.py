@@ -41,7 +41,20 @@ def test_the_band_plot_labels_values_and_does_not_place_a_preset_that_did_not_ru
 def test_the_tables_say_not_run_and_leave_pass_empty_without_a_band(tmp_path):
     _write(tmp_path, ROWS, "mesh")
     md = (tmp_path / "validation.md").read_text()
+    assert "Notes:" not in md
     assert "| unstable.yaml | run | - | - | **FAIL** | not run, unstable time step" in md
     assert "nan" not in md and "0-0" not in md, md
     rows = list(csv.DictReader(open(tmp_path / "validation.csv")))
     assert [r["pass"] for r in rows] == ["False", "False", "True", ""]
+
+
+def test_a_preset_s_note_is_in_both_tables(tmp_path):
+    """What makes a value not a settled breath's (cpap's first breath onto CPAP) is said
+    in validation.md and in the CSV's note column, not only on the screen."""
+    note = "breath 1 starts from rest and takes the step onto CPAP 8 cmH2O"
+    rows = [dict(ROWS[0], preset="cpap", note=note), dict(ROWS[2], note="")]
+    _write(tmp_path, rows, "mesh")
+    md = (tmp_path / "validation.md").read_text()
+    assert f"Notes:\n\n- cpap: {note}" in md and md.count(note) == 1
+    got = list(csv.DictReader(open(tmp_path / "validation.csv")))
+    assert [r["note"] for r in got] == [note, ""]
