@@ -8,7 +8,8 @@ Vulkan for the frames), it times, after a warm-up:
 - physics: ``Simulation.step`` per step (quiet_breathing, ended by ``ti.sync()``);
 - metrics: ``Simulation.metrics()`` (positions read back, NumPy measurements);
 - render: ``Renderer.render`` at the run's default 960x720 with the run's camera,
-  colours and attachment markers (GGUI draw plus reading the image back);
+  colours, attachment markers, caption and legend (GGUI draw plus reading the image
+  back);
 - PNG: writing that image (``Renderer.save``, zlib in Python).
 
 Medians of the repeats. It needs a Vulkan driver (lavapipe is enough):
@@ -59,7 +60,9 @@ def main() -> int:
     from taichi_diaphragm import Simulation, load_preset
     from taichi_diaphragm.backend import init_backend
     from taichi_diaphragm.mesh.procedural import generate_diaphragm
-    from taichi_diaphragm.render import Renderer, VulkanUnavailable, colour_by_region
+    from taichi_diaphragm.render import (Renderer, VulkanUnavailable, colour_by_region,
+                                         legend_for_regions)
+    from taichi_diaphragm.runner import frame_caption
 
     init_backend("cpu", "f32", quiet=True)
     import taichi as ti
@@ -68,7 +71,8 @@ def main() -> int:
     tmp = Path(tempfile.mkdtemp(prefix="bench_render_"))
     for n in args.sizes:
         mesh = generate_diaphragm(n)
-        sim = Simulation(mesh, load_preset("quiet_breathing"), arch="cpu", warn=lambda *a: None)
+        params = load_preset("quiet_breathing")
+        sim = Simulation(mesh, params, arch="cpu", warn=lambda *a: None)
         m = sim.model
         try:
             r = Renderer(m.faces, m.n_vertices, res=tuple(args.res), attachment_mask=m.kinematic)
@@ -80,7 +84,10 @@ def main() -> int:
         sim.step(20)
         ti.sync()
         x = sim.positions()
-        r.render(x, colours)
+        # as run draws a frame: its caption and legend
+        caption = frame_caption(params, sim.metrics(), "region")
+        legend = legend_for_regions(m.region, join_ribs=True)
+        r.render(x, colours, caption=caption, legend=legend)
 
         def physics():
             sim.step(args.steps)
@@ -88,7 +95,8 @@ def main() -> int:
 
         step_ms = median_ms(physics, 3) / args.steps
         metrics_ms = median_ms(sim.metrics, args.frames)
-        render_ms = median_ms(lambda: r.render(x, colours), args.frames)
+        render_ms = median_ms(lambda: r.render(x, colours, caption=caption, legend=legend),
+                              args.frames)
         png_ms = median_ms(lambda: r.save(tmp / "frame.png"), max(3, args.frames // 4))
         r.close()
         rows.append(dict(vertices=m.n_vertices, faces=len(m.faces), step_ms=step_ms,
