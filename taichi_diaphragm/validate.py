@@ -19,8 +19,8 @@ import numpy as np
 
 from .atomic import OutputError, atomic_write, check_output_dir
 from .config import PresetError, list_presets, load_preset
-from .lung import predicted_body_weight
-from .breaths import breath_notes, complete_breaths, per_breath, plateau_pressure
+from .breaths import (breath_frames, breath_notes, complete_breaths, per_breath,
+                      ventilation_figures)
 from .runner import default_mesh, record
 from .signals import ignoring_signals, interrupting_signals
 
@@ -73,27 +73,35 @@ BANDS = {
 
 
 def quantities(params, rows: list[dict]) -> dict:
-    """The validated quantities over the last complete breath of a run's frames."""
+    """The validated quantities over the last complete breath of a run's frames: the
+    excursions and displaced volume of ``breaths.csv``'s row, and with the lung model
+    what ``run`` and ``report`` give over the same frames
+    (:func:`~taichi_diaphragm.breaths.ventilation_figures`; NaN where a mode has none)."""
     table = per_breath(rows, params.breathing.period)
     if not table:
         raise ValueError("the run has no complete breath: run at least one")
     last = table[-1]
-    exc = 0.5 * (last["dome_right_dz_mm_range"] + last["dome_left_dz_mm_range"]) / 10.0
-    v = params.ventilation
-    vt = last["lung_volume_mL_range"]
-    t0 = last["start_s"]
-    paw = [r["airway_pressure_cmH2O"] for r in rows if r["time_s"] >= t0 - 1e-9]
-    lung_on = v.mode != "none"
-    return {"excursion_cm": exc,
-            "excursion_right_cm": last["dome_right_dz_mm_range"] / 10.0,
-            "excursion_left_cm": last["dome_left_dz_mm_range"] / 10.0,
-            "displaced_volume_mL": last["displaced_volume_mL_range"],
-            "vt_mL": vt if lung_on else float("nan"),
-            "vt_ml_per_kg": vt / predicted_body_weight(v.height, v.sex) if lung_on else float("nan"),
-            "diaphragm_share": last["diaphragm_share_of_tidal_volume"] if lung_on else float("nan"),
-            "plateau_cmH2O": plateau_pressure(v, vt) if lung_on else float("nan"),
-            "peep_cmH2O": v.peep if lung_on else float("nan"),
-            "peak_airway_cmH2O": max(paw) if lung_on and paw else float("nan")}
+    nan = float("nan")
+    out = {"excursion_cm": 0.5 * (last["dome_right_dz_mm_range"]
+                                  + last["dome_left_dz_mm_range"]) / 10.0,
+           "excursion_right_cm": last["dome_right_dz_mm_range"] / 10.0,
+           "excursion_left_cm": last["dome_left_dz_mm_range"] / 10.0,
+           "displaced_volume_mL": last["displaced_volume_mL_range"],
+           "vt_mL": nan, "vt_ml_per_kg": nan, "diaphragm_share": nan,
+           "plateau_cmH2O": nan, "peep_cmH2O": nan, "peak_airway_cmH2O": nan}
+    if params.ventilation.mode != "none":
+        t = np.array([r["time_s"] for r in rows])
+        sel = breath_frames(t, len(table) - 1, params.breathing.period)
+        series = {k: np.array([r[k] for r in rows])[sel] for k in (
+            "lung_volume_mL", "displaced_volume_mL", "airway_pressure_cmH2O")}
+        fig = ventilation_figures(params.ventilation, series["lung_volume_mL"],
+                                  series["displaced_volume_mL"],
+                                  series["airway_pressure_cmH2O"])
+        out.update(vt_mL=fig["tidal_volume_mL"], vt_ml_per_kg=fig["tidal_volume_mL_per_kg"],
+                   diaphragm_share=fig["diaphragm_share"],
+                   **{k: fig[k] for k in ("plateau_cmH2O", "peep_cmH2O", "peak_airway_cmH2O")
+                      if k in fig})
+    return out
 
 
 #: what ``validate`` writes into its folder
