@@ -11,29 +11,33 @@ import numpy as np
 from .atomic import atomic_write
 from .config import Params
 from .lung import predicted_body_weight
-from .metrics import excursion, metric_names
+from .metrics import excursion
 
-#: series summarised per breath by their range (max - min)
+#: series summarised per breath by their range (max - min), those a run has
 BREATH_COLUMNS = ("dome_right_dz_mm", "dome_left_dz_mm", "displaced_volume_mL",
                   "lung_volume_mL", "costal_lateral_diameter_change_mm",
                   "costal_ap_diameter_change_mm")
-#: series summarised per breath by their peak (max) instead of their range
+#: series summarised per breath by their peak (max) instead of their range, those a
+#: run has
 PEAK_COLUMNS = ("max_strain_muscle", "max_strain_tendon", "mean_strain_muscle",
                 "mean_strain_tendon", "abdominal_pressure_cmH2O", "airway_pressure_cmH2O")
 
 
 def range_keys(metric_keys) -> list[str]:
-    """The series :func:`per_breath` takes the range of: BREATH_COLUMNS and each
-    regional displacement among ``metric_keys``."""
-    return list(BREATH_COLUMNS) + [k for k in metric_keys if k.startswith("regional_")]
+    """The series :func:`per_breath` takes the range of: those of BREATH_COLUMNS and
+    each regional displacement among ``metric_keys``."""
+    return [k for k in BREATH_COLUMNS if k in metric_keys] + [
+        k for k in metric_keys if k.startswith("regional_")]
 
 
 def breath_columns(metric_keys) -> list[str]:
     """The columns of :func:`per_breath`'s rows (and of ``breaths.csv``) for frames with
-    the metrics ``metric_keys``."""
+    the metrics ``metric_keys``: the diaphragm's share of the tidal volume only with
+    the lung model's volume."""
     return ["breath", "start_s", *(f"{k}_range" for k in range_keys(metric_keys)),
             *(f"{k}_peak" for k in PEAK_COLUMNS if k in metric_keys),
-            "diaphragm_share_of_tidal_volume"]
+            *(["diaphragm_share_of_tidal_volume"] if "lung_volume_mL" in metric_keys
+              else [])]
 
 
 def complete_breaths(t: np.ndarray, period: float) -> int:
@@ -129,8 +133,9 @@ def ventilation_figures(ventilation, lung_volume_ml, displaced_ml, airway_cmh2o)
 def per_breath(rows: list[dict], period: float) -> list[dict]:
     """One row per complete breath: the range (max - min) of each BREATH_COLUMNS series
     and of each regional displacement over the frames of that breath, the peak of each
-    PEAK_COLUMNS series (strain per tissue, pressures), and the diaphragm's share of
-    the tidal volume (displaced volume / lung volume range)."""
+    PEAK_COLUMNS series (strain per tissue, pressures), and with the lung model the
+    diaphragm's share of the tidal volume (displaced volume / lung volume range): the
+    columns of :func:`breath_columns`."""
     if not rows:
         return []
     t = np.array([r["time_s"] for r in rows])
@@ -147,18 +152,20 @@ def per_breath(rows: list[dict], period: float) -> list[dict]:
         for key in PEAK_COLUMNS:
             if key in rows[0]:
                 row[f"{key}_peak"] = float(max(r[key] for r, s in zip(rows, sel) if s))
-        row["diaphragm_share_of_tidal_volume"] = diaphragm_share(
-            row["displaced_volume_mL_range"], row["lung_volume_mL_range"])
+        if "lung_volume_mL_range" in row:
+            row["diaphragm_share_of_tidal_volume"] = diaphragm_share(
+                row["displaced_volume_mL_range"], row["lung_volume_mL_range"])
         out.append(row)
     return out
 
 
-def write_breaths(rows: list[dict], period: float, path: Path) -> Path:
-    """``breaths.csv``: :func:`per_breath`, written atomically; a run without a complete
-    breath gets the header row alone."""
+def write_breaths(rows: list[dict], period: float, path: Path, metric_keys) -> Path:
+    """``breaths.csv``: :func:`per_breath` of ``rows``, frames with the metrics
+    ``metric_keys``, written atomically; a run without a complete breath gets the
+    header row alone."""
     table = per_breath(rows, period)
     with atomic_write(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=breath_columns(rows[0] if rows else metric_names()))
+        w = csv.DictWriter(fh, fieldnames=breath_columns(metric_keys))
         w.writeheader()
         w.writerows(table)
     return path

@@ -96,11 +96,18 @@ def dome_dz(model: Model, probes: Probes, x: np.ndarray) -> tuple[float, float]:
             float(dz[probes.left].mean()) if len(probes.left) else 0.0)
 
 
-def metric_names() -> list[str]:
+#: the series of the lung model (``ventilation.mode`` other than ``none``): a run
+#: without it has none of them, rather than a column of zeros that reads as measured
+LUNG_METRICS = ("airway_pressure_cmH2O", "muscle_pressure_cmH2O", "lung_volume_mL",
+                "flow_L_per_s")
+
+
+def metric_names(lung: bool = True) -> list[str]:
+    """The columns of ``metrics.csv``, in order: those of :meth:`Simulation.metrics`;
+    without the lung model (``lung`` False) the :data:`LUNG_METRICS` are left out."""
     names = ["step", "time_s", "phase", "drive", "load_active_cmH2O", "load_passive_cmH2O",
-             "airway_pressure_cmH2O", "muscle_pressure_cmH2O", "lung_volume_mL",
-             "flow_L_per_s", "abdominal_pressure_cmH2O", "dome_right_dz_mm",
-             "dome_left_dz_mm"]
+             *(LUNG_METRICS if lung else ()), "abdominal_pressure_cmH2O",
+             "dome_right_dz_mm", "dome_left_dz_mm"]
     names += [f"disp_{n}_mm" for n in R.REGION_NAMES]
     names += [f"max_strain_{t}" for t in R.TISSUE_NAMES]
     names += [f"mean_strain_{t}" for t in R.TISSUE_NAMES]

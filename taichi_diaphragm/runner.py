@@ -225,7 +225,7 @@ class _Outputs:
         save_preset(params, out / "params.yaml")
         self.sim = sim
         self.params = params
-        self.names = metric_names()
+        self.names = metric_names(params.ventilation.mode != "none")
         self.metrics = _AppendOnly(out / "metrics.csv")
         self.positions = _AppendOnly(out / PARTIAL_POSITIONS)
         self.frame_bytes = sim.model.n_vertices * 3 * 4
@@ -504,7 +504,8 @@ def _finalise(outputs: _Outputs, result: RunResult, params: Params, sim,
     rows = outputs.rows
     result.summary = summarise(rows, params, sim)
     try:
-        write_breaths(rows, params.breathing.period, out / "breaths.csv")
+        write_breaths(rows, params.breathing.period, out / "breaths.csv",
+                      outputs.names)
     except WriteError as exc:
         errors.append(exc)
     if len(rows) > 1:

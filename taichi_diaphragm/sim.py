@@ -449,20 +449,21 @@ class Simulation:
         return self.model.region
 
     def metrics(self) -> dict:
-        """The current measurements (see :func:`taichi_diaphragm.metrics.measure`)."""
+        """The current measurements (see :func:`taichi_diaphragm.metrics.measure`), in
+        the order of :func:`~taichi_diaphragm.metrics.metric_names`; the lung model's
+        (:data:`~taichi_diaphragm.metrics.LUNG_METRICS`) only where it runs."""
         area_pa = self.model.loaded_area_mm2 * 1e-6 * CMH2O_PA * 1e3  # mN per cmH2O
         lung = self.lung.state
-        lung_on = self.params.ventilation.mode != "none"
         # the time is a running sum of dt (which may change live), so it drifts in the
         # last digits (3.999999999999937 s); to 0.1 ns it is exact for any dt here
         m = {"step": self.step_count, "time_s": round(self.time, 10), "phase": self.phase,
              "drive": self.control.drive,
              "load_active_cmH2O": self.control.load_caudal / area_pa,
-             "load_passive_cmH2O": self.control.load_normal / area_pa,
-             "airway_pressure_cmH2O": (self.params.ventilation.peep + lung.p_vent) if lung_on else 0.0,
-             "muscle_pressure_cmH2O": lung.p_mus if lung_on else 0.0,
-             "lung_volume_mL": 1000.0 * lung.volume if lung_on else 0.0,
-             "flow_L_per_s": lung.flow if lung_on else 0.0}
+             "load_passive_cmH2O": self.control.load_normal / area_pa}
+        if self.params.ventilation.mode != "none":
+            m.update({"airway_pressure_cmH2O": self.params.ventilation.peep + lung.p_vent,
+                      "muscle_pressure_cmH2O": lung.p_mus,
+                      "lung_volume_mL": 1000.0 * lung.volume, "flow_L_per_s": lung.flow})
         x = self.positions()
         m["abdominal_pressure_cmH2O"] = mean_abdominal_pressure_cmh2o(self.model, x,
                                                                       self.params)

@@ -14,6 +14,7 @@ import yaml
 
 from taichi_diaphragm.config import load_preset
 from taichi_diaphragm.mesh.procedural import generate_diaphragm
+from taichi_diaphragm.metrics import LUNG_METRICS
 
 from conftest import ROOT, SHARED_MESHES
 
@@ -396,6 +397,11 @@ def test_breaths_csv_and_report(quiet_run, tmp_path):
     assert b["max_strain_muscle_peak"][0] == pytest.approx(m["max_strain_muscle"].max())
     assert b["abdominal_pressure_cmH2O_peak"][0] == pytest.approx(m["abdominal_pressure_cmH2O"].max())
     assert b["abdominal_pressure_cmH2O_peak"][0] > 0.5, "a descent must raise the abdominal pressure"
+    # without the lung model there is no lung volume or airway pressure to write: no
+    # column of zeros that reads as measured
+    assert not set(LUNG_METRICS) & set(m), "lung columns in a run without the lung model"
+    assert not {"lung_volume_mL_range", "airway_pressure_cmH2O_peak",
+                "diaphragm_share_of_tidal_volume"} & set(b)
     r = cli("report", out)
     assert r.returncode == 0, r.stderr
     md = (out / "report" / "report.md").read_text()

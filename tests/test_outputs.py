@@ -531,21 +531,24 @@ def test_write_error_names_the_file_not_its_temporary(tmp_path):
 
 
 # ------------------------------------------------------------- 7: breaths.csv header
-def _rows(times):
-    names = metric_names()
+def _rows(times, lung=True):
+    names = metric_names(lung)
     return [{**{k: 0.0 for k in names}, "time_s": t, "dome_right_dz_mm": -t} for t in times]
 
 
 def test_breaths_csv_has_its_header_without_a_complete_breath(tmp_path):
-    path = write_breaths(_rows([0.0, 0.5, 1.0]), 4.0, tmp_path / "breaths.csv")
+    path = write_breaths(_rows([0.0, 0.5, 1.0]), 4.0, tmp_path / "breaths.csv",
+                         metric_names())
     with open(path, newline="") as fh:
         lines = list(csv.reader(fh))
     assert lines == [breath_columns(metric_names())]
-    path = write_breaths([], 4.0, tmp_path / "empty.csv")
+    path = write_breaths([], 4.0, tmp_path / "empty.csv", metric_names(lung=False))
     assert path.read_text().startswith("breath,start_s,dome_right_dz_mm_range,")
-    # the header is that of a run with breaths
-    rows = _rows(np.linspace(0, 8, 17))
-    assert list(per_breath(rows, 4.0)[0]) == breath_columns(rows[0])
+    # the header is that of a run with breaths, with or without the lung model
+    for lung in (True, False):
+        rows = _rows(np.linspace(0, 8, 17), lung)
+        assert list(per_breath(rows, 4.0)[0]) == breath_columns(metric_names(lung))
+        assert ("diaphragm_share_of_tidal_volume" in per_breath(rows, 4.0)[0]) == lung
 
 
 # ------------------------------------------------------------- 8: validate

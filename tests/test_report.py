@@ -55,6 +55,8 @@ def test_a_ventilation_report_gives_vt_per_kg_and_the_pressures(vc_run):
     v = load_preset("lung_protective_vc").ventilation
     b = read_metrics(out / "breaths.csv")
     vt = b["lung_volume_mL_range"][-1]
+    assert b["diaphragm_share_of_tidal_volume"][-1] == pytest.approx(
+        b["displaced_volume_mL_range"][-1] / vt)
     pbw = predicted_body_weight(v.height, v.sex)
     found = re.fullmatch(r"(\d+) mL \(([\d.]+) mL/kg PBW, ([\d.]+) kg\)",
                          cell(md, "tidal volume"))

@@ -545,7 +545,7 @@ class App:
             w.text(f"t = {m['time_s']:.2f} s   phase {m['phase']:.2f}   drive {m['drive']:.2f}")
             w.text(f"right dome {m['dome_right_dz_mm']:+6.1f} mm", color=CHART_COLOURS[0])
             w.text(f"left dome  {m['dome_left_dz_mm']:+6.1f} mm", color=CHART_COLOURS[1])
-            if self.sim.params.ventilation.mode == "none":
+            if "lung_volume_mL" not in m:  # measured without the lung model
                 w.text(f"pressure {self.sim.equivalent_pressure_cmH2O * m['drive']:.1f} of "
                        f"{self.sim.equivalent_pressure_cmH2O:.1f} cmH2O")
             else:
