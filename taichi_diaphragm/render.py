@@ -12,12 +12,16 @@ Colour helpers (:func:`colour_by_region`, :func:`colour_by_scalar`,
 """
 from __future__ import annotations
 
+import atexit
+import contextlib
 import ctypes
 import glob
 import os
 import platform
+import shutil
 import struct
 import sys
+import tempfile
 import zlib
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -62,6 +66,40 @@ class VulkanUnavailable(RuntimeError):
 
 
 _VULKAN_OK = False  # set once a probe window was created successfully
+
+# ImGui, inside GGUI, reads and writes its window layout as "imgui.ini" in the working
+# directory when a window draws, and when it is destroyed; Taichi 1.7.4 has no way to
+# move or turn it off. Every panel here is placed anew each session, so the file is
+# kept in a folder of the process's own (:func:`imgui_settings_aside`) instead of being
+# left in the user's folder by every run that renders frames.
+_IMGUI_DIR: str | None = None
+
+
+@contextlib.contextmanager
+def imgui_settings_aside():
+    """Run the GGUI calls inside with the working directory in this process's own
+    folder, so that ImGui's imgui.ini goes there; the working directory is back after
+    them, however they end. The folder is removed at exit (:func:`_drop_imgui_dir`)."""
+    global _IMGUI_DIR
+    if _IMGUI_DIR is None:
+        _IMGUI_DIR = tempfile.mkdtemp(prefix="taichi_diaphragm_imgui_")
+        atexit.register(_drop_imgui_dir)
+    here = os.getcwd()
+    os.chdir(_IMGUI_DIR)
+    try:
+        yield
+    finally:
+        os.chdir(here)
+
+
+def _drop_imgui_dir() -> None:
+    """At exit: remove the folder of :func:`imgui_settings_aside` and stay in it, so
+    that the windows destroyed later, as the interpreter ends (``_PARKED_WINDOWS``),
+    find no folder to write imgui.ini into rather than the user's."""
+    if _IMGUI_DIR is not None:
+        with contextlib.suppress(OSError):
+            os.chdir(_IMGUI_DIR)
+        shutil.rmtree(_IMGUI_DIR, ignore_errors=True)
 
 # GGUI windows are kept referenced here: destroying (or garbage-collecting) a GGUI
 # window after two windows have coexisted in the process segfaults in Taichi 1.7.4,
@@ -128,11 +166,13 @@ def check_vulkan() -> None:
     try:
         import taichi as ti
 
-        window = ti.ui.Window("taichi_diaphragm vulkan probe", (16, 16), show_window=False)
-        try:
-            window.destroy()
-        except Exception:  # noqa: BLE001 - destroying a probe may fail harmlessly
-            pass
+        with imgui_settings_aside():
+            window = ti.ui.Window("taichi_diaphragm vulkan probe", (16, 16),
+                                  show_window=False)
+            try:
+                window.destroy()
+            except Exception:  # noqa: BLE001 - destroying a probe may fail harmlessly
+                pass
     except Exception as exc:  # noqa: BLE001 - any failure here means "no GGUI"
         reason = f"GGUI could not create a window ({type(exc).__name__}: {exc})"
         chosen = [var for var in ("VK_DRIVER_FILES", "VK_ICD_FILENAMES") if os.environ.get(var)]
@@ -454,7 +494,9 @@ class Renderer:
 
         check_vulkan()
         try:
-            self.window = ti.ui.Window("taichi_diaphragm", self.res, show_window=show_window)
+            with imgui_settings_aside():
+                self.window = ti.ui.Window("taichi_diaphragm", self.res,
+                                           show_window=show_window)
         except Exception as exc:  # noqa: BLE001
             raise VulkanUnavailable(f"GGUI could not create a window ({type(exc).__name__}: {exc})") from None
         global _WINDOWS_COEXISTED
@@ -601,11 +643,13 @@ class Renderer:
             # frame and throw it away
             self._warm = True
             self.draw(positions_mm, colours, view)
-            self.window.get_image_buffer_as_numpy()
+            with imgui_settings_aside():
+                self.window.get_image_buffer_as_numpy()
         self.draw(positions_mm, colours, view)
         if caption or legend:
             self._draw_caption(str(caption or ""), legend)
-        buf = self.window.get_image_buffer_as_numpy()  # (W, H, 4) float, row 0 = bottom
+        with imgui_settings_aside():
+            buf = self.window.get_image_buffer_as_numpy()  # (W, H, 4), row 0 = bottom
         if (caption or legend) and not self._gui_warm:
             # imgui lays windows out on their first frame and draws them from the second
             self._gui_warm = True
@@ -726,7 +770,8 @@ class Renderer:
             _PARKED_WINDOWS.append(win)
             return
         try:
-            win.destroy()
+            with imgui_settings_aside():
+                win.destroy()
         except Exception:  # noqa: BLE001
             _PARKED_WINDOWS.append(win)
 

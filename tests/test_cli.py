@@ -377,6 +377,21 @@ def test_bones_and_lungs_as_context_in_frames(tmp_path, small_mesh):
     assert r.returncode == 2 and "bones folder not found" in r.stderr
 
 
+def test_rendering_frames_leaves_nothing_in_the_working_folder(small_mesh, tmp_path):
+    """ImGui, inside GGUI, wrote its window layout (imgui.ini) into the folder a run
+    was started from; it now goes to a folder of the process's own, removed at exit."""
+    here, tmp = tmp_path / "here", tmp_path / "tmp"
+    here.mkdir(), tmp.mkdir()
+    r = subprocess.run([sys.executable, "-m", "taichi_diaphragm.cli", "run", "--preset",
+                        "quiet_breathing", "--mesh", str(small_mesh), "--arch", "cpu",
+                        "--breaths", "0.05", "--out", "out"], capture_output=True, text=True,
+                       cwd=here, env={**os.environ, "TMPDIR": str(tmp)}, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in here.iterdir()) == ["out"]
+    assert len(list((here / "out" / "frames").glob("*.png"))) > 1, "no frames rendered"
+    assert not list(tmp.iterdir()), "the process's own folder is left behind"
+
+
 def test_breaths_csv_and_report(quiet_run, tmp_path):
     r, out = quiet_run
     b = read_metrics(out / "breaths.csv")

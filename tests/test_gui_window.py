@@ -2,8 +2,8 @@
 
 A module fixture starts ``Xvfb :N -screen 0 1280x800x24`` on a free display number and
 every GUI runs as ``python -m taichi_diaphragm.cli gui`` in a subprocess with
-``DISPLAY=:N`` and ``cwd=tmp_path`` (ImGui writes ``imgui.ini`` into the working
-directory). Xvfb and xdotool are required: CI installs them (``scripts/test.sh``), so a
+``DISPLAY=:N`` and ``cwd=tmp_path``, so that nothing a session writes by a relative
+path stays behind. Xvfb and xdotool are required: CI installs them (``scripts/test.sh``), so a
 missing one fails these tests with a message, it never skips them.
 
 xdotool works on this stack: ``mousemove --window`` warps the real pointer and
@@ -591,6 +591,7 @@ def test_the_screenshot_button_saves_the_window_and_the_session_goes_on(display,
     assert code == 0 and "Traceback" not in err, (code, err[-2000:])
     shots = sorted(tmp_path.glob("screenshot_*.png"))
     assert len(shots) == 2, shots
+    assert not (tmp_path / "imgui.ini").exists(), "ImGui's layout left in the user's folder"
     for shot in shots:
         img = read_png(shot)
         assert img.shape[:2] == (H, W) and is_bluish(img).mean() > 0.01  # the panels

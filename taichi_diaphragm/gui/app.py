@@ -645,6 +645,8 @@ class App:
 
     def _loop(self, gui, max_frames: int | None) -> None:
         """Frames until the window closes, a script quits or ``max_frames``."""
+        from ..render import imgui_settings_aside
+
         while self.window.running and not self._quit:
             self._pending_screenshot = None
             self.run_script()
@@ -669,7 +671,8 @@ class App:
                 with self.saving(f"the recorded frame {frame}"):
                     self.window.save_image(str(frame))
                     self.recording, self.record_count = frame.parent, self.record_count + 1
-            self.window.show()
+            with imgui_settings_aside():
+                self.window.show()
             self.frame += 1
             now = time.perf_counter()
             if self.frame > 10:  # leave out start-up and kernel compilation
