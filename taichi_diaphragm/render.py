@@ -278,6 +278,36 @@ def scale_legend(top: float, unit: str = "", steps: int = 6,
             for k, (v, c) in enumerate(zip(values, colours))]
 
 
+#: relative luminance of the caption panel, ImGui's window background (0.06 grey) over
+#: the frame; and the least that legend text is given on it, which is a contrast of
+#: (0.2 + 0.05) / (0.005 + 0.05) = 4.55, over WCAG's minimum of 4.5 for text
+PANEL_LUMINANCE = 0.005
+MIN_TEXT_LUMINANCE = 0.2
+
+
+def relative_luminance(rgb) -> float:
+    """WCAG 2 relative luminance of an sRGB colour (components 0-1):
+    L = 0.2126 R + 0.7152 G + 0.0722 B of the linearised components."""
+    c = np.asarray(rgb, float)
+    lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    return float(lin @ np.array([0.2126, 0.7152, 0.0722]))
+
+
+def legible_on_panel(rgb, min_luminance: float = MIN_TEXT_LUMINANCE):
+    """``rgb`` mixed with white, c + t (1 - c) with the least t in [0, 1] that gives it
+    a relative luminance of ``min_luminance`` (:func:`relative_luminance`), so that text
+    in it reads on the caption's dark panel; an ``rgb`` light enough is kept as is. The
+    mix keeps the hue: viridis's dark purple for 0 mm becomes a lighter purple."""
+    c = np.asarray(rgb, float)
+    if relative_luminance(c) >= min_luminance:
+        return tuple(float(v) for v in c)
+    lo, hi = 0.0, 1.0
+    for _ in range(30):  # the luminance grows with t
+        t = 0.5 * (lo + hi)
+        lo, hi = (lo, t) if relative_luminance(c + t * (1.0 - c)) >= min_luminance else (t, hi)
+    return tuple(float(v) for v in c + hi * (1.0 - c))
+
+
 def legend_for_regions(region_ids: np.ndarray | None = None, join_ribs: bool = False
                        ) -> list[tuple[str, tuple[float, float, float]]]:
     """(name, rgb) for every region, or only those present in ``region_ids``;
@@ -745,7 +775,7 @@ class Renderer:
             if text:
                 w.text(text)
             for label, colour in legend:
-                w.text(f"# {label}", color=tuple(float(c) for c in colour))
+                w.text(f"# {label}", color=legible_on_panel(colour))
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the last rendered image as PNG, atomically. Returns the path."""

@@ -51,10 +51,7 @@ def dome_surface(n_rings: int = 14, n_seg: int = 48):
 
 
 @pytest.fixture(scope="module")
-def renderer(tmp_path_factory):
-    # imgui (captions) writes imgui.ini into the working directory
-    old_cwd = os.getcwd()
-    os.chdir(tmp_path_factory.mktemp("render_cwd"))
+def renderer():
     RD.check_vulkan()  # CI installs lavapipe: a missing driver fails here, never skips
     init_backend("cpu", "f32", quiet=True)
     v, f, reg = dome_surface()
@@ -63,7 +60,6 @@ def renderer(tmp_path_factory):
         yield r, v, f, reg
     finally:
         r.close()
-        os.chdir(old_cwd)
 
 
 def _mesh_mask(img: np.ndarray) -> np.ndarray:
@@ -202,6 +198,26 @@ def test_short_legends_for_frames():
     assert [n for n, _ in scale] == [">= 20 mm", "15 mm", "10 mm", "5 mm", "0 mm"]
     for (label, colour), v in zip(scale, (20.0, 15.0, 10.0, 5.0, 0.0)):
         np.testing.assert_allclose(colour, RD.colour_by_scalar([v], 0.0, 20.0)[0])
+
+
+def test_legend_text_reads_on_the_caption_panel():
+    """The scale's "0 mm" was viridis's dark purple on the nearly black panel, a
+    contrast of 1.3 : 1; every legend line now gets at least WCAG's 4.5 : 1, and keeps
+    its hue, and a colour already light enough is not touched."""
+    def contrast(rgb):
+        return (RD.relative_luminance(rgb) + 0.05) / (RD.PANEL_LUMINANCE + 0.05)
+
+    zero = RD.scale_legend(20.0, " mm")[-1][1]
+    assert contrast(zero) < 1.5, "the case that needs lifting"
+    lifted = RD.legible_on_panel(zero)
+    assert RD.relative_luminance(lifted) == pytest.approx(RD.MIN_TEXT_LUMINANCE, abs=1e-6)
+    assert contrast(lifted) >= 4.5
+    assert np.argmax(lifted) == np.argmax(zero) and np.argmin(lifted) == np.argmin(zero)
+    for _, colour in RD.legend_for_regions() + RD.scale_legend(20.0, " mm"):
+        shown = RD.legible_on_panel(colour)
+        assert contrast(shown) >= 4.5 - 1e-6
+        if contrast(colour) >= 4.5:
+            assert shown == tuple(colour)
 
 
 def test_frame_caption_says_time_domes_and_colour():
