@@ -567,13 +567,13 @@ class App:
         self.panel_legend(gui)
 
     def panel_legend(self, gui) -> None:
-        from ..render import legend_for_regions, scale_legend
+        from ..render import legend_for_regions, legible_on_panel, scale_legend
 
         with gui.sub_window("Legend", *LEGEND_PANEL) as w:
             w.text(f"colour by {self.colour_mode}")
             if self.colour_mode == "region":  # the labels drawn, painted ones included
                 for name, colour in legend_for_regions(self.paint.region):
-                    w.text(f"# {name}", color=colour)
+                    w.text(f"# {name}", color=legible_on_panel(colour))
             else:
                 _, (lo, hi), unit = COLOUR_SCALES[self.colour_mode]
                 top = w.slider_float(f"top{unit}", self.colour_top[self.colour_mode], lo, hi)
@@ -581,7 +581,7 @@ class App:
                     self.colour_top[self.colour_mode] = top
                 top = self.colour_top[self.colour_mode]
                 for label, colour in scale_legend(top, unit):
-                    w.text(f"# {label}", color=colour)
+                    w.text(f"# {label}", color=legible_on_panel(colour))
 
     # ---------------------------------------------------------------- output
     def screenshot(self, path: str | os.PathLike) -> Path | None:
