@@ -95,13 +95,16 @@ def _window_size(text: str) -> tuple[int, int]:
 
 
 def _inputs(args):
-    """(params, mesh, context meshes) from --preset, --mesh (or the embedded default),
-    --bones and --lungs; raises PresetError or MeshError with what to fix."""
-    from .config import load_preset
+    """(params, mesh, context meshes) from --preset with its --set changes (each said
+    on stdout), --mesh (or the embedded default), --bones and --lungs; raises
+    PresetError or MeshError with what to fix."""
+    from .config import apply_overrides, load_preset
     from .mesh.io import load_context_meshes, load_mesh
     from .runner import default_mesh
 
-    params = load_preset(args.preset)
+    params, changes = apply_overrides(load_preset(args.preset), args.overrides or ())
+    for key, old, new in changes:
+        print(f"taichi-diaphragm: --set {key} = {new} (the preset has {old})")
     mesh = load_mesh(args.mesh) if args.mesh else default_mesh()
     return params, mesh, load_context_meshes(args.bones, args.lungs)
 
@@ -406,6 +409,11 @@ def cmd_validate(args) -> int:
     return 1 if outside or not_run else 0
 
 
+SET_HELP = ("change one parameter of the preset, by its dotted key in the preset file, "
+            "e.g. --set breathing.breath_force=40 --set solver.dt=2.5e-3; repeatable; "
+            "checked as a preset is ('taichi-diaphragm presets' lists the presets)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="taichi-diaphragm",
                                  description="Real-time mass-spring + CDM diaphragm simulator")
@@ -414,6 +422,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run a preset headless, writing frames and numbers")
     r.add_argument("--preset", default="quiet_breathing",
                    help="preset name or YAML file (default quiet_breathing)")
+    r.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE",
+                   help=SET_HELP)
     r.add_argument("--mesh", help="mesh bundle (.npz) or surface file (PLY, OBJ, STL, GLB)")
     r.add_argument("--arch", choices=ARCHES, default="auto")
     r.add_argument("--precision", choices=PRECISIONS, default="f32")
@@ -458,6 +468,8 @@ def build_parser() -> argparse.ArgumentParser:
     g = sub.add_parser("gui", help="open the interactive window")
     g.add_argument("--preset", default="quiet_breathing",
                    help="preset name or YAML file (default quiet_breathing)")
+    g.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE",
+                   help=SET_HELP)
     g.add_argument("--mesh", help="mesh bundle (.npz) or surface file")
     g.add_argument("--arch", choices=ARCHES, default="auto")
     g.add_argument("--res", type=_window_size, default=(1280, 800), metavar="WxH",

@@ -518,3 +518,69 @@ def save_preset(params: Params, path: str | os.PathLike) -> Path:
 
 def list_presets() -> list[str]:
     return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))
+
+
+def _override_value(text: str):
+    """The value of a ``--set KEY=VALUE`` as a preset file would give it (a YAML
+    scalar: 40, 0.5, true, verlet), except that a number YAML 1.1 reads as text (1e-3,
+    :func:`_float_hint`) is the number a shell user means."""
+    try:
+        value = yaml.safe_load(text) if text.strip() else text
+    except yaml.YAMLError:
+        return text  # the field's check says what it expected
+    if isinstance(value, str):
+        for number in (int, float):
+            try:
+                return number(value)
+            except ValueError:
+                pass
+    return value
+
+
+def apply_overrides(params: Params, overrides) -> tuple[Params, list[tuple[str, object, object]]]:
+    """``params`` with each ``KEY=VALUE`` of ``overrides`` set (``--set
+    breathing.breath_force=40``: the dotted key of a preset file, the value as in it,
+    :func:`_override_value`), checked as a preset is (:func:`from_dict`). Returns the
+    new parameters and, for each key, (key, the preset's value, the new one).
+    :class:`PresetError` names the ``--set`` at fault: not KEY=VALUE, a key given twice,
+    an unknown key (with those allowed there), a section instead of a value, or a value
+    of the wrong type or out of range."""
+    data = to_dict(params)
+    changes, seen = [], set()
+    for item in overrides:
+        key, eq, text = item.partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise PresetError(f"--set {item}: expected KEY=VALUE, e.g. "
+                              "--set breathing.breath_force=40")
+        if key in seen:
+            raise PresetError(f"--set {key}: the key is given twice; keep one")
+        seen.add(key)
+        node, parts = data, key.split(".")
+        for depth, part in enumerate(parts):
+            where = ".".join(parts[:depth]) or "top level"
+            if not isinstance(node, dict):
+                raise PresetError(f"--set {item}: {where} is a value, not a section")
+            if part not in node:
+                raise PresetError(f"--set {item}: unknown key {part!r} in {where}; "
+                                  f"allowed: {', '.join(node)}")
+            if depth < len(parts) - 1:
+                node = node[part]
+        if isinstance(node[parts[-1]], dict):
+            raise PresetError(f"--set {item}: {key} is a section; set one of its keys: "
+                              + ", ".join(f"{key}.{k}" for k in node[parts[-1]]))
+        old = node[parts[-1]]
+        node[parts[-1]] = _override_value(text)
+        changes.append((key, old, node[parts[-1]]))
+    try:
+        new = from_dict(Params, data)
+    except PresetError as exc:
+        raise PresetError(f"--set: {exc}") from None
+    return new, [(key, old, _get(new, key)) for key, old, _ in changes]
+
+
+def _get(obj, key: str):
+    """The value at dotted ``key`` of a parameters dataclass."""
+    for part in key.split("."):
+        obj = getattr(obj, part)
+    return obj

@@ -1,0 +1,75 @@
+"""``--set KEY=VALUE``: one parameter of a preset changed from the command line, checked
+as a preset file is (config.apply_overrides), and end to end through ``run``."""
+import pytest
+import yaml
+
+from taichi_diaphragm.config import PresetError, apply_overrides, load_preset
+
+from test_cli import cli
+
+
+def test_set_changes_only_the_keys_given_with_the_preset_file_types():
+    p = load_preset("quiet_breathing")
+    new, changes = apply_overrides(p, ["breathing.breath_force=40", "solver.dt=1e-3",
+                                       "solver.integrator=symplectic_euler",
+                                       "solver.through_thickness=false"])
+    assert new.breathing.breath_force == 40.0 and isinstance(new.breathing.breath_force, float)
+    assert new.solver.dt == 1e-3, "1e-3 is the number a shell user means, not text"
+    assert new.solver.integrator == "symplectic_euler" and new.solver.through_thickness is False
+    assert changes == [("breathing.breath_force", 30.0, 40.0), ("solver.dt", p.solver.dt, 1e-3),
+                       ("solver.integrator", p.solver.integrator, "symplectic_euler"),
+                       ("solver.through_thickness", True, False)]
+    # nothing else moved, and the preset itself is untouched
+    back, _ = apply_overrides(new, [f"breathing.breath_force={p.breathing.breath_force}",
+                                    f"solver.dt={p.solver.dt}",
+                                    f"solver.integrator={p.solver.integrator}",
+                                    "solver.through_thickness=true"])
+    assert back == p and p == load_preset("quiet_breathing")
+    assert apply_overrides(p, []) == (p, [])
+
+
+@pytest.mark.parametrize("item, said", [
+    ("breathing", "expected KEY=VALUE, e.g. --set breathing.breath_force=40"),
+    ("=3", "expected KEY=VALUE"),
+    ("breathing.breath_forc=3", "unknown key 'breath_forc' in breathing; allowed: mode,"),
+    ("lungs.peep=5", "unknown key 'lungs' in top level; allowed: name,"),
+    ("breathing=3", "breathing is a section; set one of its keys: breathing.mode,"),
+    ("name.x=1", "name is a value, not a section"),
+    ("breathing.breath_force=abc", "breathing.breath_force: expected a number, got 'abc'"),
+    ("breathing.breath_force=6000", "6000.0 is out of range; allowed >= 0.0 and <= 600.0 N"),
+    ("solver.through_thickness=1", "expected true or false, got 1"),
+    ("solver.integrator=rk4", "'rk4' is not one of"),
+])
+def test_a_wrong_set_says_which_and_what_to_change(item, said):
+    with pytest.raises(PresetError) as caught:
+        apply_overrides(load_preset("quiet_breathing"), [item])
+    assert said in str(caught.value) and str(caught.value).startswith("--set")
+
+
+def test_a_key_set_twice_is_refused():
+    with pytest.raises(PresetError, match="solver.dt: the key is given twice; keep one"):
+        apply_overrides(load_preset("quiet_breathing"), ["solver.dt=0.001", "solver.dt=0.002"])
+
+
+def test_run_with_set_runs_and_records_the_changed_parameters(tmp_path):
+    out = tmp_path / "run"
+    r = cli("run", "--preset", "quiet_breathing", "--set", "breathing.breath_force=45",
+            "--set", "solver.dt=2.5e-3", "--arch", "cpu", "--steps", 20, "--no-frames",
+            "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert "--set breathing.breath_force = 45.0 (the preset has 30.0)" in r.stdout
+    assert "breath force 45 N" in r.stdout and "dt = 0.0025 s" in r.stdout
+    saved = yaml.safe_load((out / "params.yaml").read_text())
+    assert saved["breathing"]["breath_force"] == 45.0 and saved["solver"]["dt"] == 0.0025
+    assert "--set breathing.breath_force=45" in yaml.safe_load(
+        (out / "status.yaml").read_text())["command"]
+    assert load_preset(out / "params.yaml").breathing.breath_force == 45.0
+
+
+def test_run_with_a_wrong_set_writes_nothing(tmp_path):
+    out = tmp_path / "bad"
+    r = cli("run", "--set", "breathing.breath_force=6000", "--arch", "cpu", "--no-frames",
+            "--out", out)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "--set: breathing.breath_force: 6000.0 is out of range" in r.stderr
+    assert not out.exists()
