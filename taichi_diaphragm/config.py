@@ -584,3 +584,19 @@ def _get(obj, key: str):
     for part in key.split("."):
         obj = getattr(obj, part)
     return obj
+
+
+def differences(params: Params, reference: Params) -> list[tuple[str, object, object]]:
+    """(dotted key, value in ``params``, value in ``reference``) of every parameter in
+    which the two differ, in the order of the preset file; the name and description
+    are not parameters and are left out."""
+    def flat(d, prefix=""):
+        for k, v in d.items():
+            if isinstance(v, dict):
+                yield from flat(v, f"{prefix}{k}.")
+            else:
+                yield f"{prefix}{k}", v
+
+    theirs = dict(flat(to_dict(reference)))
+    return [(k, v, theirs[k]) for k, v in flat(to_dict(params))
+            if k not in ("name", "description") and v != theirs[k]]

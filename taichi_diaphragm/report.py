@@ -16,7 +16,7 @@ import numpy as np
 
 from .atomic import atomic_write, check_output_dir
 from .breaths import VENTILATOR_MODES, breath_notes, last_breath, ventilation_figures
-from .config import PresetError, load_preset
+from .config import PresetError, differences, list_presets, load_preset
 from .metrics import REGIONAL
 from .runner import PARTIAL_POSITIONS, STATUS_FILE, read_status
 
@@ -87,6 +87,19 @@ def clinical_rows(params, m: dict[str, np.ndarray], sel: np.ndarray) -> list[tup
                  ("peak airway pressure", "peak_airway_cmH2O", ".1f"))
     return rows + [(label, f"{f[key]:{fmt}} cmH2O") for label, key, fmt in pressures
                    if key in f]
+
+
+def changed_from_preset(params) -> list[str]:
+    """A report line for the parameters of a run that differ from the shipped preset
+    of its name (``run --set``, or an edited copy of the file), with the preset's
+    values; none when they are the same or no preset has that name."""
+    if params.name not in list_presets():
+        return []
+    changed = differences(params, load_preset(params.name))
+    if not changed:
+        return []
+    return [f"- changed from the preset `{params.name}`: "
+            + ", ".join(f"{key} {new} (preset {old})" for key, new, old in changed)]
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
@@ -269,7 +282,7 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     if note:
         lines += [f"> **Status: {status.get('status', 'unknown')}.** {note[0].upper()}"
                   f"{note[1:]}. The figures below cover only the frames it wrote.", ""]
-    lines += [params.description, "",
+    lines += [params.description, "", *changed_from_preset(params),
               f"- run folder: `{run}`", f"- run status: {run_status(status)}",
               f"- mesh: {(status or {}).get('mesh', 'not recorded')}, {len(rest)} vertices",
               f"- {drive_line(params)}; period "

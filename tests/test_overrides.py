@@ -1,9 +1,11 @@
 """``--set KEY=VALUE``: one parameter of a preset changed from the command line, checked
 as a preset file is (config.apply_overrides), and end to end through ``run``."""
+import dataclasses
+
 import pytest
 import yaml
 
-from taichi_diaphragm.config import PresetError, apply_overrides, load_preset
+from taichi_diaphragm.config import PresetError, apply_overrides, differences, load_preset
 
 from test_cli import cli
 
@@ -54,7 +56,7 @@ def test_a_key_set_twice_is_refused():
 def test_run_with_set_runs_and_records_the_changed_parameters(tmp_path):
     out = tmp_path / "run"
     r = cli("run", "--preset", "quiet_breathing", "--set", "breathing.breath_force=45",
-            "--set", "solver.dt=2.5e-3", "--arch", "cpu", "--steps", 20, "--no-frames",
+            "--set", "solver.dt=2.5e-3", "--arch", "cpu", "--steps", 80, "--no-frames",
             "--out", out)
     assert r.returncode == 0, r.stderr
     assert "--set breathing.breath_force = 45.0 (the preset has 30.0)" in r.stdout
@@ -64,6 +66,21 @@ def test_run_with_set_runs_and_records_the_changed_parameters(tmp_path):
     assert "--set breathing.breath_force=45" in yaml.safe_load(
         (out / "status.yaml").read_text())["command"]
     assert load_preset(out / "params.yaml").breathing.breath_force == 45.0
+    # the report says what differs from the preset, with the preset's values
+    assert cli("report", out).returncode == 0
+    md = (out / "report" / "report.md").read_text()
+    assert ("- changed from the preset `quiet_breathing`: solver.dt 0.0025 (preset 0.005), "
+            "breathing.breath_force 45.0 (preset 30.0)\n") in md
+
+
+def test_differences_lists_every_changed_parameter_in_file_order():
+    p = load_preset("quiet_breathing")
+    assert differences(p, p) == []
+    q, _ = apply_overrides(p, ["tissues.tendon.relaxations=9", "solver.dt=0.001"])
+    q = dataclasses.replace(q, name="other", description="not a parameter")
+    assert differences(q, p) == [("solver.dt", 0.001, p.solver.dt),
+                                 ("tissues.tendon.relaxations", 9,
+                                  p.tissues.tendon.relaxations)]
 
 
 def test_run_with_a_wrong_set_writes_nothing(tmp_path):
