@@ -12,6 +12,7 @@ and accelerations come out in mm/s^2.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import os
 import typing
@@ -325,6 +326,13 @@ _REPLACED = {
                                "tissues.tendon.density",
 }
 
+def _meant(given, allowed) -> str:
+    """' (did you mean X?)' for the one of ``allowed`` closest to a misspelt ``given``,
+    '' where none is close."""
+    close = difflib.get_close_matches(str(given), [str(a) for a in allowed], n=1)
+    return f" (did you mean {close[0]}?)" if close else ""
+
+
 def _type_name(tp) -> str:
     return {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(
         tp, getattr(tp, "__name__", str(tp)))
@@ -373,7 +381,8 @@ def convert_value(path: str, tp, value, meta):
             raise PresetError(f"{path}: expected a string, got {value!r}")
     choices = meta.get("choices")
     if choices and value not in choices:
-        raise PresetError(f"{path}: {value!r} is not one of {', '.join(choices)}")
+        raise PresetError(f"{path}: {value!r}{_meant(value, choices)} is not one of "
+                          f"{', '.join(choices)}")
     lo, hi = meta.get("lo"), meta.get("hi")
     unit = f" {meta['unit']}" if meta.get("unit") else ""
     if lo is not None and (value < lo or (meta.get("lo_open") and value <= lo)) or (
@@ -393,7 +402,8 @@ def from_dict(cls, data, path: str = ""):
     if unknown:
         where = path or "top level"
         hints_ = "".join(f"; {_REPLACED[(cls, k)]}" for k in unknown if (cls, k) in _REPLACED)
-        raise PresetError(f"{where}: unknown key(s) {', '.join(map(str, unknown))}; "
+        named = ", ".join(f"{k}{_meant(k, fields)}" for k in unknown)
+        raise PresetError(f"{where}: unknown key(s) {named}; "
                           f"allowed: {', '.join(fields)}{hints_}")
     kwargs = {}
     for name, value in data.items():
@@ -430,10 +440,13 @@ def resolve_preset(name_or_file: str | os.PathLike) -> Path:
     candidate = PRESET_DIR / f"{name_or_file}.yaml"
     if candidate.is_file():
         return candidate
-    names = ", ".join(list_presets()) or "(none)"
-    folder = f" ({p} is a folder)" if p.is_dir() else ""
-    raise PresetError(f"no preset named {str(name_or_file)!r}{folder}; available: {names}; "
-                      "or pass a path to a .yaml file")
+    if (p / "params.yaml").is_file():
+        raise PresetError(f"no preset named {str(name_or_file)!r} ({p} is a run folder: "
+                          f"give its parameters, {p / 'params.yaml'})")
+    names = list_presets()
+    folder = f" ({p} is a folder)" if p.is_dir() else _meant(name_or_file, names)
+    raise PresetError(f"no preset named {str(name_or_file)!r}{folder}; available: "
+                      f"{', '.join(names) or '(none)'}; or pass a path to a .yaml file")
 
 
 def _read_text(path: Path) -> str:

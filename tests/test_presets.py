@@ -1,4 +1,6 @@
 """Presets: every shipped one loads; bad input gets a specific message; round trips."""
+from pathlib import Path
+
 import pytest
 
 from taichi_diaphragm.config import (PRESET_DIR, Params, PresetError, list_presets,
@@ -168,3 +170,39 @@ def test_a_preset_name_with_its_suffix_is_pointed_to_the_name(tmp_path, monkeypa
     with pytest.raises(PresetError) as info:
         load_preset("no_such_preset.yaml")
     assert str(info.value) == "preset file no_such_preset.yaml does not exist"
+
+
+@pytest.mark.parametrize("text, meant", [
+    ("breathing:\n  breath_forse: 40\n", "breathing: unknown key(s) breath_forse (did you mean "
+                                         "breath_force?)"),
+    ("ventilation:\n  tidal_volume: 6\n", "unknown key(s) tidal_volume (did you mean "
+                                          "tidal_volume_ml_per_kg?)"),
+    ("breathing:\n  mode: physiologic\n", "(did you mean physiological?)"),
+])
+def test_a_near_miss_names_what_was_meant(tmp_path, text, meant):
+    """A typo among a dozen allowed keys or choices left the user to spot the one meant."""
+    with pytest.raises(PresetError) as info:
+        load_preset(_write(tmp_path, text))
+    assert meant in str(info.value), str(info.value)
+
+
+def test_a_misspelt_preset_name_names_the_preset_meant():
+    with pytest.raises(PresetError) as info:
+        load_preset("quiet_breething")
+    assert str(info.value).startswith("no preset named 'quiet_breething' (did you mean "
+                                      "quiet_breathing?); available: "), str(info.value)
+    with pytest.raises(PresetError) as info:
+        load_preset("xyz")
+    assert "did you mean" not in str(info.value)
+
+
+def test_a_run_folder_as_preset_points_to_its_params(tmp_path, monkeypatch):
+    """README: a run's params.yaml is loadable with --preset DIR/params.yaml; the folder
+    itself was refused as an unknown preset name, without saying so."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "run1").mkdir()
+    save_preset(load_preset("cmv"), tmp_path / "run1" / "params.yaml")
+    with pytest.raises(PresetError) as info:
+        load_preset("run1")
+    assert str(info.value) == ("no preset named 'run1' (run1 is a run folder: give its "
+                               f"parameters, {Path('run1') / 'params.yaml'})")
