@@ -298,6 +298,14 @@ def cmd_mesh_prepare(args) -> int:
     return 0
 
 
+#: mesh show's views, left to right, each named in its corner with where the patient's
+#: sides are, which a region map alone does not say (two lines each: the caption's box
+#: takes the size of the first one drawn)
+MESH_SHOW_VIEWS = {"anterior": "anterior view\npatient's right on the left",
+                   "superior": "superior view, anterior up\npatient's right on the right",
+                   "left": "left view\nanterior on the left"}
+
+
 def cmd_mesh_show(args) -> int:
     import numpy as np
 
@@ -333,8 +341,8 @@ def cmd_mesh_show(args) -> int:
         with Renderer(mesh.faces, mesh.n_vertices, res=(args.size, args.size),
                       context_meshes=ctx or None) as r:
             r.show_attachments = False
-            for view in ("anterior", "superior", "left"):
-                images.append(r.render(mesh.vertices, colours, view=view))
+            for view, caption in MESH_SHOW_VIEWS.items():
+                images.append(r.render(mesh.vertices, colours, view=view, caption=caption))
     except VulkanUnavailable as exc:
         return _fail(str(exc))
     try:

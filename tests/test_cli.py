@@ -437,3 +437,15 @@ def test_validate_runs_on_the_mesh_given(tmp_path, small_mesh):
     r = cli("validate", "--mesh", tmp_path / "nope.ply", "--out", tmp_path / "w")
     assert r.returncode == 2 and "no such file" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "w").exists()
+
+
+def test_mesh_show_names_each_view(tmp_path, small_mesh):
+    """The three views came out side by side with nothing to say which is which, nor
+    which side of an image is the patient's right."""
+    png = tmp_path / "show.png"
+    r = cli("mesh", "show", small_mesh, "--out", png, "--size", 200)
+    assert r.returncode == 0, r.stderr
+    img = read_png(png)
+    for k in range(3):
+        corner = img[:40, 200 * k:200 * k + 120]
+        assert (corner.max(axis=2) < 25).sum() > 500, f"view {k} has no caption"
