@@ -42,15 +42,17 @@ def cmd_presets(args) -> int:
     return 0
 
 
-def _above_zero(convert, what: str):
-    """An argparse type: ``convert`` of the text, refused unless finite and above 0."""
+def _above_zero(convert, what: str, zero: str | None = None):
+    """An argparse type: ``convert`` of the text, refused unless finite and above 0, or
+    0 too where ``zero`` says what 0 means."""
     def parse(text: str):
         try:
             value = convert(text)
         except ValueError:
             value = math.nan
-        if not value > 0 or not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"expected {what} above 0, got {text!r}")
+        if not (value > 0 or zero and value == 0) or not math.isfinite(value):
+            allowed = f", 0 ({zero}) or above" if zero else " above 0"
+            raise argparse.ArgumentTypeError(f"expected {what}{allowed}, got {text!r}")
         return value
     return parse
 
@@ -58,6 +60,7 @@ def _above_zero(convert, what: str):
 _positive_mm = _above_zero(float, "a length in mm")
 _positive_breaths = _above_zero(float, "a number of breaths")
 _positive_count = _above_zero(int, "a whole number")
+_remesh_edge = _above_zero(float, "a length in mm", zero="no remeshing")
 
 
 def _view_size(text: str) -> int:
@@ -488,7 +491,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bones", help="folder with ribNN_S.ply, costal_cartilage07_S.ply, "
                    "xiphoid.ply: attachments from bone proximity")
     p.add_argument("--lungs", help="lung surface: the loaded area is what lies under it")
-    p.add_argument("--target-edge", type=float, default=6.0,
+    p.add_argument("--target-edge", type=_remesh_edge, default=6.0, metavar="MM",
                    help="remeshing edge length in mm (default 6; 0 = no remeshing)")
     p.add_argument("--out", required=True, help="bundle to write (.npz)")
     p.set_defaults(func=cmd_mesh_prepare)

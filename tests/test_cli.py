@@ -251,6 +251,12 @@ def test_bad_preset_and_unstable_dt_fail_clearly(tmp_path, small_mesh):
     (["gui", "--steps-per-frame", "0"], "--steps-per-frame: expected a whole number above 0"),
     (["mesh", "show", "b.npz", "--size", "-5"], "--size: expected a whole number of pixels"),
     (["mesh", "show", "b.npz", "--size", "20000"], "64-4096, got '20000'"),
+    (["mesh", "prepare", "s.ply", "--out", "b.npz", "--target-edge", "-1"],
+     "--target-edge: expected a length in mm, 0 (no remeshing) or above, got '-1'"),
+    (["mesh", "prepare", "s.ply", "--out", "b.npz", "--target-edge", "six"],
+     "--target-edge: expected a length in mm, 0 (no remeshing) or above, got 'six'"),
+    (["mesh", "prepare", "s.ply", "--out", "b.npz", "--target-edge", "nan"],
+     "--target-edge: expected a length in mm"),
 ])
 def test_counts_and_sizes_out_of_range_are_refused_before_anything_runs(args, said, capsys):
     """A count of 0, a negative or NaN one, or a window size that is not WxH is refused
