@@ -419,20 +419,22 @@ def cmd_validate(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="taichi-diaphragm",
-                                 description="Real-time mass-spring + CDM diaphragm simulator")
+                                 description="Real-time mass-spring diaphragm simulator, with XPBD "
+                                             "(default) or the thesis's CDM constraints")
     sub = ap.add_subparsers(dest="command", required=True)
     sub.add_parser("presets", help="list the presets").set_defaults(func=cmd_presets)
     r = sub.add_parser("run", help="run a preset headless, writing frames and numbers")
-    r.add_argument("--preset", default="quiet_breathing",
+    r.add_argument("--preset", default="quiet_breathing", metavar="NAME|FILE",
                    help="preset name or YAML file (default quiet_breathing)")
-    r.add_argument("--mesh", help="mesh bundle (.npz) or surface file (PLY, OBJ, STL, GLB)")
+    r.add_argument("--mesh", metavar="FILE",
+                   help="mesh bundle (.npz) or surface file (PLY, OBJ, STL, GLB)")
     r.add_argument("--arch", choices=ARCHES, default="auto")
     r.add_argument("--precision", choices=PRECISIONS, default="f32")
     g = r.add_mutually_exclusive_group()
-    g.add_argument("--breaths", type=_positive_breaths, default=2.0,
+    g.add_argument("--breaths", type=_positive_breaths, default=2.0, metavar="N",
                    help="breaths to simulate (default 2)")
-    g.add_argument("--steps", type=_positive_count, help="steps to simulate")
-    r.add_argument("--frame-every", type=_positive_count, metavar="STEPS",
+    g.add_argument("--steps", type=_positive_count, metavar="N", help="steps to simulate")
+    r.add_argument("--frame-every", type=_positive_count, metavar="K",
                    help="steps between saved frames (default: 40 frames a breath)")
     r.add_argument("--no-frames", action="store_true", help="skip PNG frames (no Vulkan needed)")
     r.add_argument("--colour", choices=("region", "displacement"), default="region")
@@ -442,66 +444,74 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--view", default="oblique",
                    choices=("anterior", "posterior", "left", "right", "superior", "oblique"))
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
-    r.add_argument("--bones", help="folder of bone meshes drawn as context in the frames")
-    r.add_argument("--lungs", help="lung mesh drawn as context in the frames")
-    r.add_argument("--out", required=True, type=_out_path,
+    r.add_argument("--bones", metavar="DIR",
+                   help="folder of bone meshes drawn as context in the frames")
+    r.add_argument("--lungs", metavar="FILE", help="lung mesh drawn as context in the frames")
+    r.add_argument("--out", required=True, type=_out_path, metavar="DIR",
                    help="output folder: new or empty, unless --overwrite")
     r.add_argument("--overwrite", action="store_true",
                    help="the --out folder holds a previous run: remove its outputs "
                         "(frames/, metrics.csv, positions.npz, ..., report/) first")
     r.set_defaults(func=cmd_run)
     rp = sub.add_parser("report", help="plots and a markdown summary of a run folder")
-    rp.add_argument("run_dir", type=_out_path, help="a folder written by 'run'")
+    rp.add_argument("run_dir", type=_out_path, metavar="RUN_DIR", help="a folder written by 'run'")
     rp.set_defaults(func=cmd_report)
     va = sub.add_parser("validate", help="run the presets against literature bands")
-    va.add_argument("--out", default="runs/validation", type=_out_path,
+    va.add_argument("--out", default="runs/validation", type=_out_path, metavar="DIR",
                     help="output folder (default runs/validation); one that holds an "
                          "earlier validation is refused unless --overwrite")
     va.add_argument("--overwrite", action="store_true",
                     help="replace the earlier validation in --out")
-    va.add_argument("--presets", nargs="+", help="only these presets (default: all)")
-    va.add_argument("--mesh", help="mesh bundle (.npz) or surface file (default: the "
-                                   "embedded procedural mesh)")
-    va.add_argument("--breaths", type=_positive_count, default=2,
+    va.add_argument("--presets", nargs="+", metavar="NAME",
+                    help="only these presets (default: all)")
+    va.add_argument("--mesh", metavar="FILE",
+                    help="mesh bundle (.npz) or surface file (default: the "
+                         "embedded procedural mesh)")
+    va.add_argument("--breaths", type=_positive_count, default=2, metavar="N",
                     help="breaths per preset (default 2)")
     va.add_argument("--arch", choices=ARCHES, default="auto")
     va.set_defaults(func=cmd_validate)
     g = sub.add_parser("gui", help="open the interactive window")
-    g.add_argument("--preset", default="quiet_breathing",
+    g.add_argument("--preset", default="quiet_breathing", metavar="NAME|FILE",
                    help="preset name or YAML file (default quiet_breathing)")
-    g.add_argument("--mesh", help="mesh bundle (.npz) or surface file")
+    g.add_argument("--mesh", metavar="FILE", help="mesh bundle (.npz) or surface file")
     g.add_argument("--arch", choices=ARCHES, default="auto")
     g.add_argument("--res", type=_window_size, default=(1280, 800), metavar="WxH",
                    help="window size in pixels (default 1280x800)")
-    g.add_argument("--steps-per-frame", type=_positive_count, default=8,
+    g.add_argument("--steps-per-frame", type=_positive_count, default=8, metavar="N",
                    help="physics steps per displayed frame (default 8)")
-    g.add_argument("--save-dir", default=".", help="where presets, screenshots and "
-                   "recordings are saved")
-    g.add_argument("--script", help="YAML list of timed parameter changes and screenshots")
-    g.add_argument("--frames", type=_positive_count, help="close after this many frames")
-    g.add_argument("--dump", help="write the final parameters and metrics to this YAML file")
-    g.add_argument("--bones", help="folder of bone meshes shown as context")
-    g.add_argument("--lungs", help="lung mesh shown as context")
+    g.add_argument("--save-dir", default=".", metavar="DIR",
+                   help="where presets, screenshots and recordings are saved")
+    g.add_argument("--script", metavar="FILE",
+                   help="YAML list of timed parameter changes and screenshots")
+    g.add_argument("--frames", type=_positive_count, metavar="N",
+                   help="close after this many frames")
+    g.add_argument("--dump", metavar="FILE",
+                   help="write the final parameters and metrics to this YAML file")
+    g.add_argument("--bones", metavar="DIR", help="folder of bone meshes shown as context")
+    g.add_argument("--lungs", metavar="FILE", help="lung mesh shown as context")
     g.set_defaults(func=cmd_gui)
     m = sub.add_parser("mesh", help="prepare and inspect diaphragm meshes")
     msub = m.add_subparsers(dest="mesh_command", required=True)
     p = msub.add_parser("prepare", help="clean, remesh, split, link and label a surface "
                         "(e.g. BodyParts3D) into a simulation bundle")
-    p.add_argument("input", help="surface file (PLY, OBJ, STL, OFF, GLB)")
-    p.add_argument("--bones", help="folder with ribNN_S.ply, costal_cartilage07_S.ply, "
-                   "xiphoid.ply: attachments from bone proximity")
-    p.add_argument("--lungs", help="lung surface: the loaded area is what lies under it")
+    p.add_argument("input", metavar="INPUT", help="surface file (PLY, OBJ, STL, OFF, GLB)")
+    p.add_argument("--bones", metavar="DIR",
+                   help="folder with ribNN_S.ply, costal_cartilage07_S.ply, "
+                        "xiphoid.ply: attachments from bone proximity")
+    p.add_argument("--lungs", metavar="FILE",
+                   help="lung surface: the loaded area is what lies under it")
     p.add_argument("--target-edge", type=_remesh_edge, default=6.0, metavar="MM",
                    help="remeshing edge length in mm (default 6; 0 = no remeshing)")
-    p.add_argument("--out", required=True, help="bundle to write (.npz)")
+    p.add_argument("--out", required=True, metavar="BUNDLE.npz", help="bundle to write (.npz)")
     p.set_defaults(func=cmd_mesh_prepare)
     s_ = msub.add_parser("show", help="render a bundle coloured by region (anterior, "
                          "superior, lateral) into one PNG")
-    s_.add_argument("bundle", help="mesh bundle (.npz) or surface file")
-    s_.add_argument("--out", help="PNG to write (default: next to the bundle)")
-    s_.add_argument("--bones", help="folder of bone meshes drawn as context")
-    s_.add_argument("--lungs", help="lung surface drawn as context")
-    s_.add_argument("--size", type=_view_size, default=480,
+    s_.add_argument("bundle", metavar="BUNDLE", help="mesh bundle (.npz) or surface file")
+    s_.add_argument("--out", metavar="PNG", help="PNG to write (default: next to the bundle)")
+    s_.add_argument("--bones", metavar="DIR", help="folder of bone meshes drawn as context")
+    s_.add_argument("--lungs", metavar="FILE", help="lung surface drawn as context")
+    s_.add_argument("--size", type=_view_size, default=480, metavar="PX",
                     help="pixels per view, 64-4096 (default 480)")
     s_.set_defaults(func=cmd_mesh_show)
     return ap

@@ -455,3 +455,50 @@ def test_mesh_show_names_each_view(tmp_path, small_mesh):
     for k in range(3):
         corner = img[:40, 200 * k:200 * k + 120]
         assert (corner.max(axis=2) < 25).sum() > 500, f"view {k} has no caption"
+
+
+def _readme_commands() -> dict[str, str]:
+    """README's "Command line" block: each subcommand's line, continuations joined."""
+    text = (ROOT / "README.md").read_text()
+    block = text.split("```text\n", 1)[1].split("```", 1)[0]
+    commands: dict[str, str] = {}
+    for line in block.splitlines():
+        if line.startswith("taichi-diaphragm "):
+            words = line.split()
+            name = " ".join(words[1:3] if words[1] == "mesh" else words[1:2])
+            commands[name] = line
+        else:
+            commands[name] += " " + line.strip()
+    return commands
+
+
+def test_each_subcommands_help_names_its_options_as_the_readme_does():
+    """--help said --preset PRESET, --out OUT, --frame-every STEPS where README's usage
+    says NAME|FILE, DIR and K: every flag and its argument's name must agree."""
+    import argparse
+
+    from taichi_diaphragm.cli import build_parser
+
+    subs = {}
+    for action in build_parser()._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                subs[name] = sub
+                for a in sub._actions:
+                    if isinstance(a, argparse._SubParsersAction):
+                        subs.update({f"{name} {n}": s for n, s in a.choices.items()})
+    readme = _readme_commands()
+    assert set(readme) == set(subs) - {"mesh"}
+    assert "XPBD (default)" in build_parser().description  # it said "mass-spring + CDM"
+    for name, line in readme.items():
+        said = dict(re.findall(r"\[?(--[a-z-]+)(?: ([A-Z][A-Za-z_|.]*|\{[^}]*\}))?", line))
+        options = {o: a for a in subs[name]._actions for o in a.option_strings if o != "-h"
+                   and o != "--help"}
+        assert set(said) == set(options), name
+        for flag, metavar in said.items():
+            a = options[flag]
+            if a.choices and not metavar.startswith("{"):
+                continue  # README shortens a list of choices (--arch A)
+            shown = (a.metavar if a.metavar else
+                     "{" + ",".join(a.choices) + "}" if a.choices else "")
+            assert metavar == shown, f"{name} {flag}: README {metavar!r}, --help {shown!r}"
