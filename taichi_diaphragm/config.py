@@ -575,7 +575,8 @@ def apply_overrides(params: Params, overrides) -> tuple[Params, list[tuple[str, 
             if not isinstance(node, dict):
                 raise PresetError(f"--set {item}: {where} is a value, not a section")
             if part not in node:
-                raise PresetError(f"--set {item}: unknown key {part!r} in {where}; "
+                raise PresetError(f"--set {item}: unknown key {part!r}{_meant(part, node)} "
+                                  f"in {where}; "
                                   f"allowed: {', '.join(node)}")
             if depth < len(parts) - 1:
                 node = node[part]

@@ -33,7 +33,8 @@ def test_set_changes_only_the_keys_given_with_the_preset_file_types():
 @pytest.mark.parametrize("item, said", [
     ("breathing", "expected KEY=VALUE, e.g. --set breathing.breath_force=40"),
     ("=3", "expected KEY=VALUE"),
-    ("breathing.breath_forc=3", "unknown key 'breath_forc' in breathing; allowed: mode,"),
+    ("breathing.breath_forc=3", "unknown key 'breath_forc' (did you mean breath_force?) in "
+                                "breathing; allowed: mode,"),
     ("lungs.peep=5", "unknown key 'lungs' in top level; allowed: name,"),
     ("breathing=3", "breathing is a section; set one of its keys: breathing.mode,"),
     ("name.x=1", "name is a value, not a section"),
