@@ -289,9 +289,9 @@ class _Outputs:
 
 class _LogProgress:
     """The progress of a run whose stderr is not a terminal (a log file, a pipe): a
-    line at each tenth of the steps, with the time left, at most one every
-    ``every_s`` seconds (a short run prints none), where a bar redrawn in place would
-    fill the log with carriage returns."""
+    line when a new tenth of the steps is done, with the share done and the time left,
+    at most one every ``every_s`` seconds (a short run prints none), where a bar
+    redrawn in place would fill the log with carriage returns."""
 
     def __init__(self, total: int, desc: str, every_s: float = 5.0):
         self.total, self.desc, self.every_s = total, desc, every_s
@@ -306,7 +306,8 @@ class _LogProgress:
             self.shown, self.last = tenth, now
             spent = now - self.t0
             left = spent * (self.total - self.done) / self.done
-            print(f"taichi-diaphragm: {self.desc}: {10 * tenth}% ({self.done}/{self.total} "
+            print(f"taichi-diaphragm: {self.desc}: {100 * self.done // self.total}% "
+                  f"({self.done}/{self.total} "
                   f"steps, {spent:.0f} s, about {left:.0f} s left)", file=sys.stderr,
                   flush=True)
 

@@ -20,6 +20,14 @@ def test_progress_in_a_log_is_lines_not_a_redrawn_bar(capsys, quiet_stderr_run):
     assert [line.split(":")[2].split()[0] for line in lines] == [
         f"{p}%" for p in range(10, 100, 10)], lines
     assert "(50/100 steps," in lines[4] and "s left)" in lines[4]
+    # the share printed is the share done, not the tenth it passed: at 290 of 1600
+    # steps it said 10%
+    bar = _LogProgress(1600, "simulating", every_s=0.0)
+    for _ in range(5):
+        bar.update(290)
+    said = [line.split(":")[2].split()[:2] for line in capsys.readouterr().err.splitlines()]
+    assert said == [["18%", "(290/1600"], ["36%", "(580/1600"], ["54%", "(870/1600"],
+                    ["72%", "(1160/1600"], ["90%", "(1450/1600"]], said
     assert "\r" not in quiet_stderr_run and "simulating" not in quiet_stderr_run
 
 
