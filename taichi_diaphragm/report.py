@@ -139,6 +139,49 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+def plot_displacement_map(rest: np.ndarray, x: np.ndarray, faces: np.ndarray,
+                          sheet: np.ndarray, t: float, path: Path) -> Path:
+    """The superior sheet (``sheet`` 0) at positions ``x`` (mm), drawn on its rest
+    shape seen from above, as the renderer's ``superior`` view shows it: anterior up,
+    the patient's right (-X) on the right. Two panels, the displacement magnitude and
+    the cranio-caudal displacement on a scale centred on 0; PNG at ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.tri import Triangulation
+
+    disp = np.linalg.norm(x - rest, axis=1)
+    top_faces = faces[np.all(sheet[faces] == 0, axis=1)]
+    # seen from above: where the sheet overlaps itself in plan (the rim turning down),
+    # the part on top is drawn last, over the part under it
+    top_faces = top_faces[np.argsort(rest[top_faces, 2].mean(axis=1), kind="stable")]
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.6), dpi=100)
+    tri = Triangulation(rest[:, 0], rest[:, 1], top_faces)
+    dz = x[:, 2] - rest[:, 2]
+    # the cranio-caudal scale is symmetric, so that white is no displacement
+    dz_top = float(np.abs(dz[top_faces]).max()) if len(top_faces) else 0.0
+    dz_top = dz_top or 1.0
+    for a, values, cmap, limits, title, label in (
+            (ax[0], disp, "viridis", (0.0, None), "displacement magnitude", "mm"),
+            (ax[1], dz, "coolwarm_r", (-dz_top, dz_top), "cranio-caudal displacement",
+             "mm (negative = caudal)")):
+        im = a.tripcolor(tri, values, shading="gouraud", cmap=cmap, vmin=limits[0],
+                         vmax=limits[1])
+        a.set_title(f"{title}, t = {t:.2f} s", fontsize=10)
+        a.set_xlabel("x (mm, + patient left): the patient's right on the right")
+        a.set_ylabel("y (mm, anterior up)")
+        a.set_aspect("equal")
+        a.invert_xaxis()  # seen from above with anterior up, -X (right) is on the right
+        a.invert_yaxis()
+        fig.colorbar(im, ax=a, label=label)
+    fig.suptitle("Superior sheet at peak inspiration, seen from above")
+    fig.tight_layout()
+    path = _save(fig, path)
+    plt.close(fig)
+    return path
+
+
 def _not_a_run(run: Path, missing: list[str]) -> str:
     """Why ``run`` is not a run folder, and what to give instead."""
     if not run.exists():
@@ -161,7 +204,6 @@ def make_report(run_dir: str | os.PathLike) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.tri import Triangulation
 
     run = Path(run_dir)
     status = read_status(run)
@@ -245,33 +287,8 @@ def make_report(run_dir: str | os.PathLike) -> Path:
 
     # --- displacement map at peak inspiration (top sheet, seen from above)
     peak = int(np.flatnonzero(sel)[np.argmin(m["dome_right_dz_mm"][sel])])
-    disp = np.linalg.norm(pos[peak] - rest, axis=1)
-    top_faces = faces[np.all(sheet[faces] == 0, axis=1)]
-    # seen from above: where the sheet overlaps itself in plan (the rim turning down),
-    # the part on top is drawn last, over the part under it
-    top_faces = top_faces[np.argsort(rest[top_faces, 2].mean(axis=1), kind="stable")]
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4.6), dpi=100)
-    tri = Triangulation(rest[:, 0], rest[:, 1], top_faces)
-    dz = pos[peak][:, 2] - rest[:, 2]
-    # the cranio-caudal scale is symmetric, so that white is no displacement
-    dz_top = float(np.abs(dz[top_faces]).max()) if len(top_faces) else 0.0
-    dz_top = dz_top or 1.0
-    for a, values, cmap, limits, title, label in (
-            (ax[0], disp, "viridis", (0.0, None), "displacement magnitude", "mm"),
-            (ax[1], dz, "coolwarm_r", (-dz_top, dz_top), "cranio-caudal displacement",
-             "mm (negative = caudal)")):
-        im = a.tripcolor(tri, values, shading="gouraud", cmap=cmap, vmin=limits[0],
-                         vmax=limits[1])
-        a.set_title(f"{title}, t = {t[peak]:.2f} s", fontsize=10)
-        a.set_xlabel("x (mm, + patient left)")
-        a.set_ylabel("y (mm, anterior up)")
-        a.set_aspect("equal")
-        a.invert_yaxis()
-        fig.colorbar(im, ax=a, label=label)
-    fig.suptitle("Superior sheet at peak inspiration, seen from above")
-    fig.tight_layout()
-    dmap = _save(fig, out / "displacement_map.png")
-    plt.close(fig)
+    dmap = plot_displacement_map(rest, pos[peak], faces, sheet, t[peak],
+                                 out / "displacement_map.png")
 
     # --- markdown
     def rng(k):

@@ -186,3 +186,31 @@ def test_a_report_on_a_run_with_frames_shows_the_frame_at_the_peak(tmp_path, sma
     assert int(linked[2]) == int(np.argmin(m["dome_right_dz_mm"])), "not the deepest frame"
     assert (out / "frames" / linked[1]).is_file()
     assert "frame at peak" not in vc_run[2], "a run without frames links none"
+
+
+def test_the_displacement_map_is_seen_from_above_with_the_right_on_the_right(tmp_path):
+    """Titled "seen from above" with anterior up, the map put +X (the patient's left)
+    on the right: the view from below. A sheet whose right half (-X) alone moves must
+    show its bright half on the image's right, as the renderer's superior view does."""
+    import matplotlib.image as mpimg
+
+    from taichi_diaphragm.report import plot_displacement_map
+
+    g = np.linspace(-100.0, 100.0, 21)
+    X, Y = np.meshgrid(g, g)
+    rest = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    n = len(g)
+    quads = [(i * n + j, i * n + j + 1, (i + 1) * n + j, (i + 1) * n + j + 1)
+             for i in range(n - 1) for j in range(n - 1)]
+    faces = np.array([f for a, b, c, d in quads for f in ((a, b, d), (a, d, c))])
+    x = rest.copy()
+    x[rest[:, 0] < 0, 2] -= 10.0                      # the patient's right descends
+    img = mpimg.imread(plot_displacement_map(rest, x, faces, np.zeros(len(rest), int),
+                                             1.0, tmp_path / "map.png"))[..., :3]
+    panel = img[:, : img.shape[1] // 2 - 60]           # the magnitude panel, no colourbar
+    yellow = (panel[..., 0] > 0.8) & (panel[..., 1] > 0.8) & (panel[..., 2] < 0.4)
+    cols = np.flatnonzero(yellow.any(axis=0))
+    purple = (panel[..., 0] > 0.2) & (panel[..., 1] < 0.1) & (panel[..., 2] > 0.3)
+    assert len(cols) and purple.any()
+    assert cols.mean() > np.flatnonzero(purple.any(axis=0)).mean(), \
+        "the patient's right is drawn on the left: the view from below"
