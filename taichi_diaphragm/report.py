@@ -244,16 +244,14 @@ def make_report(run_dir: str | os.PathLike) -> Path:
             else "the whole run (shorter than a breath)")
 
     # --- time series
-    fig, ax = plt.subplots(4, 1, figsize=(8, 10), dpi=100, sharex=True)
+    fig, ax = plt.subplots(4, 1, figsize=(10, 10), dpi=100, sharex=True)
     ax[0].plot(t, m["dome_right_dz_mm"], color="#c0392b", label="right dome")
     ax[0].plot(t, m["dome_left_dz_mm"], color="#2471a3", label="left dome")
     ax[0].set_ylabel("dome apex, cranio-caudal\n(mm, negative = caudal)")
-    ax[0].legend(loc="best")
     ax[1].plot(t, m["displaced_volume_mL"], color="#7d3c98", label="displaced by the diaphragm")
     if params.ventilation.mode != "none":
         ax[1].plot(t, m["lung_volume_mL"], color="#1f618d", label="lung volume above FRC")
     ax[1].set_ylabel("volume (mL)")
-    ax[1].legend(loc="best", fontsize=7)
     for key, label, colour in (
             ("load_active_cmH2O", "active load (caudal)", "#117a65"),
             ("load_passive_cmH2O", "pleural-side load", "#d68910"),
@@ -262,14 +260,15 @@ def make_report(run_dir: str | os.PathLike) -> Path:
         if key in m and np.any(m[key] != 0):
             ax[2].plot(t, m[key], color=colour, label=label)
     ax[2].set_ylabel("pressure (cmH2O)")
-    ax[2].legend(loc="best", fontsize=7)
     for name in REGIONAL:
         ax[3].plot(t, m[f"regional_{name}_dz_mm"], label=name.replace("_", " "),
                    ls="-" if name.endswith("right") else "--")
     ax[3].set_ylabel("regional mean, cranio-caudal\n(mm, negative = caudal)")
     ax[3].set_xlabel("time (s)")
-    ax[3].legend(loc="best", fontsize=7, ncol=3)
     for a in ax:
+        # beside the panel, where no curve runs under it (inside, "best" still put
+        # the regional one over the curves at peak inspiration)
+        a.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
         a.axhline(0, color="0.7", lw=0.7)
         a.grid(alpha=0.3)
         if n_breath:
