@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -199,12 +200,18 @@ def check_time_step(model: Model, params: Params, warn=print) -> StabilityReport
                                f"the explicit drag unstable; lower solver.dt below "
                                f"{2.0 / s.drag:.3g} s or solver.drag")
     if rep.dt > rep.dt_spring:
-        tissue = getattr(params.tissues, rep.stiffest_tissue)
-        e_max = tissue.modulus * (rep.dt_spring / rep.dt) ** 2
+        # the fix meets both bounds: a dt that met the spring's only would be warned of
+        # by the network's; and the moduli all scale by one factor, since both bounds go
+        # as 1 / sqrt(k) (the damping ratios stay), where lowering the stiffest tissue's
+        # alone leaves the next one over the bound
+        bound = 0.9 * min(rep.dt_spring, rep.dt_network)
+        scale = (bound / rep.dt) ** 2
+        moduli = ", ".join(f"tissues.{f.name}.modulus <= "
+                           f"{scale * getattr(params.tissues, f.name).modulus:.3g}"
+                           for f in dataclasses.fields(params.tissues))
         raise UnstableTimeStep(
-            f"unstable time step: {rep.describe()}. Fix: set solver.dt <= "
-            f"{0.9 * rep.dt_spring:.3g} s, or lower tissues.{rep.stiffest_tissue}.modulus "
-            f"to <= {0.9 * e_max:.3g} kPa")
+            f"unstable time step: {rep.describe()}. Fix: set solver.dt <= {bound:.3g} s, "
+            f"or lower the spring moduli {1 / scale:.3g} times: {moduli} kPa")
     if rep.dt > rep.dt_network:
         warn(f"warning: dt may be unstable for the assembled springs: {rep.describe()}; "
              f"consider solver.dt <= {0.9 * rep.dt_network:.3g} s")

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 
 import numpy as np
 import pytest
@@ -192,6 +193,31 @@ def test_network_bound_warns_for_a_chain():
     expected = 2.0 / np.sqrt((3 + np.sqrt(5)) / 2 * k / m)
     assert sim.stability.dt_network == pytest.approx(expected, rel=1e-6)
     assert any("may be unstable" in w for w in warnings), warnings
+
+
+def test_the_fix_of_a_refused_dt_meets_the_network_bound_too():
+    """The chain's network bound is under its springs' own: the refusal's dt fixed the
+    spring bound only, and a user who followed it got the network warning. Both the dt
+    and the moduli it offers must now start without a refusal or a warning."""
+    m, k = 1e-3, 1.0
+    model = model_from_springs([[0, 0, 0], [10, 0, 0], [20, 0, 0]], [[0, 1], [1, 2]],
+                               [m, m, m], [True, False, False])
+    p = bare_params(1.5 * 2.0 * np.sqrt(m / (2 * k)))
+    with pytest.raises(UnstableTimeStep) as exc:
+        Simulation(model, p, arch="cpu", warn=lambda msg: None)
+    fix = re.search(r"set solver.dt <= ([\d.e-]+) s, or lower the spring moduli [\d.]+ "
+                    r"times: tissues.muscle.modulus <= ([\d.e-]+), tissues.tendon.modulus "
+                    r"<= ([\d.e-]+) kPa", str(exc.value))
+    assert fix, str(exc.value)
+    for change in ({"dt": float(fix[1])},
+                   {"muscle": float(fix[2]), "tendon": float(fix[3])}):
+        q = copy.deepcopy(p)
+        q.solver.dt = change.get("dt", q.solver.dt)
+        q.tissues.muscle.modulus = change.get("muscle", q.tissues.muscle.modulus)
+        q.tissues.tendon.modulus = change.get("tendon", q.tissues.tendon.modulus)
+        warnings: list = []
+        Simulation(model, q, arch="cpu", warn=warnings.append)
+        assert not any("may be unstable" in w for w in warnings), (change, warnings)
 
 
 def star_model(n_springs: int):
