@@ -54,12 +54,24 @@ SLOPE = Band("excursion_volume_slope_cm_per_L", 1.18, 2.14, "cm/L",
              "Thorax 1994 49:885 (physiology.md s1): 1.66 +/- 0.24 cm per litre, linear "
              "15-87% of IC; band +/- 2 SD")
 
+#: what each quantity is, for a reader of validation.md and .png (the CSV keeps the
+#: names, for a script)
+QUANTITY_LABELS = {
+    "excursion_cm": "dome excursion, mean of both sides",
+    "vt_ml_per_kg": "tidal volume per kg of predicted body weight",
+    "plateau_cmH2O": "plateau pressure",
+    "peep_cmH2O": "PEEP",
+    "diaphragm_share": "diaphragm's share of the tidal volume",
+    SLOPE.quantity: "dome excursion per litre of tidal volume",
+    "run": "run",
+}
+
 #: preset -> bands; quantities are computed by :func:`quantities`
 BANDS = {
     "quiet_breathing": [Band("excursion_cm", 1.0, 2.9, "cm", QUIET)],
     "thesis_sine": [Band("excursion_cm", 1.0, 2.9, "cm", QUIET)],
     "spontaneous": [Band("excursion_cm", 1.0, 2.9, "cm", QUIET),
-                    Band("diaphragm_share", 0.5, 0.9, "", SHARE)],
+                    Band("diaphragm_share", 0.5, 0.9, "of VT", SHARE)],
     "cpap": [Band("excursion_cm", 1.0, 2.9, "cm", QUIET)],
     "deep_breathing": [Band("excursion_cm", 4.7, 8.5, "cm", DEEP)],
     "deep_spontaneous": [Band("excursion_cm", 4.7, 8.5, "cm", DEEP)],
@@ -267,7 +279,8 @@ def band_figure(rows: list[dict], mesh_name: str):
                     xytext=(6, 4), textcoords="offset points", fontsize=7,
                     ha="right" if x > 1.0 else "left")
     ax.set_yticks(range(len(shown)))
-    ax.set_yticklabels([f"{r['preset']}: {r['quantity']}" for r in shown], fontsize=8)
+    ax.set_yticklabels([f"{r['preset']}: {QUANTITY_LABELS[r['quantity']]}" for r in shown],
+                       fontsize=8)
     ax.set_ylim(len(shown) - 0.5, -0.5)   # the table's order, top down
     ax.set_xlim(-0.5, 1.5)
     ax.set_xlabel("position in the literature band (0 = low end, 1 = high end)")
@@ -301,11 +314,13 @@ def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
              "| --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         if r["quantity"] == "run":   # the preset did not run through: no value, no band
-            lines.append(f"| {r['preset']} | run | - | - | **FAIL** | {r['source']} |")
+            lines.append(f"| {r['preset']} | {QUANTITY_LABELS['run']} | - | - | **FAIL** | "
+                         f"{r['source']} |")
             continue
         band = "-" if np.isnan(r["lo"]) else f"{r['lo']:g}-{r['hi']:g} {r['unit']}"
         res = "-" if np.isnan(r["lo"]) else ("pass" if r["pass"] else "**FAIL**")
-        lines.append(f"| {r['preset']} | {r['quantity']} | {r['simulated']:.3g} | {band} | "
+        lines.append(f"| {r['preset']} | {QUANTITY_LABELS[r['quantity']]} | "
+                     f"{r['simulated']:.3g} | {band} | "
                      f"{res} | {r['source']} |")
     notes = dict.fromkeys((r["preset"], r["note"]) for r in rows if r.get("note"))
     if notes:

@@ -447,7 +447,7 @@ def test_validate_runs_on_the_mesh_given(tmp_path, small_mesh):
     mesh = DiaphragmMesh.load(small_mesh)
     md = (tmp_path / "v" / "validation.md").read_text()
     assert f"Mesh: {mesh.name} ({mesh.n_vertices} vertices)." in md
-    assert "| quiet_breathing | excursion_cm |" in md
+    assert "| quiet_breathing | dome excursion, mean of both sides |" in md
     # the folder now holds a validation: another is refused before it runs, unless
     # --overwrite (here with a preset of its own)
     r = cli("validate", "--arch", "cpu", "--mesh", small_mesh, "--presets", "deep_breathing",
@@ -460,7 +460,8 @@ def test_validate_runs_on_the_mesh_given(tmp_path, small_mesh):
             "--breaths", 1, "--out", tmp_path / "v", "--overwrite")
     assert r.returncode in (0, 1) and "Traceback" not in r.stderr, r.stderr
     md = (tmp_path / "v" / "validation.md").read_text()
-    assert "| deep_breathing | excursion_cm |" in md and "quiet_breathing" not in md
+    assert "| deep_breathing | dome excursion, mean of both sides |" in md
+    assert "quiet_breathing" not in md
     r = cli("validate", "--mesh", tmp_path / "nope.ply", "--out", tmp_path / "w")
     assert r.returncode == 2 and "no such file" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "w").exists()

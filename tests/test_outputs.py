@@ -595,6 +595,6 @@ def test_ctrl_c_during_validate_writes_the_presets_finished(tmp_path, small_mesh
     assert "interrupted after 1 of 2 presets" in err, err
     md = (out / "validation.md").read_text()
     assert "Partial: interrupted after 1 of 2 presets" in md and "Not run: deep_breathing" in md
-    assert "| quiet_breathing | excursion_cm |" in md
+    assert "| quiet_breathing | dome excursion, mean of both sides |" in md
     rows = list(csv.DictReader(open(out / "validation.csv")))
     assert {row["preset"] for row in rows} == {"quiet_breathing"}

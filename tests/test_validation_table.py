@@ -13,7 +13,7 @@ ROWS = [
     {"preset": "unstable.yaml", "quantity": "run", "simulated": NAN, "lo": 0.0, "hi": 0.0,
      "unit": "", "pass": False, "source": "not run, unstable time step: solver.dt <= 0.004"},
     {"preset": "spontaneous", "quantity": "diaphragm_share", "simulated": 0.6, "lo": 0.5,
-     "hi": 0.9, "unit": "", "pass": True, "source": "review"},
+     "hi": 0.9, "unit": "of VT", "pass": True, "source": "review"},
     {"preset": "cmv", "quantity": "excursion_cm", "simulated": 1.6, "lo": NAN, "hi": NAN,
      "unit": "cm", "pass": None, "source": "no literature band for this preset"},
 ]
@@ -26,11 +26,13 @@ def test_the_band_plot_labels_values_and_does_not_place_a_preset_that_did_not_ru
     try:
         ax = fig.axes[0]
         labels = [t.get_text() for t in ax.get_yticklabels()]
-        assert labels == ["quiet_breathing: excursion_cm", "unstable.yaml: run",
-                          "spontaneous: diaphragm_share"], "the table's order, unbanded out"
+        assert labels == ["quiet_breathing: dome excursion, mean of both sides",
+                          "unstable.yaml: run",
+                          "spontaneous: diaphragm's share of the tidal volume"], \
+            "the table's order, unbanded out, what each is rather than its CSV name"
         assert ax.get_ylim()[0] > ax.get_ylim()[1], "the first row is not on top"
         texts = [t.get_text() for t in ax.texts]
-        assert "3.4 (band 1-2.9 cm)" in texts and "0.6 (band 0.5-0.9)" in texts, texts
+        assert "3.4 (band 1-2.9 cm)" in texts and "0.6 (band 0.5-0.9 of VT)" in texts, texts
         assert "did not run through" in texts
         points = [line.get_ydata()[0] for line in ax.lines]
         assert sorted(points) == [0, 2], "a point was drawn for the preset that did not run"
