@@ -12,6 +12,7 @@ breathing:
   sternal_up: 4.0
 solver:
   # a 6 cm descent stretches the short anterior muscle next to the sternum to a strain
-  # of 3.9 on the default mesh and 2.2 on the BodyParts3D 6k one (the thesis's buckling
-  # artefact, section 10.1): raise the runaway limit so only a real blow-up stops the run
+  # of 3.9 on the default mesh and 2.2 on the BodyParts3D 6k one: the passive wall is
+  # pulled down while rib 7 lifts the rim (README, "Known limits"). The default limit,
+  # 4, is 3% above that: raise it so only a real blow-up stops the run
   max_strain: 6.0
