@@ -48,7 +48,8 @@ Regions (both sheets carry the labels of their (theta, s) position)
   outward normal points cranially by at least ``LOAD_MIN_NORMAL_Z`` (within about 70
   degrees of horizontal): the part under the lungs, not the zone of apposition.
 * muscle: everything else, including gaps of at least ``max(GAP_EDGES*h, GAP_MIN_MM)``
-  along the rim between attachment groups and between the rim band and the tendon.
+  along the rim between attachment groups, and the rings between the rim band and the
+  tendon, which stops at ``TENDON_MAX_S`` (next to the sternum that leaves about 11 mm).
 """
 from __future__ import annotations
 
