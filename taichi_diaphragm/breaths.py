@@ -117,16 +117,26 @@ def ventilation_figures(ventilation, lung_volume_ml, displaced_ml, airway_cmh2o)
     given): tidal volume (mL, and mL/kg of predicted body weight ``pbw_kg``) and the
     diaphragm's share of it; with a ventilator (:data:`VENTILATOR_MODES`) PEEP, plateau
     and peak airway pressure (cmH2O), with CPAP its pressure as ``peep_cmH2O``; a
-    patient breathing on their own has none of these."""
+    patient breathing on their own has none of these. ``notes``: what makes a figure
+    read oddly (a plateau above the peak, where the patient's effort added volume)."""
     vt = float(np.ptp(lung_volume_ml))
     pbw = predicted_body_weight(ventilation.height, ventilation.sex)
     out = {"tidal_volume_mL": vt, "pbw_kg": pbw, "tidal_volume_mL_per_kg": vt / pbw,
            "diaphragm_share": diaphragm_share(float(np.ptp(displaced_ml)), vt)}
     if ventilation.mode in VENTILATOR_MODES or ventilation.mode == "cpap":
         out["peep_cmH2O"] = ventilation.peep
+    out["notes"] = []
     if ventilation.mode in VENTILATOR_MODES:
         out["plateau_cmH2O"] = plateau_pressure(ventilation, vt)
         out["peak_airway_cmH2O"] = float(np.max(airway_cmh2o))
+        if out["plateau_cmH2O"] > out["peak_airway_cmH2O"]:
+            # Paw + Pmus = PEEP + V/C + R V': with the patient's muscles pulling, the
+            # lung fills past what the airway pressure alone holds it at
+            out["notes"].append(
+                f"the plateau ({out['plateau_cmH2O']:.1f} cmH2O, PEEP + VT/C: what an "
+                "end-inspiratory hold reads once the muscles relax) is above the peak "
+                f"airway pressure ({out['peak_airway_cmH2O']:.1f}): the patient's own "
+                "effort inflated the lung beyond what the ventilator's pressure gives")
     return out
 
 
@@ -177,7 +187,7 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
     ``breath`` = its number), or over the whole run when it is shorter than a breath
     (``breath`` = 0); the breath force as a pressure, and the loaded area;
     ``notes``: :func:`breath_notes`; with the lung model, ``ventilation``:
-    :func:`ventilation_figures` over the same frames."""
+    :func:`ventilation_figures` over the same frames, whose notes join ``notes``."""
     if not rows:
         return {}
     t = np.array([r["time_s"] for r in rows])
@@ -197,4 +207,5 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
         out["ventilation"] = ventilation_figures(
             params.ventilation, np.array([r["lung_volume_mL"] for r in rows])[sel], volume,
             np.array([r["airway_pressure_cmH2O"] for r in rows])[sel])
+        out["notes"] += out["ventilation"]["notes"]
     return out

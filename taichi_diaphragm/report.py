@@ -72,13 +72,20 @@ def run_status(status: dict | None) -> str:
             + (f", {float(wall):.1f} s wall time" if isinstance(wall, (int, float)) else ""))
 
 
-def clinical_rows(params, m: dict[str, np.ndarray], sel: np.ndarray) -> list[tuple[str, str]]:
-    """(label, value) rows of :func:`~taichi_diaphragm.breaths.ventilation_figures` over
-    the frames ``sel``; none without the lung model."""
+def clinical_figures(params, m: dict[str, np.ndarray], sel: np.ndarray) -> dict | None:
+    """:func:`~taichi_diaphragm.breaths.ventilation_figures` over the frames ``sel`` of
+    the series ``m``; None without the lung model."""
     if params.ventilation.mode == "none":
+        return None
+    return ventilation_figures(params.ventilation, m["lung_volume_mL"][sel],
+                               m["displaced_volume_mL"][sel], m["airway_pressure_cmH2O"][sel])
+
+
+def clinical_rows(params, f: dict | None) -> list[tuple[str, str]]:
+    """(label, value) rows of the figures ``f`` (:func:`clinical_figures`); none
+    without the lung model."""
+    if f is None:
         return []
-    f = ventilation_figures(params.ventilation, m["lung_volume_mL"][sel],
-                            m["displaced_volume_mL"][sel], m["airway_pressure_cmH2O"][sel])
     rows = [("tidal volume", f"{f['tidal_volume_mL']:.0f} mL ({f['tidal_volume_mL_per_kg']:.1f} "
                              f"mL/kg PBW, {f['pbw_kg']:.1f} kg)"),
             ("diaphragm share of VT", f"{f['diaphragm_share']:.0%}")]
@@ -311,14 +318,15 @@ def make_report(run_dir: str | os.PathLike) -> Path:
               f"| right dome excursion | {rng('dome_right_dz_mm'):.1f} mm |",
               f"| left dome excursion | {rng('dome_left_dz_mm'):.1f} mm |",
               f"| displaced volume (peak to trough) | {rng('displaced_volume_mL'):.0f} mL |"]
-    lines += [f"| {label} | {value} |" for label, value in clinical_rows(params, m, sel)]
+    figures = clinical_figures(params, m, sel)
+    lines += [f"| {label} | {value} |" for label, value in clinical_rows(params, figures)]
     lines += [f"| costal margin, lateral diameter change (range) | "
               f"{rng('costal_lateral_diameter_change_mm'):.1f} mm |",
               f"| costal margin, antero-posterior diameter change (range) | "
               f"{rng('costal_ap_diameter_change_mm'):.1f} mm |",
               f"| largest muscle strain | {m['max_strain_muscle'][sel].max():.2f} |",
               f"| largest tendon strain | {m['max_strain_tendon'][sel].max():.2f} |", ""]
-    for said in breath_notes(m["step"], n_breath, params):
+    for said in breath_notes(m["step"], n_breath, params) + (figures or {}).get("notes", []):
         lines += [f"> **Note:** {said}.", ""]
     if breaths:
         cols = [("right (mm)", "dome_right_dz_mm_range", ".1f"),

@@ -138,6 +138,24 @@ def test_airway_pressures_only_where_a_ventilator_sets_them(preset, pressures):
         assert f["peak_airway_cmH2O"] == 12.0
 
 
+def test_a_plateau_above_the_peak_is_explained():
+    """pressure_support printed 'plateau 11.3, peak airway 10.0 cmH2O', which reads as
+    impossible: PEEP + VT/C holds the volume the patient's own effort added. That is
+    said where it happens, and only there."""
+    from taichi_diaphragm.breaths import plateau_pressure, ventilation_figures
+
+    v = load_preset("pressure_support").ventilation
+    volume = np.array([0.0, 500.0, 20.0])
+    plateau = plateau_pressure(v, 500.0)
+    for peak, said in ((plateau - 1.0, True), (plateau + 1.0, False)):
+        f = ventilation_figures(v, volume, volume / 2, np.array([v.peep, peak, v.peep]))
+        assert bool(f["notes"]) == said, (peak, f["notes"])
+        if said:
+            assert f"the plateau ({plateau:.1f} cmH2O" in f["notes"][0]
+            assert f"peak airway pressure ({peak:.1f})" in f["notes"][0]
+            assert "the patient's own effort" in f["notes"][0]
+
+
 def test_frames_too_far_apart_for_the_ranges_are_said(tmp_path, small_mesh, vc_run):
     """At 8 frames a breath the ranges miss the peaks between frames (quiet breathing:
     about 15 mm of excursion for 17): run and report.md say so, and what to give."""
