@@ -24,10 +24,25 @@ def _fail(msg: str, code: int = EXIT_BAD_INPUT) -> int:
 def cmd_presets(args) -> int:
     """A line a preset: its name first (for scripts), the driver (the breathing mode
     and force, or the lung model's ventilation mode and settings), the period, and
-    its description."""
-    from .config import PresetError, list_presets, load_preset
+    its description. With a preset (name or file): each of its parameters, the key
+    that a preset file and ``--set`` take, its value, what is allowed and what it is."""
+    from .config import PresetError, list_presets, load_preset, parameter_rows
     from .report import ventilator_settings
 
+    if args.preset:
+        try:
+            p = load_preset(args.preset)
+        except PresetError as exc:
+            return _fail(str(exc))
+        import textwrap
+
+        print(f"{p.name}: {p.description}")
+        for key, value, allowed, doc in parameter_rows(p):
+            if key not in ("name", "description"):
+                print(f"\n{key} = {value}   ({allowed})")
+                print(textwrap.fill(doc, 88, initial_indent="    ",
+                                    subsequent_indent="    "))
+        return 0
     for name in list_presets():
         try:
             p = load_preset(name)
@@ -430,7 +445,11 @@ def build_parser() -> argparse.ArgumentParser:
                                  description="Real-time mass-spring diaphragm simulator, with XPBD "
                                              "(default) or the thesis's CDM constraints")
     sub = ap.add_subparsers(dest="command", required=True)
-    sub.add_parser("presets", help="list the presets").set_defaults(func=cmd_presets)
+    pr = sub.add_parser("presets", help="list the presets, or one preset's parameters")
+    pr.add_argument("preset", nargs="?", metavar="NAME|FILE",
+                    help="show every parameter of this preset: its key (for a preset file "
+                         "and --set), value, allowed range and meaning")
+    pr.set_defaults(func=cmd_presets)
     r = sub.add_parser("run", help="run a preset headless, writing frames and numbers")
     r.add_argument("--preset", default="quiet_breathing", metavar="NAME|FILE",
                    help="preset name or YAML file (default quiet_breathing)")

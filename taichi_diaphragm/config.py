@@ -614,3 +614,28 @@ def differences(params: Params, reference: Params) -> list[tuple[str, object, ob
     theirs = dict(flat(to_dict(reference)))
     return [(k, v, theirs[k]) for k, v in flat(to_dict(params))
             if k not in ("name", "description") and v != theirs[k]]
+
+
+def parameter_rows(params: Params) -> list[tuple[str, str, str, str]]:
+    """(dotted key, value with its unit, what is allowed, what it is) of every
+    parameter of ``params``, in the order of a preset file: the keys ``--set`` and a
+    preset file take, from the fields' metadata."""
+    def rows(obj, prefix):
+        hints = typing.get_type_hints(type(obj))
+        for f in dataclasses.fields(obj):
+            value, meta, key = getattr(obj, f.name), f.metadata, f"{prefix}{f.name}"
+            if dataclasses.is_dataclass(value):
+                yield from rows(value, f"{key}.")
+                continue
+            unit = f" {meta['unit']}" if meta.get("unit") else ""
+            if meta.get("choices"):
+                allowed = " | ".join(meta["choices"])
+            elif meta.get("lo") is not None:
+                allowed = (f"{'>' if meta.get('lo_open') else '>='} {meta['lo']:g}, "
+                           f"<= {meta['hi']:g}{unit}")
+            else:
+                allowed = _type_name(hints[f.name])
+            shown = str(value).lower() if isinstance(value, bool) else str(value)
+            yield key, f"{shown}{unit}", allowed, meta.get("doc", "")
+
+    return list(rows(params, ""))

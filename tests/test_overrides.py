@@ -91,3 +91,26 @@ def test_run_with_a_wrong_set_writes_nothing(tmp_path):
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "--set: breathing.breath_force: 6000.0 is out of range" in r.stderr
     assert not out.exists()
+
+
+def test_presets_name_lists_every_parameter_as_set_takes_it():
+    """`presets NAME` shows each parameter's key, value, range and meaning; every key
+    shown, given its shown value through --set, gives the preset back unchanged."""
+    from taichi_diaphragm.config import parameter_rows
+
+    r = cli("presets", "deep_breathing")
+    assert r.returncode == 0, r.stderr
+    assert "\nbreathing.breath_force = 120.0 N   (>= 0, <= 600 N)\n" in r.stdout
+    assert "\nsolver.through_thickness = true   (true or false)\n" in r.stdout
+    assert "\nsolver.integrator = verlet   (verlet | symplectic_euler | explicit_euler)\n" \
+        in r.stdout
+    p = load_preset("deep_breathing")
+    rows = [row for row in parameter_rows(p) if row[0] not in ("name", "description")]
+    assert all(f"\n{key} = " in r.stdout and doc for key, _, _, doc in rows)
+    sets = []
+    for key, value, _, _ in rows:
+        unit = value.split(" ", 1)[1] if " " in value else ""
+        sets.append(f"{key}={value[: len(value) - len(unit)].strip()}")
+    assert apply_overrides(p, sets)[0] == p
+    bad = cli("presets", "deep_breathin")
+    assert bad.returncode == 2 and "did you mean deep_breathing?" in bad.stderr
