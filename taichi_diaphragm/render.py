@@ -278,6 +278,12 @@ def scale_legend(top: float, unit: str = "", steps: int = 6,
             for k, (v, c) in enumerate(zip(values, colours))]
 
 
+#: ImGui's default style, which GGUI keeps (ProggyClean, 13 px): the caption box is sized
+#: from it. A character's advance; a text line and the spacing under it; the window's
+#: padding; the title bar (the font and a frame padding of 3 above and below it)
+_CHAR_PX, _LINE_PX, _SPACING_PX, _PAD_PX, _TITLE_PX = 7, 13 + 4, 4, 8, 13 + 2 * 3
+_SLACK_PX = 2  #: beyond the content, so that rounding never brings a scroll bar
+
 #: relative luminance of the caption panel, ImGui's window background (0.06 grey) over
 #: the frame; and the least that legend text is given on it, which is a contrast of
 #: (0.2 + 0.05) / (0.005 + 0.05) = 4.55, over WCAG's minimum of 4.5 for text
@@ -766,16 +772,24 @@ class Renderer:
         self.canvas.scene(scene)
 
     def _draw_caption(self, text: str, legend=()) -> None:
+        """The caption box: ``text``'s lines, then the legend's, each in its colour, in a
+        box that fits them in this frame, in the top-left corner.
+
+        Taichi 1.7.4's ``gui.sub_window`` places and sizes an ImGui window only the
+        first time its id is drawn, and always with a title bar (a "collapse" triangle
+        on a blue bar): so the id here carries the box's size, which makes a box of
+        another size another window, and the box is placed with its title bar just
+        above the image's top edge, out of the frame."""
         gui = self.window.get_gui()
-        lines = (text.split("\n") if text else []) + [f"# {label}" for label, _ in legend]
-        width = min(0.98, (max(len(s) for s in lines) * 8 + 20) / self.res[0])
-        height = min(0.95, (len(lines) * 17 + 38) / self.res[1])
-        # "###" keeps the imgui window id constant while the title text changes
-        with gui.sub_window("###caption", 0.01, 0.01, width, height) as w:
-            if text:
-                w.text(text)
-            for label, colour in legend:
-                w.text(f"# {label}", color=legible_on_panel(colour))
+        lines = [(line, None) for line in text.split("\n")] if text else []
+        lines += [(f"# {label}", legible_on_panel(colour)) for label, colour in legend]
+        width = max(len(s) for s, _ in lines) * _CHAR_PX + 2 * _PAD_PX + _SLACK_PX
+        height = _TITLE_PX + len(lines) * _LINE_PX - _SPACING_PX + 2 * _PAD_PX + _SLACK_PX
+        width, height = min(width, self.res[0]), min(height, self.res[1] + _TITLE_PX)
+        with gui.sub_window(f"###caption {width}x{height}", 0.0, -_TITLE_PX / self.res[1],
+                            width / self.res[0], height / self.res[1]) as w:
+            for line, colour in lines:
+                w.text(line, color=colour)
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the last rendered image as PNG, atomically. Returns the path."""

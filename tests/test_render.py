@@ -284,3 +284,43 @@ def test_context_mesh_drawn(renderer):
         r.set_context_meshes(None)
         r.frame_context = False
     assert (np.abs(with_ctx - without).max(axis=2) > 30).sum() > 100
+
+
+def _caption_box(img: np.ndarray):
+    """(bottom row, right column, text line bands, text's right column) of the caption
+    box in the top-left corner, from the pixels: the box is ImGui's nearly black panel
+    (over the frame: every channel <= 32), read down column 3 (left of the text), and
+    from there along row 3 (in its top padding; its bottom-right corner may hold a
+    resize grip); a band is a run of rows with white text pixels in them."""
+    panel = img.astype(int).max(axis=2) <= 32
+    bottom = int(np.argmin(panel[:, 3])) if not panel[:, 3].all() else img.shape[0]
+    row = panel[3, 3:]
+    right = 3 + int(np.argmin(row)) if not row.all() else img.shape[1]
+    text = img[:bottom, 4:right].min(axis=2) >= 200
+    text_rows = text.any(axis=1)
+    starts = np.flatnonzero(text_rows & ~np.r_[False, text_rows[:-1]])
+    ends = np.flatnonzero(text_rows & ~np.r_[text_rows[1:], False])
+    text_right = 4 + int(np.flatnonzero(text.any(axis=0)).max()) if text.any() else 0
+    return bottom, right, list(zip(starts.tolist(), ends.tolist())), text_right
+
+
+def test_caption_box_fits_its_lines_every_frame_and_has_no_title_bar(renderer):
+    """Taichi's sub_window sizes an ImGui window only the first time its id is drawn,
+    so a caption that grew was clipped behind a scroll bar in the first one's box; and
+    the box's title bar (a blue bar with a collapse triangle) was in every frame. Now
+    the box grows and shrinks with its lines, from the image's top edge."""
+    r, v, f, reg = renderer
+    col = RD.colour_by_region(reg)
+    short = "\n".join(f"line {k}" for k in range(2))
+    long = "\n".join(f"line {k} of the longer caption" for k in range(8))
+    boxes = [_caption_box(r.render(v, col, view="anterior", caption=c))
+             for c in (short, long, short)]
+    img = r.image
+    for (bottom, right, bands, text_right), n in zip(boxes, (2, 8, 2)):
+        assert len(bands) == n, (n, bands)
+        assert bands[0][0] < 19, "the box does not begin at the image's top edge"
+        assert bottom - bands[-1][1] >= 6 and right - text_right >= 6, boxes
+    (b2, r2, _, _), (b8, _, _, _), (b2_again, r2_again, _, _) = boxes
+    assert b8 > b2 + 6 * 17 - 2 and (b2_again, r2_again) == (b2, r2)
+    blue = (img[..., 2].astype(int) - img[..., 0] > 50) & (img[..., 2] > 90)
+    assert not blue[:b2, :r2].any(), "the title bar is in the frame"
