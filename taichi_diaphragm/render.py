@@ -316,14 +316,16 @@ def legible_on_panel(rgb, min_luminance: float = MIN_TEXT_LUMINANCE):
 
 def legend_for_regions(region_ids: np.ndarray | None = None, join_ribs: bool = False
                        ) -> list[tuple[str, tuple[float, float, float]]]:
-    """(name, rgb) for every region, or only those present in ``region_ids``;
-    ``join_ribs``: one line a side for its costal regions ("costal_R7-R12, light to
+    """(label, rgb) for every region, or only those present in ``region_ids``; a label
+    is the region's name in words ("central tendon" for ``central_tendon``);
+    ``join_ribs``: one line a side for its costal regions ("costal R7-R12, light to
     dark", in the middle rib's colour), for a legend that must be short."""
     present = None if region_ids is None else set(np.unique(np.asarray(region_ids)).tolist())
     shown = [i for i in range(len(R.REGION_NAMES)) if present is None or i in present]
     out, joined = [], set()
     for i in shown:
-        name, colour = R.REGION_NAMES[i], tuple(float(c) for c in R.REGION_COLOURS[i])
+        name = R.REGION_NAMES[i].replace("_", " ")
+        colour = tuple(float(c) for c in R.REGION_COLOURS[i])
         if join_ribs and i in R.COSTAL_IDS:
             side = R.costal_side_rib(i)[0]
             if side in joined:
@@ -332,7 +334,7 @@ def legend_for_regions(region_ids: np.ndarray | None = None, join_ribs: bool = F
             joined.add(side)
             if len(ribs) > 1:
                 first, last = (R.costal_side_rib(r)[1] for r in (ribs[0], ribs[-1]))
-                name = f"costal_{side}{first}-{side}{last}, light to dark"
+                name = f"costal {side}{first}-{side}{last}, light to dark"
                 colour = tuple(float(c) for c in R.REGION_COLOURS[ribs[len(ribs) // 2]])
         out.append((name, colour))
     return out

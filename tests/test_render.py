@@ -178,9 +178,10 @@ def test_colour_by_region_and_legend():
     c = RD.colour_by_region(ids)
     np.testing.assert_allclose(c[:3], R.REGION_COLOURS[ids[:3]])
     assert c[3].tolist() == [0.5, 0.5, 0.5]
-    legend = RD.legend_for_regions()
-    assert [n for n, _ in legend] == list(R.REGION_NAMES)
-    assert [n for n, _ in RD.legend_for_regions(ids[:2])] == ["muscle", "central_tendon"]
+    legend = RD.legend_for_regions()  # the names in words: a space for each "_"
+    assert [n for n, _ in legend] == [n.replace("_", " ") for n in R.REGION_NAMES]
+    assert [n for n, _ in RD.legend_for_regions(ids[:2])] == ["muscle", "central tendon"]
+    assert legend[R.costal_region("R", 7)][0] == "costal R7"
 
 
 def test_short_legends_for_frames():
@@ -190,8 +191,8 @@ def test_short_legends_for_frames():
     ids = np.array([R.MUSCLE, R.STERNAL] + [R.costal_region("R", r) for r in (7, 8, 9)]
                    + [R.costal_region("L", 11)])
     joined = RD.legend_for_regions(ids, join_ribs=True)
-    assert [n for n, _ in joined] == ["muscle", "sternal", "costal_R7-R9, light to dark",
-                                      "costal_L11"]
+    assert [n for n, _ in joined] == ["muscle", "sternal", "costal R7-R9, light to dark",
+                                      "costal L11"]
     np.testing.assert_allclose(joined[2][1], R.REGION_COLOURS[R.costal_region("R", 8)])
     assert len(RD.legend_for_regions(ids)) == len(ids)
     scale = RD.scale_legend(20.0, " mm", steps=5)
