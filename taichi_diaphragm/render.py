@@ -40,7 +40,9 @@ __all__ = [
     "colour_by_region",
     "colour_by_scalar",
     "legend_for_regions",
+    "orientation_lines",
     "scale_legend",
+    "view_caption",
     "write_png",
 ]
 
@@ -415,6 +417,60 @@ def _view_basis(view) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return d, right, up2
 
 
+#: the patient's sides along the axes of the frame, (+, -): X, Y, Z
+_SIDES = (("left", "right"), ("back", "front"), ("head", "feet"))
+#: along each axis, the side an image's orientation is told by: right, front, head
+_TOLD_BY = (-1, -1, 1)
+#: a component of the view direction at least this large is named (about 17 degrees)
+_NAMED_COMPONENT = 0.3
+
+
+def _side(axis: int, sign: int) -> str:
+    """The patient's side along ``axis`` that way ("patient's right" for -X)."""
+    word = _SIDES[axis][0 if sign > 0 else 1]
+    return f"patient's {word}" if axis == 0 else word
+
+
+def _mostly_along(v) -> tuple[int, int]:
+    """(axis, sign) of the frame's axis that ``v`` lies mostly along."""
+    v = np.asarray(v, dtype=float)
+    axis = int(np.argmax(np.abs(v)))
+    return axis, (1 if v[axis] > 0 else -1)
+
+
+def orientation_lines(d, right, up) -> tuple[str, str]:
+    """Where a camera looks from and how its image lies, in the patient's words, from
+    the camera's basis (unit vectors in the BodyParts3D frame: ``d`` from the target
+    towards the camera, ``right`` and ``up`` along the image): ("from the patient's
+    front-left and above", "patient's right on the left of the image"). The second
+    line names the side that the image's horizontal lies mostly along (the patient's
+    right, or the front in a side view), and adds what is at the top where that is not
+    the head ("front at the top" seen from above)."""
+    d = np.asarray(d, dtype=float)
+    around = [_SIDES[axis][0 if d[axis] > 0 else 1] for axis in (1, 0)
+              if abs(d[axis]) >= _NAMED_COMPONENT]
+    above = ("above" if d[2] > 0 else "below") if abs(d[2]) >= _NAMED_COMPONENT else ""
+    looks = (f"from the patient's {'-'.join(around)}{' and ' + above if above else ''}"
+             if around else f"from {above}")
+    axis, sign = _mostly_along(right)
+    told = _TOLD_BY[axis]
+    lies = (f"{_side(axis, told)} on the {'right' if sign == told else 'left'} "
+            f"of the image")
+    axis, sign = _mostly_along(up)
+    if (axis, sign) != (2, 1):
+        lies += f", {_side(axis, sign)} at the top"
+    return looks, lies
+
+
+def view_caption(view) -> str:
+    """Two lines that say what a frame of ``view`` (a name from :data:`VIEWS`, or a
+    direction) shows: "oblique view, from the patient's front-left and above" and where
+    the patient's right lies (:func:`orientation_lines` of the view's camera basis)."""
+    looks, lies = orientation_lines(*_view_basis(view))
+    name = f"{view} view" if isinstance(view, str) else "view"
+    return f"{name}, {looks}\n{lies}"
+
+
 def _fit_camera(points: np.ndarray, view, aspect: float, fill: float):
     """Camera (position, target, up, right) so that ``points`` fill ``fill`` of the frame."""
     d, right, up = _view_basis(view)
@@ -672,9 +728,12 @@ class Renderer:
             colours: (N, 3) RGB in 0..1 (e.g. :func:`colour_by_region`); None: muscle colour.
             view: a name from :data:`VIEWS` or a direction (3,) from the mesh towards the
                 camera.  Ignored while the camera is locked.
-            caption: optional text drawn in the top-left corner.
+            caption: optional text drawn in the top-left corner, after two lines
+                that say the view and where the patient's right is
+                (:func:`view_caption`).
             legend: (label, rgb) lines drawn under the caption, each in its colour
-                after a swatch (:func:`legend_for_regions`, :func:`scale_legend`).
+                after a swatch (:func:`legend_for_regions`, :func:`scale_legend`);
+                a legend alone gets the view's lines too.
         """
         if not self._warm:
             # a fresh GGUI window can hand back an incomplete first image: draw one
@@ -685,7 +744,9 @@ class Renderer:
                 self.window.get_image_buffer_as_numpy()
         self.draw(positions_mm, colours, view)
         if caption or legend:
-            self._draw_caption(str(caption or ""), legend)
+            shown = self._locked[3] if self._locked is not None else view
+            self._draw_caption("\n".join(filter(None, (view_caption(shown), caption))),
+                               legend)
         with imgui_settings_aside():
             buf = self.window.get_image_buffer_as_numpy()  # (W, H, 4), row 0 = bottom
         if (caption or legend) and not self._gui_warm:

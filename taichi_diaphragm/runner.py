@@ -342,8 +342,9 @@ def record(sim, breaths: float, frames_per_breath: int = 40) -> list[dict]:
 
 def frame_caption(params: Params, m: dict, colour: str) -> str:
     """The text in a saved frame's corner: the preset and the time, the breath's phase,
-    the domes' cranio-caudal displacement from rest, and what the colours show (their
-    legend follows it, :meth:`~taichi_diaphragm.render.Renderer.render`)."""
+    the domes' cranio-caudal displacement from rest, and what the colours show. The
+    renderer puts the view and where the patient's right lies above it, and the
+    colours' legend under it (:meth:`~taichi_diaphragm.render.Renderer.render`)."""
     shown = ("distance from the rest position" if colour == "displacement"
              else "regions")
     return (f"{params.name}   t = {m['time_s']:.2f} s, phase {m['phase']:.2f} of "

@@ -318,10 +318,47 @@ def test_caption_box_fits_its_lines_every_frame_and_has_no_title_bar(renderer):
              for c in (short, long, short)]
     img = r.image
     for (bottom, right, bands, text_right), n in zip(boxes, (2, 8, 2)):
-        assert len(bands) == n, (n, bands)
+        assert len(bands) == 2 + n, (n, bands)  # the view's two lines, then the caption
         assert bands[0][0] < 19, "the box does not begin at the image's top edge"
         assert bottom - bands[-1][1] >= 6 and right - text_right >= 6, boxes
     (b2, r2, _, _), (b8, _, _, _), (b2_again, r2_again, _, _) = boxes
     assert b8 > b2 + 6 * 17 - 2 and (b2_again, r2_again) == (b2, r2)
     blue = (img[..., 2].astype(int) - img[..., 0] > 50) & (img[..., 2] > 90)
     assert not blue[:b2, :r2].any(), "the title bar is in the frame"
+
+
+def test_each_view_caption_says_where_the_patients_right_lies_as_the_pixels_do(renderer):
+    """A frame says its view and which side of the image the patient's right (in a side
+    view: the front; seen from above or below, also what is at the top) is on; the
+    words are worked out from the camera, and here checked against the image, the
+    side they name drawn red and the other blue."""
+    import re
+
+    r, v, f, reg = renderer
+    assert RD.view_caption("oblique").splitlines() == [
+        "oblique view, from the patient's front-left and above",  # VIEWS: (+X, -Y, +Z)
+        "patient's right on the left of the image"]
+    r.show_attachments = False
+    try:
+        for view in RD.VIEWS:
+            first, second = RD.view_caption(view).splitlines()
+            assert first.startswith(f"{view} view, from "), first
+            said = re.fullmatch(r"(patient's right|front) on the (left|right) of the image"
+                                r"(?:, (front) at the top)?", second)
+            assert said, second
+            checks = [(0 if said[1] == "patient's right" else 1, 1, said[2] == "left")]
+            if said[3]:
+                checks.append((1, 0, True))  # (axis: -X or -Y, image axis, first half)
+            for axis, image_axis, first_half in checks:
+                named = v[:, axis] < v[:, axis].mean()  # the patient's right is -X, front -Y
+                col = np.where(named[:, None], [[1.0, 0.2, 0.1]], [[0.1, 0.3, 1.0]])
+                img = r.render(v, col.astype(np.float32), view=view).astype(float)
+                n = img.shape[image_axis] // 2
+                half = img[:, :n] if image_axis == 1 else img[:n]
+                other = img[:, n:] if image_axis == 1 else img[n:]
+                if not first_half:
+                    half, other = other, half
+                assert half[..., 0].mean() > half[..., 2].mean(), (view, second)
+                assert other[..., 2].mean() > other[..., 0].mean(), (view, second)
+    finally:
+        r.show_attachments = True
