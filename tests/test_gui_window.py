@@ -799,3 +799,27 @@ def test_the_legend_sets_the_top_of_the_displacement_scale(display, tmp_path):
 
     a, b = yellow(read_png(low)), yellow(read_png(high))
     assert a > 20000 and b < a / 20, (a, b)
+
+
+def test_the_message_is_red_for_a_refusal_only(display, tmp_path):
+    """The Readouts' message was always red, the colour README keeps for refusals and
+    divergence (and the right dome's): "screenshot ... saved" looked like a failure.
+    A refused dt is said in ERROR_COLOUR, the next screenshot's note in NOTE_COLOUR."""
+    from taichi_diaphragm.gui.app import ERROR_COLOUR, NOTE_COLOUR, READOUTS_PANEL
+
+    script = write_script(tmp_path / "say.yaml", [
+        {"frame": 2, "set": {"solver.dt": 0.05}},  # above the stability bound: refused
+        {"frame": 4, "screenshot": "refused.png"},
+        {"frame": 6, "screenshot": "noted.png", "quit": True}])
+    code, _, err = finish(start_gui(tmp_path, display, "--script", script), tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    x0 = int(READOUTS_PANEL[0] * W) + WINDOW_PAD
+    first_line = slice(TITLE_H + WINDOW_PAD, TITLE_H + WINDOW_PAD + FONT)
+
+    def pixels_of(img, rgb):
+        row = img[first_line, x0: x0 + int(READOUTS_PANEL[2] * W) - 2 * WINDOW_PAD]
+        return int((np.abs(row - np.array(rgb) * 255).max(axis=-1) <= 25).sum())
+
+    refused, noted = read_png(tmp_path / "refused.png"), read_png(tmp_path / "noted.png")
+    assert pixels_of(refused, ERROR_COLOUR) > 50 and pixels_of(refused, NOTE_COLOUR) == 0
+    assert pixels_of(noted, NOTE_COLOUR) > 50 and pixels_of(noted, ERROR_COLOUR) == 0

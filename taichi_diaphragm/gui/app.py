@@ -47,6 +47,9 @@ READOUT_EVERY = 10        #: frames between full measurements for the readouts
 STEP_KEY = "s"            #: the single-step key (GGUI names a letter key by its letter)
 #: the strip chart's traces, right and left dome; the Readouts' dome lines are in them
 CHART_COLOURS = ((0.9, 0.35, 0.3), (0.35, 0.6, 0.95))
+#: the Readouts' message: a refusal, a failure or a divergence; anything else (a file
+#: saved, a preset loaded, when an edit applies), in a green unlike the domes' lines
+ERROR_COLOUR, NOTE_COLOUR = (1.0, 0.55, 0.4), (0.55, 0.85, 0.55)
 
 
 class NoDisplay(RuntimeError):
@@ -208,7 +211,7 @@ class App:
         self.colour_mode = "region"
         self.colour_top = {mode: top for mode, (top, _, _) in COLOUR_SCALES.items()}
         self.frame = 0
-        self.message = ""
+        self.message, self.message_is_error = "", False
         self.recording: Path | None = None
         self.record_count = 0
         self.preset_names = self.available_presets()
@@ -241,22 +244,27 @@ class App:
         try:
             now = self.sim.set_params(params)
         except UnstableTimeStep as exc:
-            self.message = f"refused: {exc}"
+            self.say(f"refused: {exc}", error=True)
             return False
         except PresetError as exc:
-            self.message = f"refused: {exc}"
+            self.say(f"refused: {exc}", error=True)
             return False
         self.params = params
         if not self.message.startswith("paused:"):  # keep why the simulation stopped
-            self.message = "" if now else "changes apply at the next breath"
+            self.say("" if now else "changes apply at the next breath")
         self.chart.window_s = 3 * params.breathing.period
         return True
+
+    def say(self, text: str, error: bool = False) -> None:
+        """Show ``text`` at the top of the Readouts, in ``ERROR_COLOUR`` if ``error`` (a
+        refusal, a failure, a divergence), else in ``NOTE_COLOUR``."""
+        self.message, self.message_is_error = text, error
 
     def edit(self, path: str, value) -> bool:
         try:
             new = C.with_value(self.params, path, value)
         except PresetError as exc:
-            self.message = f"refused: {exc}"
+            self.say(f"refused: {exc}", error=True)
             return False
         return self.apply(new)
 
@@ -267,7 +275,7 @@ class App:
         try:
             yield
         except (OSError, RuntimeError) as exc:  # GGUI's save_image raises RuntimeError
-            self.message = f"could not save {what}: {exc}"
+            self.say(f"could not save {what}: {exc}", error=True)
             print(f"taichi-diaphragm: {self.message}", file=sys.stderr)
 
     def save_current_preset(self) -> Path | None:
@@ -275,7 +283,7 @@ class App:
         with self.saving(f"the preset {path}"):
             self.save_dir.mkdir(parents=True, exist_ok=True)
             save_preset(self.params, path)
-            self.message = f"saved {path}"
+            self.say(f"saved {path}")
             return path
 
     def available_presets(self) -> list[str]:
@@ -287,12 +295,12 @@ class App:
         try:
             p = load_preset(name_or_file)
         except PresetError as exc:
-            self.message = str(exc)
+            self.say(str(exc), error=True)
             return
         p.breathing.instant_change = True  # a loaded preset applies at once
         if self.apply(p):
             self.loaded = p
-            self.message = f"loaded {name_or_file}"
+            self.say(f"loaded {name_or_file}")
 
     # ---------------------------------------------------------------- input
     def handle_mouse(self) -> None:
@@ -350,10 +358,10 @@ class App:
         try:
             self.sim.set_regions(self.paint.region)
         except (UnstableTimeStep, ValueError) as exc:
-            self.message = f"regions refused: {exc}"
+            self.say(f"regions refused: {exc}", error=True)
             return
         self.region_colours = None
-        self.message = "regions applied"
+        self.say("regions applied")
 
     def save_regions(self) -> Path | None:
         """Write the painted labels back to the bundle it came from (or a new one)."""
@@ -364,7 +372,7 @@ class App:
         with self.saving(f"the regions to {path}"):
             path.parent.mkdir(parents=True, exist_ok=True)
             self.paint.save(self.sim.mesh, path)
-            self.message = f"regions saved to {path}"
+            self.say(f"regions saved to {path}")
             return path
 
     def paint_widgets(self, w) -> None:
@@ -398,7 +406,7 @@ class App:
             self.sim.step(n)
         except SimulationDiverged as exc:
             self.running = False
-            self.message = f"paused: {exc}"
+            self.say(f"paused: {exc}", error=True)
         dt = time.perf_counter() - t0
         self._frame_physics_s += dt
         self._frame_steps += n
@@ -460,7 +468,7 @@ class App:
                 try:
                     self.apply(C.with_period_frames(p, new, self.steps_per_frame))
                 except PresetError as exc:
-                    self.message = f"refused: {exc}"
+                    self.say(f"refused: {exc}", error=True)
                 p = self.params
             w.text(f"  T = {p.breathing.period:.2f} s ({60.0 / p.breathing.period:.1f} /min) = "
                    f"{p.steps_per_breath:.0f} physics steps")
@@ -537,7 +545,7 @@ class App:
         with gui.sub_window("Readouts", *READOUTS_PANEL) as w:
             # first, so that a refusal's fix is seen, however many lines it takes
             for line in textwrap.wrap(self.message, MESSAGE_CHARS):
-                w.text(line, color=(1.0, 0.55, 0.4))
+                w.text(line, color=ERROR_COLOUR if self.message_is_error else NOTE_COLOUR)
             w.text(f"{self._fps:6.1f} frames/s   " + (f"{self._sps:7.0f} physics steps/s"
                                                      if self.running else "   paused"))
             w.text(f"preset {self.params.name}"
@@ -592,12 +600,12 @@ class App:
         with self.saving(f"the screenshot {path}"):
             path.parent.mkdir(parents=True, exist_ok=True)
             self.window.save_image(str(path))
-            self.message = f"screenshot {path}"
+            self.say(f"screenshot saved to {path}")
             return path
 
     def toggle_recording(self) -> None:
         if self.recording:
-            self.message = f"recorded {self.record_count} frames to {self.recording}"
+            self.say(f"recorded {self.record_count} frames to {self.recording}")
             self.recording = None
             return
         folder = self.save_dir / f"recording_{time.strftime('%Y%m%d_%H%M%S')}"
