@@ -801,6 +801,24 @@ def test_the_legend_sets_the_top_of_the_displacement_scale(display, tmp_path):
     assert a > 20000 and b < a / 20, (a, b)
 
 
+def test_a_saved_frame_shows_readouts_measured_on_it(display, tmp_path):
+    """The Readouts are measured every READOUT_EVERY frames while the simulation runs;
+    a screenshot between (as at frames 12 and 13 here) showed numbers up to that many
+    frames old beside the current mesh and chart. A frame that is saved is measured."""
+    from taichi_diaphragm.gui.app import READOUT_EVERY
+
+    assert 12 % READOUT_EVERY and 13 % READOUT_EVERY, "frames the readouts skip"
+    script = write_script(tmp_path / "shots.yaml", [
+        {"frame": 12, "screenshot": "a.png"},
+        {"frame": 13, "screenshot": "b.png", "quit": True}])
+    code, _, err = finish(start_gui(tmp_path, display, "--script", script), tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    assert (tmp_path / "a.png").exists() and (tmp_path / "b.png").exists()
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert dump["metrics"]["step"] == 14 * STEPS_PER_FRAME, dump["metrics"]["step"]
+    assert dump["readouts_step"] == dump["metrics"]["step"], dump["readouts_step"]
+
+
 def test_the_message_is_red_for_a_refusal_only(display, tmp_path):
     """The Readouts' message was always red, the colour README keeps for refusals and
     divergence (and the right dome's): "screenshot ... saved" looked like a failure.

@@ -416,6 +416,13 @@ class App:
         self.chart.push(self.sim.time, dome_dz(self.sim.model, self.sim.probes, self._positions))
         # the full measurements (strains over every edge) only feed the readouts
         if not self.running or self.frame % READOUT_EVERY == 0:
+            self.measure()
+
+    def measure(self) -> None:
+        """Measure the state shown for the Readouts (``metrics``), unless they are of it
+        already. Every READOUT_EVERY frames while it runs, and in a frame that is saved
+        (a screenshot, a recorded frame), so that its numbers are of its picture."""
+        if self.metrics["step"] != self.sim.step_count:
             self.metrics = self.sim.metrics()
 
     def reset_view(self, view: str) -> None:
@@ -515,7 +522,6 @@ class App:
                 self.steps_per_frame = spf
 
     def panel_controls(self, gui) -> None:
-        m = getattr(self, "metrics", None) or self.sim.metrics()
         with gui.sub_window("Run", *RUN_PANEL) as w:
             if w.button("resume (space)###pause" if not self.running
                         else "pause (space)###pause"):
@@ -542,6 +548,9 @@ class App:
                     self.reset_view(v)
             w.text("drag: L turn, R pan, M zoom")  # the one hint to the mouse on screen
             self.paint_widgets(w)
+        if self._pending_screenshot or self.recording:  # set by a script or a click above
+            self.measure()
+        m = self.metrics
         with gui.sub_window("Readouts", *READOUTS_PANEL) as w:
             # first, so that a refusal's fix is seen, however many lines it takes
             for line in textwrap.wrap(self.message, MESSAGE_CHARS):
@@ -662,8 +671,8 @@ class App:
             self.handle_mouse()
             if self.running:
                 self.step_once()
-            elif self.metrics["step"] != self.sim.step_count:  # paused since a frame
-                self.metrics = self.sim.metrics()  # whose readouts were not measured
+            else:  # paused since a frame whose readouts were not measured
+                self.measure()
             x = self._positions if self._positions is not None else self.sim.positions()
             self._positions = None
             self.renderer.draw(x, self.colours(x), camera=self.camera.pose())
