@@ -39,6 +39,7 @@ __all__ = [
     "VIEWS",
     "colour_by_region",
     "colour_by_scalar",
+    "context_colour",
     "legend_for_regions",
     "orientation_lines",
     "scale_legend",
@@ -316,6 +317,17 @@ def legible_on_panel(rgb, min_luminance: float = MIN_TEXT_LUMINANCE):
     return tuple(float(v) for v in c + hi * (1.0 - c))
 
 
+#: the slate that context meshes' colours are mixed with, half and half: bone
+#: (0.92, 0.90, 0.80) is drawn a mid grey, unlike the off-white central tendon
+_CONTEXT_MIX = np.array([0.30, 0.33, 0.40])
+
+
+def context_colour(rgb) -> tuple[float, float, float]:
+    """The colour a context mesh (bones, lungs) of colour ``rgb`` is drawn in: darker
+    and greyer, so that the diaphragm's regions stand out from it."""
+    return tuple(float(c) for c in 0.5 * np.asarray(rgb, float) + 0.5 * _CONTEXT_MIX)
+
+
 def legend_for_regions(region_ids: np.ndarray | None = None, join_ribs: bool = False
                        ) -> list[tuple[str, tuple[float, float, float]]]:
     """(label, rgb) for every region, or only those present in ``region_ids``; a label
@@ -523,7 +535,8 @@ class Renderer:
         attachment_mask: optional (N,) bool; these vertices are also drawn as small
             spheres (see ``show_attachments``).
         context_meshes: optional list of (vertices_mm (M, 3), faces (K, 3), rgb) static
-            meshes (bones, lungs) drawn in a muted version of ``rgb``.
+            meshes (bones, lungs) drawn in a muted version of ``rgb``
+            (:func:`context_colour`).
         background: RGB background colour.
         attachment_colour: RGB of the attachment spheres; None uses the vertex colours.
         attachment_radius: sphere radius as a fraction of the mesh's bounding radius.
@@ -645,7 +658,7 @@ class Renderer:
             if len(cfaces) == 0 or cfaces.min() < 0 or cfaces.max() >= len(verts):
                 raise ValueError("context mesh faces must index its vertices")
             rgb = np.asarray(rgb, dtype=np.float64).reshape(3)
-            muted = tuple(float(c) for c in 0.55 * rgb + 0.45 * np.array([0.6, 0.6, 0.6]))
+            muted = context_colour(rgb)
             xf = vector_field(3, ti.f32, shape=len(verts))
             nf = vector_field(3, ti.f32, shape=len(verts))
             nf.from_numpy(_vertex_normals(verts, cfaces))

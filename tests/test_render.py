@@ -362,3 +362,29 @@ def test_each_view_caption_says_where_the_patients_right_lies_as_the_pixels_do(r
                 assert other[..., 2].mean() > other[..., 0].mean(), (view, second)
     finally:
         r.show_attachments = True
+
+
+def test_bones_are_drawn_unlike_the_central_tendon(renderer):
+    """Bones (load_context_meshes' colour) were drawn in nearly the central tendon's
+    off-white. The same dome drawn twice, side by side, in the tendon's colour and as
+    a bone: the bone is at most 0.7 times as bright, and greyer."""
+    from conftest import SHARED_MESHES
+    from taichi_diaphragm.mesh.io import load_context_meshes
+
+    r, v, f, reg = renderer
+    bone = load_context_meshes(SHARED_MESHES / "bones", None)[0][2]
+    tendon = np.tile(R.REGION_COLOURS[R.CENTRAL_TENDON], (len(v), 1))
+    r.set_context_meshes([(v + [300.0, 0.0, 0.0], f, bone)])  # +X: on the image's right
+    r.frame_context, r.show_attachments = True, False
+    try:
+        img = r.render(v, tendon, view="anterior").astype(float)
+    finally:
+        r.set_context_meshes(None)
+        r.frame_context, r.show_attachments = False, True
+    mesh = _mesh_mask(img)
+    half = img.shape[1] // 2
+    drawn_tendon, drawn_bone = img[:, :half][mesh[:, :half]], img[:, half:][mesh[:, half:]]
+    assert len(drawn_tendon) > 500 and len(drawn_bone) > 500
+    brightness = np.median(drawn_bone.sum(axis=1)) / np.median(drawn_tendon.sum(axis=1))
+    assert brightness <= 0.7, brightness
+    assert np.median(np.ptp(drawn_bone, axis=1)) < np.median(np.ptp(drawn_tendon, axis=1))
