@@ -320,7 +320,8 @@ def cmd_mesh_show(args) -> int:
     from .mesh.bundle import MeshError
     from .mesh.io import load_context_meshes, load_mesh
     from .mesh.prepare import format_regions, region_table
-    from .render import Renderer, VulkanUnavailable, check_vulkan, colour_by_region, write_png
+    from .render import (Renderer, VulkanUnavailable, check_vulkan, colour_by_region,
+                         context_colour, legend_for_regions, write_png)
 
     given = args.out is not None
     out = Path(args.out) if given else Path(args.bundle).with_suffix(".png")
@@ -342,13 +343,18 @@ def cmd_mesh_show(args) -> int:
     except (BackendError, VulkanUnavailable) as exc:
         return _fail(str(exc))
     colours = colour_by_region(mesh.region)
+    # the legend once, in the first view: the colours are the same in all three
+    legend = legend_for_regions(mesh.region, join_ribs=True)
+    legend += [(what, context_colour(ctx[k][2]))
+               for what, k in (("bones", 0), ("lungs", -1)) if getattr(args, what)]
     images = []
     try:
         with Renderer(mesh.faces, mesh.n_vertices, res=(args.size, args.size),
                       context_meshes=ctx or None) as r:
             r.show_attachments = False
-            for view, caption in MESH_SHOW_VIEWS.items():
-                images.append(r.render(mesh.vertices, colours, view=view, caption=caption))
+            for k, view in enumerate(MESH_SHOW_VIEWS):  # each captioned with its view
+                images.append(r.render(mesh.vertices, colours, view=view,
+                                       caption="", legend=legend if k == 0 else ()))
     except VulkanUnavailable as exc:
         return _fail(str(exc))
     try:

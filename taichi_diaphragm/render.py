@@ -741,9 +741,9 @@ class Renderer:
             colours: (N, 3) RGB in 0..1 (e.g. :func:`colour_by_region`); None: muscle colour.
             view: a name from :data:`VIEWS` or a direction (3,) from the mesh towards the
                 camera.  Ignored while the camera is locked.
-            caption: optional text drawn in the top-left corner, after two lines
-                that say the view and where the patient's right is
-                (:func:`view_caption`).
+            caption: text drawn in the top-left corner, after two lines that say
+                the view and where the patient's right is (:func:`view_caption`);
+                "" for those two alone, None for no caption.
             legend: (label, rgb) lines drawn under the caption, each in its colour
                 after a swatch (:func:`legend_for_regions`, :func:`scale_legend`);
                 a legend alone gets the view's lines too.
@@ -756,13 +756,13 @@ class Renderer:
             with imgui_settings_aside():
                 self.window.get_image_buffer_as_numpy()
         self.draw(positions_mm, colours, view)
-        if caption or legend:
+        if caption is not None or legend:
             shown = self._locked[3] if self._locked is not None else view
             self._draw_caption("\n".join(filter(None, (view_caption(shown), caption))),
                                legend)
         with imgui_settings_aside():
             buf = self.window.get_image_buffer_as_numpy()  # (W, H, 4), row 0 = bottom
-        if (caption or legend) and not self._gui_warm:
+        if (caption is not None or legend) and not self._gui_warm:
             # imgui lays windows out on their first frame and draws them from the second
             self._gui_warm = True
             return self.render(positions_mm, colours, view, caption, legend)

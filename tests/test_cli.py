@@ -478,6 +478,26 @@ def test_mesh_show_names_each_view(tmp_path, small_mesh):
         assert (corner.max(axis=2) < 25).sum() > 500, f"view {k} has no caption"
 
 
+
+def test_mesh_show_gives_the_region_legend_once(tmp_path, small_mesh):
+    """The views said their names only: the region colours (and the bones', given
+    --bones) were not told in the picture. The first view's caption box holds the
+    legend under its two lines, the others only their two lines."""
+    from taichi_diaphragm.render import legend_for_regions
+    from taichi_diaphragm.mesh.io import load_mesh
+
+    png, size = tmp_path / "show.png", 480
+    r = cli("mesh", "show", small_mesh, "--bones", SHARED_MESHES / "bones", "--out", png,
+            "--size", size)
+    assert r.returncode == 0, r.stderr
+    img = read_png(png).astype(int)
+    panel = img.max(axis=2) <= 32  # the caption box, read down column 3 of each view
+    heights = [int(np.argmin(panel[:, size * k + 3])) for k in range(3)]
+    legend = len(legend_for_regions(load_mesh(small_mesh, link=False, simulate=False).region,
+                                    join_ribs=True)) + 1  # and "bones"
+    assert heights[1] == heights[2] and heights[0] - heights[1] >= legend * 17 - 2, heights
+
+
 def _readme_commands() -> dict[str, str]:
     """README's "Command line" block: each subcommand's line, continuations joined."""
     text = (ROOT / "README.md").read_text()
