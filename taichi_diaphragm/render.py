@@ -39,8 +39,11 @@ __all__ = [
     "VIEWS",
     "colour_by_region",
     "colour_by_scalar",
+    "context_colour",
     "legend_for_regions",
+    "orientation_lines",
     "scale_legend",
+    "view_caption",
     "write_png",
 ]
 
@@ -278,6 +281,12 @@ def scale_legend(top: float, unit: str = "", steps: int = 6,
             for k, (v, c) in enumerate(zip(values, colours))]
 
 
+#: ImGui's default style, which GGUI keeps (ProggyClean, 13 px): the caption box is sized
+#: from it. A character's advance; a text line and the spacing under it; the window's
+#: padding; the title bar (the font and a frame padding of 3 above and below it)
+_CHAR_PX, _LINE_PX, _SPACING_PX, _PAD_PX, _TITLE_PX = 7, 13 + 4, 4, 8, 13 + 2 * 3
+_SLACK_PX = 2  #: beyond the content, so that rounding never brings a scroll bar
+
 #: relative luminance of the caption panel, ImGui's window background (0.06 grey) over
 #: the frame; and the least that legend text is given on it, which is a contrast of
 #: (0.2 + 0.05) / (0.005 + 0.05) = 4.55, over WCAG's minimum of 4.5 for text
@@ -308,16 +317,29 @@ def legible_on_panel(rgb, min_luminance: float = MIN_TEXT_LUMINANCE):
     return tuple(float(v) for v in c + hi * (1.0 - c))
 
 
+#: the slate that context meshes' colours are mixed with, half and half: bone
+#: (0.92, 0.90, 0.80) is drawn a mid grey, unlike the off-white central tendon
+_CONTEXT_MIX = np.array([0.30, 0.33, 0.40])
+
+
+def context_colour(rgb) -> tuple[float, float, float]:
+    """The colour a context mesh (bones, lungs) of colour ``rgb`` is drawn in: darker
+    and greyer, so that the diaphragm's regions stand out from it."""
+    return tuple(float(c) for c in 0.5 * np.asarray(rgb, float) + 0.5 * _CONTEXT_MIX)
+
+
 def legend_for_regions(region_ids: np.ndarray | None = None, join_ribs: bool = False
                        ) -> list[tuple[str, tuple[float, float, float]]]:
-    """(name, rgb) for every region, or only those present in ``region_ids``;
-    ``join_ribs``: one line a side for its costal regions ("costal_R7-R12, light to
+    """(label, rgb) for every region, or only those present in ``region_ids``; a label
+    is the region's name in words ("central tendon" for ``central_tendon``);
+    ``join_ribs``: one line a side for its costal regions ("costal R7-R12, light to
     dark", in the middle rib's colour), for a legend that must be short."""
     present = None if region_ids is None else set(np.unique(np.asarray(region_ids)).tolist())
     shown = [i for i in range(len(R.REGION_NAMES)) if present is None or i in present]
     out, joined = [], set()
     for i in shown:
-        name, colour = R.REGION_NAMES[i], tuple(float(c) for c in R.REGION_COLOURS[i])
+        name = R.REGION_NAMES[i].replace("_", " ")
+        colour = tuple(float(c) for c in R.REGION_COLOURS[i])
         if join_ribs and i in R.COSTAL_IDS:
             side = R.costal_side_rib(i)[0]
             if side in joined:
@@ -326,7 +348,7 @@ def legend_for_regions(region_ids: np.ndarray | None = None, join_ribs: bool = F
             joined.add(side)
             if len(ribs) > 1:
                 first, last = (R.costal_side_rib(r)[1] for r in (ribs[0], ribs[-1]))
-                name = f"costal_{side}{first}-{side}{last}, light to dark"
+                name = f"costal {side}{first}-{side}{last}, light to dark"
                 colour = tuple(float(c) for c in R.REGION_COLOURS[ribs[len(ribs) // 2]])
         out.append((name, colour))
     return out
@@ -407,6 +429,60 @@ def _view_basis(view) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return d, right, up2
 
 
+#: the patient's sides along the axes of the frame, (+, -): X, Y, Z
+_SIDES = (("left", "right"), ("back", "front"), ("head", "feet"))
+#: along each axis, the side an image's orientation is told by: right, front, head
+_TOLD_BY = (-1, -1, 1)
+#: a component of the view direction at least this large is named (about 17 degrees)
+_NAMED_COMPONENT = 0.3
+
+
+def _side(axis: int, sign: int) -> str:
+    """The patient's side along ``axis`` that way ("patient's right" for -X)."""
+    word = _SIDES[axis][0 if sign > 0 else 1]
+    return f"patient's {word}" if axis == 0 else word
+
+
+def _mostly_along(v) -> tuple[int, int]:
+    """(axis, sign) of the frame's axis that ``v`` lies mostly along."""
+    v = np.asarray(v, dtype=float)
+    axis = int(np.argmax(np.abs(v)))
+    return axis, (1 if v[axis] > 0 else -1)
+
+
+def orientation_lines(d, right, up) -> tuple[str, str]:
+    """Where a camera looks from and how its image lies, in the patient's words, from
+    the camera's basis (unit vectors in the BodyParts3D frame: ``d`` from the target
+    towards the camera, ``right`` and ``up`` along the image): ("from the patient's
+    front-left and above", "patient's right on the left of the image"). The second
+    line names the side that the image's horizontal lies mostly along (the patient's
+    right, or the front in a side view), and adds what is at the top where that is not
+    the head ("front at the top" seen from above)."""
+    d = np.asarray(d, dtype=float)
+    around = [_SIDES[axis][0 if d[axis] > 0 else 1] for axis in (1, 0)
+              if abs(d[axis]) >= _NAMED_COMPONENT]
+    above = ("above" if d[2] > 0 else "below") if abs(d[2]) >= _NAMED_COMPONENT else ""
+    looks = (f"from the patient's {'-'.join(around)}{' and ' + above if above else ''}"
+             if around else f"from {above}")
+    axis, sign = _mostly_along(right)
+    told = _TOLD_BY[axis]
+    lies = (f"{_side(axis, told)} on the {'right' if sign == told else 'left'} "
+            f"of the image")
+    axis, sign = _mostly_along(up)
+    if (axis, sign) != (2, 1):
+        lies += f", {_side(axis, sign)} at the top"
+    return looks, lies
+
+
+def view_caption(view) -> str:
+    """Two lines that say what a frame of ``view`` (a name from :data:`VIEWS`, or a
+    direction) shows: "oblique view, from the patient's front-left and above" and where
+    the patient's right lies (:func:`orientation_lines` of the view's camera basis)."""
+    looks, lies = orientation_lines(*_view_basis(view))
+    name = f"{view} view" if isinstance(view, str) else "view"
+    return f"{name}, {looks}\n{lies}"
+
+
 def _fit_camera(points: np.ndarray, view, aspect: float, fill: float):
     """Camera (position, target, up, right) so that ``points`` fill ``fill`` of the frame."""
     d, right, up = _view_basis(view)
@@ -459,7 +535,8 @@ class Renderer:
         attachment_mask: optional (N,) bool; these vertices are also drawn as small
             spheres (see ``show_attachments``).
         context_meshes: optional list of (vertices_mm (M, 3), faces (K, 3), rgb) static
-            meshes (bones, lungs) drawn in a muted version of ``rgb``.
+            meshes (bones, lungs) drawn in a muted version of ``rgb``
+            (:func:`context_colour`).
         background: RGB background colour.
         attachment_colour: RGB of the attachment spheres; None uses the vertex colours.
         attachment_radius: sphere radius as a fraction of the mesh's bounding radius.
@@ -581,7 +658,7 @@ class Renderer:
             if len(cfaces) == 0 or cfaces.min() < 0 or cfaces.max() >= len(verts):
                 raise ValueError("context mesh faces must index its vertices")
             rgb = np.asarray(rgb, dtype=np.float64).reshape(3)
-            muted = tuple(float(c) for c in 0.55 * rgb + 0.45 * np.array([0.6, 0.6, 0.6]))
+            muted = context_colour(rgb)
             xf = vector_field(3, ti.f32, shape=len(verts))
             nf = vector_field(3, ti.f32, shape=len(verts))
             nf.from_numpy(_vertex_normals(verts, cfaces))
@@ -664,9 +741,12 @@ class Renderer:
             colours: (N, 3) RGB in 0..1 (e.g. :func:`colour_by_region`); None: muscle colour.
             view: a name from :data:`VIEWS` or a direction (3,) from the mesh towards the
                 camera.  Ignored while the camera is locked.
-            caption: optional text drawn in the top-left corner.
+            caption: text drawn in the top-left corner, after two lines that say
+                the view and where the patient's right is (:func:`view_caption`);
+                "" for those two alone, None for no caption.
             legend: (label, rgb) lines drawn under the caption, each in its colour
-                after a swatch (:func:`legend_for_regions`, :func:`scale_legend`).
+                after a swatch (:func:`legend_for_regions`, :func:`scale_legend`);
+                a legend alone gets the view's lines too.
         """
         if not self._warm:
             # a fresh GGUI window can hand back an incomplete first image: draw one
@@ -676,11 +756,13 @@ class Renderer:
             with imgui_settings_aside():
                 self.window.get_image_buffer_as_numpy()
         self.draw(positions_mm, colours, view)
-        if caption or legend:
-            self._draw_caption(str(caption or ""), legend)
+        if caption is not None or legend:
+            shown = self._locked[3] if self._locked is not None else view
+            self._draw_caption("\n".join(filter(None, (view_caption(shown), caption))),
+                               legend)
         with imgui_settings_aside():
             buf = self.window.get_image_buffer_as_numpy()  # (W, H, 4), row 0 = bottom
-        if (caption or legend) and not self._gui_warm:
+        if (caption is not None or legend) and not self._gui_warm:
             # imgui lays windows out on their first frame and draws them from the second
             self._gui_warm = True
             return self.render(positions_mm, colours, view, caption, legend)
@@ -766,16 +848,24 @@ class Renderer:
         self.canvas.scene(scene)
 
     def _draw_caption(self, text: str, legend=()) -> None:
+        """The caption box: ``text``'s lines, then the legend's, each in its colour, in a
+        box that fits them in this frame, in the top-left corner.
+
+        Taichi 1.7.4's ``gui.sub_window`` places and sizes an ImGui window only the
+        first time its id is drawn, and always with a title bar (a "collapse" triangle
+        on a blue bar): so the id here carries the box's size, which makes a box of
+        another size another window, and the box is placed with its title bar just
+        above the image's top edge, out of the frame."""
         gui = self.window.get_gui()
-        lines = (text.split("\n") if text else []) + [f"# {label}" for label, _ in legend]
-        width = min(0.98, (max(len(s) for s in lines) * 8 + 20) / self.res[0])
-        height = min(0.95, (len(lines) * 17 + 38) / self.res[1])
-        # "###" keeps the imgui window id constant while the title text changes
-        with gui.sub_window("###caption", 0.01, 0.01, width, height) as w:
-            if text:
-                w.text(text)
-            for label, colour in legend:
-                w.text(f"# {label}", color=legible_on_panel(colour))
+        lines = [(line, None) for line in text.split("\n")] if text else []
+        lines += [(f"# {label}", legible_on_panel(colour)) for label, colour in legend]
+        width = max(len(s) for s, _ in lines) * _CHAR_PX + 2 * _PAD_PX + _SLACK_PX
+        height = _TITLE_PX + len(lines) * _LINE_PX - _SPACING_PX + 2 * _PAD_PX + _SLACK_PX
+        width, height = min(width, self.res[0]), min(height, self.res[1] + _TITLE_PX)
+        with gui.sub_window(f"###caption {width}x{height}", 0.0, -_TITLE_PX / self.res[1],
+                            width / self.res[0], height / self.res[1]) as w:
+            for line, colour in lines:
+                w.text(line, color=colour)
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the last rendered image as PNG, atomically. Returns the path."""

@@ -178,9 +178,10 @@ def test_colour_by_region_and_legend():
     c = RD.colour_by_region(ids)
     np.testing.assert_allclose(c[:3], R.REGION_COLOURS[ids[:3]])
     assert c[3].tolist() == [0.5, 0.5, 0.5]
-    legend = RD.legend_for_regions()
-    assert [n for n, _ in legend] == list(R.REGION_NAMES)
-    assert [n for n, _ in RD.legend_for_regions(ids[:2])] == ["muscle", "central_tendon"]
+    legend = RD.legend_for_regions()  # the names in words: a space for each "_"
+    assert [n for n, _ in legend] == [n.replace("_", " ") for n in R.REGION_NAMES]
+    assert [n for n, _ in RD.legend_for_regions(ids[:2])] == ["muscle", "central tendon"]
+    assert legend[R.costal_region("R", 7)][0] == "costal R7"
 
 
 def test_short_legends_for_frames():
@@ -190,8 +191,8 @@ def test_short_legends_for_frames():
     ids = np.array([R.MUSCLE, R.STERNAL] + [R.costal_region("R", r) for r in (7, 8, 9)]
                    + [R.costal_region("L", 11)])
     joined = RD.legend_for_regions(ids, join_ribs=True)
-    assert [n for n, _ in joined] == ["muscle", "sternal", "costal_R7-R9, light to dark",
-                                      "costal_L11"]
+    assert [n for n, _ in joined] == ["muscle", "sternal", "costal R7-R9, light to dark",
+                                      "costal L11"]
     np.testing.assert_allclose(joined[2][1], R.REGION_COLOURS[R.costal_region("R", 8)])
     assert len(RD.legend_for_regions(ids)) == len(ids)
     scale = RD.scale_legend(20.0, " mm", steps=5)
@@ -284,3 +285,106 @@ def test_context_mesh_drawn(renderer):
         r.set_context_meshes(None)
         r.frame_context = False
     assert (np.abs(with_ctx - without).max(axis=2) > 30).sum() > 100
+
+
+def _caption_box(img: np.ndarray):
+    """(bottom row, right column, text line bands, text's right column) of the caption
+    box in the top-left corner, from the pixels: the box is ImGui's nearly black panel
+    (over the frame: every channel <= 32), read down column 3 (left of the text), and
+    from there along row 3 (in its top padding; its bottom-right corner may hold a
+    resize grip); a band is a run of rows with white text pixels in them."""
+    panel = img.astype(int).max(axis=2) <= 32
+    bottom = int(np.argmin(panel[:, 3])) if not panel[:, 3].all() else img.shape[0]
+    row = panel[3, 3:]
+    right = 3 + int(np.argmin(row)) if not row.all() else img.shape[1]
+    text = img[:bottom, 4:right].min(axis=2) >= 200
+    text_rows = text.any(axis=1)
+    starts = np.flatnonzero(text_rows & ~np.r_[False, text_rows[:-1]])
+    ends = np.flatnonzero(text_rows & ~np.r_[text_rows[1:], False])
+    text_right = 4 + int(np.flatnonzero(text.any(axis=0)).max()) if text.any() else 0
+    return bottom, right, list(zip(starts.tolist(), ends.tolist())), text_right
+
+
+def test_caption_box_fits_its_lines_every_frame_and_has_no_title_bar(renderer):
+    """Taichi's sub_window sizes an ImGui window only the first time its id is drawn,
+    so a caption that grew was clipped behind a scroll bar in the first one's box; and
+    the box's title bar (a blue bar with a collapse triangle) was in every frame. Now
+    the box grows and shrinks with its lines, from the image's top edge."""
+    r, v, f, reg = renderer
+    col = RD.colour_by_region(reg)
+    short = "\n".join(f"line {k}" for k in range(2))
+    long = "\n".join(f"line {k} of the longer caption" for k in range(8))
+    boxes = [_caption_box(r.render(v, col, view="anterior", caption=c))
+             for c in (short, long, short)]
+    img = r.image
+    for (bottom, right, bands, text_right), n in zip(boxes, (2, 8, 2)):
+        assert len(bands) == 2 + n, (n, bands)  # the view's two lines, then the caption
+        assert bands[0][0] < 19, "the box does not begin at the image's top edge"
+        assert bottom - bands[-1][1] >= 6 and right - text_right >= 6, boxes
+    (b2, r2, _, _), (b8, _, _, _), (b2_again, r2_again, _, _) = boxes
+    assert b8 > b2 + 6 * 17 - 2 and (b2_again, r2_again) == (b2, r2)
+    blue = (img[..., 2].astype(int) - img[..., 0] > 50) & (img[..., 2] > 90)
+    assert not blue[:b2, :r2].any(), "the title bar is in the frame"
+
+
+def test_each_view_caption_says_where_the_patients_right_lies_as_the_pixels_do(renderer):
+    """A frame says its view and which side of the image the patient's right (in a side
+    view: the front; seen from above or below, also what is at the top) is on; the
+    words are worked out from the camera, and here checked against the image, the
+    side they name drawn red and the other blue."""
+    import re
+
+    r, v, f, reg = renderer
+    assert RD.view_caption("oblique").splitlines() == [
+        "oblique view, from the patient's front-left and above",  # VIEWS: (+X, -Y, +Z)
+        "patient's right on the left of the image"]
+    r.show_attachments = False
+    try:
+        for view in RD.VIEWS:
+            first, second = RD.view_caption(view).splitlines()
+            assert first.startswith(f"{view} view, from "), first
+            said = re.fullmatch(r"(patient's right|front) on the (left|right) of the image"
+                                r"(?:, (front) at the top)?", second)
+            assert said, second
+            checks = [(0 if said[1] == "patient's right" else 1, 1, said[2] == "left")]
+            if said[3]:
+                checks.append((1, 0, True))  # (axis: -X or -Y, image axis, first half)
+            for axis, image_axis, first_half in checks:
+                named = v[:, axis] < v[:, axis].mean()  # the patient's right is -X, front -Y
+                col = np.where(named[:, None], [[1.0, 0.2, 0.1]], [[0.1, 0.3, 1.0]])
+                img = r.render(v, col.astype(np.float32), view=view).astype(float)
+                n = img.shape[image_axis] // 2
+                half = img[:, :n] if image_axis == 1 else img[:n]
+                other = img[:, n:] if image_axis == 1 else img[n:]
+                if not first_half:
+                    half, other = other, half
+                assert half[..., 0].mean() > half[..., 2].mean(), (view, second)
+                assert other[..., 2].mean() > other[..., 0].mean(), (view, second)
+    finally:
+        r.show_attachments = True
+
+
+def test_bones_are_drawn_unlike_the_central_tendon(renderer):
+    """Bones (load_context_meshes' colour) were drawn in nearly the central tendon's
+    off-white. The same dome drawn twice, side by side, in the tendon's colour and as
+    a bone: the bone is at most 0.7 times as bright, and greyer."""
+    from conftest import SHARED_MESHES
+    from taichi_diaphragm.mesh.io import load_context_meshes
+
+    r, v, f, reg = renderer
+    bone = load_context_meshes(SHARED_MESHES / "bones", None)[0][2]
+    tendon = np.tile(R.REGION_COLOURS[R.CENTRAL_TENDON], (len(v), 1))
+    r.set_context_meshes([(v + [300.0, 0.0, 0.0], f, bone)])  # +X: on the image's right
+    r.frame_context, r.show_attachments = True, False
+    try:
+        img = r.render(v, tendon, view="anterior").astype(float)
+    finally:
+        r.set_context_meshes(None)
+        r.frame_context, r.show_attachments = False, True
+    mesh = _mesh_mask(img)
+    half = img.shape[1] // 2
+    drawn_tendon, drawn_bone = img[:, :half][mesh[:, :half]], img[:, half:][mesh[:, half:]]
+    assert len(drawn_tendon) > 500 and len(drawn_bone) > 500
+    brightness = np.median(drawn_bone.sum(axis=1)) / np.median(drawn_tendon.sum(axis=1))
+    assert brightness <= 0.7, brightness
+    assert np.median(np.ptp(drawn_bone, axis=1)) < np.median(np.ptp(drawn_tendon, axis=1))
