@@ -319,12 +319,9 @@ def cmd_mesh_prepare(args) -> int:
     return 0
 
 
-#: mesh show's views, left to right, each named in its corner with where the patient's
-#: sides are, which a region map alone does not say (two lines each: the caption's box
-#: takes the size of the first one drawn)
-MESH_SHOW_VIEWS = {"anterior": "anterior view\npatient's right on the left",
-                   "superior": "superior view, anterior up\npatient's right on the right",
-                   "left": "left view\nanterior on the left"}
+#: mesh show's views, left to right; the renderer names each in its corner, with where
+#: the patient's sides are (render.view_caption), which a region map alone does not say
+MESH_SHOW_VIEWS = ("anterior", "superior", "left")
 
 
 def cmd_mesh_show(args) -> int:
