@@ -654,7 +654,22 @@ def test_paused_readouts_are_of_the_step_shown(display, tmp_path):
     assert code == 0 and "Traceback" not in err, err[-2000:]
     dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
     assert dump["metrics"]["step"] == 15 * STEPS_PER_FRAME, dump["metrics"]["step"]
-    assert dump["readouts_step"] == dump["metrics"]["step"], dump["readouts_step"]
+    assert dump["readouts"]["step"] == dump["metrics"]["step"], dump["readouts"]["step"]
+
+
+def test_readouts_follow_a_change_of_parameters_while_paused(display, tmp_path):
+    """Paused, a switch to a ventilator mode left the Readouts of the step before it
+    ('pressure 0.0 of 0.0 cmH2O', no lung figures) until the simulation ran again:
+    they were re-measured only when the step moved."""
+    script = write_script(tmp_path / "mode.yaml", [
+        {"frame": 3, "pause": True}, {"frame": 5, "set": {"ventilation.mode": "spontaneous"}},
+        {"frame": 8, "quit": True}])
+    code, _, err = finish(start_gui(tmp_path, display, "--script", script), tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert dump["params"]["ventilation"]["mode"] == "spontaneous"
+    assert dump["readouts"]["step"] == dump["metrics"]["step"]
+    assert "lung_volume_mL" in dump["readouts"], sorted(dump["readouts"])
 
 
 def test_a_screen_the_x_server_lacks_is_said_before_the_window_opens(display, tmp_path):
@@ -816,7 +831,7 @@ def test_a_saved_frame_shows_readouts_measured_on_it(display, tmp_path):
     assert (tmp_path / "a.png").exists() and (tmp_path / "b.png").exists()
     dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
     assert dump["metrics"]["step"] == 14 * STEPS_PER_FRAME, dump["metrics"]["step"]
-    assert dump["readouts_step"] == dump["metrics"]["step"], dump["readouts_step"]
+    assert dump["readouts"]["step"] == dump["metrics"]["step"], dump["readouts"]["step"]
 
 
 def test_the_message_is_red_for_a_refusal_only(display, tmp_path):

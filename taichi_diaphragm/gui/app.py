@@ -250,6 +250,8 @@ class App:
             self.say(f"refused: {exc}", error=True)
             return False
         self.params = params
+        if now:  # the readouts of the new parameters: the loads, and a ventilator mode's
+            self.metrics = self.sim.metrics()  # lung figures, at the step shown
         if not self.message.startswith("paused:"):  # keep why the simulation stopped
             self.say("" if now else "changes apply at the next breath")
         self.chart.window_s = 3 * params.breathing.period
@@ -708,7 +710,7 @@ class App:
         """Write what a test or a script wants to check: parameters and last metrics."""
         from ..config import to_dict
 
-        readouts_step = int(self.metrics["step"])
+        shown = {k: float(v) for k, v in self.metrics.items()}
         self.metrics = self.sim.metrics()
         state = {"frames": self.frame, "params": to_dict(self.sim.params),
                  "schedule": self.sim.schedule,
@@ -718,7 +720,7 @@ class App:
                  "camera": {"yaw": float(self.camera.yaw), "pitch": float(self.camera.pitch),
                             "distance": float(self.camera.distance)},
                  "metrics": {k: float(v) for k, v in self.metrics.items()},
-                 "readouts_step": readouts_step,  # the step the Readouts panel showed
+                 "readouts": shown,  # what the Readouts panel showed last
                  "region_counts": {R.REGION_NAMES[i]: int(c) for i, c in enumerate(
                      np.bincount(self.sim.regions, minlength=R.N_REGIONS))},
                  "chart_min_right_mm": float(min((y[0] for y in self.chart.y), default=0.0)),
