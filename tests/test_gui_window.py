@@ -670,6 +670,9 @@ def test_readouts_follow_a_change_of_parameters_while_paused(display, tmp_path):
     assert dump["params"]["ventilation"]["mode"] == "spontaneous"
     assert dump["readouts"]["step"] == dump["metrics"]["step"]
     assert "lung_volume_mL" in dump["readouts"], sorted(dump["readouts"])
+    # the Readouts say where the camera looks from, as a saved frame's caption does
+    assert dump["view"] == ["from the patient's front-left and above",
+                            "patient's right on the left of the image"], dump["view"]
 
 
 def test_a_screen_the_x_server_lacks_is_said_before_the_window_opens(display, tmp_path):

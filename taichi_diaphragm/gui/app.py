@@ -524,6 +524,8 @@ class App:
                 self.steps_per_frame = spf
 
     def panel_controls(self, gui) -> None:
+        from ..render import orientation_lines
+
         with gui.sub_window("Run", *RUN_PANEL) as w:
             if w.button("resume (space)###pause" if not self.running
                         else "pause (space)###pause"):
@@ -576,6 +578,9 @@ class App:
                    + (f" ({sweep} wall sweep)" if sweep else ""))
             w.text(f"  {self.sim.model.n_vertices} vertices")
             w.text(f"chart: domes, {self.chart.scale_text()}")
+            looks, lies = orientation_lines(*self.camera.basis())  # as a saved frame says
+            w.text(f"view {looks}")
+            w.text(f"  {lies}")
             for mode in COLOUR_MODES:
                 if w.button(f"by {mode}"):
                     self.colour_mode = mode
@@ -709,6 +714,7 @@ class App:
     def dump_state(self, path: str | os.PathLike) -> None:
         """Write what a test or a script wants to check: parameters and last metrics."""
         from ..config import to_dict
+        from ..render import orientation_lines
 
         shown = {k: float(v) for k, v in self.metrics.items()}
         self.metrics = self.sim.metrics()
@@ -719,6 +725,7 @@ class App:
                  "colour_mode": self.colour_mode, "colour_top": dict(self.colour_top),
                  "camera": {"yaw": float(self.camera.yaw), "pitch": float(self.camera.pitch),
                             "distance": float(self.camera.distance)},
+                 "view": list(orientation_lines(*self.camera.basis())),  # as the Readouts
                  "metrics": {k: float(v) for k, v in self.metrics.items()},
                  "readouts": shown,  # what the Readouts panel showed last
                  "region_counts": {R.REGION_NAMES[i]: int(c) for i, c in enumerate(
