@@ -395,6 +395,24 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from .atomic import OutputError, WriteError
+    from .export import export_run
+    from .report import ReportError
+
+    try:
+        pvd = export_run(args.run_dir, every=args.every, progress=not args.no_progress)
+    except (ReportError, OutputError) as exc:
+        return _fail(str(exc))
+    except WriteError as exc:
+        return _fail(f"{exc}; an earlier export there is kept as it was", EXIT_WRITE_FAILED)
+    n = pvd.read_text().count("<DataSet ")
+    print(f"taichi-diaphragm: {n} frames exported to {pvd.parent}; open {pvd.name} in "
+          "ParaView, a time series of the wall at each frame's positions, to colour by "
+          "displacement_magnitude_mm, cranio_caudal_mm or region")
+    return 0
+
+
 def cmd_validate(args) -> int:
     from .atomic import WriteError
     from .backend import BackendError, init_backend
@@ -488,6 +506,13 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("report", help="plots and a markdown summary of a run folder")
     rp.add_argument("run_dir", type=_out_path, metavar="RUN_DIR", help="a folder written by 'run'")
     rp.set_defaults(func=cmd_report)
+    ex = sub.add_parser("export", help="a run's frames as VTK files, a time series that "
+                                       "ParaView opens")
+    ex.add_argument("run_dir", type=_out_path, metavar="RUN_DIR", help="a folder written by 'run'")
+    ex.add_argument("--every", type=_positive_count, default=1, metavar="K",
+                    help="every K-th saved frame, and the last (default 1: all)")
+    ex.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ex.set_defaults(func=cmd_export)
     va = sub.add_parser("validate", help="run the presets against literature bands")
     va.add_argument("--out", default="runs/validation", type=_out_path, metavar="DIR",
                     help="output folder (default runs/validation); one that holds an "

@@ -117,7 +117,7 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
 
-def _read_positions(path: Path):
+def read_positions(path: Path):
     """(positions, rest positions, faces, sheet, steps or None) from a run's
     positions.npz; :class:`ReportError` for a file that is cut short, damaged or not
     the shapes a run writes."""
@@ -189,7 +189,7 @@ def plot_displacement_map(rest: np.ndarray, x: np.ndarray, faces: np.ndarray,
     return path
 
 
-def _not_a_run(run: Path, missing: list[str]) -> str:
+def not_a_run(run: Path, missing: list[str]) -> str:
     """Why ``run`` is not a run folder, and what to give instead."""
     if not run.exists():
         return f"{run}: no such folder; give the --out folder of a 'taichi-diaphragm run'"
@@ -221,7 +221,7 @@ def make_report(run_dir: str | os.PathLike) -> Path:
                           f"end, the positions so far are in {PARTIAL_POSITIONS}. Rerun it "
                           "('taichi-diaphragm run --overwrite --out DIR')")
     if missing:
-        raise ReportError(_not_a_run(run, missing))
+        raise ReportError(not_a_run(run, missing))
     check_output_dir(run / "report", "report", fix="copy the run folder somewhere "
                      "writable and report on the copy")
     try:
@@ -237,7 +237,7 @@ def make_report(run_dir: str | os.PathLike) -> Path:
         raise ReportError(f"{run}/metrics.csv has fewer than two frames: nothing to plot")
     breaths = _read_csv(run / "breaths.csv") if (run / "breaths.csv").is_file() else {}
     t = m["time_s"]
-    pos, rest, faces, sheet, steps = _read_positions(run / "positions.npz")
+    pos, rest, faces, sheet, steps = read_positions(run / "positions.npz")
     if len(pos) != len(t) or (steps is not None and not np.array_equal(steps, m["step"])):
         raise ReportError(f"{run}: metrics.csv has {len(t)} frames and positions.npz "
                           f"{len(pos)}, of other steps: the folder mixes two runs. Rerun "

@@ -293,8 +293,8 @@ class _LogProgress:
     at most one every ``every_s`` seconds (a short run prints none), where a bar
     redrawn in place would fill the log with carriage returns."""
 
-    def __init__(self, total: int, desc: str, every_s: float = 5.0):
-        self.total, self.desc, self.every_s = total, desc, every_s
+    def __init__(self, total: int, desc: str, every_s: float = 5.0, unit: str = "step"):
+        self.total, self.desc, self.every_s, self.unit = total, desc, every_s, unit
         self.done, self.shown = 0, 0
         self.t0 = self.last = time.perf_counter()
 
@@ -308,22 +308,21 @@ class _LogProgress:
             left = spent * (self.total - self.done) / self.done
             print(f"taichi-diaphragm: {self.desc}: {100 * self.done // self.total}% "
                   f"({self.done}/{self.total} "
-                  f"steps, {spent:.0f} s, about {left:.0f} s left)", file=sys.stderr,
+                  f"{self.unit}s, {spent:.0f} s, about {left:.0f} s left)", file=sys.stderr,
                   flush=True)
 
     def close(self) -> None:
         pass
 
 
-def _progress_bar(total: int, progress: bool):
-    """A tqdm bar on a terminal, :class:`_LogProgress` lines elsewhere, nothing
-    without ``progress``."""
+def progress_bar(total: int, progress: bool, desc: str = "simulating", unit: str = "step"):
+    """A tqdm bar of ``total`` ``unit``s on a terminal, :class:`_LogProgress` lines
+    elsewhere, nothing without ``progress``."""
     from tqdm import tqdm
 
     if progress and not sys.stderr.isatty():
-        return _LogProgress(total, "simulating")
-    return tqdm(total=total, unit="step", disable=not progress, dynamic_ncols=True,
-                desc="simulating")
+        return _LogProgress(total, desc, unit=unit)
+    return tqdm(total=total, unit=unit, disable=not progress, dynamic_ncols=True, desc=desc)
 
 
 def record(sim, breaths: float, frames_per_breath: int = 40) -> list[dict]:
@@ -434,7 +433,7 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
             if renderer is not None:
                 renderer.close()
             raise
-        bar = _progress_bar(n_steps, progress)
+        bar = progress_bar(n_steps, progress)
         t0 = time.perf_counter()
         try:
             save_frame()
