@@ -205,16 +205,13 @@ def not_a_run(run: Path, missing: list[str]) -> str:
             "'taichi-diaphragm run --out DIR')")
 
 
-def make_report(run_dir: str | os.PathLike) -> Path:
-    """Write RUN_DIR/report/ and return the path of report.md."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    run = Path(run_dir)
+def read_run(run: Path, also: list[str] = ()) -> tuple:
+    """(params, metrics series, status or None) of the run folder ``run``: its
+    params.yaml, its metrics.csv (name -> array, two frames or more) and its
+    status.yaml; :class:`ReportError` that says what to do where a file, or one of
+    ``also``, is missing, cut short or not a run's."""
     status = read_status(run)
-    need = ["metrics.csv", "positions.npz", "params.yaml"]
+    need = ["metrics.csv", "params.yaml", *also]
     missing = [n for n in need if not (run / n).is_file()]
     if missing == ["positions.npz"] and status and status.get("status") == "running":
         raise ReportError(f"{run}: {status_note(status)}; positions.npz is written at the "
@@ -222,8 +219,6 @@ def make_report(run_dir: str | os.PathLike) -> Path:
                           "('taichi-diaphragm run --overwrite --out DIR')")
     if missing:
         raise ReportError(not_a_run(run, missing))
-    check_output_dir(run / "report", "report", fix="copy the run folder somewhere "
-                     "writable and report on the copy")
     try:
         params = load_preset(run / "params.yaml")
     except PresetError as exc:
@@ -235,6 +230,20 @@ def make_report(run_dir: str | os.PathLike) -> Path:
                           "rerun the run ('taichi-diaphragm run --overwrite --out DIR')") from None
     if len(m.get("step", [])) < 2:
         raise ReportError(f"{run}/metrics.csv has fewer than two frames: nothing to plot")
+    return params, m, status
+
+
+def make_report(run_dir: str | os.PathLike) -> Path:
+    """Write RUN_DIR/report/ and return the path of report.md."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run = Path(run_dir)
+    params, m, status = read_run(run, ["positions.npz"])
+    check_output_dir(run / "report", "report", fix="copy the run folder somewhere "
+                     "writable and report on the copy")
     breaths = _read_csv(run / "breaths.csv") if (run / "breaths.csv").is_file() else {}
     t = m["time_s"]
     pos, rest, faces, sheet, steps = read_positions(run / "positions.npz")
