@@ -413,6 +413,22 @@ def cmd_export(args) -> int:
     return 0
 
 
+def cmd_compare(args) -> int:
+    from .atomic import OutputError, WriteError
+    from .compare import compare_runs
+    from .report import ReportError
+
+    try:
+        md = compare_runs(args.run_dirs, args.out)
+    except (ReportError, OutputError) as exc:
+        return _fail(str(exc))
+    except WriteError as exc:
+        return _fail(f"{exc}; the comparison is incomplete", EXIT_WRITE_FAILED)
+    print(f"taichi-diaphragm: {len(args.run_dirs)} runs compared in {md} (compare.csv and "
+          "compare.png beside it)")
+    return 0
+
+
 def cmd_validate(args) -> int:
     from .atomic import WriteError
     from .backend import BackendError, init_backend
@@ -513,6 +529,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="every K-th saved frame, and the last (default 1: all)")
     ex.add_argument("--no-progress", action="store_true", help="no progress bar")
     ex.set_defaults(func=cmd_export)
+    cp = sub.add_parser("compare", help="several runs side by side: a table of the "
+                                        "parameters they differ in and their figures")
+    cp.add_argument("run_dirs", nargs="+", type=_out_path, metavar="RUN_DIR",
+                    help="folders written by 'run', two or more")
+    cp.add_argument("--out", required=True, type=_out_path, metavar="DIR",
+                    help="where compare.md, .csv and .png go (earlier ones replaced)")
+    cp.set_defaults(func=cmd_compare)
     va = sub.add_parser("validate", help="run the presets against literature bands")
     va.add_argument("--out", default="runs/validation", type=_out_path, metavar="DIR",
                     help="output folder (default runs/validation); one that holds an "

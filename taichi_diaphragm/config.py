@@ -600,10 +600,9 @@ def _get(obj, key: str):
     return obj
 
 
-def differences(params: Params, reference: Params) -> list[tuple[str, object, object]]:
-    """(dotted key, value in ``params``, value in ``reference``) of every parameter in
-    which the two differ, in the order of the preset file; the name and description
-    are not parameters and are left out."""
+def flat_params(params: Params) -> dict:
+    """``params`` as {dotted key: value}, in the order of a preset file: the keys that a
+    preset file and ``--set`` take."""
     def flat(d, prefix=""):
         for k, v in d.items():
             if isinstance(v, dict):
@@ -611,8 +610,15 @@ def differences(params: Params, reference: Params) -> list[tuple[str, object, ob
             else:
                 yield f"{prefix}{k}", v
 
-    theirs = dict(flat(to_dict(reference)))
-    return [(k, v, theirs[k]) for k, v in flat(to_dict(params))
+    return dict(flat(to_dict(params)))
+
+
+def differences(params: Params, reference: Params) -> list[tuple[str, object, object]]:
+    """(dotted key, value in ``params``, value in ``reference``) of every parameter in
+    which the two differ, in the order of the preset file; the name and description
+    are not parameters and are left out."""
+    theirs = flat_params(reference)
+    return [(k, v, theirs[k]) for k, v in flat_params(params).items()
             if k not in ("name", "description") and v != theirs[k]]
 
 

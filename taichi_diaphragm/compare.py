@@ -1,0 +1,141 @@
+"""`taichi-diaphragm compare RUN_DIR ... --out DIR`: several runs side by side.
+
+For a sweep (``run --set`` in a loop, or presets against each other): ``compare.csv`` and
+``compare.md`` give a row a run, with the parameters in which the runs differ, then the
+figures of each run's last complete breath as ``run`` prints them and ``breaths.csv``'s
+last row gives them (dome excursion per side, displaced volume, peak strain per tissue,
+and with the lung model the tidal volume, the diaphragm's share and the ventilator's
+pressures); ``compare.png`` draws each run's dome displacement over that breath against
+its phase, so that runs of other periods line up. Needs matplotlib only.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import atomic_write, check_output_dir
+from .breaths import last_breath, ventilation_figures
+from .config import flat_params
+from .report import ReportError, read_run, run_status
+
+#: the figures of a run's row, in order: (column, what it is, format)
+FIGURES = (("dome_excursion_right_mm", "right dome excursion (mm)", ".1f"),
+           ("dome_excursion_left_mm", "left dome excursion (mm)", ".1f"),
+           ("displaced_volume_mL", "displaced volume (mL)", ".0f"),
+           ("max_strain_muscle", "largest muscle strain", ".2f"),
+           ("max_strain_tendon", "largest tendon strain", ".2f"),
+           ("tidal_volume_mL", "tidal volume (mL)", ".0f"),
+           ("tidal_volume_mL_per_kg", "VT (mL/kg PBW)", ".1f"),
+           ("diaphragm_share", "diaphragm share of VT", ".0%"),
+           ("plateau_cmH2O", "plateau (cmH2O)", ".1f"),
+           ("peak_airway_cmH2O", "peak airway (cmH2O)", ".1f"))
+
+
+def run_figures(params, m: dict) -> tuple[int, dict]:
+    """(breath, figures): the number of the run's last complete breath (0: shorter than
+    one, then the whole run) and the :data:`FIGURES` over its frames that the run has."""
+    n, sel = last_breath(m["time_s"], params.breathing.period)
+    f = {"dome_excursion_right_mm": float(np.ptp(m["dome_right_dz_mm"][sel])),
+         "dome_excursion_left_mm": float(np.ptp(m["dome_left_dz_mm"][sel])),
+         "displaced_volume_mL": float(np.ptp(m["displaced_volume_mL"][sel])),
+         "max_strain_muscle": float(m["max_strain_muscle"][sel].max()),
+         "max_strain_tendon": float(m["max_strain_tendon"][sel].max())}
+    if params.ventilation.mode != "none":
+        v = ventilation_figures(params.ventilation, m["lung_volume_mL"][sel],
+                                m["displaced_volume_mL"][sel], m["airway_pressure_cmH2O"][sel])
+        f.update({k: v[k] for k, _, _ in FIGURES if k in v})
+    return n, f
+
+
+def compare_runs(run_dirs, out: str | os.PathLike) -> Path:
+    """Write compare.csv, .md and .png into ``out`` (created; files of an earlier
+    comparison there are replaced, each written whole) for the runs ``run_dirs``, two
+    or more; returns the path of compare.md. :class:`ReportError` for a folder that is
+    not a run, ``OutputError`` for an ``out`` that cannot be written, both before
+    anything is written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = [Path(r) for r in run_dirs]
+    if len(runs) < 2:
+        raise ReportError("compare needs two runs or more")
+    out = check_output_dir(out, "--out")
+    names = [r.resolve().name for r in runs]
+    if len(set(names)) < len(names):
+        names = [str(r) for r in runs]  # folders of one name in other places
+    loaded = [read_run(r) for r in runs]
+    flat = [flat_params(p) for p, _, _ in loaded]
+    varied = [k for k in flat[0] if k != "description"
+              and any(f.get(k) != flat[0][k] for f in flat[1:])]
+    rows, shown = [], set()
+    for name, (params, m, status), f in zip(names, loaded, flat):
+        breath, figures = run_figures(params, m)
+        shown |= set(figures)
+        rows.append({"run": name, **{k: f[k] for k in varied}, "breath": breath,
+                     **figures, "status": run_status(status)})
+    columns = [c for c, _, _ in FIGURES if c in shown]
+    out.mkdir(parents=True, exist_ok=True)
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=["run", *varied, "breath", *columns, "status"],
+                       restval="")
+    w.writeheader()
+    w.writerows(rows)
+    with atomic_write(out / "compare.csv", "w", newline="") as fh:
+        fh.write(buf.getvalue())
+
+    labels = dict((c, label) for c, label, _ in FIGURES)
+    formats = dict((c, fmt) for c, _, fmt in FIGURES)
+    head = ["run", *varied, "breath", *(labels[c] for c in columns)]
+    lines = ["# Comparison of runs", "",
+             "Each run's last complete breath (breath 0: the run is shorter than one, and "
+             "its figures are over the whole run)"
+             + (f"; the runs differ in {', '.join(f'`{k}`' for k in varied)}."
+                if varied else "; the runs have the same parameters."), "",
+             "| " + " | ".join(head) + " |", "| --- " * len(head) + "|"]
+    for r in rows:
+        cells = [r["run"], *(str(r[k]) for k in varied), str(r["breath"]),
+                 *(format(r[c], formats[c]) if c in r else "-" for c in columns)]
+        lines.append("| " + " | ".join(cells) + " |")
+    incomplete = [r for r in rows if not r["status"].startswith("complete")]
+    if incomplete:
+        lines += ["", "Runs that did not complete: "
+                  + "; ".join(f"{r['run']} ({r['status']})" for r in incomplete) + "."]
+    lines += ["", "![dome displacement over the breath compared](compare.png)", ""]
+    with atomic_write(out / "compare.md", "w") as fh:
+        fh.write("\n".join(lines))
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.2), dpi=100, sharey=True)
+    for name, (params, m, _), r in zip(names, loaded, rows):
+        period = params.breathing.period
+        n, sel = last_breath(m["time_s"], period)
+        phase = (m["time_s"][sel] - ((n - 1) * period if n else 0.0)) / period
+        # a sweep's one or two parameters in the legend; more are in the table
+        label = name + ("".join(f", {k.rsplit('.', 1)[-1]} {r[k]}" for k in varied)
+                        if len(varied) <= 2 else "")
+        for a, key in zip(ax, ("dome_right_dz_mm", "dome_left_dz_mm")):
+            a.plot(phase, m[key][sel], label=label)
+    for a, side in zip(ax, ("right", "left")):
+        a.set_title(f"{side} dome apex", fontsize=10)
+        a.set_xlabel("phase of the breath (0-1)")
+        a.axhline(0, color="0.7", lw=0.7)
+        a.grid(alpha=0.3)
+    ax[0].set_ylabel("cranio-caudal displacement\n(mm, negative = caudal)")
+    handles, labels = ax[0].get_legend_handles_labels()
+    rows_of_legend = -(-len(labels) // 3)
+    fig.legend(handles, labels, loc="lower center", ncol=min(3, len(labels)), fontsize=8,
+               frameon=False)
+    fig.suptitle("Dome displacement over each run's last complete breath")
+    fig.tight_layout(rect=(0.0, 0.05 + 0.05 * rows_of_legend, 1.0, 1.0))
+    try:
+        with atomic_write(out / "compare.png") as fh:
+            fig.savefig(fh, format="png")
+    finally:
+        plt.close(fig)
+    return out / "compare.md"

@@ -1,0 +1,57 @@
+"""`taichi-diaphragm compare RUN_DIR ... --out DIR`: runs side by side, the parameters
+they differ in found from their params.yaml, the figures those of breaths.csv."""
+import csv
+
+import pytest
+
+import test_cli
+
+cli = test_cli.cli
+read_metrics = test_cli.read_metrics
+small_mesh = test_cli.small_mesh   # the module-scoped 2k procedural mesh fixture
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory, small_mesh):
+    """A sweep of the breath force over two runs of one breath."""
+    root = tmp_path_factory.mktemp("sweep")
+    for force in (20, 40):
+        r = cli("run", "--mesh", small_mesh, "--arch", "cpu", "--breaths", 1, "--no-frames",
+                "--no-progress", "--set", f"breathing.breath_force={force}",
+                "--out", root / f"f{force}")
+        assert r.returncode == 0, r.stderr
+    return root
+
+
+def test_compare_finds_the_swept_parameter_and_gives_breaths_csv_figures(sweep, tmp_path):
+    out = tmp_path / "cmp"
+    r = cli("compare", sweep / "f20", sweep / "f40", "--out", out)
+    assert r.returncode == 0, r.stderr
+    rows = list(csv.DictReader(open(out / "compare.csv")))
+    assert [row["run"] for row in rows] == ["f20", "f40"]
+    assert [float(row["breathing.breath_force"]) for row in rows] == [20.0, 40.0]
+    assert not {"name", "solver.dt", "description"} & set(rows[0]), "only what differs"
+    for row in rows:
+        b = read_metrics(sweep / row["run"] / "breaths.csv")
+        assert row["breath"] == "1"
+        assert float(row["dome_excursion_right_mm"]) == pytest.approx(
+            b["dome_right_dz_mm_range"][-1], rel=1e-6)
+        assert float(row["displaced_volume_mL"]) == pytest.approx(
+            b["displaced_volume_mL_range"][-1], rel=1e-6)
+        assert float(row["max_strain_muscle"]) == pytest.approx(
+            b["max_strain_muscle_peak"][-1], rel=1e-6)
+        assert "tidal_volume_mL" not in row, "no lung model, no tidal volume column"
+    assert float(rows[1]["dome_excursion_right_mm"]) > 1.5 * float(
+        rows[0]["dome_excursion_right_mm"]), "twice the force, a deeper breath"
+    md = (out / "compare.md").read_text()
+    assert "the runs differ in `breathing.breath_force`." in md
+    assert "| f40 | 40.0 | 1 |" in md
+    assert (out / "compare.png").stat().st_size > 10000
+
+
+def test_compare_refuses_one_run_or_a_folder_that_is_no_run(sweep, tmp_path):
+    r = cli("compare", sweep / "f20", "--out", tmp_path / "a")
+    assert r.returncode == 2 and "two runs or more" in r.stderr
+    r = cli("compare", sweep / "f20", tmp_path / "nope", "--out", tmp_path / "b")
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "nope" in r.stderr
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
