@@ -1,4 +1,5 @@
 """Presets: every shipped one loads; bad input gets a specific message; round trips."""
+import argparse
 from pathlib import Path
 
 import pytest
@@ -122,7 +123,7 @@ def test_the_presets_command_survives_a_bad_file(tmp_path, monkeypatch, capsys):
     (tmp_path / "good.yaml").write_text((PRESET_DIR / "cmv.yaml").read_text())
     (tmp_path / "notepad.yaml").write_bytes("name: notepad\n".encode("utf-16"))
     monkeypatch.setattr(config, "PRESET_DIR", tmp_path)
-    assert cli.cmd_presets(None) == 0
+    assert cli.cmd_presets(argparse.Namespace(preset=None)) == 0
     out = capsys.readouterr().out
     assert "good" in out and "notepad" in out and "not UTF-8 text" in out, out
 
