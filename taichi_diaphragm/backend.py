@@ -10,6 +10,7 @@ ARCHES = ("auto", "cpu", "cuda", "vulkan", "metal", "opengl")
 PRECISIONS = ("f32", "f64")
 
 _current: dict | None = None  # {"request", "name", "precision", "threads"}
+_starts = 0  # how many times init_backend has started Taichi in this process
 
 
 class BackendError(RuntimeError):
@@ -80,7 +81,7 @@ def init_backend(arch: str = "auto", precision: str = "f32", quiet: bool = False
     Calling it again with the same arch and precision (and no other ``threads``) does
     nothing; with others it restarts Taichi (old fields are lost).
     """
-    global _current
+    global _current, _starts
     if arch not in ARCHES:
         raise BackendError(f"unknown arch {arch!r}; choose one of {', '.join(ARCHES)}")
     if precision not in PRECISIONS:
@@ -122,6 +123,7 @@ def init_backend(arch: str = "auto", precision: str = "f32", quiet: bool = False
             raise BackendError(f"backend {arch!r} is not available on this machine "
                                "(Taichi fell back to the CPU); use --arch cpu or --arch auto")
         chosen = want
+    _starts += 1
     name = str(chosen).split(".")[-1]
     on_cpu = chosen == ti.cpu
     _current = {"request": arch, "name": name, "precision": precision,
@@ -130,6 +132,14 @@ def init_backend(arch: str = "auto", precision: str = "f32", quiet: bool = False
         version = ".".join(str(v) for v in ti.__version__)
         print(f"taichi-diaphragm: backend {name} ({precision}), Taichi {version}", flush=True)
     return name
+
+
+def starts() -> int:
+    """How many times :func:`init_backend` has started Taichi in this process (0 before
+    the first). A start after the first frees every field made before it, so whatever
+    holds fields (a :class:`~taichi_diaphragm.sim.Simulation`) notes this count and is
+    unusable once it has changed."""
+    return _starts
 
 
 def current_threads() -> int | None:

@@ -17,7 +17,8 @@ import os
 import numpy as np
 
 from . import config
-from .backend import current_threads, init_backend, on_gpu_hardware
+from . import backend
+from .backend import BackendError, current_threads, init_backend, on_gpu_hardware
 from .config import Params
 from .drivers import (CMH2O_PA, AttachmentAxes, Control, ControlBlock, advance_phase,
                       compute_control)
@@ -72,6 +73,11 @@ class Simulation:
     :attr:`params` may be replaced while running with :meth:`set_params` (no
     recompilation); the per-step :class:`~taichi_diaphragm.drivers.Control` comes from
     the breath phase.
+
+    Taichi runs one backend per process: a Simulation with another ``arch`` or
+    ``precision`` than the running one restarts Taichi, which frees the fields of the
+    Simulations made before it; those then raise
+    :class:`~taichi_diaphragm.backend.BackendError` when used.
     """
 
     def __init__(self, mesh: DiaphragmMesh | Model, params: Params, arch: str = "cpu",
@@ -79,6 +85,8 @@ class Simulation:
         """``mesh``: a mesh bundle, or an already built :class:`Model` (small test cases)."""
         config.check(params)
         self.backend = init_backend(arch, precision, quiet=quiet)
+        self.precision = precision
+        self._start = backend.starts()
         self._float = np.float32 if precision == "f32" else np.float64
         self.mesh = None if isinstance(mesh, Model) else mesh
         self.model = mesh if isinstance(mesh, Model) else build_model(
@@ -90,7 +98,7 @@ class Simulation:
         self.params = copy.deepcopy(params)
         self._state_dt = self.params.solver.dt  # the dt of the velocity x - x_prev
         self._pending: Params | None = None
-        self.solver = None
+        self._solver = None
         self._make_solver()
         self.axes = AttachmentAxes.from_rest(self.model.rest_positions, self.model.region)
         self.probes = Probes.from_model(self.model)
@@ -123,6 +131,21 @@ class Simulation:
     @property
     def pending_params(self) -> Params | None:
         return self._pending
+
+    @property
+    def solver(self):
+        """The solver of the running schedule, whose Taichi fields hold the state.
+
+        Raises :class:`~taichi_diaphragm.backend.BackendError` once Taichi has been
+        restarted after this Simulation was made, which freed those fields."""
+        if backend.starts() != self._start:
+            raise BackendError(
+                f"this Simulation ({self.backend}, {self.precision}) can no longer be "
+                "used: Taichi was restarted after it was made (by a Simulation or "
+                "init_backend with another arch or precision), which freed its fields. "
+                "Give every Simulation of a process the same arch and precision, or run "
+                "the others in processes of their own")
+        return self._solver
 
     def _check_pressures(self, params: Params) -> None:
         if self.mesh is None and params.solver.pressures != self.model.pressures:
@@ -162,8 +185,8 @@ class Simulation:
 
         kind = pick_schedule(self.params.solver, self.model.n_vertices, self.backend,
                              current_threads())
-        state = None if self.solver is None else self._export_state()
-        self.solver = {"serial": SerialSolver, "split": SplitSolver,
+        state = None if self._solver is None else self._export_state()
+        self._solver = {"serial": SerialSolver, "split": SplitSolver,
                        "parallel": ParallelSolver}[kind](self.model)
         if state is not None:
             self.solver.load_state(*state)

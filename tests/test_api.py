@@ -1,0 +1,72 @@
+"""The Python API as a script uses it: misuse gets a specific error, results are exact."""
+from __future__ import annotations
+
+import copy
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import taichi_diaphragm as td
+from taichi_diaphragm import PresetError, Simulation, generate_diaphragm, load_preset
+from taichi_diaphragm.backend import BackendError
+
+
+@pytest.fixture(scope="module")
+def mesh():
+    return generate_diaphragm(2000)
+
+
+@pytest.fixture
+def params():
+    return load_preset("quiet_breathing")
+
+
+@pytest.fixture
+def sim(mesh, params):
+    return Simulation(mesh, params, arch="cpu")
+
+
+def test_import_starts_no_taichi():
+    code = "import sys, taichi_diaphragm; print('taichi' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "False"
+
+
+@pytest.mark.parametrize("n", [-1, 2.5, 2.0, "3", True])
+def test_step_refuses_what_is_no_number_of_steps(sim, n):
+    with pytest.raises(ValueError, match="whole number >= 0"):
+        sim.step(n)
+
+
+def test_set_params_refuses_an_out_of_range_value_set_by_attribute(sim, params):
+    params.solver.dt = -1
+    with pytest.raises(PresetError, match=r"solver\.dt: -1\.0 is out of range"):
+        sim.set_params(params)
+
+
+def test_same_inputs_give_the_same_positions_bit_for_bit(mesh, params):
+    a, b = Simulation(mesh, params), Simulation(mesh, params)
+    a.step(30)
+    b.step(30)
+    assert np.array_equal(a.positions(), b.positions())
+    a.set_params(copy.deepcopy(params))  # the same parameters: nothing changes
+    a.step(20)
+    b.step(20)
+    assert np.array_equal(a.positions(), b.positions())
+
+
+def test_a_restart_of_taichi_makes_an_earlier_simulation_say_so(mesh, params):
+    first = Simulation(mesh, params, precision="f32")
+    Simulation(mesh, params, precision="f64")  # restarts Taichi: first's fields are freed
+    with pytest.raises(BackendError, match="Taichi was restarted after it was made"):
+        first.step(1)
+    with pytest.raises(BackendError, match="same arch and precision"):
+        first.positions()
+
+
+def test_exported_names_import():
+    for name in td.__all__:
+        assert getattr(td, name) is not None, name
