@@ -11,8 +11,10 @@ Typical use (see README "Python API")::
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import os
+import typing
 
 import numpy as np
 
@@ -65,6 +67,37 @@ def support_stiffening(p: Params) -> float:
     return 1.0 / (d0 * d0) if d0 > 0 else 0.0
 
 
+def check_params(params) -> None:
+    """Refuse what :class:`Simulation` cannot run: ``params`` not a :class:`Params`
+    (TypeError), an attribute set on it that is no parameter, which would otherwise be
+    ignored (``params.solver.dtt = 1e-3``), or a value of the wrong type or out of
+    range (:class:`~taichi_diaphragm.config.PresetError`, as for a preset file)."""
+    if not isinstance(params, Params):
+        raise TypeError(f"params must be a Params (load_preset(name or path), or Params()), "
+                        f"not {type(params).__name__}")
+    _check_parameter_names(params, "")
+    config.check(params)
+
+
+def _check_parameter_names(obj, path: str) -> None:
+    """PresetError for an attribute of the dataclass ``obj`` (at dotted ``path``) that is
+    none of its fields, or a section replaced by something other than its dataclass."""
+    hints = typing.get_type_hints(type(obj))
+    names = [f.name for f in dataclasses.fields(obj)]
+    for key in vars(obj):
+        if key not in hints:
+            raise config.PresetError(
+                f"{path}{key}: no such parameter{config._meant(key, names)}; "
+                f"{path.rstrip('.') or 'Params'} has {', '.join(names)}")
+    for name in names:
+        tp, value = hints[name], getattr(obj, name)
+        if dataclasses.is_dataclass(tp):
+            if not isinstance(value, tp):
+                raise config.PresetError(f"{path}{name}: expected a {tp.__name__}, got "
+                                         f"{type(value).__name__}; set its fields instead")
+            _check_parameter_names(value, f"{path}{name}.")
+
+
 class Simulation:
     """A running diaphragm simulation.
 
@@ -82,8 +115,21 @@ class Simulation:
 
     def __init__(self, mesh: DiaphragmMesh | Model, params: Params, arch: str = "cpu",
                  precision: str = "f32", warn=print, quiet: bool = True):
-        """``mesh``: a mesh bundle, or an already built :class:`Model` (small test cases)."""
-        config.check(params)
+        """Build the model of ``mesh`` and start at rest at t = 0 under ``params``.
+
+        ``mesh``: a :class:`~taichi_diaphragm.mesh.bundle.DiaphragmMesh` (``load_mesh``,
+        ``generate_diaphragm``, ``default_mesh``), or an already built :class:`Model`
+        (small test cases). ``params``: a :class:`Params`, copied (changing it later
+        changes nothing until :meth:`set_params`). ``arch``: one of
+        :data:`~taichi_diaphragm.backend.ARCHES`; ``precision``: 'f32' or 'f64' (the
+        fields' floats). ``warn``: called with a warning's text (a dt near the stability
+        bound); ``quiet``: do not print the backend line.
+        """
+        if not isinstance(mesh, (DiaphragmMesh, Model)):
+            raise TypeError(f"mesh must be a DiaphragmMesh (load_mesh(path), "
+                            f"generate_diaphragm(n_vertices) or default_mesh()) or a Model, "
+                            f"not {type(mesh).__name__}")
+        check_params(params)
         self.backend = init_backend(arch, precision, quiet=quiet)
         self.precision = precision
         self._start = backend.starts()
@@ -114,10 +160,14 @@ class Simulation:
         """Replace the parameters; returns True if they applied now.
 
         They apply at once when ``params.breathing.instant_change`` is set, else at the
-        next period boundary (thesis Table 2, "instant change"). An unstable dt is
-        refused with :class:`~taichi_diaphragm.stability.UnstableTimeStep`.
+        next period boundary (thesis Table 2, "instant change"). ``params`` is copied,
+        and checked as in :func:`check_params`; an unstable dt is refused with
+        :class:`~taichi_diaphragm.stability.UnstableTimeStep`. The vertex masses follow
+        the tissues' density and thickness and ``abdomen.added_mass``; a change of
+        ``solver.pressures`` rebuilds the model's loads, of ``solver.schedule`` the
+        solver (a compilation, the state kept).
         """
-        config.check(params)
+        check_params(params)
         self._check_pressures(params)
         self._check_schedule(params)
         check_time_step(self.model, params, warn=self.warn)

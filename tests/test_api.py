@@ -41,6 +41,25 @@ def test_step_refuses_what_is_no_number_of_steps(sim, n):
         sim.step(n)
 
 
+def test_wrong_kinds_of_mesh_and_params_are_named(mesh, params):
+    with pytest.raises(TypeError, match=r"mesh must be a DiaphragmMesh \(load_mesh"):
+        Simulation("my.ply", params)
+    with pytest.raises(TypeError, match="params must be a Params"):
+        Simulation(mesh, "quiet_breathing")
+
+
+def test_set_params_refuses_a_misspelt_or_replaced_parameter(sim, params):
+    params.solver.dtt = 1e-3
+    with pytest.raises(PresetError, match=r"solver\.dtt: no such parameter \(did you mean dt\?\)"):
+        sim.set_params(params)
+    del params.solver.dtt
+    params.solver = {"dt": 1e-3}
+    with pytest.raises(PresetError, match="solver: expected a SolverParams, got dict"):
+        sim.set_params(params)
+    with pytest.raises(TypeError, match="params must be a Params"):
+        sim.set_params(None)
+
+
 def test_set_params_refuses_an_out_of_range_value_set_by_attribute(sim, params):
     params.solver.dt = -1
     with pytest.raises(PresetError, match=r"solver\.dt: -1\.0 is out of range"):
