@@ -142,6 +142,7 @@ class Simulation:
         self.warn = warn
         self.stability = check_time_step(self.model, params, warn=warn)
         self.params = copy.deepcopy(params)
+        self._applied = copy.deepcopy(params)  # to tell a change of params in place
         self._state_dt = self.params.solver.dt  # the dt of the velocity x - x_prev
         self._pending: Params | None = None
         self._solver = None
@@ -176,11 +177,14 @@ class Simulation:
             self._apply(params)
             return True
         self._pending = params
+        self.params = copy.deepcopy(self._applied)  # the ones running until then
         return False
 
     @property
     def pending_params(self) -> Params | None:
-        return self._pending
+        """A copy of the parameters that :meth:`set_params` holds for the next period
+        boundary; None when none wait."""
+        return copy.deepcopy(self._pending)
 
     @property
     def solver(self):
@@ -196,6 +200,17 @@ class Simulation:
                 "Give every Simulation of a process the same arch and precision, or run "
                 "the others in processes of their own")
         return self._solver
+
+    def _check_params_unchanged(self) -> None:
+        """ValueError when :attr:`params` was changed in place since it was applied:
+        such a change is neither checked nor applied in full (the masses would not
+        follow a density), so it goes through :meth:`set_params`."""
+        if self.params != self._applied:
+            changed = ", ".join(f"{key}: {ref!r} -> {value!r}" for key, value, ref in
+                                config.differences(self.params, self._applied))
+            raise ValueError(f"Simulation.params was changed in place ({changed}); pass "
+                             "the changed parameters to set_params, which checks and "
+                             "applies them: sim.set_params(sim.params)")
 
     def _check_pressures(self, params: Params) -> None:
         if self.mesh is None and params.solver.pressures != self.model.pressures:
@@ -247,6 +262,7 @@ class Simulation:
 
     def _apply(self, params: Params) -> None:
         self.params = params
+        self._applied = copy.deepcopy(params)
         self._pending = None
         if params.solver.pressures != self.model.pressures:
             self._rebuild(self.mesh)
@@ -297,6 +313,7 @@ class Simulation:
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
             raise ValueError(f"step(n): n is a number of steps, a whole number >= 0, "
                              f"not {n!r}")
+        self._check_params_unchanged()
         done = 0
         while done < n:
             room = HEALTH_CHECK_EVERY - self.step_count % HEALTH_CHECK_EVERY

@@ -66,6 +66,25 @@ def test_set_params_refuses_an_out_of_range_value_set_by_attribute(sim, params):
         sim.set_params(params)
 
 
+def test_params_changed_in_place_are_refused_until_given_to_set_params(sim):
+    mass = sim.mass.copy()
+    sim.params.tissues.muscle.density = 2000.0
+    with pytest.raises(ValueError, match=r"tissues\.muscle\.density: 1060\.0 -> 2000\.0"):
+        sim.step(1)
+    assert sim.set_params(sim.params)
+    sim.step(1)
+    assert (sim.mass > mass).any(), "the masses did not follow the density"
+
+
+def test_params_held_for_the_period_boundary_are_a_copy(sim, params):
+    params.breathing.instant_change = False
+    params.breathing.breath_force = 45.0
+    assert not sim.set_params(params)
+    sim.pending_params.breathing.breath_force = 600.0
+    assert sim.pending_params.breathing.breath_force == 45.0
+    sim.step(1)  # the running parameters were not changed in place
+
+
 def test_same_inputs_give_the_same_positions_bit_for_bit(mesh, params):
     a, b = Simulation(mesh, params), Simulation(mesh, params)
     a.step(30)
