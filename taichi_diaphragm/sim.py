@@ -27,7 +27,7 @@ from .drivers import (CMH2O_PA, AttachmentAxes, Control, ControlBlock, advance_p
 from .fields import points_from_numpy, points_to_numpy
 from .lung import LungModel
 from .mesh.bundle import DiaphragmMesh
-from .metrics import Probes, mean_abdominal_pressure_cmh2o, measure
+from .metrics import Probes, mean_abdominal_pressure_cmh2o, measure, metric_names
 from .model import Model, build_model
 from .stability import SimulationDiverged, check_time_step, describe_divergence
 
@@ -149,12 +149,8 @@ class Simulation:
         self._make_solver()
         self.axes = AttachmentAxes.from_rest(self.model.rest_positions, self.model.region)
         self.probes = Probes.from_model(self.model)
-        self.step_count = 0
-        self.time = 0.0
-        self.phase = 0.0
         self.lung = LungModel()
-        self.control: Control = compute_control(self.params.breathing, 0.0, self.axes)
-        self._save_good()
+        self._restart_clock()
 
     # ------------------------------------------------------------------ parameters
     def set_params(self, params: Params) -> bool:
@@ -519,10 +515,17 @@ class Simulation:
         self.probes = Probes.from_model(model)
 
     def reset(self) -> None:
-        """Back to rest at t = 0 (parameters kept)."""
+        """Back to rest at t = 0, as a new Simulation (parameters kept, pending ones
+        too)."""
         self.solver.reset()
         self.lung.reset()
+        self._restart_clock()
+
+    def _restart_clock(self) -> None:
+        """Step 0 at t = 0 and phase 0, with the control of phase 0; the state (at rest)
+        is the last good one."""
         self.step_count, self.time, self.phase = 0, 0.0, 0.0
+        self.control: Control = compute_control(self.params.breathing, 0.0, self.axes)
         self._save_good()
 
     # ------------------------------------------------------------------ reading
@@ -558,7 +561,7 @@ class Simulation:
         m["abdominal_pressure_cmH2O"] = mean_abdominal_pressure_cmh2o(self.model, x,
                                                                       self.params)
         m.update(measure(self.model, self.probes, x, self.velocities(), self.mass))
-        return m
+        return {key: m[key] for key in metric_names(self.params.ventilation.mode != "none")}
 
     @property
     def equivalent_pressure_cmH2O(self) -> float:

@@ -11,6 +11,7 @@ import pytest
 import taichi_diaphragm as td
 from taichi_diaphragm import PresetError, Simulation, generate_diaphragm, load_preset
 from taichi_diaphragm.backend import BackendError
+from taichi_diaphragm.metrics import metric_names
 
 
 @pytest.fixture(scope="module")
@@ -94,6 +95,19 @@ def test_same_inputs_give_the_same_positions_bit_for_bit(mesh, params):
     a.step(20)
     b.step(20)
     assert np.array_equal(a.positions(), b.positions())
+
+
+def test_metrics_come_in_the_order_of_metric_names(sim):
+    sim.step(2)
+    assert list(sim.metrics()) == metric_names(lung=False)
+
+
+def test_reset_gives_the_state_and_readings_of_a_new_simulation(mesh, params, sim):
+    sim.step(37)
+    sim.reset()
+    fresh = Simulation(mesh, params)
+    assert np.array_equal(sim.positions(), fresh.positions())
+    assert sim.metrics() == fresh.metrics()
 
 
 def test_a_restart_of_taichi_makes_an_earlier_simulation_say_so(mesh, params):
