@@ -492,6 +492,9 @@ class Simulation:
         region = np.asarray(region)
         if region.shape != (self.model.n_vertices,):
             raise ValueError(f"region must have one id per vertex ({self.model.n_vertices})")
+        if not np.issubdtype(region.dtype, np.integer):
+            raise ValueError(f"region must hold integer region ids (taichi_diaphragm."
+                             f"REGION_NAMES), not {region.dtype}")
         mesh = copy.copy(self.mesh)
         mesh.region = region.astype(np.int16)
         mesh.validate()

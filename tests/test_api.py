@@ -110,6 +110,11 @@ def test_reset_gives_the_state_and_readings_of_a_new_simulation(mesh, params, si
     assert sim.metrics() == fresh.metrics()
 
 
+def test_set_regions_refuses_fractional_region_ids(sim):
+    with pytest.raises(ValueError, match="integer region ids"):
+        sim.set_regions(sim.regions + 0.5)
+
+
 def test_a_restart_of_taichi_makes_an_earlier_simulation_say_so(mesh, params):
     first = Simulation(mesh, params, precision="f32")
     Simulation(mesh, params, precision="f64")  # restarts Taichi: first's fields are freed
