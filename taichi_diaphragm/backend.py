@@ -148,6 +148,7 @@ def current_threads() -> int | None:
 
 
 def current_backend() -> str | None:
+    """Name of the running backend ('x64', 'cuda', ...); None before a backend starts."""
     return None if _current is None else _current["name"]
 
 

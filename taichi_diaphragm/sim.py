@@ -451,6 +451,9 @@ class Simulation:
         return points_to_numpy(out).astype(np.float64)
 
     def check_health(self) -> None:
+        """Measure the largest edge strain; on NaN, Inf or one above
+        ``solver.max_strain`` restore the last good state and raise
+        :class:`SimulationDiverged`, else make this state the last good one."""
         s = self.solver
         s.measure_health()
         strain = float(s.max_strain[None])
@@ -542,6 +545,8 @@ class Simulation:
 
     @property
     def regions(self) -> np.ndarray:
+        """(N,) int16 region id of each vertex; its name is
+        ``taichi_diaphragm.REGION_NAMES[id]``."""
         return self.model.region
 
     def metrics(self) -> dict:

@@ -36,6 +36,11 @@ def test_import_starts_no_taichi():
     assert out.strip() == "False"
 
 
+def test_every_public_member_of_simulation_says_what_it_does():
+    public = [name for name in dir(Simulation) if not name.startswith("_")]
+    assert [name for name in public if not getattr(Simulation, name).__doc__] == []
+
+
 @pytest.mark.parametrize("n", [-1, 2.5, 2.0, "3", True])
 def test_step_refuses_what_is_no_number_of_steps(sim, n):
     with pytest.raises(ValueError, match="whole number >= 0"):
