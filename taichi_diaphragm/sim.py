@@ -545,9 +545,9 @@ class Simulation:
 
     @property
     def regions(self) -> np.ndarray:
-        """(N,) int16 region id of each vertex; its name is
-        ``taichi_diaphragm.REGION_NAMES[id]``."""
-        return self.model.region
+        """(N,) int16 region id of each vertex, a copy (relabel with
+        :meth:`set_regions`); its name is ``taichi_diaphragm.REGION_NAMES[id]``."""
+        return self.model.region.copy()
 
     def metrics(self) -> dict:
         """The current measurements (see :func:`taichi_diaphragm.metrics.measure`), in

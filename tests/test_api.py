@@ -120,6 +120,13 @@ def test_set_regions_refuses_fractional_region_ids(sim):
         sim.set_regions(sim.regions + 0.5)
 
 
+def test_regions_changed_in_a_script_do_not_relabel_the_model(sim):
+    before = sim.regions.copy()
+    painted = sim.regions
+    painted[:] = 0
+    assert np.array_equal(sim.regions, before), "only set_regions relabels"
+
+
 def test_a_restart_of_taichi_makes_an_earlier_simulation_say_so(mesh, params):
     first = Simulation(mesh, params, precision="f32")
     Simulation(mesh, params, precision="f64")  # restarts Taichi: first's fields are freed
