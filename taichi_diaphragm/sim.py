@@ -11,20 +11,23 @@ Typical use (see README "Python API")::
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import os
+import typing
 
 import numpy as np
 
 from . import config
-from .backend import current_threads, init_backend, on_gpu_hardware
+from . import backend
+from .backend import BackendError, current_threads, init_backend, on_gpu_hardware
 from .config import Params
 from .drivers import (CMH2O_PA, AttachmentAxes, Control, ControlBlock, advance_phase,
                       compute_control)
 from .fields import points_from_numpy, points_to_numpy
 from .lung import LungModel
 from .mesh.bundle import DiaphragmMesh
-from .metrics import Probes, mean_abdominal_pressure_cmh2o, measure
+from .metrics import Probes, mean_abdominal_pressure_cmh2o, measure, metric_names
 from .model import Model, build_model
 from .stability import SimulationDiverged, check_time_step, describe_divergence
 
@@ -64,6 +67,37 @@ def support_stiffening(p: Params) -> float:
     return 1.0 / (d0 * d0) if d0 > 0 else 0.0
 
 
+def check_params(params) -> None:
+    """Refuse what :class:`Simulation` cannot run: ``params`` not a :class:`Params`
+    (TypeError), an attribute set on it that is no parameter, which would otherwise be
+    ignored (``params.solver.dtt = 1e-3``), or a value of the wrong type or out of
+    range (:class:`~taichi_diaphragm.config.PresetError`, as for a preset file)."""
+    if not isinstance(params, Params):
+        raise TypeError(f"params must be a Params (load_preset(name or path), or Params()), "
+                        f"not {type(params).__name__}")
+    _check_parameter_names(params, "")
+    config.check(params)
+
+
+def _check_parameter_names(obj, path: str) -> None:
+    """PresetError for an attribute of the dataclass ``obj`` (at dotted ``path``) that is
+    none of its fields, or a section replaced by something other than its dataclass."""
+    hints = typing.get_type_hints(type(obj))
+    names = [f.name for f in dataclasses.fields(obj)]
+    for key in vars(obj):
+        if key not in hints:
+            raise config.PresetError(
+                f"{path}{key}: no such parameter{config._meant(key, names)}; "
+                f"{path.rstrip('.') or 'Params'} has {', '.join(names)}")
+    for name in names:
+        tp, value = hints[name], getattr(obj, name)
+        if dataclasses.is_dataclass(tp):
+            if not isinstance(value, tp):
+                raise config.PresetError(f"{path}{name}: expected a {tp.__name__}, got "
+                                         f"{type(value).__name__}; set its fields instead")
+            _check_parameter_names(value, f"{path}{name}.")
+
+
 class Simulation:
     """A running diaphragm simulation.
 
@@ -72,13 +106,33 @@ class Simulation:
     :attr:`params` may be replaced while running with :meth:`set_params` (no
     recompilation); the per-step :class:`~taichi_diaphragm.drivers.Control` comes from
     the breath phase.
+
+    Taichi runs one backend per process: a Simulation with another ``arch`` or
+    ``precision`` than the running one restarts Taichi, which frees the fields of the
+    Simulations made before it; those then raise
+    :class:`~taichi_diaphragm.backend.BackendError` when used.
     """
 
     def __init__(self, mesh: DiaphragmMesh | Model, params: Params, arch: str = "cpu",
                  precision: str = "f32", warn=print, quiet: bool = True):
-        """``mesh``: a mesh bundle, or an already built :class:`Model` (small test cases)."""
-        config.check(params)
+        """Build the model of ``mesh`` and start at rest at t = 0 under ``params``.
+
+        ``mesh``: a :class:`~taichi_diaphragm.mesh.bundle.DiaphragmMesh` (``load_mesh``,
+        ``generate_diaphragm``, ``default_mesh``), or an already built :class:`Model`
+        (small test cases). ``params``: a :class:`Params`, copied (changing it later
+        changes nothing until :meth:`set_params`). ``arch``: one of
+        :data:`~taichi_diaphragm.backend.ARCHES`; ``precision``: 'f32' or 'f64' (the
+        fields' floats). ``warn``: called with a warning's text (a dt near the stability
+        bound); ``quiet``: do not print the backend line.
+        """
+        if not isinstance(mesh, (DiaphragmMesh, Model)):
+            raise TypeError(f"mesh must be a DiaphragmMesh (load_mesh(path), "
+                            f"generate_diaphragm(n_vertices) or default_mesh()) or a Model, "
+                            f"not {type(mesh).__name__}")
+        check_params(params)
         self.backend = init_backend(arch, precision, quiet=quiet)
+        self.precision = precision
+        self._start = backend.starts()
         self._float = np.float32 if precision == "f32" else np.float64
         self.mesh = None if isinstance(mesh, Model) else mesh
         self.model = mesh if isinstance(mesh, Model) else build_model(
@@ -88,28 +142,29 @@ class Simulation:
         self.warn = warn
         self.stability = check_time_step(self.model, params, warn=warn)
         self.params = copy.deepcopy(params)
+        self._applied = copy.deepcopy(params)  # to tell a change of params in place
         self._state_dt = self.params.solver.dt  # the dt of the velocity x - x_prev
         self._pending: Params | None = None
-        self.solver = None
+        self._solver = None
         self._make_solver()
         self.axes = AttachmentAxes.from_rest(self.model.rest_positions, self.model.region)
         self.probes = Probes.from_model(self.model)
-        self.step_count = 0
-        self.time = 0.0
-        self.phase = 0.0
         self.lung = LungModel()
-        self.control: Control = compute_control(self.params.breathing, 0.0, self.axes)
-        self._save_good()
+        self._restart_clock()
 
     # ------------------------------------------------------------------ parameters
     def set_params(self, params: Params) -> bool:
         """Replace the parameters; returns True if they applied now.
 
         They apply at once when ``params.breathing.instant_change`` is set, else at the
-        next period boundary (thesis Table 2, "instant change"). An unstable dt is
-        refused with :class:`~taichi_diaphragm.stability.UnstableTimeStep`.
+        next period boundary (thesis Table 2, "instant change"). ``params`` is copied,
+        and checked as in :func:`check_params`; an unstable dt is refused with
+        :class:`~taichi_diaphragm.stability.UnstableTimeStep`. The vertex masses follow
+        the tissues' density and thickness and ``abdomen.added_mass``; a change of
+        ``solver.pressures`` rebuilds the model's loads, of ``solver.schedule`` the
+        solver (a compilation, the state kept).
         """
-        config.check(params)
+        check_params(params)
         self._check_pressures(params)
         self._check_schedule(params)
         check_time_step(self.model, params, warn=self.warn)
@@ -118,11 +173,40 @@ class Simulation:
             self._apply(params)
             return True
         self._pending = params
+        self.params = copy.deepcopy(self._applied)  # the ones running until then
         return False
 
     @property
     def pending_params(self) -> Params | None:
-        return self._pending
+        """A copy of the parameters that :meth:`set_params` holds for the next period
+        boundary; None when none wait."""
+        return copy.deepcopy(self._pending)
+
+    @property
+    def solver(self):
+        """The solver of the running schedule, whose Taichi fields hold the state.
+
+        Raises :class:`~taichi_diaphragm.backend.BackendError` once Taichi has been
+        restarted after this Simulation was made, which freed those fields."""
+        if backend.starts() != self._start:
+            raise BackendError(
+                f"this Simulation ({self.backend}, {self.precision}) can no longer be "
+                "used: Taichi was restarted after it was made (by a Simulation or "
+                "init_backend with another arch or precision), which freed its fields. "
+                "Give every Simulation of a process the same arch and precision, or run "
+                "the others in processes of their own")
+        return self._solver
+
+    def _check_params_unchanged(self) -> None:
+        """ValueError when :attr:`params` was changed in place since it was applied:
+        such a change is neither checked nor applied in full (the masses would not
+        follow a density), so it goes through :meth:`set_params`."""
+        if self.params != self._applied:
+            changed = ", ".join(f"{key}: {ref!r} -> {value!r}" for key, value, ref in
+                                config.differences(self.params, self._applied))
+            raise ValueError(f"Simulation.params was changed in place ({changed}); pass "
+                             "the changed parameters to set_params, which checks and "
+                             "applies them: sim.set_params(sim.params)")
 
     def _check_pressures(self, params: Params) -> None:
         if self.mesh is None and params.solver.pressures != self.model.pressures:
@@ -162,8 +246,8 @@ class Simulation:
 
         kind = pick_schedule(self.params.solver, self.model.n_vertices, self.backend,
                              current_threads())
-        state = None if self.solver is None else self._export_state()
-        self.solver = {"serial": SerialSolver, "split": SplitSolver,
+        state = None if self._solver is None else self._export_state()
+        self._solver = {"serial": SerialSolver, "split": SplitSolver,
                        "parallel": ParallelSolver}[kind](self.model)
         if state is not None:
             self.solver.load_state(*state)
@@ -174,6 +258,7 @@ class Simulation:
 
     def _apply(self, params: Params) -> None:
         self.params = params
+        self._applied = copy.deepcopy(params)
         self._pending = None
         if params.solver.pressures != self.model.pressures:
             self._rebuild(self.mesh)
@@ -224,6 +309,7 @@ class Simulation:
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
             raise ValueError(f"step(n): n is a number of steps, a whole number >= 0, "
                              f"not {n!r}")
+        self._check_params_unchanged()
         done = 0
         while done < n:
             room = HEALTH_CHECK_EVERY - self.step_count % HEALTH_CHECK_EVERY
@@ -365,6 +451,9 @@ class Simulation:
         return points_to_numpy(out).astype(np.float64)
 
     def check_health(self) -> None:
+        """Measure the largest edge strain; on NaN, Inf or one above
+        ``solver.max_strain`` restore the last good state and raise
+        :class:`SimulationDiverged`, else make this state the last good one."""
         s = self.solver
         s.measure_health()
         strain = float(s.max_strain[None])
@@ -406,6 +495,9 @@ class Simulation:
         region = np.asarray(region)
         if region.shape != (self.model.n_vertices,):
             raise ValueError(f"region must have one id per vertex ({self.model.n_vertices})")
+        if not np.issubdtype(region.dtype, np.integer):
+            raise ValueError(f"region must hold integer region ids (taichi_diaphragm."
+                             f"REGION_NAMES), not {region.dtype}")
         mesh = copy.copy(self.mesh)
         mesh.region = region.astype(np.int16)
         mesh.validate()
@@ -429,10 +521,17 @@ class Simulation:
         self.probes = Probes.from_model(model)
 
     def reset(self) -> None:
-        """Back to rest at t = 0 (parameters kept)."""
+        """Back to rest at t = 0, as a new Simulation (parameters kept, pending ones
+        too)."""
         self.solver.reset()
         self.lung.reset()
+        self._restart_clock()
+
+    def _restart_clock(self) -> None:
+        """Step 0 at t = 0 and phase 0, with the control of phase 0; the state (at rest)
+        is the last good one."""
         self.step_count, self.time, self.phase = 0, 0.0, 0.0
+        self.control: Control = compute_control(self.params.breathing, 0.0, self.axes)
         self._save_good()
 
     # ------------------------------------------------------------------ reading
@@ -446,7 +545,9 @@ class Simulation:
 
     @property
     def regions(self) -> np.ndarray:
-        return self.model.region
+        """(N,) int16 region id of each vertex, a copy (relabel with
+        :meth:`set_regions`); its name is ``taichi_diaphragm.REGION_NAMES[id]``."""
+        return self.model.region.copy()
 
     def metrics(self) -> dict:
         """The current measurements (see :func:`taichi_diaphragm.metrics.measure`), in
@@ -468,7 +569,7 @@ class Simulation:
         m["abdominal_pressure_cmH2O"] = mean_abdominal_pressure_cmh2o(self.model, x,
                                                                       self.params)
         m.update(measure(self.model, self.probes, x, self.velocities(), self.mass))
-        return m
+        return {key: m[key] for key in metric_names(self.params.ventilation.mode != "none")}
 
     @property
     def equivalent_pressure_cmH2O(self) -> float:
