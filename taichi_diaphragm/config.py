@@ -417,8 +417,33 @@ def from_dict(cls, data, path: str = ""):
 
 
 def check(obj, path: str = "") -> None:
-    """Validate an already built dataclass (e.g. one changed by the GUI) the same way."""
+    """Validate an already built dataclass (one changed by the GUI or a script) as a
+    preset file is (:func:`from_dict`), and first what a round trip through a dict
+    would not see: an attribute set on it that is no parameter, which would otherwise
+    be ignored (``params.solver.dtt = 1e-3``), or a section replaced by something else
+    than its dataclass (``params.solver = {...}``)."""
+    _check_names(obj, path)
     from_dict(type(obj), to_dict(obj), path)
+
+
+def _check_names(obj, path: str) -> None:
+    """:class:`PresetError` for an attribute of the dataclass ``obj`` (at dotted
+    ``path``) that is none of its fields, or a section that is not its dataclass."""
+    hints = typing.get_type_hints(type(obj))
+    names = [f.name for f in dataclasses.fields(obj)]
+    for key in vars(obj):
+        if key not in hints:
+            raise PresetError(f"{path}{'.' if path else ''}{key}: no such parameter"
+                              f"{_meant(key, names)}; {path or type(obj).__name__} has "
+                              f"{', '.join(names)}")
+    for name in names:
+        tp, value = hints[name], getattr(obj, name)
+        if dataclasses.is_dataclass(tp):
+            sub = f"{path}.{name}" if path else name
+            if not isinstance(value, tp):
+                raise PresetError(f"{sub}: expected a {tp.__name__}, got "
+                                  f"{type(value).__name__}; set its fields instead")
+            _check_names(value, sub)
 
 
 def to_dict(obj) -> dict:
@@ -497,6 +522,9 @@ def _check_duplicate_keys(node, path: str = "", seen: set | None = None) -> None
 
 
 def load_preset(name_or_file: str | os.PathLike) -> Params:
+    """The :class:`Params` of a preset: a name from ``presets/`` or a YAML file's path
+    (:func:`resolve_preset`), checked key by key; :class:`PresetError` naming the file,
+    the key and what to change otherwise."""
     path = resolve_preset(name_or_file)
     text = _read_text(path)
     try:
@@ -530,6 +558,7 @@ def save_preset(params: Params, path: str | os.PathLike) -> Path:
 
 
 def list_presets() -> list[str]:
+    """The names of the shipped presets (``presets/*.yaml``), sorted."""
     return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))
 
 

@@ -11,10 +11,8 @@ Typical use (see README "Python API")::
 from __future__ import annotations
 
 import copy
-import dataclasses
 import math
 import os
-import typing
 
 import numpy as np
 
@@ -75,27 +73,7 @@ def check_params(params) -> None:
     if not isinstance(params, Params):
         raise TypeError(f"params must be a Params (load_preset(name or path), or Params()), "
                         f"not {type(params).__name__}")
-    _check_parameter_names(params, "")
     config.check(params)
-
-
-def _check_parameter_names(obj, path: str) -> None:
-    """PresetError for an attribute of the dataclass ``obj`` (at dotted ``path``) that is
-    none of its fields, or a section replaced by something other than its dataclass."""
-    hints = typing.get_type_hints(type(obj))
-    names = [f.name for f in dataclasses.fields(obj)]
-    for key in vars(obj):
-        if key not in hints:
-            raise config.PresetError(
-                f"{path}{key}: no such parameter{config._meant(key, names)}; "
-                f"{path.rstrip('.') or 'Params'} has {', '.join(names)}")
-    for name in names:
-        tp, value = hints[name], getattr(obj, name)
-        if dataclasses.is_dataclass(tp):
-            if not isinstance(value, tp):
-                raise config.PresetError(f"{path}{name}: expected a {tp.__name__}, got "
-                                         f"{type(value).__name__}; set its fields instead")
-            _check_parameter_names(value, f"{path}{name}.")
 
 
 class Simulation:

@@ -207,3 +207,20 @@ def test_a_run_folder_as_preset_points_to_its_params(tmp_path, monkeypatch):
         load_preset("run1")
     assert str(info.value) == ("no preset named 'run1' (run1 is a run folder: give its "
                                f"parameters, {Path('run1') / 'params.yaml'})")
+
+
+def test_check_sees_a_misspelt_attribute_and_a_replaced_section():
+    """config.check round-trips through a dict, which sees only fields: a misspelt
+    attribute (params.solver.dtt) passed, and the GUI or a script ran on without it."""
+    from taichi_diaphragm.config import check
+
+    p = load_preset("quiet_breathing")
+    check(p)
+    p.breathing.breath_forse = 40.0
+    with pytest.raises(PresetError, match=r"^breathing\.breath_forse: no such parameter "
+                                          r"\(did you mean breath_force\?\); breathing has"):
+        check(p)
+    del p.breathing.breath_forse
+    p.tissues = {"muscle": {}}
+    with pytest.raises(PresetError, match="^tissues: expected a TissuesParams, got dict"):
+        check(p)
