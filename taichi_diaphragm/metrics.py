@@ -145,10 +145,10 @@ def measure(model: Model, probes: Probes, x: np.ndarray, v: np.ndarray,
     e = model.edges
     length = np.linalg.norm(x[e[:, 0]] - x[e[:, 1]], axis=1)
     strain = (length - model.rest_length) / model.rest_length
-    for t, name in enumerate(R.TISSUE_NAMES):
-        sel = model.edge_tissue == t
-        out[f"max_strain_{name}"] = float(np.abs(strain[sel]).max()) if sel.any() else 0.0
-        out[f"mean_strain_{name}"] = float(np.abs(strain[sel]).mean()) if sel.any() else 0.0
+    tissue = [model.edge_tissue == t for t in range(len(R.TISSUE_NAMES))]
+    for stat, of in (("max", np.max), ("mean", np.mean)):  # metric_names' order
+        for name, sel in zip(R.TISSUE_NAMES, tissue):
+            out[f"{stat}_strain_{name}"] = float(of(np.abs(strain[sel]))) if sel.any() else 0.0
     out["displaced_volume_mL"] = displaced_volume_ml(rest, x, probes.top_faces)
     for key, idx, axis in (("costal_lateral_diameter_change_mm", probes.costal, 0),
                            ("costal_ap_diameter_change_mm", probes.margin, 1)):

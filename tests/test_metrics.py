@@ -48,6 +48,8 @@ def test_margin_diameters_and_regions(model):
     rest_width = np.ptp(model.rest_positions[p.costal, 0])
     assert m["costal_lateral_diameter_change_mm"] == pytest.approx(0.1 * rest_width)
     assert set(metric_names()) >= {k for k in m}
+    names = [k for k in metric_names() if k in m]   # measure's own keys, in that order
+    assert list(m) == names, list(m)
     assert len(p.regional) == 6 and all(len(v) for v in p.regional.values())
     x = model.rest_positions.copy()
     x[p.regional["posterior_left"], 2] -= 5.0
