@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_write, check_output_dir
-from .breaths import last_breath, ventilation_figures
+from .breaths import last_breath
 from .config import flat_params
-from .report import ReportError, read_run, run_status
+from .report import ReportError, clinical_figures, read_run, run_status
 
 #: the figures of a run's row, in order: (column, what it is, format)
 FIGURES = (("dome_excursion_right_mm", "right dome excursion (mm)", ".1f"),
@@ -44,9 +44,8 @@ def run_figures(params, m: dict) -> tuple[int, dict]:
          "displaced_volume_mL": float(np.ptp(m["displaced_volume_mL"][sel])),
          "max_strain_muscle": float(m["max_strain_muscle"][sel].max()),
          "max_strain_tendon": float(m["max_strain_tendon"][sel].max())}
-    if params.ventilation.mode != "none":
-        v = ventilation_figures(params.ventilation, m["lung_volume_mL"][sel],
-                                m["displaced_volume_mL"][sel], m["airway_pressure_cmH2O"][sel])
+    v = clinical_figures(params, m, sel)   # what report.md gives, with the lung model
+    if v is not None:
         f.update({k: v[k] for k, _, _ in FIGURES if k in v})
     return n, f
 

@@ -55,3 +55,20 @@ def test_compare_refuses_one_run_or_a_folder_that_is_no_run(sweep, tmp_path):
     r = cli("compare", sweep / "f20", tmp_path / "nope", "--out", tmp_path / "b")
     assert r.returncode == 2 and "Traceback" not in r.stderr and "nope" in r.stderr
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_a_lung_model_run_brings_its_figures_and_the_others_leave_them_empty(
+        sweep, small_mesh, tmp_path):
+    vc = tmp_path / "vc"
+    r = cli("run", "--mesh", small_mesh, "--arch", "cpu", "--preset", "lung_protective_vc",
+            "--breaths", 1, "--no-frames", "--no-progress", "--out", vc)
+    assert r.returncode == 0, r.stderr
+    r = cli("compare", sweep / "f20", vc, "--out", tmp_path / "cmp")
+    assert r.returncode == 0, r.stderr
+    rows = {row["run"]: row for row in csv.DictReader(open(tmp_path / "cmp" / "compare.csv"))}
+    b = read_metrics(vc / "breaths.csv")
+    assert float(rows["vc"]["tidal_volume_mL"]) == pytest.approx(
+        b["lung_volume_mL_range"][-1], rel=1e-6)
+    assert float(rows["vc"]["plateau_cmH2O"]) > float(rows["vc"]["peak_airway_cmH2O"]) - 5
+    assert rows["f20"]["tidal_volume_mL"] == "" and rows["f20"]["plateau_cmH2O"] == ""
+    assert rows["vc"]["ventilation.mode"] == "volume_control"
