@@ -4,6 +4,8 @@ import csv
 
 import pytest
 
+from taichi_diaphragm.config import load_preset
+
 import test_cli
 
 cli = test_cli.cli
@@ -69,6 +71,8 @@ def test_a_lung_model_run_brings_its_figures_and_the_others_leave_them_empty(
     b = read_metrics(vc / "breaths.csv")
     assert float(rows["vc"]["tidal_volume_mL"]) == pytest.approx(
         b["lung_volume_mL_range"][-1], rel=1e-6)
-    assert float(rows["vc"]["plateau_cmH2O"]) > float(rows["vc"]["peak_airway_cmH2O"]) - 5
+    v = load_preset("lung_protective_vc").ventilation
+    assert float(rows["vc"]["plateau_cmH2O"]) == pytest.approx(
+        v.peep + float(rows["vc"]["tidal_volume_mL"]) / 1000.0 / v.compliance)
     assert rows["f20"]["tidal_volume_mL"] == "" and rows["f20"]["plateau_cmH2O"] == ""
     assert rows["vc"]["ventilation.mode"] == "volume_control"
