@@ -432,18 +432,19 @@ def cmd_compare(args) -> int:
 def cmd_validate(args) -> int:
     from .atomic import WriteError
     from .backend import BackendError, init_backend
-    from .config import PresetError
+    from .config import PresetError, list_presets
     from .mesh.io import load_mesh
     from .validate import ValidationInterrupted, check_validation_dir, load_presets, validate
 
     try:
         check_validation_dir(args.out, args.overwrite)
-        if args.presets:
-            load_presets(args.presets)   # every name, before anything runs
+        overrides = args.overrides or ()
+        if args.presets or overrides:  # every name and --set, before anything runs
+            load_presets(args.presets or list_presets(), overrides)
         mesh = load_mesh(args.mesh) if args.mesh else None
         init_backend(args.arch, "f32")
         rows = validate(Path(args.out), args.presets, args.breaths, args.arch, mesh=mesh,
-                        overwrite=args.overwrite)
+                        overwrite=args.overwrite, overrides=overrides)
     except ValidationInterrupted as exc:
         where = (f"the tables of the {len(exc.done)} presets finished are in "
                  f"{Path(args.out).resolve()}, marked partial" if exc.done else
@@ -544,6 +545,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="replace the earlier validation in --out")
     va.add_argument("--presets", nargs="+", metavar="NAME",
                     help="only these presets (default: all)")
+    va.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE",
+                    help="change one parameter of every preset (as run's --set), e.g. "
+                         "--set solver.dt=2.5e-3 to see the validation hold at half the "
+                         "step; repeatable; said in validation.md and .csv")
     va.add_argument("--mesh", metavar="FILE",
                     help="mesh bundle (.npz) or surface file (default: the "
                          "embedded procedural mesh)")

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import OutputError, atomic_write, check_output_dir
-from .config import PresetError, list_presets, load_preset
+from .config import Params, PresetError, apply_overrides, list_presets, load_preset
 from .breaths import (breath_frames, breath_notes, complete_breaths, per_breath,
                       ventilation_figures)
 from .runner import default_mesh, record
@@ -138,15 +138,16 @@ def check_validation_dir(out, overwrite: bool = False) -> Path:
 
 def validate(out: Path, presets: list[str] | None = None, breaths: int = 2,
              arch: str = "cpu", progress=print, mesh=None,
-             overwrite: bool = False) -> list[dict]:
-    """Run ``presets`` (default: all) for ``breaths`` breaths each on ``mesh`` (a
+             overwrite: bool = False, overrides=()) -> list[dict]:
+    """Run ``presets`` (default: all), each with the ``--set`` ``overrides``
+    (:func:`load_presets`), for ``breaths`` breaths each on ``mesh`` (a
     :class:`~taichi_diaphragm.mesh.bundle.DiaphragmMesh`; default: the embedded one) and
-    write the tables and the plot, which name the mesh, into ``out``
+    write the tables and the plot, which name the mesh and the overrides, into ``out``
     (:func:`check_validation_dir`; ``overwrite`` replaces an earlier validation there);
     returns the rows."""
     out = check_validation_dir(out, overwrite)
     names = list(presets or list_presets())
-    loaded = load_presets(names)
+    loaded = load_presets(names, overrides)
     mesh = mesh or default_mesh()
     out.mkdir(parents=True, exist_ok=True)
     finished = []   # (name, rows, (VT L, excursion cm) or None), one append a preset
@@ -154,6 +155,9 @@ def validate(out: Path, presets: list[str] | None = None, breaths: int = 2,
         try:
             for name, params in zip(names, loaded):
                 preset_rows, point, said = _run_preset(name, params, mesh, arch, breaths)
+                if overrides:
+                    for row in preset_rows:   # in the CSV too, beside each value
+                        row["set"] = " ".join(overrides)
                 finished.append((name, preset_rows, point))
                 for line in said:
                     progress(line)
@@ -178,15 +182,17 @@ def validate(out: Path, presets: list[str] | None = None, breaths: int = 2,
     return rows
 
 
-def load_presets(names: list[str]) -> list:
-    """The presets ``names``, every one checked before any runs: a PresetError naming
-    each that cannot be used."""
+def load_presets(names: list[str], overrides=()) -> list:
+    """The presets ``names``, each with the ``--set`` ``overrides`` applied
+    (:func:`~taichi_diaphragm.config.apply_overrides`), every one checked before any
+    runs: a PresetError naming each that cannot be used."""
+    apply_overrides(Params(), overrides)  # a key, type or range wrong for all: said once
     loaded, errors = [], []
     for name in names:
         try:
-            loaded.append(load_preset(name))
+            loaded.append(apply_overrides(load_preset(name), overrides)[0])
         except PresetError as exc:
-            errors.append(str(exc))
+            errors.append(f"{name}: {exc}" if overrides else str(exc))
     if len(errors) == 1:
         raise PresetError(f"--presets: {errors[0]}")
     if errors:
@@ -306,6 +312,9 @@ def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
     with atomic_write(out / "validation.csv", "w", newline="") as fh:
         fh.write(buf.getvalue())
     lines = ["# Validation against published measurements", "", f"Mesh: {mesh_name}.", ""]
+    changed = {r["set"] for r in rows if r.get("set")}
+    if changed:
+        lines += [f"Every preset run with `{' '.join(sorted(changed))}`, not as shipped.", ""]
     if partial:
         done, pending = partial
         lines += [f"> **Partial: interrupted after {len(done)} of "

@@ -1,5 +1,6 @@
 """``--set KEY=VALUE``: one parameter of a preset changed from the command line, checked
 as a preset file is (config.apply_overrides), and end to end through ``run``."""
+import csv
 import dataclasses
 
 import pytest
@@ -114,3 +115,21 @@ def test_presets_name_lists_every_parameter_as_set_takes_it():
     assert apply_overrides(p, sets)[0] == p
     bad = cli("presets", "deep_breathin")
     assert bad.returncode == 2 and "did you mean deep_breathing?" in bad.stderr
+
+
+def test_validate_with_set_runs_every_preset_so_and_says_it(tmp_path):
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+
+    mesh = tmp_path / "mesh.npz"
+    generate_diaphragm(2000).save(mesh)
+    out = tmp_path / "v"
+    r = cli("validate", "--arch", "cpu", "--mesh", mesh, "--presets", "quiet_breathing",
+            "--breaths", 1, "--set", "tissues.tendon.relaxations=8", "--out", out)
+    assert r.returncode in (0, 1) and "Traceback" not in r.stderr, r.stderr
+    md = (out / "validation.md").read_text()
+    assert "Every preset run with `tissues.tendon.relaxations=8`, not as shipped." in md
+    rows = list(csv.DictReader(open(out / "validation.csv")))
+    assert rows and all(row["set"] == "tissues.tendon.relaxations=8" for row in rows)
+    bad = cli("validate", "--arch", "cpu", "--set", "solver.dtt=1", "--out", tmp_path / "w")
+    assert bad.returncode == 2 and "did you mean dt?" in bad.stderr
+    assert not (tmp_path / "w").exists()
