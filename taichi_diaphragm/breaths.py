@@ -10,6 +10,7 @@ import numpy as np
 
 from .atomic import atomic_write
 from .config import Params
+from .drivers import CMH2O_PA
 from .lung import predicted_body_weight
 from .metrics import excursion
 
@@ -36,8 +37,8 @@ def breath_columns(metric_keys) -> list[str]:
     the lung model's volume."""
     return ["breath", "start_s", *(f"{k}_range" for k in range_keys(metric_keys)),
             *(f"{k}_peak" for k in PEAK_COLUMNS if k in metric_keys),
-            *(["diaphragm_share_of_tidal_volume"] if "lung_volume_mL" in metric_keys
-              else [])]
+            *(["diaphragm_share_of_tidal_volume", "muscle_work_J"]
+              if "lung_volume_mL" in metric_keys else [])]
 
 
 def complete_breaths(t: np.ndarray, period: float) -> int:
@@ -112,22 +113,62 @@ def plateau_pressure(ventilation, tidal_ml: float) -> float:
 VENTILATOR_MODES = ("volume_control", "pressure_control", "pressure_support")
 
 
-def ventilation_figures(ventilation, lung_volume_ml, displaced_ml, airway_cmh2o) -> dict:
+#: joules in one cmH2O x mL (98.0665 Pa x 1e-6 m^3)
+CMH2O_ML_J = CMH2O_PA * 1e-6
+
+
+def muscle_work_j(muscle_cmh2o, lung_volume_ml) -> float:
+    """The inspiratory work of breathing over the frames given (J): the work of the
+    muscle pressure on the lung while it fills, W = integral of P_mus dV over the
+    intervals between frames where V rises (trapezoids), cmH2O x mL x
+    :data:`CMH2O_ML_J`. A muscle pressure still held while the lung empties (the
+    muscles braking the exhalation) does not count against it, as in the Campbell
+    diagram's inspiratory work."""
+    p, v = np.asarray(muscle_cmh2o, float), np.asarray(lung_volume_ml, float)
+    dv = np.diff(v)
+    return float(np.sum(np.where(dv > 0.0, 0.5 * (p[1:] + p[:-1]) * dv, 0.0))) * CMH2O_ML_J
+
+
+def muscle_effort(muscle_cmh2o, lung_volume_ml, time_s, period_s: float) -> dict:
+    """The patient's inspiratory effort over one breath's frames, as the ICU literature
+    measures it: the peak muscle pressure (cmH2O), the inspiratory work of breathing
+    (:func:`muscle_work_j`) per breath (J), per litre of tidal volume (J/L; 0 without
+    one) and per minute (J/min), and the pressure-time product, integral of P_mus dt
+    per minute (cmH2O s/min). All are 0 for a passive patient."""
+    p, t = np.asarray(muscle_cmh2o, float), np.asarray(time_s, float)
+    work = muscle_work_j(p, lung_volume_ml)
+    vt_l = float(np.ptp(lung_volume_ml)) / 1000.0
+    per_min = 60.0 / period_s
+    return {"peak_muscle_pressure": float(p.max()), "muscle_work_J": work,
+            "muscle_work_J_per_L": work / vt_l if vt_l > 1e-3 else 0.0,
+            "muscle_work_J_per_min": work * per_min,
+            "pressure_time_product_per_min": float(
+                np.sum(0.5 * (p[1:] + p[:-1]) * np.diff(t))) * per_min}
+
+
+def ventilation_figures(ventilation, lung_volume_ml, displaced_ml, airway_cmh2o,
+                        muscle_cmh2o=None, time_s=None, period_s: float = 0.0) -> dict:
     """What a clinician reads off the lung model over one breath's frames (the series
     given): tidal volume (mL, and mL/kg of predicted body weight ``pbw_kg``) and the
-    diaphragm's share of it; with a ventilator (:data:`VENTILATOR_MODES`) PEEP, plateau
-    and peak airway pressure (cmH2O), with CPAP its pressure as ``peep_cmH2O``; a
-    patient breathing on their own has none of these. ``notes``: what makes a figure
-    read oddly (a plateau above the peak, where the patient's effort added volume)."""
+    diaphragm's share of it; with a ventilator (:data:`VENTILATOR_MODES`) PEEP, plateau,
+    driving pressure (plateau - PEEP) and peak airway pressure (cmH2O), with CPAP its
+    pressure as ``peep_cmH2O``; a patient breathing on their own has none of these.
+    Given the muscle pressure ``muscle_cmh2o``, the frames' ``time_s`` and the breath's
+    ``period_s``, also the patient's effort (:func:`muscle_effort`). ``notes``: what
+    makes a figure read oddly (a plateau above the peak, where the patient's effort
+    added volume)."""
     vt = float(np.ptp(lung_volume_ml))
     pbw = predicted_body_weight(ventilation.height, ventilation.sex)
     out = {"tidal_volume_mL": vt, "pbw_kg": pbw, "tidal_volume_mL_per_kg": vt / pbw,
            "diaphragm_share": diaphragm_share(float(np.ptp(displaced_ml)), vt)}
+    if muscle_cmh2o is not None:
+        out.update(muscle_effort(muscle_cmh2o, lung_volume_ml, time_s, period_s))
     if ventilation.mode in VENTILATOR_MODES or ventilation.mode == "cpap":
         out["peep_cmH2O"] = ventilation.peep
     out["notes"] = []
     if ventilation.mode in VENTILATOR_MODES:
         out["plateau_cmH2O"] = plateau_pressure(ventilation, vt)
+        out["driving_pressure_cmH2O"] = out["plateau_cmH2O"] - ventilation.peep
         out["peak_airway_cmH2O"] = float(np.max(airway_cmh2o))
         if out["plateau_cmH2O"] > out["peak_airway_cmH2O"]:
             # Paw + Pmus = PEEP + V/C + R V': with the patient's muscles pulling, the
@@ -144,8 +185,9 @@ def per_breath(rows: list[dict], period: float) -> list[dict]:
     """One row per complete breath: the range (max - min) of each BREATH_COLUMNS series
     and of each regional displacement over the frames of that breath, the peak of each
     PEAK_COLUMNS series (strain per tissue, pressures), and with the lung model the
-    diaphragm's share of the tidal volume (displaced volume / lung volume range): the
-    columns of :func:`breath_columns`."""
+    diaphragm's share of the tidal volume (displaced volume / lung volume range) and the
+    muscles' work on the lung (:func:`muscle_work_j`): the columns of
+    :func:`breath_columns`."""
     if not rows:
         return []
     t = np.array([r["time_s"] for r in rows])
@@ -165,6 +207,9 @@ def per_breath(rows: list[dict], period: float) -> list[dict]:
         if "lung_volume_mL_range" in row:
             row["diaphragm_share_of_tidal_volume"] = diaphragm_share(
                 row["displaced_volume_mL_range"], row["lung_volume_mL_range"])
+            row["muscle_work_J"] = muscle_work_j(
+                *([r[key] for r, s in zip(rows, sel) if s]
+                  for key in ("muscle_pressure_cmH2O", "lung_volume_mL")))
         out.append(row)
     return out
 
@@ -204,8 +249,11 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
            "loaded_area_cm2": sim.model.loaded_area_mm2 / 100.0,
            "notes": breath_notes(np.array([r["step"] for r in rows]), n, params)}
     if params.ventilation.mode != "none":
+        def series(key):
+            return np.array([r[key] for r in rows])[sel]
         out["ventilation"] = ventilation_figures(
-            params.ventilation, np.array([r["lung_volume_mL"] for r in rows])[sel], volume,
-            np.array([r["airway_pressure_cmH2O"] for r in rows])[sel])
+            params.ventilation, series("lung_volume_mL"), volume,
+            series("airway_pressure_cmH2O"), series("muscle_pressure_cmH2O"),
+            t[sel], params.breathing.period)
         out["notes"] += out["ventilation"]["notes"]
     return out

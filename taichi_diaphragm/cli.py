@@ -203,6 +203,17 @@ def cmd_run(args) -> int:
         return _said_run(res, args, sim, out, displacement)
 
 
+def _effort(v: dict) -> str:
+    """The patient's effort of the figures ``v`` in one phrase
+    (:func:`~taichi_diaphragm.breaths.muscle_effort`)."""
+    if v["peak_muscle_pressure"] <= 0.0:
+        return "none (no muscle pressure: the ventilator does all the work)"
+    return (f"peak muscle pressure {v['peak_muscle_pressure']:.1f} cmH2O; inspiratory work "
+            f"of breathing {v['muscle_work_J_per_L']:.2f} J/L, {v['muscle_work_J_per_min']:.1f} "
+            f"J/min; pressure-time product {v['pressure_time_product_per_min']:.0f} "
+            "cmH2O s/min")
+
+
 def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
     """cmd_run's last lines: what the run did and where, and its exit code."""
     s = res.summary
@@ -220,11 +231,13 @@ def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
             pressures = ", ".join(f"{label} {v[key]:{fmt}}" for label, key, fmt in (
                 ("PEEP" if mode != "cpap" else "CPAP", "peep_cmH2O", "g"),
                 ("plateau", "plateau_cmH2O", ".1f"),
+                ("driving", "driving_pressure_cmH2O", ".1f"),
                 ("peak airway", "peak_airway_cmH2O", ".1f")) if key in v)
             print(f"taichi-diaphragm: lung model, same frames: tidal volume "
                   f"{v['tidal_volume_mL']:.0f} mL ({v['tidal_volume_mL_per_kg']:.1f} mL/kg PBW), "
                   f"diaphragm {v['diaphragm_share']:.0%} of it"
                   + (f"; {pressures} cmH2O" if pressures else ""))
+            print(f"taichi-diaphragm: patient effort: {_effort(v)}")
     for said in s.get("notes", []):
         print(f"taichi-diaphragm: note: {said}")
     if displacement and res.above_scale > 0.2:

@@ -41,3 +41,72 @@ def plot_dome_series(rows: list[dict], path: Path, title: str = "") -> Path:
     finally:
         plt.close(fig)
     return path
+
+
+def plot_ventilator(m: dict[str, np.ndarray], sel: np.ndarray, ventilator: bool,
+                    peep: float | None, title: str, path: Path) -> Path:
+    """A ventilator screen of a lung-model run (the series ``m`` of ``metrics.csv``):
+    airway and muscle pressure, flow and lung volume against time, the frames ``sel``
+    (the breath summarised) shaded; and that breath's loops: volume against the muscle
+    pressure (left out for a passive patient) and, where a ``ventilator`` sets it, the
+    airway pressure; flow against volume; and the volume the diaphragm
+    displaced against the lung volume, whose slope is the diaphragm's share of it.
+    ``peep``: the level drawn dashed on the pressure panel (PEEP or CPAP), or None."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t, paw, pmus = m["time_s"], m["airway_pressure_cmH2O"], m["muscle_pressure_cmH2O"]
+    flow, vol = m["flow_L_per_s"], m["lung_volume_mL"]
+    fig = plt.figure(figsize=(13, 8.5), dpi=100)
+    grid = fig.add_gridspec(3, 2, width_ratios=[2.3, 1], hspace=0.5, wspace=0.3)
+    ax_p, ax_q, ax_v = (fig.add_subplot(grid[k, 0]) for k in range(3))
+    ax_q.sharex(ax_p)
+    ax_v.sharex(ax_p)
+    ax_p.plot(t, paw, color="#b7950b", label="airway pressure")
+    ax_p.plot(t, pmus, color="#117a65", label="muscle pressure (patient)")
+    if peep is not None:
+        ax_p.axhline(peep, color="#b7950b", ls="--", lw=0.8, label=f"PEEP {peep:g}")
+    ax_p.set_ylabel("pressure (cmH2O)")
+    ax_q.plot(t, flow, color="#7d3c98", label="flow")
+    ax_q.set_ylabel("flow (L/s,\n+ = into the lung)")
+    ax_v.plot(t, vol, color="#1f618d", label="lung volume")
+    ax_v.set_ylabel("volume above\nend-expiration (mL)")
+    ax_v.set_xlabel("time (s)")
+    shaded = t[sel]
+    for ax in (ax_p, ax_q, ax_v):
+        ax.axhline(0.0, color="0.7", lw=0.7)
+        ax.grid(alpha=0.3)
+        ax.axvspan(shaded[0], shaded[-1], color="0.93", zorder=0)
+        ax.legend(loc="upper right", fontsize=8)
+
+    ax_pv, ax_fv, ax_dv = (fig.add_subplot(grid[k, 1]) for k in range(3))
+    loop = np.r_[np.flatnonzero(sel), np.flatnonzero(sel)[0]]   # closed over the breath
+    if pmus[sel].max() > 0.0:   # a passive patient's loop is a line at 0
+        ax_pv.plot(pmus[loop], vol[loop], color="#117a65", label="muscle pressure")
+    if ventilator:
+        ax_pv.plot(paw[loop], vol[loop], color="#b7950b", label="airway pressure")
+    ax_pv.set_xlabel("pressure (cmH2O)")
+    ax_pv.set_ylabel("volume (mL)")
+    ax_pv.set_title("pressure-volume loop", fontsize=10)
+    ax_fv.plot(vol[loop], flow[loop], color="#7d3c98")
+    ax_fv.axhline(0.0, color="0.7", lw=0.7)
+    ax_fv.set_xlabel("volume (mL)")
+    ax_fv.set_ylabel("flow (L/s)")
+    ax_fv.set_title("flow-volume loop", fontsize=10)
+    ax_dv.plot(vol[loop], m["displaced_volume_mL"][loop], color="#a04000")
+    ax_dv.set_xlabel("lung volume (mL)")
+    ax_dv.set_ylabel("displaced by the\ndiaphragm (mL)")
+    ax_dv.set_title("the diaphragm's part (slope: its share)", fontsize=10)
+    for ax in (ax_pv, ax_fv, ax_dv):
+        ax.grid(alpha=0.3)
+    ax_pv.legend(loc="upper left", fontsize=8)
+    fig.suptitle(title, fontsize=11)
+    path = Path(path)
+    try:
+        with atomic_write(path) as fh:
+            fig.savefig(fh, format="png", bbox_inches="tight")
+    finally:
+        plt.close(fig)
+    return path

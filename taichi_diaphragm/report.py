@@ -18,6 +18,7 @@ from .atomic import atomic_write, check_output_dir
 from .breaths import VENTILATOR_MODES, breath_notes, last_breath, ventilation_figures
 from .config import PresetError, differences, list_presets, load_preset
 from .metrics import REGIONAL
+from .plots import plot_ventilator
 from .runner import PARTIAL_POSITIONS, STATUS_FILE, read_status
 
 
@@ -78,7 +79,9 @@ def clinical_figures(params, m: dict[str, np.ndarray], sel: np.ndarray) -> dict 
     if params.ventilation.mode == "none":
         return None
     return ventilation_figures(params.ventilation, m["lung_volume_mL"][sel],
-                               m["displaced_volume_mL"][sel], m["airway_pressure_cmH2O"][sel])
+                               m["displaced_volume_mL"][sel], m["airway_pressure_cmH2O"][sel],
+                               m["muscle_pressure_cmH2O"][sel], m["time_s"][sel],
+                               params.breathing.period)
 
 
 def clinical_rows(params, f: dict | None) -> list[tuple[str, str]]:
@@ -91,9 +94,27 @@ def clinical_rows(params, f: dict | None) -> list[tuple[str, str]]:
             ("diaphragm share of VT", f"{f['diaphragm_share']:.0%}")]
     pressures = (("PEEP" if params.ventilation.mode != "cpap" else "CPAP", "peep_cmH2O", "g"),
                  ("plateau pressure (PEEP + VT/C)", "plateau_cmH2O", ".1f"),
+                 ("driving pressure (plateau - PEEP)", "driving_pressure_cmH2O", ".1f"),
                  ("peak airway pressure", "peak_airway_cmH2O", ".1f"))
-    return rows + [(label, f"{f[key]:{fmt}} cmH2O") for label, key, fmt in pressures
-                   if key in f]
+    rows += [(label, f"{f[key]:{fmt}} cmH2O") for label, key, fmt in pressures if key in f]
+    return rows + effort_rows(f)
+
+
+def effort_rows(f: dict) -> list[tuple[str, str]]:
+    """(label, value) rows of the patient's effort in the figures ``f``
+    (:func:`~taichi_diaphragm.breaths.muscle_effort`); none where they were not
+    computed."""
+    if "muscle_work_J" not in f:
+        return []
+    if f["peak_muscle_pressure"] <= 0.0:
+        return [("patient effort", "none: no muscle pressure, the ventilator does all "
+                                   "the work")]
+    return [("peak muscle pressure", f"{f['peak_muscle_pressure']:.1f} cmH2O"),
+            ("inspiratory work of breathing (Pmus dV while the lung fills)",
+             f"{f['muscle_work_J']:.3f} J a breath, {f['muscle_work_J_per_L']:.2f} J/L, "
+             f"{f['muscle_work_J_per_min']:.1f} J/min"),
+            ("pressure-time product of Pmus", f"{f['pressure_time_product_per_min']:.0f} "
+                                               "cmH2O s/min")]
 
 
 def changed_from_preset(params) -> list[str]:
@@ -138,6 +159,21 @@ def read_positions(path: Path):
             f"positions {pos.shape}, rest_positions {rest.shape}, faces {faces.shape}, "
             f"sheet {sheet.shape}"))
     return pos, rest, faces, sheet, steps
+
+
+def ventilator_screen(params, m: dict[str, np.ndarray], sel: np.ndarray, n_breath: int,
+                      path: Path) -> Path | None:
+    """The lung model's waveforms and loops (:func:`~taichi_diaphragm.plots.plot_ventilator`)
+    into ``path``, the loops over the frames ``sel`` (breath ``n_breath``, 0: the whole
+    run); None without the lung model."""
+    v = params.ventilation
+    if v.mode == "none":
+        return None
+    ventilator = v.mode in VENTILATOR_MODES
+    over = f"breath {n_breath}" if n_breath else "the whole run"
+    return plot_ventilator(m, sel, ventilator, v.peep if ventilator or v.mode == "cpap"
+                           else None, f"{params.name}: {drive_line(params)}\n"
+                           f"loops over {over} (shaded on the left)", path)
 
 
 def _save(fig, path: Path) -> Path:
@@ -304,6 +340,7 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     peak = int(np.flatnonzero(sel)[np.argmin(m["dome_right_dz_mm"][sel])])
     dmap = plot_displacement_map(rest, pos[peak], faces, sheet, t[peak],
                                  out / "displacement_map.png")
+    screen = ventilator_screen(params, m, sel, n_breath, out / "ventilator.png")
 
     # --- markdown
     def rng(k):
@@ -343,12 +380,14 @@ def make_report(run_dir: str | os.PathLike) -> Path:
                 ("displaced (mL)", "displaced_volume_mL_range", ".0f"),
                 ("tidal volume (mL)", "lung_volume_mL_range", ".0f"),
                 ("diaphragm share of VT", "diaphragm_share_of_tidal_volume", ".0%"),
+                ("inspiratory work of breathing (J)", "muscle_work_J", ".3f"),
                 ("peak mean muscle strain", "mean_strain_muscle_peak", ".4f"),
                 ("peak mean tendon strain", "mean_strain_tendon_peak", ".4f"),
                 ("peak abdominal pressure (cmH2O)", "abdominal_pressure_cmH2O_peak", ".2f"),
                 ("peak airway pressure (cmH2O)", "airway_pressure_cmH2O_peak", ".1f")]
         left_out = ((() if params.ventilation.mode != "none" else   # no lung model
-                     ("lung_volume_mL_range", "diaphragm_share_of_tidal_volume"))
+                     ("lung_volume_mL_range", "diaphragm_share_of_tidal_volume",
+                      "muscle_work_J"))
                     + (() if params.ventilation.mode in VENTILATOR_MODES else
                        ("airway_pressure_cmH2O_peak",)))                # no ventilator
         cols = [c for c in cols if c[1] in breaths and c[1] not in left_out]
@@ -360,6 +399,8 @@ def make_report(run_dir: str | os.PathLike) -> Path:
         lines.append("")
     lines += ["## Plots", "", f"![time series]({series.name})", "",
               f"![displacement map]({dmap.name})", ""]
+    if screen:
+        lines += [f"![ventilator waveforms and loops]({screen.name})", ""]
     frame = run / "frames" / f"frame_{peak:05d}.png"   # one frame a metrics row
     if frame.is_file():
         lines += [f"The rendered frame at that peak (t = {t[peak]:.2f} s):", "",

@@ -91,14 +91,17 @@ def test_run_prints_the_ventilator_figures_that_report_gives(vc_run):
     assert "breath force" not in r.stdout, "the lung model, not the force, drives it"
     assert "ventilation volume_control (VT 6 mL/kg PBW" in r.stdout, r.stdout
     said = re.search(r"lung model, same frames: tidal volume (\d+) mL \(([\d.]+) mL/kg PBW\), "
-                     r"diaphragm (\d+)% of it; PEEP ([\d.]+), plateau ([\d.]+), peak airway "
-                     r"([\d.]+) cmH2O", r.stdout)
+                     r"diaphragm (\d+)% of it; PEEP ([\d.]+), plateau ([\d.]+), driving "
+                     r"([\d.]+), peak airway ([\d.]+) cmH2O", r.stdout)
     assert said, r.stdout
     assert cell(md, "tidal volume").startswith(f"{said[1]} mL ({said[2]} mL/kg PBW")
     assert cell(md, "diaphragm share of VT") == f"{said[3]}%"
     assert cell(md, "PEEP") == f"{said[4]} cmH2O"
     assert cell(md, "plateau pressure (PEEP + VT/C)") == f"{said[5]} cmH2O"
-    assert cell(md, "peak airway pressure") == f"{said[6]} cmH2O"
+    assert cell(md, "driving pressure (plateau - PEEP)") == f"{said[6]} cmH2O"
+    assert cell(md, "peak airway pressure") == f"{said[7]} cmH2O"
+    assert "patient effort: none (no muscle pressure" in r.stdout, r.stdout
+    assert cell(md, "patient effort").startswith("none: no muscle pressure")
 
 
 def test_report_on_what_is_not_a_run_says_what_it_is(tmp_path):
@@ -119,8 +122,10 @@ def test_report_on_what_is_not_a_run_says_what_it_is(tmp_path):
 
 @pytest.mark.parametrize("preset, pressures", [
     ("spontaneous", set()), ("cpap", {"peep_cmH2O"}),
-    ("lung_protective_vc", {"peep_cmH2O", "plateau_cmH2O", "peak_airway_cmH2O"}),
-    ("pressure_support", {"peep_cmH2O", "plateau_cmH2O", "peak_airway_cmH2O"})])
+    ("lung_protective_vc", {"peep_cmH2O", "plateau_cmH2O", "driving_pressure_cmH2O",
+                            "peak_airway_cmH2O"}),
+    ("pressure_support", {"peep_cmH2O", "plateau_cmH2O", "driving_pressure_cmH2O",
+                          "peak_airway_cmH2O"})])
 def test_airway_pressures_only_where_a_ventilator_sets_them(preset, pressures):
     """A patient breathing on their own has no PEEP, plateau or peak airway pressure to
     report (the old report gave spontaneous breathing a 'plateau' of PEEP + VT/C)."""
@@ -135,6 +140,7 @@ def test_airway_pressures_only_where_a_ventilator_sets_them(preset, pressures):
     assert {k for k in f if k.endswith("cmH2O")} == pressures
     if "plateau_cmH2O" in f:
         assert f["plateau_cmH2O"] == pytest.approx(v.peep + 0.5 / v.compliance)
+        assert f["driving_pressure_cmH2O"] == pytest.approx(0.5 / v.compliance)
         assert f["peak_airway_cmH2O"] == 12.0
 
 

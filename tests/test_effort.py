@@ -1,0 +1,111 @@
+"""The patient's effort and the ventilator screen: the inspiratory work of breathing and
+the pressure-time product against their closed forms, and what `run`, `breaths.csv`
+and `report` give of them for a patient breathing and for a passive one."""
+import re
+
+import numpy as np
+import pytest
+
+import test_cli
+from taichi_diaphragm.breaths import CMH2O_ML_J, muscle_effort, muscle_work_j
+from taichi_diaphragm.config import load_preset
+
+cli, read_metrics, read_png = test_cli.cli, test_cli.read_metrics, test_cli.read_png
+small_mesh = test_cli.small_mesh   # the module-scoped 2k procedural mesh fixture
+
+
+def test_the_work_on_an_elastic_lung_is_half_vt_squared_over_c():
+    """P_mus = V / C filling the lung to VT: W = VT^2 / (2 C), whatever the sampling,
+    since the trapezoids are exact on a line; emptying it again adds nothing."""
+    c_ml = 100.0                                 # 0.1 L/cmH2O
+    up = np.linspace(0.0, 600.0, 7)
+    for volume in (up, np.r_[up, up[::-1]]):
+        assert muscle_work_j(volume / c_ml, volume) == pytest.approx(
+            600.0 ** 2 / (2 * c_ml) * CMH2O_ML_J)
+    assert CMH2O_ML_J == pytest.approx(98.0665e-6)   # 1 cmH2O x 1 mL in J
+
+
+def test_a_pressure_held_while_the_lung_empties_does_not_count():
+    """A muscle pressure still on as the lung empties brakes the exhalation: the net
+    integral of P dV over the breath would be negative, the inspiratory work is not."""
+    volume = np.array([0.0, 300.0, 600.0, 300.0, 0.0])
+    pressure = np.array([0.0, 1.0, 2.0, 8.0, 8.0])
+    net = np.sum(0.5 * (pressure[1:] + pressure[:-1]) * np.diff(volume)) * CMH2O_ML_J
+    assert net < 0.0
+    assert muscle_work_j(pressure, volume) == pytest.approx(
+        (0.5 * 300.0 + 1.5 * 300.0) * CMH2O_ML_J)
+
+
+def test_effort_per_minute_and_per_litre():
+    """A square 10 cmH2O held for 1 s of a 4 s breath: PTP 10 cmH2O s a breath, 150 a
+    minute; the work scales by 15 breaths a minute and by 1 / VT."""
+    t = np.array([0.0, 1e-9, 1.0, 1.0 + 1e-9, 4.0])
+    p = np.array([0.0, 10.0, 10.0, 0.0, 0.0])
+    v = np.array([0.0, 0.0, 500.0, 500.0, 0.0])
+    e = muscle_effort(p, v, t, 4.0)
+    assert e["peak_muscle_pressure"] == 10.0
+    assert e["pressure_time_product_per_min"] == pytest.approx(150.0, rel=1e-6)
+    assert e["muscle_work_J"] == pytest.approx(10.0 * 500.0 * CMH2O_ML_J)
+    assert e["muscle_work_J_per_min"] == pytest.approx(15 * e["muscle_work_J"])
+    assert e["muscle_work_J_per_L"] == pytest.approx(e["muscle_work_J"] / 0.5)
+    passive = muscle_effort(np.zeros(5), v, t, 4.0)
+    assert passive["muscle_work_J"] == 0.0 and passive["pressure_time_product_per_min"] == 0.0
+
+
+@pytest.fixture(scope="module")
+def spontaneous_run(tmp_path_factory, small_mesh):
+    out = tmp_path_factory.mktemp("run") / "spontaneous"
+    r = cli("run", "--preset", "spontaneous", "--mesh", small_mesh, "--arch", "cpu",
+            "--breaths", 2, "--no-frames", "--no-progress", "--out", out)
+    assert r.returncode == 0, r.stderr
+    rep = cli("report", out)
+    assert rep.returncode == 0, rep.stderr
+    return r, out, (out / "report" / "report.md").read_text()
+
+
+def test_a_breathing_patient_does_the_lungs_elastic_and_resistive_work(spontaneous_run):
+    """Spontaneous breathing, P_mus = V / C + R Q: the inspiratory work is the elastic
+    VT^2 / 2C plus the resistive R integral of Q^2 dt over inspiration, both read off
+    the run's own frames; breaths.csv, run and report.md give the same figure."""
+    r, out, md = spontaneous_run
+    v = load_preset("spontaneous").ventilation
+    m, b = read_metrics(out / "metrics.csv"), read_metrics(out / "breaths.csv")
+    last = m["time_s"] >= b["start_s"][-1] - 1e-9
+    volume, flow, t = m["lung_volume_mL"][last], m["flow_L_per_s"][last], m["time_s"][last]
+    vt = np.ptp(volume)
+    filling = np.diff(volume) > 0
+    q2 = 0.5 * (flow[1:] ** 2 + flow[:-1] ** 2)
+    resistive = v.resistance * np.sum(np.where(filling, q2 * np.diff(t), 0.0)) * 1e3
+    expected = (vt ** 2 / (2 * v.compliance * 1e3) + resistive) * CMH2O_ML_J
+    work = b["muscle_work_J"][-1]
+    assert work == pytest.approx(expected, rel=0.05)
+    assert work == pytest.approx(muscle_work_j(m["muscle_pressure_cmH2O"][last], volume))
+    said = re.search(r"patient effort: peak muscle pressure ([\d.]+) cmH2O; inspiratory "
+                     r"work of breathing ([\d.]+) J/L, ([\d.]+) J/min; pressure-time "
+                     r"product (\d+) cmH2O s/min", r.stdout)
+    assert said, r.stdout
+    assert float(said[1]) == pytest.approx(v.muscle_pressure, abs=0.051)
+    assert float(said[2]) == pytest.approx(work / (vt / 1000.0), abs=0.0051)
+    assert float(said[3]) == pytest.approx(work * 60 / 4.0, abs=0.051)
+    row = next(line for line in md.splitlines() if line.startswith("| inspiratory work"))
+    assert f"{work:.3f} J a breath, {said[2]} J/L, {said[3]} J/min" in row, row
+    assert "| pressure-time product of Pmus | " + said[4] + " cmH2O s/min |" in md
+
+
+def test_the_report_draws_a_ventilator_screen_with_the_lung_model_only(
+        spontaneous_run, tmp_path, small_mesh):
+    _, out, md = spontaneous_run
+    screen = out / "report" / "ventilator.png"
+    img = read_png(screen)
+    assert img.shape[0] > 600 and img.shape[1] > 1000
+    assert "![ventilator waveforms and loops](ventilator.png)" in md
+    # the muscle pressure's trace (its colour) is drawn for a patient who breathes
+    assert np.any(np.all(np.abs(img.astype(int) - (0x11, 0x7a, 0x65)) < 8, axis=-1))
+    quiet = tmp_path / "quiet"
+    r = cli("run", "--preset", "quiet_breathing", "--mesh", small_mesh, "--arch", "cpu",
+            "--breaths", 1, "--no-frames", "--no-progress", "--out", quiet)
+    assert r.returncode == 0, r.stderr
+    assert "patient effort" not in r.stdout
+    assert cli("report", quiet).returncode == 0
+    assert not (quiet / "report" / "ventilator.png").exists()
+    assert "ventilator" not in (quiet / "report" / "report.md").read_text()
