@@ -269,7 +269,7 @@ class _Outputs:
             with atomic_write(self.out / "positions.npz") as fh:
                 positions = (np.memmap(raw, np.float32, "r", shape=(n, model.n_vertices, 3))
                              if n else np.zeros((0, model.n_vertices, 3), np.float32))
-                np.savez_compressed(
+                np.savez(
                     fh, positions=positions,
                     times=np.array([r["time_s"] for r in self.rows], np.float64),
                     steps=np.array([r["step"] for r in self.rows], np.int64),

@@ -209,7 +209,7 @@ def test_signals_while_finalising_are_ignored(tmp_path, small_mesh):
     out = tmp_path / "again"
     proc = popen(*run_args(small_mesh, out, "--breaths", 50, "--frame-every", 1,
                            "--no-frames"))
-    wait_for_rows(out / "metrics.csv", 1500, proc)  # ~36 MB of positions to compress
+    wait_for_rows(out / "metrics.csv", 1500, proc)  # ~36 MB of positions to write
     proc.send_signal(signal.SIGINT)
     err = []
     for line in proc.stderr:
