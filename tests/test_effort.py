@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import test_cli
+import test_report
 from taichi_diaphragm.breaths import CMH2O_ML_J, muscle_effort, muscle_work_j
 from taichi_diaphragm.config import load_preset
 
@@ -54,13 +55,7 @@ def test_effort_per_minute_and_per_litre():
 
 @pytest.fixture(scope="module")
 def spontaneous_run(tmp_path_factory, small_mesh):
-    out = tmp_path_factory.mktemp("run") / "spontaneous"
-    r = cli("run", "--preset", "spontaneous", "--mesh", small_mesh, "--arch", "cpu",
-            "--breaths", 2, "--no-frames", "--no-progress", "--out", out)
-    assert r.returncode == 0, r.stderr
-    rep = cli("report", out)
-    assert rep.returncode == 0, rep.stderr
-    return r, out, (out / "report" / "report.md").read_text()
+    return test_report.run_and_report(tmp_path_factory, small_mesh, "spontaneous")
 
 
 def test_a_breathing_patient_does_the_lungs_elastic_and_resistive_work(spontaneous_run):

@@ -22,15 +22,21 @@ def cell(md: str, label: str) -> str:
     return found[1]
 
 
-@pytest.fixture(scope="module")
-def vc_run(tmp_path_factory, small_mesh):
-    out = tmp_path_factory.mktemp("run") / "vc"
-    r = cli("run", "--preset", "lung_protective_vc", "--mesh", small_mesh, "--arch", "cpu",
+def run_and_report(tmp_path_factory, mesh, preset: str):
+    """A 2-breath run of ``preset`` on ``mesh`` and its report: the run's process, its
+    folder and report.md's text."""
+    out = tmp_path_factory.mktemp("run") / preset
+    r = cli("run", "--preset", preset, "--mesh", mesh, "--arch", "cpu",
             "--breaths", 2, "--no-frames", "--no-progress", "--out", out)
     assert r.returncode == 0, r.stderr
     rep = cli("report", out)
     assert rep.returncode == 0, rep.stderr
     return r, out, (out / "report" / "report.md").read_text()
+
+
+@pytest.fixture(scope="module")
+def vc_run(tmp_path_factory, small_mesh):
+    return run_and_report(tmp_path_factory, small_mesh, "lung_protective_vc")
 
 
 def test_the_headline_is_the_last_breath_as_run_prints_it(vc_run):
