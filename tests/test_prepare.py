@@ -1,8 +1,8 @@
 """Preparing BodyParts3D meshes into simulation bundles (taichi_diaphragm.mesh.prepare).
 
 Real files from SHARED_MESHES, no mocks. The 6k mesh is prepared once for the module
-(with bones and lungs, 6 mm target edge). Stated ranges for it (measured 6,755 vertices:
-muscle ~4,400, tendon ~1,650, sternal ~22, lumbar ~28, each costal rib 20-110):
+(with bones and lungs, 6 mm target edge). Stated ranges for it (measured 6,579 vertices:
+muscle ~4,300, tendon ~1,600, sternal ~19, lumbar ~26, each costal rib 20-100):
 
 * faces with an angle under 10 deg: input ~14 %, prepared < 2 % (measured 0.1 %);
 * edge lengths: median within 25 % of the target, 99 % within 0.4-2.2 x target;
@@ -92,10 +92,24 @@ def test_every_region_kind_in_range(prepared):
     assert 0.15 < mesh.loaded[top].mean() < 0.6
     assert not mesh.loaded[~top].any()
     assert not mesh.loaded[R.is_attachment(mesh.region)].any()
-    # the tendon lies on the upper dome, the lumbar tips at the bottom
+    # the tendon lies on the upper dome, the lumbar tips at the bottom (the left crus's,
+    # shorter, 48 mm above the right one's)
     z = mesh.vertices[:, 2]
     assert z[mesh.region == R.CENTRAL_TENDON].mean() > z[mesh.region == R.MUSCLE].mean()
-    assert z[mesh.region == R.LUMBAR].max() < np.percentile(z, 10)
+    assert z[mesh.region == R.LUMBAR].max() < np.percentile(z, 15)
+
+
+def test_both_crura_are_attached(prepared):
+    """The tip of each crus is lumbar: the right one's at x -15..-5 mm, the left one's
+    at x 10..20 mm (BodyParts3D's midline is x = 0, the xiphoid's). The sides were
+    split at the vertex mean, which after remeshing lies 6.6 mm to the right, on the
+    right crus: its tip then stood for both and the left crus hung free."""
+    mesh, _ = prepared
+    x = mesh.vertices[:, 0]
+    lumbar = mesh.region == R.LUMBAR
+    assert (lumbar & (x < -5.0)).sum() >= 5, "right crus"
+    assert (lumbar & (x > 5.0)).sum() >= 5, "left crus"
+    assert not (lumbar & (np.abs(x) <= 5.0)).any(), "lumbar on the midline, between the crura"
 
 
 def test_attachment_groups_separated_by_muscle(prepared):

@@ -29,8 +29,10 @@ into a :class:`DiaphragmMesh` in five steps, all NumPy/SciPy/trimesh (no Taichi)
    cranially/outward and the bottom faces caudally (the bundle convention).
 
 3. **Regions**, a simple documented geometric rule set (:func:`label_regions`; a fuller
-   automatic labelling, e.g. from bone proximity, is later work). With ``c`` the vertex
-   centroid, ``L`` the extents, the *rim* the vertices shared by both sheets (the fold
+   automatic labelling, e.g. from bone proximity, is later work). With ``c`` the centre
+   (``cx`` the middle of the x extent, the midline; ``cy`` the vertex mean: a vertex
+   mean leans to where the vertices are dense, and a remeshed BodyParts3D shell's
+   ``x`` mean lies 6.6 mm right of the midline, on the right crus), ``L`` the extents, the *rim* the vertices shared by both sheets (the fold
    where the sheets meet), and the azimuth ``theta`` measured around the vertical axis
    through ``c`` (0 = anterior, +-90 deg = lateral, +-180 deg = posterior):
 
@@ -560,8 +562,8 @@ def label_regions(
     sheet = np.asarray(sheet)
     nv = len(v)
     ext = np.ptp(v, axis=0)
-    cen = v.mean(axis=0)
-    cx, cy = cen[0], cen[1]
+    cx = 0.5 * (v[:, 0].min() + v[:, 0].max())
+    cy = v[:, 1].mean()
     x, y, z = v[:, 0], v[:, 1], v[:, 2]
     dx = x - cx
     region = np.full(nv, R.MUSCLE, np.int16)
