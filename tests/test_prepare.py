@@ -331,3 +331,32 @@ def test_bones_and_lungs_paths_and_contents_are_checked(tmp_path):
     b.export(bones / "rib07_L.ply")
     with pytest.raises(MeshError, match="rib07_L.ply: vertex coordinates contain NaN"):
         load_bones(bones)
+
+
+def test_bones_of_one_side_only_are_refused_before_remeshing(tmp_path):
+    """A bones folder with ribs of one side (here rib 7 left alone) left the other side
+    with no costal attachment; with rib 7 alone, no costal vertex at all, and the bundle
+    was written with 17 lumbar vertices holding the whole diaphragm."""
+    import shutil
+
+    bones = tmp_path / "bones"
+    bones.mkdir()
+    shutil.copy(BONES / "rib07_L.ply", bones)
+    with pytest.raises(MeshError, match=r"no rib of the patient's right side \(rib07_R.ply "
+                                        r"\.\.\. rib12_R.ply\); it has rib07_L.ply"):
+        load_bones(bones)
+
+
+def test_a_side_without_costal_attachment_is_refused(tmp_path):
+    """Ribs 7 of both sides but no costal cartilage: no rim vertex is within 15 mm of
+    either rib, so neither side has a costal attachment; refused, saying which bones it
+    had and what to add, rather than written."""
+    import shutil
+
+    bones = tmp_path / "bones"
+    bones.mkdir()
+    for name in ("rib07_L.ply", "rib07_R.ply"):
+        shutil.copy(BONES / name, bones)
+    with pytest.raises(MeshError, match=r"no costal attachment on the patient's right side: "
+                                        r"no rim vertex within 15 mm of rib07_R.ply"):
+        prepare_mesh(MESH6, bones_dir=bones, target_edge_mm=0)

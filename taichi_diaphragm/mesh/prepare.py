@@ -88,6 +88,8 @@ MIN_THIN_FRACTION = 0.5
 MAX_PREPARED_FACES = 2_000_000
 MESH_EXTRA_HINT = "pip install 'taichi-diaphragm[mesh]'"
 COSTAL_MARGIN_RIBS = (7, 8, 9, 10)
+#: the patient's sides, in the order of :data:`regions.SIDES`, for messages
+SIDE_NAMES = ("right", "left")
 
 __all__ = ["prepare_mesh", "label_prepared_regions", "quality", "format_report",
            "load_bones", "MIN_PREPARED_VERTICES"]
@@ -289,10 +291,45 @@ def load_bones(bones_dir: str | os.PathLike) -> dict:
         lab.append(np.full(len(q), R.STERNAL))
     if not rib_points:
         raise MeshError(f"{d}: no rib files (rib07_L.ply ... rib12_R.ply) in the bones folder")
+    _check_ribs_of_both_sides(rib_points, d)
     mio.check_context_scale(read_vertices, d, "bones")
     return {"points": np.vstack(pts), "label": np.concatenate(lab).astype(np.int16),
             "rib_points": rib_points, "bridged": sorted(sum(bridged.values(), [])),
             "dir": str(d)}
+
+
+def _rib_file(region_id: int) -> str:
+    """The bone file of a costal region's rib: ``rib07_L.ply`` for costal_L7."""
+    side, rib = R.costal_side_rib(region_id)
+    return f"rib{rib:02d}_{side}.ply"
+
+
+def _check_ribs_of_both_sides(rib_points: dict, folder: Path) -> None:
+    """:class:`MeshError` unless the bones folder has a rib 7-12 of each side: the
+    costal attachment of a side without one would be left out, and the diaphragm would
+    hang from the other side alone."""
+    for side, name in zip(R.SIDES, SIDE_NAMES):
+        if not any(R.costal_side_rib(r)[0] == side for r in rib_points):
+            found = ", ".join(_rib_file(r) for r in sorted(rib_points))
+            raise MeshError(
+                f"{folder}: no rib of the patient's {name} side (rib07_{side}.ply ... "
+                f"rib12_{side}.ply); it has {found}: give ribs 7-12 and "
+                f"costal_cartilage07 of both sides, or leave out --bones to place the "
+                "costal attachments geometrically")
+
+
+def _check_costal_sides(region: np.ndarray, rib_points: dict, path: Path,
+                        attach_distance_mm: float) -> None:
+    """:class:`MeshError` unless both sides have costal vertices (after labelling
+    from bones), saying which ribs the side had."""
+    for side, name in zip(R.SIDES, SIDE_NAMES):
+        ribs = [r for r in sorted(rib_points) if R.costal_side_rib(r)[0] == side]
+        if not np.isin(region, ribs).any():
+            raise MeshError(
+                f"{path}: no costal attachment on the patient's {name} side: no rim vertex "
+                f"within {attach_distance_mm:g} mm of {', '.join(_rib_file(r) for r in ribs)}; "
+                f"check the bones are in the diaphragm's frame, and give ribs 7-12 and "
+                f"costal_cartilage07_{side}.ply (the costal margin) of that side")
 
 
 def _read_lungs(lungs: str | os.PathLike) -> np.ndarray:
@@ -543,6 +580,8 @@ def prepare_mesh(
         attach_distance_mm=attach_distance_mm, rim_band_mm=rim_band_mm,
         tendon_margin_mm=tendon_margin_mm, lung_ray_mm=lung_ray_mm)
     bone_dist = rinfo.pop("bone_distance_mm")
+    if bones is not None:
+        _check_costal_sides(region, bones["rib_points"], path, attach_distance_mm)
     if not loaded.any():
         raise MeshError(f"{path}: no superior-sheet vertex lies under the lungs: check the "
                         "lungs file is in the same frame as the diaphragm")
