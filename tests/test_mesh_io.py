@@ -267,3 +267,13 @@ def test_context_meshes_must_be_finite_and_in_millimetres(tmp_path):
     _sphere(bones / "xiphoid.ply", radius=10.0, nan=True)
     with pytest.raises(MeshError, match="xiphoid.ply: vertex coordinates contain NaN"):
         load_context_meshes(bones, None)
+
+
+def test_an_upside_down_surface_is_refused(tmp_path):
+    """run --mesh with the 6k surface mirrored in z: refused with how to turn it, rather
+    than labelled with its crura at the top."""
+    t = trimesh.load(PLY_6K, process=False)
+    t.vertices[:, 2] *= -1.0
+    t.export(tmp_path / "upside_down.ply")
+    with pytest.raises(MeshError, match=r"upside_down.ply: the dome does not bulge towards \+Z"):
+        load_mesh(tmp_path / "upside_down.ply")

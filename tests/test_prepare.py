@@ -360,3 +360,27 @@ def test_a_side_without_costal_attachment_is_refused(tmp_path):
     with pytest.raises(MeshError, match=r"no costal attachment on the patient's right side: "
                                         r"no rim vertex within 15 mm of rib07_R.ply"):
         prepare_mesh(MESH6, bones_dir=bones, target_edge_mm=0)
+
+
+def _reframed(tmp_path, name, reframe):
+    """The 6k surface with its vertices passed through ``reframe`` ((N, 3) -> (N, 3))."""
+    import trimesh
+
+    t = trimesh.load(MESH6, process=False)
+    t.vertices = reframe(np.asarray(t.vertices))
+    t.export(tmp_path / name)
+    return tmp_path / name
+
+
+@pytest.mark.parametrize("name, reframe, hint", [
+    ("upside_down.ply", lambda v: v * [1.0, 1.0, -1.0], r"mirror it in z"),
+    ("y_up.ply", lambda v: v[:, [0, 2, 1]] * [1.0, 1.0, -1.0], r"\(x, -z, y\)"),
+])
+def test_a_mesh_that_is_not_z_up_is_refused(tmp_path, name, reframe, hint):
+    """Upside down, prepare said 'no superior-sheet vertex lies under the lungs: check the
+    lungs file', with no lungs given; Y-up (as glTF exports), it wrote a bundle whose
+    'costal' and 'lumbar' vertices lay anywhere. A diaphragm's rim lies a third of its
+    height below the middle of its wall; these say how to turn the mesh."""
+    path = _reframed(tmp_path, name, reframe)
+    with pytest.raises(MeshError, match=r"does not bulge towards \+Z.*" + hint):
+        prepare_mesh(path, target_edge_mm=0)

@@ -91,6 +91,7 @@ __all__ = [
     "read_surface", "pair_faces", "vertex_sheet", "rim_vertices", "erode_attachments",
     "MIN_VERTICES", "load_context_meshes", "check_millimetres", "check_attachments",
     "scale_hint", "check_file", "check_folder", "context_vertices", "check_context_scale",
+    "check_dome_up",
 ]
 
 
@@ -145,6 +146,7 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True,
             f"the rim) or a sidecar '{path.stem}{SIDECAR_SUFFIX}' with one bool per face"
         )
     sheet = vertex_sheet(len(vertices), faces, face_sup)
+    check_dome_up(vertices, rim_vertices(faces, sheet), path)
     region, loaded, info = label_regions(vertices, faces, sheet)
     if simulate:
         check_attachments(region, path)
@@ -315,6 +317,32 @@ def check_two_sheets(sheet: np.ndarray, path: Path) -> None:
             f"('sheet' all {TOP if n_top else BOTTOM}); the wall needs both, superior (0) "
             "and inferior (1): prepare the surface with `taichi-diaphragm mesh prepare`, "
             "which splits and links them")
+
+
+#: Least drop (share of the height) from the wall's median height to its rim's: 0.33 for
+#: BodyParts3D; -0.07 upside down, 0.03 Y-up
+MIN_RIM_DROP = 0.1
+
+
+def check_dome_up(vertices: np.ndarray, rim: np.ndarray, path: Path) -> None:
+    """:class:`MeshError` unless the dome bulges towards +Z: the rim (where the sheets
+    meet, or the sheets' borders) must lie :data:`MIN_RIM_DROP` of the height below the
+    wall's median height. Says how to turn an upside-down or Y-up mesh. A mesh without a
+    rim is not checked."""
+    if not np.any(rim):
+        return
+    z = np.asarray(vertices, np.float64)[:, 2]
+    drop = float(np.median(z) - np.median(z[rim]))
+    if drop >= MIN_RIM_DROP * float(np.ptp(z)):
+        return
+    where = f"{abs(drop):.0f} mm {'above' if drop < 0 else 'below'}"
+    raise MeshError(
+        f"{path}: the dome does not bulge towards +Z: its rim (where the sheets meet) lies "
+        f"{where} the wall's median height, where a diaphragm's lies about a third of its "
+        "height below (68 mm in BodyParts3D). The frame must be BodyParts3D's: +Z "
+        "superior (cranial), +Y posterior, +X the patient's left. If the mesh is upside "
+        "down, mirror it in z; if it is Y-up (as glTF exports are), turn (x, y, z) into "
+        "(x, -z, y)")
 
 
 def check_attachments(region: np.ndarray, path: Path) -> None:

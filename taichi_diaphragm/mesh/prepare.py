@@ -565,6 +565,7 @@ def prepare_mesh(
         u, cnt = np.unique(e, axis=0, return_counts=True)
         rim = np.zeros(len(v), bool)
         rim[u[cnt == 1].ravel()] = True
+    mio.check_dome_up(v, rim, path)
     n_sup = int(face_sup.sum())
     if min(n_sup, len(f) - n_sup) < 0.2 * len(f):
         raise MeshError(
