@@ -277,3 +277,27 @@ def test_an_upside_down_surface_is_refused(tmp_path):
     t.export(tmp_path / "upside_down.ply")
     with pytest.raises(MeshError, match=r"upside_down.ply: the dome does not bulge towards \+Z"):
         load_mesh(tmp_path / "upside_down.ply")
+
+
+def test_an_inverted_sidecar_is_refused(tmp_path):
+    """A sidecar True for the inferior faces was used as it was: the breath load acted on
+    the abdominal side and the 'central tendon' shrank to 293 vertices."""
+    shutil.copy(PLY_6K, tmp_path / PLY_6K.name)
+    np.save(tmp_path / SIDECAR_6K.name, ~np.load(SIDECAR_6K))
+    with pytest.raises(MeshError, match=r"the sheets are swapped.*invert it"):
+        load_mesh(tmp_path / PLY_6K.name)
+
+
+def test_a_bundle_with_swapped_sheets_is_refused(tmp_path):
+    """A bundle whose 'sheet' has 0 and 1 the other way round: `run` said only 'no loaded
+    top-sheet vertices: the breath load has nowhere to act'."""
+    bundle = tmp_path / "swapped.npz"
+    mesh = load_mesh(PLY_6K)
+    mesh.sheet = (1 - mesh.sheet).astype(mesh.sheet.dtype)
+    mesh.links = mesh.links[:, ::-1].copy()
+    mesh.loaded[:] = False
+    mesh.loaded[mesh.sheet == TOP] = True
+    save_mesh(mesh, bundle)
+    with pytest.raises(MeshError, match=r"swapped.npz: the sheets are swapped.*mesh prepare"):
+        load_mesh(bundle)
+    assert load_mesh(bundle, simulate=False).n_vertices == mesh.n_vertices  # mesh show

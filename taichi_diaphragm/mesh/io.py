@@ -91,7 +91,7 @@ __all__ = [
     "read_surface", "pair_faces", "vertex_sheet", "rim_vertices", "erode_attachments",
     "MIN_VERTICES", "load_context_meshes", "check_millimetres", "check_attachments",
     "scale_hint", "check_file", "check_folder", "context_vertices", "check_context_scale",
-    "check_dome_up",
+    "check_dome_up", "check_sheets_not_swapped",
 ]
 
 
@@ -120,6 +120,10 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True,
         if simulate:
             check_attachments(mesh.region, path)
             check_two_sheets(mesh.sheet, path)
+            check_sheets_not_swapped(
+                mesh.vertices, mesh.faces, mesh.sheet, path,
+                "'sheet' must be 0 on the thoracic side: prepare the surface again with "
+                "`taichi-diaphragm mesh prepare`, which finds the sheets from the shape")
         return mesh
     if ext not in SURFACE_FORMATS:
         raise MeshError(
@@ -146,6 +150,11 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True,
             f"the rim) or a sidecar '{path.stem}{SIDECAR_SUFFIX}' with one bool per face"
         )
     sheet = vertex_sheet(len(vertices), faces, face_sup)
+    if sheet_source != "orientation":  # the split from the shape finds the thoracic side
+        check_sheets_not_swapped(
+            vertices, faces, sheet, path,
+            f"the sidecar {sidecar.name} must be True for the superior (thoracic) faces: "
+            "invert it, or delete it and the sheets are found from the shape")
     check_dome_up(vertices, rim_vertices(faces, sheet), path)
     region, loaded, info = label_regions(vertices, faces, sheet)
     if simulate:
@@ -317,6 +326,26 @@ def check_two_sheets(sheet: np.ndarray, path: Path) -> None:
             f"('sheet' all {TOP if n_top else BOTTOM}); the wall needs both, superior (0) "
             "and inferior (1): prepare the surface with `taichi-diaphragm mesh prepare`, "
             "which splits and links them")
+
+
+def check_sheets_not_swapped(vertices: np.ndarray, faces: np.ndarray, sheet: np.ndarray,
+                             path: Path, fix: str) -> None:
+    """:class:`MeshError` if the superior sheet's faces point less cranially than the
+    inferior one's (area-weighted mean normal z; about +0.23 and -0.24 on BodyParts3D):
+    the sheets are swapped, and the breath load would act on the abdominal side.
+    ``fix`` says how to swap them back for this kind of input."""
+    f = np.asarray(faces, np.int64)
+    on_top = (np.asarray(sheet)[f] == TOP).sum(axis=1) >= 2
+    n, area = _face_normals(np.asarray(vertices, np.float64), f)
+    if on_top.all() or not on_top.any():
+        return
+    up_top, up_bottom = (float(np.average(n[s, 2], weights=area[s])) for s in (on_top, ~on_top))
+    if up_top > up_bottom:
+        return
+    raise MeshError(
+        f"{path}: the sheets are swapped: the faces of the superior sheet (0) point caudally "
+        f"(mean normal z {up_top:+.2f}) and those of the inferior one (1) cranially "
+        f"({up_bottom:+.2f}), so the breath load would act on the abdominal side; {fix}")
 
 
 #: Least drop (share of the height) from the wall's median height to its rim's: 0.33 for
