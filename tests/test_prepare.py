@@ -384,3 +384,27 @@ def test_a_mesh_that_is_not_z_up_is_refused(tmp_path, name, reframe, hint):
     path = _reframed(tmp_path, name, reframe)
     with pytest.raises(MeshError, match=r"does not bulge towards \+Z.*" + hint):
         prepare_mesh(path, target_edge_mm=0)
+
+
+def test_each_rib_tree_is_built_once(prepared, monkeypatch):
+    """The ribs without cartilage (8, 9 per side) are each compared with every other
+    rib; that rebuilt the other ribs' KD-trees for each of them, 44 trees and 4 of the
+    8.4 s of preparing the 6k mesh. One tree a rib, one for all the bone points."""
+    from taichi_diaphragm.mesh import io as mio
+    from taichi_diaphragm.mesh import prepare as prep
+
+    built = []
+
+    class CountingTree(cKDTree):
+        def __init__(self, data, *args, **kwargs):
+            built.append(len(data))
+            super().__init__(data, *args, **kwargs)
+
+    mesh, _ = prepared
+    bones = load_bones(BONES)
+    monkeypatch.setattr(prep, "cKDTree", CountingTree)
+    region, _, _ = prep.label_prepared_regions(
+        mesh.vertices, mesh.faces, mesh.sheet, rim=mio.rim_vertices(mesh.faces, mesh.sheet),
+        bones=bones)
+    assert np.array_equal(region, mesh.region)
+    assert len(built) <= len(bones["rib_points"]) + 3, len(built)

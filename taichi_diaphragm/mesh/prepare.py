@@ -417,9 +417,12 @@ def label_prepared_regions(
         region[cand] = lab[cand]
         # missing cartilages: rim-band vertices whose nearest rib is one without its
         # cartilage (8, 9) attach to it up to cartilage_gap_mm away
-        for rid in bones.get("bridged", ()):
-            rd = cKDTree(bones["rib_points"][rid]).query(v)[0]
-            others = [cKDTree(p).query(v)[0] for r2, p in bones["rib_points"].items() if r2 != rid]
+        bridged = bones.get("bridged", ())
+        rib_dist = {rid: cKDTree(p).query(v)[0] for rid, p in bones["rib_points"].items()
+                    } if bridged else {}
+        for rid in bridged:
+            rd = rib_dist[rid]
+            others = [d for r2, d in rib_dist.items() if r2 != rid]
             nearest = rd <= np.min(others, axis=0) if others else np.ones(len(v), bool)
             sel = (nearest & (rd <= cartilage_gap_mm) & (rim_d <= rim_band_mm) & ~lumbar
                    & (region == R.MUSCLE) & (dist > attach_distance_mm))
