@@ -294,6 +294,11 @@ def cmd_gui(args) -> int:
     return 0
 
 
+def _say_step(line: str) -> None:
+    """A step of a long command, on stderr (stdout holds its report)."""
+    print(f"taichi-diaphragm: {line}", file=sys.stderr, flush=True)
+
+
 def cmd_mesh_prepare(args) -> int:
     from .atomic import OutputError, check_output_file
     from .mesh.bundle import MeshError
@@ -306,7 +311,7 @@ def cmd_mesh_prepare(args) -> int:
         from .mesh.prepare import format_report, prepare_mesh
 
         mesh, report = prepare_mesh(args.input, bones_dir=args.bones, lungs=args.lungs,
-                                    target_edge_mm=args.target_edge)
+                                    target_edge_mm=args.target_edge, progress=_say_step)
     except MeshError as exc:
         return _fail(str(exc))
     print(format_report(report))

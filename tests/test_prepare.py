@@ -174,6 +174,20 @@ def _excursions(metrics_csv):
                  for s in ("right", "left"))
 
 
+def test_cli_prepare_says_what_it_is_doing(bundle):
+    """Remeshing to 3 mm takes 40 s on two cores, to 1 mm minutes, and prepare printed
+    nothing until the end: each step is named on stderr as it starts, with the time so
+    far, and the remeshing with the face count it aims at."""
+    import re
+
+    r, _ = bundle
+    steps = re.findall(r"^taichi-diaphragm: \[ *[\d.]+ s\] (\w+)", r.stderr, re.M)
+    assert steps == ["reading", "reading", "reading", "remeshing", "splitting", "linking",
+                     "labelling"], r.stderr
+    said = re.search(r"remeshing 11,842 faces to 6 mm edges \(about ([\d,]+) faces\)", r.stderr)
+    assert said and 10_000 < int(said[1].replace(",", "")) < 16_000, r.stderr
+
+
 def test_cli_show_writes_png(bundle, tmp_path):
     _, out = bundle
     png = tmp_path / "show.png"

@@ -69,6 +69,7 @@ import os
 
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -483,8 +484,12 @@ def prepare_mesh(
     feature_deg: float = 90.0,
     min_vertices: int = MIN_PREPARED_VERTICES,
     link_max_distance_mm: float = 12.0,
+    progress: Callable[[str], None] | None = None,
 ) -> tuple[DiaphragmMesh, dict]:
     """Prepare a simulation-ready two-sheet bundle from a surface file (module doc).
+
+    ``progress``, if given, is called with a line naming each step as it starts (with
+    the seconds so far): remeshing a fine target takes minutes.
 
     Returns the mesh and a report dict: ``before``/``after`` quality (see
     :func:`quality`; ``after`` is ``None`` when not remeshed), ``mode`` ('shell' or
@@ -492,6 +497,7 @@ def prepare_mesh(
     ``top_area_cm2``, ``tendon_share_of_top``, ``loaded_area_cm2`` and ``seconds``.
     """
     t0 = time.perf_counter()
+    say = _step_teller(progress, t0)
     path = Path(input)
     mio.check_file(path, f"a surface file: pass one of {', '.join(mio.SURFACE_FORMATS)}")
     ext = path.suffix.lower()
@@ -500,12 +506,18 @@ def prepare_mesh(
                         f"use one of {', '.join(mio.SURFACE_FORMATS)}")
     if not np.isfinite(target_edge_mm) or target_edge_mm < 0:
         raise MeshError(f"target edge length must be >= 0 mm (0 = no remeshing), got {target_edge_mm}")
-    bones = load_bones(bones_dir) if bones_dir is not None else None
-    lung_points = _read_lungs(lungs) if lungs is not None else None
+    bones = lung_points = None
+    if bones_dir is not None:
+        say(f"reading the bones in {bones_dir}")
+        bones = load_bones(bones_dir)
+    if lungs is not None:
+        say(f"reading the lungs in {lungs}")
+        lung_points = _read_lungs(lungs)
 
+    say(f"reading {path}")
     mode, v, f, face_sheet = _load_clean(path, min_vertices)
     if target_edge_mm > 0:
-        _check_face_budget(v, f, path, target_edge_mm)
+        aim = _check_face_budget(v, f, path, target_edge_mm)
     report: dict = {"source": str(path), "mode": mode, "before": quality(v, f),
                     "target_edge_mm": float(target_edge_mm), "after": None}
     if mode == "shell":
@@ -521,6 +533,8 @@ def prepare_mesh(
     if target_edge_mm > 0:
         import trimesh
 
+        say(f"remeshing {len(f):,} faces to {target_edge_mm:g} mm edges (about {aim:,.0f} "
+            "faces) with pymeshlab")
         if mode == "shell":
             v2, f2 = _remesh(v, f, target_edge_mm, remesh_iterations, feature_deg)
             tm = mio.merge_and_drop_degenerate(trimesh.Trimesh(v2, f2, process=False), path)
@@ -554,6 +568,7 @@ def prepare_mesh(
         report["after"] = quality(v, f)
     _check_prepared_size(len(v), path, min_vertices, target_edge_mm)
 
+    say(f"splitting the sheets of {len(v):,} vertices")
     if mode == "shell":
         pi, _ = mio.pair_faces(v, f)
         report["thin_fraction"] = float(len(pi) / len(f))
@@ -574,11 +589,13 @@ def prepare_mesh(
         raise MeshError(
             f"{path}: could not find two sheets ({n_sup} of {len(f)} faces superior); give a "
             "closed thin shell (superior and inferior sheets joined at the rim) or two sheets")
+    say("linking the sheets")
     links, frac = link_sheets(v, f, sheet, max_distance=link_max_distance_mm)
     if frac < 0.5:
         raise MeshError(f"{path}: only {100 * frac:.0f}% of the inferior sheet could be linked "
                         "to the superior one: the sheets do not face each other")
 
+    say("labelling the regions" + (" from the bones" if bones is not None else ""))
     region, loaded, rinfo = label_prepared_regions(
         v, f, sheet, rim=rim, bones=bones, lung_points=lung_points,
         attach_distance_mm=attach_distance_mm, rim_band_mm=rim_band_mm,
@@ -635,9 +652,19 @@ def _costal_distance(v: np.ndarray, region: np.ndarray, bones: dict) -> dict:
     return out
 
 
-def _check_face_budget(v: np.ndarray, f: np.ndarray, path: Path, target: float) -> None:
-    """:class:`MeshError` before remeshing if ``target`` (mm) would make more than
-    :data:`MAX_PREPARED_FACES` faces: area / (sqrt(3)/4 target^2), equilateral faces."""
+def _step_teller(progress: Callable[[str], None] | None, t0: float) -> Callable[[str], None]:
+    """A function that passes a step's name to ``progress`` with the seconds since
+    ``t0`` (``[  4.2 s] linking the sheets``); one that does nothing without it."""
+    def say(step: str) -> None:
+        if progress is not None:
+            progress(f"[{time.perf_counter() - t0:5.1f} s] {step}")
+    return say
+
+
+def _check_face_budget(v: np.ndarray, f: np.ndarray, path: Path, target: float) -> float:
+    """The faces remeshing to ``target`` (mm) aims at: area / (sqrt(3)/4 target^2),
+    equilateral faces; :class:`MeshError` before remeshing if that is more than
+    :data:`MAX_PREPARED_FACES`."""
     area = float(mio._face_normals(np.asarray(v, np.float64), np.asarray(f, np.int64))[1].sum())
     per_face = np.sqrt(3.0) / 4.0
     estimate = area / (per_face * target ** 2)
@@ -648,6 +675,7 @@ def _check_face_budget(v: np.ndarray, f: np.ndarray, path: Path, target: float) 
             f"{path}: --target-edge {target:g} mm would make about {estimate:,.0f} faces from "
             f"this surface's {area / 100.0:,.0f} cm^2 (at most {MAX_PREPARED_FACES:,}); use "
             f"--target-edge {smallest:g} mm or more (the default is 6)")
+    return estimate
 
 
 def _check_prepared_size(n: int, path: Path, min_vertices: int, target: float) -> None:
