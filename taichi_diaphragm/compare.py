@@ -1,7 +1,8 @@
 """`taichi-diaphragm compare RUN_DIR ... --out DIR`: several runs side by side.
 
 For a sweep (``run --set`` in a loop, or presets against each other): ``compare.csv`` and
-``compare.md`` give a row a run, with the parameters in which the runs differ, then the
+``compare.md`` give a row a run, with the mesh where the runs differ in it (from their
+status.yaml; else the heading names it) and the parameters in which they differ, then the
 figures of each run's last complete breath as ``run`` prints them and ``breaths.csv``'s
 last row gives them (dome excursion per side, displaced volume, peak strain per tissue,
 and with the lung model the tidal volume, the diaphragm's share and the ventilator's
@@ -50,6 +51,13 @@ def run_figures(params, m: dict) -> tuple[int, dict]:
     return n, f
 
 
+def mesh_of(status: dict | None) -> str:
+    """The mesh a run used, as its status.yaml names it: 'name (N vertices)'."""
+    if not status or "mesh" not in status:
+        return "unknown (no mesh in status.yaml)"
+    return f"{status['mesh']} ({status.get('vertices', '?')} vertices)"
+
+
 def compare_runs(run_dirs, out: str | os.PathLike) -> Path:
     """Write compare.csv, .md and .png into ``out`` (created; files of an earlier
     comparison there are replaced, each written whole) for the runs ``run_dirs``, two
@@ -72,17 +80,20 @@ def compare_runs(run_dirs, out: str | os.PathLike) -> Path:
     flat = [flat_params(p) for p, _, _ in loaded]
     varied = [k for k in flat[0] if k != "description"
               and any(f.get(k) != flat[0][k] for f in flat[1:])]
+    meshes = [mesh_of(status) for _, _, status in loaded]
+    # the mesh is a column where it differs (not a parameter: params.yaml lacks it)
+    by_mesh = ["mesh"] if len(set(meshes)) > 1 else []
     rows, shown = [], set()
-    for name, (params, m, status), f in zip(names, loaded, flat):
+    for name, (params, m, status), f, mesh in zip(names, loaded, flat, meshes):
         breath, figures = run_figures(params, m)
         shown |= set(figures)
-        rows.append({"run": name, **{k: f[k] for k in varied}, "breath": breath,
-                     **figures, "status": run_status(status)})
+        rows.append({"run": name, **dict.fromkeys(by_mesh, mesh), **{k: f[k] for k in varied},
+                     "breath": breath, **figures, "status": run_status(status)})
     columns = [c for c, _, _ in FIGURES if c in shown]
     out.mkdir(parents=True, exist_ok=True)
 
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=["run", *varied, "breath", *columns, "status"],
+    w = csv.DictWriter(buf, fieldnames=["run", *by_mesh, *varied, "breath", *columns, "status"],
                        restval="")
     w.writeheader()
     w.writerows(rows)
@@ -91,15 +102,17 @@ def compare_runs(run_dirs, out: str | os.PathLike) -> Path:
 
     labels = dict((c, label) for c, label, _ in FIGURES)
     formats = dict((c, fmt) for c, _, fmt in FIGURES)
-    head = ["run", *varied, "breath", *(labels[c] for c in columns)]
+    head = ["run", *by_mesh, *varied, "breath", *(labels[c] for c in columns)]
+    differ = ["the mesh" if k == "mesh" else f"`{k}`" for k in [*by_mesh, *varied]]
     lines = ["# Comparison of runs", "",
              "Each run's last complete breath (breath 0: the run is shorter than one, and "
              "its figures are over the whole run)"
-             + (f"; the runs differ in {', '.join(f'`{k}`' for k in varied)}."
-                if varied else "; the runs have the same parameters."), "",
+             + (f"; the runs differ in {', '.join(differ)}."
+                if differ else "; the runs have the same parameters.")
+             + ("" if by_mesh else f" All on the mesh {meshes[0]}."), "",
              "| " + " | ".join(head) + " |", "| --- " * len(head) + "|"]
     for r in rows:
-        cells = [r["run"], *(str(r[k]) for k in varied), str(r["breath"]),
+        cells = [r["run"], *(str(r[k]) for k in [*by_mesh, *varied]), str(r["breath"]),
                  *(format(r[c], formats[c]) if c in r else "-" for c in columns)]
         lines.append("| " + " | ".join(cells) + " |")
     incomplete = [r for r in rows if not r["status"].startswith("complete")]

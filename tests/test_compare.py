@@ -76,3 +76,28 @@ def test_a_lung_model_run_brings_its_figures_and_the_others_leave_them_empty(
         v.peep + float(rows["vc"]["tidal_volume_mL"]) / 1000.0 / v.compliance)
     assert rows["f20"]["tidal_volume_mL"] == "" and rows["f20"]["plateau_cmH2O"] == ""
     assert rows["vc"]["ventilation.mode"] == "volume_control"
+
+
+def test_runs_on_other_meshes_are_told_apart(sweep, tmp_path):
+    """The same parameters on another mesh (the 3k procedural one against the sweep's
+    2k): compare said 'the runs have the same parameters' and gave no mesh, so a
+    comparison of the BodyParts3D 6k and 14k bundles read as one run twice. The mesh is
+    a column where the runs differ in it, and named in the heading where they do not."""
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+
+    mesh = tmp_path / "procedural_3k.npz"
+    generate_diaphragm(3000).save(mesh)
+    r = cli("run", "--mesh", mesh, "--arch", "cpu", "--steps", 40, "--frame-every", 20,
+            "--no-frames", "--no-progress", "--set", "breathing.breath_force=20",
+            "--out", tmp_path / "other")
+    assert r.returncode == 0, r.stderr
+    r = cli("compare", sweep / "f20", tmp_path / "other", "--out", tmp_path / "cmp")
+    assert r.returncode == 0, r.stderr
+    rows = list(csv.DictReader(open(tmp_path / "cmp" / "compare.csv")))
+    meshes = [row["mesh"] for row in rows]
+    assert meshes[0] != meshes[1] and all("vertices)" in m for m in meshes), meshes
+    md = (tmp_path / "cmp" / "compare.md").read_text()
+    assert "the runs differ in the mesh." in md, md
+    r = cli("compare", sweep / "f20", sweep / "f40", "--out", tmp_path / "same")
+    md = (tmp_path / "same" / "compare.md").read_text()
+    assert "All on the mesh procedural" in md and "| mesh |" not in md, md
