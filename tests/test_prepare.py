@@ -188,6 +188,20 @@ def test_cli_prepare_says_what_it_is_doing(bundle):
     assert said and 10_000 < int(said[1].replace(",", "")) < 16_000, r.stderr
 
 
+def test_region_areas_are_said_to_be_of_both_sheets(bundle):
+    """The region table gave 'muscle 1409.6 cm^2' under 'area (cm^2)' beside 'superior
+    sheet area 1094 cm^2': its areas are of both sheets (they add up to the whole
+    wall's, about twice the superior sheet's), and the header says so."""
+    import re
+
+    r, _ = bundle
+    assert re.search(r"region +vertices +area, both sheets \(cm\^2\)", r.stdout), r.stdout
+    areas = [float(a) for a in re.findall(r"^  (?:muscle|central_tendon|sternal|lumbar|costal_\w+)"
+                                          r" +\d+ +([\d.]+)$", r.stdout, re.M)]
+    top = float(re.search(r"superior sheet area (\d+) cm\^2", r.stdout)[1])
+    assert len(areas) == len(R.REGION_NAMES) and 1.8 * top < sum(areas) < 2.2 * top
+
+
 def test_cli_show_writes_png(bundle, tmp_path):
     _, out = bundle
     png = tmp_path / "show.png"

@@ -715,9 +715,11 @@ def format_report(report: dict) -> str:
 
 
 def format_regions(regions: dict) -> str:
-    lines = [f"  {'region':18s}{'vertices':>10s}{'area (cm^2)':>14s}"]
+    """The region table: vertices and area of each region, both sheets together (the
+    wall's two faces: about twice the region's share of the superior sheet)."""
+    lines = [f"  {'region':18s}{'vertices':>10s}{'area, both sheets (cm^2)':>27s}"]
     for nm, r in regions.items():
-        lines.append(f"  {nm:18s}{r['vertices']:>10d}{r['area_cm2']:>14.1f}")
+        lines.append(f"  {nm:18s}{r['vertices']:>10d}{r['area_cm2']:>27.1f}")
     return "\n".join(lines)
 
 
