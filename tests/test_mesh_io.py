@@ -277,6 +277,7 @@ def test_an_upside_down_surface_is_refused(tmp_path):
     t.export(tmp_path / "upside_down.ply")
     with pytest.raises(MeshError, match=r"upside_down.ply: the dome does not bulge towards \+Z"):
         load_mesh(tmp_path / "upside_down.ply")
+    assert load_mesh(tmp_path / "upside_down.ply", link=False, simulate=False).n_vertices > 0
 
 
 def test_an_inverted_sidecar_is_refused(tmp_path):
@@ -286,6 +287,7 @@ def test_an_inverted_sidecar_is_refused(tmp_path):
     np.save(tmp_path / SIDECAR_6K.name, ~np.load(SIDECAR_6K))
     with pytest.raises(MeshError, match=r"the sheets are swapped.*invert it"):
         load_mesh(tmp_path / PLY_6K.name)
+    assert load_mesh(tmp_path / PLY_6K.name, link=False, simulate=False).n_vertices > 0
 
 
 def test_a_bundle_with_swapped_sheets_is_refused(tmp_path):

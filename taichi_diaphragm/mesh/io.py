@@ -150,14 +150,14 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True,
             f"the rim) or a sidecar '{path.stem}{SIDECAR_SUFFIX}' with one bool per face"
         )
     sheet = vertex_sheet(len(vertices), faces, face_sup)
-    if sheet_source != "orientation":  # the split from the shape finds the thoracic side
-        check_sheets_not_swapped(
-            vertices, faces, sheet, path,
-            f"the sidecar {sidecar.name} must be True for the superior (thoracic) faces: "
-            "invert it, or delete it and the sheets are found from the shape")
-    check_dome_up(vertices, rim_vertices(faces, sheet), path)
     region, loaded, info = label_regions(vertices, faces, sheet)
-    if simulate:
+    if simulate:  # mesh show draws it as it is, upside down or swapped
+        if sheet_source != "orientation":  # the split from the shape finds the thorax
+            check_sheets_not_swapped(
+                vertices, faces, sheet, path,
+                f"the sidecar {sidecar.name} must be True for the superior (thoracic) "
+                "faces: invert it, or delete it and the sheets are found from the shape")
+        check_dome_up(vertices, rim_vertices(faces, sheet), path)
         check_attachments(region, path)
 
     meta = {
