@@ -21,7 +21,7 @@ from scipy.spatial import cKDTree
 
 from taichi_diaphragm import regions as R
 from taichi_diaphragm.mesh.bundle import BOTTOM, TOP, DiaphragmMesh, MeshError
-from taichi_diaphragm.mesh.prepare import load_bones, prepare_mesh, quality
+from taichi_diaphragm.mesh.prepare import format_report, load_bones, prepare_mesh, quality
 
 from conftest import SHARED_MESHES
 from test_cli import cli, read_png
@@ -276,6 +276,21 @@ def test_without_bones_and_lungs_falls_back_to_geometry():
     assert c["lumbar"] > 0 and c["sternal"] > 0 and c["central_tendon"] > 0
     assert sum(c[f"costal_{s}{r}"] for s in R.SIDES for r in R.COSTAL_RIBS) > 50
     assert mesh.loaded.any() and rep["linked_fraction"] > 0.9
+    said = format_report(rep)   # and says so: the bundle's attachments are guesses
+    assert "costal attachments: without bones, " in said, said
+    assert "sternal attachment: without bones, " in said and "loaded: without lungs, " in said
+
+
+def test_the_report_says_where_the_attachments_come_from(prepared):
+    """Prepare printed the region table and nothing of the rules behind it: a bundle
+    made without --bones (attachments from the rim's shape) read like one made with."""
+    _, rep = prepared
+    said = format_report(rep)
+    assert "costal attachments: nearest rib 7-12" in said, said
+    assert ("ribs without their costal cartilage, bridged up to 50 mm: costal_R8, costal_R9, "
+            "costal_L8, costal_L9") in said, said
+    assert "sternal attachment: xiphoid within 15 mm" in said
+    assert "loaded: top sheet, not attachment, lung within 80 mm above" in said
 
 
 def test_deep_spontaneous_runs_through_its_peak_on_the_real_mesh(prepared):

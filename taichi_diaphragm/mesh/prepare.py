@@ -438,8 +438,8 @@ def label_prepared_regions(
     else:
         geo_att = R.is_attachment(geo_region) & (geo_region != R.LUMBAR)
         region[geo_att] = geo_region[geo_att]
-        info.update(costal_rule="io.label_regions geometric rim band by azimuth",
-                    sternal_rule="io.label_regions anterior midline rim band")
+        info.update(costal_rule="without bones, io.label_regions' rim band by azimuth",
+                    sternal_rule="without bones, io.label_regions' anterior midline rim band")
     region[lumbar] = R.LUMBAR
     tendon, tinfo = _tendon_mask(v, sheet)
     info.update(tinfo)
@@ -457,7 +457,8 @@ def label_prepared_regions(
                                f"above (vertical ray of radius {lung_ray_radius_mm:g} mm)")
     else:
         loaded = geo_loaded & ~attach
-        info["loaded_rule"] = "io.label_regions: top sheet away from the rim and crura"
+        info["loaded_rule"] = ("without lungs, io.label_regions': top sheet away from the "
+                               "rim and crura")
     info["bone_distance_mm"] = bone_dist
     return region, loaded, info
 
@@ -706,12 +707,26 @@ def format_report(report: dict) -> str:
         lines.append(f"  {label:34s}{cell(b):>12s}{cell(a):>12s}")
     if "linked_fraction" in report:
         lines.append(f"  linked fraction of the inferior sheet: {100 * report['linked_fraction']:.1f}%")
+    if "rules" in report:
+        lines += _format_rules(report["rules"])
     if "regions" in report:
         lines.append(format_regions(report["regions"]))
         lines.append(f"  superior sheet area {report['top_area_cm2']:.0f} cm^2; central tendon "
                      f"{100 * report['tendon_share_of_top']:.1f}% of it; loaded "
                      f"{report['loaded_area_cm2']:.0f} cm^2 ({report['n_loaded']} vertices)")
     return "\n".join(lines)
+
+
+def _format_rules(rules: dict) -> list[str]:
+    """Lines that say how the attachments and the loaded area were found."""
+    lines = [f"  costal attachments: {rules['costal_rule']}"]
+    if rules.get("bridged"):
+        lines.append(f"  ribs without their costal cartilage, bridged up to "
+                     f"{rules['cartilage_gap_mm']:g} mm: {', '.join(rules['bridged'])}")
+    lines += [f"  sternal attachment: {rules['sternal_rule']}",
+              f"  lumbar attachment: {rules['lumbar_rule']}",
+              f"  loaded: {rules['loaded_rule']}"]
+    return lines
 
 
 def format_regions(regions: dict) -> str:
