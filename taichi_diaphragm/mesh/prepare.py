@@ -404,7 +404,6 @@ def label_prepared_regions(
     region = np.full(len(v), R.MUSCLE, np.int16)
     lumbar = geo_region == R.LUMBAR
     info: dict = {"lumbar_rule": "io.label_regions crura tips"}
-    bone_dist = np.full(len(v), np.inf)
     if bones is not None:
         # the outer rim only: the sheets also meet round the foramina near the top
         ext = np.ptp(v, axis=0)
@@ -428,7 +427,6 @@ def label_prepared_regions(
             sel = (nearest & (rd <= cartilage_gap_mm) & (rim_d <= rim_band_mm) & ~lumbar
                    & (region == R.MUSCLE) & (dist > attach_distance_mm))
             region[sel] = rid
-        bone_dist = dist
         info.update(costal_rule="nearest rib 7-12 / costal cartilage 7 (as its rib) within "
                     f"{attach_distance_mm:g} mm and within {rim_band_mm:g} mm of the rim",
                     bridged=[R.REGION_NAMES[r] for r in bones.get("bridged", ())],
@@ -459,7 +457,6 @@ def label_prepared_regions(
         loaded = geo_loaded & ~attach
         info["loaded_rule"] = ("without lungs, io.label_regions': top sheet away from the "
                                "rim and crura")
-    info["bone_distance_mm"] = bone_dist
     return region, loaded, info
 
 
@@ -601,7 +598,6 @@ def prepare_mesh(
         v, f, sheet, rim=rim, bones=bones, lung_points=lung_points,
         attach_distance_mm=attach_distance_mm, rim_band_mm=rim_band_mm,
         tendon_margin_mm=tendon_margin_mm, lung_ray_mm=lung_ray_mm)
-    bone_dist = rinfo.pop("bone_distance_mm")
     if bones is not None:
         _check_costal_sides(region, bones["rib_points"], path, attach_distance_mm)
     if not loaded.any():
@@ -637,7 +633,6 @@ def prepare_mesh(
         "tendon_share_of_top": report["tendon_share_of_top"],
         "regions": {k: val for k, val in rinfo.items() if k != "bones"},
     }
-    del bone_dist
     mesh = DiaphragmMesh(vertices=v, faces=f, sheet=sheet, region=region, loaded=loaded,
                          links=links, name=path.stem + "_prepared", meta=meta)
     return mesh, report
