@@ -116,6 +116,9 @@ def quantities(params, rows: list[dict]) -> dict:
     return out
 
 
+#: the sides of an excursion row, beside its mean, in the CSV and validation.md
+SIDE_EXCURSIONS = ("excursion_right_cm", "excursion_left_cm")
+
 #: what ``validate`` writes into its folder
 VALIDATION_FILES = ("validation.csv", "validation.md", "validation.png")
 
@@ -234,6 +237,9 @@ def _run_preset(name: str, params, mesh, arch: str, breaths: int):
         rows.append({"preset": name, "quantity": "excursion_cm", "simulated": q["excursion_cm"],
                      "lo": float("nan"), "hi": float("nan"), "unit": "cm", "pass": None,
                      "source": "no literature band for this preset"})
+    for row in rows:   # the mean's two sides: a real mesh's domes differ (BodyParts3D 5:4)
+        if row["quantity"] == "excursion_cm":
+            row.update({k: q[k] for k in SIDE_EXCURSIONS})
     t = np.array([r["time_s"] for r in frames])
     notes = breath_notes(np.array([r["step"] for r in frames]),
                          complete_breaths(t, params.breathing.period), params)
@@ -296,6 +302,15 @@ def band_figure(rows: list[dict], mesh_name: str):
     return fig
 
 
+def _simulated(row: dict) -> str:
+    """A row's simulated value for validation.md, an excursion's with each side's."""
+    value = f"{row['simulated']:.3g}"
+    if all(k in row for k in SIDE_EXCURSIONS):
+        right, left = (row[k] for k in SIDE_EXCURSIONS)
+        value += f" (right {right:.3g}, left {left:.3g})"
+    return value
+
+
 def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
     """validation.csv, .md and .png; ``partial``: (presets done, presets not run) of an
     interrupted validation, said at the top of validation.md."""
@@ -329,7 +344,7 @@ def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
         band = "-" if np.isnan(r["lo"]) else f"{r['lo']:g}-{r['hi']:g} {r['unit']}"
         res = "-" if np.isnan(r["lo"]) else ("pass" if r["pass"] else "**FAIL**")
         lines.append(f"| {r['preset']} | {QUANTITY_LABELS[r['quantity']]} | "
-                     f"{r['simulated']:.3g} | {band} | "
+                     f"{_simulated(r)} | {band} | "
                      f"{res} | {r['source']} |")
     notes = dict.fromkeys((r["preset"], r["note"]) for r in rows if r.get("note"))
     if notes:

@@ -448,6 +448,11 @@ def test_validate_runs_on_the_mesh_given(tmp_path, small_mesh):
     md = (tmp_path / "v" / "validation.md").read_text()
     assert f"Mesh: {mesh.name} ({mesh.n_vertices} vertices)." in md
     assert "| quiet_breathing | dome excursion, mean of both sides |" in md
+    # and each side's: on BodyParts3D the left dome moves a fifth less than the right
+    row, = csv.DictReader(open(tmp_path / "v" / "validation.csv"))
+    sides = float(row["excursion_right_cm"]), float(row["excursion_left_cm"])
+    assert float(row["simulated"]) == pytest.approx(sum(sides) / 2, rel=1e-6)
+    assert f"{float(row['simulated']):.3g} (right {sides[0]:.3g}, left {sides[1]:.3g})" in md
     # the folder now holds a validation: another is refused before it runs, unless
     # --overwrite (here with a preset of its own)
     r = cli("validate", "--arch", "cpu", "--mesh", small_mesh, "--presets", "deep_breathing",
