@@ -292,8 +292,8 @@ def load_bones(bones_dir: str | os.PathLike) -> dict:
         lab.append(np.full(len(q), R.STERNAL))
     if not rib_points:
         raise MeshError(f"{d}: no rib files (rib07_L.ply ... rib12_R.ply) in the bones folder")
-    _check_ribs_of_both_sides(rib_points, d)
     mio.check_context_scale(read_vertices, d, "bones")
+    _check_ribs_of_both_sides(rib_points, d)
     return {"points": np.vstack(pts), "label": np.concatenate(lab).astype(np.int16),
             "rib_points": rib_points, "bridged": sorted(sum(bridged.values(), [])),
             "dir": str(d)}
