@@ -128,6 +128,21 @@ def test_links_within_one_sheet(tmp_path, arrays):
             f"vertices {top[0]} and {top[1]}")
 
 
+def test_links_from_the_top_sheet_are_refused(tmp_path, arrays):
+    """A link is (bottom vertex, top vertex), and the model finds the bottom vertices
+    under the load from the second column: links the other way round were accepted, and
+    the load and the abdominal support all fell on the top sheet, as on a mesh of one
+    sheet, instead of half on each."""
+    links = arrays["links"].copy()
+    links[4] = links[4, ::-1]
+    refused(write(tmp_path, arrays, links=links), "'links'", "1 of", "row 4",
+            "(bottom vertex, top vertex)")
+    msg = refused(write(tmp_path, arrays, links=arrays["links"][:, ::-1].copy()),
+                  "'links'", "row 0", "swap the columns")
+    assert f"all {len(links)} of" in msg, msg
+    assert "'sheet' has 0 and 1 the wrong way round" in msg, msg
+
+
 def test_regions_out_of_range_are_not_wrapped(tmp_path, arrays):
     """An int64 region of 65536 would become 0 (muscle) in int16; it is refused."""
     region = arrays["region"].astype(np.int64)

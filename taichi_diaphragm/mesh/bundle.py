@@ -103,6 +103,23 @@ class DiaphragmMesh:
                     f"{'top' if self.sheet[a] == TOP else 'bottom'} sheet); a link joins a "
                     "bottom-sheet vertex to a top-sheet one: prepare the mesh again with "
                     "`taichi-diaphragm mesh prepare`")
+            self._check_links_run_upwards()
+
+    def _check_links_run_upwards(self) -> None:
+        """:class:`MeshError` unless every link is (bottom vertex, top vertex), as the
+        model reads them (the bottom vertices under the load from the top ones)."""
+        backwards = np.flatnonzero(self.sheet[self.links[:, 0]] == TOP)
+        if not len(backwards):
+            return
+        count = (f"all {len(self.links)}" if len(backwards) == len(self.links)
+                 else f"{len(backwards)}")
+        raise MeshError(
+            f"'links': {count} of {len(self.links)} run from the top sheet to the bottom "
+            f"one (the first, row {backwards[0]}); a link is (bottom vertex, top vertex): "
+            "swap the columns of those rows"
+            + (", or, if 'sheet' has 0 and 1 the wrong way round, swap them there"
+               if len(backwards) == len(self.links) else "")
+            + "; or prepare the mesh again with `taichi-diaphragm mesh prepare`")
 
     def linked_fraction(self) -> float | None:
         """The share of bottom-sheet vertices that have a link to the top sheet, from the
