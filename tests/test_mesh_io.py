@@ -303,3 +303,16 @@ def test_a_bundle_with_swapped_sheets_is_refused(tmp_path):
     with pytest.raises(MeshError, match=r"swapped.npz: the sheets are swapped.*mesh prepare"):
         load_mesh(bundle)
     assert load_mesh(bundle, simulate=False).n_vertices == mesh.n_vertices  # mesh show
+
+
+def test_the_labels_do_not_depend_on_where_the_origin_is(tmp_path, bp3d):
+    """The same surface moved so that its origin lies inside it (z from -103 to 103 mm
+    rather than 986 to 1193): the loaded area stopped at z = 20 mm, whatever the crura,
+    as the crura's height was clipped at 0, and 2000 loaded vertices became 1568."""
+    t = trimesh.load(PLY_6K, process=False)
+    t.apply_translation([0.0, 100.0, -1090.0])
+    t.export(tmp_path / "centred.ply")
+    shutil.copy(SIDECAR_6K, tmp_path / "centred_face_is_superior.npy")  # the same sheets
+    moved = load_mesh(tmp_path / "centred.ply", link=False)
+    assert np.array_equal(moved.region, bp3d.region)
+    assert moved.loaded.sum() == bp3d.loaded.sum() and np.array_equal(moved.loaded, bp3d.loaded)

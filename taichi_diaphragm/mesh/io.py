@@ -677,7 +677,7 @@ def label_regions(
     n_eroded = erode_attachments(region, _edges(f))
 
     attach = R.is_attachment(region)
-    crura_tip_z = max(z[lumbar].max(), 0) if lumbar.any() else z.min()
+    crura_tip_z = z[lumbar].max() if lumbar.any() else z.min()
     loaded = (sheet == TOP) & ~attach & (rim_dist > rim_band_mm) & (z > crura_tip_z + lumbar_height_mm)
     loaded &= ~(crura_zone & (z < z.min() + 0.5 * ext[2]))
 
