@@ -61,9 +61,9 @@ def mesh_of(status: dict | None) -> str:
 def compare_runs(run_dirs, out: str | os.PathLike) -> Path:
     """Write compare.csv, .md and .png into ``out`` (created; files of an earlier
     comparison there are replaced, each written whole) for the runs ``run_dirs``, two
-    or more; returns the path of compare.md. :class:`ReportError` for a folder that is
-    not a run, ``OutputError`` for an ``out`` that cannot be written, both before
-    anything is written."""
+    or more; returns the path of compare.md. :class:`ReportError` for a run given twice
+    or a folder that is not a run, ``OutputError`` for an ``out`` that cannot be
+    written, all before anything is written."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -72,6 +72,12 @@ def compare_runs(run_dirs, out: str | os.PathLike) -> Path:
     runs = [Path(r) for r in run_dirs]
     if len(runs) < 2:
         raise ReportError("compare needs two runs or more")
+    seen = {}
+    for run in runs:
+        first = seen.setdefault(run.resolve(), run)
+        if first is not run:
+            also = f" (also as {run})" if str(run) != str(first) else ""
+            raise ReportError(f"{first} is given twice{also}; give each run once")
     out = check_output_dir(out, "--out")
     names = [r.resolve().name for r in runs]
     if len(set(names)) < len(names):

@@ -101,3 +101,13 @@ def test_runs_on_other_meshes_are_told_apart(sweep, tmp_path):
     r = cli("compare", sweep / "f20", sweep / "f40", "--out", tmp_path / "same")
     md = (tmp_path / "same" / "compare.md").read_text()
     assert "All on the mesh procedural" in md and "| mesh |" not in md, md
+
+
+def test_a_run_given_twice_is_refused(sweep, tmp_path):
+    """`compare runs/f20 runs/f20` (a typo for f40) wrote a table of one run twice, 'the
+    runs have the same parameters'; it is refused, naming the run, before anything is
+    written."""
+    r = cli("compare", sweep / "f20", sweep / "f40", sweep / "f20", "--out", tmp_path / "c")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert f"{sweep / 'f20'} is given twice" in r.stderr, r.stderr
+    assert not (tmp_path / "c").exists()
