@@ -267,3 +267,52 @@ def test_context_meshes_must_be_finite_and_in_millimetres(tmp_path):
     _sphere(bones / "xiphoid.ply", radius=10.0, nan=True)
     with pytest.raises(MeshError, match="xiphoid.ply: vertex coordinates contain NaN"):
         load_context_meshes(bones, None)
+
+
+def test_an_upside_down_surface_is_refused(tmp_path):
+    """run --mesh with the 6k surface mirrored in z: refused with how to turn it, rather
+    than labelled with its crura at the top."""
+    t = trimesh.load(PLY_6K, process=False)
+    t.vertices[:, 2] *= -1.0
+    t.export(tmp_path / "upside_down.ply")
+    with pytest.raises(MeshError, match=r"upside_down.ply: the dome does not bulge towards \+Z"):
+        load_mesh(tmp_path / "upside_down.ply")
+    assert load_mesh(tmp_path / "upside_down.ply", link=False, simulate=False).n_vertices > 0
+
+
+def test_an_inverted_sidecar_is_refused(tmp_path):
+    """A sidecar True for the inferior faces was used as it was: the breath load acted on
+    the abdominal side and the 'central tendon' shrank to 293 vertices."""
+    shutil.copy(PLY_6K, tmp_path / PLY_6K.name)
+    np.save(tmp_path / SIDECAR_6K.name, ~np.load(SIDECAR_6K))
+    with pytest.raises(MeshError, match=r"the sheets are swapped.*invert it"):
+        load_mesh(tmp_path / PLY_6K.name)
+    assert load_mesh(tmp_path / PLY_6K.name, link=False, simulate=False).n_vertices > 0
+
+
+def test_a_bundle_with_swapped_sheets_is_refused(tmp_path):
+    """A bundle whose 'sheet' has 0 and 1 the other way round: `run` said only 'no loaded
+    top-sheet vertices: the breath load has nowhere to act'."""
+    bundle = tmp_path / "swapped.npz"
+    mesh = load_mesh(PLY_6K)
+    mesh.sheet = (1 - mesh.sheet).astype(mesh.sheet.dtype)
+    mesh.links = mesh.links[:, ::-1].copy()
+    mesh.loaded[:] = False
+    mesh.loaded[mesh.sheet == TOP] = True
+    save_mesh(mesh, bundle)
+    with pytest.raises(MeshError, match=r"swapped.npz: the sheets are swapped.*mesh prepare"):
+        load_mesh(bundle)
+    assert load_mesh(bundle, simulate=False).n_vertices == mesh.n_vertices  # mesh show
+
+
+def test_the_labels_do_not_depend_on_where_the_origin_is(tmp_path, bp3d):
+    """The same surface moved so that its origin lies inside it (z from -103 to 103 mm
+    rather than 986 to 1193): the loaded area stopped at z = 20 mm, whatever the crura,
+    as the crura's height was clipped at 0, and 2000 loaded vertices became 1568."""
+    t = trimesh.load(PLY_6K, process=False)
+    t.apply_translation([0.0, 100.0, -1090.0])
+    t.export(tmp_path / "centred.ply")
+    shutil.copy(SIDECAR_6K, tmp_path / "centred_face_is_superior.npy")  # the same sheets
+    moved = load_mesh(tmp_path / "centred.ply", link=False)
+    assert np.array_equal(moved.region, bp3d.region)
+    assert moved.loaded.sum() == bp3d.loaded.sum() and np.array_equal(moved.loaded, bp3d.loaded)

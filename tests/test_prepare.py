@@ -1,8 +1,8 @@
 """Preparing BodyParts3D meshes into simulation bundles (taichi_diaphragm.mesh.prepare).
 
 Real files from SHARED_MESHES, no mocks. The 6k mesh is prepared once for the module
-(with bones and lungs, 6 mm target edge). Stated ranges for it (measured 6,755 vertices:
-muscle ~4,400, tendon ~1,650, sternal ~22, lumbar ~28, each costal rib 20-110):
+(with bones and lungs, 6 mm target edge). Stated ranges for it (measured 6,579 vertices:
+muscle ~4,300, tendon ~1,600, sternal ~19, lumbar ~26, each costal rib 20-100):
 
 * faces with an angle under 10 deg: input ~14 %, prepared < 2 % (measured 0.1 %);
 * edge lengths: median within 25 % of the target, 99 % within 0.4-2.2 x target;
@@ -21,7 +21,7 @@ from scipy.spatial import cKDTree
 
 from taichi_diaphragm import regions as R
 from taichi_diaphragm.mesh.bundle import BOTTOM, TOP, DiaphragmMesh, MeshError
-from taichi_diaphragm.mesh.prepare import load_bones, prepare_mesh, quality
+from taichi_diaphragm.mesh.prepare import format_report, load_bones, prepare_mesh, quality
 
 from conftest import SHARED_MESHES
 from test_cli import cli, read_png
@@ -92,10 +92,24 @@ def test_every_region_kind_in_range(prepared):
     assert 0.15 < mesh.loaded[top].mean() < 0.6
     assert not mesh.loaded[~top].any()
     assert not mesh.loaded[R.is_attachment(mesh.region)].any()
-    # the tendon lies on the upper dome, the lumbar tips at the bottom
+    # the tendon lies on the upper dome, the lumbar tips at the bottom (the left crus's,
+    # shorter, 48 mm above the right one's)
     z = mesh.vertices[:, 2]
     assert z[mesh.region == R.CENTRAL_TENDON].mean() > z[mesh.region == R.MUSCLE].mean()
-    assert z[mesh.region == R.LUMBAR].max() < np.percentile(z, 10)
+    assert z[mesh.region == R.LUMBAR].max() < np.percentile(z, 15)
+
+
+def test_both_crura_are_attached(prepared):
+    """The tip of each crus is lumbar: the right one's at x -15..-5 mm, the left one's
+    at x 10..20 mm (BodyParts3D's midline is x = 0, the xiphoid's). The sides were
+    split at the vertex mean, which after remeshing lies 6.6 mm to the right, on the
+    right crus: its tip then stood for both and the left crus hung free."""
+    mesh, _ = prepared
+    x = mesh.vertices[:, 0]
+    lumbar = mesh.region == R.LUMBAR
+    assert (lumbar & (x < -5.0)).sum() >= 5, "right crus"
+    assert (lumbar & (x > 5.0)).sum() >= 5, "left crus"
+    assert not (lumbar & (np.abs(x) <= 5.0)).any(), "lumbar on the midline, between the crura"
 
 
 def test_attachment_groups_separated_by_muscle(prepared):
@@ -158,6 +172,34 @@ def _excursions(metrics_csv):
     m = read_metrics(metrics_csv)
     return tuple(float(m[f"dome_{s}_dz_mm"].max() - m[f"dome_{s}_dz_mm"].min())
                  for s in ("right", "left"))
+
+
+def test_cli_prepare_says_what_it_is_doing(bundle):
+    """Remeshing to 3 mm takes 40 s on two cores, to 1 mm minutes, and prepare printed
+    nothing until the end: each step is named on stderr as it starts, with the time so
+    far, and the remeshing with the face count it aims at."""
+    import re
+
+    r, _ = bundle
+    steps = re.findall(r"^taichi-diaphragm: \[ *[\d.]+ s\] (\w+)", r.stderr, re.M)
+    assert steps == ["reading", "reading", "reading", "remeshing", "splitting", "linking",
+                     "labelling"], r.stderr
+    said = re.search(r"remeshing 11,842 faces to 6 mm edges \(about ([\d,]+) faces\)", r.stderr)
+    assert said and 10_000 < int(said[1].replace(",", "")) < 16_000, r.stderr
+
+
+def test_region_areas_are_said_to_be_of_both_sheets(bundle):
+    """The region table gave 'muscle 1409.6 cm^2' under 'area (cm^2)' beside 'superior
+    sheet area 1094 cm^2': its areas are of both sheets (they add up to the whole
+    wall's, about twice the superior sheet's), and the header says so."""
+    import re
+
+    r, _ = bundle
+    assert re.search(r"region +vertices +area, both sheets \(cm\^2\)", r.stdout), r.stdout
+    areas = [float(a) for a in re.findall(r"^  (?:muscle|central_tendon|sternal|lumbar|costal_\w+)"
+                                          r" +\d+ +([\d.]+)$", r.stdout, re.M)]
+    top = float(re.search(r"superior sheet area (\d+) cm\^2", r.stdout)[1])
+    assert len(areas) == len(R.REGION_NAMES) and 1.8 * top < sum(areas) < 2.2 * top
 
 
 def test_cli_show_writes_png(bundle, tmp_path):
@@ -234,6 +276,21 @@ def test_without_bones_and_lungs_falls_back_to_geometry():
     assert c["lumbar"] > 0 and c["sternal"] > 0 and c["central_tendon"] > 0
     assert sum(c[f"costal_{s}{r}"] for s in R.SIDES for r in R.COSTAL_RIBS) > 50
     assert mesh.loaded.any() and rep["linked_fraction"] > 0.9
+    said = format_report(rep)   # and says so: the bundle's attachments are guesses
+    assert "costal attachments: without bones, " in said, said
+    assert "sternal attachment: without bones, " in said and "loaded: without lungs, " in said
+
+
+def test_the_report_says_where_the_attachments_come_from(prepared):
+    """Prepare printed the region table and nothing of the rules behind it: a bundle
+    made without --bones (attachments from the rim's shape) read like one made with."""
+    _, rep = prepared
+    said = format_report(rep)
+    assert "costal attachments: nearest rib 7-12" in said, said
+    assert ("ribs without their costal cartilage, bridged up to 50 mm: costal_R8, costal_R9, "
+            "costal_L8, costal_L9") in said, said
+    assert "sternal attachment: xiphoid within 15 mm" in said
+    assert "loaded: top sheet, not attachment, lung within 80 mm above" in said
 
 
 def test_deep_spontaneous_runs_through_its_peak_on_the_real_mesh(prepared):
@@ -317,3 +374,80 @@ def test_bones_and_lungs_paths_and_contents_are_checked(tmp_path):
     b.export(bones / "rib07_L.ply")
     with pytest.raises(MeshError, match="rib07_L.ply: vertex coordinates contain NaN"):
         load_bones(bones)
+
+
+def test_bones_of_one_side_only_are_refused_before_remeshing(tmp_path):
+    """A bones folder with ribs of one side (here rib 7 left alone) left the other side
+    with no costal attachment; with rib 7 alone, no costal vertex at all, and the bundle
+    was written with 17 lumbar vertices holding the whole diaphragm."""
+    import shutil
+
+    bones = tmp_path / "bones"
+    bones.mkdir()
+    shutil.copy(BONES / "rib07_L.ply", bones)
+    with pytest.raises(MeshError, match=r"no rib of the patient's right side \(rib07_R.ply "
+                                        r"\.\.\. rib12_R.ply\); it has rib07_L.ply"):
+        load_bones(bones)
+
+
+def test_a_side_without_costal_attachment_is_refused(tmp_path):
+    """Ribs 7 of both sides but no costal cartilage: no rim vertex is within 15 mm of
+    either rib, so neither side has a costal attachment; refused, saying which bones it
+    had and what to add, rather than written."""
+    import shutil
+
+    bones = tmp_path / "bones"
+    bones.mkdir()
+    for name in ("rib07_L.ply", "rib07_R.ply"):
+        shutil.copy(BONES / name, bones)
+    with pytest.raises(MeshError, match=r"no costal attachment on the patient's right side: "
+                                        r"no rim vertex within 15 mm of rib07_R.ply"):
+        prepare_mesh(MESH6, bones_dir=bones, target_edge_mm=0)
+
+
+def _reframed(tmp_path, name, reframe):
+    """The 6k surface with its vertices passed through ``reframe`` ((N, 3) -> (N, 3))."""
+    import trimesh
+
+    t = trimesh.load(MESH6, process=False)
+    t.vertices = reframe(np.asarray(t.vertices))
+    t.export(tmp_path / name)
+    return tmp_path / name
+
+
+@pytest.mark.parametrize("name, reframe, hint", [
+    ("upside_down.ply", lambda v: v * [1.0, 1.0, -1.0], r"mirror it in z"),
+    ("y_up.ply", lambda v: v[:, [0, 2, 1]] * [1.0, 1.0, -1.0], r"\(x, -z, y\)"),
+])
+def test_a_mesh_that_is_not_z_up_is_refused(tmp_path, name, reframe, hint):
+    """Upside down, prepare said 'no superior-sheet vertex lies under the lungs: check the
+    lungs file', with no lungs given; Y-up (as glTF exports), it wrote a bundle whose
+    'costal' and 'lumbar' vertices lay anywhere. A diaphragm's rim lies a third of its
+    height below the middle of its wall; these say how to turn the mesh."""
+    path = _reframed(tmp_path, name, reframe)
+    with pytest.raises(MeshError, match=r"does not bulge towards \+Z.*" + hint):
+        prepare_mesh(path, target_edge_mm=0)
+
+
+def test_each_rib_tree_is_built_once(prepared, monkeypatch):
+    """The ribs without cartilage (8, 9 per side) are each compared with every other
+    rib; that rebuilt the other ribs' KD-trees for each of them, 44 trees and 4 of the
+    8.4 s of preparing the 6k mesh. One tree a rib, one for all the bone points."""
+    from taichi_diaphragm.mesh import io as mio
+    from taichi_diaphragm.mesh import prepare as prep
+
+    built = []
+
+    class CountingTree(cKDTree):
+        def __init__(self, data, *args, **kwargs):
+            built.append(len(data))
+            super().__init__(data, *args, **kwargs)
+
+    mesh, _ = prepared
+    bones = load_bones(BONES)
+    monkeypatch.setattr(prep, "cKDTree", CountingTree)
+    region, _, _ = prep.label_prepared_regions(
+        mesh.vertices, mesh.faces, mesh.sheet, rim=mio.rim_vertices(mesh.faces, mesh.sheet),
+        bones=bones)
+    assert np.array_equal(region, mesh.region)
+    assert len(built) <= len(bones["rib_points"]) + 3, len(built)

@@ -29,8 +29,10 @@ into a :class:`DiaphragmMesh` in five steps, all NumPy/SciPy/trimesh (no Taichi)
    cranially/outward and the bottom faces caudally (the bundle convention).
 
 3. **Regions**, a simple documented geometric rule set (:func:`label_regions`; a fuller
-   automatic labelling, e.g. from bone proximity, is later work). With ``c`` the vertex
-   centroid, ``L`` the extents, the *rim* the vertices shared by both sheets (the fold
+   automatic labelling, e.g. from bone proximity, is later work). With ``c`` the centre
+   (``cx`` the middle of the x extent, the midline; ``cy`` the vertex mean: a vertex
+   mean leans to where the vertices are dense, and a remeshed BodyParts3D shell's
+   ``x`` mean lies 6.6 mm right of the midline, on the right crus), ``L`` the extents, the *rim* the vertices shared by both sheets (the fold
    where the sheets meet), and the azimuth ``theta`` measured around the vertical axis
    through ``c`` (0 = anterior, +-90 deg = lateral, +-180 deg = posterior):
 
@@ -89,6 +91,7 @@ __all__ = [
     "read_surface", "pair_faces", "vertex_sheet", "rim_vertices", "erode_attachments",
     "MIN_VERTICES", "load_context_meshes", "check_millimetres", "check_attachments",
     "scale_hint", "check_file", "check_folder", "context_vertices", "check_context_scale",
+    "check_dome_up", "check_sheets_not_swapped",
 ]
 
 
@@ -117,6 +120,10 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True,
         if simulate:
             check_attachments(mesh.region, path)
             check_two_sheets(mesh.sheet, path)
+            check_sheets_not_swapped(
+                mesh.vertices, mesh.faces, mesh.sheet, path,
+                "'sheet' must be 0 on the thoracic side: prepare the surface again with "
+                "`taichi-diaphragm mesh prepare`, which finds the sheets from the shape")
         return mesh
     if ext not in SURFACE_FORMATS:
         raise MeshError(
@@ -144,7 +151,13 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True,
         )
     sheet = vertex_sheet(len(vertices), faces, face_sup)
     region, loaded, info = label_regions(vertices, faces, sheet)
-    if simulate:
+    if simulate:  # mesh show draws it as it is, upside down or swapped
+        if sheet_source != "orientation":  # the split from the shape finds the thorax
+            check_sheets_not_swapped(
+                vertices, faces, sheet, path,
+                f"the sidecar {sidecar.name} must be True for the superior (thoracic) "
+                "faces: invert it, or delete it and the sheets are found from the shape")
+        check_dome_up(vertices, rim_vertices(faces, sheet), path)
         check_attachments(region, path)
 
     meta = {
@@ -313,6 +326,52 @@ def check_two_sheets(sheet: np.ndarray, path: Path) -> None:
             f"('sheet' all {TOP if n_top else BOTTOM}); the wall needs both, superior (0) "
             "and inferior (1): prepare the surface with `taichi-diaphragm mesh prepare`, "
             "which splits and links them")
+
+
+def check_sheets_not_swapped(vertices: np.ndarray, faces: np.ndarray, sheet: np.ndarray,
+                             path: Path, fix: str) -> None:
+    """:class:`MeshError` if the superior sheet's faces point less cranially than the
+    inferior one's (area-weighted mean normal z; about +0.23 and -0.24 on BodyParts3D):
+    the sheets are swapped, and the breath load would act on the abdominal side.
+    ``fix`` says how to swap them back for this kind of input."""
+    f = np.asarray(faces, np.int64)
+    on_top = (np.asarray(sheet)[f] == TOP).sum(axis=1) >= 2
+    n, area = _face_normals(np.asarray(vertices, np.float64), f)
+    if on_top.all() or not on_top.any():
+        return
+    up_top, up_bottom = (float(np.average(n[s, 2], weights=area[s])) for s in (on_top, ~on_top))
+    if up_top > up_bottom:
+        return
+    raise MeshError(
+        f"{path}: the sheets are swapped: the faces of the superior sheet (0) point caudally "
+        f"(mean normal z {up_top:+.2f}) and those of the inferior one (1) cranially "
+        f"({up_bottom:+.2f}), so the breath load would act on the abdominal side; {fix}")
+
+
+#: Least drop (share of the height) from the wall's median height to its rim's: 0.33 for
+#: BodyParts3D; -0.07 upside down, 0.03 Y-up
+MIN_RIM_DROP = 0.1
+
+
+def check_dome_up(vertices: np.ndarray, rim: np.ndarray, path: Path) -> None:
+    """:class:`MeshError` unless the dome bulges towards +Z: the rim (where the sheets
+    meet, or the sheets' borders) must lie :data:`MIN_RIM_DROP` of the height below the
+    wall's median height. Says how to turn an upside-down or Y-up mesh. A mesh without a
+    rim is not checked."""
+    if not np.any(rim):
+        return
+    z = np.asarray(vertices, np.float64)[:, 2]
+    drop = float(np.median(z) - np.median(z[rim]))
+    if drop >= MIN_RIM_DROP * float(np.ptp(z)):
+        return
+    where = f"{abs(drop):.0f} mm {'above' if drop < 0 else 'below'}"
+    raise MeshError(
+        f"{path}: the dome does not bulge towards +Z: its rim (where the sheets meet) lies "
+        f"{where} the wall's median height, where a diaphragm's lies about a third of its "
+        "height below (68 mm in BodyParts3D). The frame must be BodyParts3D's: +Z "
+        "superior (cranial), +Y posterior, +X the patient's left. If the mesh is upside "
+        "down, mirror it in z; if it is Y-up (as glTF exports are), turn (x, y, z) into "
+        "(x, -z, y)")
 
 
 def check_attachments(region: np.ndarray, path: Path) -> None:
@@ -560,8 +619,8 @@ def label_regions(
     sheet = np.asarray(sheet)
     nv = len(v)
     ext = np.ptp(v, axis=0)
-    cen = v.mean(axis=0)
-    cx, cy = cen[0], cen[1]
+    cx = 0.5 * (v[:, 0].min() + v[:, 0].max())
+    cy = v[:, 1].mean()
     x, y, z = v[:, 0], v[:, 1], v[:, 2]
     dx = x - cx
     region = np.full(nv, R.MUSCLE, np.int16)
@@ -618,7 +677,7 @@ def label_regions(
     n_eroded = erode_attachments(region, _edges(f))
 
     attach = R.is_attachment(region)
-    crura_tip_z = max(z[lumbar].max(), 0) if lumbar.any() else z.min()
+    crura_tip_z = z[lumbar].max() if lumbar.any() else z.min()
     loaded = (sheet == TOP) & ~attach & (rim_dist > rim_band_mm) & (z > crura_tip_z + lumbar_height_mm)
     loaded &= ~(crura_zone & (z < z.min() + 0.5 * ext[2]))
 

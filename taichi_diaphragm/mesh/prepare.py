@@ -69,6 +69,7 @@ import os
 
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -88,6 +89,8 @@ MIN_THIN_FRACTION = 0.5
 MAX_PREPARED_FACES = 2_000_000
 MESH_EXTRA_HINT = "pip install 'taichi-diaphragm[mesh]'"
 COSTAL_MARGIN_RIBS = (7, 8, 9, 10)
+#: the patient's sides, in the order of :data:`regions.SIDES`, for messages
+SIDE_NAMES = ("right", "left")
 
 __all__ = ["prepare_mesh", "label_prepared_regions", "quality", "format_report",
            "load_bones", "MIN_PREPARED_VERTICES"]
@@ -290,9 +293,44 @@ def load_bones(bones_dir: str | os.PathLike) -> dict:
     if not rib_points:
         raise MeshError(f"{d}: no rib files (rib07_L.ply ... rib12_R.ply) in the bones folder")
     mio.check_context_scale(read_vertices, d, "bones")
+    _check_ribs_of_both_sides(rib_points, d)
     return {"points": np.vstack(pts), "label": np.concatenate(lab).astype(np.int16),
             "rib_points": rib_points, "bridged": sorted(sum(bridged.values(), [])),
             "dir": str(d)}
+
+
+def _rib_file(region_id: int) -> str:
+    """The bone file of a costal region's rib: ``rib07_L.ply`` for costal_L7."""
+    side, rib = R.costal_side_rib(region_id)
+    return f"rib{rib:02d}_{side}.ply"
+
+
+def _check_ribs_of_both_sides(rib_points: dict, folder: Path) -> None:
+    """:class:`MeshError` unless the bones folder has a rib 7-12 of each side: the
+    costal attachment of a side without one would be left out, and the diaphragm would
+    hang from the other side alone."""
+    for side, name in zip(R.SIDES, SIDE_NAMES):
+        if not any(R.costal_side_rib(r)[0] == side for r in rib_points):
+            found = ", ".join(_rib_file(r) for r in sorted(rib_points))
+            raise MeshError(
+                f"{folder}: no rib of the patient's {name} side (rib07_{side}.ply ... "
+                f"rib12_{side}.ply); it has {found}: give ribs 7-12 and "
+                f"costal_cartilage07 of both sides, or leave out --bones to place the "
+                "costal attachments geometrically")
+
+
+def _check_costal_sides(region: np.ndarray, rib_points: dict, path: Path,
+                        attach_distance_mm: float) -> None:
+    """:class:`MeshError` unless both sides have costal vertices (after labelling
+    from bones), saying which ribs the side had."""
+    for side, name in zip(R.SIDES, SIDE_NAMES):
+        ribs = [r for r in sorted(rib_points) if R.costal_side_rib(r)[0] == side]
+        if not np.isin(region, ribs).any():
+            raise MeshError(
+                f"{path}: no costal attachment on the patient's {name} side: no rim vertex "
+                f"within {attach_distance_mm:g} mm of {', '.join(_rib_file(r) for r in ribs)}; "
+                f"check the bones are in the diaphragm's frame, and give ribs 7-12 and "
+                f"costal_cartilage07_{side}.ply (the costal margin) of that side")
 
 
 def _read_lungs(lungs: str | os.PathLike) -> np.ndarray:
@@ -366,7 +404,6 @@ def label_prepared_regions(
     region = np.full(len(v), R.MUSCLE, np.int16)
     lumbar = geo_region == R.LUMBAR
     info: dict = {"lumbar_rule": "io.label_regions crura tips"}
-    bone_dist = np.full(len(v), np.inf)
     if bones is not None:
         # the outer rim only: the sheets also meet round the foramina near the top
         ext = np.ptp(v, axis=0)
@@ -380,14 +417,16 @@ def label_prepared_regions(
         region[cand] = lab[cand]
         # missing cartilages: rim-band vertices whose nearest rib is one without its
         # cartilage (8, 9) attach to it up to cartilage_gap_mm away
-        for rid in bones.get("bridged", ()):
-            rd = cKDTree(bones["rib_points"][rid]).query(v)[0]
-            others = [cKDTree(p).query(v)[0] for r2, p in bones["rib_points"].items() if r2 != rid]
+        bridged = bones.get("bridged", ())
+        rib_dist = {rid: cKDTree(p).query(v)[0] for rid, p in bones["rib_points"].items()
+                    } if bridged else {}
+        for rid in bridged:
+            rd = rib_dist[rid]
+            others = [d for r2, d in rib_dist.items() if r2 != rid]
             nearest = rd <= np.min(others, axis=0) if others else np.ones(len(v), bool)
             sel = (nearest & (rd <= cartilage_gap_mm) & (rim_d <= rim_band_mm) & ~lumbar
                    & (region == R.MUSCLE) & (dist > attach_distance_mm))
             region[sel] = rid
-        bone_dist = dist
         info.update(costal_rule="nearest rib 7-12 / costal cartilage 7 (as its rib) within "
                     f"{attach_distance_mm:g} mm and within {rim_band_mm:g} mm of the rim",
                     bridged=[R.REGION_NAMES[r] for r in bones.get("bridged", ())],
@@ -397,8 +436,8 @@ def label_prepared_regions(
     else:
         geo_att = R.is_attachment(geo_region) & (geo_region != R.LUMBAR)
         region[geo_att] = geo_region[geo_att]
-        info.update(costal_rule="io.label_regions geometric rim band by azimuth",
-                    sternal_rule="io.label_regions anterior midline rim band")
+        info.update(costal_rule="without bones, io.label_regions' rim band by azimuth",
+                    sternal_rule="without bones, io.label_regions' anterior midline rim band")
     region[lumbar] = R.LUMBAR
     tendon, tinfo = _tendon_mask(v, sheet)
     info.update(tinfo)
@@ -416,8 +455,8 @@ def label_prepared_regions(
                                f"above (vertical ray of radius {lung_ray_radius_mm:g} mm)")
     else:
         loaded = geo_loaded & ~attach
-        info["loaded_rule"] = "io.label_regions: top sheet away from the rim and crura"
-    info["bone_distance_mm"] = bone_dist
+        info["loaded_rule"] = ("without lungs, io.label_regions': top sheet away from the "
+                               "rim and crura")
     return region, loaded, info
 
 
@@ -443,8 +482,12 @@ def prepare_mesh(
     feature_deg: float = 90.0,
     min_vertices: int = MIN_PREPARED_VERTICES,
     link_max_distance_mm: float = 12.0,
+    progress: Callable[[str], None] | None = None,
 ) -> tuple[DiaphragmMesh, dict]:
     """Prepare a simulation-ready two-sheet bundle from a surface file (module doc).
+
+    ``progress``, if given, is called with a line naming each step as it starts (with
+    the seconds so far): remeshing a fine target takes minutes.
 
     Returns the mesh and a report dict: ``before``/``after`` quality (see
     :func:`quality`; ``after`` is ``None`` when not remeshed), ``mode`` ('shell' or
@@ -452,6 +495,7 @@ def prepare_mesh(
     ``top_area_cm2``, ``tendon_share_of_top``, ``loaded_area_cm2`` and ``seconds``.
     """
     t0 = time.perf_counter()
+    say = _step_teller(progress, t0)
     path = Path(input)
     mio.check_file(path, f"a surface file: pass one of {', '.join(mio.SURFACE_FORMATS)}")
     ext = path.suffix.lower()
@@ -460,12 +504,18 @@ def prepare_mesh(
                         f"use one of {', '.join(mio.SURFACE_FORMATS)}")
     if not np.isfinite(target_edge_mm) or target_edge_mm < 0:
         raise MeshError(f"target edge length must be >= 0 mm (0 = no remeshing), got {target_edge_mm}")
-    bones = load_bones(bones_dir) if bones_dir is not None else None
-    lung_points = _read_lungs(lungs) if lungs is not None else None
+    bones = lung_points = None
+    if bones_dir is not None:
+        say(f"reading the bones in {bones_dir}")
+        bones = load_bones(bones_dir)
+    if lungs is not None:
+        say(f"reading the lungs in {lungs}")
+        lung_points = _read_lungs(lungs)
 
+    say(f"reading {path}")
     mode, v, f, face_sheet = _load_clean(path, min_vertices)
     if target_edge_mm > 0:
-        _check_face_budget(v, f, path, target_edge_mm)
+        aim = _check_face_budget(v, f, path, target_edge_mm)
     report: dict = {"source": str(path), "mode": mode, "before": quality(v, f),
                     "target_edge_mm": float(target_edge_mm), "after": None}
     if mode == "shell":
@@ -481,6 +531,8 @@ def prepare_mesh(
     if target_edge_mm > 0:
         import trimesh
 
+        say(f"remeshing {len(f):,} faces to {target_edge_mm:g} mm edges (about {aim:,.0f} "
+            "faces) with pymeshlab")
         if mode == "shell":
             v2, f2 = _remesh(v, f, target_edge_mm, remesh_iterations, feature_deg)
             tm = mio.merge_and_drop_degenerate(trimesh.Trimesh(v2, f2, process=False), path)
@@ -514,6 +566,7 @@ def prepare_mesh(
         report["after"] = quality(v, f)
     _check_prepared_size(len(v), path, min_vertices, target_edge_mm)
 
+    say(f"splitting the sheets of {len(v):,} vertices")
     if mode == "shell":
         pi, _ = mio.pair_faces(v, f)
         report["thin_fraction"] = float(len(pi) / len(f))
@@ -528,21 +581,25 @@ def prepare_mesh(
         u, cnt = np.unique(e, axis=0, return_counts=True)
         rim = np.zeros(len(v), bool)
         rim[u[cnt == 1].ravel()] = True
+    mio.check_dome_up(v, rim, path)
     n_sup = int(face_sup.sum())
     if min(n_sup, len(f) - n_sup) < 0.2 * len(f):
         raise MeshError(
             f"{path}: could not find two sheets ({n_sup} of {len(f)} faces superior); give a "
             "closed thin shell (superior and inferior sheets joined at the rim) or two sheets")
+    say("linking the sheets")
     links, frac = link_sheets(v, f, sheet, max_distance=link_max_distance_mm)
     if frac < 0.5:
         raise MeshError(f"{path}: only {100 * frac:.0f}% of the inferior sheet could be linked "
                         "to the superior one: the sheets do not face each other")
 
+    say("labelling the regions" + (" from the bones" if bones is not None else ""))
     region, loaded, rinfo = label_prepared_regions(
         v, f, sheet, rim=rim, bones=bones, lung_points=lung_points,
         attach_distance_mm=attach_distance_mm, rim_band_mm=rim_band_mm,
         tendon_margin_mm=tendon_margin_mm, lung_ray_mm=lung_ray_mm)
-    bone_dist = rinfo.pop("bone_distance_mm")
+    if bones is not None:
+        _check_costal_sides(region, bones["rib_points"], path, attach_distance_mm)
     if not loaded.any():
         raise MeshError(f"{path}: no superior-sheet vertex lies under the lungs: check the "
                         "lungs file is in the same frame as the diaphragm")
@@ -576,7 +633,6 @@ def prepare_mesh(
         "tendon_share_of_top": report["tendon_share_of_top"],
         "regions": {k: val for k, val in rinfo.items() if k != "bones"},
     }
-    del bone_dist
     mesh = DiaphragmMesh(vertices=v, faces=f, sheet=sheet, region=region, loaded=loaded,
                          links=links, name=path.stem + "_prepared", meta=meta)
     return mesh, report
@@ -592,9 +648,19 @@ def _costal_distance(v: np.ndarray, region: np.ndarray, bones: dict) -> dict:
     return out
 
 
-def _check_face_budget(v: np.ndarray, f: np.ndarray, path: Path, target: float) -> None:
-    """:class:`MeshError` before remeshing if ``target`` (mm) would make more than
-    :data:`MAX_PREPARED_FACES` faces: area / (sqrt(3)/4 target^2), equilateral faces."""
+def _step_teller(progress: Callable[[str], None] | None, t0: float) -> Callable[[str], None]:
+    """A function that passes a step's name to ``progress`` with the seconds since
+    ``t0`` (``[  4.2 s] linking the sheets``); one that does nothing without it."""
+    def say(step: str) -> None:
+        if progress is not None:
+            progress(f"[{time.perf_counter() - t0:5.1f} s] {step}")
+    return say
+
+
+def _check_face_budget(v: np.ndarray, f: np.ndarray, path: Path, target: float) -> float:
+    """The faces remeshing to ``target`` (mm) aims at: area / (sqrt(3)/4 target^2),
+    equilateral faces; :class:`MeshError` before remeshing if that is more than
+    :data:`MAX_PREPARED_FACES`."""
     area = float(mio._face_normals(np.asarray(v, np.float64), np.asarray(f, np.int64))[1].sum())
     per_face = np.sqrt(3.0) / 4.0
     estimate = area / (per_face * target ** 2)
@@ -605,6 +671,7 @@ def _check_face_budget(v: np.ndarray, f: np.ndarray, path: Path, target: float) 
             f"{path}: --target-edge {target:g} mm would make about {estimate:,.0f} faces from "
             f"this surface's {area / 100.0:,.0f} cm^2 (at most {MAX_PREPARED_FACES:,}); use "
             f"--target-edge {smallest:g} mm or more (the default is 6)")
+    return estimate
 
 
 def _check_prepared_size(n: int, path: Path, min_vertices: int, target: float) -> None:
@@ -635,6 +702,8 @@ def format_report(report: dict) -> str:
         lines.append(f"  {label:34s}{cell(b):>12s}{cell(a):>12s}")
     if "linked_fraction" in report:
         lines.append(f"  linked fraction of the inferior sheet: {100 * report['linked_fraction']:.1f}%")
+    if "rules" in report:
+        lines += _format_rules(report["rules"])
     if "regions" in report:
         lines.append(format_regions(report["regions"]))
         lines.append(f"  superior sheet area {report['top_area_cm2']:.0f} cm^2; central tendon "
@@ -643,10 +712,24 @@ def format_report(report: dict) -> str:
     return "\n".join(lines)
 
 
+def _format_rules(rules: dict) -> list[str]:
+    """Lines that say how the attachments and the loaded area were found."""
+    lines = [f"  costal attachments: {rules['costal_rule']}"]
+    if rules.get("bridged"):
+        lines.append(f"  ribs without their costal cartilage, bridged up to "
+                     f"{rules['cartilage_gap_mm']:g} mm: {', '.join(rules['bridged'])}")
+    lines += [f"  sternal attachment: {rules['sternal_rule']}",
+              f"  lumbar attachment: {rules['lumbar_rule']}",
+              f"  loaded: {rules['loaded_rule']}"]
+    return lines
+
+
 def format_regions(regions: dict) -> str:
-    lines = [f"  {'region':18s}{'vertices':>10s}{'area (cm^2)':>14s}"]
+    """The region table: vertices and area of each region, both sheets together (the
+    wall's two faces: about twice the region's share of the superior sheet)."""
+    lines = [f"  {'region':18s}{'vertices':>10s}{'area, both sheets (cm^2)':>27s}"]
     for nm, r in regions.items():
-        lines.append(f"  {nm:18s}{r['vertices']:>10d}{r['area_cm2']:>14.1f}")
+        lines.append(f"  {nm:18s}{r['vertices']:>10d}{r['area_cm2']:>27.1f}")
     return "\n".join(lines)
 
 
