@@ -5,8 +5,8 @@ For a sweep (``run --set`` in a loop, or presets against each other): ``compare.
 status.yaml; else the heading names it) and the parameters in which they differ, then the
 figures of each run's last complete breath as ``run`` prints them and ``breaths.csv``'s
 last row gives them (dome excursion per side, displaced volume, peak strain per tissue,
-and with the lung model the tidal volume, the diaphragm's share and the ventilator's
-pressures); ``compare.png`` draws each run's dome displacement over that breath against
+and with the lung model the tidal volume, the diaphragm's share, the ventilator's
+pressures and the patient's effort); ``compare.png`` draws each run's dome displacement over that breath against
 its phase, so that runs of other periods line up. Needs matplotlib only.
 """
 from __future__ import annotations
@@ -33,7 +33,11 @@ FIGURES = (("dome_excursion_right_mm", "right dome excursion (mm)", ".1f"),
            ("tidal_volume_mL_per_kg", "VT (mL/kg PBW)", ".1f"),
            ("diaphragm_share", "diaphragm share of VT", ".0%"),
            ("plateau_cmH2O", "plateau (cmH2O)", ".1f"),
-           ("peak_airway_cmH2O", "peak airway (cmH2O)", ".1f"))
+           ("driving_pressure_cmH2O", "driving pressure (cmH2O)", ".1f"),
+           ("peak_airway_cmH2O", "peak airway (cmH2O)", ".1f"),
+           ("peak_muscle_pressure", "peak Pmus (cmH2O)", ".1f"),
+           ("muscle_work_J_per_L", "work of breathing (J/L)", ".2f"),
+           ("pressure_time_product_per_min", "PTP of Pmus (cmH2O s/min)", ".0f"))
 
 
 def run_figures(params, m: dict) -> tuple[int, dict]:
