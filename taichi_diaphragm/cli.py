@@ -320,6 +320,10 @@ def cmd_mesh_prepare(args) -> int:
         out = check_output_file(args.out, "--out", suffix=".npz")
     except OutputError as exc:
         return _fail(str(exc))
+    if out.exists() and not args.overwrite:
+        return _fail(f"--out {out}: the file exists (a bundle, perhaps with regions painted "
+                     "in the GUI, which preparing again would lose); give a new path, or "
+                     "add --overwrite to replace it")
     try:
         from .mesh.prepare import format_report, prepare_mesh
 
@@ -609,6 +613,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target-edge", type=_remesh_edge, default=6.0, metavar="MM",
                    help="remeshing edge length in mm (default 6; 0 = no remeshing)")
     p.add_argument("--out", required=True, metavar="BUNDLE.npz", help="bundle to write (.npz)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the bundle at --out (refused otherwise)")
     p.set_defaults(func=cmd_mesh_prepare)
     s_ = msub.add_parser("show", help="render a bundle coloured by region (anterior, "
                          "superior, lateral) into one PNG")

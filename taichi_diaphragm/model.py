@@ -352,7 +352,11 @@ def build_model(mesh: DiaphragmMesh, pressures: str = "wall") -> Model:
     # inward normal is the bottom sheet's outward one). "faces": all of it on the top.
     loaded_top = mesh.loaded & (mesh.sheet == TOP) & ~kinematic
     if not loaded_top.any():
-        raise MeshError("no loaded top-sheet vertices: the breath load has nowhere to act")
+        raise MeshError("no loaded top-sheet vertices: the breath load has nowhere to act. "
+                        "The bundle's 'loaded' marks no free vertex of the superior sheet "
+                        "('sheet' 0): prepare the mesh again with `taichi-diaphragm mesh "
+                        "prepare` (with --lungs FILE the area under the lungs is loaded), "
+                        "or set 'loaded' on the superior sheet's free vertices")
     loaded_bottom = np.zeros(n, bool)
     if len(mesh.links):
         lk = mesh.links[loaded_top[mesh.links[:, 1]]]

@@ -191,3 +191,18 @@ def test_a_bundle_on_one_sheet_is_refused_for_a_run(tmp_path, arrays):
                  links=np.zeros((0, 2), np.int32))
     refused(path, "every vertex is on the superior sheet", "mesh prepare")
     assert load_mesh(path, simulate=False).n_vertices == len(arrays["vertices"])
+
+
+def test_a_bundle_loaded_nowhere_says_how_to_load_it():
+    """A bundle whose 'loaded' marks no free vertex of the superior sheet leaves the
+    breath load nowhere to act: building its model says which flags to set, or how to
+    prepare the mesh again."""
+    from taichi_diaphragm.model import build_model
+
+    mesh = small_dome()
+    mesh.loaded[:] = False
+    with pytest.raises(MeshError) as err:
+        build_model(mesh)
+    text = str(err.value)
+    assert "no loaded top-sheet vertices" in text
+    assert "mesh prepare" in text and "--lungs" in text and "'loaded'" in text, text

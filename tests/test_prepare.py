@@ -15,6 +15,8 @@ muscle ~4,300, tendon ~1,600, sternal ~19, lumbar ~26, each costal rib 20-100):
 """
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
@@ -45,6 +47,25 @@ def bundle(tmp_path_factory):
     r = cli("mesh", "prepare", MESH6, "--bones", BONES, "--lungs", LUNGS,
             "--target-edge", TARGET, "--out", out)
     return r, out
+
+
+def test_an_existing_bundle_is_kept_unless_overwrite_is_given(bundle, tmp_path):
+    """A bundle at --out may hold regions painted by hand in the GUI: preparing again
+    over it is refused before any work, and replaces it only with --overwrite."""
+    r, made = bundle
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "painted.npz"
+    shutil.copyfile(made, out)
+    before = out.read_bytes()
+    again = cli("mesh", "prepare", MESH6, "--out", out)
+    assert again.returncode == 2, again.stderr
+    assert "the file exists" in again.stderr and "--overwrite" in again.stderr, again.stderr
+    assert "remeshing" not in again.stderr, "refused before the work"
+    assert out.read_bytes() == before
+    forced = cli("mesh", "prepare", MESH6, "--out", out, "--overwrite")
+    assert forced.returncode == 0, forced.stderr
+    assert out.read_bytes() != before   # without --bones, other attachments
+    assert DiaphragmMesh.load(out).n_vertices > 3000
 
 
 def test_remeshing_removes_slivers(prepared):
