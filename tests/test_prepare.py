@@ -401,8 +401,6 @@ def test_bones_of_one_side_only_are_refused_before_remeshing(tmp_path):
     """A bones folder with ribs of one side (here rib 7 left alone) left the other side
     with no costal attachment; with rib 7 alone, no costal vertex at all, and the bundle
     was written with 17 lumbar vertices holding the whole diaphragm."""
-    import shutil
-
     bones = tmp_path / "bones"
     bones.mkdir()
     shutil.copy(BONES / "rib07_L.ply", bones)
@@ -415,8 +413,6 @@ def test_a_side_without_costal_attachment_is_refused(tmp_path):
     """Ribs 7 of both sides but no costal cartilage: no rim vertex is within 15 mm of
     either rib, so neither side has a costal attachment; refused, saying which bones it
     had and what to add, rather than written."""
-    import shutil
-
     bones = tmp_path / "bones"
     bones.mkdir()
     for name in ("rib07_L.ply", "rib07_R.ply"):
@@ -424,6 +420,21 @@ def test_a_side_without_costal_attachment_is_refused(tmp_path):
     with pytest.raises(MeshError, match=r"no costal attachment on the patient's right side: "
                                         r"no rim vertex within 15 mm of rib07_R.ply"):
         prepare_mesh(MESH6, bones_dir=bones, target_edge_mm=0)
+
+
+def test_bones_without_the_xiphoid_place_the_sternal_part_by_the_rims_shape(tmp_path):
+    """A bones folder without xiphoid.ply gave no sternal vertex, and the report still
+    said 'xiphoid within 15 mm': the sternal part hung free. It is now placed as without
+    bones, by the rim's shape, and the report says why."""
+    bones = tmp_path / "bones"
+    bones.mkdir()
+    for f in BONES.glob("*.ply"):
+        if f.name != "xiphoid.ply":
+            (bones / f.name).symlink_to(f)
+    mesh, rep = prepare_mesh(MESH6, bones_dir=bones, target_edge_mm=0)
+    assert (mesh.region == R.STERNAL).sum() > 0
+    assert "no xiphoid.ply" in rep["rules"]["sternal_rule"]
+    assert "no xiphoid.ply" in format_report(rep)
 
 
 def _reframed(tmp_path, name, reframe):

@@ -427,11 +427,17 @@ def label_prepared_regions(
             sel = (nearest & (rd <= cartilage_gap_mm) & (rim_d <= rim_band_mm) & ~lumbar
                    & (region == R.MUSCLE) & (dist > attach_distance_mm))
             region[sel] = rid
+        sternal_rule = f"xiphoid within {attach_distance_mm:g} mm, rim band"
+        if not (bones["label"] == R.STERNAL).any():
+            # no xiphoid.ply: the sternal part would hang free, or costal cartilage 7
+            # (the whole costal margin) take it; the rim's shape places it
+            region[(geo_region == R.STERNAL) & ~lumbar] = R.STERNAL
+            sternal_rule = ("no xiphoid.ply in the bones folder, so io.label_regions' "
+                            "anterior midline rim band")
         info.update(costal_rule="nearest rib 7-12 / costal cartilage 7 (as its rib) within "
                     f"{attach_distance_mm:g} mm and within {rim_band_mm:g} mm of the rim",
                     bridged=[R.REGION_NAMES[r] for r in bones.get("bridged", ())],
-                    cartilage_gap_mm=cartilage_gap_mm,
-                    sternal_rule=f"xiphoid within {attach_distance_mm:g} mm, rim band",
+                    cartilage_gap_mm=cartilage_gap_mm, sternal_rule=sternal_rule,
                     bones=bones.get("dir"))
     else:
         geo_att = R.is_attachment(geo_region) & (geo_region != R.LUMBAR)
