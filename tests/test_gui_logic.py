@@ -174,7 +174,7 @@ def test_strip_chart_segments_stay_in_rect_and_follow_data():
         assert np.all(s[:, 0] >= 0.5 - 1e-6) and np.all(s[:, 0] <= 0.9 + 1e-6)
         assert np.all(s[:, 1] >= 0.1 - 1e-6) and np.all(s[:, 1] <= 0.3 + 1e-6)
     lo, hi = ch.y_range()
-    data = np.array(ch.y)
+    _, data = ch.window()
     assert lo < data.min() and hi > data.max()
     assert not np.allclose(segs[0], segs[1])      # two different series
     ch.push(0.0, (0, 0))                          # time went back: reset clears
@@ -191,6 +191,31 @@ def test_strip_chart_keeps_the_trace_before_a_rollback_and_clears_on_reset():
     assert len(ch.segments()[0]) and ch.y[-1][0] == -3.0
     ch.push(0.0, (0.0, 0.0))     # reset
     assert list(ch.t) == [0.0]
+
+
+def test_strip_chart_holds_its_whole_window():
+    """deep_breathing's chart said "last 30 s" and drew the last 16: 400 points of a
+    frame each (0.04 s) do not hold 30 s. The points are thinned to fit the window,
+    and the newest is always the last one pushed."""
+    ch = StripChart(1, window_s=30.0, rect=(0.5, 0.1, 0.4, 0.2))
+    for k in range(1, 1001):  # 40 s, a frame of 8 steps of 5 ms apart
+        ch.push(0.04 * k, np.sin(0.04 * k))
+    seg = ch.segments()[0]
+    drawn = seg[~np.all(np.isclose(seg, (0.5, 0.1)), axis=1)]  # unused ones: the corner
+    assert drawn[:, 0].min() == pytest.approx(0.5, abs=0.4 * 0.2 / 30)  # from 10.0-10.2 s
+    assert drawn[:, 0].max() == pytest.approx(0.9) and ch.t[-1] == pytest.approx(40.0)
+
+
+def test_strip_chart_scales_and_draws_only_its_window():
+    """Points older than the window, still held, were drawn piled up on the chart's
+    left edge, and a spike among them stretched the scale of what was shown."""
+    ch = StripChart(1, window_s=12.0, rect=(0.5, 0.1, 0.4, 0.2))
+    for k in range(1, 501):  # 20 s; a spike at 6 s, before the window's 8 s
+        ch.push(0.04 * k, 50.0 if k == 150 else -5.0)
+    assert ch.y_range()[1] < 5.0, ch.y_range()
+    x = ch.segments()[0][:, 0]
+    on_left_edge = np.isclose(x, 0.5) & ~np.isclose(ch.segments()[0][:, 1], 0.1)
+    assert on_left_edge.sum() <= 1, on_left_edge.sum()  # the window's first point only
 
 
 def test_strip_chart_scale_text_names_its_edges():
@@ -289,3 +314,4 @@ def test_float32_round_trip_of_a_slider_is_no_edit():
     assert not changed(float(np.float32(0.005)), 0.005)
     assert changed(0.006, 0.005)
     assert changed(3, 2) and not changed(True, True)
+

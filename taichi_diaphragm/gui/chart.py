@@ -25,6 +25,12 @@ class StripChart:
         self.t.clear()
         self.y.clear()
 
+    @property
+    def spacing_s(self) -> float:
+        """The least time between two kept points, the newest aside: the points of a
+        whole window fit in ``capacity`` however often they come."""
+        return self.window_s / (self.capacity - 2)
+
     def push(self, t: float, values) -> None:
         values = np.asarray(values, dtype=np.float64).reshape(self.n_series)
         # time went back (a reset, or the rollback after a divergence): the points from
@@ -32,14 +38,24 @@ class StripChart:
         while self.t and t <= self.t[-1]:
             self.t.pop()
             self.y.pop()
+        if len(self.t) >= 2 and self.t[-1] - self.t[-2] < self.spacing_s:
+            self.t.pop()  # the newest point moves on until it is a spacing past the last
+            self.y.pop()
         self.t.append(float(t))
         self.y.append(values)
 
+    def window(self) -> tuple[np.ndarray, np.ndarray]:
+        """The times and the (n, n_series) values of the points in the last ``window_s``."""
+        t = np.array(self.t)
+        y = np.array(self.y).reshape(-1, self.n_series)
+        keep = t >= t[-1] - self.window_s if len(t) else np.zeros(0, bool)
+        return t[keep], y[keep]
+
     def y_range(self) -> tuple[float, float]:
-        """Symmetric-about-zero-ish range covering the data, at least +-1 mm."""
-        if not self.y:
+        """The range covering the data in the window and at least +-1 mm, padded."""
+        _, y = self.window()
+        if not len(y):
             return -1.0, 1.0
-        y = np.array(self.y)
         lo, hi = min(float(y.min()), -1.0), max(float(y.max()), 1.0)
         pad = 0.08 * (hi - lo)
         return lo - pad, hi + pad
@@ -61,8 +77,7 @@ class StripChart:
         n = 2 * (self.capacity - 1)
         corner = np.array(self.rect[:2], dtype=np.float32)
         out = []
-        t = np.array(self.t)
-        y = np.array(self.y).reshape(-1, self.n_series)
+        t, y = self.window()
         for k in range(self.n_series):
             seg = np.tile(corner, (n, 1))
             if len(t) >= 2:
