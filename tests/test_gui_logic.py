@@ -315,3 +315,43 @@ def test_float32_round_trip_of_a_slider_is_no_edit():
     assert changed(0.006, 0.005)
     assert changed(3, 2) and not changed(True, True)
 
+
+@pytest.mark.parametrize("mode", C.LUNG_MODES)
+def test_ventilator_scalars_are_the_metrics_of_the_lung_model(dome, mode):
+    """The ventilator charts read the lung model's state each frame, not the full
+    measurements: they are what Simulation.metrics() reports under the traces' keys."""
+    from taichi_diaphragm.gui.app import ventilator_scalars
+    from taichi_diaphragm.gui.chart import VENTILATOR_TRACES
+    from taichi_diaphragm.sim import Simulation
+
+    params = C.with_value(load_preset("lung_protective_vc"), "ventilation.mode", mode)
+    params = C.with_value(params, "ventilation.muscle_pressure", 6.0)  # flow without VC
+    sim = Simulation(dome, params, arch="cpu")
+    for _ in range(3):
+        sim.step(40)
+        m = sim.metrics()
+        assert ventilator_scalars(sim) == pytest.approx(
+            [m[trace.key] for trace in VENTILATOR_TRACES], rel=1e-12)
+
+
+def test_ventilator_charts_stack_in_their_rectangle_each_on_its_own_scale():
+    """Airway pressure, flow and volume one above the other, top first, as a ventilator
+    screen stacks them; each chart's edges cover its own trace and are said in its unit."""
+    from taichi_diaphragm.gui.chart import VENTILATOR_TRACES, ventilator_charts
+
+    charts = ventilator_charts((0.6, 0.5, 0.2, 0.4), window_s=3.0, gap=0.02)
+    assert len(charts) == len(VENTILATOR_TRACES) == 3
+    assert charts[0].rect[1] + charts[0].rect[3] == pytest.approx(0.9)
+    assert charts[-1].rect[1] == pytest.approx(0.5)
+    for upper, lower in zip(charts, charts[1:]):
+        assert upper.rect[1] - (lower.rect[1] + lower.rect[3]) == pytest.approx(0.02)
+    peaks = (20.0, 0.5, 400.0)  # cmH2O, L/s, mL
+    for k in range(100):
+        for chart, peak in zip(charts, peaks):
+            chart.push(0.05 * k, peak * np.sin(0.05 * k))
+    for chart, peak, trace in zip(charts, peaks, VENTILATOR_TRACES):
+        lo, hi = chart.y_range()
+        assert -1.2 * peak < lo < -peak and peak < hi < 1.2 * peak, (trace.key, lo, hi)
+        assert chart.range_text() == f"{lo:+.{trace.digits}f} to {hi:+.{trace.digits}f} " \
+                                     f"{trace.unit}"
+    assert [c.unit for c in charts] == ["cmH2O", "L/s", "mL"]

@@ -859,3 +859,124 @@ def test_the_message_is_red_for_a_refusal_only(display, tmp_path):
     refused, noted = read_png(tmp_path / "refused.png"), read_png(tmp_path / "noted.png")
     assert pixels_of(refused, ERROR_COLOUR) > 50 and pixels_of(refused, NOTE_COLOUR) == 0
     assert pixels_of(noted, NOTE_COLOUR) > 50 and pixels_of(noted, ERROR_COLOUR) == 0
+
+
+# ------------------------------------------------------------------------ ventilator chart
+LUNG_PRESET = "lung_protective_vc"
+
+
+def lung_metrics_per_frame(preset: str, frames: int) -> dict:
+    """What Simulation.metrics() gives for the lung model after each of ``frames``
+    frames of STEPS_PER_FRAME steps, run here as the GUI runs it (default mesh, CPU)."""
+    from taichi_diaphragm.gui.chart import VENTILATOR_TRACES
+    from taichi_diaphragm.runner import default_mesh
+    from taichi_diaphragm.sim import Simulation
+
+    sim = Simulation(default_mesh(), load_preset(preset), arch="cpu")
+    out = {trace.key: [] for trace in VENTILATOR_TRACES}
+    for _ in range(frames):
+        sim.step(STEPS_PER_FRAME)
+        m = sim.metrics()
+        for key, values in out.items():
+            values.append(m[key])
+    return {key: np.array(v) for key, v in out.items()} | {"time_s": sim.time}
+
+
+def ventilator_pixels(img: np.ndarray, colour) -> int:
+    """Pixels of a ventilator trace's ``colour`` where the ventilator charts are drawn."""
+    from taichi_diaphragm.gui.app import VENTILATOR_CHARTS
+
+    x0, y0, w, h = VENTILATOR_CHARTS  # canvas units, y up
+    area = img[int((1 - y0 - h) * H):int((1 - y0) * H), int(x0 * W):int((x0 + w) * W)]
+    return int((np.abs(area - np.array(colour) * 255).max(axis=-1) <= 40).sum())
+
+
+def test_the_ventilator_chart_shows_the_runs_airway_pressure_flow_and_volume(
+        display, tmp_path):
+    """Volume control: the ventilator charts hold, frame by frame, the airway pressure
+    (from PEEP up to the breath's peak), flow and volume that Simulation.metrics()
+    gives for the same steps, each chart's edges bracket its trace, and the charts are
+    drawn in their colours."""
+    from taichi_diaphragm.gui.app import VENTILATOR_COLOURS
+    from taichi_diaphragm.gui.chart import VENTILATOR_TRACES
+
+    frames = 120  # one breath of 3.75 s and a third: inspiration's peak is in it
+    script = write_script(tmp_path / "vc.yaml", [{"frame": frames - 1, "screenshot": "vc.png"}])
+    proc = start_gui(tmp_path, display, "--preset", LUNG_PRESET, "--frames", frames,
+                     "--script", script)
+    code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    chart = yaml.safe_load((tmp_path / "dump.yaml").read_text())["ventilator_chart"]
+    expected = lung_metrics_per_frame(LUNG_PRESET, frames)
+    assert chart["shown"] is True
+    for trace in VENTILATOR_TRACES:
+        got, want = chart["traces"][trace.key], expected[trace.key]
+        assert got["points"] == frames, (trace.key, got)
+        assert got["t_last"] == pytest.approx(expected["time_s"])
+        assert (got["min"], got["max"]) == pytest.approx((want.min(), want.max()),
+                                                         rel=1e-9, abs=1e-9), trace.key
+        assert got["bottom"] < got["min"] and got["top"] > got["max"], (trace.key, got)
+    paw = chart["traces"]["airway_pressure_cmH2O"]
+    assert paw["min"] == pytest.approx(load_preset(LUNG_PRESET).ventilation.peep)
+    assert paw["max"] > paw["min"] + 3.0, "inspiration raises the airway pressure"
+    img = read_png(tmp_path / "vc.png")
+    for colour in VENTILATOR_COLOURS:
+        assert ventilator_pixels(img, colour) > 50, colour
+
+
+def test_the_ventilator_chart_is_shown_only_while_the_lung_model_runs(display, tmp_path):
+    """quiet_breathing has no lung model: no ventilator chart. Switching the ventilator
+    on (as the Developer panel's buttons do) shows it, with traces from the switch on;
+    switching it off hides it and empties it, so that it does not join across the gap."""
+    from taichi_diaphragm.gui.app import VENTILATOR_COLOURS
+
+    script = write_script(tmp_path / "switch.yaml", [
+        {"frame": 10, "screenshot": "none.png"},
+        {"frame": 20, "set": {"ventilation.mode": "pressure_control"}},
+        {"frame": 60, "screenshot": "pc.png"},
+        {"frame": 61, "quit": True}])
+    code, _, err = finish(start_gui(tmp_path, display, "--script", script), tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    chart = dump["ventilator_chart"]
+    assert chart["shown"] is True
+    paw = chart["traces"]["airway_pressure_cmH2O"]
+    assert paw["points"] == 62 - 20, paw                 # frames 20-61
+    assert paw["t_first"] == pytest.approx(21 * STEPS_PER_FRAME * dump["params"]["solver"]["dt"])
+    assert paw["max"] == pytest.approx(dump["params"]["ventilation"]["peep"]
+                                       + dump["params"]["ventilation"]["inspiratory_pressure"])
+    none, pc = read_png(tmp_path / "none.png"), read_png(tmp_path / "pc.png")
+    assert ventilator_pixels(none, VENTILATOR_COLOURS[0]) == 0
+    assert ventilator_pixels(pc, VENTILATOR_COLOURS[0]) > 50
+    # and off again
+    script = write_script(tmp_path / "off.yaml", [
+        {"frame": 2, "set": {"ventilation.mode": "spontaneous"}},
+        {"frame": 20, "set": {"ventilation.mode": "none"}},
+        {"frame": 22, "screenshot": "off.png", "quit": True}])
+    code, _, err = finish(start_gui(tmp_path, display, "--script", script), tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    chart = yaml.safe_load((tmp_path / "dump.yaml").read_text())["ventilator_chart"]
+    assert chart["shown"] is False
+    assert all(t["points"] == 0 for t in chart["traces"].values()), chart
+    assert ventilator_pixels(read_png(tmp_path / "off.png"), VENTILATOR_COLOURS[0]) == 0
+
+
+def test_reset_while_paused_empties_the_ventilator_chart(display, tmp_path):
+    """A click on "reset" takes the simulation back to t = 0: paused, the charts show
+    nothing of the run before it (a trace would be of a state no longer there)."""
+    script = write_script(tmp_path / "pause.yaml", [
+        {"frame": 30, "pause": True}, {"frame": 31, "screenshot": "ready.png"}])
+    x = X(display)
+    proc = start_gui(tmp_path, display, "--preset", LUNG_PRESET, "--script", script)
+    try:
+        wid = x.ready_window(proc, tmp_path / "ready.png")
+        click_run_button(x, wid, "reset")
+        x("key", "Escape")
+    finally:
+        code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert dump["metrics"]["step"] == 0, dump["metrics"]["step"]
+    chart = dump["ventilator_chart"]
+    assert chart["shown"] is True
+    assert all(t["points"] == 0 for t in chart["traces"].values()), chart

@@ -1,4 +1,4 @@
-"""The interactive ``ti.ui`` window: 3-D view, Table 2 sliders, developer panel, chart.
+"""The interactive ``ti.ui`` window: 3-D view, Table 2 sliders, developer panel, charts.
 
 Mouse: left-drag orbits, right-drag pans, middle-drag (or shift + left-drag) zooms,
 begun over the 3-D view (off the panels). Keys: space pauses, ``s`` single-steps, Escape
@@ -24,7 +24,7 @@ from ..metrics import dome_dz
 from ..stability import SimulationDiverged, UnstableTimeStep
 from . import controls as C
 from .camera import OrbitCamera
-from .chart import StripChart
+from .chart import VENTILATOR_TRACES, StripChart, ventilator_charts
 from .paint import PaintSession, brush, camera_ray, pick
 from .script import COLOUR_MODES, ScriptStep
 
@@ -43,10 +43,23 @@ DEVELOPER_PANEL = (0.0, 0.45, PANEL_W, 0.55)
 READOUTS_PANEL = (PANEL_W + 0.005, 0.0, 0.30, 0.40)
 LEGEND_PANEL = (1.0 - RIGHT_W, 0.0, RIGHT_W, 0.40)
 RUN_PANEL = (1.0 - RIGHT_W, 0.40, RIGHT_W, 0.60)
+#: with the lung model, between the Readouts and the Legend: the ventilator charts'
+#: scales (a line each), and the charts under it, as a ventilator screen stacks them
+VENTILATOR_PANEL = (READOUTS_PANEL[0] + READOUTS_PANEL[2] + 0.005, 0.0,
+                    1.0 - RIGHT_W - 0.005 - (READOUTS_PANEL[0] + READOUTS_PANEL[2] + 0.005),
+                    0.11)
+#: the ventilator charts' rectangle in canvas units (y up), under VENTILATOR_PANEL and
+#: as wide as the 3-D view's part of it, above the mesh's right side
+VENTILATOR_CHARTS = (VENTILATOR_PANEL[0] + 0.005, 0.585,
+                     1.0 - RIGHT_W - 0.01 - VENTILATOR_PANEL[0] - 0.005,
+                     1.0 - VENTILATOR_PANEL[3] - 0.015 - 0.585)
 READOUT_EVERY = 10        #: frames between full measurements for the readouts
 STEP_KEY = "s"            #: the single-step key (GGUI names a letter key by its letter)
 #: the strip chart's traces, right and left dome; the Readouts' dome lines are in them
 CHART_COLOURS = ((0.9, 0.35, 0.3), (0.35, 0.6, 0.95))
+#: the ventilator charts' traces, in VENTILATOR_TRACES' order: airway pressure in
+#: yellow, flow in pink, volume in cyan, as many ventilator screens draw them
+VENTILATOR_COLOURS = ((1.0, 0.85, 0.3), (0.95, 0.45, 0.75), (0.4, 0.85, 0.95))
 #: the Readouts' message: a refusal, a failure or a divergence; anything else (a file
 #: saved, a preset loaded, when an edit applies), in a green unlike the domes' lines
 ERROR_COLOUR, NOTE_COLOUR = (1.0, 0.55, 0.4), (0.55, 0.85, 0.55)
@@ -146,11 +159,14 @@ def check_display() -> None:
                         f"{server}.0 or {server}")
 
 
-def over_panel(x: float, y: float) -> bool:
-    """Whether window point (x, y) (GGUI's cursor: 0..1, y up) lies on a panel."""
-    return any(x0 <= x <= x0 + w and y0 <= 1.0 - y <= y0 + h
-               for x0, y0, w, h in (USER_PANEL, DEVELOPER_PANEL, READOUTS_PANEL,
-                                    LEGEND_PANEL, RUN_PANEL))
+#: the panels every frame shows (VENTILATOR_PANEL only with the lung model)
+PANELS = (USER_PANEL, DEVELOPER_PANEL, READOUTS_PANEL, LEGEND_PANEL, RUN_PANEL)
+
+
+def over_panel(x: float, y: float, panels=PANELS) -> bool:
+    """Whether window point (x, y) (GGUI's cursor: 0..1, y up) lies on one of
+    ``panels``."""
+    return any(x0 <= x <= x0 + w and y0 <= 1.0 - y <= y0 + h for x0, y0, w, h in panels)
 
 
 def changed(new, old) -> bool:
@@ -159,6 +175,15 @@ def changed(new, old) -> bool:
     if isinstance(old, bool) or isinstance(old, int):
         return new != old
     return bool(np.float32(new) != np.float32(old))
+
+
+def ventilator_scalars(sim) -> tuple[float, ...]:
+    """The lung model's scalars now, in VENTILATOR_TRACES' order, as
+    :meth:`Simulation.metrics` gives them under those keys (airway pressure in cmH2O,
+    PEEP included; flow in L/s; volume above end-expiration in mL), read from the lung
+    model's state without measuring the mesh."""
+    lung = sim.lung.state
+    return sim.params.ventilation.peep + lung.p_vent, lung.flow, 1000.0 * lung.volume
 
 
 def strain_per_vertex(model, x: np.ndarray) -> np.ndarray:
@@ -207,6 +232,12 @@ class App:
         self._chart_fields = [vector_field(2, ti.f32, shape=2 * (self.chart.capacity - 1))
                               for _ in range(2)]
         self._frame_field = vector_field(2, ti.f32, shape=10)
+        self.ventilator_charts = ventilator_charts(VENTILATOR_CHARTS, self.chart.window_s)
+        self._ventilator_fields = [vector_field(2, ti.f32, shape=2 * (c.capacity - 1))
+                                   for c in self.ventilator_charts]
+        self._ventilator_frame_fields = [vector_field(2, ti.f32, shape=10)
+                                         for _ in self.ventilator_charts]
+        self.ventilator_shown = False   # whether the last frame drew the ventilator charts
         self.running = True
         self.colour_mode = "region"
         self.colour_top = {mode: top for mode, (top, _, _) in COLOUR_SCALES.items()}
@@ -254,7 +285,8 @@ class App:
             self.metrics = self.sim.metrics()  # lung figures, at the step shown
         if not self.message.startswith("paused:"):  # keep why the simulation stopped
             self.say("" if now else "changes apply at the next breath")
-        self.chart.window_s = 3 * params.breathing.period
+        for chart in (self.chart, *self.ventilator_charts):
+            chart.window_s = 3 * params.breathing.period
         return True
 
     def say(self, text: str, error: bool = False) -> None:
@@ -314,7 +346,8 @@ class App:
         if not w.is_pressed(ti.ui.LMB, ti.ui.RMB, ti.ui.MMB):
             self._drag_in_view = None
         elif self._drag_in_view is None:
-            self._drag_in_view = not over_panel(x, y)
+            shown = (*PANELS, VENTILATOR_PANEL) if self.lung_model_runs else PANELS
+            self._drag_in_view = not over_panel(x, y, shown)
         if self.painting:
             self.handle_paint(x, y, bool(self._drag_in_view) and w.is_pressed(ti.ui.LMB))
             if w.is_pressed(ti.ui.LMB):
@@ -416,9 +449,26 @@ class App:
             self._sps = 0.9 * self._sps + 0.1 * (n / dt) if self._sps else n / dt
         self._positions = self.sim.positions()
         self.chart.push(self.sim.time, dome_dz(self.sim.model, self.sim.probes, self._positions))
+        self.push_ventilator()
         # the full measurements (strains over every edge) only feed the readouts
         if not self.running or self.frame % READOUT_EVERY == 0:
             self.measure()
+
+    @property
+    def lung_model_runs(self) -> bool:
+        """Whether the simulation runs the lung model (a ventilation mode other than
+        none applies; a pending one does not yet)."""
+        return self.sim.params.ventilation.mode != "none"
+
+    def push_ventilator(self) -> None:
+        """The lung model's scalars onto the ventilator charts, at the simulation's
+        time; without the lung model they are emptied, so that a ventilator switched on
+        again starts new traces rather than one joined across the gap."""
+        for chart, value in zip(self.ventilator_charts, ventilator_scalars(self.sim)):
+            if self.lung_model_runs:
+                chart.push(self.sim.time, value)
+            else:
+                chart.clear()
 
     def measure(self) -> None:
         """Measure the state shown for the Readouts (``metrics``), unless they are of it
@@ -435,7 +485,8 @@ class App:
 
     def reset(self) -> None:
         self.sim.reset()
-        self.chart.clear()
+        for chart in (self.chart, *self.ventilator_charts):
+            chart.clear()
         self.metrics = self.sim.metrics()
 
     # ---------------------------------------------------------------- drawing
@@ -458,6 +509,19 @@ class App:
         self._frame_field.from_numpy(self.chart.frame_segments())
         self.canvas.lines(self._frame_field, width=0.002, color=(0.6, 0.6, 0.6))
         for f, colour in zip(self._chart_fields, CHART_COLOURS):
+            self.canvas.lines(f, width=0.003, color=colour)
+        self.ventilator_shown = self.lung_model_runs
+        if self.ventilator_shown:
+            self.draw_ventilator_charts()
+
+    def draw_ventilator_charts(self) -> None:
+        """The ventilator charts, each in its outline and with its zero line."""
+        for chart, f, frame, colour in zip(self.ventilator_charts, self._ventilator_fields,
+                                           self._ventilator_frame_fields,
+                                           VENTILATOR_COLOURS):
+            f.from_numpy(chart.segments()[0])
+            frame.from_numpy(chart.frame_segments())
+            self.canvas.lines(frame, width=0.002, color=(0.6, 0.6, 0.6))
             self.canvas.lines(f, width=0.003, color=colour)
 
     def panel_user(self, gui) -> None:
@@ -589,6 +653,21 @@ class App:
                 self.renderer.show_context = w.checkbox("show bones and lungs",
                                                         self.renderer.show_context)
         self.panel_legend(gui)
+        self.panel_ventilator(gui)
+
+    def panel_ventilator(self, gui) -> None:
+        """With the lung model, the ventilator charts' scales in words, each in its
+        trace's colour: the charts have no axes."""
+        from ..render import legible_on_panel
+
+        if not self.lung_model_runs:
+            return
+        window_s = self.ventilator_charts[0].window_s
+        with gui.sub_window(f"Ventilator, last {window_s:.0f} s###Ventilator",
+                            *VENTILATOR_PANEL) as w:
+            for trace, chart, colour in zip(VENTILATOR_TRACES, self.ventilator_charts,
+                                            VENTILATOR_COLOURS):
+                w.text(f"{trace.label}: {chart.range_text()}", color=legible_on_panel(colour))
 
     def panel_legend(self, gui) -> None:
         from ..render import legend_for_regions, legible_on_panel, scale_legend
@@ -731,6 +810,9 @@ class App:
                  "region_counts": {R.REGION_NAMES[i]: int(c) for i, c in enumerate(
                      np.bincount(self.sim.regions, minlength=R.N_REGIONS))},
                  "chart_min_right_mm": float(min((y[0] for y in self.chart.y), default=0.0)),
+                 "ventilator_chart": {"shown": self.ventilator_shown, "traces": {
+                     trace.key: chart.state() for trace, chart in zip(
+                         VENTILATOR_TRACES, self.ventilator_charts)}},
                  "fps": self._fps, "physics_steps_per_s": self._sps, "timing": self.timing}
         with atomic_write(path, "w") as fh:
             fh.write(yaml.safe_dump(state, sort_keys=False))

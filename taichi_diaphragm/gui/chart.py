@@ -1,7 +1,9 @@
-"""A strip chart of the dome displacement, drawn as 2-D line segments (pure NumPy)."""
+"""Strip charts of the dome displacement and of the ventilator's scalars, drawn as 2-D
+line segments (pure NumPy)."""
 from __future__ import annotations
 
 from collections import deque
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -11,13 +13,16 @@ class StripChart:
 
     ``rect`` is (x0, y0, width, height) in canvas units (0..1, y up). :meth:`segments`
     returns, per series, a (2 * (capacity - 1), 2) array of segment end points; unused
-    segments collapse onto the rectangle's corner, so the arrays keep a fixed size.
+    segments collapse onto the rectangle's corner, so the arrays keep a fixed size. The
+    scale covers the data in the window and at least -``least`` to +``least``
+    (``unit``), and is said in words to ``digits`` decimals (:meth:`scale_text`).
     """
 
     def __init__(self, n_series: int, capacity: int = 400, window_s: float = 12.0,
-                 rect=(0.32, 0.02, 0.48, 0.17)):
+                 rect=(0.32, 0.02, 0.48, 0.17), unit: str = "mm", least: float = 1.0,
+                 digits: int = 1):
         self.n_series, self.capacity, self.window_s = n_series, capacity, window_s
-        self.rect = rect
+        self.rect, self.unit, self.least, self.digits = rect, unit, least, digits
         self.t: deque = deque(maxlen=capacity)
         self.y: deque = deque(maxlen=capacity)
 
@@ -52,18 +57,21 @@ class StripChart:
         return t[keep], y[keep]
 
     def y_range(self) -> tuple[float, float]:
-        """The range covering the data in the window and at least +-1 mm, padded."""
+        """The range covering the data in the window and at least +-``least``, padded."""
         _, y = self.window()
-        if not len(y):
-            return -1.0, 1.0
-        lo, hi = min(float(y.min()), -1.0), max(float(y.max()), 1.0)
+        lo = min(float(y.min()), -self.least) if len(y) else -self.least
+        hi = max(float(y.max()), self.least) if len(y) else self.least
         pad = 0.08 * (hi - lo)
         return lo - pad, hi + pad
 
-    def scale_text(self) -> str:
-        """The chart's scale in words: its bottom and top edges (mm) and its width."""
+    def range_text(self) -> str:
+        """The chart's bottom and top edges in words, with the unit."""
         lo, hi = self.y_range()
-        return f"{lo:+.1f} to {hi:+.1f} mm, last {self.window_s:.0f} s"
+        return f"{lo:+.{self.digits}f} to {hi:+.{self.digits}f} {self.unit}"
+
+    def scale_text(self) -> str:
+        """The chart's scale in words: its bottom and top edges and its width."""
+        return f"{self.range_text()}, last {self.window_s:.0f} s"
 
     def to_canvas(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
         x0, y0, w, h = self.rect
@@ -95,3 +103,46 @@ class StripChart:
         c = [(x0, y0), (x0 + w, y0), (x0 + w, y0), (x0 + w, y0 + h), (x0 + w, y0 + h),
              (x0, y0 + h), (x0, y0 + h), (x0, y0), (x0, z), (x0 + w, z)]
         return np.array(c, dtype=np.float32)
+
+    def state(self) -> dict:
+        """What the chart shows, for ``gui --dump``: its edges, and the data in it."""
+        t, y = self.window()
+        lo, hi = self.y_range()
+        data = {"min": float(y.min()), "max": float(y.max()),
+                "t_first": float(t[0]), "t_last": float(t[-1])} if len(t) else {}
+        return {"bottom": lo, "top": hi, "points": len(t), **data}
+
+
+@dataclass(frozen=True)
+class Trace:
+    """A ventilator scalar on a chart of its own: the :meth:`Simulation.metrics` key it
+    plots, the name the panel gives it, its unit, its scale's least half-range (in the
+    unit) and the decimals its scale is said to."""
+
+    key: str
+    label: str
+    unit: str
+    least: float
+    digits: int
+
+
+#: the ventilator screen's traces, top to bottom (``metrics.LUNG_METRICS``' names)
+VENTILATOR_TRACES = (Trace("airway_pressure_cmH2O", "Paw", "cmH2O", 1.0, 1),
+                     Trace("flow_L_per_s", "flow", "L/s", 0.1, 2),
+                     Trace("lung_volume_mL", "volume", "mL", 10.0, 0))
+
+
+def stacked(rect, n: int, gap: float) -> list[tuple[float, float, float, float]]:
+    """``n`` rectangles in ``rect`` (x0, y0, width, height; y up), one above the other,
+    top first, ``gap`` apart."""
+    x0, y0, w, h = rect
+    each = (h - (n - 1) * gap) / n
+    return [(x0, y0 + h - (k + 1) * each - k * gap, w, each) for k in range(n)]
+
+
+def ventilator_charts(rect, window_s: float, gap: float = 0.012) -> list[StripChart]:
+    """One one-series :class:`StripChart` per :data:`VENTILATOR_TRACES`, stacked in
+    ``rect``, each on its own scale."""
+    return [StripChart(1, window_s=window_s, rect=r, unit=tr.unit, least=tr.least,
+                       digits=tr.digits)
+            for tr, r in zip(VENTILATOR_TRACES, stacked(rect, len(VENTILATOR_TRACES), gap))]
