@@ -980,3 +980,49 @@ def test_reset_while_paused_empties_the_ventilator_chart(display, tmp_path):
     chart = dump["ventilator_chart"]
     assert chart["shown"] is True
     assert all(t["points"] == 0 for t in chart["traces"].values()), chart
+
+
+# ------------------------------------------------------------------------ messages, panels
+def first_line_pixels(img: np.ndarray, rgb) -> int:
+    """Pixels of colour ``rgb`` in the first text line of the Readouts."""
+    from taichi_diaphragm.gui.app import READOUTS_PANEL
+
+    x0 = int(READOUTS_PANEL[0] * W) + WINDOW_PAD
+    row = img[TITLE_H + WINDOW_PAD: TITLE_H + WINDOW_PAD + FONT,
+              x0: x0 + int(READOUTS_PANEL[2] * W) - 2 * WINDOW_PAD]
+    return int((np.abs(row - np.array(rgb) * 255).max(axis=-1) <= 25).sum())
+
+
+def test_a_divergence_is_said_until_the_run_goes_on_or_is_reset(display, tmp_path):
+    """The divergence that paused the simulation was the Readouts' message: the next
+    note (a screenshot saved) replaced it, though it stayed paused for it; and after a
+    reset and resume it was still said, in red, over a run that went well."""
+    from taichi_diaphragm.gui.app import ERROR_COLOUR, NOTE_COLOUR
+
+    script = write_script(tmp_path / "diverge.yaml", [
+        {"frame": 5, "set": {"breathing.breath_force": 600.0}},  # diverges at once
+        {"frame": 30, "screenshot": "diverged.png"},
+        {"frame": 32, "screenshot": "noted.png"},
+        {"frame": 34, "set": {"breathing.breath_force": 30.0}},
+        {"frame": 36, "screenshot": "ready.png"}])
+    x = X(display)
+    proc = start_gui(tmp_path, display, "--script", script)
+    try:
+        wid = x.ready_window(proc, tmp_path / "ready.png")
+        click_run_button(x, wid, "reset")
+        x("key", "space")
+        time.sleep(2.0)
+        click_run_button(x, wid, "screenshot")
+        x("key", "Escape")
+    finally:
+        code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    noted = read_png(tmp_path / "noted.png")  # paused, after the note of diverged.png
+    assert first_line_pixels(noted, ERROR_COLOUR) > 50, "the divergence is not said first"
+    panel = noted[TITLE_H:int(0.40 * H), int(0.31 * W):int(0.6 * W)]
+    assert (np.abs(panel - np.array(NOTE_COLOUR) * 255).max(axis=-1) <= 25).sum() > 50, \
+        "the screenshot's note is not said under it"
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert dump["metrics"]["step"] > 0 and dump["divergence"] == "", dump["divergence"]
+    [shot] = tmp_path.glob("screenshot_*.png")  # running again, after the reset
+    assert first_line_pixels(read_png(shot), ERROR_COLOUR) == 0

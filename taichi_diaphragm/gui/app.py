@@ -243,6 +243,9 @@ class App:
         self.colour_top = {mode: top for mode, (top, _, _) in COLOUR_SCALES.items()}
         self.frame = 0
         self.message, self.message_is_error = "", False
+        #: why the simulation paused itself (a divergence), said above the message until
+        #: it runs again or is reset: a later note (a screenshot saved) does not hide it
+        self.divergence = ""
         self.recording: Path | None = None
         self.record_count = 0
         self.preset_names = self.available_presets()
@@ -283,8 +286,7 @@ class App:
         self.params = params
         if now:  # the readouts of the new parameters: the loads, and a ventilator mode's
             self.metrics = self.sim.metrics()  # lung figures, at the step shown
-        if not self.message.startswith("paused:"):  # keep why the simulation stopped
-            self.say("" if now else "changes apply at the next breath")
+        self.say("" if now else "changes apply at the next breath")
         for chart in (self.chart, *self.ventilator_charts):
             chart.window_s = 3 * params.breathing.period
         return True
@@ -427,7 +429,7 @@ class App:
     def handle_keys(self) -> None:
         for e in self.window.get_events(self.ti.ui.PRESS):
             if e.key == self.ti.ui.SPACE:
-                self.running = not self.running
+                self.set_running(not self.running)
             elif e.key == STEP_KEY:
                 self.step_once()
             elif e.key == self.ti.ui.ESCAPE:
@@ -441,7 +443,7 @@ class App:
             self.sim.step(n)
         except SimulationDiverged as exc:
             self.running = False
-            self.say(f"paused: {exc}", error=True)
+            self.divergence = f"paused: {exc}"
         dt = time.perf_counter() - t0
         self._frame_physics_s += dt
         self._frame_steps += n
@@ -483,8 +485,19 @@ class App:
         centre = 0.5 * (PANEL_W + 1.0 - RIGHT_W)
         self.camera.pan(centre - 0.5, -0.04)
 
+    def set_running(self, running: bool) -> None:
+        """Resume (True) or pause the simulation; once it runs again, the divergence
+        that paused it is past and no longer said."""
+        self.running = running
+        if running:
+            self.divergence = ""
+
     def reset(self) -> None:
+        """Back to rest at t = 0 (the parameters kept), the charts emptied; a
+        divergence said before is of a state no longer there."""
         self.sim.reset()
+        self.divergence = ""
+        self.say("reset to rest at t = 0 s")
         for chart in (self.chart, *self.ventilator_charts):
             chart.clear()
         self.metrics = self.sim.metrics()
@@ -593,7 +606,7 @@ class App:
         with gui.sub_window("Run", *RUN_PANEL) as w:
             if w.button("resume (space)###pause" if not self.running
                         else "pause (space)###pause"):
-                self.running = not self.running
+                self.set_running(not self.running)
             if w.button(f"single step ({STEP_KEY})"):
                 self.step_once()
             if w.button("reset"):
@@ -621,6 +634,8 @@ class App:
         m = self.metrics
         with gui.sub_window("Readouts", *READOUTS_PANEL) as w:
             # first, so that a refusal's fix is seen, however many lines it takes
+            for line in textwrap.wrap(self.divergence, MESSAGE_CHARS):
+                w.text(line, color=ERROR_COLOUR)
             for line in textwrap.wrap(self.message, MESSAGE_CHARS):
                 w.text(line, color=ERROR_COLOUR if self.message_is_error else NOTE_COLOUR)
             w.text(f"{self._fps:6.1f} frames/s   " + (f"{self._sps:7.0f} physics steps/s"
@@ -720,7 +735,7 @@ class App:
             if s.colour_top is not None:
                 self.colour_top[self.colour_mode] = s.colour_top
             if s.pause is not None:
-                self.running = not s.pause
+                self.set_running(not s.pause)
             if s.paint:
                 self.paint_region = R.REGION_IDS[s.paint["region"]]
                 self.brush_mm = float(s.paint.get("radius_mm", self.brush_mm))
@@ -801,6 +816,7 @@ class App:
                  "schedule": self.sim.schedule,
                  "through_thickness_sweep": self.sim.through_thickness_sweep,
                  "panel_params": to_dict(self.params),
+                 "divergence": self.divergence, "message": self.message,
                  "colour_mode": self.colour_mode, "colour_top": dict(self.colour_top),
                  "camera": {"yaw": float(self.camera.yaw), "pitch": float(self.camera.pitch),
                             "distance": float(self.camera.distance)},
