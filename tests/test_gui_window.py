@@ -993,6 +993,16 @@ def first_line_pixels(img: np.ndarray, rgb) -> int:
     return int((np.abs(row - np.array(rgb) * 255).max(axis=-1) <= 25).sum())
 
 
+def has_scroll_bar(img: np.ndarray, panel) -> bool:
+    """Whether the panel at ``panel`` (window fractions) shows ImGui's vertical scroll
+    bar: its track (11, 11, 11) and grab (79, 79, 79) along the right edge."""
+    x0, y0, w, h = panel
+    right = int((x0 + w) * W)
+    strip = img[int(y0 * H) + TITLE_H + 4: int((y0 + h) * H) - 4, right - 14: right - 3]
+    track = (np.abs(strip - 11).max(axis=-1) <= 2) | (np.abs(strip - 79).max(axis=-1) <= 2)
+    return bool(track.sum() > 200)
+
+
 def test_a_divergence_is_said_until_the_run_goes_on_or_is_reset(display, tmp_path):
     """The divergence that paused the simulation was the Readouts' message: the next
     note (a screenshot saved) replaced it, though it stayed paused for it; and after a
@@ -1026,3 +1036,31 @@ def test_a_divergence_is_said_until_the_run_goes_on_or_is_reset(display, tmp_pat
     assert dump["metrics"]["step"] > 0 and dump["divergence"] == "", dump["divergence"]
     [shot] = tmp_path.glob("screenshot_*.png")  # running again, after the reset
     assert first_line_pixels(read_png(shot), ERROR_COLOUR) == 0
+
+
+def test_a_message_leaves_the_view_widgets_in_sight(display, tmp_path):
+    """The colour-mode buttons and the "show springs" and "show bones and lungs"
+    checkboxes were the Readouts' last rows: a message of a line pushed them under a
+    scroll bar (the bones' checkbox was out of sight with none). They are in the Legend,
+    whose region list joins each side's ribs, and neither panel scrolls."""
+    from taichi_diaphragm.gui.app import LEGEND_PANEL, READOUTS_PANEL
+
+    from conftest import SHARED_MESHES
+
+    long_name = "a_screenshot_with_a_name_long_enough_for_two_lines.png"
+    script = write_script(tmp_path / "note.yaml", [
+        {"frame": 3, "screenshot": long_name},
+        {"frame": 5, "screenshot": "region.png"},
+        {"frame": 6, "colour": "displacement"},
+        {"frame": 8, "screenshot": "displacement.png", "quit": True}])
+    code, _, err = finish(start_gui(tmp_path, display, "--script", script,
+                                    "--bones", SHARED_MESHES / "bones",
+                                    "--lungs", SHARED_MESHES / "lungs.ply"), tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    for name in ("region.png", "displacement.png"):
+        img = read_png(tmp_path / name)
+        assert not has_scroll_bar(img, READOUTS_PANEL), f"{name}: the Readouts scroll"
+        assert not has_scroll_bar(img, LEGEND_PANEL), f"{name}: the Legend scrolls"
+    # the check sees a scroll bar where there is one: the Developer panel's
+    from taichi_diaphragm.gui.app import DEVELOPER_PANEL
+    assert has_scroll_bar(read_png(tmp_path / "region.png"), DEVELOPER_PANEL)

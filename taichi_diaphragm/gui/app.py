@@ -660,13 +660,6 @@ class App:
             looks, lies = orientation_lines(*self.camera.basis())  # as a saved frame says
             w.text(f"view {looks}")
             w.text(f"  {lies}")
-            for mode in COLOUR_MODES:
-                if w.button(f"by {mode}"):
-                    self.colour_mode = mode
-            self.renderer.show_edges = w.checkbox("show springs", self.renderer.show_edges)
-            if self.renderer.has_context_meshes:
-                self.renderer.show_context = w.checkbox("show bones and lungs",
-                                                        self.renderer.show_context)
         self.panel_legend(gui)
         self.panel_ventilator(gui)
 
@@ -685,12 +678,16 @@ class App:
                 w.text(f"{trace.label}: {chart.range_text()}", color=legible_on_panel(colour))
 
     def panel_legend(self, gui) -> None:
+        """The colours' legend, then what the 3-D view draws: the colour mode, the
+        springs, the bones and lungs (here, not under the Readouts, where a message of a
+        line or two pushed them out of sight)."""
         from ..render import legend_for_regions, legible_on_panel, scale_legend
 
         with gui.sub_window("Legend", *LEGEND_PANEL) as w:
             w.text(f"colour by {self.colour_mode}")
-            if self.colour_mode == "region":  # the labels drawn, painted ones included
-                for name, colour in legend_for_regions(self.paint.region):
+            if self.colour_mode == "region":  # the labels drawn, painted ones included;
+                # a side's ribs in a line, light to dark, so that the widgets fit below
+                for name, colour in legend_for_regions(self.paint.region, join_ribs=True):
                     w.text(f"# {name}", color=legible_on_panel(colour))
             else:
                 _, (lo, hi), unit = COLOUR_SCALES[self.colour_mode]
@@ -700,6 +697,13 @@ class App:
                 top = self.colour_top[self.colour_mode]
                 for label, colour in scale_legend(top, unit):
                     w.text(f"# {label}", color=legible_on_panel(colour))
+            for mode in COLOUR_MODES:
+                if w.button(f"by {mode}"):
+                    self.colour_mode = mode
+            self.renderer.show_edges = w.checkbox("show springs", self.renderer.show_edges)
+            if self.renderer.has_context_meshes:
+                self.renderer.show_context = w.checkbox("show bones and lungs",
+                                                        self.renderer.show_context)
 
     # ---------------------------------------------------------------- output
     def screenshot(self, path: str | os.PathLike) -> Path | None:
