@@ -1064,3 +1064,27 @@ def test_a_message_leaves_the_view_widgets_in_sight(display, tmp_path):
     # the check sees a scroll bar where there is one: the Developer panel's
     from taichi_diaphragm.gui.app import DEVELOPER_PANEL
     assert has_scroll_bar(read_png(tmp_path / "region.png"), DEVELOPER_PANEL)
+
+
+def test_every_readout_line_fits_the_panel(display, tmp_path):
+    """Pressure support of 40 cmH2O fills the lung with litres: the ventilator's
+    line, "pressure_support: V 3969 mL, Paw 45.0, Pmus 0.0 cmH2O", ran past the
+    Readouts' edge and lost its unit (as volume control did at Pmus 40). Every line
+    of the panel is within its width, and one too long goes on in the next."""
+    from taichi_diaphragm.gui.app import MESSAGE_CHARS
+
+    script = write_script(tmp_path / "ps.yaml", [
+        {"frame": 2, "set": {"ventilation.mode": "pressure_support",
+                             "ventilation.support_pressure": 40.0}},
+        {"frame": 100, "quit": True}])  # 0.3 s into the second breath, which the support fills
+    code, _, err = finish(start_gui(tmp_path, display, "--preset", LUNG_PRESET,
+                                    "--script", script), tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert dump["readouts"]["lung_volume_mL"] > 1000.0, dump["readouts"]
+    lines = dump["readout_lines"]
+    assert max(map(len, lines)) <= MESSAGE_CHARS, [ln for ln in lines if len(ln) > MESSAGE_CHARS]
+    text = " ".join(lines)
+    volume, paw = dump["readouts"]["lung_volume_mL"], dump["readouts"]["airway_pressure_cmH2O"]
+    assert f"V {volume:.0f} mL" in text and f"Paw {paw:.1f}," in text, lines
+    assert any(ln.rstrip().endswith("cmH2O") and "Pmus" in ln for ln in lines), lines

@@ -31,7 +31,7 @@ from .script import COLOUR_MODES, ScriptStep
 LAYOUT_RES = (1280, 800)  #: the smallest window whose panels show their text whole
 PANEL_W = 0.30            #: width of the left panels, as a fraction of the window
 RIGHT_W = 0.19            #: width of the right column (legend, run controls)
-MESSAGE_CHARS = 50        #: a line of the Readouts message (its width, 0.30, beside a scroll bar)
+MESSAGE_CHARS = 50        #: a line of the Readouts (its width, 0.30, beside a scroll bar)
 #: the scalar colour modes' scale: (default top, slider range, unit). The top is the same
 #: in every frame, and the Legend panel's slider (or a script's ``colour_top``) moves it:
 #: a deep breath moves the dome 50-100 mm
@@ -238,6 +238,7 @@ class App:
         self._ventilator_frame_fields = [vector_field(2, ti.f32, shape=10)
                                          for _ in self.ventilator_charts]
         self.ventilator_shown = False   # whether the last frame drew the ventilator charts
+        self.shown_readouts: list[tuple[str, tuple | None]] = []  # the last frame's lines
         self.running = True
         self.colour_mode = "region"
         self.colour_top = {mode: top for mode, (top, _, _) in COLOUR_SCALES.items()}
@@ -601,8 +602,6 @@ class App:
                 self.steps_per_frame = spf
 
     def panel_controls(self, gui) -> None:
-        from ..render import orientation_lines
-
         with gui.sub_window("Run", *RUN_PANEL) as w:
             if w.button("resume (space)###pause" if not self.running
                         else "pause (space)###pause"):
@@ -631,35 +630,10 @@ class App:
             self.paint_widgets(w)
         if self._pending_screenshot or self.recording:  # set by a script or a click above
             self.measure()
-        m = self.metrics
+        self.shown_readouts = self.readout_lines()
         with gui.sub_window("Readouts", *READOUTS_PANEL) as w:
-            # first, so that a refusal's fix is seen, however many lines it takes
-            for line in textwrap.wrap(self.divergence, MESSAGE_CHARS):
-                w.text(line, color=ERROR_COLOUR)
-            for line in textwrap.wrap(self.message, MESSAGE_CHARS):
-                w.text(line, color=ERROR_COLOUR if self.message_is_error else NOTE_COLOUR)
-            w.text(f"{self._fps:6.1f} frames/s   " + (f"{self._sps:7.0f} physics steps/s"
-                                                     if self.running else "   paused"))
-            w.text(f"preset {self.params.name}"
-                   + (", edited" if self.params != self.loaded else ""))
-            w.text(f"t = {m['time_s']:.2f} s   phase {m['phase']:.2f}   drive {m['drive']:.2f}")
-            w.text(f"right dome {m['dome_right_dz_mm']:+6.1f} mm", color=CHART_COLOURS[0])
-            w.text(f"left dome  {m['dome_left_dz_mm']:+6.1f} mm", color=CHART_COLOURS[1])
-            if "lung_volume_mL" not in m:  # measured without the lung model
-                w.text(f"pressure {self.sim.equivalent_pressure_cmH2O * m['drive']:.1f} of "
-                       f"{self.sim.equivalent_pressure_cmH2O:.1f} cmH2O")
-            else:
-                w.text(f"{self.sim.params.ventilation.mode}: V {m['lung_volume_mL']:.0f} mL, "
-                       f"Paw {m['airway_pressure_cmH2O']:.1f}, Pmus "
-                       f"{m['muscle_pressure_cmH2O']:.1f} cmH2O")
-            sweep = self.sim.through_thickness_sweep
-            w.text(f"backend {self.sim.backend}, {self.sim.schedule} schedule"
-                   + (f" ({sweep} wall sweep)" if sweep else ""))
-            w.text(f"  {self.sim.model.n_vertices} vertices")
-            w.text(f"chart: domes, {self.chart.scale_text()}")
-            looks, lies = orientation_lines(*self.camera.basis())  # as a saved frame says
-            w.text(f"view {looks}")
-            w.text(f"  {lies}")
+            for text, colour in self.shown_readouts:
+                w.text(text, color=colour)
         self.panel_legend(gui)
         self.panel_ventilator(gui)
 
@@ -676,6 +650,44 @@ class App:
             for trace, chart, colour in zip(VENTILATOR_TRACES, self.ventilator_charts,
                                             VENTILATOR_COLOURS):
                 w.text(f"{trace.label}: {chart.range_text()}", color=legible_on_panel(colour))
+
+    def readout_lines(self) -> list[tuple[str, tuple | None]]:
+        """The Readouts' lines of the state measured last, as (text, colour; None for
+        the default), each within the panel's MESSAGE_CHARS: a longer one goes on in
+        lines of its own, indented, rather than being cut at the panel's edge."""
+        from ..render import orientation_lines
+
+        m, sim = self.metrics, self.sim
+        # first, so that a refusal's fix is seen, however many lines it takes
+        lines = [(line, ERROR_COLOUR) for line in textwrap.wrap(self.divergence, MESSAGE_CHARS)]
+        lines += [(line, ERROR_COLOUR if self.message_is_error else NOTE_COLOUR)
+                  for line in textwrap.wrap(self.message, MESSAGE_CHARS)]
+        said = [(f"{self._fps:6.1f} frames/s   " + (f"{self._sps:7.0f} physics steps/s"
+                                                   if self.running else "   paused"), None),
+                (f"preset {self.params.name}"
+                 + (", edited" if self.params != self.loaded else ""), None),
+                (f"t = {m['time_s']:.2f} s   phase {m['phase']:.2f}   drive {m['drive']:.2f}",
+                 None),
+                (f"right dome {m['dome_right_dz_mm']:+6.1f} mm", CHART_COLOURS[0]),
+                (f"left dome  {m['dome_left_dz_mm']:+6.1f} mm", CHART_COLOURS[1])]
+        if "lung_volume_mL" not in m:  # measured without the lung model
+            said.append((f"pressure {sim.equivalent_pressure_cmH2O * m['drive']:.1f} of "
+                         f"{sim.equivalent_pressure_cmH2O:.1f} cmH2O", None))
+        else:
+            said += [(f"{sim.params.ventilation.mode}: V {m['lung_volume_mL']:.0f} mL", None),
+                     (f"  Paw {m['airway_pressure_cmH2O']:.1f}, Pmus "
+                      f"{m['muscle_pressure_cmH2O']:.1f} cmH2O", None)]
+        sweep = sim.through_thickness_sweep
+        looks, lies = orientation_lines(*self.camera.basis())  # as a saved frame says
+        said += [(f"backend {sim.backend}, {sim.schedule} schedule"
+                  + (f" ({sweep} wall sweep)" if sweep else ""), None),
+                 (f"  {sim.model.n_vertices} vertices", None),
+                 (f"chart: domes, {self.chart.scale_text()}", None),
+                 (f"view {looks}", None), (f"  {lies}", None)]
+        for text, colour in said:
+            lines += [(line, colour)
+                      for line in textwrap.wrap(text, MESSAGE_CHARS, subsequent_indent="    ")]
+        return lines
 
     def panel_legend(self, gui) -> None:
         """The colours' legend, then what the 3-D view draws: the colour mode, the
@@ -827,6 +839,7 @@ class App:
                  "view": list(orientation_lines(*self.camera.basis())),  # as the Readouts
                  "metrics": {k: float(v) for k, v in self.metrics.items()},
                  "readouts": shown,  # what the Readouts panel showed last
+                 "readout_lines": [text for text, _ in self.shown_readouts],
                  "region_counts": {R.REGION_NAMES[i]: int(c) for i, c in enumerate(
                      np.bincount(self.sim.regions, minlength=R.N_REGIONS))},
                  "chart_min_right_mm": float(min((y[0] for y in self.chart.y), default=0.0)),
