@@ -467,6 +467,20 @@ def test_the_running_xvfb_is_found_listening(display):
     assert x_server_listens(display) is True
 
 
+def opened_a_window(run: subprocess.CompletedProcess) -> bool:
+    """Whether a finished GUI command showed its window: the line it ends a session with.
+    (An imgui.ini in the working directory told it once; none is written there now.)"""
+    return "gui closed after" in run.stdout
+
+
+def test_opened_a_window_tells_a_session_that_ran(display, tmp_path):
+    """The check that the tests above use sees a window that did open."""
+    r = subprocess.run([*gui_cmd(tmp_path), "--frames", "2"], cwd=tmp_path,
+                       env=gui_env(display), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and opened_a_window(r), (r.stdout[-500:], r.stderr[-1500:])
+    assert not list(tmp_path.glob("imgui.ini")), "ImGui's layout left in the working folder"
+
+
 def test_unusable_save_dir_or_dump_is_refused_before_the_window_opens(display, tmp_path):
     """Where the GUI would save (--save-dir) or dump (--dump) is checked up front, and a
     dump into a folder that does not exist yet (lost at exit, after the session, before)
@@ -482,7 +496,7 @@ def test_unusable_save_dir_or_dump_is_refused_before_the_window_opens(display, t
                            text=True, timeout=120)
         assert r.returncode == 2 and said in r.stderr, (flag, r.returncode, r.stderr[-1500:])
         assert "Traceback" not in r.stderr
-    assert not list(tmp_path.glob("imgui.ini")), "a window was opened anyway"
+        assert not opened_a_window(r), "a window was opened anyway"
     dump = tmp_path / "new_dir" / "d.yaml"
     r = subprocess.run([sys.executable, "-m", "taichi_diaphragm.cli", "gui", "--arch", "cpu",
                         "--frames", "2", "--dump", str(dump)], cwd=tmp_path,
@@ -684,7 +698,7 @@ def test_a_screen_the_x_server_lacks_is_said_before_the_window_opens(display, tm
     assert (f"DISPLAY={display}.7 names screen 7, but the X server on {display} has 1 "
             f"screen (0): set DISPLAY to {display}.0" in r.stderr), r.stderr
     assert "GLFW" not in r.stderr and "Traceback" not in r.stderr, r.stderr
-    assert not list(tmp_path.glob("imgui.ini")), "a window was opened anyway"
+    assert not opened_a_window(r), "a window was opened anyway"
 
 
 def test_a_window_too_small_for_the_panels_text_is_warned_of(display, tmp_path):
@@ -726,7 +740,7 @@ def test_gui_without_display_says_what_to_do(tmp_path):
     assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
     assert "taichi-diaphragm run" in r.stderr and "xvfb" in r.stderr.lower(), r.stderr
     assert "Traceback" not in r.stderr, r.stderr
-    assert not list(tmp_path.glob("imgui.ini")), "a window was opened anyway"
+    assert not opened_a_window(r), "a window was opened anyway"
 
 
 def test_paint_mode_relabels_the_running_simulation(display, tmp_path):
