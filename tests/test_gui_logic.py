@@ -130,8 +130,26 @@ def test_period_slider_maps_frames_to_seconds():
     # a period longer than the thesis's 200 frames widens the slider, not clamps it
     deep = load_preset("deep_breathing")
     frames = C.PeriodSlider.frames(deep, 8)
-    assert frames > 200 and C.PeriodSlider().bounds(frames) == (1, frames)
-    assert C.PeriodSlider().bounds(150) == (1, 200)
+    assert frames > 200 and C.PeriodSlider().bounds(frames, deep, 8)[1] == frames
+    assert C.PeriodSlider().bounds(150, p, 8)[1] == 200
+
+
+@pytest.mark.parametrize("dt, steps_per_frame", [(0.005, 8), (0.0005, 1), (0.005, 64),
+                                                 (0.02, 64), (0.003, 7)])
+def test_period_slider_offers_only_periods_the_parameters_accept(dt, steps_per_frame):
+    """At 8 steps of 5 ms a frame the slider's 1-4 frames are under breathing.period's
+    0.2 s: dragged there, the period was refused. Both ends of the range are accepted,
+    and the one past each end is not (where the thesis's 1-200 frames do not cut it)."""
+    p = C.with_value(Params(), "solver.dt", dt)
+    frames = C.PeriodSlider.frames(p, steps_per_frame)
+    lo, hi = C.PeriodSlider().bounds(frames, p, steps_per_frame)
+    for end in (lo, hi):
+        C.with_period_frames(p, end, steps_per_frame)  # no PresetError
+    for past, cut in ((lo - 1, lo > C.PeriodSlider.lo), (hi + 1, hi < C.PeriodSlider.hi)):
+        if cut:
+            with pytest.raises(PresetError, match="breathing.period"):
+                C.with_period_frames(p, past, steps_per_frame)
+    assert lo <= frames <= hi
 
 
 def test_gui_edit_then_save_loads_back_identical(tmp_path):

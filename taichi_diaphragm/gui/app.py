@@ -550,7 +550,7 @@ class App:
                     p = self.params
             ps = C.PeriodSlider()
             frames = ps.frames(p, self.steps_per_frame)
-            new = w.slider_int(ps.label, frames, *ps.bounds(frames))
+            new = w.slider_int(ps.label, frames, *ps.bounds(frames, p, self.steps_per_frame))
             if new != frames:
                 try:
                     self.apply(C.with_period_frames(p, new, self.steps_per_frame))

@@ -132,10 +132,19 @@ class PeriodSlider:
     def period_for(frames: int, params: Params, steps_per_frame: int) -> float:
         return frames * steps_per_frame * params.solver.dt
 
-    def bounds(self, frames: int) -> tuple[int, int]:
-        """The slider's range, widened to hold ``frames``, the period now (a preset's
-        10 s breath at 8 steps of 5 ms a frame is 250 frames)."""
-        return self.lo, max(self.hi, frames)
+    def bounds(self, frames: int, params: Params, steps_per_frame: int) -> tuple[int, int]:
+        """The slider's range: the thesis's, cut to the periods ``breathing.period``
+        accepts (at 8 steps of 5 ms a frame, 1-4 frames are under its 0.2 s and were
+        only refused), then widened to hold ``frames``, the period now (a preset's 10 s
+        breath at 8 steps of 5 ms a frame is 250 frames)."""
+        meta = next(f.metadata for f in dataclasses.fields(config.BreathingParams)
+                    if f.name == "period")
+        lo, hi = math.floor(meta["lo"] / (params.solver.dt * steps_per_frame)), self.hi
+        while self.period_for(lo, params, steps_per_frame) < meta["lo"]:
+            lo += 1
+        while self.period_for(hi, params, steps_per_frame) > meta["hi"]:
+            hi -= 1
+        return min(max(self.lo, lo), frames), max(hi, frames)
 
 
 def get_value(params: Params, path: str):
