@@ -1102,3 +1102,22 @@ def test_every_readout_line_fits_the_panel(display, tmp_path):
     volume, paw = dump["readouts"]["lung_volume_mL"], dump["readouts"]["airway_pressure_cmH2O"]
     assert f"V {volume:.0f} mL" in text and f"Paw {paw:.1f}," in text, lines
     assert any(ln.rstrip().endswith("cmH2O") and "Pmus" in ln for ln in lines), lines
+
+
+def test_a_saved_preset_of_a_shipped_name_reads_as_edited(display, tmp_path):
+    """A preset saved from the GUI keeps the name of the preset it came from; run from
+    that file (or loaded from it), the Readouts said "preset quiet_breathing", no
+    "edited", over another breath force. Edits are told from the shipped preset of the
+    name, as a run's report tells them."""
+    from taichi_diaphragm.config import save_preset
+    from taichi_diaphragm.gui import controls as C
+
+    saved = tmp_path / "gui_preset_saved.yaml"
+    save_preset(C.with_value(load_preset(PRESET), "breathing.breath_force", 45.0), saved)
+    script = write_script(tmp_path / "quit.yaml", [{"frame": 3, "quit": True}])
+    for preset, said in ((saved, f"preset {PRESET}, edited"), (PRESET, f"preset {PRESET}")):
+        code, _, err = finish(start_gui(tmp_path, display, "--preset", preset,
+                                        "--script", script), tmp_path)
+        assert code == 0 and "Traceback" not in err, err[-2000:]
+        lines = yaml.safe_load((tmp_path / "dump.yaml").read_text())["readout_lines"]
+        assert said in lines, lines

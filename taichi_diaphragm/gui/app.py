@@ -6,6 +6,7 @@ closes (GGUI reports letters, space and a few named keys, not punctuation such a
 """
 from __future__ import annotations
 
+import functools
 import os
 import sys
 import textwrap
@@ -186,6 +187,12 @@ def ventilator_scalars(sim) -> tuple[float, ...]:
     return sim.params.ventilation.peep + lung.p_vent, lung.flow, 1000.0 * lung.volume
 
 
+@functools.lru_cache(maxsize=None)
+def shipped_preset(name: str) -> Params | None:
+    """The shipped preset called ``name`` (read once), or None where none is."""
+    return load_preset(name) if name in list_presets() else None
+
+
 def strain_per_vertex(model, x: np.ndarray) -> np.ndarray:
     """Largest |strain| of the edges at each vertex."""
     e = model.edges
@@ -250,7 +257,7 @@ class App:
         self.recording: Path | None = None
         self.record_count = 0
         self.preset_names = self.available_presets()
-        self.loaded = params            # the preset as loaded, to tell edits from it
+        self.loaded = params            # the preset as loaded, to drop edits by reloading
         #: the "load preset" button starts at the running preset (reloading drops edits)
         self.preset_index = (self.preset_names.index(params.name)
                              if params.name in self.preset_names else 0)
@@ -651,6 +658,15 @@ class App:
                                             VENTILATOR_COLOURS):
                 w.text(f"{trace.label}: {chart.range_text()}", color=legible_on_panel(colour))
 
+    @property
+    def edited(self) -> bool:
+        """Whether the panel's parameters differ from the preset they are named after:
+        the shipped one of that name (as a run's report compares, ``changed_from_preset``),
+        else the one loaded. A preset saved from the GUI keeps its preset's name: loaded
+        again, its edits were no edits, and its readout said the shipped preset's name
+        alone over other values."""
+        return self.params != (shipped_preset(self.params.name) or self.loaded)
+
     def readout_lines(self) -> list[tuple[str, tuple | None]]:
         """The Readouts' lines of the state measured last, as (text, colour; None for
         the default), each within the panel's MESSAGE_CHARS: a longer one goes on in
@@ -665,7 +681,7 @@ class App:
         said = [(f"{self._fps:6.1f} frames/s   " + (f"{self._sps:7.0f} physics steps/s"
                                                    if self.running else "   paused"), None),
                 (f"preset {self.params.name}"
-                 + (", edited" if self.params != self.loaded else ""), None),
+                 + (", edited" if self.edited else ""), None),
                 (f"t = {m['time_s']:.2f} s   phase {m['phase']:.2f}   drive {m['drive']:.2f}",
                  None),
                 (f"right dome {m['dome_right_dz_mm']:+6.1f} mm", CHART_COLOURS[0]),
