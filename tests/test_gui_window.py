@@ -1121,3 +1121,27 @@ def test_a_saved_preset_of_a_shipped_name_reads_as_edited(display, tmp_path):
         assert code == 0 and "Traceback" not in err, err[-2000:]
         lines = yaml.safe_load((tmp_path / "dump.yaml").read_text())["readout_lines"]
         assert said in lines, lines
+
+
+def test_the_paint_region_is_named_in_a_legible_colour(display, tmp_path):
+    """The Run panel names the region the brush paints in the region's colour: in
+    muscle's red, (0.78, 0.30, 0.28), under the least contrast legend text is given
+    (render.legible_on_panel); it is in the Legend's lighter red, as "# muscle" is."""
+    from taichi_diaphragm.gui.app import RUN_PANEL
+    from taichi_diaphragm.regions import REGION_COLOURS
+    from taichi_diaphragm.render import legible_on_panel
+
+    script = write_script(tmp_path / "paint.yaml", [
+        {"frame": 3, "paint": {"x": 0.56, "y": 0.55, "region": "muscle", "radius_mm": 5}},
+        {"frame": 5, "screenshot": "muscle.png", "quit": True}])
+    code, _, err = finish(start_gui(tmp_path, display, "--script", script), tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    img = read_png(tmp_path / "muscle.png")
+    x0, y0, w, h = RUN_PANEL
+    panel = img[int(y0 * H) + TITLE_H:int((y0 + h) * H), int(x0 * W):int((x0 + w) * W)]
+
+    def pixels_of(rgb):
+        return int((np.abs(panel - np.array(rgb) * 255).max(axis=-1) <= 6).sum())
+
+    assert pixels_of(legible_on_panel(REGION_COLOURS[MUSCLE])) > 30
+    assert pixels_of(REGION_COLOURS[MUSCLE]) == 0

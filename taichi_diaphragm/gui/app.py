@@ -421,12 +421,16 @@ class App:
             return path
 
     def paint_widgets(self, w) -> None:
-        """Paint controls, at the end of the Run panel (it scrolls)."""
+        """Paint controls, at the end of the Run panel (it scrolls); the region's name in
+        its colour, made legible on the panel as the Legend's are (muscle's red was
+        under the contrast the Legend keeps)."""
+        from ..render import legible_on_panel
+
         w.text("paint regions:")
         self.painting = w.checkbox("paint mode (left-drag)", self.painting)
         self.paint_region = w.slider_int("region", self.paint_region, 0, R.N_REGIONS - 1)
         w.text(f"  = {R.REGION_NAMES[self.paint_region]}",
-               color=tuple(float(c) for c in R.REGION_COLOURS[self.paint_region]))
+               color=legible_on_panel(R.REGION_COLOURS[self.paint_region]))
         self.brush_mm = w.slider_float("brush (mm)", self.brush_mm, 2.0, 40.0)
         if w.button("undo stroke") and self.paint.undo():
             self.region_colours = None
