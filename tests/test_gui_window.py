@@ -1145,3 +1145,28 @@ def test_the_paint_region_is_named_in_a_legible_colour(display, tmp_path):
 
     assert pixels_of(legible_on_panel(REGION_COLOURS[MUSCLE])) > 30
     assert pixels_of(REGION_COLOURS[MUSCLE]) == 0
+
+
+def test_undo_with_no_stroke_says_so(display, tmp_path):
+    """A real click on "undo stroke" with nothing painted changed nothing and said
+    nothing, as if the button were broken."""
+    script = write_script(tmp_path / "ready.yaml", [{"frame": 3, "screenshot": "ready.png"}])
+    # the Run panel's buttons, then "drag: ..." and "paint regions:" (text), the paint
+    # checkbox, the region slider, "= region" (text), the brush slider, "undo stroke"
+    undo_y = row_centre_y(RUN_PANEL[1], 12 + 6) + 3 * (FONT + ITEM_SPACING_Y - ROW_PITCH)
+    x = X(display)
+    proc = start_gui(tmp_path, display, "--script", script)
+    try:
+        wid = x.ready_window(proc, tmp_path / "ready.png")
+        x("mousemove", "--window", wid, round(RUN_PANEL[0] * W + WINDOW_PAD + 24), round(undo_y))
+        time.sleep(0.3)
+        x("mousedown", 1)
+        time.sleep(0.3)
+        x("mouseup", 1)
+        time.sleep(1.0)
+        x("key", "Escape")
+    finally:
+        code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    assert yaml.safe_load((tmp_path / "dump.yaml").read_text())["message"] == \
+        "no stroke to undo"

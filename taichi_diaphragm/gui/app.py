@@ -432,11 +432,19 @@ class App:
         w.text(f"  = {R.REGION_NAMES[self.paint_region]}",
                color=legible_on_panel(R.REGION_COLOURS[self.paint_region]))
         self.brush_mm = w.slider_float("brush (mm)", self.brush_mm, 2.0, 40.0)
-        if w.button("undo stroke") and self.paint.undo():
-            self.region_colours = None
-            self.apply_regions()
+        if w.button("undo stroke"):
+            self.undo_stroke()
         if w.button("save regions to bundle"):
             self.save_regions()
+
+    def undo_stroke(self) -> None:
+        """Take the last stroke back and send the labels to the simulation; with none
+        left, say so (the button did nothing that could be seen)."""
+        if not self.paint.undo():
+            self.say("no stroke to undo")
+            return
+        self.region_colours = None
+        self.apply_regions()
 
     def handle_keys(self) -> None:
         for e in self.window.get_events(self.ti.ui.PRESS):
