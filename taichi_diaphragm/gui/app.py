@@ -44,15 +44,14 @@ DEVELOPER_PANEL = (0.0, 0.45, PANEL_W, 0.55)
 READOUTS_PANEL = (PANEL_W + 0.005, 0.0, 0.30, 0.40)
 LEGEND_PANEL = (1.0 - RIGHT_W, 0.0, RIGHT_W, 0.40)
 RUN_PANEL = (1.0 - RIGHT_W, 0.40, RIGHT_W, 0.60)
-#: with the lung model, between the Readouts and the Legend: the ventilator charts'
-#: scales (a line each), and the charts under it, as a ventilator screen stacks them
-VENTILATOR_PANEL = (READOUTS_PANEL[0] + READOUTS_PANEL[2] + 0.005, 0.0,
-                    1.0 - RIGHT_W - 0.005 - (READOUTS_PANEL[0] + READOUTS_PANEL[2] + 0.005),
-                    0.11)
-#: the ventilator charts' rectangle in canvas units (y up), under VENTILATOR_PANEL and
-#: as wide as the 3-D view's part of it, above the mesh's right side
-VENTILATOR_CHARTS = (VENTILATOR_PANEL[0] + 0.005, 0.585,
-                     1.0 - RIGHT_W - 0.01 - VENTILATOR_PANEL[0] - 0.005,
+_GAP = (READOUTS_PANEL[0] + READOUTS_PANEL[2] + 0.005, 1.0 - RIGHT_W - 0.005)  #: x0, x1
+#: with the lung model, in the gap between the Readouts and the Legend: the ventilator
+#: charts' scales (a line each), and the charts under it, as a ventilator screen
+#: stacks them
+VENTILATOR_PANEL = (_GAP[0], 0.0, _GAP[1] - _GAP[0], 0.11)
+#: the ventilator charts' rectangle in canvas units (y up): under VENTILATOR_PANEL, in
+#: the gap less a margin, above the mesh's right side
+VENTILATOR_CHARTS = (_GAP[0] + 0.005, 0.585, _GAP[1] - _GAP[0] - 0.01,
                      1.0 - VENTILATOR_PANEL[3] - 0.015 - 0.585)
 READOUT_EVERY = 10        #: frames between full measurements for the readouts
 STEP_KEY = "s"            #: the single-step key (GGUI names a letter key by its letter)
@@ -486,11 +485,12 @@ class App:
         """The lung model's scalars onto the ventilator charts, at the simulation's
         time; without the lung model they are emptied, so that a ventilator switched on
         again starts new traces rather than one joined across the gap."""
-        for chart, value in zip(self.ventilator_charts, ventilator_scalars(self.sim)):
-            if self.lung_model_runs:
-                chart.push(self.sim.time, value)
-            else:
+        if not self.lung_model_runs:
+            for chart in self.ventilator_charts:
                 chart.clear()
+            return
+        for chart, value in zip(self.ventilator_charts, ventilator_scalars(self.sim)):
+            chart.push(self.sim.time, value)
 
     def measure(self) -> None:
         """Measure the state shown for the Readouts (``metrics``), unless they are of it
@@ -680,16 +680,24 @@ class App:
         return self.params != (shipped_preset(self.params.name) or self.loaded)
 
     def readout_lines(self) -> list[tuple[str, tuple | None]]:
-        """The Readouts' lines of the state measured last, as (text, colour; None for
-        the default), each within the panel's MESSAGE_CHARS: a longer one goes on in
-        lines of its own, indented, rather than being cut at the panel's edge."""
-        from ..render import orientation_lines
-
-        m, sim = self.metrics, self.sim
-        # first, so that a refusal's fix is seen, however many lines it takes
+        """The Readouts' lines, as (text, colour; None for the default): the divergence
+        and the message first, so that a refusal's fix is seen however many lines it
+        takes, then the state (:meth:`state_lines`), each within the panel's
+        MESSAGE_CHARS: a longer one goes on in lines of its own, indented, rather than
+        being cut at the panel's edge."""
         lines = [(line, ERROR_COLOUR) for line in textwrap.wrap(self.divergence, MESSAGE_CHARS)]
         lines += [(line, ERROR_COLOUR if self.message_is_error else NOTE_COLOUR)
                   for line in textwrap.wrap(self.message, MESSAGE_CHARS)]
+        for text, colour in self.state_lines():
+            lines += [(line, colour)
+                      for line in textwrap.wrap(text, MESSAGE_CHARS, subsequent_indent="    ")]
+        return lines
+
+    def state_lines(self) -> list[tuple[str, tuple | None]]:
+        """The Readouts' lines of the state measured last, as (text, colour), unwrapped."""
+        from ..render import orientation_lines
+
+        m, sim = self.metrics, self.sim
         said = [(f"{self._fps:6.1f} frames/s   " + (f"{self._sps:7.0f} physics steps/s"
                                                    if self.running else "   paused"), None),
                 (f"preset {self.params.name}"
@@ -712,10 +720,7 @@ class App:
                  (f"  {sim.model.n_vertices} vertices", None),
                  (f"chart: domes, {self.chart.scale_text()}", None),
                  (f"view {looks}", None), (f"  {lies}", None)]
-        for text, colour in said:
-            lines += [(line, colour)
-                      for line in textwrap.wrap(text, MESSAGE_CHARS, subsequent_indent="    ")]
-        return lines
+        return said
 
     def panel_legend(self, gui) -> None:
         """The colours' legend, then what the 3-D view draws: the colour mode, the
