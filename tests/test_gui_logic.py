@@ -130,8 +130,26 @@ def test_period_slider_maps_frames_to_seconds():
     # a period longer than the thesis's 200 frames widens the slider, not clamps it
     deep = load_preset("deep_breathing")
     frames = C.PeriodSlider.frames(deep, 8)
-    assert frames > 200 and C.PeriodSlider().bounds(frames) == (1, frames)
-    assert C.PeriodSlider().bounds(150) == (1, 200)
+    assert frames > 200 and C.PeriodSlider().bounds(frames, deep, 8)[1] == frames
+    assert C.PeriodSlider().bounds(150, p, 8)[1] == 200
+
+
+@pytest.mark.parametrize("dt, steps_per_frame", [(0.005, 8), (0.0005, 1), (0.005, 64),
+                                                 (0.02, 64), (0.003, 7)])
+def test_period_slider_offers_only_periods_the_parameters_accept(dt, steps_per_frame):
+    """At 8 steps of 5 ms a frame the slider's 1-4 frames are under breathing.period's
+    0.2 s: dragged there, the period was refused. Both ends of the range are accepted,
+    and the one past each end is not (where the thesis's 1-200 frames do not cut it)."""
+    p = C.with_value(Params(), "solver.dt", dt)
+    frames = C.PeriodSlider.frames(p, steps_per_frame)
+    lo, hi = C.PeriodSlider().bounds(frames, p, steps_per_frame)
+    for end in (lo, hi):
+        C.with_period_frames(p, end, steps_per_frame)  # no PresetError
+    for past, cut in ((lo - 1, lo > C.PeriodSlider.lo), (hi + 1, hi < C.PeriodSlider.hi)):
+        if cut:
+            with pytest.raises(PresetError, match="breathing.period"):
+                C.with_period_frames(p, past, steps_per_frame)
+    assert lo <= frames <= hi
 
 
 def test_gui_edit_then_save_loads_back_identical(tmp_path):
@@ -174,7 +192,7 @@ def test_strip_chart_segments_stay_in_rect_and_follow_data():
         assert np.all(s[:, 0] >= 0.5 - 1e-6) and np.all(s[:, 0] <= 0.9 + 1e-6)
         assert np.all(s[:, 1] >= 0.1 - 1e-6) and np.all(s[:, 1] <= 0.3 + 1e-6)
     lo, hi = ch.y_range()
-    data = np.array(ch.y)
+    _, data = ch.window()
     assert lo < data.min() and hi > data.max()
     assert not np.allclose(segs[0], segs[1])      # two different series
     ch.push(0.0, (0, 0))                          # time went back: reset clears
@@ -191,6 +209,31 @@ def test_strip_chart_keeps_the_trace_before_a_rollback_and_clears_on_reset():
     assert len(ch.segments()[0]) and ch.y[-1][0] == -3.0
     ch.push(0.0, (0.0, 0.0))     # reset
     assert list(ch.t) == [0.0]
+
+
+def test_strip_chart_holds_its_whole_window():
+    """deep_breathing's chart said "last 30 s" and drew the last 16: 400 points of a
+    frame each (0.04 s) do not hold 30 s. The points are thinned to fit the window,
+    and the newest is always the last one pushed."""
+    ch = StripChart(1, window_s=30.0, rect=(0.5, 0.1, 0.4, 0.2))
+    for k in range(1, 1001):  # 40 s, a frame of 8 steps of 5 ms apart
+        ch.push(0.04 * k, np.sin(0.04 * k))
+    seg = ch.segments()[0]
+    drawn = seg[~np.all(np.isclose(seg, (0.5, 0.1)), axis=1)]  # unused ones: the corner
+    assert drawn[:, 0].min() == pytest.approx(0.5, abs=0.4 * 0.2 / 30)  # from 10.0-10.2 s
+    assert drawn[:, 0].max() == pytest.approx(0.9) and ch.t[-1] == pytest.approx(40.0)
+
+
+def test_strip_chart_scales_and_draws_only_its_window():
+    """Points older than the window, still held, were drawn piled up on the chart's
+    left edge, and a spike among them stretched the scale of what was shown."""
+    ch = StripChart(1, window_s=12.0, rect=(0.5, 0.1, 0.4, 0.2))
+    for k in range(1, 501):  # 20 s; a spike at 6 s, before the window's 8 s
+        ch.push(0.04 * k, 50.0 if k == 150 else -5.0)
+    assert ch.y_range()[1] < 5.0, ch.y_range()
+    x = ch.segments()[0][:, 0]
+    on_left_edge = np.isclose(x, 0.5) & ~np.isclose(ch.segments()[0][:, 1], 0.1)
+    assert on_left_edge.sum() <= 1, on_left_edge.sum()  # the window's first point only
 
 
 def test_strip_chart_scale_text_names_its_edges():
@@ -289,3 +332,44 @@ def test_float32_round_trip_of_a_slider_is_no_edit():
     assert not changed(float(np.float32(0.005)), 0.005)
     assert changed(0.006, 0.005)
     assert changed(3, 2) and not changed(True, True)
+
+
+@pytest.mark.parametrize("mode", C.LUNG_MODES)
+def test_ventilator_scalars_are_the_metrics_of_the_lung_model(dome, mode):
+    """The ventilator charts read the lung model's state each frame, not the full
+    measurements: they are what Simulation.metrics() reports under the traces' keys."""
+    from taichi_diaphragm.gui.app import ventilator_scalars
+    from taichi_diaphragm.gui.chart import VENTILATOR_TRACES
+    from taichi_diaphragm.sim import Simulation
+
+    params = C.with_value(load_preset("lung_protective_vc"), "ventilation.mode", mode)
+    params = C.with_value(params, "ventilation.muscle_pressure", 6.0)  # flow without VC
+    sim = Simulation(dome, params, arch="cpu")
+    for _ in range(3):
+        sim.step(40)
+        m = sim.metrics()
+        assert ventilator_scalars(sim) == pytest.approx(
+            [m[trace.key] for trace in VENTILATOR_TRACES], rel=1e-12)
+
+
+def test_ventilator_charts_stack_in_their_rectangle_each_on_its_own_scale():
+    """Airway pressure, flow and volume one above the other, top first, as a ventilator
+    screen stacks them; each chart's edges cover its own trace and are said in its unit."""
+    from taichi_diaphragm.gui.chart import VENTILATOR_TRACES, ventilator_charts
+
+    charts = ventilator_charts((0.6, 0.5, 0.2, 0.4), window_s=3.0, gap=0.02)
+    assert len(charts) == len(VENTILATOR_TRACES) == 3
+    assert charts[0].rect[1] + charts[0].rect[3] == pytest.approx(0.9)
+    assert charts[-1].rect[1] == pytest.approx(0.5)
+    for upper, lower in zip(charts, charts[1:]):
+        assert upper.rect[1] - (lower.rect[1] + lower.rect[3]) == pytest.approx(0.02)
+    peaks = (20.0, 0.5, 400.0)  # cmH2O, L/s, mL
+    for k in range(100):
+        for chart, peak in zip(charts, peaks):
+            chart.push(0.05 * k, peak * np.sin(0.05 * k))
+    for chart, peak, trace in zip(charts, peaks, VENTILATOR_TRACES):
+        lo, hi = chart.y_range()
+        assert -1.2 * peak < lo < -peak and peak < hi < 1.2 * peak, (trace.key, lo, hi)
+        assert chart.range_text() == f"{lo:+.{trace.digits}f} to {hi:+.{trace.digits}f} " \
+                                     f"{trace.unit}"
+    assert [c.unit for c in charts] == ["cmH2O", "L/s", "mL"]

@@ -467,6 +467,20 @@ def test_the_running_xvfb_is_found_listening(display):
     assert x_server_listens(display) is True
 
 
+def opened_a_window(run: subprocess.CompletedProcess) -> bool:
+    """Whether a finished GUI command showed its window: the line it ends a session with.
+    (An imgui.ini in the working directory told it once; none is written there now.)"""
+    return "gui closed after" in run.stdout
+
+
+def test_opened_a_window_tells_a_session_that_ran(display, tmp_path):
+    """The check that the tests above use sees a window that did open."""
+    r = subprocess.run([*gui_cmd(tmp_path), "--frames", "2"], cwd=tmp_path,
+                       env=gui_env(display), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and opened_a_window(r), (r.stdout[-500:], r.stderr[-1500:])
+    assert not list(tmp_path.glob("imgui.ini")), "ImGui's layout left in the working folder"
+
+
 def test_unusable_save_dir_or_dump_is_refused_before_the_window_opens(display, tmp_path):
     """Where the GUI would save (--save-dir) or dump (--dump) is checked up front, and a
     dump into a folder that does not exist yet (lost at exit, after the session, before)
@@ -482,7 +496,7 @@ def test_unusable_save_dir_or_dump_is_refused_before_the_window_opens(display, t
                            text=True, timeout=120)
         assert r.returncode == 2 and said in r.stderr, (flag, r.returncode, r.stderr[-1500:])
         assert "Traceback" not in r.stderr
-    assert not list(tmp_path.glob("imgui.ini")), "a window was opened anyway"
+        assert not opened_a_window(r), "a window was opened anyway"
     dump = tmp_path / "new_dir" / "d.yaml"
     r = subprocess.run([sys.executable, "-m", "taichi_diaphragm.cli", "gui", "--arch", "cpu",
                         "--frames", "2", "--dump", str(dump)], cwd=tmp_path,
@@ -684,7 +698,7 @@ def test_a_screen_the_x_server_lacks_is_said_before_the_window_opens(display, tm
     assert (f"DISPLAY={display}.7 names screen 7, but the X server on {display} has 1 "
             f"screen (0): set DISPLAY to {display}.0" in r.stderr), r.stderr
     assert "GLFW" not in r.stderr and "Traceback" not in r.stderr, r.stderr
-    assert not list(tmp_path.glob("imgui.ini")), "a window was opened anyway"
+    assert not opened_a_window(r), "a window was opened anyway"
 
 
 def test_a_window_too_small_for_the_panels_text_is_warned_of(display, tmp_path):
@@ -726,7 +740,7 @@ def test_gui_without_display_says_what_to_do(tmp_path):
     assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
     assert "taichi-diaphragm run" in r.stderr and "xvfb" in r.stderr.lower(), r.stderr
     assert "Traceback" not in r.stderr, r.stderr
-    assert not list(tmp_path.glob("imgui.ini")), "a window was opened anyway"
+    assert not opened_a_window(r), "a window was opened anyway"
 
 
 def test_paint_mode_relabels_the_running_simulation(display, tmp_path):
@@ -859,3 +873,300 @@ def test_the_message_is_red_for_a_refusal_only(display, tmp_path):
     refused, noted = read_png(tmp_path / "refused.png"), read_png(tmp_path / "noted.png")
     assert pixels_of(refused, ERROR_COLOUR) > 50 and pixels_of(refused, NOTE_COLOUR) == 0
     assert pixels_of(noted, NOTE_COLOUR) > 50 and pixels_of(noted, ERROR_COLOUR) == 0
+
+
+# ------------------------------------------------------------------------ ventilator chart
+LUNG_PRESET = "lung_protective_vc"
+
+
+def lung_metrics_per_frame(preset: str, frames: int) -> dict:
+    """What Simulation.metrics() gives for the lung model after each of ``frames``
+    frames of STEPS_PER_FRAME steps, run here as the GUI runs it (default mesh, CPU)."""
+    from taichi_diaphragm.gui.chart import VENTILATOR_TRACES
+    from taichi_diaphragm.runner import default_mesh
+    from taichi_diaphragm.sim import Simulation
+
+    sim = Simulation(default_mesh(), load_preset(preset), arch="cpu")
+    out = {trace.key: [] for trace in VENTILATOR_TRACES}
+    for _ in range(frames):
+        sim.step(STEPS_PER_FRAME)
+        m = sim.metrics()
+        for key, values in out.items():
+            values.append(m[key])
+    return {key: np.array(v) for key, v in out.items()} | {"time_s": sim.time}
+
+
+def ventilator_pixels(img: np.ndarray, colour) -> int:
+    """Pixels of a ventilator trace's ``colour`` where the ventilator charts are drawn."""
+    from taichi_diaphragm.gui.app import VENTILATOR_CHARTS
+
+    x0, y0, w, h = VENTILATOR_CHARTS  # canvas units, y up
+    area = img[int((1 - y0 - h) * H):int((1 - y0) * H), int(x0 * W):int((x0 + w) * W)]
+    return int((np.abs(area - np.array(colour) * 255).max(axis=-1) <= 40).sum())
+
+
+def test_the_ventilator_chart_shows_the_runs_airway_pressure_flow_and_volume(
+        display, tmp_path):
+    """Volume control: the ventilator charts hold, frame by frame, the airway pressure
+    (from PEEP up to the breath's peak), flow and volume that Simulation.metrics()
+    gives for the same steps, each chart's edges bracket its trace, and the charts are
+    drawn in their colours."""
+    from taichi_diaphragm.gui.app import VENTILATOR_COLOURS
+    from taichi_diaphragm.gui.chart import VENTILATOR_TRACES
+
+    frames = 120  # one breath of 3.75 s and a third: inspiration's peak is in it
+    script = write_script(tmp_path / "vc.yaml", [{"frame": frames - 1, "screenshot": "vc.png"}])
+    proc = start_gui(tmp_path, display, "--preset", LUNG_PRESET, "--frames", frames,
+                     "--script", script)
+    code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    chart = yaml.safe_load((tmp_path / "dump.yaml").read_text())["ventilator_chart"]
+    expected = lung_metrics_per_frame(LUNG_PRESET, frames)
+    assert chart["shown"] is True
+    for trace in VENTILATOR_TRACES:
+        got, want = chart["traces"][trace.key], expected[trace.key]
+        assert got["points"] == frames, (trace.key, got)
+        assert got["t_last"] == pytest.approx(expected["time_s"])
+        assert (got["min"], got["max"]) == pytest.approx((want.min(), want.max()),
+                                                         rel=1e-9, abs=1e-9), trace.key
+        assert got["bottom"] < got["min"] and got["top"] > got["max"], (trace.key, got)
+    paw = chart["traces"]["airway_pressure_cmH2O"]
+    assert paw["min"] == pytest.approx(load_preset(LUNG_PRESET).ventilation.peep)
+    assert paw["max"] > paw["min"] + 3.0, "inspiration raises the airway pressure"
+    img = read_png(tmp_path / "vc.png")
+    for colour in VENTILATOR_COLOURS:
+        assert ventilator_pixels(img, colour) > 50, colour
+
+
+def test_the_ventilator_chart_is_shown_only_while_the_lung_model_runs(display, tmp_path):
+    """quiet_breathing has no lung model: no ventilator chart. Switching the ventilator
+    on (as the Developer panel's buttons do) shows it, with traces from the switch on;
+    switching it off hides it and empties it, so that it does not join across the gap."""
+    from taichi_diaphragm.gui.app import VENTILATOR_COLOURS
+
+    script = write_script(tmp_path / "switch.yaml", [
+        {"frame": 10, "screenshot": "none.png"},
+        {"frame": 20, "set": {"ventilation.mode": "pressure_control"}},
+        {"frame": 60, "screenshot": "pc.png"},
+        {"frame": 61, "quit": True}])
+    code, _, err = finish(start_gui(tmp_path, display, "--script", script), tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    chart = dump["ventilator_chart"]
+    assert chart["shown"] is True
+    paw = chart["traces"]["airway_pressure_cmH2O"]
+    assert paw["points"] == 62 - 20, paw                 # frames 20-61
+    assert paw["t_first"] == pytest.approx(21 * STEPS_PER_FRAME * dump["params"]["solver"]["dt"])
+    assert paw["max"] == pytest.approx(dump["params"]["ventilation"]["peep"]
+                                       + dump["params"]["ventilation"]["inspiratory_pressure"])
+    none, pc = read_png(tmp_path / "none.png"), read_png(tmp_path / "pc.png")
+    assert ventilator_pixels(none, VENTILATOR_COLOURS[0]) == 0
+    assert ventilator_pixels(pc, VENTILATOR_COLOURS[0]) > 50
+    # and off again
+    script = write_script(tmp_path / "off.yaml", [
+        {"frame": 2, "set": {"ventilation.mode": "spontaneous"}},
+        {"frame": 20, "set": {"ventilation.mode": "none"}},
+        {"frame": 22, "screenshot": "off.png", "quit": True}])
+    code, _, err = finish(start_gui(tmp_path, display, "--script", script), tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    chart = yaml.safe_load((tmp_path / "dump.yaml").read_text())["ventilator_chart"]
+    assert chart["shown"] is False
+    assert all(t["points"] == 0 for t in chart["traces"].values()), chart
+    assert ventilator_pixels(read_png(tmp_path / "off.png"), VENTILATOR_COLOURS[0]) == 0
+
+
+def test_reset_while_paused_empties_the_ventilator_chart(display, tmp_path):
+    """A click on "reset" takes the simulation back to t = 0: paused, the charts show
+    nothing of the run before it (a trace would be of a state no longer there)."""
+    script = write_script(tmp_path / "pause.yaml", [
+        {"frame": 30, "pause": True}, {"frame": 31, "screenshot": "ready.png"}])
+    x = X(display)
+    proc = start_gui(tmp_path, display, "--preset", LUNG_PRESET, "--script", script)
+    try:
+        wid = x.ready_window(proc, tmp_path / "ready.png")
+        click_run_button(x, wid, "reset")
+        x("key", "Escape")
+    finally:
+        code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert dump["metrics"]["step"] == 0, dump["metrics"]["step"]
+    chart = dump["ventilator_chart"]
+    assert chart["shown"] is True
+    assert all(t["points"] == 0 for t in chart["traces"].values()), chart
+
+
+# ------------------------------------------------------------------------ messages, panels
+def first_line_pixels(img: np.ndarray, rgb) -> int:
+    """Pixels of colour ``rgb`` in the first text line of the Readouts."""
+    from taichi_diaphragm.gui.app import READOUTS_PANEL
+
+    x0 = int(READOUTS_PANEL[0] * W) + WINDOW_PAD
+    row = img[TITLE_H + WINDOW_PAD: TITLE_H + WINDOW_PAD + FONT,
+              x0: x0 + int(READOUTS_PANEL[2] * W) - 2 * WINDOW_PAD]
+    return int((np.abs(row - np.array(rgb) * 255).max(axis=-1) <= 25).sum())
+
+
+def has_scroll_bar(img: np.ndarray, panel) -> bool:
+    """Whether the panel at ``panel`` (window fractions) shows ImGui's vertical scroll
+    bar: its track (11, 11, 11) and grab (79, 79, 79) along the right edge."""
+    x0, y0, w, h = panel
+    right = int((x0 + w) * W)
+    strip = img[int(y0 * H) + TITLE_H + 4: int((y0 + h) * H) - 4, right - 14: right - 3]
+    track = (np.abs(strip - 11).max(axis=-1) <= 2) | (np.abs(strip - 79).max(axis=-1) <= 2)
+    return bool(track.sum() > 200)
+
+
+def test_a_divergence_is_said_until_the_run_goes_on_or_is_reset(display, tmp_path):
+    """The divergence that paused the simulation was the Readouts' message: the next
+    note (a screenshot saved) replaced it, though it stayed paused for it; and after a
+    reset and resume it was still said, in red, over a run that went well."""
+    from taichi_diaphragm.gui.app import ERROR_COLOUR, NOTE_COLOUR
+
+    script = write_script(tmp_path / "diverge.yaml", [
+        {"frame": 5, "set": {"breathing.breath_force": 600.0}},  # diverges at once
+        {"frame": 30, "screenshot": "diverged.png"},
+        {"frame": 32, "screenshot": "noted.png"},
+        {"frame": 34, "set": {"breathing.breath_force": 30.0}},
+        {"frame": 36, "screenshot": "ready.png"}])
+    x = X(display)
+    proc = start_gui(tmp_path, display, "--script", script)
+    try:
+        wid = x.ready_window(proc, tmp_path / "ready.png")
+        click_run_button(x, wid, "reset")
+        x("key", "space")
+        time.sleep(2.0)
+        click_run_button(x, wid, "screenshot")
+        x("key", "Escape")
+    finally:
+        code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    noted = read_png(tmp_path / "noted.png")  # paused, after the note of diverged.png
+    assert first_line_pixels(noted, ERROR_COLOUR) > 50, "the divergence is not said first"
+    panel = noted[TITLE_H:int(0.40 * H), int(0.31 * W):int(0.6 * W)]
+    assert (np.abs(panel - np.array(NOTE_COLOUR) * 255).max(axis=-1) <= 25).sum() > 50, \
+        "the screenshot's note is not said under it"
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert dump["metrics"]["step"] > 0 and dump["divergence"] == "", dump["divergence"]
+    [shot] = tmp_path.glob("screenshot_*.png")  # running again, after the reset
+    assert first_line_pixels(read_png(shot), ERROR_COLOUR) == 0
+
+
+def test_a_message_leaves_the_view_widgets_in_sight(display, tmp_path):
+    """The colour-mode buttons and the "show springs" and "show bones and lungs"
+    checkboxes were the Readouts' last rows: a message of a line pushed them under a
+    scroll bar (the bones' checkbox was out of sight with none). They are in the Legend,
+    whose region list joins each side's ribs, and neither panel scrolls."""
+    from taichi_diaphragm.gui.app import LEGEND_PANEL, READOUTS_PANEL
+
+    from conftest import SHARED_MESHES
+
+    long_name = "a_screenshot_with_a_name_long_enough_for_two_lines.png"
+    script = write_script(tmp_path / "note.yaml", [
+        {"frame": 3, "screenshot": long_name},
+        {"frame": 5, "screenshot": "region.png"},
+        {"frame": 6, "colour": "displacement"},
+        {"frame": 8, "screenshot": "displacement.png", "quit": True}])
+    code, _, err = finish(start_gui(tmp_path, display, "--script", script,
+                                    "--bones", SHARED_MESHES / "bones",
+                                    "--lungs", SHARED_MESHES / "lungs.ply"), tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    for name in ("region.png", "displacement.png"):
+        img = read_png(tmp_path / name)
+        assert not has_scroll_bar(img, READOUTS_PANEL), f"{name}: the Readouts scroll"
+        assert not has_scroll_bar(img, LEGEND_PANEL), f"{name}: the Legend scrolls"
+    # the check sees a scroll bar where there is one: the Developer panel's
+    from taichi_diaphragm.gui.app import DEVELOPER_PANEL
+    assert has_scroll_bar(read_png(tmp_path / "region.png"), DEVELOPER_PANEL)
+
+
+def test_every_readout_line_fits_the_panel(display, tmp_path):
+    """Pressure support of 40 cmH2O fills the lung with litres: the ventilator's
+    line, "pressure_support: V 3969 mL, Paw 45.0, Pmus 0.0 cmH2O", ran past the
+    Readouts' edge and lost its unit (as volume control did at Pmus 40). Every line
+    of the panel is within its width, and one too long goes on in the next."""
+    from taichi_diaphragm.gui.app import MESSAGE_CHARS
+
+    script = write_script(tmp_path / "ps.yaml", [
+        {"frame": 2, "set": {"ventilation.mode": "pressure_support",
+                             "ventilation.support_pressure": 40.0}},
+        {"frame": 100, "quit": True}])  # 0.3 s into the second breath, which the support fills
+    code, _, err = finish(start_gui(tmp_path, display, "--preset", LUNG_PRESET,
+                                    "--script", script), tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert dump["readouts"]["lung_volume_mL"] > 1000.0, dump["readouts"]
+    lines = dump["readout_lines"]
+    assert max(map(len, lines)) <= MESSAGE_CHARS, [ln for ln in lines if len(ln) > MESSAGE_CHARS]
+    text = " ".join(lines)
+    volume, paw = dump["readouts"]["lung_volume_mL"], dump["readouts"]["airway_pressure_cmH2O"]
+    assert f"V {volume:.0f} mL" in text and f"Paw {paw:.1f}," in text, lines
+    assert any(ln.rstrip().endswith("cmH2O") and "Pmus" in ln for ln in lines), lines
+
+
+def test_a_saved_preset_of_a_shipped_name_reads_as_edited(display, tmp_path):
+    """A preset saved from the GUI keeps the name of the preset it came from; run from
+    that file (or loaded from it), the Readouts said "preset quiet_breathing", no
+    "edited", over another breath force. Edits are told from the shipped preset of the
+    name, as a run's report tells them."""
+    from taichi_diaphragm.config import save_preset
+    from taichi_diaphragm.gui import controls as C
+
+    saved = tmp_path / "gui_preset_saved.yaml"
+    save_preset(C.with_value(load_preset(PRESET), "breathing.breath_force", 45.0), saved)
+    script = write_script(tmp_path / "quit.yaml", [{"frame": 3, "quit": True}])
+    for preset, said in ((saved, f"preset {PRESET}, edited"), (PRESET, f"preset {PRESET}")):
+        code, _, err = finish(start_gui(tmp_path, display, "--preset", preset,
+                                        "--script", script), tmp_path)
+        assert code == 0 and "Traceback" not in err, err[-2000:]
+        lines = yaml.safe_load((tmp_path / "dump.yaml").read_text())["readout_lines"]
+        assert said in lines, lines
+
+
+def test_the_paint_region_is_named_in_a_legible_colour(display, tmp_path):
+    """The Run panel names the region the brush paints in the region's colour: in
+    muscle's red, (0.78, 0.30, 0.28), under the least contrast legend text is given
+    (render.legible_on_panel); it is in the Legend's lighter red, as "# muscle" is."""
+    from taichi_diaphragm.gui.app import RUN_PANEL
+    from taichi_diaphragm.regions import REGION_COLOURS
+    from taichi_diaphragm.render import legible_on_panel
+
+    script = write_script(tmp_path / "paint.yaml", [
+        {"frame": 3, "paint": {"x": 0.56, "y": 0.55, "region": "muscle", "radius_mm": 5}},
+        {"frame": 5, "screenshot": "muscle.png", "quit": True}])
+    code, _, err = finish(start_gui(tmp_path, display, "--script", script), tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    img = read_png(tmp_path / "muscle.png")
+    x0, y0, w, h = RUN_PANEL
+    panel = img[int(y0 * H) + TITLE_H:int((y0 + h) * H), int(x0 * W):int((x0 + w) * W)]
+
+    def pixels_of(rgb):
+        return int((np.abs(panel - np.array(rgb) * 255).max(axis=-1) <= 6).sum())
+
+    assert pixels_of(legible_on_panel(REGION_COLOURS[MUSCLE])) > 30
+    assert pixels_of(REGION_COLOURS[MUSCLE]) == 0
+
+
+def test_undo_with_no_stroke_says_so(display, tmp_path):
+    """A real click on "undo stroke" with nothing painted changed nothing and said
+    nothing, as if the button were broken."""
+    script = write_script(tmp_path / "ready.yaml", [{"frame": 3, "screenshot": "ready.png"}])
+    # the Run panel's buttons, then "drag: ..." and "paint regions:" (text), the paint
+    # checkbox, the region slider, "= region" (text), the brush slider, "undo stroke"
+    undo_y = row_centre_y(RUN_PANEL[1], 12 + 6) + 3 * (FONT + ITEM_SPACING_Y - ROW_PITCH)
+    x = X(display)
+    proc = start_gui(tmp_path, display, "--script", script)
+    try:
+        wid = x.ready_window(proc, tmp_path / "ready.png")
+        x("mousemove", "--window", wid, round(RUN_PANEL[0] * W + WINDOW_PAD + 24), round(undo_y))
+        time.sleep(0.3)
+        x("mousedown", 1)
+        time.sleep(0.3)
+        x("mouseup", 1)
+        time.sleep(1.0)
+        x("key", "Escape")
+    finally:
+        code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    assert yaml.safe_load((tmp_path / "dump.yaml").read_text())["message"] == \
+        "no stroke to undo"

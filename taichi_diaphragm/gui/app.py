@@ -1,4 +1,4 @@
-"""The interactive ``ti.ui`` window: 3-D view, Table 2 sliders, developer panel, chart.
+"""The interactive ``ti.ui`` window: 3-D view, Table 2 sliders, developer panel, charts.
 
 Mouse: left-drag orbits, right-drag pans, middle-drag (or shift + left-drag) zooms,
 begun over the 3-D view (off the panels). Keys: space pauses, ``s`` single-steps, Escape
@@ -6,6 +6,7 @@ closes (GGUI reports letters, space and a few named keys, not punctuation such a
 """
 from __future__ import annotations
 
+import functools
 import os
 import sys
 import textwrap
@@ -24,14 +25,14 @@ from ..metrics import dome_dz
 from ..stability import SimulationDiverged, UnstableTimeStep
 from . import controls as C
 from .camera import OrbitCamera
-from .chart import StripChart
+from .chart import VENTILATOR_TRACES, StripChart, ventilator_charts
 from .paint import PaintSession, brush, camera_ray, pick
 from .script import COLOUR_MODES, ScriptStep
 
 LAYOUT_RES = (1280, 800)  #: the smallest window whose panels show their text whole
 PANEL_W = 0.30            #: width of the left panels, as a fraction of the window
 RIGHT_W = 0.19            #: width of the right column (legend, run controls)
-MESSAGE_CHARS = 50        #: a line of the Readouts message (its width, 0.30, beside a scroll bar)
+MESSAGE_CHARS = 50        #: a line of the Readouts (its width, 0.30, beside a scroll bar)
 #: the scalar colour modes' scale: (default top, slider range, unit). The top is the same
 #: in every frame, and the Legend panel's slider (or a script's ``colour_top``) moves it:
 #: a deep breath moves the dome 50-100 mm
@@ -43,10 +44,22 @@ DEVELOPER_PANEL = (0.0, 0.45, PANEL_W, 0.55)
 READOUTS_PANEL = (PANEL_W + 0.005, 0.0, 0.30, 0.40)
 LEGEND_PANEL = (1.0 - RIGHT_W, 0.0, RIGHT_W, 0.40)
 RUN_PANEL = (1.0 - RIGHT_W, 0.40, RIGHT_W, 0.60)
+_GAP = (READOUTS_PANEL[0] + READOUTS_PANEL[2] + 0.005, 1.0 - RIGHT_W - 0.005)  #: x0, x1
+#: with the lung model, in the gap between the Readouts and the Legend: the ventilator
+#: charts' scales (a line each), and the charts under it, as a ventilator screen
+#: stacks them
+VENTILATOR_PANEL = (_GAP[0], 0.0, _GAP[1] - _GAP[0], 0.11)
+#: the ventilator charts' rectangle in canvas units (y up): under VENTILATOR_PANEL, in
+#: the gap less a margin, above the mesh's right side
+VENTILATOR_CHARTS = (_GAP[0] + 0.005, 0.585, _GAP[1] - _GAP[0] - 0.01,
+                     1.0 - VENTILATOR_PANEL[3] - 0.015 - 0.585)
 READOUT_EVERY = 10        #: frames between full measurements for the readouts
 STEP_KEY = "s"            #: the single-step key (GGUI names a letter key by its letter)
 #: the strip chart's traces, right and left dome; the Readouts' dome lines are in them
 CHART_COLOURS = ((0.9, 0.35, 0.3), (0.35, 0.6, 0.95))
+#: the ventilator charts' traces, in VENTILATOR_TRACES' order: airway pressure in
+#: yellow, flow in pink, volume in cyan, as many ventilator screens draw them
+VENTILATOR_COLOURS = ((1.0, 0.85, 0.3), (0.95, 0.45, 0.75), (0.4, 0.85, 0.95))
 #: the Readouts' message: a refusal, a failure or a divergence; anything else (a file
 #: saved, a preset loaded, when an edit applies), in a green unlike the domes' lines
 ERROR_COLOUR, NOTE_COLOUR = (1.0, 0.55, 0.4), (0.55, 0.85, 0.55)
@@ -146,11 +159,14 @@ def check_display() -> None:
                         f"{server}.0 or {server}")
 
 
-def over_panel(x: float, y: float) -> bool:
-    """Whether window point (x, y) (GGUI's cursor: 0..1, y up) lies on a panel."""
-    return any(x0 <= x <= x0 + w and y0 <= 1.0 - y <= y0 + h
-               for x0, y0, w, h in (USER_PANEL, DEVELOPER_PANEL, READOUTS_PANEL,
-                                    LEGEND_PANEL, RUN_PANEL))
+#: the panels every frame shows (VENTILATOR_PANEL only with the lung model)
+PANELS = (USER_PANEL, DEVELOPER_PANEL, READOUTS_PANEL, LEGEND_PANEL, RUN_PANEL)
+
+
+def over_panel(x: float, y: float, panels=PANELS) -> bool:
+    """Whether window point (x, y) (GGUI's cursor: 0..1, y up) lies on one of
+    ``panels``."""
+    return any(x0 <= x <= x0 + w and y0 <= 1.0 - y <= y0 + h for x0, y0, w, h in panels)
 
 
 def changed(new, old) -> bool:
@@ -159,6 +175,21 @@ def changed(new, old) -> bool:
     if isinstance(old, bool) or isinstance(old, int):
         return new != old
     return bool(np.float32(new) != np.float32(old))
+
+
+def ventilator_scalars(sim) -> tuple[float, ...]:
+    """The lung model's scalars now, in VENTILATOR_TRACES' order, as
+    :meth:`Simulation.metrics` gives them under those keys (airway pressure in cmH2O,
+    PEEP included; flow in L/s; volume above end-expiration in mL), read from the lung
+    model's state without measuring the mesh."""
+    lung = sim.lung.state
+    return sim.params.ventilation.peep + lung.p_vent, lung.flow, 1000.0 * lung.volume
+
+
+@functools.lru_cache(maxsize=None)
+def shipped_preset(name: str) -> Params | None:
+    """The shipped preset called ``name`` (read once), or None where none is."""
+    return load_preset(name) if name in list_presets() else None
 
 
 def strain_per_vertex(model, x: np.ndarray) -> np.ndarray:
@@ -207,15 +238,25 @@ class App:
         self._chart_fields = [vector_field(2, ti.f32, shape=2 * (self.chart.capacity - 1))
                               for _ in range(2)]
         self._frame_field = vector_field(2, ti.f32, shape=10)
+        self.ventilator_charts = ventilator_charts(VENTILATOR_CHARTS, self.chart.window_s)
+        self._ventilator_fields = [vector_field(2, ti.f32, shape=2 * (c.capacity - 1))
+                                   for c in self.ventilator_charts]
+        self._ventilator_frame_fields = [vector_field(2, ti.f32, shape=10)
+                                         for _ in self.ventilator_charts]
+        self.ventilator_shown = False   # whether the last frame drew the ventilator charts
+        self.shown_readouts: list[tuple[str, tuple | None]] = []  # the last frame's lines
         self.running = True
         self.colour_mode = "region"
         self.colour_top = {mode: top for mode, (top, _, _) in COLOUR_SCALES.items()}
         self.frame = 0
         self.message, self.message_is_error = "", False
+        #: why the simulation paused itself (a divergence), said above the message until
+        #: it runs again or is reset: a later note (a screenshot saved) does not hide it
+        self.divergence = ""
         self.recording: Path | None = None
         self.record_count = 0
         self.preset_names = self.available_presets()
-        self.loaded = params            # the preset as loaded, to tell edits from it
+        self.loaded = params            # the preset as loaded, to drop edits by reloading
         #: the "load preset" button starts at the running preset (reloading drops edits)
         self.preset_index = (self.preset_names.index(params.name)
                              if params.name in self.preset_names else 0)
@@ -252,9 +293,9 @@ class App:
         self.params = params
         if now:  # the readouts of the new parameters: the loads, and a ventilator mode's
             self.metrics = self.sim.metrics()  # lung figures, at the step shown
-        if not self.message.startswith("paused:"):  # keep why the simulation stopped
-            self.say("" if now else "changes apply at the next breath")
-        self.chart.window_s = 3 * params.breathing.period
+        self.say("" if now else "changes apply at the next breath")
+        for chart in (self.chart, *self.ventilator_charts):
+            chart.window_s = 3 * params.breathing.period
         return True
 
     def say(self, text: str, error: bool = False) -> None:
@@ -314,7 +355,8 @@ class App:
         if not w.is_pressed(ti.ui.LMB, ti.ui.RMB, ti.ui.MMB):
             self._drag_in_view = None
         elif self._drag_in_view is None:
-            self._drag_in_view = not over_panel(x, y)
+            shown = (*PANELS, VENTILATOR_PANEL) if self.lung_model_runs else PANELS
+            self._drag_in_view = not over_panel(x, y, shown)
         if self.painting:
             self.handle_paint(x, y, bool(self._drag_in_view) and w.is_pressed(ti.ui.LMB))
             if w.is_pressed(ti.ui.LMB):
@@ -378,23 +420,35 @@ class App:
             return path
 
     def paint_widgets(self, w) -> None:
-        """Paint controls, at the end of the Run panel (it scrolls)."""
+        """Paint controls, at the end of the Run panel (it scrolls); the region's name in
+        its colour, made legible on the panel as the Legend's are (muscle's red was
+        under the contrast the Legend keeps)."""
+        from ..render import legible_on_panel
+
         w.text("paint regions:")
         self.painting = w.checkbox("paint mode (left-drag)", self.painting)
         self.paint_region = w.slider_int("region", self.paint_region, 0, R.N_REGIONS - 1)
         w.text(f"  = {R.REGION_NAMES[self.paint_region]}",
-               color=tuple(float(c) for c in R.REGION_COLOURS[self.paint_region]))
+               color=legible_on_panel(R.REGION_COLOURS[self.paint_region]))
         self.brush_mm = w.slider_float("brush (mm)", self.brush_mm, 2.0, 40.0)
-        if w.button("undo stroke") and self.paint.undo():
-            self.region_colours = None
-            self.apply_regions()
+        if w.button("undo stroke"):
+            self.undo_stroke()
         if w.button("save regions to bundle"):
             self.save_regions()
+
+    def undo_stroke(self) -> None:
+        """Take the last stroke back and send the labels to the simulation; with none
+        left, say so (the button did nothing that could be seen)."""
+        if not self.paint.undo():
+            self.say("no stroke to undo")
+            return
+        self.region_colours = None
+        self.apply_regions()
 
     def handle_keys(self) -> None:
         for e in self.window.get_events(self.ti.ui.PRESS):
             if e.key == self.ti.ui.SPACE:
-                self.running = not self.running
+                self.set_running(not self.running)
             elif e.key == STEP_KEY:
                 self.step_once()
             elif e.key == self.ti.ui.ESCAPE:
@@ -408,7 +462,7 @@ class App:
             self.sim.step(n)
         except SimulationDiverged as exc:
             self.running = False
-            self.say(f"paused: {exc}", error=True)
+            self.divergence = f"paused: {exc}"
         dt = time.perf_counter() - t0
         self._frame_physics_s += dt
         self._frame_steps += n
@@ -416,9 +470,27 @@ class App:
             self._sps = 0.9 * self._sps + 0.1 * (n / dt) if self._sps else n / dt
         self._positions = self.sim.positions()
         self.chart.push(self.sim.time, dome_dz(self.sim.model, self.sim.probes, self._positions))
+        self.push_ventilator()
         # the full measurements (strains over every edge) only feed the readouts
         if not self.running or self.frame % READOUT_EVERY == 0:
             self.measure()
+
+    @property
+    def lung_model_runs(self) -> bool:
+        """Whether the simulation runs the lung model (a ventilation mode other than
+        none applies; a pending one does not yet)."""
+        return self.sim.params.ventilation.mode != "none"
+
+    def push_ventilator(self) -> None:
+        """The lung model's scalars onto the ventilator charts, at the simulation's
+        time; without the lung model they are emptied, so that a ventilator switched on
+        again starts new traces rather than one joined across the gap."""
+        if not self.lung_model_runs:
+            for chart in self.ventilator_charts:
+                chart.clear()
+            return
+        for chart, value in zip(self.ventilator_charts, ventilator_scalars(self.sim)):
+            chart.push(self.sim.time, value)
 
     def measure(self) -> None:
         """Measure the state shown for the Readouts (``metrics``), unless they are of it
@@ -433,9 +505,21 @@ class App:
         centre = 0.5 * (PANEL_W + 1.0 - RIGHT_W)
         self.camera.pan(centre - 0.5, -0.04)
 
+    def set_running(self, running: bool) -> None:
+        """Resume (True) or pause the simulation; once it runs again, the divergence
+        that paused it is past and no longer said."""
+        self.running = running
+        if running:
+            self.divergence = ""
+
     def reset(self) -> None:
+        """Back to rest at t = 0 (the parameters kept), the charts emptied; a
+        divergence said before is of a state no longer there."""
         self.sim.reset()
-        self.chart.clear()
+        self.divergence = ""
+        self.say("reset to rest at t = 0 s")
+        for chart in (self.chart, *self.ventilator_charts):
+            chart.clear()
         self.metrics = self.sim.metrics()
 
     # ---------------------------------------------------------------- drawing
@@ -459,6 +543,19 @@ class App:
         self.canvas.lines(self._frame_field, width=0.002, color=(0.6, 0.6, 0.6))
         for f, colour in zip(self._chart_fields, CHART_COLOURS):
             self.canvas.lines(f, width=0.003, color=colour)
+        self.ventilator_shown = self.lung_model_runs
+        if self.ventilator_shown:
+            self.draw_ventilator_charts()
+
+    def draw_ventilator_charts(self) -> None:
+        """The ventilator charts, each in its outline and with its zero line."""
+        for chart, f, frame, colour in zip(self.ventilator_charts, self._ventilator_fields,
+                                           self._ventilator_frame_fields,
+                                           VENTILATOR_COLOURS):
+            f.from_numpy(chart.segments()[0])
+            frame.from_numpy(chart.frame_segments())
+            self.canvas.lines(frame, width=0.002, color=(0.6, 0.6, 0.6))
+            self.canvas.lines(f, width=0.003, color=colour)
 
     def panel_user(self, gui) -> None:
         p = self.params
@@ -472,7 +569,7 @@ class App:
                     p = self.params
             ps = C.PeriodSlider()
             frames = ps.frames(p, self.steps_per_frame)
-            new = w.slider_int(ps.label, frames, *ps.bounds(frames))
+            new = w.slider_int(ps.label, frames, *ps.bounds(frames, p, self.steps_per_frame))
             if new != frames:
                 try:
                     self.apply(C.with_period_frames(p, new, self.steps_per_frame))
@@ -524,12 +621,10 @@ class App:
                 self.steps_per_frame = spf
 
     def panel_controls(self, gui) -> None:
-        from ..render import orientation_lines
-
         with gui.sub_window("Run", *RUN_PANEL) as w:
             if w.button("resume (space)###pause" if not self.running
                         else "pause (space)###pause"):
-                self.running = not self.running
+                self.set_running(not self.running)
             if w.button(f"single step ({STEP_KEY})"):
                 self.step_once()
             if w.button("reset"):
@@ -554,49 +649,90 @@ class App:
             self.paint_widgets(w)
         if self._pending_screenshot or self.recording:  # set by a script or a click above
             self.measure()
-        m = self.metrics
+        self.shown_readouts = self.readout_lines()
         with gui.sub_window("Readouts", *READOUTS_PANEL) as w:
-            # first, so that a refusal's fix is seen, however many lines it takes
-            for line in textwrap.wrap(self.message, MESSAGE_CHARS):
-                w.text(line, color=ERROR_COLOUR if self.message_is_error else NOTE_COLOUR)
-            w.text(f"{self._fps:6.1f} frames/s   " + (f"{self._sps:7.0f} physics steps/s"
-                                                     if self.running else "   paused"))
-            w.text(f"preset {self.params.name}"
-                   + (", edited" if self.params != self.loaded else ""))
-            w.text(f"t = {m['time_s']:.2f} s   phase {m['phase']:.2f}   drive {m['drive']:.2f}")
-            w.text(f"right dome {m['dome_right_dz_mm']:+6.1f} mm", color=CHART_COLOURS[0])
-            w.text(f"left dome  {m['dome_left_dz_mm']:+6.1f} mm", color=CHART_COLOURS[1])
-            if "lung_volume_mL" not in m:  # measured without the lung model
-                w.text(f"pressure {self.sim.equivalent_pressure_cmH2O * m['drive']:.1f} of "
-                       f"{self.sim.equivalent_pressure_cmH2O:.1f} cmH2O")
-            else:
-                w.text(f"{self.sim.params.ventilation.mode}: V {m['lung_volume_mL']:.0f} mL, "
-                       f"Paw {m['airway_pressure_cmH2O']:.1f}, Pmus "
-                       f"{m['muscle_pressure_cmH2O']:.1f} cmH2O")
-            sweep = self.sim.through_thickness_sweep
-            w.text(f"backend {self.sim.backend}, {self.sim.schedule} schedule"
-                   + (f" ({sweep} wall sweep)" if sweep else ""))
-            w.text(f"  {self.sim.model.n_vertices} vertices")
-            w.text(f"chart: domes, {self.chart.scale_text()}")
-            looks, lies = orientation_lines(*self.camera.basis())  # as a saved frame says
-            w.text(f"view {looks}")
-            w.text(f"  {lies}")
-            for mode in COLOUR_MODES:
-                if w.button(f"by {mode}"):
-                    self.colour_mode = mode
-            self.renderer.show_edges = w.checkbox("show springs", self.renderer.show_edges)
-            if self.renderer.has_context_meshes:
-                self.renderer.show_context = w.checkbox("show bones and lungs",
-                                                        self.renderer.show_context)
+            for text, colour in self.shown_readouts:
+                w.text(text, color=colour)
         self.panel_legend(gui)
+        self.panel_ventilator(gui)
+
+    def panel_ventilator(self, gui) -> None:
+        """With the lung model, the ventilator charts' scales in words, each in its
+        trace's colour: the charts have no axes."""
+        from ..render import legible_on_panel
+
+        if not self.lung_model_runs:
+            return
+        window_s = self.ventilator_charts[0].window_s
+        with gui.sub_window(f"Ventilator, last {window_s:.0f} s###Ventilator",
+                            *VENTILATOR_PANEL) as w:
+            for trace, chart, colour in zip(VENTILATOR_TRACES, self.ventilator_charts,
+                                            VENTILATOR_COLOURS):
+                w.text(f"{trace.label}: {chart.range_text()}", color=legible_on_panel(colour))
+
+    @property
+    def edited(self) -> bool:
+        """Whether the panel's parameters differ from the preset they are named after:
+        the shipped one of that name (as a run's report compares, ``changed_from_preset``),
+        else the one loaded. A preset saved from the GUI keeps its preset's name: loaded
+        again, its edits were no edits, and its readout said the shipped preset's name
+        alone over other values."""
+        return self.params != (shipped_preset(self.params.name) or self.loaded)
+
+    def readout_lines(self) -> list[tuple[str, tuple | None]]:
+        """The Readouts' lines, as (text, colour; None for the default): the divergence
+        and the message first, so that a refusal's fix is seen however many lines it
+        takes, then the state (:meth:`state_lines`), each within the panel's
+        MESSAGE_CHARS: a longer one goes on in lines of its own, indented, rather than
+        being cut at the panel's edge."""
+        lines = [(line, ERROR_COLOUR) for line in textwrap.wrap(self.divergence, MESSAGE_CHARS)]
+        lines += [(line, ERROR_COLOUR if self.message_is_error else NOTE_COLOUR)
+                  for line in textwrap.wrap(self.message, MESSAGE_CHARS)]
+        for text, colour in self.state_lines():
+            lines += [(line, colour)
+                      for line in textwrap.wrap(text, MESSAGE_CHARS, subsequent_indent="    ")]
+        return lines
+
+    def state_lines(self) -> list[tuple[str, tuple | None]]:
+        """The Readouts' lines of the state measured last, as (text, colour), unwrapped."""
+        from ..render import orientation_lines
+
+        m, sim = self.metrics, self.sim
+        said = [(f"{self._fps:6.1f} frames/s   " + (f"{self._sps:7.0f} physics steps/s"
+                                                   if self.running else "   paused"), None),
+                (f"preset {self.params.name}"
+                 + (", edited" if self.edited else ""), None),
+                (f"t = {m['time_s']:.2f} s   phase {m['phase']:.2f}   drive {m['drive']:.2f}",
+                 None),
+                (f"right dome {m['dome_right_dz_mm']:+6.1f} mm", CHART_COLOURS[0]),
+                (f"left dome  {m['dome_left_dz_mm']:+6.1f} mm", CHART_COLOURS[1])]
+        if "lung_volume_mL" not in m:  # measured without the lung model
+            said.append((f"pressure {sim.equivalent_pressure_cmH2O * m['drive']:.1f} of "
+                         f"{sim.equivalent_pressure_cmH2O:.1f} cmH2O", None))
+        else:
+            said += [(f"{sim.params.ventilation.mode}: V {m['lung_volume_mL']:.0f} mL", None),
+                     (f"  Paw {m['airway_pressure_cmH2O']:.1f}, Pmus "
+                      f"{m['muscle_pressure_cmH2O']:.1f} cmH2O", None)]
+        sweep = sim.through_thickness_sweep
+        looks, lies = orientation_lines(*self.camera.basis())  # as a saved frame says
+        said += [(f"backend {sim.backend}, {sim.schedule} schedule"
+                  + (f" ({sweep} wall sweep)" if sweep else ""), None),
+                 (f"  {sim.model.n_vertices} vertices", None),
+                 (f"chart: domes, {self.chart.scale_text()}", None),
+                 (f"view {looks}", None), (f"  {lies}", None)]
+        return said
 
     def panel_legend(self, gui) -> None:
+        """The colours' legend, then what the 3-D view draws: the colour mode, the
+        springs, the bones and lungs (here, not under the Readouts, where a message of a
+        line or two pushed them out of sight)."""
         from ..render import legend_for_regions, legible_on_panel, scale_legend
 
         with gui.sub_window("Legend", *LEGEND_PANEL) as w:
             w.text(f"colour by {self.colour_mode}")
-            if self.colour_mode == "region":  # the labels drawn, painted ones included
-                for name, colour in legend_for_regions(self.paint.region):
+            if self.colour_mode == "region":  # the labels drawn, painted ones included;
+                # a side's ribs in a line, light to dark, so that the widgets fit below
+                for name, colour in legend_for_regions(self.paint.region, join_ribs=True):
                     w.text(f"# {name}", color=legible_on_panel(colour))
             else:
                 _, (lo, hi), unit = COLOUR_SCALES[self.colour_mode]
@@ -606,6 +742,13 @@ class App:
                 top = self.colour_top[self.colour_mode]
                 for label, colour in scale_legend(top, unit):
                     w.text(f"# {label}", color=legible_on_panel(colour))
+            for mode in COLOUR_MODES:
+                if w.button(f"by {mode}"):
+                    self.colour_mode = mode
+            self.renderer.show_edges = w.checkbox("show springs", self.renderer.show_edges)
+            if self.renderer.has_context_meshes:
+                self.renderer.show_context = w.checkbox("show bones and lungs",
+                                                        self.renderer.show_context)
 
     # ---------------------------------------------------------------- output
     def screenshot(self, path: str | os.PathLike) -> Path | None:
@@ -641,7 +784,7 @@ class App:
             if s.colour_top is not None:
                 self.colour_top[self.colour_mode] = s.colour_top
             if s.pause is not None:
-                self.running = not s.pause
+                self.set_running(not s.pause)
             if s.paint:
                 self.paint_region = R.REGION_IDS[s.paint["region"]]
                 self.brush_mm = float(s.paint.get("radius_mm", self.brush_mm))
@@ -722,15 +865,20 @@ class App:
                  "schedule": self.sim.schedule,
                  "through_thickness_sweep": self.sim.through_thickness_sweep,
                  "panel_params": to_dict(self.params),
+                 "divergence": self.divergence, "message": self.message,
                  "colour_mode": self.colour_mode, "colour_top": dict(self.colour_top),
                  "camera": {"yaw": float(self.camera.yaw), "pitch": float(self.camera.pitch),
                             "distance": float(self.camera.distance)},
                  "view": list(orientation_lines(*self.camera.basis())),  # as the Readouts
                  "metrics": {k: float(v) for k, v in self.metrics.items()},
                  "readouts": shown,  # what the Readouts panel showed last
+                 "readout_lines": [text for text, _ in self.shown_readouts],
                  "region_counts": {R.REGION_NAMES[i]: int(c) for i, c in enumerate(
                      np.bincount(self.sim.regions, minlength=R.N_REGIONS))},
                  "chart_min_right_mm": float(min((y[0] for y in self.chart.y), default=0.0)),
+                 "ventilator_chart": {"shown": self.ventilator_shown, "traces": {
+                     trace.key: chart.state() for trace, chart in zip(
+                         VENTILATOR_TRACES, self.ventilator_charts)}},
                  "fps": self._fps, "physics_steps_per_s": self._sps, "timing": self.timing}
         with atomic_write(path, "w") as fh:
             fh.write(yaml.safe_dump(state, sort_keys=False))
