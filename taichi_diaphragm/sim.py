@@ -453,11 +453,17 @@ class Simulation:
         return state
 
     def _save_good(self) -> None:
+        """This state as the last good one: the solver's, the clock's, the lung model's
+        and the control that led to it."""
         self._good = [self._export_state(), self._state_dt, self.step_count, self.time,
-                      self.phase]
+                      self.phase, copy.copy(self.lung.state), self.control]
 
     def _restore_good(self) -> None:
-        state, self._state_dt, self.step_count, self.time, self.phase = self._good
+        """Back to the last good state (:meth:`_save_good`), the lung model's included,
+        so that its volume, flow and pressures are those of the restored step."""
+        state, self._state_dt, self.step_count, self.time, self.phase, lung, \
+            self.control = self._good
+        self.lung.state = copy.copy(lung)
         self.solver.load_state(*state)
 
     def set_regions(self, region: np.ndarray) -> None:

@@ -139,3 +139,23 @@ def test_a_restart_of_taichi_makes_an_earlier_simulation_say_so(mesh, params):
 def test_exported_names_import():
     for name in td.__all__:
         assert getattr(td, name) is not None, name
+
+
+def test_a_rollback_takes_the_lung_model_back_with_the_wall(mesh):
+    """After a divergence the state goes back to the last good check; the lung model's
+    volume, flow and pressures went with it only in part: they stayed those of the
+    diverged step, which the GUI's readouts and ventilator charts then showed."""
+    from taichi_diaphragm import SimulationDiverged
+
+    p = load_preset("spontaneous")
+    ref, sim = Simulation(mesh, p, arch="cpu"), Simulation(mesh, p, arch="cpu")
+    ref.step(100)
+    sim.step(100)
+    strict = copy.deepcopy(p)
+    strict.solver.max_strain = 0.05      # the next check fails: the wall strains ~0.3
+    sim.set_params(strict)
+    with pytest.raises(SimulationDiverged, match="rolled back to step 100"):
+        sim.step(10)
+    assert sim.lung.state == ref.lung.state
+    assert sim.metrics() == ref.metrics()
+    np.testing.assert_array_equal(sim.positions(), ref.positions())
