@@ -118,7 +118,8 @@ class Simulation:
         self._check_pressures(params)
         self._check_schedule(params)
         self.warn = warn
-        self.stability = check_time_step(self.model, params, warn=warn)
+        self._warned: set[str] = set()
+        self.stability = self._check_time_step(params)
         self.params = copy.deepcopy(params)
         self._applied = copy.deepcopy(params)  # to tell a change of params in place
         self._state_dt = self.params.solver.dt  # the dt of the velocity x - x_prev
@@ -145,7 +146,7 @@ class Simulation:
         check_params(params)
         self._check_pressures(params)
         self._check_schedule(params)
-        check_time_step(self.model, params, warn=self.warn)
+        self._check_time_step(params)
         params = copy.deepcopy(params)
         if params.breathing.instant_change:
             self._apply(params)
@@ -174,6 +175,20 @@ class Simulation:
                 "Give every Simulation of a process the same arch and precision, or run "
                 "the others in processes of their own")
         return self._solver
+
+    def _check_time_step(self, params: Params, model: Model | None = None):
+        """:func:`~taichi_diaphragm.stability.check_time_step` of ``params`` on ``model``
+        (this one's by default): its refusal raised, and each warning given to
+        :attr:`warn` unless the check before gave the same one, so that the GUI's every
+        slider change does not print the same dt warning again."""
+        said: list[str] = []
+        report = check_time_step(self.model if model is None else model, params,
+                                 warn=said.append)
+        for text in said:
+            if text not in self._warned:
+                self.warn(text)
+        self._warned = set(said)
+        return report
 
     def _check_params_unchanged(self) -> None:
         """ValueError when :attr:`params` was changed in place since it was applied:
@@ -493,7 +508,7 @@ class Simulation:
         the same fields (the edges are the mesh's, so their sizes do not change); an
         unstable dt is refused before anything changes."""
         model = build_model(mesh, self.params.solver.pressures)
-        self.stability = check_time_step(model, self.params, warn=self.warn)
+        self.stability = self._check_time_step(self.params, model)
         self.mesh, self.model = mesh, model
         self.solver.upload(model)
         if self._through is not None and self._through.fits(model):

@@ -207,11 +207,11 @@ def check_time_step(model: Model, params: Params, warn=print) -> StabilityReport
         bound = 0.9 * min(rep.dt_spring, rep.dt_network)
         scale = (bound / rep.dt) ** 2
         moduli = ", ".join(f"tissues.{f.name}.modulus <= "
-                           f"{scale * getattr(params.tissues, f.name).modulus:.3g}"
+                           f"{scale * getattr(params.tissues, f.name).modulus:.3g} kPa"
                            for f in dataclasses.fields(params.tissues))
         raise UnstableTimeStep(
             f"unstable time step: {rep.describe()}. Fix: set solver.dt <= {bound:.3g} s, "
-            f"or lower the spring moduli {1 / scale:.3g} times: {moduli} kPa")
+            f"or lower the spring moduli {1 / scale:.3g} times: {moduli}")
     if rep.dt > rep.dt_network:
         warn(f"warning: dt may be unstable for the assembled springs: {rep.describe()}; "
              f"consider solver.dt <= {0.9 * rep.dt_network:.3g} s")

@@ -180,6 +180,30 @@ def test_dt_below_bound_accepted():
     assert not any("may be unstable" in w for w in warnings), warnings
 
 
+def test_a_dt_warning_is_given_again_only_once_it_had_gone():
+    """Every change of parameters checks dt again; the GUI printed the same network
+    warning at each slider move. It is given when it first holds, not while it stays,
+    and again once a change had made it go."""
+    m, k = 1e-3, 1.0
+    model = model_from_springs([[0, 0, 0], [10, 0, 0], [20, 0, 0]], [[0, 1], [1, 2]],
+                               [m, m, m], [True, False, False])
+    risky = 0.95 * 2.0 * np.sqrt(m / (2 * k))   # above the network bound only
+    p = bare_params(risky)
+    warnings: list = []
+    sim = Simulation(model, p, arch="cpu", warn=warnings.append)
+    assert len(warnings) == 1 and "may be unstable" in warnings[0], warnings
+    p.breathing.breath_force = 1.0
+    sim.set_params(p)
+    sim.set_params(p)
+    assert len(warnings) == 1, warnings
+    p.solver.dt = 0.5 * risky
+    sim.set_params(p)
+    assert len(warnings) == 1, warnings
+    p.solver.dt = risky
+    sim.set_params(p)
+    assert len(warnings) == 2 and warnings[1] == warnings[0], warnings
+
+
 def test_network_bound_warns_for_a_chain():
     """Two springs in series (fixed - m - m): omega_max^2 = (3 + sqrt 5)/2 k/m exceeds
     that of either spring alone (2 k/m for the free pair, reduced mass m/2), so a dt
@@ -206,7 +230,7 @@ def test_the_fix_of_a_refused_dt_meets_the_network_bound_too():
     with pytest.raises(UnstableTimeStep) as exc:
         Simulation(model, p, arch="cpu", warn=lambda msg: None)
     fix = re.search(r"set solver.dt <= ([\d.e-]+) s, or lower the spring moduli [\d.]+ "
-                    r"times: tissues.muscle.modulus <= ([\d.e-]+), tissues.tendon.modulus "
+                    r"times: tissues.muscle.modulus <= ([\d.e-]+) kPa, tissues.tendon.modulus "
                     r"<= ([\d.e-]+) kPa", str(exc.value))
     assert fix, str(exc.value)
     for change in ({"dt": float(fix[1])},
