@@ -166,6 +166,11 @@ def ventilation_figures(ventilation, lung_volume_ml, displaced_ml, airway_cmh2o,
     if ventilation.mode in VENTILATOR_MODES or ventilation.mode == "cpap":
         out["peep_cmH2O"] = ventilation.peep
     out["notes"] = []
+    if ventilation.mode == "pressure_support" and ventilation.muscle_pressure <= 0.0:
+        out["notes"].append(
+            "pressure support is triggered by the patient's effort, and with "
+            "ventilation.muscle_pressure 0 there is none: no breath was given (apnoea). "
+            "For a passive patient use volume_control or pressure_control")
     if ventilation.mode in VENTILATOR_MODES:
         out["plateau_cmH2O"] = plateau_pressure(ventilation, vt)
         out["driving_pressure_cmH2O"] = out["plateau_cmH2O"] - ventilation.peep

@@ -9,6 +9,7 @@ V above the end-expiratory volume at PEEP, flow Q = dV/dt)::
 - pressure control: P_vent = inspiratory pressure during the inspiratory time, else 0;
 - pressure support: P_vent = support from the start of the patient's effort until the
   inspiratory flow falls to ``cycle_off_fraction`` of its peak (flow cycling), else 0;
+  without an effort (``muscle_pressure`` 0) nothing triggers it: no breath, apnoea;
 - volume control: the flow is imposed during the inspiratory time (square, rising ramp
   or decelerating ramp, delivering V_T = tidal mL/kg x predicted body weight), then
   passive exhalation, Q = (P_mus - V / C) / R.
@@ -107,7 +108,9 @@ class LungModel:
                 p_vent = v.inspiratory_pressure
             elif v.mode == "pressure_support":
                 if new_breath:
-                    s.support_on = True       # triggered by the start of the effort
+                    # triggered by the start of the effort: a patient who makes none
+                    # (P_mus 0) never triggers it, and gets no breath (apnoea)
+                    s.support_on = v.muscle_pressure > 0.0
                 elif s.support_on and s.peak_flow > 0 and (
                         s.flow < v.cycle_off_fraction * s.peak_flow):
                     s.support_on = False      # flow cycling

@@ -74,6 +74,23 @@ def test_pressure_support_cycles_off_on_flow():
     assert np.all(r[first_off:, 3] == 0.0)
 
 
+def test_pressure_support_without_an_effort_gives_no_breath():
+    """Pressure support is triggered by the patient: with no muscle pressure it gave
+    its support at every breath anyway, a controlled breath that no ventilator in
+    that mode gives. A passive patient on it is apnoeic, and the figures say so."""
+    from taichi_diaphragm.breaths import ventilation_figures
+
+    v = VentilationParams(mode="pressure_support", support_pressure=8.0, muscle_pressure=0.0)
+    r = run(v, BreathingParams(period=4.0), breaths=2.0)
+    assert not r[:, 6].any() and np.all(r[:, 1] == 0.0) and np.all(r[:, 3] == 0.0)
+    f = ventilation_figures(v, r[:, 1] * 1e3, r[:, 1], r[:, 3] + v.peep)
+    assert f["tidal_volume_mL"] == 0.0
+    assert any("no breath was given (apnoea)" in n for n in f["notes"]), f["notes"]
+    v.muscle_pressure = 2.0
+    assert not any("apnoea" in n for n in ventilation_figures(
+        v, r[:, 1], r[:, 1], r[:, 3])["notes"])
+
+
 def test_cpap_only_holds_peep():
     v = VentilationParams(mode="cpap", peep=8.0, muscle_pressure=6.0)
     r = run(v, BreathingParams(period=4.0))
