@@ -521,6 +521,22 @@ def test_sigterm_ends_the_session_with_its_dump_written(display, tmp_path):
     assert 0 < dump["frames"] < FRAMES, dump["frames"]
 
 
+def dump_after_click(display, tmp_path, script, ready: str, button: str, *gui_args) -> dict:
+    """Open the GUI with ``script`` (and ``gui_args``), wait for its screenshot
+    ``ready``, click the Run panel's ``button`` and close with Escape: the ``--dump``,
+    once the window closed cleanly."""
+    x = X(display)
+    proc = start_gui(tmp_path, display, *gui_args, "--script", script)
+    try:
+        wid = x.ready_window(proc, tmp_path / ready)
+        click_run_button(x, wid, button)
+        x("key", "Escape")
+    finally:
+        code, _, err = finish(proc, tmp_path)
+    assert code == 0 and "Traceback" not in err, err[-2000:]
+    return yaml.safe_load((tmp_path / "dump.yaml").read_text())
+
+
 def click_run_button(x: "X", wid: str, name: str) -> None:
     """A real click on the Run panel's button ``name``."""
     bx = RUN_PANEL[0] * W + WINDOW_PAD + 24
@@ -617,16 +633,7 @@ def test_load_preset_reloads_the_running_preset_dropping_edits(display, tmp_path
     script = write_script(tmp_path / "edit.yaml", [
         {"frame": 2, "set": {"breathing.breath_force": 45.0}},
         {"frame": 4, "screenshot": "edited.png"}])
-    x = X(display)
-    proc = start_gui(tmp_path, display, "--script", script)
-    try:
-        wid = x.ready_window(proc, tmp_path / "edited.png")
-        click_run_button(x, wid, "load preset")
-        x("key", "Escape")
-    finally:
-        code, _, err = finish(proc, tmp_path)
-    assert code == 0 and "Traceback" not in err, err[-2000:]
-    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    dump = dump_after_click(display, tmp_path, script, "edited.png", "load preset")
     assert dump["params"]["name"] == PRESET, dump["params"]["name"]
     f0 = load_preset(PRESET).breathing.breath_force
     assert dump["params"]["breathing"]["breath_force"] == f0 != 45.0
@@ -980,16 +987,8 @@ def test_reset_while_paused_empties_the_ventilator_chart(display, tmp_path):
     nothing of the run before it (a trace would be of a state no longer there)."""
     script = write_script(tmp_path / "pause.yaml", [
         {"frame": 30, "pause": True}, {"frame": 31, "screenshot": "ready.png"}])
-    x = X(display)
-    proc = start_gui(tmp_path, display, "--preset", LUNG_PRESET, "--script", script)
-    try:
-        wid = x.ready_window(proc, tmp_path / "ready.png")
-        click_run_button(x, wid, "reset")
-        x("key", "Escape")
-    finally:
-        code, _, err = finish(proc, tmp_path)
-    assert code == 0 and "Traceback" not in err, err[-2000:]
-    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    dump = dump_after_click(display, tmp_path, script, "ready.png", "reset",
+                            "--preset", LUNG_PRESET)
     assert dump["metrics"]["step"] == 0, dump["metrics"]["step"]
     chart = dump["ventilator_chart"]
     assert chart["shown"] is True
