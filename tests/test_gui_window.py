@@ -1088,7 +1088,8 @@ def test_every_readout_line_fits_the_panel(display, tmp_path):
 
     script = write_script(tmp_path / "ps.yaml", [
         {"frame": 2, "set": {"ventilation.mode": "pressure_support",
-                             "ventilation.support_pressure": 40.0}},
+                             "ventilation.support_pressure": 40.0,
+                             "ventilation.muscle_pressure": 2.0}},  # an effort triggers it
         {"frame": 100, "quit": True}])  # 0.3 s into the second breath, which the support fills
     code, _, err = finish(start_gui(tmp_path, display, "--preset", LUNG_PRESET,
                                     "--script", script), tmp_path)
