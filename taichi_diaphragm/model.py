@@ -208,7 +208,9 @@ def load_taper(x: np.ndarray, kinematic: np.ndarray, width_mm: float = LOAD_TAPE
 
     if not kinematic.any():
         return np.ones(len(x))
-    d, _ = cKDTree(x[kinematic]).query(x)
+    # only distances under width_mm matter: a bounded query stops there (inf beyond),
+    # 24 s -> under 1 s on a 1M-vertex mesh
+    d, _ = cKDTree(x[kinematic]).query(x, distance_upper_bound=width_mm)
     t = np.clip(d / width_mm, 0.0, 1.0)
     return t * t * (3.0 - 2.0 * t)
 

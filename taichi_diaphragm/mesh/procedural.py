@@ -146,12 +146,23 @@ COUNT_CALIBRATION = 0.93
 
 # ----------------------------------------------------------------------- shape model
 def fourier_basis(theta: np.ndarray, order: int) -> np.ndarray:
-    """(n, 2*order+1): 1, cos(theta), sin(theta), ..., cos(order theta), sin(order theta)."""
+    """(n, 2*order+1): 1, cos(theta), sin(theta), ..., cos(order theta), sin(order theta).
+
+    The harmonics by angle addition from the first, cos((j+1) t) = cos(j t) cos t -
+    sin(j t) sin t and sin((j+1) t) = sin(j t) cos t + cos(j t) sin t: two trigonometric
+    calls instead of 2 x order (a 1M-vertex mesh spent most of its generation in them),
+    within a few ulp of np.cos(j theta) at these orders."""
     theta = np.asarray(theta, dtype=np.float64)
-    cols = [np.ones_like(theta)]
-    for j in range(1, order + 1):
-        cols += [np.cos(j * theta), np.sin(j * theta)]
-    return np.stack(cols, axis=-1)
+    out = np.empty((2 * order + 1,) + theta.shape)  # rows, then one transposed view
+    out[0] = 1.0
+    if order >= 1:
+        c1, s1 = np.cos(theta), np.sin(theta)
+        out[1], out[2] = c1, s1
+        for j in range(2, order + 1):
+            c, s = out[2 * j - 3], out[2 * j - 2]
+            out[2 * j - 1] = c * c1 - s * s1
+            out[2 * j] = s * c1 + c * s1
+    return np.moveaxis(out, 0, -1)
 
 
 def logr_basis(theta: np.ndarray, s: np.ndarray, J: int = LOGR_J, K: int = LOGR_K) -> np.ndarray:
