@@ -52,12 +52,15 @@ SIZES = [2000, 3500, 7000, 15000, 60000, 250000, 1000000]
 QUICK_SIZES = [2000, 7000]
 ARCHES = ["cpu", "cuda", "vulkan", "opengl", "metal"]
 SECTION = "## Physics steps (`scripts/bench.py`)"
+SECTION_GPU = "## Physics steps on a GPU (`scripts/device_bench.sh`)"
 SECTION_THREADS = "## CPU threads by mesh size (`scripts/bench.py --threads`)"
 NS_FORMULA = "ns per edge-iteration = time per step / (edges x (Jacobi sweeps + 1))"
 #: targets of the performance issue (2 cores, 7 relaxations, f32)
 TARGET_STEPS_7K = 2000.0
 TARGET_STEPS_1M = 10.0
 TARGET_BYTES_PER_VERTEX = 200.0
+#: ... and on a GPU (7 relaxations, f32)
+TARGET_STEPS_GPU_1M = 1000.0
 #: schedules within this fraction of the fastest are a tie with it (the noise here)
 TIE = 0.05
 
@@ -95,8 +98,18 @@ def machine() -> dict:
         pass
     return {"cpu": cpu, "logical_cpus": os.cpu_count(), "mem_gib": mem, "git": git,
             "os": f"{platform.system()} {platform.release()}", "python": platform.python_version(),
-            "numpy": np.__version__, "taichi": tver,
+            "numpy": np.__version__, "taichi": tver, "gpus": machine_gpus(),
             "date": datetime.date.today().isoformat()}
+
+
+def machine_gpus() -> list[str]:
+    """The NVIDIA GPUs that ``nvidia-smi`` lists ("name, memory, driver"), or none."""
+    try:
+        r = subprocess.run(["nvidia-smi", "--query-gpu=name,memory.total,driver_version",
+                            "--format=csv,noheader"], capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired):
+        return []
+    return [ln.strip() for ln in r.stdout.splitlines() if ln.strip()] if r.returncode == 0 else []
 
 
 def rss_mib() -> dict:
@@ -569,7 +582,43 @@ def probe_main(arch: str) -> int:
     k()
     ok = abs(float(x.to_numpy().sum()) - 14.0) < 1e-6
     print("PROBE", got, ok, flush=True)
+    if ok and arch != "cpu":
+        ti.set_logging_level(ti.ERROR)
+        for mib in (512, 128, 32):  # some Vulkan drivers refuse the larger buffers
+            try:
+                print("BANDWIDTH", device_bandwidth_gbs(ti, mib), mib, flush=True)
+                break
+            except RuntimeError:
+                pass
     return 0
+
+
+def device_bandwidth_gbs(ti, mib: int, trials: int = 7) -> float:
+    """Copy bandwidth (GB/s, 1e9 B/s) of the started backend's own memory: a kernel copying
+    one f32 field of ``mib`` MiB into another, best of ``trials`` ended by ``ti.sync()``;
+    2 x the field's bytes counted (read + write). On a GPU it is the floor's bandwidth,
+    which the host's (:func:`measure_bandwidth`) is not."""
+    n = mib * 2 ** 20 // 4
+    a, b = ti.ndarray(ti.f32, shape=n), ti.ndarray(ti.f32, shape=n)  # buffers of their own
+
+    def copy(a, b):
+        for i in range(a.shape[0]):
+            a[i] = b[i]
+
+    # annotations as objects: this module's are strings (from __future__ import annotations)
+    arr = ti.types.ndarray(dtype=ti.f32, ndim=1)
+    copy.__annotations__ = {"a": arr, "b": arr}
+    copy = ti.kernel(copy)
+
+    copy(a, b)  # compile, first touch
+    ti.sync()
+    best = math.inf
+    for _ in range(trials):
+        t0 = time.perf_counter()
+        copy(a, b)
+        ti.sync()
+        best = min(best, time.perf_counter() - t0)
+    return round(2 * n * 4 / best / 1e9, 1)
 
 
 def probe_backend(arch: str, timeout: float = 120) -> dict:
@@ -588,15 +637,20 @@ def probe_backend(arch: str, timeout: float = 120) -> dict:
         err = [ln for ln in lines if re.search(r"Error|error", ln)] or lines[-1:] or ["no output"]
         return {"arch": arch, "available": False, "why": f"failed: {err[-1].strip()[:200]}"}
     got, ok = m.group(1), m.group(2) == "True"
+    bw = re.search(r"BANDWIDTH ([0-9.]+) ([0-9]+)", out)
     want = {"cpu": "x64"}.get(arch, arch)
     if got != want and not (arch == "cpu" and got in ("x64", "arm64")):
         return {"arch": arch, "available": False, "why": f"not available (Taichi fell back to {got})"}
     info = {"arch": arch, "available": ok, "taichi_arch": got}
     if not ok:
         info["why"] = "kernel gave a wrong result"
+    if bw:
+        info["bandwidth_gbs"], info["bandwidth_field_mib"] = float(bw.group(1)), int(bw.group(2))
     dev = re.search(r'Vulkan Device "([^"]+)"', out) or re.search(r"Found Vulkan Device 0 \(([^)]*\))", out)
     if dev:
         info["device"] = dev.group(1)
+    elif arch == "cuda" and machine_gpus():
+        info["device"] = machine_gpus()[0]
     software = False
     if arch == "cpu":
         info["device"] = machine()["cpu"]
@@ -604,8 +658,26 @@ def probe_backend(arch: str, timeout: float = 120) -> dict:
         software = True
     info["software"] = software or arch == "cpu"
     info["label"] = (arch if arch == "cpu" else
-                     f"{arch} (software: {info.get('device', 'CPU rasteriser')})" if software else arch)
+                     f"{arch} (software: {info.get('device', 'CPU rasteriser')})" if software
+                     else f"{arch} ({info['device']})" if info.get("device") else arch)
     return info
+
+
+def is_hardware_gpu(backend: dict) -> bool:
+    """Whether a probed backend started on a GPU, not the CPU or a CPU rasteriser."""
+    return backend["available"] and not backend.get("software", True)
+
+
+def run_worker_in_time(spec: dict, tmp: Path, args, t0: float) -> dict:
+    """:func:`run_worker`, or an error row once ``--deadline-s`` has passed since ``t0``
+    (the time box ends no worker: each has ``--worker-timeout``), so that a run on a
+    lent machine always writes its JSON."""
+    if args.deadline_s and time.perf_counter() - t0 > args.deadline_s:
+        return {"arch": spec["arch"], "precision": spec["precision"], "size": spec["size"],
+                "threads": spec.get("threads"),
+                "error": f"skipped: the run's time box (--deadline-s {args.deadline_s:g}) "
+                         "was spent"}
+    return run_worker(spec, tmp, args.worker_timeout)
 
 
 def run_worker(spec: dict, tmp: Path, timeout: float) -> dict:
@@ -692,7 +764,8 @@ def markdown(R: dict) -> str:
              "accumulators as points of four lanes; the serial and split figures with "
              "2-byte edge ends (meshes under 65,536 vertices; 4 above); neighbour "
              "accesses counted as cache hits. A step whose working set fits in the caches "
-             "is bounded by the cache figure, not the DRAM one.")
+             "is bounded by the cache figure, not the DRAM one."
+             + device_bandwidth_note(R["backends"]))
     L.append("- schedule (`solver.schedule`): serial runs each pass as loops over the edges "
              "on one thread, each edge once, and a block of up to 10 steps in one launch "
              "(`scripts/bench_block.py`); split runs each half of every loop on a "
@@ -755,9 +828,13 @@ def markdown(R: dict) -> str:
                      + f" | {a['fastest']} | {a['auto']}{ok} |")
     # targets
     L.append("")
-    L.append("Targets of the performance issue (these 2 cores, 7 relaxations, f32, CPU backend):")
+    L.append("Targets of the performance issue (7 relaxations, f32; the CPU ones on these "
+             "2 cores, the CPU backend):")
     L.append("")
     for t in R["targets"]:
+        if t["met"] is None:
+            L.append(f"- {t['what']}: **not measured** ({t['measured']}).")
+            continue
         L.append(f"- {t['what']}: measured {t['measured']}; **{'met' if t['met'] else 'not met'}**"
                  + (f" ({t['note']})" if t.get("note") else "") + ".")
     # sweep
@@ -835,6 +912,33 @@ def markdown(R: dict) -> str:
     return "\n".join(L)
 
 
+def device_bandwidth_note(backends: list[dict]) -> str:
+    """How the floor of the other backends' rows comes about, with their bandwidths."""
+    bws = [f"{b['label']} {b['bandwidth_gbs']:g} GB/s ({b['bandwidth_field_mib']} MiB)"
+           for b in backends if b["available"] and b.get("bandwidth_gbs")]
+    if not bws:
+        return ""
+    return (" The rows of the other backends take that backend's own memory instead, a "
+            "kernel copying an f32 field into another (read and write counted, best of 7; "
+            "the field's size in brackets): " + ", ".join(bws) + "; they have no cache figure.")
+
+
+def docs_section(R: dict) -> str:
+    """The docs section a run's table belongs in: the GPU one if the machine has a GPU
+    (``nvidia-smi`` lists one) or a GPU backend started, so that a GPU machine's run, even
+    one whose GPU backends all failed, leaves the 2-core CPU table alone."""
+    gpu = R["machine"].get("gpus") or any(is_hardware_gpu(b) for b in R["backends"])
+    return SECTION_GPU if gpu else SECTION
+
+
+def docs_command(R: dict) -> str:
+    """The command(s) that give a run's docs section."""
+    if docs_section(R) == SECTION_GPU:
+        return ("bash scripts/device_bench.sh   # on the GPU machine; then, here:\n"
+                "python scripts/bench.py --from-json FILES_AT/bench_gpu.json --update-docs")
+    return f"python scripts/bench.py {R['argv']}"
+
+
 def update_docs(text: str, path: Path, section: str = SECTION,
                 command: str = "python scripts/bench.py --update-docs") -> None:
     doc = path.read_text()
@@ -881,8 +985,9 @@ def provenance(mach: dict, script: str, argv: str) -> str:
     git = mach.get("git", {})
     dirty = (f" with uncommitted changes to {', '.join(git['modified'])}"
              if git.get("modified") else "")
+    gpus = "".join(f", GPU {g}" for g in mach.get("gpus", []))
     return (f"Machine: {mach['cpu']}, {mach['logical_cpus']} logical CPUs, {mach['mem_gib']} "
-            f"GiB, {mach['os']}; Taichi {mach['taichi']}, NumPy {mach['numpy']}, Python "
+            f"GiB{gpus}, {mach['os']}; Taichi {mach['taichi']}, NumPy {mach['numpy']}, Python "
             f"{mach['python']}. Measured {mach['date']} by `python {script}"
             f"{' ' + argv if argv else ''}`, on commit {git.get('head', '?')}{dirty}.")
 
@@ -1034,6 +1139,9 @@ def main() -> int:
                     help="alternating rounds of the schedules against each other, one process "
                     "per size and precision (0: compare the per-row runs)")
     ap.add_argument("--worker-timeout", type=float, default=240, help="time box per process (s)")
+    ap.add_argument("--deadline-s", type=float, default=0,
+                    help="start no more measurements after this many seconds, so that the "
+                    "JSON is written within a time box (0: none)")
     ap.add_argument("--threads", nargs="+", type=int, metavar="N",
                     help="compare CPU thread counts (ti.init cpu_max_num_threads) by mesh size "
                     "instead; only the cpu backend and the first precision; no bandwidth, "
@@ -1064,10 +1172,11 @@ def main() -> int:
     if args.threads:
         return main_threads(args, sizes, log)
     if args.from_json:
-        md = markdown(json.loads(args.from_json.read_text()))
+        R = json.loads(args.from_json.read_text())
+        md = markdown(R)
         print(md)
         if args.update_docs:
-            update_docs(md, args.docs)
+            update_docs(md, args.docs, docs_section(R), docs_command(R))
             log(f"updated {args.docs}")
         return 0
 
@@ -1109,7 +1218,7 @@ def main() -> int:
                         spec["sweep"] = args.sweep
                     if arch == "cpu" and prec == "f32" and n in profile_sizes:
                         spec["profile"] = True
-                    r = run_worker(spec, tmp, args.worker_timeout)
+                    r = run_worker_in_time(spec, tmp, args, T0)
                     r["schedule"] = sched
                     if "error" not in r:
                         sw = r["relaxations"]["sweeps"]
@@ -1122,8 +1231,14 @@ def main() -> int:
                                              sched)["bytes_per_step"]
                         r["bytes_per_step_estimate"] = bps
                         r["working_set_bytes"] = sum(r["field_bytes"].values())
-                        r["floor_dram_steps_per_s"] = R["bandwidth"]["dram_gbs"] * 1e9 / bps
-                        r["floor_cache_steps_per_s"] = R["bandwidth"]["cache_gbs"] * 1e9 / bps
+                        dev_bw = next((b.get("bandwidth_gbs") for b in R["backends"]
+                                       if b["arch"] == arch and arch != "cpu"), None)
+                        if dev_bw:  # the backend's own memory, not the host's
+                            r["floor_dram_steps_per_s"] = dev_bw * 1e9 / bps
+                            r["floor_cache_steps_per_s"] = None
+                        else:
+                            r["floor_dram_steps_per_s"] = R["bandwidth"]["dram_gbs"] * 1e9 / bps
+                            r["floor_cache_steps_per_s"] = R["bandwidth"]["cache_gbs"] * 1e9 / bps
                         if "positions_out" in spec:
                             positions[f"{arch} {prec} {sched}"] = np.load(spec["positions_out"])
                         if "sweep" in r:
@@ -1148,7 +1263,7 @@ def main() -> int:
                 for prec in args.precisions:
                     spec = dict(base, arch="cpu", precision=prec, duel=cpu_schedules,
                                 duel_rounds=args.duel_rounds, duel_block_s=args.block_s / 2)
-                    r = run_worker(spec, tmp, args.worker_timeout)
+                    r = run_worker_in_time(spec, tmp, args, T0)
                     duels.append(r)
                     if "error" in r:
                         log(f"  {m['vertices']:>8,}    cpu {prec}    duel: {r['error']}")
@@ -1161,7 +1276,7 @@ def main() -> int:
                 if n == args.check_size and args.check_steps:
                     spec["check_steps"] = args.check_steps
                     spec["positions_out"] = str(tmp / "pos_numpy.npy")
-                r = run_worker(spec, tmp, args.worker_timeout)
+                r = run_worker_in_time(spec, tmp, args, T0)
                 numpy_runs[str(n)] = r
                 if "error" not in r:
                     if "positions_out" in spec:
@@ -1175,7 +1290,8 @@ def main() -> int:
 
         # agreement of positions
         R["agreement"] = None
-        ref_key = next((k for k in positions if k.startswith("cpu f64")), next(iter(positions), None))
+        ref_key = next((k for pre in ("cpu f64", "numpy f64") for k in positions
+                        if k.startswith(pre)), next(iter(positions), None))
         if ref_key:
             ref = positions[ref_key]
             mc = R["meshes"][str(args.check_size)]
@@ -1241,6 +1357,21 @@ def main() -> int:
                    "measured": ", ".join(f"{b:.0f} B at {m['vertices']:,}{'' if m['linked'] else ' (unlinked)'}"
                                          for m, b in bpv) + " (solver and through-thickness fields, "
                                "f32, the schedule auto picks)"})
+    gpus = [b for b in R["backends"] if is_hardware_gpu(b)]
+    g1 = [(1 / r["timing"]["median"], r, R["meshes"][str(r["size"])]) for r in runs
+          if any(b["arch"] == r["arch"] for b in gpus) and r["precision"] == "f32"
+          and "timing" in r and R["meshes"][str(r["size"])]["vertices"] >= 700_000]
+    what = f"{TARGET_STEPS_GPU_1M:,.0f} steps/s at 1M vertices on a GPU"
+    if g1:
+        s, r, m = max(g1, key=lambda t: t[0])
+        lab = next(b["label"] for b in gpus if b["arch"] == r["arch"])
+        tg.append({"what": what, "met": s >= TARGET_STEPS_GPU_1M,
+                   "measured": f"{fmt(s)} steps/s at {m['vertices']:,} vertices on {lab}"})
+    else:
+        why = ("no GPU backend started here: " + "; ".join(
+            f"{b['arch']} {b['why']}" for b in R["backends"] if not b["available"])
+            if not gpus else "no f32 run at 1M vertices on the GPU")
+        tg.append({"what": what, "met": None, "measured": why})
     R["targets"] = tg
     R["total_s"] = round(time.perf_counter() - T0, 1)
 
@@ -1249,7 +1380,7 @@ def main() -> int:
     md = markdown(R)
     print(md)
     if args.update_docs:
-        update_docs(md, args.docs)
+        update_docs(md, args.docs, docs_section(R), docs_command(R))
         log(f"updated {args.docs}")
     log(f"wrote {args.json} in {R['total_s']} s")
     return 0
