@@ -1368,9 +1368,13 @@ def main() -> int:
         tg.append({"what": what, "met": s >= TARGET_STEPS_GPU_1M,
                    "measured": f"{fmt(s)} steps/s at {m['vertices']:,} vertices on {lab}"})
     else:
-        why = ("no GPU backend started here: " + "; ".join(
-            f"{b['arch']} {b['why']}" for b in R["backends"] if not b["available"])
-            if not gpus else "no f32 run at 1M vertices on the GPU")
+        tried = [b for b in R["backends"] if b["arch"] != "cpu"]
+        why = ("no f32 run at 1M vertices on the GPU" if gpus else
+               "no GPU backend was tried (--arch)" if not tried else
+               "no GPU backend started here: " + "; ".join(
+                   f"{b['arch']} {b['why']}" if not b["available"] else
+                   f"{b['arch']} ran on a CPU rasteriser ({b.get('device', '?')})"
+                   for b in tried))
         tg.append({"what": what, "met": None, "measured": why})
     R["targets"] = tg
     R["total_s"] = round(time.perf_counter() - T0, 1)
