@@ -117,11 +117,14 @@ def init_backend(arch: str = "auto", precision: str = "f32", quiet: bool = False
         try:
             _start(ti, arch=want, default_fp=fp, **(cpu_kw if arch == "cpu" else {}))
         except Exception as exc:  # noqa: BLE001
+            _lost_backend()
             raise BackendError(f"backend {arch!r} failed to start ({exc}); "
-                               "use --arch cpu or --arch auto") from None
+                               f"use --arch cpu or --arch auto {_IN_PYTHON}") from None
         if ti.lang.impl.current_cfg().arch != want:
+            _lost_backend()
             raise BackendError(f"backend {arch!r} is not available on this machine "
-                               "(Taichi fell back to the CPU); use --arch cpu or --arch auto")
+                               "(Taichi fell back to the CPU); use --arch cpu or --arch "
+                               f"auto {_IN_PYTHON}")
         chosen = want
     _starts += 1
     name = str(chosen).split(".")[-1]
@@ -132,6 +135,20 @@ def init_backend(arch: str = "auto", precision: str = "f32", quiet: bool = False
         version = ".".join(str(v) for v in ti.__version__)
         print(f"taichi-diaphragm: backend {name} ({precision}), Taichi {version}", flush=True)
     return name
+
+
+#: how the CLI's advice reads for a Python caller
+_IN_PYTHON = "(arch='cpu' or 'auto' in Python)"
+
+
+def _lost_backend() -> None:
+    """After a start that failed or fell back: ``ti.init`` ran, so the fields of the
+    backend before it are gone; count it as a start, so that the simulations made
+    before it refuse to run (:func:`starts`), and forget the backend, so that the next
+    :func:`init_backend` starts one instead of trusting the old one's precision."""
+    global _current, _starts
+    _starts += 1
+    _current = None
 
 
 def starts() -> int:

@@ -136,6 +136,27 @@ def test_a_restart_of_taichi_makes_an_earlier_simulation_say_so(mesh, params):
         first.positions()
 
 
+def test_a_backend_that_fell_back_counts_as_a_restart(mesh, params):
+    """Asking for CUDA where there is none runs ti.init (Taichi falls back to the CPU)
+    before the refusal: the Simulations made before it must say so, not fail deep in
+    Taichi, and the next one must run at the precision it was asked for."""
+    first = Simulation(mesh, params, arch="cpu", precision="f32")
+    try:
+        Simulation(mesh, params, arch="cuda", precision="f64")
+    except BackendError as exc:
+        assert "not available" in str(exc) or "failed to start" in str(exc)
+    else:
+        pytest.skip("CUDA starts on this machine")
+    with pytest.raises(BackendError, match="Taichi was restarted after it was made"):
+        first.step(1)
+    import taichi as ti
+
+    second = Simulation(mesh, params, arch="cpu", precision="f32")
+    assert second.solver.x.dtype == ti.f32
+    second.step(2)
+    assert np.isfinite(second.positions()).all()
+
+
 def test_exported_names_import():
     for name in td.__all__:
         assert getattr(td, name) is not None, name
