@@ -305,6 +305,30 @@ def test_a_bundle_with_swapped_sheets_is_refused(tmp_path):
     assert load_mesh(bundle, simulate=False).n_vertices == mesh.n_vertices  # mesh show
 
 
+def test_an_upside_down_bundle_is_refused(tmp_path):
+    """A bundle mirrored in z ran to exit 0 with 1.8 / 0.6 mm of 'excursion': only the
+    surfaces were checked for the dome's direction."""
+    mesh = load_mesh(PLY_6K)
+    mesh.vertices = mesh.vertices * np.array([1.0, 1.0, -1.0])
+    save_mesh(mesh, tmp_path / "upside.npz")
+    with pytest.raises(MeshError, match=r"upside.npz: the dome does not bulge towards \+Z"):
+        load_mesh(tmp_path / "upside.npz")
+    assert load_mesh(tmp_path / "upside.npz", simulate=False).n_vertices == mesh.n_vertices
+
+
+def test_inconsistently_wound_faces_are_rewound(tmp_path, bp3d):
+    """Every 7th face flipped: refused with 'trimesh needs None to fix that: pip install
+    None' (trimesh's repair needs networkx). Rewound, it labels as the original."""
+    t = trimesh.load(PLY_6K, process=False)
+    t.faces[::7] = t.faces[::7, ::-1]
+    t.export(tmp_path / "bad_winding.ply")
+    shutil.copy(SIDECAR_6K, tmp_path / "bad_winding_face_is_superior.npy")
+    mesh = load_mesh(tmp_path / "bad_winding.ply")
+    assert mesh.n_vertices == bp3d.n_vertices
+    assert np.array_equal(mesh.region, bp3d.region)
+    assert np.array_equal(mesh.sheet, bp3d.sheet)
+
+
 def test_the_labels_do_not_depend_on_where_the_origin_is(tmp_path, bp3d):
     """The same surface moved so that its origin lies inside it (z from -103 to 103 mm
     rather than 986 to 1193): the loaded area stopped at z = 20 mm, whatever the crura,

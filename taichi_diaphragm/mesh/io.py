@@ -120,6 +120,7 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True,
         if simulate:
             check_attachments(mesh.region, path)
             check_two_sheets(mesh.sheet, path)
+            check_dome_up(mesh.vertices, rim_vertices(mesh.faces, mesh.sheet), path)
             check_sheets_not_swapped(
                 mesh.vertices, mesh.faces, mesh.sheet, path,
                 "'sheet' must be 0 on the thoracic side: prepare the surface again with "
@@ -398,8 +399,9 @@ def orient_outward(tm) -> tuple[np.ndarray, np.ndarray]:
     try:
         trimesh.repair.fix_winding(tm)
     except ImportError as exc:  # trimesh needs networkx only for inconsistent winding
-        raise MeshError(f"the faces are wound inconsistently and trimesh needs {exc.name} "
-                        f"to fix that: pip install {exc.name}") from None
+        name = exc.name or "networkx"  # trimesh's ImportError may name none
+        raise MeshError(f"the faces are wound inconsistently and trimesh needs {name} "
+                        f"to fix that: pip install {name}") from None
     vertices = np.asarray(tm.vertices, dtype=np.float64)
     faces = np.asarray(tm.faces, dtype=np.int64)
     if _signed_volume(vertices, faces) < 0:
