@@ -1173,6 +1173,9 @@ def main() -> int:
         return main_threads(args, sizes, log)
     if args.from_json:
         R = json.loads(args.from_json.read_text())
+        if args.update_docs and not any("timing" in r for r in R.get("runs", [])):
+            log(f"bench.py: {args.from_json} has no measured row: {args.docs} left as it is")
+            return 2
         md = markdown(R)
         print(md)
         if args.update_docs:
@@ -1183,9 +1186,6 @@ def main() -> int:
     R = {"machine": machine(), "argv": " ".join(sys.argv[1:]), "args": {
         k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "worker"},
          "ns_formula": NS_FORMULA}
-    log("bandwidth ...")
-    R["bandwidth"] = measure_bandwidth()
-    log(f"  {R['bandwidth']}")
     R["traffic_model"] = {sc: {p: bytes_per_step(1, 0, 0, 4 if p == "f32" else 8, schedule=sc)
                                for p in ("f32", "f64")} for sc in ("parallel", "serial", "split")}
     for per in R["traffic_model"].values():
@@ -1197,6 +1197,14 @@ def main() -> int:
     for b in R["backends"]:
         log(f"  {b['arch']}: {b.get('label') if b['available'] else b['why']}")
     avail = [b["arch"] for b in R["backends"] if b["available"]]
+    if not avail:
+        log("bench.py: none of the backends asked for started (" + "; ".join(
+            f"{b['arch']}: {b['why']}" for b in R["backends"]) + "): nothing to measure, "
+            "nothing written; ask for one that starts here, e.g. --arch cpu")
+        return 2
+    log("bandwidth ...")
+    R["bandwidth"] = measure_bandwidth()
+    log(f"  {R['bandwidth']}")
 
     with tempfile.TemporaryDirectory() as tmpd:
         tmp = Path(tmpd)
