@@ -1114,7 +1114,7 @@ def main_threads(args, sizes, log) -> int:
 
 # =========================================================================== main
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     ap.add_argument("--probe", help=argparse.SUPPRESS)
     ap.add_argument("--sizes", type=int, nargs="+", help=f"vertex counts (default {SIZES})")

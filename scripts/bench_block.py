@@ -27,7 +27,7 @@ CALL_SIZES = (1, 2, 5, 8, 10)  #: 8: the GUI's default steps per frame
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[2000, 7000, 60000],
                     help="vertices of the linked procedural meshes")
     ap.add_argument("--precision", choices=["f32", "f64"], default="f32")

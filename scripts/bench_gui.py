@@ -66,7 +66,7 @@ def run_size(n: int, frames: int, steps_per_frame: int, res: str, tmp: Path,
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[1895, 3516, 6993, 14937])
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--steps-per-frame", type=int, default=1)

@@ -36,7 +36,7 @@ def renumbered(mesh, perm: np.ndarray):
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--size", type=int, default=1_000_000)
     ap.add_argument("--schedule", choices=["serial", "parallel"], default="parallel")
     ap.add_argument("--rounds", type=int, default=4)

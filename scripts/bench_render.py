@@ -46,7 +46,7 @@ def median_ms(fn, repeats: int) -> float:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[2000, 7000, 15000])
     ap.add_argument("--frames", type=int, default=20, help="timed frames per size")
     ap.add_argument("--steps", type=int, default=200, help="timed physics steps per size")

@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--arch", default="cpu", help="Taichi backend (cpu, cuda, vulkan, ...)")
     ap.add_argument("--size", type=int, default=7000, help="vertices of the linked mesh")
     ap.add_argument("--precision", choices=["f32", "f64"], default="f32")

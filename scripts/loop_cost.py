@@ -56,7 +56,7 @@ def worker(threads: int, n: int) -> None:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--lengths", type=int, nargs="+", default=[2000, 20000, 200000])
     ap.add_argument("--worker", type=int, nargs=2, help="internal: THREADS LENGTH")

@@ -32,7 +32,7 @@ def excursion(mesh, params, breaths: int = 2) -> tuple[float, float, float, floa
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--preset", default="quiet_breathing")
     ap.add_argument("--sizes", type=int, nargs="+", default=[2000, 6000, 25000])
     ap.add_argument("--dt", type=float, default=0.0025, help="dt for the size series")

@@ -72,7 +72,7 @@ def residuals(x: np.ndarray, edges: np.ndarray, rest: np.ndarray, tissue: np.nda
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--size", type=int, default=7000, help="procedural mesh vertices")
     ap.add_argument("--preset", default="quiet_breathing")
     ap.add_argument("--iterations", type=int, default=20)
