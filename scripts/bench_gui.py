@@ -37,6 +37,23 @@ def machine() -> str:
             f"Taichi {m['taichi']}, commit {m['git'].get('head', '?')}")
 
 
+def _mesh_size(text: str) -> int:
+    n = int(text)
+    if n < 500:
+        raise argparse.ArgumentTypeError(f"{n}: the procedural mesh needs at least 500 vertices")
+    return n
+
+
+def _timed_frames(text: str) -> int:
+    from taichi_diaphragm.gui.app import UNTIMED_FRAMES
+
+    n = int(text)
+    if n <= UNTIMED_FRAMES:
+        raise argparse.ArgumentTypeError(
+            f"{n}: the first {UNTIMED_FRAMES} frames are warm-up and not timed; give more")
+    return n
+
+
 def run_size(n: int, frames: int, steps_per_frame: int, res: str, tmp: Path,
              schedule: str = "auto") -> dict:
     from taichi_diaphragm.config import load_preset, to_dict
@@ -67,8 +84,11 @@ def run_size(n: int, frames: int, steps_per_frame: int, res: str, tmp: Path,
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[1895, 3516, 6993, 14937])
-    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--sizes", type=_mesh_size, nargs="+", default=[1895, 3516, 6993, 14937],
+                    help="vertices of the procedural meshes (at least 500)")
+    ap.add_argument("--frames", type=_timed_frames, default=300,
+                    help="frames a size, more than the first ones the GUI leaves out "
+                    "(start-up and compilation)")
     ap.add_argument("--steps-per-frame", type=int, default=1)
     ap.add_argument("--res", default="1280x800")
     ap.add_argument("--schedule", choices=["auto", "serial", "split", "parallel"],

@@ -25,12 +25,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--arch", default="cpu", help="Taichi backend (cpu, cuda, vulkan, ...)")
+    ap.add_argument("--arch", default="cpu", choices=["cpu", "cuda", "vulkan", "metal", "opengl"],
+                    help="Taichi backend")
     ap.add_argument("--size", type=int, default=7000, help="vertices of the linked mesh")
     ap.add_argument("--precision", choices=["f32", "f64"], default="f32")
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
     import taichi_diaphragm.sim as simmod
+    from taichi_diaphragm.backend import BackendError, init_backend
+    try:  # before the mesh, which takes a while
+        init_backend(args.arch, args.precision)
+    except BackendError as exc:
+        raise SystemExit(f"bench_sweep.py: {exc}") from None
     from taichi_diaphragm.config import load_preset
     from taichi_diaphragm.mesh.procedural import generate_diaphragm
     from taichi_diaphragm.model import build_model

@@ -54,6 +54,7 @@ VENTILATOR_PANEL = (_GAP[0], 0.0, _GAP[1] - _GAP[0], 0.11)
 VENTILATOR_CHARTS = (_GAP[0] + 0.005, 0.585, _GAP[1] - _GAP[0] - 0.01,
                      1.0 - VENTILATOR_PANEL[3] - 0.015 - 0.585)
 READOUT_EVERY = 10        #: frames between full measurements for the readouts
+UNTIMED_FRAMES = 10       #: first frames --dump's timing leaves out (start-up, compilation)
 STEP_KEY = "s"            #: the single-step key (GGUI names a letter key by its letter)
 #: the strip chart's traces, right and left dome; the Readouts' dome lines are in them
 CHART_COLOURS = ((0.9, 0.35, 0.3), (0.35, 0.6, 0.95))
@@ -842,7 +843,7 @@ class App:
                 self.window.show()
             self.frame += 1
             now = time.perf_counter()
-            if self.frame > 10:  # leave out start-up and kernel compilation
+            if self.frame > UNTIMED_FRAMES:
                 self.timing["frames"] += 1
                 self.timing["frame_s"] += now - self._t_last
                 self.timing["physics_s"] += self._frame_physics_s
