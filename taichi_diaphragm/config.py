@@ -293,6 +293,11 @@ class VentilationParams:
     support_pressure: float = _p(10.0, 0.0, 40.0, "cmH2O",
                                  "pressure support: support above PEEP while the patient "
                                  "breathes in")
+    trigger_flow: float = _p(2.0, 0.1, 20.0, "L/min",
+                             "pressure support: flow trigger sensitivity, the inspiratory "
+                             "flow the patient's own effort must draw (at PEEP, before any "
+                             "support) to trigger the support; an effort that never "
+                             "reaches it is ineffective (no support that breath)")
     cycle_off_fraction: float = _p(0.25, 0.05, 0.9, "",
                                    "pressure support ends when inspiratory flow falls to "
                                    "this fraction of its peak")

@@ -7,14 +7,38 @@ V above the end-expiratory volume at PEEP, flow Q = dV/dt)::
 
 - spontaneous and CPAP: P_vent = 0 (CPAP only adds PEEP);
 - pressure control: P_vent = inspiratory pressure during the inspiratory time, else 0;
-- pressure support: P_vent = support from the start of the patient's effort until the
-  inspiratory flow falls to ``cycle_off_fraction`` of its peak (flow cycling), else 0;
-  without an effort (``muscle_pressure`` 0) nothing triggers it: no breath, apnoea;
+- pressure support: triggered by the patient, cycled by flow (below);
 - volume control: the flow is imposed during the inspiratory time (square, rising ramp
   or decelerating ramp, delivering V_T = tidal mL/kg x predicted body weight), then
   passive exhalation, Q = (P_mus - V / C) / R.
 
 P_mus(t) = muscle_pressure x drive(phase) (the breathing waveform).
+
+Pressure support, breath by breath, as a ventilator gives it:
+
+1. Before the trigger the ventilator only holds PEEP (P_vent = 0), and the patient's own
+   effort moves the gas::
+
+       Q = (P_mus - V / C) / R
+
+   V / C is what is left of the last breath's recoil (the lung not yet back at its
+   end-expiratory volume, an intrinsic PEEP) that the effort must overcome first.
+2. Flow trigger: the support comes on at the first step of the patient's inspiratory
+   phase (phase < Ti / T) at which that flow reaches Q_trigger = ``trigger_flow``
+   (given in L/min; / 60 in L/s), i.e. when P_mus >= V / C + R Q_trigger. The trigger delay is not set: it is
+   the time the P_mus ramp takes to get there, longer for a weak effort, a high R or a
+   lung not yet emptied.
+3. Support: P_vent = ``support_pressure``, Q = (P_vent + P_mus - V / C) / R, until the
+   inspiratory flow falls below ``cycle_off_fraction`` of its peak since the trigger
+   (flow cycling), or the breath's period ends.
+4. One trigger per effort: after cycling off the patient breathes out against PEEP
+   until the next effort, even if P_mus still rises.
+
+An effort too weak to reach the trigger (peak P_mus < V / C + R Q_trigger at every step
+of inspiration: with the lung empty, P_mus < R Q_trigger, 0.2 cmH2O at R 6 and
+2 L/min) is an ineffective effort: no support that breath, only the patient's own
+small breath. Without an effort (``muscle_pressure`` 0) the flow is never inspiratory:
+no breath, apnoea.
 
 What reaches the diaphragm (``active``, ``passive``, in cmH2O, applied by
 :func:`taichi_diaphragm.drivers.compute_control` over the loaded area):
@@ -70,8 +94,9 @@ class LungState:
     p_mus: float = 0.0
     active: float = 0.0
     passive: float = 0.0
-    peak_flow: float = 0.0
+    peak_flow: float = 0.0    # pressure support: since the trigger
     support_on: bool = False
+    triggered: bool = False   # pressure support: this breath's effort triggered it
 
     @property
     def airway_pressure(self) -> float:
@@ -92,7 +117,7 @@ class LungModel:
         """Advance by ``dt`` to breath ``phase`` (in [0, 1)); ``new_breath`` at a boundary."""
         s = self.state
         if new_breath:
-            s.peak_flow, s.support_on = 0.0, False
+            s.peak_flow, s.support_on, s.triggered = 0.0, False, False
         ti = peak_phase(b.waveform, b.ie_ratio)
         inspiring = phase < ti
         p_mus = v.muscle_pressure * drive(phase, b.waveform, b.ie_ratio)
@@ -107,13 +132,15 @@ class LungModel:
             if v.mode == "pressure_control" and inspiring:
                 p_vent = v.inspiratory_pressure
             elif v.mode == "pressure_support":
-                if new_breath:
-                    # triggered by the start of the effort: a patient who makes none
-                    # (P_mus 0) never triggers it, and gets no breath (apnoea)
-                    s.support_on = v.muscle_pressure > 0.0
-                elif s.support_on and s.peak_flow > 0 and (
-                        s.flow < v.cycle_off_fraction * s.peak_flow):
-                    s.support_on = False      # flow cycling
+                if s.support_on:
+                    if s.peak_flow > 0 and s.flow < v.cycle_off_fraction * s.peak_flow:
+                        s.support_on = False      # flow cycling
+                elif not s.triggered and inspiring:
+                    # the flow the patient's effort alone draws, P_vent = 0
+                    own = (p_mus - s.volume / v.compliance) / v.resistance
+                    if own >= v.trigger_flow / 60.0:
+                        s.support_on = s.triggered = True      # flow trigger
+                        s.peak_flow = 0.0
                 p_vent = v.support_pressure if s.support_on else 0.0
             q = (p_vent + p_mus - s.volume / v.compliance) / v.resistance
         s.volume = max(s.volume + dt * q, -1.0)

@@ -64,14 +64,63 @@ def test_pressure_support_cycles_off_on_flow():
     v = VentilationParams(mode="pressure_support", support_pressure=8.0, muscle_pressure=2.0,
                           compliance=0.06, resistance=6.0, cycle_off_fraction=0.25)
     b = BreathingParams(period=4.0, ie_ratio=2.0)
-    r = run(v, b)[:-1]          # the last step starts the next breath (support on again)
+    r = run(v, b)[:-1]          # the last step starts the next breath
     on = r[:, 6] > 0
-    assert on[0] and not on[-1]
-    first_off = int(np.argmin(on))
+    first_on = int(np.argmax(on))
+    assert first_on > 0 and on[first_on] and not on[-1]
+    first_off = first_on + int(np.argmin(on[first_on:]))
     assert np.all(~on[first_off:]), "support came back within the breath"
-    peak = r[:first_off, 2].max()
+    peak = r[first_on:first_off, 2].max()
     assert r[first_off, 2] < 0.25 * peak + 1e-9 <= r[first_off - 1, 2] + 0.01 * peak
     assert np.all(r[first_off:, 3] == 0.0)
+
+
+def test_pressure_support_is_triggered_by_the_patients_flow():
+    """The support came on at phase 0, by the clock, before the patient's effort
+    (pressure_support at t = 3.75 s: Paw 10, Pmus 0, flow 0.82 L/s, the breath's peak
+    flow). A ventilator's flow trigger gives it once the flow that the effort draws on
+    its own, at PEEP (P_vent = 0: Q = (Pmus - V/C) / R), reaches the trigger
+    sensitivity; the trigger delay comes from the Pmus ramp, longer for a stiffer
+    trigger."""
+    b = BreathingParams(period=3.75, ie_ratio=2.0)
+    delays = []
+    for trigger in (2.0, 5.0):
+        v = VentilationParams(mode="pressure_support", support_pressure=5.0,
+                              muscle_pressure=3.0, compliance=0.06, resistance=6.0,
+                              peep=5.0, trigger_flow=trigger)
+        r = run(v, b, breaths=2)
+        second = r[int(round(b.period / DT)):]      # the second breath, from its phase 0
+        on = second[:, 6] > 0
+        k = int(np.argmax(on))
+        assert 0 < k and on[k], "no trigger, or at the breath's first step"
+        assert np.all(second[:k, 3] == 0.0), "support before the trigger"
+        # until the trigger the patient's own flow is under the sensitivity, and at the
+        # step that triggers it the effort alone (V/C from the step before) reaches it
+        assert np.all(second[:k, 2] < trigger / 60.0)
+        p_mus, v_before = second[k, 4], second[k - 1, 1]
+        assert (p_mus - v_before / v.compliance) / v.resistance >= trigger / 60.0
+        assert second[k, 3] == 5.0 and second[k, 2] > 0.1
+        assert second[k, 0] < peak_phase(b.waveform, b.ie_ratio)   # while breathing in
+        delays.append(k * DT)
+    assert 0.1 < delays[0] < delays[1] < 1.25, delays
+
+
+def test_an_effort_too_weak_to_trigger_gets_no_support():
+    """A Pmus of 0.01 cmH2O got a full supported breath (about 230 mL). An effort
+    whose own flow never reaches the trigger is an ineffective effort: no support
+    that breath, the patient's own small breath only, and the next breath the same."""
+    v = VentilationParams(mode="pressure_support", support_pressure=5.0,
+                          muscle_pressure=0.01, compliance=0.06, resistance=6.0, peep=5.0)
+    b = BreathingParams(period=3.75, ie_ratio=2.0)
+    r = run(v, b, breaths=2)
+    assert not r[:, 6].any() and np.all(r[:, 3] == 0.0)
+    assert 0.0 < r[:, 1].max() < 0.001           # under 1 mL: his own, not the support's
+    # at 0.3 cmH2O (0.2 cmH2O is R x 2 L/min) still none: the flow that a slow ramp
+    # draws is about C dPmus/dt, 1.4 L/min at its steepest
+    v.muscle_pressure = 0.3
+    assert not run(v, b, breaths=2)[:, 6].any()
+    v.muscle_pressure = 3.0
+    assert run(v, b, breaths=2)[:, 6].any()
 
 
 def test_pressure_support_without_an_effort_gives_no_breath():
