@@ -275,8 +275,8 @@ class VentilationParams:
                            "airway resistance R (intubated with normal lungs 1-8)")
     chest_wall_compliance: float = _p(0.2, 0.01, 1.0, "L/cmH2O",
                                       "chest-wall compliance C_cw (normal adult about "
-                                      "0.2): the pleural side sees C/C_cw of an inflation "
-                                      "pressure")
+                                      "0.2), above compliance: the pleural side sees C/C_cw "
+                                      "of an inflation pressure")
     muscle_pressure: float = _p(0.0, 0.0, 40.0, "cmH2O",
                                 "peak patient effort Pmus, following the breathing drive")
     peep: float = _p(0.0, 0.0, 25.0, "cmH2O", "positive end-expiratory pressure")
@@ -301,6 +301,17 @@ class VentilationParams:
     cycle_off_fraction: float = _p(0.25, 0.05, 0.9, "",
                                    "pressure support ends when inspiratory flow falls to "
                                    "this fraction of its peak")
+
+    def __post_init__(self):
+        # the lung and the chest wall in series, 1/C = 1/C_lung + 1/C_cw: C < C_cw
+        if self.mode != "none" and self.compliance >= self.chest_wall_compliance:
+            raise PresetError(
+                f"ventilation.compliance: {self.compliance:g} L/cmH2O is not below "
+                f"ventilation.chest_wall_compliance ({self.chest_wall_compliance:g} "
+                "L/cmH2O), which no patient has: the respiratory system is the lung and "
+                "the chest wall in series (1/C = 1/C_lung + 1/C_cw), so its compliance "
+                "is below the chest wall's; lower ventilation.compliance or raise "
+                "ventilation.chest_wall_compliance (a normal adult: 0.1 and 0.2)")
 
 
 @dataclass

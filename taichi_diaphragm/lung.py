@@ -47,7 +47,9 @@ What reaches the diaphragm (``active``, ``passive``, in cmH2O, applied by
 - passive: the pleural-side push of the inflated lung, (C / C_cw) x
   (PEEP + max(0, V / C - P_mus)): of the elastic pressure the patient did not make,
   the chest wall's share E_cw / E_rs = C / C_cw (the lung's own elastance absorbs the
-  rest), so a stiff lung passes less of it to the diaphragm.
+  rest), so a stiff lung passes less of it to the diaphragm. C < C_cw always
+  (1/C = 1/C_L + 1/C_cw): :class:`~taichi_diaphragm.config.VentilationParams` refuses
+  a C at or above C_cw.
 
 Default values for a healthy adult, and where they were read (secondary teaching
 sources, checked 2026-12-13; ``physiology.md`` has none of them):
@@ -148,6 +150,6 @@ class LungModel:
         s.peak_flow = max(s.peak_flow, q)
         s.p_vent, s.p_mus = p_vent, p_mus
         s.active = p_mus
-        cw_share = min(1.0, v.compliance / v.chest_wall_compliance)
+        cw_share = v.compliance / v.chest_wall_compliance   # < 1: config refuses C >= C_cw
         s.passive = cw_share * (v.peep + max(0.0, s.volume / v.compliance - p_mus))
         return s

@@ -199,3 +199,36 @@ def test_validate_command_asserts_the_bands(tmp_path):
     assert (tmp_path / "validation.png").stat().st_size > 5000
     share = [float(row["simulated"]) for row in rows if row["quantity"] == "diaphragm_share"]
     assert share and all(0.5 <= v <= 0.9 for v in share)
+
+
+def test_a_compliance_above_the_chest_walls_is_refused(tmp_path):
+    """The respiratory system is the lung and the chest wall in series, 1/C = 1/C_L +
+    1/C_cw, so C < C_cw. compliance 0.5 with chest_wall_compliance 0.05 was accepted,
+    and the chest wall's share C/C_cw silently clamped to 1. A lung mode refuses it,
+    in a preset file, a --set and a changed dataclass, naming both values and what to
+    change; without the lung model the two are not used and not checked."""
+    from taichi_diaphragm.config import PresetError, Params, apply_overrides, check
+
+    preset = tmp_path / "stiff_wall.yaml"
+    preset.write_text("ventilation:\n  mode: spontaneous\n  muscle_pressure: 5.0\n"
+                      "  compliance: 0.5\n  chest_wall_compliance: 0.05\n")
+    with pytest.raises(PresetError) as exc:
+        load_preset(preset)
+    said = str(exc.value)
+    assert str(preset) in said
+    assert "ventilation.compliance: 0.5 L/cmH2O is not below " \
+           "ventilation.chest_wall_compliance (0.05 L/cmH2O)" in said, said
+    assert "1/C = 1/C_lung + 1/C_cw" in said and "lower ventilation.compliance or raise " \
+           "ventilation.chest_wall_compliance" in said, said
+    spontaneous = load_preset("spontaneous")
+    with pytest.raises(PresetError, match=r"^--set: ventilation.compliance: 0.2 L/cmH2O "
+                                          r"is not below"):
+        apply_overrides(spontaneous, ["ventilation.compliance=0.2"])   # equal: refused
+    new, _ = apply_overrides(spontaneous, ["ventilation.compliance=0.19"])
+    assert new.ventilation.compliance == 0.19
+    spontaneous.ventilation.chest_wall_compliance = 0.05
+    with pytest.raises(PresetError, match="not below ventilation.chest_wall_compliance"):
+        check(spontaneous)
+    p = Params()
+    p.ventilation.compliance, p.ventilation.chest_wall_compliance = 0.5, 0.05
+    check(p)                                           # mode none: the lung is unused
