@@ -63,7 +63,7 @@ DEVELOPER_SLIDERS = (
     Slider("VT mL/kg PBW", "ventilation.tidal_volume_ml_per_kg", "float", 1.0, 15.0),
     Slider("Pinsp cmH2O", "ventilation.inspiratory_pressure", "float", 0.0, 50.0),
     Slider("support cmH2O", "ventilation.support_pressure", "float", 0.0, 40.0),
-    Slider("C L/cmH2O", "ventilation.compliance", "float", 0.005, 0.5),
+    Slider("C L/cmH2O", "ventilation.compliance", "float", 0.005, 0.19),  # below C_cw 0.2
     Slider("R cmH2O s/L", "ventilation.resistance", "float", 0.5, 50.0),
 )
 
