@@ -27,7 +27,7 @@ def cmd_presets(args) -> int:
     its description. With a preset (name or file): each of its parameters, the key
     that a preset file and ``--set`` take, its value, what is allowed and what it is."""
     from .config import PresetError, list_presets, load_preset, parameter_rows
-    from .report import ventilator_settings
+    from .report import drive_mode, ventilator_settings
 
     if args.preset:
         try:
@@ -50,8 +50,8 @@ def cmd_presets(args) -> int:
             print(f"{name:24s} (invalid: {exc})")
             continue
         b, v = p.breathing, p.ventilation
-        mode, drive = ((b.mode, f"F={b.breath_force:g} N") if v.mode == "none" else
-                       (f"lung/{v.mode}", ventilator_settings(v)))
+        mode = drive_mode(p)
+        drive = f"F={b.breath_force:g} N" if v.mode == "none" else ventilator_settings(v)
         period = f"T={b.period:g} s"
         print(f"{name:24s} {mode:21s} {period:9s} {drive}  - {p.description}")
     return 0
@@ -169,13 +169,13 @@ def cmd_run(args) -> int:
     out = Path(args.out)
     linked = mesh.linked_fraction()  # what the links give, not what the meta says
     linked_s = f" ({100 * linked:.1f}% of bottom vertices linked)" if linked is not None else ""
-    from .report import drive_line
+    from .report import drive_line, drive_mode
 
     drive = (f"breath force {params.breathing.breath_force:g} N = "
              f"{sim.equivalent_pressure_cmH2O:.2f} cmH2O on "
              f"{sim.model.loaded_area_mm2 / 100:.0f} cm^2"
              if params.ventilation.mode == "none" else drive_line(params))  # the lung model's
-    print(f"taichi-diaphragm: preset {params.name} ({params.breathing.mode}), mesh "
+    print(f"taichi-diaphragm: preset {params.name} ({drive_mode(params)}), mesh "
           f"{mesh.name}: {mesh.n_vertices} vertices, {sim.model.n_edges} springs{linked_s}; "
           f"T = {params.breathing.period:g} s = {spb:g} steps of dt = {params.solver.dt:g} s; "
           f"{drive}")

@@ -54,6 +54,15 @@ def ventilator_settings(v) -> str:
                                 f"{v.peep:g}, Pmus {v.muscle_pressure:g}"}[v.mode]
 
 
+def drive_mode(params) -> str:
+    """The mode that drives the run, as ``taichi-diaphragm presets`` lists it: the
+    breathing mode ("physiological", "cmv", "assisted") when the breath force drives
+    it, or "lung/<ventilation mode>" under the lung model, which ignores the breathing
+    mode."""
+    v = params.ventilation
+    return params.breathing.mode if v.mode == "none" else f"lung/{v.mode}"
+
+
 def drive_line(params) -> str:
     """What drove the run, in its own terms: the lung model's settings, or the force."""
     v, b = params.ventilation, params.breathing

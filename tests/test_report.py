@@ -110,6 +110,16 @@ def test_run_prints_the_ventilator_figures_that_report_gives(vc_run):
     assert cell(md, "patient effort").startswith("none: no muscle pressure")
 
 
+def test_the_first_line_names_the_mode_that_drives_the_run_as_presets_does(vc_run):
+    """Under the lung model the breathing mode (cmv here) is ignored: the first line
+    names the ventilation mode, as 'taichi-diaphragm presets' lists it."""
+    r, _, _ = vc_run
+    listed = next(line.split()[1] for line in cli("presets").stdout.splitlines()
+                  if line.split()[0] == "lung_protective_vc")
+    assert listed == "lung/volume_control"
+    assert f"preset lung_protective_vc ({listed}), mesh" in r.stdout, r.stdout
+
+
 def test_report_on_what_is_not_a_run_says_what_it_is(tmp_path):
     def said(path):
         r = cli("report", path)
