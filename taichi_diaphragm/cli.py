@@ -203,11 +203,14 @@ def cmd_run(args) -> int:
         return _said_run(res, args, sim, out, displacement)
 
 
-def _effort(v: dict) -> str:
-    """The patient's effort of the figures ``v`` in one phrase
-    (:func:`~taichi_diaphragm.breaths.muscle_effort`)."""
+def _effort(v: dict, mode: str) -> str:
+    """The patient's effort of the figures ``v`` in ventilation mode ``mode`` in one
+    phrase (:func:`~taichi_diaphragm.breaths.muscle_effort`); without one, what that
+    means in the mode (:func:`~taichi_diaphragm.report.no_effort`)."""
+    from .report import no_effort
+
     if v["peak_muscle_pressure"] <= 0.0:
-        return "none (no muscle pressure: the ventilator does all the work)"
+        return f"none ({no_effort(mode)})"
     return (f"peak muscle pressure {v['peak_muscle_pressure']:.1f} cmH2O; inspiratory work "
             f"of breathing {v['muscle_work_J_per_L']:.2f} J/L, {v['muscle_work_J_per_min']:.1f} "
             f"J/min; pressure-time product {v['pressure_time_product_per_min']:.0f} "
@@ -237,7 +240,7 @@ def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
                   f"{v['tidal_volume_mL']:.0f} mL ({v['tidal_volume_mL_per_kg']:.1f} mL/kg PBW), "
                   f"diaphragm {v['diaphragm_share']:.0%} of it"
                   + (f"; {pressures} cmH2O" if pressures else ""))
-            print(f"taichi-diaphragm: patient effort: {_effort(v)}")
+            print(f"taichi-diaphragm: patient effort: {_effort(v, mode)}")
     for said in s.get("notes", []):
         print(f"taichi-diaphragm: note: {said}")
     if displacement and res.above_scale > 0.2:

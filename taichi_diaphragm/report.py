@@ -106,18 +106,32 @@ def clinical_rows(params, f: dict | None) -> list[tuple[str, str]]:
                  ("driving pressure (plateau - PEEP)", "driving_pressure_cmH2O", ".1f"),
                  ("peak airway pressure", "peak_airway_cmH2O", ".1f"))
     rows += [(label, f"{f[key]:{fmt}} cmH2O") for label, key, fmt in pressures if key in f]
-    return rows + effort_rows(f)
+    return rows + effort_rows(f, params.ventilation.mode)
 
 
-def effort_rows(f: dict) -> list[tuple[str, str]]:
+def no_effort(mode: str) -> str:
+    """What a patient without muscle pressure means in the ventilation mode ``mode``: a
+    passive patient whom the ventilator breathes for (volume and pressure control), or
+    apnoea where a breath needs the patient's effort (pressure support, which it
+    triggers) or there is no ventilator at all (spontaneous, CPAP)."""
+    if mode == "pressure_support":
+        return ("no muscle pressure, so nothing triggers pressure support: no breath "
+                "was given (apnoea)")
+    if mode in VENTILATOR_MODES:
+        return "no muscle pressure: a passive patient, the ventilator does all the work"
+    return ("no muscle pressure and no ventilator breath"
+            + (" (CPAP holds the airway pressure, it gives no breath)" if mode == "cpap"
+               else "") + ": no breath at all (apnoea)")
+
+
+def effort_rows(f: dict, mode: str) -> list[tuple[str, str]]:
     """(label, value) rows of the patient's effort in the figures ``f``
-    (:func:`~taichi_diaphragm.breaths.muscle_effort`); none where they were not
-    computed."""
+    (:func:`~taichi_diaphragm.breaths.muscle_effort`) in ventilation mode ``mode``; none
+    where they were not computed."""
     if "muscle_work_J" not in f:
         return []
     if f["peak_muscle_pressure"] <= 0.0:
-        return [("patient effort", "none: no muscle pressure, the ventilator does all "
-                                   "the work")]
+        return [("patient effort", f"none: {no_effort(mode)}")]
     return [("peak muscle pressure", f"{f['peak_muscle_pressure']:.1f} cmH2O"),
             ("inspiratory work of breathing (Pmus dV while the lung fills)",
              f"{f['muscle_work_J']:.3f} J a breath, {f['muscle_work_J_per_L']:.2f} J/L, "

@@ -104,3 +104,39 @@ def test_the_report_draws_a_ventilator_screen_with_the_lung_model_only(
     assert cli("report", quiet).returncode == 0
     assert not (quiet / "report" / "ventilator.png").exists()
     assert "ventilator" not in (quiet / "report" / "report.md").read_text()
+
+
+@pytest.mark.parametrize("mode, said", [
+    ("volume_control", "the ventilator does all the work"),
+    ("pressure_control", "the ventilator does all the work"),
+    ("pressure_support", "no breath was given (apnoea)"),
+    ("spontaneous", "no breath at all (apnoea)"),
+    ("cpap", "no breath at all (apnoea)")])
+def test_no_effort_is_said_as_what_it_means_in_the_mode(mode, said):
+    """Without muscle pressure only a mode whose ventilator breathes for the patient
+    does the work; pressure support (triggered by the effort), spontaneous breathing
+    and CPAP give no breath: apnoea, not a ventilator doing the work."""
+    from taichi_diaphragm.cli import _effort
+    from taichi_diaphragm.report import effort_rows
+
+    f = muscle_effort(np.zeros(5), np.zeros(5), np.linspace(0.0, 4.0, 5), 4.0)
+    line = _effort(f, mode)
+    assert line.startswith("none (no muscle pressure") and said in line, line
+    (label, value), = effort_rows(f, mode)
+    assert label == "patient effort" and value.startswith("none: no muscle pressure")
+    assert said in value, value
+    if "apnoea" in said:
+        assert "ventilator does" not in line + value
+
+
+def test_a_spontaneous_run_without_effort_is_said_to_be_apnoea(tmp_path, small_mesh):
+    out = tmp_path / "sp_pmus0"
+    r = cli("run", "--preset", "spontaneous", "--set", "ventilation.muscle_pressure=0.0",
+            "--mesh", small_mesh, "--arch", "cpu", "--breaths", 1, "--no-frames",
+            "--no-progress", "--out", out)
+    assert r.returncode == 0, r.stderr
+    line = next(x for x in r.stdout.splitlines() if "patient effort" in x)
+    assert "apnoea" in line and "ventilator does" not in line, line
+    assert cli("report", out).returncode == 0
+    md = (out / "report" / "report.md").read_text()
+    assert test_report.cell(md, "patient effort").endswith("no breath at all (apnoea)")
