@@ -127,6 +127,35 @@ def _inputs(args):
     return params, mesh, load_context_meshes(args.bones, args.lungs)
 
 
+#: run's options that only change the PNG frames, by their argparse dest
+FRAME_OPTIONS = ("colour", "disp_max", "view", "bones", "lungs")
+
+
+def _ignored_options(args, params) -> list[str]:
+    """Warnings, one a line, for what ``run`` was given that would do nothing: the frame
+    options with --no-frames, --disp-max with the frames coloured by region, and a
+    ``--set ventilation.*`` (but ventilation.mode) with ventilation.mode none. An option
+    at its default value is taken as not given."""
+    defaults = vars(build_parser().parse_args(["run", "--out", "."]))
+    given = [f"--{d.replace('_', '-')}" for d in FRAME_OPTIONS
+             if getattr(args, d) != defaults[d]]
+    said = []
+    if args.no_frames and given:
+        said.append(f"{', '.join(given)} only change{'s' * (len(given) == 1)} the frames, "
+                    "and --no-frames writes none: ignored")
+    elif args.colour != "displacement" and args.disp_max != defaults["disp_max"]:
+        said.append(f"--disp-max {args.disp_max:g} has no effect without --colour "
+                    f"displacement (the frames are coloured by {args.colour}): ignored")
+    unused = [key for key in (item.partition("=")[0].strip() for item in args.overrides or ())
+              if key.startswith("ventilation.") and key != "ventilation.mode"]
+    if unused and params.ventilation.mode == "none":
+        said.append(f"--set {', '.join(unused)}: ignored: with ventilation.mode none the "
+                    "lung model is off and the breath force drives the run, so no "
+                    "ventilation.* key but the mode does anything; add --set "
+                    "ventilation.mode=... to use it")
+    return said
+
+
 def cmd_run(args) -> int:
     import shlex
 
@@ -144,6 +173,8 @@ def cmd_run(args) -> int:
         params, mesh, context = _inputs(args)
     except (PresetError, MeshError) as exc:
         return _fail(str(exc))
+    for said in _ignored_options(args, params):
+        print(f"taichi-diaphragm: warning: {said}", file=sys.stderr)
     try:
         init_backend(args.arch, args.precision)
     except BackendError as exc:

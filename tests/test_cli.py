@@ -120,6 +120,34 @@ def test_colour_by_displacement(tmp_path, small_mesh, quiet_run):
     assert np.abs(disp_frames[1] - region_frame).mean() > 5.0, "displacement looks like regions"
 
 
+def test_options_that_do_nothing_are_warned_of(tmp_path, small_mesh):
+    """An option the run ignores gets one warning line saying what and why (exit 0):
+    the frame options with --no-frames, --disp-max with region colouring, a --set
+    ventilation.* other than the mode without a lung mode; none where they are used."""
+    base = ["run", "--mesh", small_mesh, "--arch", "cpu", "--steps", 5, "--no-progress"]
+
+    def warnings(*extra):
+        r = cli(*base, *extra, "--out", tmp_path / str(len(list(tmp_path.iterdir()))))
+        assert r.returncode == 0, r.stderr
+        return [x for x in r.stderr.splitlines() if "warning:" in x]
+
+    said = warnings("--no-frames", "--colour", "displacement", "--disp-max", 30,
+                    "--view", "superior", "--lungs", SHARED_MESHES / "lungs.ply")
+    assert len(said) == 1, said
+    assert ("--colour, --disp-max, --view, --lungs only change the frames, and "
+            "--no-frames writes none: ignored") in said[0]
+    said = warnings("--disp-max", 30, "--frame-every", 5)
+    assert len(said) == 1 and "--disp-max 30 has no effect without --colour displacement" \
+        in said[0], said
+    said = warnings("--no-frames", "--set", "ventilation.peep=3", "--set",
+                    "ventilation.compliance=0.05")
+    assert len(said) == 1, said
+    assert ("--set ventilation.peep, ventilation.compliance: ignored: with "
+            "ventilation.mode none") in said[0]
+    assert warnings("--colour", "displacement", "--disp-max", 30, "--frame-every", 5,
+                    "--set", "ventilation.mode=cpap", "--set", "ventilation.peep=3") == []
+
+
 def test_the_displacement_scale_is_set_and_a_saturated_one_is_reported(tmp_path, small_mesh):
     """--disp-max sets the top of the colour scale in every frame: at 0.001 mm the moved
     wall is all the map's top (yellow) and the run says what --disp-max would fit; at
