@@ -8,8 +8,21 @@ import numpy as np
 from .atomic import atomic_write
 
 
+def drive_label(metric_keys) -> str:
+    """What the ``drive`` column is, for a run with the metrics ``metric_keys``: the
+    breathing drive d (0-1) of the breath force, or under the lung model (which adds
+    ``lung_volume_mL``) the factor the ribs and the sternum follow, the lung volume over
+    :data:`~taichi_diaphragm.drivers.RIB_REFERENCE_VOLUME_L`, clipped to 0-3."""
+    from .drivers import RIB_REFERENCE_VOLUME_L
+
+    if "lung_volume_mL" not in metric_keys:
+        return "breathing drive (0-1)"
+    return f"rib and sternum drive:\nlung volume / {RIB_REFERENCE_VOLUME_L:g} L (0-3)"
+
+
 def plot_dome_series(rows: list[dict], path: Path, title: str = "") -> Path:
-    """Dome apex displacement (right, left) and the breathing drive against time."""
+    """Dome apex displacement (right, left) and the drive (:func:`drive_label`) against
+    time."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -23,11 +36,12 @@ def plot_dome_series(rows: list[dict], path: Path, title: str = "") -> Path:
     ax.set_xlabel("time (s)")
     ax.set_ylabel("cranio-caudal apex displacement (mm)")
     ax2 = ax.twinx()
+    label = drive_label(rows[0])
     shade = ax2.fill_between(t, [r["drive"] for r in rows], color="0.85", alpha=0.6,
-                             label="breathing drive (0-1)")
+                             label=label.replace("\n", " "))
     ax2.set_ylim(0, 3)
-    ax2.set_yticks([0, 1])
-    ax2.set_ylabel("breathing drive (0-1)")
+    ax2.set_yticks([0, 1] if "lung_volume_mL" not in rows[0] else [0, 1, 2, 3])
+    ax2.set_ylabel(label)
     ax.set_zorder(ax2.get_zorder() + 1)
     ax.patch.set_visible(False)
     lines, _ = ax.get_legend_handles_labels()

@@ -254,3 +254,27 @@ def test_the_displacement_map_is_seen_from_above_with_the_right_on_the_right(tmp
     assert len(cols) and purple.any()
     assert cols.mean() > np.flatnonzero(purple.any(axis=0)).mean(), \
         "the patient's right is drawn on the left: the view from below"
+
+
+def test_dome_png_labels_the_drive_for_what_it_is(monkeypatch, tmp_path):
+    """Under the lung model the ``drive`` column is the ribs' factor, the lung volume
+    over 0.5 L clipped to 0-3 (3.0 in deep_spontaneous, 0.84 in passive volume
+    control), not a 0-1 breathing drive of the patient."""
+    import matplotlib.pyplot as plt
+
+    from taichi_diaphragm import plots
+
+    drawn = []
+    monkeypatch.setattr(plt, "close", lambda fig: drawn.append(fig))
+    row = {"time_s": 0.0, "dome_right_dz_mm": 0.0, "dome_left_dz_mm": 0.0, "drive": 0.0}
+    rows = [dict(row, time_s=t, drive=d) for t, d in ((0.0, 0.0), (1.0, 3.0), (2.0, 0.5))]
+    for lung in (False, True):
+        extra = {"lung_volume_mL": 0.0} if lung else {}
+        plots.plot_dome_series([dict(r, **extra) for r in rows], tmp_path / f"{lung}.png")
+        drive_axis = drawn[-1].axes[1]
+        label = drive_axis.get_ylabel().replace("\n", " ")
+        if lung:
+            assert label == "rib and sternum drive: lung volume / 0.5 L (0-3)"
+            assert list(drive_axis.get_yticks()) == [0, 1, 2, 3]
+        else:
+            assert label == "breathing drive (0-1)"
