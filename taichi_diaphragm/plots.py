@@ -86,7 +86,7 @@ def plot_ventilator(m: dict[str, np.ndarray], sel: np.ndarray, ventilator: bool,
     ax_q.plot(t, flow, color="#7d3c98", label="flow")
     ax_q.set_ylabel("flow (L/s,\n+ = into the lung)")
     ax_v.plot(t, vol, color="#1f618d", label="lung volume")
-    ax_v.set_ylabel("volume above\nend-expiration (mL)")
+    ax_v.set_ylabel("volume above the\nend-expiratory\nvolume at PEEP (mL)")
     ax_v.set_xlabel("time (s)")
     shaded = t[sel]
     for ax in (ax_p, ax_q, ax_v):

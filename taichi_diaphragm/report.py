@@ -325,7 +325,7 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     ax[0].set_ylabel("dome apex, cranio-caudal\n(mm, negative = caudal)")
     ax[1].plot(t, m["displaced_volume_mL"], color="#7d3c98", label="displaced by the diaphragm")
     if params.ventilation.mode != "none":
-        ax[1].plot(t, m["lung_volume_mL"], color="#1f618d", label="lung volume above FRC")
+        ax[1].plot(t, m["lung_volume_mL"], color="#1f618d", label="lung volume above the\nend-expiratory volume at PEEP")
     ax[1].set_ylabel("volume (mL)")
     for key, label, colour in (
             ("load_active_cmH2O", "active load (caudal)", "#117a65"),

@@ -278,3 +278,24 @@ def test_dome_png_labels_the_drive_for_what_it_is(monkeypatch, tmp_path):
             assert list(drive_axis.get_yticks()) == [0, 1, 2, 3]
         else:
             assert label == "breathing drive (0-1)"
+
+
+def test_the_lung_volume_is_labelled_above_the_end_expiratory_volume_at_peep(
+        vc_run, monkeypatch):
+    """The model's V is above the end-expiratory volume at PEEP, not above FRC (PEEP
+    adds no volume to it): time_series.png and ventilator.png say so."""
+    import matplotlib.pyplot as plt
+
+    from taichi_diaphragm.report import make_report
+
+    _, out, _ = vc_run
+    drawn, close = [], plt.close
+    monkeypatch.setattr(plt, "close", lambda fig: (drawn.append(fig), close(fig)))
+    make_report(out)
+    texts = [t.get_text().replace("\n", " ") for fig in drawn for ax in fig.axes
+             for t in [ax.yaxis.label, *(ax.get_legend().get_texts() if ax.get_legend()
+                                         else [])]]
+    said = [t for t in texts if "volume above" in t]
+    assert "lung volume above the end-expiratory volume at PEEP" in said, texts
+    assert "volume above the end-expiratory volume at PEEP (mL)" in said, texts
+    assert not any("FRC" in t or "above end-expiration" in t for t in texts), said
