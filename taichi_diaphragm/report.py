@@ -374,7 +374,10 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     if note:
         lines += [f"> **Status: {status.get('status', 'unknown')}.** {note[0].upper()}"
                   f"{note[1:]}. The figures below cover only the frames it wrote.", ""]
-    lines += [params.description, "", *changed_from_preset(params),
+    changed = changed_from_preset(params)
+    # the description is the preset's text: it can give values that --set changed
+    lines += [params.description + (" (preset description; changed below)" if changed
+                                    else ""), "", *changed,
               f"- run folder: `{run}`", f"- run status: {run_status(status)}",
               f"- mesh: {(status or {}).get('mesh', 'not recorded')}, {len(rest)} vertices",
               f"- {drive_line(params)}; period "

@@ -299,3 +299,21 @@ def test_the_lung_volume_is_labelled_above_the_end_expiratory_volume_at_peep(
     assert "lung volume above the end-expiratory volume at PEEP" in said, texts
     assert "volume above the end-expiratory volume at PEEP (mL)" in said, texts
     assert not any("FRC" in t or "above end-expiration" in t for t in texts), said
+
+
+def test_a_changed_run_marks_the_description_as_the_presets(vc_run, tmp_path, small_mesh):
+    """The description gives the preset's values (6 mL/kg, 16/min): after --set changed
+    them, report.md says it is the preset's and lists the changes under it."""
+    _, _, md = vc_run
+    description = load_preset("lung_protective_vc").description
+    assert md.splitlines()[2] == description, "an unchanged run: the description alone"
+    out = tmp_path / "vc8"
+    r = cli("run", "--preset", "lung_protective_vc", "--mesh", small_mesh, "--arch", "cpu",
+            "--set", "ventilation.tidal_volume_ml_per_kg=8.0", "--steps", 40, "--no-frames",
+            "--no-progress", "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert cli("report", out).returncode == 0
+    lines = (out / "report" / "report.md").read_text().splitlines()
+    assert lines[2] == f"{description} (preset description; changed below)", lines[:6]
+    assert lines[4].startswith("- changed from the preset `lung_protective_vc`: "
+                               "ventilation.tidal_volume_ml_per_kg 8"), lines[:6]
