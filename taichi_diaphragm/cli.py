@@ -27,7 +27,7 @@ def cmd_presets(args) -> int:
     its description. With a preset (name or file): each of its parameters, the key
     that a preset file and ``--set`` take, its value, what is allowed and what it is."""
     from .config import PresetError, list_presets, load_preset, parameter_rows
-    from .report import ventilator_settings
+    from .report import drive_mode, ventilator_settings
 
     if args.preset:
         try:
@@ -50,8 +50,8 @@ def cmd_presets(args) -> int:
             print(f"{name:24s} (invalid: {exc})")
             continue
         b, v = p.breathing, p.ventilation
-        mode, drive = ((b.mode, f"F={b.breath_force:g} N") if v.mode == "none" else
-                       (f"lung/{v.mode}", ventilator_settings(v)))
+        mode = drive_mode(p)
+        drive = f"F={b.breath_force:g} N" if v.mode == "none" else ventilator_settings(v)
         period = f"T={b.period:g} s"
         print(f"{name:24s} {mode:21s} {period:9s} {drive}  - {p.description}")
     return 0
@@ -127,6 +127,35 @@ def _inputs(args):
     return params, mesh, load_context_meshes(args.bones, args.lungs)
 
 
+#: run's options that only change the PNG frames, by their argparse dest
+FRAME_OPTIONS = ("colour", "disp_max", "view", "bones", "lungs")
+
+
+def _ignored_options(args, params) -> list[str]:
+    """Warnings, one a line, for what ``run`` was given that would do nothing: the frame
+    options with --no-frames, --disp-max with the frames coloured by region, and a
+    ``--set ventilation.*`` (but ventilation.mode) with ventilation.mode none. An option
+    at its default value is taken as not given."""
+    defaults = vars(build_parser().parse_args(["run", "--out", "."]))
+    given = [f"--{d.replace('_', '-')}" for d in FRAME_OPTIONS
+             if getattr(args, d) != defaults[d]]
+    said = []
+    if args.no_frames and given:
+        said.append(f"{', '.join(given)} only change{'s' * (len(given) == 1)} the frames, "
+                    "and --no-frames writes none: ignored")
+    elif args.colour != "displacement" and args.disp_max != defaults["disp_max"]:
+        said.append(f"--disp-max {args.disp_max:g} has no effect without --colour "
+                    f"displacement (the frames are coloured by {args.colour}): ignored")
+    unused = [key for key in (item.partition("=")[0].strip() for item in args.overrides or ())
+              if key.startswith("ventilation.") and key != "ventilation.mode"]
+    if unused and params.ventilation.mode == "none":
+        said.append(f"--set {', '.join(unused)}: ignored: with ventilation.mode none the "
+                    "lung model is off and the breath force drives the run, so no "
+                    "ventilation.* key but the mode does anything; add --set "
+                    "ventilation.mode=... to use it")
+    return said
+
+
 def cmd_run(args) -> int:
     import shlex
 
@@ -144,6 +173,8 @@ def cmd_run(args) -> int:
         params, mesh, context = _inputs(args)
     except (PresetError, MeshError) as exc:
         return _fail(str(exc))
+    for said in _ignored_options(args, params):
+        print(f"taichi-diaphragm: warning: {said}", file=sys.stderr)
     try:
         init_backend(args.arch, args.precision)
     except BackendError as exc:
@@ -169,13 +200,13 @@ def cmd_run(args) -> int:
     out = Path(args.out)
     linked = mesh.linked_fraction()  # what the links give, not what the meta says
     linked_s = f" ({100 * linked:.1f}% of bottom vertices linked)" if linked is not None else ""
-    from .report import drive_line
+    from .report import drive_line, drive_mode
 
     drive = (f"breath force {params.breathing.breath_force:g} N = "
              f"{sim.equivalent_pressure_cmH2O:.2f} cmH2O on "
              f"{sim.model.loaded_area_mm2 / 100:.0f} cm^2"
              if params.ventilation.mode == "none" else drive_line(params))  # the lung model's
-    print(f"taichi-diaphragm: preset {params.name} ({params.breathing.mode}), mesh "
+    print(f"taichi-diaphragm: preset {params.name} ({drive_mode(params)}), mesh "
           f"{mesh.name}: {mesh.n_vertices} vertices, {sim.model.n_edges} springs{linked_s}; "
           f"T = {params.breathing.period:g} s = {spb:g} steps of dt = {params.solver.dt:g} s; "
           f"{drive}")
@@ -203,11 +234,14 @@ def cmd_run(args) -> int:
         return _said_run(res, args, sim, out, displacement)
 
 
-def _effort(v: dict) -> str:
-    """The patient's effort of the figures ``v`` in one phrase
-    (:func:`~taichi_diaphragm.breaths.muscle_effort`)."""
+def _effort(v: dict, mode: str) -> str:
+    """The patient's effort of the figures ``v`` in ventilation mode ``mode`` in one
+    phrase (:func:`~taichi_diaphragm.breaths.muscle_effort`); without one, what that
+    means in the mode (:func:`~taichi_diaphragm.report.no_effort`)."""
+    from .report import no_effort
+
     if v["peak_muscle_pressure"] <= 0.0:
-        return "none (no muscle pressure: the ventilator does all the work)"
+        return f"none ({no_effort(mode)})"
     return (f"peak muscle pressure {v['peak_muscle_pressure']:.1f} cmH2O; inspiratory work "
             f"of breathing {v['muscle_work_J_per_L']:.2f} J/L, {v['muscle_work_J_per_min']:.1f} "
             f"J/min; pressure-time product {v['pressure_time_product_per_min']:.0f} "
@@ -237,7 +271,7 @@ def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
                   f"{v['tidal_volume_mL']:.0f} mL ({v['tidal_volume_mL_per_kg']:.1f} mL/kg PBW), "
                   f"diaphragm {v['diaphragm_share']:.0%} of it"
                   + (f"; {pressures} cmH2O" if pressures else ""))
-            print(f"taichi-diaphragm: patient effort: {_effort(v)}")
+            print(f"taichi-diaphragm: patient effort: {_effort(v, mode)}")
     for said in s.get("notes", []):
         print(f"taichi-diaphragm: note: {said}")
     if displacement and res.above_scale > 0.2:

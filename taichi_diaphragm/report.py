@@ -54,6 +54,15 @@ def ventilator_settings(v) -> str:
                                 f"{v.peep:g}, Pmus {v.muscle_pressure:g}"}[v.mode]
 
 
+def drive_mode(params) -> str:
+    """The mode that drives the run, as ``taichi-diaphragm presets`` lists it: the
+    breathing mode ("physiological", "cmv", "assisted") when the breath force drives
+    it, or "lung/<ventilation mode>" under the lung model, which ignores the breathing
+    mode."""
+    v = params.ventilation
+    return params.breathing.mode if v.mode == "none" else f"lung/{v.mode}"
+
+
 def drive_line(params) -> str:
     """What drove the run, in its own terms: the lung model's settings, or the force."""
     v, b = params.ventilation, params.breathing
@@ -97,18 +106,32 @@ def clinical_rows(params, f: dict | None) -> list[tuple[str, str]]:
                  ("driving pressure (plateau - PEEP)", "driving_pressure_cmH2O", ".1f"),
                  ("peak airway pressure", "peak_airway_cmH2O", ".1f"))
     rows += [(label, f"{f[key]:{fmt}} cmH2O") for label, key, fmt in pressures if key in f]
-    return rows + effort_rows(f)
+    return rows + effort_rows(f, params.ventilation.mode)
 
 
-def effort_rows(f: dict) -> list[tuple[str, str]]:
+def no_effort(mode: str) -> str:
+    """What a patient without muscle pressure means in the ventilation mode ``mode``: a
+    passive patient whom the ventilator breathes for (volume and pressure control), or
+    apnoea where a breath needs the patient's effort (pressure support, which it
+    triggers) or there is no ventilator at all (spontaneous, CPAP)."""
+    if mode == "pressure_support":
+        return ("no muscle pressure, so nothing triggers pressure support: no breath "
+                "was given (apnoea)")
+    if mode in VENTILATOR_MODES:
+        return "no muscle pressure: a passive patient, the ventilator does all the work"
+    return ("no muscle pressure and no ventilator breath"
+            + (" (CPAP holds the airway pressure, it gives no breath)" if mode == "cpap"
+               else "") + ": no breath at all (apnoea)")
+
+
+def effort_rows(f: dict, mode: str) -> list[tuple[str, str]]:
     """(label, value) rows of the patient's effort in the figures ``f``
-    (:func:`~taichi_diaphragm.breaths.muscle_effort`); none where they were not
-    computed."""
+    (:func:`~taichi_diaphragm.breaths.muscle_effort`) in ventilation mode ``mode``; none
+    where they were not computed."""
     if "muscle_work_J" not in f:
         return []
     if f["peak_muscle_pressure"] <= 0.0:
-        return [("patient effort", "none: no muscle pressure, the ventilator does all "
-                                   "the work")]
+        return [("patient effort", f"none: {no_effort(mode)}")]
     return [("peak muscle pressure", f"{f['peak_muscle_pressure']:.1f} cmH2O"),
             ("inspiratory work of breathing (Pmus dV while the lung fills)",
              f"{f['muscle_work_J']:.3f} J a breath, {f['muscle_work_J_per_L']:.2f} J/L, "
@@ -302,7 +325,7 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     ax[0].set_ylabel("dome apex, cranio-caudal\n(mm, negative = caudal)")
     ax[1].plot(t, m["displaced_volume_mL"], color="#7d3c98", label="displaced by the diaphragm")
     if params.ventilation.mode != "none":
-        ax[1].plot(t, m["lung_volume_mL"], color="#1f618d", label="lung volume above FRC")
+        ax[1].plot(t, m["lung_volume_mL"], color="#1f618d", label="lung volume above the\nend-expiratory volume at PEEP")
     ax[1].set_ylabel("volume (mL)")
     for key, label, colour in (
             ("load_active_cmH2O", "active load (caudal)", "#117a65"),
@@ -351,7 +374,10 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     if note:
         lines += [f"> **Status: {status.get('status', 'unknown')}.** {note[0].upper()}"
                   f"{note[1:]}. The figures below cover only the frames it wrote.", ""]
-    lines += [params.description, "", *changed_from_preset(params),
+    changed = changed_from_preset(params)
+    # the description is the preset's text: it can give values that --set changed
+    lines += [params.description + (" (preset description; changed below)" if changed
+                                    else ""), "", *changed,
               f"- run folder: `{run}`", f"- run status: {run_status(status)}",
               f"- mesh: {(status or {}).get('mesh', 'not recorded')}, {len(rest)} vertices",
               f"- {drive_line(params)}; period "

@@ -110,6 +110,16 @@ def test_run_prints_the_ventilator_figures_that_report_gives(vc_run):
     assert cell(md, "patient effort").startswith("none: no muscle pressure")
 
 
+def test_the_first_line_names_the_mode_that_drives_the_run_as_presets_does(vc_run):
+    """Under the lung model the breathing mode (cmv here) is ignored: the first line
+    names the ventilation mode, as 'taichi-diaphragm presets' lists it."""
+    r, _, _ = vc_run
+    listed = next(line.split()[1] for line in cli("presets").stdout.splitlines()
+                  if line.split()[0] == "lung_protective_vc")
+    assert listed == "lung/volume_control"
+    assert f"preset lung_protective_vc ({listed}), mesh" in r.stdout, r.stdout
+
+
 def test_report_on_what_is_not_a_run_says_what_it_is(tmp_path):
     def said(path):
         r = cli("report", path)
@@ -244,3 +254,66 @@ def test_the_displacement_map_is_seen_from_above_with_the_right_on_the_right(tmp
     assert len(cols) and purple.any()
     assert cols.mean() > np.flatnonzero(purple.any(axis=0)).mean(), \
         "the patient's right is drawn on the left: the view from below"
+
+
+def test_dome_png_labels_the_drive_for_what_it_is(monkeypatch, tmp_path):
+    """Under the lung model the ``drive`` column is the ribs' factor, the lung volume
+    over 0.5 L clipped to 0-3 (3.0 in deep_spontaneous, 0.84 in passive volume
+    control), not a 0-1 breathing drive of the patient."""
+    import matplotlib.pyplot as plt
+
+    from taichi_diaphragm import plots
+
+    drawn = []
+    monkeypatch.setattr(plt, "close", lambda fig: drawn.append(fig))
+    row = {"time_s": 0.0, "dome_right_dz_mm": 0.0, "dome_left_dz_mm": 0.0, "drive": 0.0}
+    rows = [dict(row, time_s=t, drive=d) for t, d in ((0.0, 0.0), (1.0, 3.0), (2.0, 0.5))]
+    for lung in (False, True):
+        extra = {"lung_volume_mL": 0.0} if lung else {}
+        plots.plot_dome_series([dict(r, **extra) for r in rows], tmp_path / f"{lung}.png")
+        drive_axis = drawn[-1].axes[1]
+        label = drive_axis.get_ylabel().replace("\n", " ")
+        if lung:
+            assert label == "rib and sternum drive: lung volume / 0.5 L (0-3)"
+            assert list(drive_axis.get_yticks()) == [0, 1, 2, 3]
+        else:
+            assert label == "breathing drive (0-1)"
+
+
+def test_the_lung_volume_is_labelled_above_the_end_expiratory_volume_at_peep(
+        vc_run, monkeypatch):
+    """The model's V is above the end-expiratory volume at PEEP, not above FRC (PEEP
+    adds no volume to it): time_series.png and ventilator.png say so."""
+    import matplotlib.pyplot as plt
+
+    from taichi_diaphragm.report import make_report
+
+    _, out, _ = vc_run
+    drawn, close = [], plt.close
+    monkeypatch.setattr(plt, "close", lambda fig: (drawn.append(fig), close(fig)))
+    make_report(out)
+    texts = [t.get_text().replace("\n", " ") for fig in drawn for ax in fig.axes
+             for t in [ax.yaxis.label, *(ax.get_legend().get_texts() if ax.get_legend()
+                                         else [])]]
+    said = [t for t in texts if "volume above" in t]
+    assert "lung volume above the end-expiratory volume at PEEP" in said, texts
+    assert "volume above the end-expiratory volume at PEEP (mL)" in said, texts
+    assert not any("FRC" in t or "above end-expiration" in t for t in texts), said
+
+
+def test_a_changed_run_marks_the_description_as_the_presets(vc_run, tmp_path, small_mesh):
+    """The description gives the preset's values (6 mL/kg, 16/min): after --set changed
+    them, report.md says it is the preset's and lists the changes under it."""
+    _, _, md = vc_run
+    description = load_preset("lung_protective_vc").description
+    assert md.splitlines()[2] == description, "an unchanged run: the description alone"
+    out = tmp_path / "vc8"
+    r = cli("run", "--preset", "lung_protective_vc", "--mesh", small_mesh, "--arch", "cpu",
+            "--set", "ventilation.tidal_volume_ml_per_kg=8.0", "--steps", 40, "--no-frames",
+            "--no-progress", "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert cli("report", out).returncode == 0
+    lines = (out / "report" / "report.md").read_text().splitlines()
+    assert lines[2] == f"{description} (preset description; changed below)", lines[:6]
+    assert lines[4].startswith("- changed from the preset `lung_protective_vc`: "
+                               "ventilation.tidal_volume_ml_per_kg 8"), lines[:6]
