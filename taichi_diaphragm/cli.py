@@ -479,7 +479,7 @@ def cmd_validate(args) -> int:
     except (BackendError, PresetError, ValueError) as exc:  # a MeshError, an unstable dt,
         return _fail(str(exc))                              # an unusable --out
     not_run = [r for r in rows if r["quantity"] == "run"]
-    unbanded = [r for r in rows if math.isnan(r["lo"])]
+    unbanded = [r for r in rows if r["quantity"] != "run" and math.isnan(r["lo"])]
     banded = [r for r in rows if r not in not_run and r not in unbanded]
     outside = [r for r in banded if not r["pass"]]
     print(f"taichi-diaphragm: validation written to {Path(args.out).resolve()}: "

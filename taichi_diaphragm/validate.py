@@ -119,6 +119,13 @@ def quantities(params, rows: list[dict]) -> dict:
 #: the sides of an excursion row, beside its mean, in the CSV and validation.md
 SIDE_EXCURSIONS = ("excursion_right_cm", "excursion_left_cm")
 
+#: validation.csv's columns, every one in every validation whatever its rows, empty
+#: where a row has none (a side's excursion on a row that is not an excursion, ``set``
+#: without --set, ``lo``/``hi`` and ``pass`` on a row with no band): a script reading
+#: two validations finds the same columns in both
+CSV_COLUMNS = ("mesh", "preset", "quantity", "simulated", "lo", "hi", "unit", "pass",
+               *SIDE_EXCURSIONS, "set", "note", "source")
+
 #: what ``validate`` writes into its folder
 VALIDATION_FILES = ("validation.csv", "validation.md", "validation.png")
 
@@ -211,8 +218,9 @@ def _run_preset(name: str, params, mesh, arch: str, breaths: int):
     from .stability import SimulationDiverged, UnstableTimeStep
 
     def failed(why: str, exc: Exception):
-        return [{"preset": name, "quantity": "run", "simulated": float("nan"),
-                 "lo": 0.0, "hi": 0.0, "unit": "", "pass": False,
+        nan = float("nan")   # no value and no band: not a band of 0-0
+        return [{"preset": name, "quantity": "run", "simulated": nan,
+                 "lo": nan, "hi": nan, "unit": "", "pass": False,
                  "source": f"{why}: {exc}"}], None, [f"validate: {name}: {why}"]
 
     try:  # a preset whose dt is unstable on this mesh fails alone; the others still run
@@ -311,6 +319,15 @@ def _simulated(row: dict) -> str:
     return value
 
 
+def _csv_row(mesh_name: str, row: dict) -> dict:
+    """A row as validation.csv writes it: a number that is not there (NaN: no value, no
+    band) as an empty field, as a column the row lacks is, rather than "nan"."""
+    def field(v):
+        return "" if isinstance(v, (float, np.floating)) and np.isnan(v) else v
+
+    return {"mesh": mesh_name, **{k: field(v) for k, v in row.items()}}
+
+
 def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
     """validation.csv, .md and .png; ``partial``: (presets done, presets not run) of an
     interrupted validation, said at the top of validation.md."""
@@ -319,11 +336,9 @@ def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
     import matplotlib.pyplot as plt
 
     buf = io.StringIO()
-    # every row's keys in their order ("note" only on the presets' rows)
-    w = csv.DictWriter(buf, fieldnames=["mesh", *dict.fromkeys(k for r in rows for k in r)],
-                       restval="")
+    w = csv.DictWriter(buf, fieldnames=CSV_COLUMNS, restval="")  # a key of no column: raises
     w.writeheader()
-    w.writerows({"mesh": mesh_name, **r} for r in rows)
+    w.writerows(_csv_row(mesh_name, r) for r in rows)
     with atomic_write(out / "validation.csv", "w", newline="") as fh:
         fh.write(buf.getvalue())
     lines = ["# Validation against published measurements", "", f"Mesh: {mesh_name}.", ""]

@@ -4,13 +4,13 @@ band), and a value without a band is neither a pass nor a failure."""
 import csv
 import math
 
-from taichi_diaphragm.validate import _write, band_figure
+from taichi_diaphragm.validate import _write, band_figure, validate
 
 NAN = math.nan
 ROWS = [
     {"preset": "quiet_breathing", "quantity": "excursion_cm", "simulated": 3.4, "lo": 1.0,
      "hi": 2.9, "unit": "cm", "pass": False, "source": "Boussuges 2009"},
-    {"preset": "unstable.yaml", "quantity": "run", "simulated": NAN, "lo": 0.0, "hi": 0.0,
+    {"preset": "unstable.yaml", "quantity": "run", "simulated": NAN, "lo": NAN, "hi": NAN,
      "unit": "", "pass": False, "source": "not run, unstable time step: solver.dt <= 0.004"},
     {"preset": "spontaneous", "quantity": "diaphragm_share", "simulated": 0.6, "lo": 0.5,
      "hi": 0.9, "unit": "of VT", "pass": True, "source": "review"},
@@ -60,3 +60,32 @@ def test_a_preset_s_note_is_in_both_tables(tmp_path):
     assert f"Notes:\n\n- cpap: {note}" in md and md.count(note) == 1
     got = list(csv.DictReader(open(tmp_path / "validation.csv")))
     assert [r["note"] for r in got] == [note, ""]
+
+
+def test_every_validation_writes_the_same_columns(tmp_path):
+    """validation.csv has one set of columns, whatever its rows: a validation whose only
+    preset did not run (no note, no sides, no --set) has the columns of one that ran
+    with --set; the failed run's value and band are empty, not a band of 0-0, and so
+    are a band-less row's, not "nan"."""
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+
+    unstable = tmp_path / "unstable.yaml"
+    unstable.write_text("solver:\n  dt: 0.05\n")   # refused by the mesh's stability bound
+    validate(tmp_path / "failed", [str(unstable)], breaths=1, mesh=generate_diaphragm(2000),
+             progress=lambda *_: None)
+    with open(tmp_path / "failed" / "validation.csv") as fh:
+        failed = list(csv.DictReader(fh))
+    ran = [dict(ROWS[0], excursion_right_cm=3.5, excursion_left_cm=3.3, note="a note",
+                set="breathing.breath_force=80"), ROWS[3]]
+    _write(tmp_path / "ran", ran, "mesh")
+    with open(tmp_path / "ran" / "validation.csv") as fh:
+        got = list(csv.DictReader(fh))
+    assert list(failed[0]) == list(got[0]), (list(failed[0]), list(got[0]))
+    for column in ("note", "set", "excursion_right_cm", "excursion_left_cm"):
+        assert column in failed[0], column
+    row, = failed
+    assert row["quantity"] == "run" and row["pass"] == "False"
+    assert (row["simulated"], row["lo"], row["hi"]) == ("", "", ""), row
+    assert "not run, unstable time step" in row["source"]
+    assert (got[1]["lo"], got[1]["hi"], got[1]["pass"]) == ("", "", ""), got[1]
+    assert got[1]["excursion_right_cm"] == "" and got[0]["excursion_right_cm"] == "3.5"
