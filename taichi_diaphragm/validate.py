@@ -274,36 +274,76 @@ def _slope(rows: list[dict], spontaneous: list, progress) -> None:
                  f"presets: {slope:.2f} cm/L")
 
 
+#: the widest x axis of validation.png, in band widths (0 = low end, 1 = high end): the
+#: axis widens from -0.5..1.5 to hold every value up to this; one further out is drawn
+#: at the edge as an arrow, its label giving the true value
+FIGURE_SCALE = (-2.0, 3.0)
+
+PASS_COLOUR, FAIL_COLOUR = "#1e8449", "#c0392b"
+
+
 def band_figure(rows: list[dict], mesh_name: str):
     """validation.png: each banded value at its place in its band (0 = low end,
-    1 = high end), labelled with the value and the band, first row on top; a preset that
-    did not run through is a row saying so, with no point."""
+    1 = high end), labelled with the value and the band, first row on top. The axis
+    widens to hold the values (up to :data:`FIGURE_SCALE`; beyond, an arrow at the edge,
+    labelled with the value and "off scale"); a value outside its band is red, its label
+    and its row's name say FAIL. A preset that did not run through is a row saying so,
+    with no point."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     shown = [r for r in rows if r["quantity"] == "run" or not np.isnan(r["lo"])]
+
+    def position(r):   # NaN for a row with no value
+        span = r["hi"] - r["lo"]
+        return float((r["simulated"] - r["lo"]) / span) if span else 0.5
+
+    where = [position(r) for r in shown if r["quantity"] != "run"]
+    where = [x for x in where if np.isfinite(x)]
+    left = max(FIGURE_SCALE[0], min([-0.5] + [x - 0.3 for x in where]))
+    right = min(FIGURE_SCALE[1], max([1.5] + [x + 0.3 for x in where]))
     fig, ax = plt.subplots(figsize=(9, 0.45 * len(shown) + 1.2), dpi=100)
     for i, r in enumerate(shown):
         ax.barh(i, 1.0, left=0.0, color="#d5f5e3", height=0.6)
         if r["quantity"] == "run":
-            ax.text(0.5, i, "did not run through", ha="center", va="center",
-                    color="#c0392b", fontsize=8)
+            ax.text(0.5, i, "FAIL: did not run through", ha="center", va="center",
+                    color=FAIL_COLOUR, fontsize=8)
             continue
-        span = r["hi"] - r["lo"]
-        x = float(np.clip((r["simulated"] - r["lo"]) / span if span else 0.5, -0.5, 1.5))
-        ax.plot(x, i, "o", color="#1e8449" if r["pass"] else "#c0392b")
+        colour = PASS_COLOUR if r["pass"] else FAIL_COLOUR
         unit = f" {r['unit']}" if r["unit"] else ""
-        ax.annotate(f"{r['simulated']:.3g} (band {r['lo']:g}-{r['hi']:g}{unit})", (x, i),
-                    xytext=(6, 4), textcoords="offset points", fontsize=7,
-                    ha="right" if x > 1.0 else "left")
+        label = f"{r['simulated']:.3g} (band {r['lo']:g}-{r['hi']:g}{unit})"
+        x = position(r)
+        if not np.isfinite(x):
+            ax.text(0.5, i, f"FAIL: no value (band {r['lo']:g}-{r['hi']:g}{unit})",
+                    ha="center", va="center", color=FAIL_COLOUR, fontsize=8)
+            continue
+        marker = "o"
+        if x < left or x > right:   # off the widest axis: an arrow at its edge
+            x, marker = (left, "<") if x < left else (right, ">")
+            label += ", off scale"
+        if not r["pass"]:
+            label += "  FAIL"
+        ax.plot(x, i, marker, color=colour, markersize=7 if marker == "o" else 9,
+                clip_on=False)   # an arrow at the edge whole
+        # the label on the side of the point with room, inside the axes
+        to_left = x > 0.5 * (left + right)
+        ax.annotate(label, (x, i), xytext=(-8 if to_left else 8, 4),
+                    textcoords="offset points", fontsize=7, color=colour,
+                    fontweight="normal" if r["pass"] else "bold",
+                    ha="right" if to_left else "left")
     ax.set_yticks(range(len(shown)))
     ax.set_yticklabels([f"{r['preset']}: {QUANTITY_LABELS[r['quantity']]}" for r in shown],
                        fontsize=8)
+    ax.tick_params(axis="y", pad=8)   # clear of an arrow on the left edge
+    for tick, r in zip(ax.get_yticklabels(), shown):
+        if not r["pass"]:
+            tick.set_color(FAIL_COLOUR)
     ax.set_ylim(len(shown) - 0.5, -0.5)   # the table's order, top down
-    ax.set_xlim(-0.5, 1.5)
-    ax.set_xlabel("position in the literature band (0 = low end, 1 = high end)")
+    ax.set_xlim(left, right)
+    ax.set_xlabel("position in the literature band (0 = low end, 1 = high end; "
+                  "red = outside its band)")
     ax.set_title(f"Simulated values against their literature bands\n{mesh_name}",
                  fontsize=10)
     fig.tight_layout()

@@ -4,6 +4,8 @@ band), and a value without a band is neither a pass nor a failure."""
 import csv
 import math
 
+import pytest
+
 from taichi_diaphragm.validate import _write, band_figure, validate
 
 NAN = math.nan
@@ -32,8 +34,9 @@ def test_the_band_plot_labels_values_and_does_not_place_a_preset_that_did_not_ru
             "the table's order, unbanded out, what each is rather than its CSV name"
         assert ax.get_ylim()[0] > ax.get_ylim()[1], "the first row is not on top"
         texts = [t.get_text() for t in ax.texts]
-        assert "3.4 (band 1-2.9 cm)" in texts and "0.6 (band 0.5-0.9 of VT)" in texts, texts
-        assert "did not run through" in texts
+        assert "3.4 (band 1-2.9 cm)  FAIL" in texts and "0.6 (band 0.5-0.9 of VT)" in texts, \
+            texts
+        assert "FAIL: did not run through" in texts
         points = [line.get_ydata()[0] for line in ax.lines]
         assert sorted(points) == [0, 2], "a point was drawn for the preset that did not run"
     finally:
@@ -89,3 +92,37 @@ def test_every_validation_writes_the_same_columns(tmp_path):
     assert "not run, unstable time step" in row["source"]
     assert (got[1]["lo"], got[1]["hi"], got[1]["pass"]) == ("", "", ""), got[1]
     assert got[1]["excursion_right_cm"] == "" and got[0]["excursion_right_cm"] == "3.5"
+
+
+def test_the_band_plot_draws_a_value_outside_its_band_where_it_is_and_says_fail():
+    """A 4.2 cm excursion in the 1-2.9 cm band is drawn at its place (1.68 band widths),
+    not clipped to the axis edge; one too far out for the widest axis is an arrow at the
+    edge whose label gives the true value; every label is inside the figure, and a
+    value outside its band says FAIL in its label and in red on its row's name."""
+    import matplotlib.pyplot as plt
+
+    rows = [dict(ROWS[0], simulated=4.2), ROWS[2],
+            dict(ROWS[0], preset="deep_breathing", simulated=90.0, lo=4.7, hi=8.5)]
+    fig = band_figure(rows, "mesh")
+    try:
+        ax = fig.axes[0]
+        (x0,), (x1,), (x2,) = (line.get_xdata() for line in ax.lines)
+        assert x0 == pytest.approx((4.2 - 1.0) / 1.9), "the value was not drawn where it is"
+        left, right = ax.get_xlim()
+        assert left <= x0 <= right and left <= 0.25 <= right
+        assert x2 == right < (90.0 - 4.7) / 3.8, "the value off the axis is not at its edge"
+        assert ax.lines[2].get_marker() == ">"
+        texts = [t.get_text() for t in ax.texts]
+        assert texts == ["4.2 (band 1-2.9 cm)  FAIL", "0.6 (band 0.5-0.9 of VT)",
+                         "90 (band 4.7-8.5 cm), off scale  FAIL"], texts
+        red = ax.lines[0].get_color()   # the failing point's
+        assert ax.lines[1].get_color() != red
+        names = ax.get_yticklabels()
+        assert [t.get_color() == red for t in names] == [True, False, True]
+        fig.canvas.draw()
+        page = fig.bbox
+        for t in ax.texts:
+            box = t.get_window_extent()
+            assert page.x0 <= box.x0 and box.x1 <= page.x1, f"{t.get_text()!r} is cut off"
+    finally:
+        plt.close(fig)
