@@ -566,7 +566,7 @@ def build_parser() -> argparse.ArgumentParser:
     va.add_argument("--overwrite", action="store_true",
                     help="replace the earlier validation in --out")
     va.add_argument("--presets", nargs="+", metavar="NAME",
-                    help="only these presets (default: all)")
+                    help="only these presets, each once (default: all)")
     va.add_argument("--set", action="append", dest="overrides", metavar="KEY=VALUE",
                     help="change one parameter of every preset (as run's --set), e.g. "
                          "--set solver.dt=2.5e-3 to see the validation hold at half the "

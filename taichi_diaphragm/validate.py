@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import OutputError, atomic_write, check_output_dir
-from .config import Params, PresetError, apply_overrides, list_presets, load_preset
+from .config import (Params, PresetError, apply_overrides, list_presets, load_preset,
+                     resolve_preset)
 from .breaths import (breath_frames, breath_notes, complete_breaths, per_breath,
                       ventilation_figures)
 from .runner import default_mesh, record
@@ -195,7 +196,9 @@ def validate(out: Path, presets: list[str] | None = None, breaths: int = 2,
 def load_presets(names: list[str], overrides=()) -> list:
     """The presets ``names``, each with the ``--set`` ``overrides`` applied
     (:func:`~taichi_diaphragm.config.apply_overrides`), every one checked before any
-    runs: a PresetError naming each that cannot be used."""
+    runs: a PresetError naming each that cannot be used, or one given twice (it would
+    run, and be counted, twice)."""
+    _refuse_repeats(names)
     apply_overrides(Params(), overrides)  # a key, type or range wrong for all: said once
     loaded, errors = [], []
     for name in names:
@@ -208,6 +211,24 @@ def load_presets(names: list[str], overrides=()) -> list:
     if errors:
         raise PresetError(f"--presets: {len(errors)} cannot be used: " + "; ".join(errors))
     return loaded
+
+
+def _refuse_repeats(names) -> None:
+    """:class:`PresetError` for a preset given twice in ``names``, by name or by file
+    (``quiet_breathing`` and ``presets/quiet_breathing.yaml`` are one preset). A name
+    that is no preset counts by its spelling: said once, then as no preset."""
+    seen = {}
+    for i, name in enumerate(names):
+        try:
+            key = resolve_preset(name).resolve()
+        except (PresetError, OSError):
+            key = str(name)
+        first = seen.setdefault(key, i)
+        if first != i:
+            first = names[first]
+            also = f" (also as {name})" if str(name) != str(first) else ""
+            raise PresetError(f"--presets: {first} is given twice{also}; give each preset "
+                              "once")
 
 
 def _run_preset(name: str, params, mesh, arch: str, breaths: int):

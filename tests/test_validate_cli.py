@@ -1,0 +1,39 @@
+"""`taichi-diaphragm validate` end to end, in subprocesses, on the CPU: what it refuses
+before any preset runs, and what its summary counts."""
+import subprocess
+import sys
+
+from taichi_diaphragm.config import PRESET_DIR, PresetError
+from taichi_diaphragm.validate import load_presets
+
+from conftest import ROOT
+
+
+def cli(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "taichi_diaphragm.cli", *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+
+
+def test_a_preset_given_twice_is_refused_before_anything_runs(tmp_path):
+    """It used to run twice and be counted twice in "N within their band"."""
+    out = tmp_path / "v"
+    r = cli("validate", "--arch", "cpu", "--breaths", 1,
+            "--presets", "quiet_breathing", "quiet_breathing", "--out", out)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, (r.returncode, r.stderr)
+    assert r.stderr.strip().splitlines() == [
+        "taichi-diaphragm: error: --presets: quiet_breathing is given twice; give each "
+        "preset once"], r.stderr
+    assert "validate: quiet_breathing" not in r.stdout, "a preset ran before the check"
+    assert not out.exists()
+
+
+def test_a_preset_given_by_name_and_by_file_is_given_twice():
+    shipped = PRESET_DIR / "cpap.yaml"
+    try:
+        load_presets(["cpap", "quiet_breathing", str(shipped)])
+    except PresetError as exc:
+        assert str(exc) == (f"--presets: cpap is given twice (also as {shipped}); give each "
+                            "preset once")
+    else:
+        raise AssertionError("cpap given by name and by file was not refused")
+    assert len(load_presets(["cpap", "quiet_breathing"])) == 2
