@@ -456,7 +456,8 @@ def cmd_validate(args) -> int:
     from .backend import BackendError, init_backend
     from .config import PresetError, list_presets
     from .mesh.io import load_mesh
-    from .validate import ValidationInterrupted, check_validation_dir, load_presets, validate
+    from .validate import (ValidationInterrupted, check_validation_dir, load_presets, tally,
+                           validate)
 
     try:
         check_validation_dir(args.out, args.overwrite)
@@ -478,21 +479,16 @@ def cmd_validate(args) -> int:
         return _fail(str(exc), EXIT_WRITE_FAILED)
     except (BackendError, PresetError, ValueError) as exc:  # a MeshError, an unstable dt,
         return _fail(str(exc))                              # an unusable --out
-    not_run = [r for r in rows if r["quantity"] == "run"]
-    unbanded = [r for r in rows if r["quantity"] != "run" and math.isnan(r["lo"])]
-    banded = [r for r in rows if r not in not_run and r not in unbanded]
-    outside = [r for r in banded if not r["pass"]]
+    t = tally(rows)   # the model's values apart from the checks of its own inputs
     print(f"taichi-diaphragm: validation written to {Path(args.out).resolve()}: "
-          f"{len(banded) - len(outside)} within their band, {len(outside)} outside"
-          + (f", {len(unbanded)} without a band" if unbanded else "")
-          + (f", {len(not_run)} preset{'s' * (len(not_run) > 1)} did not run through"
-             if not_run else ""))
-    for r in outside:
-        print(f"  outside: {r['preset']} {r['quantity']} = {r['simulated']:.3g} "
-              f"(band {r['lo']:g}-{r['hi']:g} {r['unit']})")
-    for r in not_run:
+          f"{t.summary()}")
+    for what, failed in (("outside", t.outside), ("input check fails", t.checks_fail)):
+        for r in failed:
+            print(f"  {what}: {r['preset']} {r['quantity']} = {r['simulated']:.3g} "
+                  f"(band {r['lo']:g}-{r['hi']:g} {r['unit']})")
+    for r in t.not_run:
         print(f"  {r['preset']}: {r['source']}")
-    return 1 if outside or not_run else 0
+    return 1 if t.outside or t.checks_fail or t.not_run else 0
 
 
 SET_HELP = ("change one parameter of the preset, by its dotted key in the preset file, "

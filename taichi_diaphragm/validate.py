@@ -37,6 +37,14 @@ class ValidationInterrupted(Exception):
         self.rows, self.done, self.pending, self.signum = rows, done, pending, signum
 
 
+#: a row's ``kind``: a value the simulation produced, held to a band that can fail it ...
+MODEL = "model"
+#: ... or a check of the model's own inputs, or of what follows from them by
+#: construction: it holds whatever the simulation does, so it validates nothing of it
+#: and is counted apart (an imposed VT, a PEEP set, a plateau PEEP + VT/C)
+INPUT_CHECK = "input check"
+
+
 @dataclass(frozen=True)
 class Band:
     quantity: str
@@ -44,6 +52,9 @@ class Band:
     hi: float
     unit: str
     source: str
+    kind: str = MODEL
+    #: for an input check: why it holds by construction (the row's note)
+    why: str = ""
 
 
 QUIET = ("Boussuges 2009 (physiology.md s1): quiet 1.8 +/- 0.3 (M), 1.6 +/- 0.3 (F) cm, "
@@ -76,11 +87,19 @@ BANDS = {
     "cpap": [Band("excursion_cm", 1.0, 2.9, "cm", QUIET)],
     "deep_breathing": [Band("excursion_cm", 4.7, 8.5, "cm", DEEP)],
     "deep_spontaneous": [Band("excursion_cm", 4.7, 8.5, "cm", DEEP)],
-    "lung_protective_vc": [Band("vt_ml_per_kg", 5.5, 6.5, "mL/kg", ARDS),
-                           Band("plateau_cmH2O", 0.0, 30.0, "cmH2O", ARDS),
-                           Band("peep_cmH2O", 5.0, 25.0, "cmH2O", ARDS)],
-    "pressure_control": [Band("vt_ml_per_kg", 4.0, 8.0, "mL/kg", ARDS),
-                         Band("plateau_cmH2O", 0.0, 30.0, "cmH2O", ARDS)],
+    "lung_protective_vc": [
+        Band("vt_ml_per_kg", 5.5, 6.5, "mL/kg", ARDS, INPUT_CHECK,
+             "input check: VT is imposed by volume control "
+             "(ventilation.tidal_volume_ml_per_kg)"),
+        Band("plateau_cmH2O", 0.0, 30.0, "cmH2O", ARDS, INPUT_CHECK,
+             "input check: the plateau is PEEP + VT/C, all three set by the preset"),
+        Band("peep_cmH2O", 5.0, 25.0, "cmH2O", ARDS, INPUT_CHECK,
+             "input check: PEEP is an input (ventilation.peep)")],
+    "pressure_control": [
+        Band("vt_ml_per_kg", 4.0, 8.0, "mL/kg", ARDS),
+        Band("plateau_cmH2O", 0.0, 30.0, "cmH2O", ARDS, INPUT_CHECK,
+             "consistency check: the plateau is at most PEEP + the inspiratory pressure "
+             "by construction")],
     "pressure_support": [Band("vt_ml_per_kg", 4.0, 8.0, "mL/kg", ARDS)],
 }
 
@@ -124,7 +143,7 @@ SIDE_EXCURSIONS = ("excursion_right_cm", "excursion_left_cm")
 #: where a row has none (a side's excursion on a row that is not an excursion, ``set``
 #: without --set, ``lo``/``hi`` and ``pass`` on a row with no band): a script reading
 #: two validations finds the same columns in both
-CSV_COLUMNS = ("mesh", "preset", "quantity", "simulated", "lo", "hi", "unit", "pass",
+CSV_COLUMNS = ("mesh", "preset", "quantity", "kind", "simulated", "lo", "hi", "unit", "pass",
                *SIDE_EXCURSIONS, "set", "note", "source")
 
 #: what ``validate`` writes into its folder
@@ -177,8 +196,8 @@ def validate(out: Path, presets: list[str] | None = None, breaths: int = 2,
             interrupted = True
     done = [name for name, _, _ in finished]
     rows = [row for _, preset_rows, _ in finished for row in preset_rows]
-    # (VT L, excursion cm) of the spontaneous-mode presets
-    spontaneous = [point for _, _, point in finished if point is not None]
+    # (name, (VT L, excursion cm)) of the spontaneous-mode presets
+    spontaneous = [(name, point) for name, _, point in finished if point is not None]
     with ignoring_signals("writing the validation tables (please wait)"):
         if interrupted:
             pending = names[len(done):]
@@ -240,7 +259,7 @@ def _run_preset(name: str, params, mesh, arch: str, breaths: int):
 
     def failed(why: str, exc: Exception):
         nan = float("nan")   # no value and no band: not a band of 0-0
-        return [{"preset": name, "quantity": "run", "simulated": nan,
+        return [{"preset": name, "quantity": "run", "kind": "", "simulated": nan,
                  "lo": nan, "hi": nan, "unit": "", "pass": False,
                  "source": f"{why}: {exc}"}], None, [f"validate: {name}: {why}"]
 
@@ -259,11 +278,12 @@ def _run_preset(name: str, params, mesh, arch: str, breaths: int):
     bands = BANDS.get(name, [])
     for b in bands:
         val = q[b.quantity]
-        rows.append({"preset": name, "quantity": b.quantity, "simulated": val,
+        rows.append({"preset": name, "quantity": b.quantity, "kind": b.kind, "simulated": val,
                      "lo": b.lo, "hi": b.hi, "unit": b.unit,
                      "pass": bool(b.lo <= val <= b.hi), "source": b.source})
     if not bands:   # "pass" left empty: nothing to pass
-        rows.append({"preset": name, "quantity": "excursion_cm", "simulated": q["excursion_cm"],
+        rows.append({"preset": name, "quantity": "excursion_cm", "kind": MODEL,
+                     "simulated": q["excursion_cm"],
                      "lo": float("nan"), "hi": float("nan"), "unit": "cm", "pass": None,
                      "source": "no literature band for this preset"})
     for row in rows:   # the mean's two sides: a real mesh's domes differ (BodyParts3D 5:4)
@@ -272,8 +292,11 @@ def _run_preset(name: str, params, mesh, arch: str, breaths: int):
     t = np.array([r["time_s"] for r in frames])
     notes = breath_notes(np.array([r["step"] for r in frames]),
                          complete_breaths(t, params.breathing.period), params)
+    why = {b.quantity: b.why for b in bands}
     for row in rows:   # in the tables too, beside the values they qualify
         row["note"] = "; ".join(notes)
+        if why.get(row["quantity"]):   # what this row alone is (an input check's why)
+            row["row_note"] = why[row["quantity"]]
     said = [f"validate: {name}: excursion {q['excursion_cm']:.2f} cm, displaced "
             f"{q['displaced_volume_mL']:.0f} mL" + (
                 f", VT {q['vt_mL']:.0f} mL ({q['vt_ml_per_kg']:.1f} mL/kg), share "
@@ -281,18 +304,74 @@ def _run_preset(name: str, params, mesh, arch: str, breaths: int):
     return rows, point, said + [f"validate: {name}: note: {n}" for n in notes]
 
 
+def slope_note(names: list[str]) -> str:
+    """What the slope row is a line through, said in its note: with two presets (the
+    shipped ones), the line through two points, which tests no linearity."""
+    through = f"{len(names)} spontaneous presets ({', '.join(names)})"
+    if len(names) == 2:
+        return (f"a line through two points only, the {through}: it gives a slope but "
+                "does not test that excursion is linear in volume, as Thorax 1994 found "
+                "over 15-87% of IC")
+    return f"a least-squares line through {through}"
+
+
 def _slope(rows: list[dict], spontaneous: list, progress) -> None:
-    """The excursion-volume slope row, given two spontaneous presets or more."""
+    """The excursion-volume slope row, given two spontaneous presets or more
+    (``spontaneous``: (name, (VT L, excursion cm)) each)."""
     if len(spontaneous) >= 2:
         # the excursion-volume relation across the spontaneous presets: the slope of a
         # least-squares line through (VT, excursion)
-        vt, exc = np.array(spontaneous).T
+        names = [name for name, _ in spontaneous]
+        vt, exc = np.array([point for _, point in spontaneous]).T
         slope = float(np.polyfit(vt, exc, 1)[0])
         rows.append({"preset": "spontaneous presets", "quantity": SLOPE.quantity,
-                     "simulated": slope, "lo": SLOPE.lo, "hi": SLOPE.hi, "unit": SLOPE.unit,
-                     "pass": bool(SLOPE.lo <= slope <= SLOPE.hi), "source": SLOPE.source})
+                     "kind": SLOPE.kind, "simulated": slope, "lo": SLOPE.lo,
+                     "hi": SLOPE.hi, "unit": SLOPE.unit,
+                     "pass": bool(SLOPE.lo <= slope <= SLOPE.hi), "source": SLOPE.source,
+                     "row_note": slope_note(names)})
         progress(f"validate: excursion-volume slope over {len(spontaneous)} spontaneous "
                  f"presets: {slope:.2f} cm/L")
+
+
+@dataclass
+class Tally:
+    """What a validation's rows come to (:func:`tally`): the model rows within and
+    outside their bands, the input checks that hold and fail, apart, the model values
+    without a band, and the presets that did not run through."""
+    within: list
+    outside: list
+    checks_hold: list
+    checks_fail: list
+    unbanded: list
+    not_run: list
+
+    def summary(self) -> str:
+        """One line: '8 within their band, 1 outside, ...; input checks ...'."""
+        line = (f"{len(self.within)} within their band, {len(self.outside)} outside"
+                + (f", {len(self.unbanded)} without a band" if self.unbanded else "")
+                + (f", {len(self.not_run)} preset{'s' * (len(self.not_run) > 1)} did not "
+                   "run through" if self.not_run else ""))
+        checks = len(self.checks_hold) + len(self.checks_fail)
+        if checks:
+            line += (f"; and {len(self.checks_hold)} of {checks} input checks hold (the "
+                     "model's own inputs, not counted above)")
+        return line
+
+
+def tally(rows: list[dict]) -> Tally:
+    """:class:`Tally` of ``rows``: the model rows are the values that validate the
+    simulation; an input check (:data:`INPUT_CHECK`) holds by construction, so it is
+    never counted with them."""
+    not_run = [r for r in rows if r["quantity"] == "run"]
+    unbanded = [r for r in rows if r["quantity"] != "run" and np.isnan(r["lo"])]
+    banded = [r for r in rows if r["quantity"] != "run" and not np.isnan(r["lo"])]
+    checks = [r for r in banded if r.get("kind") == INPUT_CHECK]
+    model = [r for r in banded if r.get("kind") != INPUT_CHECK]
+    return Tally(within=[r for r in model if r["pass"]],
+                 outside=[r for r in model if not r["pass"]],
+                 checks_hold=[r for r in checks if r["pass"]],
+                 checks_fail=[r for r in checks if not r["pass"]],
+                 unbanded=unbanded, not_run=not_run)
 
 
 #: the widest x axis of validation.png, in band widths (0 = low end, 1 = high end): the
@@ -308,8 +387,9 @@ def band_figure(rows: list[dict], mesh_name: str):
     1 = high end), labelled with the value and the band, first row on top. The axis
     widens to hold the values (up to :data:`FIGURE_SCALE`; beyond, an arrow at the edge,
     labelled with the value and "off scale"); a value outside its band is red, its label
-    and its row's name say FAIL. A preset that did not run through is a row saying so,
-    with no point."""
+    says FAIL and its row's name is red. An input check (:data:`INPUT_CHECK`) is a
+    hollow point on a grey band, its row's name saying so. A preset that did not run
+    through is a row saying so, with no point."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -325,9 +405,10 @@ def band_figure(rows: list[dict], mesh_name: str):
     where = [x for x in where if np.isfinite(x)]
     left = max(FIGURE_SCALE[0], min([-0.5] + [x - 0.3 for x in where]))
     right = min(FIGURE_SCALE[1], max([1.5] + [x + 0.3 for x in where]))
-    fig, ax = plt.subplots(figsize=(9, 0.45 * len(shown) + 1.2), dpi=100)
+    fig, ax = plt.subplots(figsize=(9, 0.45 * len(shown) + 1.8), dpi=100)
     for i, r in enumerate(shown):
-        ax.barh(i, 1.0, left=0.0, color="#d5f5e3", height=0.6)
+        check = r.get("kind") == INPUT_CHECK
+        ax.barh(i, 1.0, left=0.0, color="#e5e8e8" if check else "#d5f5e3", height=0.6)
         if r["quantity"] == "run":
             ax.text(0.5, i, "FAIL: did not run through", ha="center", va="center",
                     color=FAIL_COLOUR, fontsize=8)
@@ -347,6 +428,7 @@ def band_figure(rows: list[dict], mesh_name: str):
         if not r["pass"]:
             label += "  FAIL"
         ax.plot(x, i, marker, color=colour, markersize=7 if marker == "o" else 9,
+                markerfacecolor="white" if check else colour,
                 clip_on=False)   # an arrow at the edge whole
         # the label on the side of the point with room, inside the axes
         to_left = x > 0.5 * (left + right)
@@ -355,17 +437,24 @@ def band_figure(rows: list[dict], mesh_name: str):
                     fontweight="normal" if r["pass"] else "bold",
                     ha="right" if to_left else "left")
     ax.set_yticks(range(len(shown)))
-    ax.set_yticklabels([f"{r['preset']}: {QUANTITY_LABELS[r['quantity']]}" for r in shown],
-                       fontsize=8)
+    ax.set_yticklabels([f"{r['preset']}: {QUANTITY_LABELS[r['quantity']]}"
+                        + (f" [{INPUT_CHECK}]" if r.get("kind") == INPUT_CHECK else "")
+                        for r in shown], fontsize=8)
     ax.tick_params(axis="y", pad=8)   # clear of an arrow on the left edge
     for tick, r in zip(ax.get_yticklabels(), shown):
         if not r["pass"]:
             tick.set_color(FAIL_COLOUR)
     ax.set_ylim(len(shown) - 0.5, -0.5)   # the table's order, top down
     ax.set_xlim(left, right)
-    ax.set_xlabel("position in the literature band (0 = low end, 1 = high end; "
-                  "red = outside its band)")
-    ax.set_title(f"Simulated values against their literature bands\n{mesh_name}",
+    ax.set_xlabel("position in the literature band (0 = low end, 1 = high end)\n"
+                  "red: outside its band; hollow on grey: an input check", fontsize=9)
+    t = tally(rows)
+    model = len(t.within) + len(t.outside)
+    checks = len(t.checks_hold) + len(t.checks_fail)
+    counts = f"{len(t.within)} of {model} model values within their band" + (
+        f"; {len(t.checks_hold)} of {checks} input checks hold" if checks else "")
+    # over the figure, not the axes: long row names push the axes right
+    fig.suptitle(f"Simulated values against their literature bands\n{counts}\n{mesh_name}",
                  fontsize=10)
     fig.tight_layout()
     return fig
@@ -382,11 +471,15 @@ def _simulated(row: dict) -> str:
 
 def _csv_row(mesh_name: str, row: dict) -> dict:
     """A row as validation.csv writes it: a number that is not there (NaN: no value, no
-    band) as an empty field, as a column the row lacks is, rather than "nan"."""
+    band) as an empty field, as a column the row lacks is, rather than "nan"; the
+    preset's note and the row's own (``row_note``) in one ``note``."""
     def field(v):
         return "" if isinstance(v, (float, np.floating)) and np.isnan(v) else v
 
-    return {"mesh": mesh_name, **{k: field(v) for k, v in row.items()}}
+    out = {"mesh": mesh_name, **{k: field(v) for k, v in row.items() if k != "row_note"}}
+    if row.get("row_note"):
+        out["note"] = "; ".join(n for n in (row.get("note"), row["row_note"]) if n)
+    return out
 
 
 def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
@@ -410,21 +503,38 @@ def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
         done, pending = partial
         lines += [f"> **Partial: interrupted after {len(done)} of "
                   f"{len(done) + len(pending)} presets.** Not run: {', '.join(pending)}.", ""]
-    lines += ["| preset | quantity | simulated | band | result | source |",
-             "| --- | --- | --- | --- | --- | --- |"]
+    t = tally(rows)
+    model = len(t.within) + len(t.outside)
+    lines += [f"Model values: **{len(t.within)} of {model} within their band**"
+              + (f", {len(t.unbanded)} without a band" if t.unbanded else "")
+              + (f"; {len(t.not_run)} preset{'s' * (len(t.not_run) > 1)} did not run "
+                 "through" if t.not_run else "") + "."]
+    checks = len(t.checks_hold) + len(t.checks_fail)
+    if checks:
+        lines += ["", f"Input checks: {len(t.checks_hold)} of {checks} hold. An input "
+                  "check (kind `input check`) holds by the preset's own inputs or by "
+                  "construction (an imposed VT, a PEEP set, a plateau of PEEP + VT/C), "
+                  "whatever the simulation does: it validates nothing of it, and is "
+                  "not counted with the model values."]
+    lines += ["", "| preset | quantity | kind | simulated | band | result | source |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         if r["quantity"] == "run":   # the preset did not run through: no value, no band
-            lines.append(f"| {r['preset']} | {QUANTITY_LABELS['run']} | - | - | **FAIL** | "
-                         f"{r['source']} |")
+            lines.append(f"| {r['preset']} | {QUANTITY_LABELS['run']} | - | - | - | "
+                         f"**FAIL** | {r['source']} |")
             continue
         band = "-" if np.isnan(r["lo"]) else f"{r['lo']:g}-{r['hi']:g} {r['unit']}"
         res = "-" if np.isnan(r["lo"]) else ("pass" if r["pass"] else "**FAIL**")
         lines.append(f"| {r['preset']} | {QUANTITY_LABELS[r['quantity']]} | "
-                     f"{_simulated(r)} | {band} | "
+                     f"{r.get('kind') or MODEL} | {_simulated(r)} | {band} | "
                      f"{res} | {r['source']} |")
+    # a preset's note once, then what a row alone is (an input check's why), each
+    # with its quantity
     notes = dict.fromkeys((r["preset"], r["note"]) for r in rows if r.get("note"))
+    notes.update(dict.fromkeys((f"{r['preset']}, {QUANTITY_LABELS[r['quantity']]}",
+                                r["row_note"]) for r in rows if r.get("row_note")))
     if notes:
-        lines += ["", "Notes:", ""] + [f"- {preset}: {note}" for preset, note in notes]
+        lines += ["", "Notes:", ""] + [f"- {who}: {note}" for who, note in notes]
     lines += ["", "![simulated against bands](validation.png)", ""]
     with atomic_write(out / "validation.md", "w") as fh:
         fh.write("\n".join(lines))

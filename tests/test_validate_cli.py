@@ -37,3 +37,30 @@ def test_a_preset_given_by_name_and_by_file_is_given_twice():
     else:
         raise AssertionError("cpap given by name and by file was not refused")
     assert len(load_presets(["cpap", "quiet_breathing"])) == 2
+
+
+def test_the_summary_counts_input_checks_apart_from_the_model_s_values(tmp_path):
+    """lung_protective_vc's three bands (VT imposed, PEEP set, plateau PEEP + VT/C) hold
+    by its own inputs: they used to make '4 within their band' of one model value."""
+    import csv
+
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+
+    mesh = tmp_path / "mesh.npz"
+    generate_diaphragm(2000).save(mesh)
+    out = tmp_path / "v"
+    r = cli("validate", "--arch", "cpu", "--mesh", mesh, "--breaths", 1,
+            "--presets", "quiet_breathing", "lung_protective_vc", "--out", out)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, (r.returncode, r.stderr)
+    assert (f"validation written to {out}: 1 within their band, 0 outside; and 3 of 3 "
+            "input checks hold (the model's own inputs, not counted above)") in r.stdout, \
+        r.stdout
+    with open(out / "validation.csv") as fh:
+        kinds = {(row["preset"], row["quantity"]): row["kind"] for row in csv.DictReader(fh)}
+    assert kinds == {("quiet_breathing", "excursion_cm"): "model",
+                     ("lung_protective_vc", "vt_ml_per_kg"): "input check",
+                     ("lung_protective_vc", "plateau_cmH2O"): "input check",
+                     ("lung_protective_vc", "peep_cmH2O"): "input check"}
+    md = (out / "validation.md").read_text()
+    assert "Model values: **1 of 1 within their band**." in md
+    assert "Input checks: 3 of 3 hold." in md

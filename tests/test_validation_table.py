@@ -47,7 +47,7 @@ def test_the_tables_say_not_run_and_leave_pass_empty_without_a_band(tmp_path):
     _write(tmp_path, ROWS, "mesh")
     md = (tmp_path / "validation.md").read_text()
     assert "Notes:" not in md
-    assert "| unstable.yaml | run | - | - | **FAIL** | not run, unstable time step" in md
+    assert "| unstable.yaml | run | - | - | - | **FAIL** | not run, unstable time step" in md
     assert "nan" not in md and "0-0" not in md, md
     rows = list(csv.DictReader(open(tmp_path / "validation.csv")))
     assert [r["pass"] for r in rows] == ["False", "False", "True", ""]
@@ -121,8 +121,80 @@ def test_the_band_plot_draws_a_value_outside_its_band_where_it_is_and_says_fail(
         assert [t.get_color() == red for t in names] == [True, False, True]
         fig.canvas.draw()
         page = fig.bbox
-        for t in ax.texts:
+        for t in [*ax.texts, *fig.texts, ax.xaxis.label, *ax.get_yticklabels()]:
             box = t.get_window_extent()
             assert page.x0 <= box.x0 and box.x1 <= page.x1, f"{t.get_text()!r} is cut off"
     finally:
         plt.close(fig)
+
+
+CHECKS = [
+    dict(ROWS[0], simulated=1.7, **{"pass": True}, kind="model"),
+    {"preset": "lung_protective_vc", "quantity": "vt_ml_per_kg", "kind": "input check",
+     "simulated": 5.9, "lo": 5.5, "hi": 6.5, "unit": "mL/kg", "pass": True,
+     "source": "ARDSNet 2000", "note": "breath 1 starts from rest",
+     "row_note": "input check: VT is imposed by volume control"},
+    {"preset": "lung_protective_vc", "quantity": "peep_cmH2O", "kind": "input check",
+     "simulated": 4.0, "lo": 5.0, "hi": 25.0, "unit": "cmH2O", "pass": False,
+     "source": "ARDSNet 2000", "note": "breath 1 starts from rest",
+     "row_note": "input check: PEEP is an input"},
+]
+
+
+def test_input_checks_are_marked_in_every_table_and_counted_apart(tmp_path):
+    """A band that checks the model's own inputs (an imposed VT, a PEEP set) is not
+    counted as a model value within its band, in validation.md, .csv and .png."""
+    import matplotlib.pyplot as plt
+
+    _write(tmp_path, CHECKS, "mesh")
+    with open(tmp_path / "validation.csv") as fh:
+        got = list(csv.DictReader(fh))
+    assert [r["kind"] for r in got] == ["model", "input check", "input check"]
+    assert got[1]["note"] == ("breath 1 starts from rest; input check: VT is imposed by "
+                              "volume control")
+    md = (tmp_path / "validation.md").read_text()
+    assert "Model values: **1 of 1 within their band**." in md, md
+    assert "Input checks: 1 of 2 hold." in md
+    assert ("| lung_protective_vc | tidal volume per kg of predicted body weight | "
+            "input check | 5.9 |") in md
+    assert "| quiet_breathing | dome excursion, mean of both sides | model | 1.7 |" in md
+    assert md.count("breath 1 starts from rest") == 1, "the preset's note said twice"
+    assert ("- lung_protective_vc, PEEP: input check: PEEP is an input") in md
+    fig = band_figure(CHECKS, "mesh")
+    try:
+        ax = fig.axes[0]
+        labels = [t.get_text() for t in ax.get_yticklabels()]
+        assert labels[1:] == [
+            "lung_protective_vc: tidal volume per kg of predicted body weight [input check]",
+            "lung_protective_vc: PEEP [input check]"], labels
+        assert "1 of 1 model values within their band; 1 of 2 input checks hold" in \
+            fig.get_suptitle()
+        fig.canvas.draw()
+        for t in [*ax.texts, *fig.texts, ax.xaxis.label, *ax.get_yticklabels()]:
+            box = t.get_window_extent()
+            assert fig.bbox.x0 <= box.x0 and box.x1 <= fig.bbox.x1, f"{t.get_text()!r} cut off"
+        filled = [line.get_markerfacecolor() == line.get_color() for line in ax.lines]
+        assert filled == [True, False, False], "an input check drawn as a model value"
+    finally:
+        plt.close(fig)
+
+
+def test_the_slope_row_says_it_is_a_line_through_two_presets(tmp_path):
+    """The excursion-volume slope of the two spontaneous presets is a line through two
+    points: its note says so, in the CSV and in validation.md."""
+    from taichi_diaphragm.validate import _slope
+
+    rows, said = [], []
+    _slope(rows, [("spontaneous", (0.62, 1.69)), ("deep_spontaneous", (2.36, 5.03))],
+           said.append)
+    assert rows[0]["simulated"] == pytest.approx((5.03 - 1.69) / (2.36 - 0.62))
+    _write(tmp_path, rows, "mesh")
+    with open(tmp_path / "validation.csv") as fh:
+        row, = csv.DictReader(fh)
+    assert row["kind"] == "model"
+    assert "a line through two points only" in row["note"], row["note"]
+    assert "(spontaneous, deep_spontaneous)" in row["note"]
+    assert "does not test that excursion is linear" in row["note"]
+    md = (tmp_path / "validation.md").read_text()
+    assert ("- spontaneous presets, dome excursion per litre of tidal volume: a line "
+            "through two points only") in md, md
