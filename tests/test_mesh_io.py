@@ -269,6 +269,23 @@ def test_context_meshes_must_be_finite_and_in_millimetres(tmp_path):
         load_context_meshes(bones, None)
 
 
+def test_one_bone_in_other_units_is_named(tmp_path):
+    """One rib in metres among millimetre bones: the folder was told to scale itself by
+    0.1, which would break the other files, and the odd one was not named."""
+    from taichi_diaphragm.mesh.io import load_context_meshes
+    from taichi_diaphragm.mesh.prepare import load_bones
+
+    bones = tmp_path / "bones"
+    shutil.copytree(SHARED / "bones", bones)
+    t = trimesh.load(bones / "rib09_R.ply", process=False)
+    t.apply_scale(0.001)
+    t.export(bones / "rib09_R.ply")
+    for load in (lambda: load_context_meshes(bones, None), lambda: load_bones(bones)):
+        with pytest.raises(MeshError, match=r"rib09_R.ply spans 0.\d+ against .* scale it by "
+                                            r"1000 \(the files of a folder must share"):
+            load()
+
+
 def test_an_upside_down_surface_is_refused(tmp_path):
     """run --mesh with the 6k surface mirrored in z: refused with how to turn it, rather
     than labelled with its crura at the top."""

@@ -716,14 +716,14 @@ def load_context_meshes(bones: str | os.PathLike | None,
         if not files:
             raise MeshError(f"{d}: no bone meshes (.ply) in this folder")
         parts = [context_vertices(read_surface(p), p) for p in files]
-        check_context_scale([v for v, _ in parts], d, "bones")
+        check_context_scale([(p, v) for p, (v, _) in zip(files, parts)], d, "bones")
         ctx += [(v, f, (0.92, 0.90, 0.80)) for v, f in parts]
     if lungs:
         p = Path(lungs)
         check_file(p, "a lung mesh file: --lungs takes one surface file (.ply, .obj, ...)",
                    "lungs file not found")
         v, f = context_vertices(read_surface(p), p)
-        check_context_scale([v], p, "lungs")
+        check_context_scale([(p, v)], p, "lungs")
         ctx.append((v, f, (0.55, 0.70, 0.95)))
     return ctx
 
@@ -737,9 +737,27 @@ def context_vertices(tm, path: Path) -> tuple[np.ndarray, np.ndarray]:
     return v, np.asarray(tm.faces)
 
 
-def check_context_scale(vertices: list, path: Path, what: str) -> None:
+#: a bone file whose extent is this many times the folder's median (or as small) is in
+#: other units than the rest: metres among millimetres are 1000 times off. BodyParts3D's
+#: own bones lie within 4 times of their median (the xiphoid 21 mm, rib 6 190, median 79)
+ODD_SCALE_RATIO = 30.0
+
+
+def check_context_scale(parts: list, path: Path, what: str) -> None:
     """The millimetre check of :func:`check_millimetres` on context meshes taken together
-    (a single bone may be small: the xiphoid is about 20 mm)."""
+    (a single bone may be small: the xiphoid is about 20 mm); ``parts`` are (file,
+    vertices). Where the files disagree in scale, the odd ones are named, with what to
+    scale each by: scaling the whole folder would break the others."""
     typical = {"bones": "the lower rib cage spans about 270 mm",
                "lungs": "the lungs span about 340 mm"}[what]
-    check_millimetres(np.vstack(vertices), path, typical)
+    extents = [float(np.ptp(v, axis=0).max()) for _, v in parts]
+    med = float(np.median(extents))
+    odd = [(f, e) for (f, _), e in zip(parts, extents)
+           if e > 0 and not med / ODD_SCALE_RATIO <= e <= med * ODD_SCALE_RATIO]
+    if odd and len(odd) < len(parts):
+        raise MeshError(f"{path}: " + "; ".join(
+            f"{Path(f).name} spans {e:.4g} against a median of {med:.3g} for the other "
+            f"files, so it is in other units: scale it by "
+            f"{10.0 ** round(float(np.log10(med / e))):g}" for f, e in odd)
+            + " (the files of a folder must share the BodyParts3D millimetre frame)")
+    check_millimetres(np.vstack([v for _, v in parts]), path, typical)

@@ -255,7 +255,7 @@ def load_bones(bones_dir: str | os.PathLike) -> dict:
             m = trimesh.util.concatenate(list(m.dump()))
         if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0:
             raise MeshError(f"{p}: bone file holds no triangles")
-        read_vertices.append(mio.context_vertices(m, p)[0])
+        read_vertices.append((p, mio.context_vertices(m, p)[0]))
         return m
 
     for side in R.SIDES:
@@ -338,7 +338,7 @@ def _read_lungs(lungs: str | os.PathLike) -> np.ndarray:
     mio.check_file(p, "a lung mesh file: --lungs takes one surface file (.ply, .obj, ...)",
                    "lungs file not found")
     tm = mio.read_surface(p)
-    mio.check_context_scale([mio.context_vertices(tm, p)[0]], p, "lungs")
+    mio.check_context_scale([(p, mio.context_vertices(tm, p)[0])], p, "lungs")
     return _sample_surface(tm, per_mm2=1.0)
 
 
