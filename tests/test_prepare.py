@@ -257,6 +257,11 @@ def test_refuses_unusable_meshes(tmp_path):
     (tmp_path / "garbage.ply").write_bytes(b"ply\nformat nonsense\x00\x01\x02" * 20)
     assert "could not read" in _refused(tmp_path, tmp_path / "garbage.ply")
     assert "no such file" in _refused(tmp_path, tmp_path / "missing.ply")
+    # a flat disc without --lungs was told to check a lungs file it was never given
+    disc = trimesh.creation.cylinder(radius=120, height=3, sections=128).subdivide().subdivide()
+    disc.export(tmp_path / "flat_disc.ply")
+    said = _refused(tmp_path, tmp_path / "flat_disc.ply")
+    assert "lungs file" not in said and "is the surface a dome" in said
 
 
 def test_too_few_vertices_after_remeshing():

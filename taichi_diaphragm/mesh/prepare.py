@@ -607,8 +607,11 @@ def prepare_mesh(
     if bones is not None:
         _check_costal_sides(region, bones["rib_points"], path, attach_distance_mm)
     if not loaded.any():
-        raise MeshError(f"{path}: no superior-sheet vertex lies under the lungs: check the "
-                        "lungs file is in the same frame as the diaphragm")
+        raise MeshError(
+            f"{path}: no superior-sheet vertex lies under the lungs: check the lungs file is "
+            "in the same frame as the diaphragm" if lung_points is not None else
+            f"{path}: no superior-sheet vertex away from the rim and above the crura to "
+            f"load ({rinfo['loaded_rule']}): is the surface a dome, with +Z cranial?")
     if not (~R.is_attachment(region)).any() or not R.is_attachment(region).any():
         raise MeshError(f"{path}: found no attachment vertices; check the bones folder frame")
 
