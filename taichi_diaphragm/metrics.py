@@ -100,13 +100,27 @@ def dome_dz(model: Model, probes: Probes, x: np.ndarray) -> tuple[float, float]:
 #: without it has none of them, rather than a column of zeros that reads as measured
 LUNG_METRICS = ("airway_pressure_cmH2O", "muscle_pressure_cmH2O", "lung_volume_mL",
                 "flow_L_per_s")
+#: the lung model's figures of the last complete breath, taken every step by
+#: :class:`~taichi_diaphragm.sim.BreathRecord` rather than over the saved frames (which
+#: miss the peaks between them): its lung volume's max (the end-inspiratory volume) and
+#: min, its peak airway pressure, the integral of P_mus dt over its inspiratory time,
+#: and the lung volume and flow of its last step (end-expiration). Each row holds those
+#: of the breath that ended last (the rest state's before the first does), so breath k
+#: is read from the first row at or after its end; the lung volume is above the
+#: end-expiratory volume at PEEP, as ``lung_volume_mL``
+LUNG_BREATH_METRICS = ("last_breath_lung_volume_max_mL", "last_breath_lung_volume_min_mL",
+                       "last_breath_airway_pressure_max_cmH2O",
+                       "last_breath_inspiratory_pmus_time_cmH2O_s",
+                       "end_expiratory_lung_volume_mL", "end_expiratory_flow_L_per_s")
 
 
 def metric_names(lung: bool = True) -> list[str]:
     """The columns of ``metrics.csv``, in order: those of :meth:`Simulation.metrics`;
-    without the lung model (``lung`` False) the :data:`LUNG_METRICS` are left out."""
+    without the lung model (``lung`` False) the :data:`LUNG_METRICS` and
+    :data:`LUNG_BREATH_METRICS` are left out."""
     names = ["step", "time_s", "phase", "drive", "load_active_cmH2O", "load_passive_cmH2O",
-             *(LUNG_METRICS if lung else ()), "abdominal_pressure_cmH2O",
+             *(LUNG_METRICS + LUNG_BREATH_METRICS if lung else ()),
+             "abdominal_pressure_cmH2O",
              "dome_right_dz_mm", "dome_left_dz_mm"]
     names += [f"disp_{n}_mm" for n in R.REGION_NAMES]
     names += [f"max_strain_{t}" for t in R.TISSUE_NAMES]

@@ -21,7 +21,7 @@ from . import backend
 from .backend import BackendError, current_threads, init_backend, on_gpu_hardware
 from .config import Params
 from .drivers import (CMH2O_PA, AttachmentAxes, Control, ControlBlock, advance_phase,
-                      compute_control)
+                      compute_control, peak_phase)
 from .fields import points_from_numpy, points_to_numpy
 from .lung import LungModel
 from .mesh.bundle import DiaphragmMesh
@@ -63,6 +63,39 @@ def support_stiffening(p: Params) -> float:
     """1 / d0^2 (1/mm^2) of the abdominal support's stiffening; 0 when linear."""
     d0 = p.abdomen.support_stiffening
     return 1.0 / (d0 * d0) if d0 > 0 else 0.0
+
+
+class BreathRecord:
+    """The lung model's per-breath figures, taken every step (so exact whatever the
+    frame interval): for the breath under way its volume's max and min (L, from its
+    start state, the previous breath's last step), its peak airway pressure (cmH2O,
+    PEEP included) and the integral of P_mus dt over its inspiratory steps (phase below
+    :func:`~taichi_diaphragm.drivers.peak_phase`, cmH2O s); held, for the last complete
+    breath, the same four (``last``) and the volume and flow of its last step, the end of
+    its expiration (``end_volume``, ``end_flow``). Before the first breath ends the
+    held figures are those of the rest state (0)."""
+
+    def __init__(self):
+        self.v_max = self.v_min = self.paw_max = self.ptp = 0.0
+        self.last = (0.0, 0.0, 0.0, 0.0)
+        self.end_volume = self.end_flow = 0.0
+
+    def start(self, volume: float, flow: float, airway: float, first: bool) -> None:
+        """A breath starts from the lung ``volume``, ``flow`` and ``airway`` pressure of
+        the step before it; the one before it (unless ``first``) is complete."""
+        if not first:
+            self.last = (self.v_max, self.v_min, self.paw_max, self.ptp)
+            self.end_volume, self.end_flow = volume, flow
+        self.v_max = self.v_min = volume
+        self.paw_max, self.ptp = airway, 0.0
+
+    def add(self, volume: float, airway: float, p_mus: float, dt: float,
+            inspiring: bool) -> None:
+        """One step of the breath: the lung state after it, and its muscle pressure."""
+        self.v_max, self.v_min = max(self.v_max, volume), min(self.v_min, volume)
+        self.paw_max = max(self.paw_max, airway)
+        if inspiring:
+            self.ptp += p_mus * dt
 
 
 def check_params(params) -> None:
@@ -129,6 +162,7 @@ class Simulation:
         self.axes = AttachmentAxes.from_rest(self.model.rest_positions, self.model.region)
         self.probes = Probes.from_model(self.model)
         self.lung = LungModel()
+        self.breath_record = BreathRecord()
         self._restart_clock()
 
     # ------------------------------------------------------------------ parameters
@@ -331,8 +365,7 @@ class Simulation:
             if c is None:
                 lung = None
                 if p.ventilation.mode != "none":
-                    lung = self.lung.step(p.ventilation, p.breathing, phase, p.solver.dt,
-                                          wrapped or self.step_count == 0)
+                    lung = self._lung_step(p, phase, wrapped or self.step_count == 0)
                 c = compute_control(p.breathing, phase, self.axes, lung,
                                     self.model.loaded_area_mm2 * 1e-6)
             controls.append(c)
@@ -340,6 +373,19 @@ class Simulation:
             self.step_count += 1
             self.time += p.solver.dt
         return ControlBlock.stack(controls, self._float)
+
+    def _lung_step(self, p: Params, phase: float, new_breath: bool):
+        """The lung model's step to ``phase``, and its figures in
+        :attr:`breath_record`."""
+        v, rec = p.ventilation, self.breath_record
+        if new_breath:
+            before = self.lung.state
+            rec.start(before.volume, before.flow, v.peep + before.p_vent,
+                      self.step_count == 0)
+        lung = self.lung.step(v, p.breathing, phase, p.solver.dt, new_breath)
+        rec.add(lung.volume, v.peep + lung.p_vent, lung.p_mus, p.solver.dt,
+                phase < peak_phase(p.breathing.waveform, p.breathing.ie_ratio))
+        return lung
 
     def _force_arguments(self) -> tuple:
         """The step kernels' integrator and force parameters, from :attr:`params`."""
@@ -471,14 +517,16 @@ class Simulation:
         """This state as the last good one: the solver's, the clock's, the lung model's
         and the control that led to it."""
         self._good = [self._export_state(), self._state_dt, self.step_count, self.time,
-                      self.phase, copy.copy(self.lung.state), self.control]
+                      self.phase, copy.copy(self.lung.state), copy.copy(self.breath_record),
+                      self.control]
 
     def _restore_good(self) -> None:
         """Back to the last good state (:meth:`_save_good`), the lung model's included,
         so that its volume, flow and pressures are those of the restored step."""
-        state, self._state_dt, self.step_count, self.time, self.phase, lung, \
+        state, self._state_dt, self.step_count, self.time, self.phase, lung, record, \
             self.control = self._good
         self.lung.state = copy.copy(lung)
+        self.breath_record = copy.copy(record)
         self.solver.load_state(*state)
 
     def set_regions(self, region: np.ndarray) -> None:
@@ -524,6 +572,7 @@ class Simulation:
         too)."""
         self.solver.reset()
         self.lung.reset()
+        self.breath_record = BreathRecord()
         self._restart_clock()
 
     def _restart_clock(self) -> None:
@@ -551,7 +600,9 @@ class Simulation:
     def metrics(self) -> dict:
         """The current measurements (see :func:`taichi_diaphragm.metrics.measure`), in
         the order of :func:`~taichi_diaphragm.metrics.metric_names`; the lung model's
-        (:data:`~taichi_diaphragm.metrics.LUNG_METRICS`) only where it runs."""
+        (:data:`~taichi_diaphragm.metrics.LUNG_METRICS`, and the figures of its last
+        complete breath that :class:`BreathRecord` took every step,
+        :data:`~taichi_diaphragm.metrics.LUNG_BREATH_METRICS`) only where it runs."""
         area_pa = self.model.loaded_area_mm2 * 1e-6 * CMH2O_PA * 1e3  # mN per cmH2O
         lung = self.lung.state
         # the time is a running sum of dt (which may change live), so it drifts in the
@@ -564,6 +615,14 @@ class Simulation:
             m.update({"airway_pressure_cmH2O": self.params.ventilation.peep + lung.p_vent,
                       "muscle_pressure_cmH2O": lung.p_mus,
                       "lung_volume_mL": 1000.0 * lung.volume, "flow_L_per_s": lung.flow})
+            rec = self.breath_record
+            v_max, v_min, paw_max, ptp = rec.last
+            m.update({"last_breath_lung_volume_max_mL": 1000.0 * v_max,
+                      "last_breath_lung_volume_min_mL": 1000.0 * v_min,
+                      "last_breath_airway_pressure_max_cmH2O": paw_max,
+                      "last_breath_inspiratory_pmus_time_cmH2O_s": ptp,
+                      "end_expiratory_lung_volume_mL": 1000.0 * rec.end_volume,
+                      "end_expiratory_flow_L_per_s": rec.end_flow})
         x = self.positions()
         m["abdominal_pressure_cmH2O"] = mean_abdominal_pressure_cmh2o(self.model, x,
                                                                       self.params)
