@@ -10,9 +10,9 @@ import numpy as np
 
 from .atomic import atomic_write
 from .config import Params
-from .drivers import CMH2O_PA
+from .drivers import CMH2O_PA, peak_phase
 from .lung import predicted_body_weight
-from .metrics import excursion
+from .metrics import LUNG_BREATH_METRICS, excursion
 
 #: series summarised per breath by their range (max - min), those a run has
 BREATH_COLUMNS = ("dome_right_dz_mm", "dome_left_dz_mm", "displaced_volume_mL",
@@ -97,20 +97,39 @@ def last_breath(t: np.ndarray, period: float) -> tuple[int, np.ndarray]:
 
 
 def diaphragm_share(displaced_ml: float, tidal_ml: float) -> float:
-    """The diaphragm's share of the tidal volume (displaced volume / lung volume range);
-    0 without one (no lung model, or under 1 mL)."""
+    """The diaphragm's share of the tidal volume (displaced volume / tidal volume); 0
+    without one (no lung model, or under 1 mL). Above 1 where the dome displaced more
+    than the lung took in, which :func:`ventilation_figures` notes."""
     return displaced_ml / tidal_ml if tidal_ml > 1.0 else 0.0
 
 
-def plateau_pressure(ventilation, tidal_ml: float) -> float:
+def plateau_pressure(ventilation, end_inspiratory_ml: float) -> float:
     """Plateau pressure (cmH2O) of a single-compartment lung: the alveolar pressure at
-    end-inspiration, PEEP + VT / C."""
-    return ventilation.peep + tidal_ml / 1000.0 / ventilation.compliance
+    end-inspiration, PEEP + V_end-inspiration / C, with the model's volume, above the
+    end-expiratory volume at PEEP. That is PEEP + VT / C only for a breath that starts
+    from the PEEP volume; under auto-PEEP it is total PEEP + VT / C."""
+    return ventilation.peep + end_inspiratory_ml / 1000.0 / ventilation.compliance
 
 
 #: the lung-model modes in which a ventilator sets the airway pressure, and gives PEEP,
 #: plateau and peak airway pressure
 VENTILATOR_MODES = ("volume_control", "pressure_control", "pressure_support")
+
+#: an expiratory flow still above this (L/s, in magnitude) at the end of a breath: the
+#: lung has not emptied to its PEEP volume, so the next breath stacks on the rest.
+#: Passively the flow is -V / RC, so at 0.05 L/s the lung still holds 0.05 x RC above
+#: the PEEP volume (13 mL for the healthy RC of 0.25 s, 0.1 L for RC 2 s, intrinsic
+#: PEEP R x 0.05: 0.1 cmH2O at R 2.5, 1 at R 20); a healthy expiration of several RC
+#: ends far below it (the shipped presets under 1e-4 L/s), and a ventilator's flow
+#: sensors read to about that
+END_EXPIRATORY_FLOW_L_PER_S = 0.05
+#: intrinsic PEEP above this (cmH2O) is noted: auto-PEEP
+INTRINSIC_PEEP_CMH2O = 1.0
+#: the lung-protective limits: plateau 30 cmH2O (ARDSNet 2000, physiology.md section 4)
+#: and driving pressure 15 cmH2O (Amato et al. 2015 NEJM 372:747, mortality rose above
+#: it in ARDS; not in physiology.md)
+PLATEAU_LIMIT_CMH2O = 30.0
+DRIVING_LIMIT_CMH2O = 15.0
 
 
 #: joules in one cmH2O x mL (98.0665 Pa x 1e-6 m^3)
@@ -123,66 +142,228 @@ def muscle_work_j(muscle_cmh2o, lung_volume_ml) -> float:
     intervals between frames where V rises (trapezoids), cmH2O x mL x
     :data:`CMH2O_ML_J`. A muscle pressure still held while the lung empties (the
     muscles braking the exhalation) does not count against it, as in the Campbell
-    diagram's inspiratory work."""
+    diagram's inspiratory work. Its window is thus wherever the lung fills, which is
+    the inspiration, whatever its timing."""
     p, v = np.asarray(muscle_cmh2o, float), np.asarray(lung_volume_ml, float)
     dv = np.diff(v)
     return float(np.sum(np.where(dv > 0.0, 0.5 * (p[1:] + p[:-1]) * dv, 0.0))) * CMH2O_ML_J
 
 
-def muscle_effort(muscle_cmh2o, lung_volume_ml, time_s, period_s: float) -> dict:
+def inspiratory_pressure_time(muscle_cmh2o, time_s, phase, inspiratory_fraction: float) -> float:
+    """Integral of P_mus dt (cmH2O s) over the inspiratory part of the frames given:
+    where the breath phase is below ``inspiratory_fraction`` (the end of neural
+    inspiration, :func:`~taichi_diaphragm.drivers.peak_phase`). Trapezoids, each
+    interval between frames cut where its phase (taken linear in it) leaves [0, ti):
+    the part of the breath after it, where P_mus relaxes, does not count."""
+    p, t = np.asarray(muscle_cmh2o, float), np.asarray(time_s, float)
+    ph, ti = np.asarray(phase, float), inspiratory_fraction
+    total = 0.0
+    for k in range(len(t) - 1):
+        a, b = ph[k], ph[k + 1]
+        if b < a:
+            b += 1.0                      # crosses into the next breath: [a, 1) + [1, b)
+        span = b - a
+        if span <= 0.0 or t[k + 1] <= t[k]:
+            continue
+        for lo, hi in ((max(a, 0.0), min(b, ti)), (max(a, 1.0), min(b, 1.0 + ti))):
+            if hi > lo:
+                f0, f1 = (lo - a) / span, (hi - a) / span
+                p0, p1 = (p[k] + f * (p[k + 1] - p[k]) for f in (f0, f1))
+                total += 0.5 * (p0 + p1) * (f1 - f0) * (t[k + 1] - t[k])
+    return total
+
+
+def muscle_effort(muscle_cmh2o, lung_volume_ml, time_s, period_s: float, *,
+                  tidal_ml: float | None = None, pressure_time: float | None = None,
+                  phase=None, inspiratory_fraction: float | None = None) -> dict:
     """The patient's inspiratory effort over one breath's frames, as the ICU literature
     measures it: the peak muscle pressure (cmH2O), the inspiratory work of breathing
-    (:func:`muscle_work_j`) per breath (J), per litre of tidal volume (J/L; 0 without
-    one) and per minute (J/min), and the pressure-time product, integral of P_mus dt
-    per minute (cmH2O s/min). All are 0 for a passive patient."""
+    (:func:`muscle_work_j`, over the intervals where the lung fills) per breath (J),
+    per litre of tidal volume (J/L; 0 without one) and per minute (J/min), and the
+    pressure-time product, integral of P_mus dt over the inspiratory (neural) time per
+    minute (cmH2O s/min), as Sassoon and Collett define it: the muscle pressure's
+    relaxation after inspiration does not count. All are 0 for a passive patient.
+
+    ``tidal_ml``: the breath's tidal volume (mL; default the frames' volume range);
+    ``pressure_time``: the breath's inspiratory integral of P_mus dt (cmH2O s), taken
+    every step by the simulation; else :func:`inspiratory_pressure_time` of the frames
+    given their ``phase`` and ``inspiratory_fraction``, or without them the integral
+    over every frame given."""
     p, t = np.asarray(muscle_cmh2o, float), np.asarray(time_s, float)
     work = muscle_work_j(p, lung_volume_ml)
-    vt_l = float(np.ptp(lung_volume_ml)) / 1000.0
+    vt_l = (float(np.ptp(lung_volume_ml)) if tidal_ml is None else tidal_ml) / 1000.0
+    if pressure_time is None:
+        pressure_time = (inspiratory_pressure_time(p, t, phase, inspiratory_fraction)
+                         if phase is not None else
+                         float(np.sum(0.5 * (p[1:] + p[:-1]) * np.diff(t))))
     per_min = 60.0 / period_s
     return {"peak_muscle_pressure": float(p.max()), "muscle_work_J": work,
             "muscle_work_J_per_L": work / vt_l if vt_l > 1e-3 else 0.0,
             "muscle_work_J_per_min": work * per_min,
-            "pressure_time_product_per_min": float(
-                np.sum(0.5 * (p[1:] + p[:-1]) * np.diff(t))) * per_min}
+            "pressure_time_product_per_min": pressure_time * per_min}
+
+
+def _columns(frames, keys) -> dict[str, np.ndarray]:
+    """The series ``keys`` (those there) of ``frames``: a mapping of name to series, or
+    a list of rows (dicts)."""
+    if isinstance(frames, dict):
+        return {k: np.asarray(frames[k], float) for k in keys if k in frames}
+    if not frames:
+        return {}
+    return {k: np.array([r[k] for r in frames], float) for k in keys if k in frames[0]}
+
+
+def lung_breath(frames, sel, period_s: float, inspiratory_fraction: float | None = None
+                ) -> dict:
+    """The lung model's figures of the breath whose frames are ``sel`` (a mask over the
+    frames ``frames``, every frame of the run: a mapping of metric name to series, or
+    the rows): ``volume_max_mL`` (the end-inspiratory volume) and ``volume_min_mL``
+    (mL above the end-expiratory volume at PEEP), ``peak_airway_cmH2O``, and where
+    known ``pressure_time_cmH2O_s`` (P_mus dt over its inspiratory time),
+    ``end_expiratory_volume_mL`` and ``end_expiratory_flow_L_per_s`` (its last step's);
+    ``exact``: whether they come from the figures the simulation took every step
+    (:data:`~taichi_diaphragm.metrics.LUNG_BREATH_METRICS`, read from the first frame at
+    or after the breath's end, which holds them), not from the frames alone.
+
+    Without those columns (a run written before them) or a frame at the end of the
+    breath (a run shorter than a breath), the figures are the frames' extremes, which
+    miss the peaks between frames; the pressure-time from the frames'
+    :func:`inspiratory_pressure_time` (given ``inspiratory_fraction``); the
+    end-expiratory state from the breath's last frame where it is at the breath's end."""
+    keys = ("time_s", "phase", "lung_volume_mL", "flow_L_per_s", "airway_pressure_cmH2O",
+            "muscle_pressure_cmH2O", *LUNG_BREATH_METRICS)
+    m = _columns(frames, keys)
+    sel = np.asarray(sel, bool)
+    t, idx = m["time_s"], np.flatnonzero(sel)
+    k = int((t[idx[0]] + 1e-9) // period_s)
+    end = (k + 1) * period_s
+    # the step that ends the breath wraps the phase within 1e-9 of it (advance_phase)
+    tol = 2e-9 * period_s + 1e-9
+    after = np.flatnonzero((t >= end - tol) & (t < end + period_s - tol))
+    if all(c in m for c in LUNG_BREATH_METRICS) and len(after):
+        j = after[0]
+        return {"volume_max_mL": float(m["last_breath_lung_volume_max_mL"][j]),
+                "volume_min_mL": float(m["last_breath_lung_volume_min_mL"][j]),
+                "peak_airway_cmH2O": float(m["last_breath_airway_pressure_max_cmH2O"][j]),
+                "pressure_time_cmH2O_s": float(
+                    m["last_breath_inspiratory_pmus_time_cmH2O_s"][j]),
+                "end_expiratory_volume_mL": float(m["end_expiratory_lung_volume_mL"][j]),
+                "end_expiratory_flow_L_per_s": float(m["end_expiratory_flow_L_per_s"][j]),
+                "exact": True}
+    v = m["lung_volume_mL"][sel]
+    out = {"volume_max_mL": float(v.max()), "volume_min_mL": float(v.min()),
+           "peak_airway_cmH2O": float(m["airway_pressure_cmH2O"][sel].max()),
+           "exact": False}
+    if inspiratory_fraction is not None and "phase" in m and "muscle_pressure_cmH2O" in m:
+        out["pressure_time_cmH2O_s"] = inspiratory_pressure_time(
+            m["muscle_pressure_cmH2O"][sel], t[sel], m["phase"][sel], inspiratory_fraction)
+    if t[idx[-1]] >= end - tol and "flow_L_per_s" in m:
+        out["end_expiratory_volume_mL"] = float(m["lung_volume_mL"][idx[-1]])
+        out["end_expiratory_flow_L_per_s"] = float(m["flow_L_per_s"][idx[-1]])
+    return out
 
 
 def ventilation_figures(ventilation, lung_volume_ml, displaced_ml, airway_cmh2o,
-                        muscle_cmh2o=None, time_s=None, period_s: float = 0.0) -> dict:
-    """What a clinician reads off the lung model over one breath's frames (the series
-    given): tidal volume (mL, and mL/kg of predicted body weight ``pbw_kg``) and the
-    diaphragm's share of it; with a ventilator (:data:`VENTILATOR_MODES`) PEEP, plateau,
-    driving pressure (plateau - PEEP) and peak airway pressure (cmH2O), with CPAP its
-    pressure as ``peep_cmH2O``; a patient breathing on their own has none of these.
-    Given the muscle pressure ``muscle_cmh2o``, the frames' ``time_s`` and the breath's
-    ``period_s``, also the patient's effort (:func:`muscle_effort`). ``notes``: what
-    makes a figure read oddly (a plateau above the peak, where the patient's effort
-    added volume)."""
-    vt = float(np.ptp(lung_volume_ml))
+                        muscle_cmh2o=None, time_s=None, period_s: float = 0.0, *,
+                        frames=None, sel=None, breathing=None) -> dict:
+    """What a clinician reads off the lung model over one breath (the series given,
+    its frames): tidal volume (mL, and mL/kg of predicted body weight ``pbw_kg``) and
+    the diaphragm's share of it; PEEP (``peep_cmH2O``: with a ventilator,
+    :data:`VENTILATOR_MODES`, with CPAP its level, and in spontaneous breathing where it
+    is set above 0); with a ventilator also the plateau (PEEP + end-inspiratory volume
+    / C: :func:`plateau_pressure`), the peak airway pressure and, where the breath's
+    end-expiratory volume is known, the intrinsic PEEP (that volume above the PEEP
+    volume / C: the alveolar pressure left at end-expiration, auto-PEEP), the total
+    PEEP (PEEP + intrinsic) and the driving pressure (plateau - total PEEP); where not
+    known, plateau - PEEP. Given the muscle pressure ``muscle_cmh2o``, the frames'
+    ``time_s`` and the breath's ``period_s``, also the patient's effort
+    (:func:`muscle_effort`).
+
+    ``frames`` (every frame of the run: a mapping of metric name to series, or the
+    rows), ``sel`` (the mask of this breath's frames in it) and ``breathing`` (its
+    :class:`~taichi_diaphragm.config.BreathingParams`) give the figures
+    :func:`lung_breath` takes from the simulation's every step, exact whatever the frame
+    interval; without them they are the extremes of the frames given, and the
+    pressure-time product is over all of them.
+
+    ``notes``: what makes a figure read oddly or needs a clinician's eye: a plateau above
+    the peak (the patient's effort added volume); a breath that has not settled
+    (expiratory flow not back near zero, :data:`END_EXPIRATORY_FLOW_L_PER_S`, or
+    intrinsic PEEP above :data:`INTRINSIC_PEEP_CMH2O`); a diaphragm share above 100%; a
+    plateau or driving pressure above the lung-protective limits
+    (:data:`PLATEAU_LIMIT_CMH2O`, :data:`DRIVING_LIMIT_CMH2O`)."""
+    if frames is not None:
+        ti = (None if breathing is None else
+              peak_phase(breathing.waveform, breathing.ie_ratio))
+        lung = lung_breath(frames, sel, breathing.period if breathing else period_s, ti)
+    else:
+        v = np.asarray(lung_volume_ml, float)
+        lung = {"volume_max_mL": float(v.max()), "volume_min_mL": float(v.min()),
+                "peak_airway_cmH2O": float(np.max(airway_cmh2o)), "exact": False}
+    vt = lung["volume_max_mL"] - lung["volume_min_mL"]
     pbw = predicted_body_weight(ventilation.height, ventilation.sex)
+    displaced = float(np.ptp(displaced_ml))
     out = {"tidal_volume_mL": vt, "pbw_kg": pbw, "tidal_volume_mL_per_kg": vt / pbw,
-           "diaphragm_share": diaphragm_share(float(np.ptp(displaced_ml)), vt)}
+           "diaphragm_share": diaphragm_share(displaced, vt)}
     if muscle_cmh2o is not None:
-        out.update(muscle_effort(muscle_cmh2o, lung_volume_ml, time_s, period_s))
-    if ventilation.mode in VENTILATOR_MODES or ventilation.mode == "cpap":
+        out.update(muscle_effort(muscle_cmh2o, lung_volume_ml, time_s, period_s,
+                                 tidal_ml=vt, pressure_time=lung.get("pressure_time_cmH2O_s")))
+    ventilator = ventilation.mode in VENTILATOR_MODES
+    if ventilator or ventilation.mode == "cpap" or ventilation.peep > 0.0:
         out["peep_cmH2O"] = ventilation.peep
-    out["notes"] = []
+    notes = out["notes"] = []
     if ventilation.mode == "pressure_support" and ventilation.muscle_pressure <= 0.0:
-        out["notes"].append(
+        notes.append(
             "pressure support is triggered by the patient's effort, and with "
             "ventilation.muscle_pressure 0 there is none: no breath was given (apnoea). "
             "For a passive patient use volume_control or pressure_control")
-    if ventilation.mode in VENTILATOR_MODES:
-        out["plateau_cmH2O"] = plateau_pressure(ventilation, vt)
-        out["driving_pressure_cmH2O"] = out["plateau_cmH2O"] - ventilation.peep
-        out["peak_airway_cmH2O"] = float(np.max(airway_cmh2o))
+    ee_volume = lung.get("end_expiratory_volume_mL")
+    intrinsic = (None if ee_volume is None else
+                 max(0.0, ee_volume / 1000.0 / ventilation.compliance))
+    if ventilator:
+        out["plateau_cmH2O"] = plateau_pressure(ventilation, lung["volume_max_mL"])
+        total = ventilation.peep + (intrinsic or 0.0)
+        if intrinsic is not None:
+            out["intrinsic_peep_cmH2O"], out["total_peep_cmH2O"] = intrinsic, total
+        out["driving_pressure_cmH2O"] = out["plateau_cmH2O"] - total
+        out["peak_airway_cmH2O"] = lung["peak_airway_cmH2O"]
         if out["plateau_cmH2O"] > out["peak_airway_cmH2O"]:
             # Paw + Pmus = PEEP + V/C + R V': with the patient's muscles pulling, the
             # lung fills past what the airway pressure alone holds it at
-            out["notes"].append(
-                f"the plateau ({out['plateau_cmH2O']:.1f} cmH2O, PEEP + VT/C: what an "
-                "end-inspiratory hold reads once the muscles relax) is above the peak "
-                f"airway pressure ({out['peak_airway_cmH2O']:.1f}): the patient's own "
-                "effort inflated the lung beyond what the ventilator's pressure gives")
+            notes.append(
+                f"the plateau ({out['plateau_cmH2O']:.1f} cmH2O, PEEP + end-inspiratory "
+                "volume / C: what an end-inspiratory hold reads once the muscles relax) is "
+                f"above the peak airway pressure ({out['peak_airway_cmH2O']:.1f}): the "
+                "patient's own effort inflated the lung beyond what the ventilator's "
+                "pressure gives")
+        if out["plateau_cmH2O"] > PLATEAU_LIMIT_CMH2O:
+            notes.append(
+                f"plateau {out['plateau_cmH2O']:.1f} cmH2O, above the lung-protective limit "
+                f"of {PLATEAU_LIMIT_CMH2O:g} (ARDSNet 2000, physiology.md section 4): lower "
+                "the tidal volume or the inspiratory pressure")
+        if out["driving_pressure_cmH2O"] > DRIVING_LIMIT_CMH2O:
+            notes.append(
+                f"driving pressure {out['driving_pressure_cmH2O']:.1f} cmH2O, above "
+                f"{DRIVING_LIMIT_CMH2O:g}, beyond which mortality rose in ARDS (Amato et "
+                "al. 2015, NEJM 372:747; not in physiology.md): the tidal volume is large "
+                "for this compliance")
+    flow = lung.get("end_expiratory_flow_L_per_s")
+    if flow is not None and (abs(flow) > END_EXPIRATORY_FLOW_L_PER_S
+                             or intrinsic > INTRINSIC_PEEP_CMH2O):
+        rc = ventilation.resistance * ventilation.compliance
+        notes.append(
+            f"the breath has not settled: at the end of expiration the flow is still "
+            f"{flow:.2f} L/s and the lung holds {ee_volume:.0f} mL above its PEEP volume "
+            f"(intrinsic PEEP {intrinsic:.1f} cmH2O, auto-PEEP), so the next breath stacks "
+            f"on it; the lung's time constant RC is {rc:.2f} s. Lengthen the expiration "
+            "(a lower rate, or a shorter I:E) or lower the resistance")
+    if out["diaphragm_share"] > 1.0:
+        notes.append(
+            f"the diaphragm displaced {displaced:.0f} mL, more than the lung took in "
+            f"({vt:.0f} mL; a share of {out['diaphragm_share']:.0%}), which a real chest "
+            "cannot do: in the lung-model modes the wall is loaded by the muscle pressure, "
+            "not by the lung volume, so the dome moves as the muscle pulls whatever a "
+            "stiff or obstructed lung takes in (README, Known limits)")
     return out
 
 
@@ -192,11 +373,17 @@ def per_breath(rows: list[dict], period: float) -> list[dict]:
     PEAK_COLUMNS series (strain per tissue, pressures), and with the lung model the
     diaphragm's share of the tidal volume (displaced volume / lung volume range) and the
     muscles' work on the lung (:func:`muscle_work_j`): the columns of
-    :func:`breath_columns`."""
+    :func:`breath_columns`. With the simulation's every-step figures
+    (:data:`~taichi_diaphragm.metrics.LUNG_BREATH_METRICS`) the lung volume's range and
+    the peak airway pressure are theirs (:func:`lung_breath`), exact whatever the frame
+    interval, not the frames'."""
     if not rows:
         return []
     t = np.array([r["time_s"] for r in rows])
     keys = range_keys(rows[0])
+    exact = all(k in rows[0] for k in LUNG_BREATH_METRICS)
+    lung_frames = _columns(rows, ("time_s", "lung_volume_mL", "airway_pressure_cmH2O",
+                                  *LUNG_BREATH_METRICS)) if exact else None
     out = []
     for k in range(complete_breaths(t, period)):
         sel = breath_frames(t, k, period)
@@ -209,6 +396,10 @@ def per_breath(rows: list[dict], period: float) -> list[dict]:
         for key in PEAK_COLUMNS:
             if key in rows[0]:
                 row[f"{key}_peak"] = float(max(r[key] for r, s in zip(rows, sel) if s))
+        if exact:
+            lung = lung_breath(lung_frames, sel, period)
+            row["lung_volume_mL_range"] = lung["volume_max_mL"] - lung["volume_min_mL"]
+            row["airway_pressure_cmH2O_peak"] = lung["peak_airway_cmH2O"]
         if "lung_volume_mL_range" in row:
             row["diaphragm_share_of_tidal_volume"] = diaphragm_share(
                 row["displaced_volume_mL_range"], row["lung_volume_mL_range"])
@@ -259,6 +450,7 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
         out["ventilation"] = ventilation_figures(
             params.ventilation, series("lung_volume_mL"), volume,
             series("airway_pressure_cmH2O"), series("muscle_pressure_cmH2O"),
-            t[sel], params.breathing.period)
+            t[sel], params.breathing.period, frames=rows, sel=sel,
+            breathing=params.breathing)
         out["notes"] += out["ventilation"]["notes"]
     return out

@@ -230,6 +230,8 @@ def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
             v, mode = s["ventilation"], sim.params.ventilation.mode
             pressures = ", ".join(f"{label} {v[key]:{fmt}}" for label, key, fmt in (
                 ("PEEP" if mode != "cpap" else "CPAP", "peep_cmH2O", "g"),
+                ("intrinsic PEEP", "intrinsic_peep_cmH2O", ".1f"),
+                ("total PEEP", "total_peep_cmH2O", ".1f"),
                 ("plateau", "plateau_cmH2O", ".1f"),
                 ("driving", "driving_pressure_cmH2O", ".1f"),
                 ("peak airway", "peak_airway_cmH2O", ".1f")) if key in v)

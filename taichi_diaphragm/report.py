@@ -81,7 +81,8 @@ def clinical_figures(params, m: dict[str, np.ndarray], sel: np.ndarray) -> dict 
     return ventilation_figures(params.ventilation, m["lung_volume_mL"][sel],
                                m["displaced_volume_mL"][sel], m["airway_pressure_cmH2O"][sel],
                                m["muscle_pressure_cmH2O"][sel], m["time_s"][sel],
-                               params.breathing.period)
+                               params.breathing.period, frames=m, sel=sel,
+                               breathing=params.breathing)
 
 
 def clinical_rows(params, f: dict | None) -> list[tuple[str, str]]:

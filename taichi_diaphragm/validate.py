@@ -108,7 +108,8 @@ def quantities(params, rows: list[dict]) -> dict:
             "lung_volume_mL", "displaced_volume_mL", "airway_pressure_cmH2O")}
         fig = ventilation_figures(params.ventilation, series["lung_volume_mL"],
                                   series["displaced_volume_mL"],
-                                  series["airway_pressure_cmH2O"])
+                                  series["airway_pressure_cmH2O"], frames=rows, sel=sel,
+                                  breathing=params.breathing)
         out.update(vt_mL=fig["tidal_volume_mL"], vt_ml_per_kg=fig["tidal_volume_mL_per_kg"],
                    diaphragm_share=fig["diaphragm_share"],
                    **{k: fig[k] for k in ("plateau_cmH2O", "peep_cmH2O", "peak_airway_cmH2O")

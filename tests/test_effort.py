@@ -80,7 +80,9 @@ def test_a_breathing_patient_does_the_lungs_elastic_and_resistive_work(spontaneo
                      r"product (\d+) cmH2O s/min", r.stdout)
     assert said, r.stdout
     assert float(said[1]) == pytest.approx(v.muscle_pressure, abs=0.051)
-    assert float(said[2]) == pytest.approx(work / (vt / 1000.0), abs=0.0051)
+    # per litre of the tidal volume the simulation took every step (breaths.csv's)
+    assert float(said[2]) == pytest.approx(
+        work / (b["lung_volume_mL_range"][-1] / 1000.0), abs=0.0051)
     assert float(said[3]) == pytest.approx(work * 60 / 4.0, abs=0.051)
     row = next(line for line in md.splitlines() if line.startswith("| inspiratory work"))
     assert f"{work:.3f} J a breath, {said[2]} J/L, {said[3]} J/min" in row, row
@@ -104,3 +106,42 @@ def test_the_report_draws_a_ventilator_screen_with_the_lung_model_only(
     assert cli("report", quiet).returncode == 0
     assert not (quiet / "report" / "ventilator.png").exists()
     assert "ventilator" not in (quiet / "report" / "report.md").read_text()
+
+
+def test_the_pressure_time_product_is_over_the_inspiratory_time_only():
+    """PTP is the integral of P_mus dt over the inspiratory (neural) time (Sassoon,
+    Collett): a muscle pressure of 10 held through inspiration (a third of a 4 s
+    breath) and 5 through expiration gives 10 x 4/3 cmH2O s a breath, not the whole
+    breath's 10 x 4/3 + 5 x 8/3, whatever the frames; the work of breathing keeps its
+    window, the intervals where the lung fills."""
+    t = np.linspace(0.0, 4.0, 13)
+    phase = (t / 4.0) % 1.0
+    phase[-1] = 0.0                                      # the next breath's start
+    p = np.where(phase < 1 / 3 - 1e-12, 10.0, 5.0)
+    p[4] = 10.0                                          # held to the end of inspiration
+    v = np.minimum(t, 4 / 3) * 300.0
+    e = muscle_effort(p, v, t, 4.0, phase=phase, inspiratory_fraction=1 / 3)
+    assert e["pressure_time_product_per_min"] == pytest.approx(10.0 * 4 / 3 * 15, rel=1e-9)
+    assert e["muscle_work_J"] == muscle_effort(p, v, t, 4.0)["muscle_work_J"]
+    # an inspiratory end between frames: the interval is cut there
+    t2, ph2 = np.array([0.0, 1.0, 2.0]), np.array([0.0, 0.25, 0.5])
+    e2 = muscle_effort(np.array([0.0, 10.0, 10.0]), np.zeros(3), t2, 4.0, phase=ph2,
+                       inspiratory_fraction=1 / 3)
+    assert e2["pressure_time_product_per_min"] == pytest.approx((5.0 + 10.0 / 3) * 15)
+
+
+def test_a_breathing_patients_pressure_time_is_the_cosine_rise_over_ti():
+    """spontaneous: P_mus = Pmax (1 - cos(pi t / Ti)) / 2 over Ti, then an exponential
+    relaxation. Its PTP a breath is Pmax Ti / 2; it was printed nearly twice that (135
+    against 72 cmH2O s/min on the 6k mesh), the relaxation counted, and sampled over the
+    frames. The simulation takes it every step, the same at any frame interval."""
+    import test_lung
+    from taichi_diaphragm.drivers import peak_phase
+
+    p = load_preset("spontaneous")
+    rows = test_lung.every_step(p, 1)
+    ti = peak_phase(p.breathing.waveform, p.breathing.ie_ratio) * p.breathing.period
+    expected = p.ventilation.muscle_pressure * ti / 2 * 60.0 / p.breathing.period
+    for every in (1, 20, 37):
+        f = test_lung.figures(p, rows[::every], 1)
+        assert f["pressure_time_product_per_min"] == pytest.approx(expected, rel=0.01), every

@@ -150,3 +150,113 @@ def test_validate_command_asserts_the_bands(tmp_path):
     assert (tmp_path / "validation.png").stat().st_size > 5000
     share = [float(row["simulated"]) for row in rows if row["quantity"] == "diaphragm_share"]
     assert share and all(0.5 <= v <= 0.9 for v in share)
+
+
+# ------------------------------------------------ per-breath figures, taken every step
+def every_step(params, breaths: int, extra: int = 40):
+    """The metrics rows of a run of ``params`` on the small dome, one every step, for
+    ``breaths`` breaths and ``extra`` steps (so that any interval up to ``extra`` has a
+    frame after the last breath's end)."""
+    from conftest import small_dome
+    from taichi_diaphragm import Simulation
+
+    sim = Simulation(small_dome(), params, arch="cpu")
+    rows = [sim.metrics()]
+    for _ in range(breaths * int(round(params.steps_per_breath)) + extra):
+        sim.step(1)
+        rows.append(sim.metrics())
+    return rows
+
+
+def figures(params, rows, n: int):
+    """ventilation_figures of breath ``n`` (from 1) of the frames ``rows``, as run's
+    summary takes them."""
+    from taichi_diaphragm.breaths import breath_frames, ventilation_figures
+
+    t = np.array([r["time_s"] for r in rows])
+    sel = breath_frames(t, n - 1, params.breathing.period)
+
+    def series(key):
+        return np.array([r[key] for r in rows])[sel]
+    return ventilation_figures(params.ventilation, series("lung_volume_mL"),
+                               series("displaced_volume_mL"), series("airway_pressure_cmH2O"),
+                               series("muscle_pressure_cmH2O"), t[sel],
+                               params.breathing.period, frames=rows, sel=sel,
+                               breathing=params.breathing)
+
+
+@pytest.fixture(scope="module")
+def vc_rows():
+    p = load_preset("lung_protective_vc")
+    return p, every_step(p, 2)
+
+
+def test_volume_control_reports_its_set_tidal_volume_whatever_the_frame_interval(vc_rows):
+    """The tidal volume, peak airway pressure and plateau were ranges and peaks over
+    the saved frames: at the default 37.5 frames a breath volume control set to 6.0
+    mL/kg reported 405 mL (5.7 mL/kg), the end-inspiratory peak falling between
+    frames. Taken every step by the simulation, they are the set volume at any
+    interval, in the summary and in breaths.csv alike."""
+    from taichi_diaphragm.breaths import breath_frames, per_breath
+
+    p, rows = vc_rows
+    set_ml = tidal_volume_l(p.ventilation) * 1000.0
+    exact = figures(p, rows, 2)
+    assert exact["tidal_volume_mL"] == pytest.approx(set_ml, rel=1e-9)
+    assert exact["tidal_volume_mL_per_kg"] == pytest.approx(6.0, rel=1e-9)
+    t = np.array([r["time_s"] for r in rows])
+    breath2 = breath_frames(t, 1, p.breathing.period)
+    paw = np.array([r["airway_pressure_cmH2O"] for r in rows])[breath2]
+    assert exact["peak_airway_cmH2O"] == pytest.approx(paw.max(), abs=1e-9)
+    assert exact["plateau_cmH2O"] == pytest.approx(p.ventilation.peep + set_ml / 1000.0
+                                                   / p.ventilation.compliance, abs=0.01)
+    for every in (7, 20, 37):
+        frames = rows[::every]
+        volume = np.array([r["lung_volume_mL"] for r in frames])
+        sel = breath_frames(np.array([r["time_s"] for r in frames]), 1,
+                               p.breathing.period)
+        if every == 20:   # the default's frames miss the peak by 2%
+            assert np.ptp(volume[sel]) < 0.98 * set_ml
+        f = figures(p, frames, 2)
+        for key in ("tidal_volume_mL", "peak_airway_cmH2O", "plateau_cmH2O",
+                    "driving_pressure_cmH2O"):
+            assert f[key] == pytest.approx(exact[key], rel=1e-12), (every, key)
+        row = per_breath(frames, p.breathing.period)[-1]
+        assert row["lung_volume_mL_range"] == pytest.approx(set_ml, rel=1e-9)
+        assert row["airway_pressure_cmH2O_peak"] == pytest.approx(paw.max(), abs=1e-9)
+
+
+def test_intrinsic_peep_is_what_the_rc_decay_leaves_at_end_expiration(vc_rows):
+    """A passive lung with RC = 2 s given 1.2 s to empty (33/min, R 20): each breath
+    leaves a = exp(-Te / RC) of its end-inspiratory volume, so the end-expiratory volume
+    climbs breath to breath, V_ee(n) = (V_ee(n-1) + VT) a. The summary said only
+    'plateau 10.5' (PEEP + VT/C, as if every breath started at the PEEP volume). It now
+    gives the intrinsic PEEP V_ee / C, the total PEEP, the plateau PEEP + V_end-insp / C,
+    and a note that the breath has not settled; a healthy lung gets neither."""
+    p = load_preset("lung_protective_vc")
+    p.breathing.period, p.ventilation.resistance = 1.8, 20.0
+    p.ventilation.tidal_volume_ml_per_kg = 8.0
+    v, rows = p.ventilation, every_step(p, 3)
+    rc = v.resistance * v.compliance
+    a = math.exp(-(1.0 - peak_phase(p.breathing.waveform, p.breathing.ie_ratio))
+                 * p.breathing.period / rc)
+    ee = 0.0
+    for n in (1, 2, 3):
+        f = figures(p, rows, n)
+        vt = f["tidal_volume_mL"]       # from the breath's start, the volume it left
+        assert vt == pytest.approx(tidal_volume_l(v) * 1000.0, rel=0.01)
+        start, ee = ee, (ee + vt) * a
+        assert f["intrinsic_peep_cmH2O"] == pytest.approx(ee / 1000.0 / v.compliance,
+                                                          rel=5e-3), n
+        assert f["total_peep_cmH2O"] == pytest.approx(v.peep + f["intrinsic_peep_cmH2O"])
+        assert f["plateau_cmH2O"] == pytest.approx(
+            v.peep + (start + vt) / 1000.0 / v.compliance, rel=5e-3), n
+        assert f["driving_pressure_cmH2O"] == pytest.approx(
+            f["plateau_cmH2O"] - f["total_peep_cmH2O"])
+        assert any(note.startswith("the breath has not settled") for note in f["notes"])
+    # breath 3: 5.8 cmH2O of auto-PEEP, and a plateau 4.8 above PEEP + VT/C
+    assert f["intrinsic_peep_cmH2O"] > 5.0
+    assert f["plateau_cmH2O"] > v.peep + vt / 1e3 / v.compliance + 4.5
+    healthy = figures(vc_rows[0], vc_rows[1], 2)
+    assert healthy["intrinsic_peep_cmH2O"] < 0.01
+    assert not any("not settled" in note for note in healthy["notes"])

@@ -76,7 +76,9 @@ def test_a_ventilation_report_gives_vt_per_kg_and_the_pressures(vc_run):
     peak = float(cell(md, "peak airway pressure").split()[0])
     m = read_metrics(out / "metrics.csv")
     last = m["time_s"] >= b["start_s"][-1] - 1e-9
-    assert peak == pytest.approx(m["airway_pressure_cmH2O"][last].max(), abs=0.051)
+    # the peak the simulation took every step (breaths.csv's), which the frames can miss
+    assert peak == pytest.approx(b["airway_pressure_cmH2O_peak"][-1], abs=0.051)
+    assert m["airway_pressure_cmH2O"][last].max() <= b["airway_pressure_cmH2O_peak"][-1]
     assert peak >= plateau - 0.05, "the peak airway pressure includes the resistive part"
     header = next(line for line in md.splitlines() if line.startswith("| breath |"))
     assert "peak airway pressure (cmH2O)" in header and "tidal volume (mL)" in header
@@ -97,7 +99,8 @@ def test_run_prints_the_ventilator_figures_that_report_gives(vc_run):
     assert "breath force" not in r.stdout, "the lung model, not the force, drives it"
     assert "ventilation volume_control (VT 6 mL/kg PBW" in r.stdout, r.stdout
     said = re.search(r"lung model, same frames: tidal volume (\d+) mL \(([\d.]+) mL/kg PBW\), "
-                     r"diaphragm (\d+)% of it; PEEP ([\d.]+), plateau ([\d.]+), driving "
+                     r"diaphragm (\d+)% of it; PEEP ([\d.]+), intrinsic PEEP [\d.]+, "
+                     r"total PEEP [\d.]+, plateau ([\d.]+), driving "
                      r"([\d.]+), peak airway ([\d.]+) cmH2O", r.stdout)
     assert said, r.stdout
     assert cell(md, "tidal volume").startswith(f"{said[1]} mL ({said[2]} mL/kg PBW")
@@ -244,3 +247,35 @@ def test_the_displacement_map_is_seen_from_above_with_the_right_on_the_right(tmp
     assert len(cols) and purple.any()
     assert cols.mean() > np.flatnonzero(purple.any(axis=0)).mean(), \
         "the patient's right is drawn on the left: the view from below"
+
+
+def test_figures_past_the_lung_protective_limits_or_impossible_are_noted():
+    """A plateau over 30 cmH2O (ARDSNet), a driving pressure over 15 (Amato 2015) and a
+    diaphragm that displaced more than the lung took in were printed without a word
+    (pressure_control at 50 over PEEP 25 on C 0.005: 'plateau 75.0, driving 50.0'); a
+    spontaneous patient on PEEP 10 was never told the PEEP. Each is now said, and only
+    where it holds."""
+    from taichi_diaphragm.breaths import ventilation_figures
+
+    v = load_preset("pressure_control").ventilation
+    v.compliance = 0.02
+    volume = np.array([0.0, 400.0, 10.0])                # plateau PEEP + 20, driving 20
+    f = ventilation_figures(v, volume, 1.2 * volume, np.array([v.peep, 40.0, v.peep]))
+    said = " | ".join(f["notes"])
+    assert f["plateau_cmH2O"] == pytest.approx(v.peep + 20.0)
+    assert (f"driving pressure {f['driving_pressure_cmH2O']:.1f} cmH2O, above 15" in said
+            and "Amato" in said and "not in physiology.md" in said), said
+    assert "more than the lung took in" in said and "120%" in said, said
+    assert "above the lung-protective limit" not in said   # PEEP 5 + 20 = 25 <= 30
+    v.peep = 15.0
+    f = ventilation_figures(v, volume, 0.5 * volume, np.array([v.peep, 40.0, v.peep]))
+    said = " | ".join(f["notes"])
+    assert "plateau 35.0 cmH2O, above the lung-protective limit of 30 (ARDSNet" in said
+    assert "more than the lung took in" not in said
+    v.compliance = 0.1                                   # plateau 19, driving 4
+    f = ventilation_figures(v, volume, 0.5 * volume, np.array([v.peep, 40.0, v.peep]))
+    assert not f["notes"], f["notes"]
+    s = load_preset("spontaneous").ventilation
+    s.peep = 10.0
+    f = ventilation_figures(s, volume, 0.5 * volume, np.full(3, 10.0))
+    assert f["peep_cmH2O"] == 10.0 and "plateau_cmH2O" not in f
