@@ -264,10 +264,12 @@ def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
             v, mode = s["ventilation"], sim.params.ventilation.mode
             pressures = ", ".join(f"{label} {v[key]:{fmt}}" for label, key, fmt in (
                 ("PEEP" if mode != "cpap" else "CPAP", "peep_cmH2O", "g"),
+                ("intrinsic PEEP", "intrinsic_peep_cmH2O", ".1f"),
+                ("total PEEP", "total_peep_cmH2O", ".1f"),
                 ("plateau", "plateau_cmH2O", ".1f"),
                 ("driving", "driving_pressure_cmH2O", ".1f"),
                 ("peak airway", "peak_airway_cmH2O", ".1f")) if key in v)
-            print(f"taichi-diaphragm: lung model, same frames: tidal volume "
+            print(f"taichi-diaphragm: lung model, the same breath, every step: tidal volume "
                   f"{v['tidal_volume_mL']:.0f} mL ({v['tidal_volume_mL_per_kg']:.1f} mL/kg PBW), "
                   f"diaphragm {v['diaphragm_share']:.0%} of it"
                   + (f"; {pressures} cmH2O" if pressures else ""))
