@@ -96,6 +96,32 @@ def last_breath(t: np.ndarray, period: float) -> tuple[int, np.ndarray]:
     return n, (breath_frames(t, n - 1, period) if n else np.ones(len(t), dtype=bool))
 
 
+#: the fewest frames a range is taken over: :func:`per_breath` leaves out a breath with
+#: fewer, and :func:`summarise`, ``report`` and ``compare`` give no figures for it
+MIN_FRAMES_TO_MEASURE = 2
+
+
+def unmeasured(steps: np.ndarray, n: int, sel: np.ndarray,
+               steps_per_breath: float) -> str | None:
+    """Why the figures of breath ``n`` (0: the whole run, shorter than a breath) over
+    its frames ``sel`` (:func:`last_breath`) cannot be measured, with what to change:
+    under :data:`MIN_FRAMES_TO_MEASURE` frames, so that a range over them would read
+    0 mm, and ``breaths.csv`` has no row for it. None where they can. ``steps``: the
+    step of every frame."""
+    k = int(np.count_nonzero(sel))
+    if k >= MIN_FRAMES_TO_MEASURE:
+        return None
+    if not n:
+        return (f"the run saved {'no frame' if not k else 'only 1 frame'} (it stopped "
+                "before its first step), so there is no excursion to measure")
+    every = (f"a frame every {int(np.median(np.diff(steps)))} steps, "
+             if len(steps) > 1 else "")
+    return (f"breath {n}, the last complete one, has {'no frame' if not k else 'only 1 frame'} "
+            f"({every}{steps_per_breath:g} steps a breath), so there is no excursion to "
+            "measure and breaths.csv has no row for it; --frame-every "
+            f"{max(1, round(steps_per_breath / 40))} saves 40 frames a breath (the default)")
+
+
 def diaphragm_share(displaced_ml: float, tidal_ml: float) -> float:
     """The diaphragm's share of the tidal volume (displaced volume / lung volume range);
     0 without one (no lung model, or under 1 mL)."""
@@ -237,11 +263,19 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
     ``breath`` = its number), or over the whole run when it is shorter than a breath
     (``breath`` = 0); the breath force as a pressure, and the loaded area;
     ``notes``: :func:`breath_notes`; with the lung model, ``ventilation``:
-    :func:`ventilation_figures` over the same frames, whose notes join ``notes``."""
+    :func:`ventilation_figures` over the same frames, whose notes join ``notes``.
+    Where that breath has too few frames to measure (:func:`unmeasured`, the breath
+    that ``breaths.csv`` leaves out), no figures: ``unmeasured`` says why."""
     if not rows:
         return {}
     t = np.array([r["time_s"] for r in rows])
+    steps = np.array([r["step"] for r in rows])
     n, sel = last_breath(t, params.breathing.period)
+    why = unmeasured(steps, n, sel, params.steps_per_breath)
+    if why:   # no figures, rather than ranges of 0 over one frame (or a traceback)
+        return {"breath": n, "time_s": float(t[-1]), "unmeasured": why,
+                "equivalent_pressure_cmH2O": sim.equivalent_pressure_cmH2O,
+                "loaded_area_cm2": sim.model.loaded_area_mm2 / 100.0, "notes": []}
     right = np.array([r["dome_right_dz_mm"] for r in rows])[sel]
     left = np.array([r["dome_left_dz_mm"] for r in rows])[sel]
     volume = np.array([r["displaced_volume_mL"] for r in rows])[sel]
@@ -252,7 +286,7 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
            "peak_descent_right_mm": float(-right.min()), "peak_descent_left_mm": float(-left.min()),
            "equivalent_pressure_cmH2O": sim.equivalent_pressure_cmH2O,
            "loaded_area_cm2": sim.model.loaded_area_mm2 / 100.0,
-           "notes": breath_notes(np.array([r["step"] for r in rows]), n, params)}
+           "notes": breath_notes(steps, n, params)}
     if params.ventilation.mode != "none":
         def series(key):
             return np.array([r[key] for r in rows])[sel]

@@ -144,6 +144,9 @@ def cmd_run(args) -> int:
         params, mesh, context = _inputs(args)
     except (PresetError, MeshError) as exc:
         return _fail(str(exc))
+    refused = _frame_every_refusal(args, params)
+    if refused:
+        return _fail(refused)
     try:
         init_backend(args.arch, args.precision)
     except BackendError as exc:
@@ -164,7 +167,7 @@ def cmd_run(args) -> int:
     except (UnstableTimeStep, MeshError) as exc:
         return _fail(str(exc))
     spb = params.steps_per_breath
-    n_steps = args.steps if args.steps is not None else max(1, round(args.breaths * spb))
+    n_steps = _run_steps(args, spb)
     frame_every = args.frame_every or max(1, round(spb / 40))  # None: 40 a breath
     out = Path(args.out)
     linked = mesh.linked_fraction()  # what the links give, not what the meta says
@@ -203,6 +206,28 @@ def cmd_run(args) -> int:
         return _said_run(res, args, sim, out, displacement)
 
 
+def _run_steps(args, steps_per_breath: float) -> int:
+    """The steps ``run`` takes: --steps, or --breaths breaths."""
+    return (args.steps if args.steps is not None
+            else max(1, round(args.breaths * steps_per_breath)))
+
+
+def _frame_every_refusal(args, params) -> str | None:
+    """Why --frame-every is refused, with what to give instead: for a run of a whole
+    breath or more, a spacing over half a breath leaves some breath with fewer than the
+    2 frames its excursion is measured over (over a whole breath, with none), which
+    breaths.csv would leave out and the summary could not give. None where it is fine
+    (or not given: the default saves 40 frames a breath)."""
+    spb = params.steps_per_breath
+    if args.frame_every is None or _run_steps(args, spb) < spb or 2 * args.frame_every <= spb:
+        return None
+    return (f"--frame-every {args.frame_every} is more than half a breath "
+            f"({spb:g} steps: T = {params.breathing.period:g} s at dt = "
+            f"{params.solver.dt:g} s), so a breath would get fewer than the 2 frames its "
+            f"excursion is measured over; give --frame-every {max(1, int(spb // 2))} or "
+            f"less (the default, {max(1, round(spb / 40))}, saves 40 frames a breath)")
+
+
 def _effort(v: dict) -> str:
     """The patient's effort of the figures ``v`` in one phrase
     (:func:`~taichi_diaphragm.breaths.muscle_effort`)."""
@@ -220,7 +245,9 @@ def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
     sps = res.steps / res.physics_s if res.physics_s > 0 else float("nan")
     print(f"taichi-diaphragm: {res.status}: {res.steps} steps, {res.frames} frames in "
           f"{res.wall_s:.1f} s ({sps:.0f} physics steps/s on {sim.backend})")
-    if s:
+    if s.get("unmeasured"):
+        print(f"taichi-diaphragm: no dome excursion: {s['unmeasured']}")
+    elif s:
         span = (f"breath {s['breath']}, the last complete one" if s["breath"] else
                 f"the whole {s['time_s']:.2f} s run, less than one breath")
         print(f"taichi-diaphragm: dome excursion over {span}: right "

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_write, check_output_dir
-from .breaths import last_breath
+from .breaths import last_breath, unmeasured
 from .config import flat_params
 from .report import ReportError, clinical_figures, read_run, run_status
 
@@ -40,10 +40,21 @@ FIGURES = (("dome_excursion_right_mm", "right dome excursion (mm)", ".1f"),
            ("pressure_time_product_per_min", "PTP of Pmus (cmH2O s/min)", ".0f"))
 
 
+#: a figure the run cannot give: its breath has too few frames (breaths.unmeasured)
+NOT_MEASURED = "n/a"
+
+
 def run_figures(params, m: dict) -> tuple[int, dict]:
     """(breath, figures): the number of the run's last complete breath (0: shorter than
-    one, then the whole run) and the :data:`FIGURES` over its frames that the run has."""
+    one, then the whole run) and the :data:`FIGURES` over its frames that the run has;
+    where that breath has too few frames to measure, each of them :data:`NOT_MEASURED`
+    and ``unmeasured`` saying why."""
     n, sel = last_breath(m["time_s"], params.breathing.period)
+    why = unmeasured(m["step"], n, sel, params.steps_per_breath)
+    if why:
+        lung = params.ventilation.mode != "none"
+        keys = [k for k, _, _ in FIGURES[:5]] + [k for k, _, _ in FIGURES[5:] if lung]
+        return n, {**dict.fromkeys(keys, NOT_MEASURED), "unmeasured": why}
     f = {"dome_excursion_right_mm": float(np.ptp(m["dome_right_dz_mm"][sel])),
          "dome_excursion_left_mm": float(np.ptp(m["dome_left_dz_mm"][sel])),
          "displaced_volume_mL": float(np.ptp(m["displaced_volume_mL"][sel])),
@@ -93,10 +104,11 @@ def compare_runs(run_dirs, out: str | os.PathLike) -> Path:
     meshes = [mesh_of(status) for _, _, status in loaded]
     # the mesh is a column where it differs (not a parameter: params.yaml lacks it)
     by_mesh = ["mesh"] if len(set(meshes)) > 1 else []
-    rows, shown = [], set()
+    rows, shown, unmeasured_rows = [], set(), {}
     for name, (params, m, status), f, mesh in zip(names, loaded, flat, meshes):
         breath, figures = run_figures(params, m)
         shown |= set(figures)
+        unmeasured_rows[name] = figures.pop("unmeasured", None)
         rows.append({"run": name, **dict.fromkeys(by_mesh, mesh), **{k: f[k] for k in varied},
                      "breath": breath, **figures, "status": run_status(status)})
     columns = [c for c, _, _ in FIGURES if c in shown]
@@ -123,18 +135,23 @@ def compare_runs(run_dirs, out: str | os.PathLike) -> Path:
              "| " + " | ".join(head) + " |", "| --- " * len(head) + "|"]
     for r in rows:
         cells = [r["run"], *(str(r[k]) for k in [*by_mesh, *varied]), str(r["breath"]),
-                 *(format(r[c], formats[c]) if c in r else "-" for c in columns)]
+                 *(format(r[c], formats[c]) if c in r and r[c] != NOT_MEASURED
+                   else r.get(c, "-") for c in columns)]
         lines.append("| " + " | ".join(cells) + " |")
     incomplete = [r for r in rows if not r["status"].startswith("complete")]
     if incomplete:
         lines += ["", "Runs that did not complete: "
                   + "; ".join(f"{r['run']} ({r['status']})" for r in incomplete) + "."]
+    lines += [f"\n{NOT_MEASURED} for {run}: {why}." for run, why in unmeasured_rows.items()
+              if why]
     lines += ["", "![dome displacement over the breath compared](compare.png)", ""]
     with atomic_write(out / "compare.md", "w") as fh:
         fh.write("\n".join(lines))
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.2), dpi=100, sharey=True)
     for name, (params, m, _), r in zip(names, loaded, rows):
+        if unmeasured_rows[name]:
+            continue   # no breath to draw
         period = params.breathing.period
         n, sel = last_breath(m["time_s"], period)
         phase = (m["time_s"][sel] - ((n - 1) * period if n else 0.0)) / period
@@ -151,7 +168,7 @@ def compare_runs(run_dirs, out: str | os.PathLike) -> Path:
     ax[0].set_ylabel("cranio-caudal displacement\n(mm, negative = caudal)")
     handles, labels = ax[0].get_legend_handles_labels()
     rows_of_legend = -(-len(labels) // 3)
-    fig.legend(handles, labels, loc="lower center", ncol=min(3, len(labels)), fontsize=8,
+    fig.legend(handles, labels, loc="lower center", ncol=max(1, min(3, len(labels))), fontsize=8,
                frameon=False)
     fig.suptitle("Dome displacement over each run's last complete breath")
     fig.tight_layout(rect=(0.0, 0.05 + 0.05 * rows_of_legend, 1.0, 1.0))

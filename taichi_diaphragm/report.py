@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_write, check_output_dir
-from .breaths import VENTILATOR_MODES, breath_notes, last_breath, ventilation_figures
+from .breaths import (VENTILATOR_MODES, breath_notes, last_breath, unmeasured,
+                      ventilation_figures)
 from .config import PresetError, differences, list_presets, load_preset
 from .metrics import REGIONAL
 from .plots import plot_ventilator
@@ -294,6 +295,8 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     n_breath, sel = last_breath(t, params.breathing.period)
     over = (f"breath {n_breath}, the last complete one" if n_breath
             else "the whole run (shorter than a breath)")
+    # a breath of under 2 frames has no ranges (breaths.csv leaves it out): n/a, not 0
+    why = unmeasured(m["step"], n_breath, sel, params.steps_per_breath)
 
     # --- time series
     fig, ax = plt.subplots(4, 1, figsize=(10, 10), dpi=100, sharex=True)
@@ -337,14 +340,22 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     plt.close(fig)
 
     # --- displacement map at peak inspiration (top sheet, seen from above)
-    peak = int(np.flatnonzero(sel)[np.argmin(m["dome_right_dz_mm"][sel])])
-    dmap = plot_displacement_map(rest, pos[peak], faces, sheet, t[peak],
-                                 out / "displacement_map.png")
-    screen = ventilator_screen(params, m, sel, n_breath, out / "ventilator.png")
+    peak = dmap = screen = None
+    if not why:
+        peak = int(np.flatnonzero(sel)[np.argmin(m["dome_right_dz_mm"][sel])])
+        dmap = plot_displacement_map(rest, pos[peak], faces, sheet, t[peak],
+                                     out / "displacement_map.png")
+        screen = ventilator_screen(params, m, sel, n_breath, out / "ventilator.png")
+    else:   # not one of an earlier report, of another breath
+        for stale in ("displacement_map.png", "ventilator.png"):
+            (out / stale).unlink(missing_ok=True)
 
     # --- markdown
-    def rng(k):
-        return float(np.ptp(m[k][sel]))
+    def rng(k, fmt=".1f", unit="mm"):
+        return f"{np.ptp(m[k][sel]):{fmt}} {unit}" if not why else "n/a"
+
+    def top(k):
+        return f"{m[k][sel].max():.2f}" if not why else "n/a"
 
     note = status_note(status)
     lines = [f"# Report: {params.name}", ""]
@@ -361,18 +372,20 @@ def make_report(run_dir: str | os.PathLike) -> Path:
               f"{params.tissues.tendon.relaxations} tendon",
               f"- frames: {len(t)}, simulated {t[-1]:.2f} s", "",
               f"| quantity | {over} |", "| --- | --- |",
-              f"| right dome excursion | {rng('dome_right_dz_mm'):.1f} mm |",
-              f"| left dome excursion | {rng('dome_left_dz_mm'):.1f} mm |",
-              f"| displaced volume (peak to trough) | {rng('displaced_volume_mL'):.0f} mL |"]
-    figures = clinical_figures(params, m, sel)
+              f"| right dome excursion | {rng('dome_right_dz_mm')} |",
+              f"| left dome excursion | {rng('dome_left_dz_mm')} |",
+              f"| displaced volume (peak to trough) | {rng('displaced_volume_mL', '.0f', 'mL')} |"]
+    figures = clinical_figures(params, m, sel) if not why else None
     lines += [f"| {label} | {value} |" for label, value in clinical_rows(params, figures)]
     lines += [f"| costal margin, lateral diameter change (range) | "
-              f"{rng('costal_lateral_diameter_change_mm'):.1f} mm |",
+              f"{rng('costal_lateral_diameter_change_mm')} |",
               f"| costal margin, antero-posterior diameter change (range) | "
-              f"{rng('costal_ap_diameter_change_mm'):.1f} mm |",
-              f"| largest muscle strain | {m['max_strain_muscle'][sel].max():.2f} |",
-              f"| largest tendon strain | {m['max_strain_tendon'][sel].max():.2f} |", ""]
-    for said in breath_notes(m["step"], n_breath, params) + (figures or {}).get("notes", []):
+              f"{rng('costal_ap_diameter_change_mm')} |",
+              f"| largest muscle strain | {top('max_strain_muscle')} |",
+              f"| largest tendon strain | {top('max_strain_tendon')} |", ""]
+    said_why = ([why] if why else
+                breath_notes(m["step"], n_breath, params) + (figures or {}).get("notes", []))
+    for said in said_why:
         lines += [f"> **Note:** {said}.", ""]
     if breaths:
         cols = [("right (mm)", "dome_right_dz_mm_range", ".1f"),
@@ -397,12 +410,16 @@ def make_report(run_dir: str | os.PathLike) -> Path:
             lines.append(f"| {int(breaths['breath'][i])} | "
                          + " | ".join(format(breaths[k][i], f) for _, k, f in cols) + " |")
         lines.append("")
-    lines += ["## Plots", "", f"![time series]({series.name})", "",
-              f"![displacement map]({dmap.name})", ""]
+    lines += ["## Plots", "", f"![time series]({series.name})", ""]
+    if dmap:
+        lines += [f"![displacement map]({dmap.name})", ""]
+    else:
+        lines += [f"No displacement map{' or ventilator loops' if params.ventilation.mode != 'none' else ''}"
+                  f" at the peak of {over}: it has no excursion to measure.", ""]
     if screen:
         lines += [f"![ventilator waveforms and loops]({screen.name})", ""]
-    frame = run / "frames" / f"frame_{peak:05d}.png"   # one frame a metrics row
-    if frame.is_file():
+    frame = run / "frames" / f"frame_{peak:05d}.png" if peak is not None else None
+    if frame is not None and frame.is_file():   # one frame a metrics row
         lines += [f"The rendered frame at that peak (t = {t[peak]:.2f} s):", "",
                   f"![frame at peak inspiration](../frames/{frame.name})", ""]
     md = out / "report.md"
