@@ -39,12 +39,16 @@ STATUS_FILE = "status.yaml"
 #: the positions of the frames so far, float32 (frames x vertices x 3), one frame per
 #: row of metrics.csv; removed once positions.npz holds them
 PARTIAL_POSITIONS = "positions.partial.f32"
-#: the files a run writes into its folder (``report`` adds report/): ``--overwrite``
-#: removes these, the frames and the report, and nothing else
+#: the files a run writes into its folder (``report`` adds report/, ``export``
+#: export/): ``--overwrite`` removes these, the frames, the report and the export, and
+#: nothing else
 RUN_FILES = ("metrics.csv", "positions.npz", "params.yaml", "breaths.csv", "dome.png",
              STATUS_FILE, PARTIAL_POSITIONS)
 RUN_FOLDERS = {"frames": ("frame_*.png",),
-               "report": ("report.md", "time_series.png", "displacement_map.png")}
+               "report": ("report.md", "time_series.png", "displacement_map.png",
+                          "ventilator.png"),
+               # export.EXPORT_DIR and its files (export imports this module)
+               "export": ("frame_*.vtu", "diaphragm.pvd")}
 
 
 def default_mesh() -> DiaphragmMesh:
@@ -134,9 +138,9 @@ def _previous_outputs(folder: Path, patterns) -> list[Path]:
 
 
 def remove_previous_run(out: Path) -> None:
-    """Remove what an earlier run and its report wrote in ``out``: :data:`RUN_FILES`,
-    the frames and the report (:data:`RUN_FOLDERS`, each folder too once empty) and
-    their temporary files; nothing else."""
+    """Remove what an earlier run, its report and its export wrote in ``out``:
+    :data:`RUN_FILES`, the frames, the report and the export (:data:`RUN_FOLDERS`, each
+    folder too once empty) and their temporary files; nothing else."""
     if not out.is_dir():
         return
     try:

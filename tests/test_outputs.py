@@ -140,6 +140,20 @@ def test_overwrite_removes_the_known_outputs_and_nothing_else(tmp_path):
                     "metrics.csv.bak", "notes.txt"], left
 
 
+def test_overwrite_removes_the_export_and_the_ventilator_screen(tmp_path):
+    """export/ (the VTK series of the run replaced) and report/ventilator.png were
+    kept beside the new run."""
+    (tmp_path / STATUS_FILE).write_text("status: complete\n")
+    for sub, names in (("export", ["frame_00000.vtu", "frame_00004.vtu", "diaphragm.pvd",
+                                   ".diaphragm.pvd.x1.tmp"]),
+                       ("report", ["report.md", "ventilator.png"])):
+        (tmp_path / sub).mkdir()
+        for name in names:
+            (tmp_path / sub / name).write_text("x")
+    remove_previous_run(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
 def test_run_folder_checks(tmp_path):
     assert check_run_dir(tmp_path / "new") == tmp_path / "new"
     assert not (tmp_path / "new").exists(), "a check must create nothing"
