@@ -71,7 +71,10 @@ def run_status(status: dict | None) -> str:
     wall = status.get("wall_s")
     return (f"{status.get('status', 'unknown')}, {status.get('steps', '?')} steps, "
             f"{status.get('frames', '?')} frames"
-            + (f", {float(wall):.1f} s wall time" if isinstance(wall, (int, float)) else ""))
+            + (f", {float(wall):.1f} s wall time" if isinstance(wall, (int, float)) else "")
+            # a run killed outright: how far it had got at its last update
+            + (f" at its last update ({status['updated']})"
+               if status.get("status") == "running" and status.get("updated") else ""))
 
 
 def clinical_figures(params, m: dict[str, np.ndarray], sel: np.ndarray) -> dict | None:

@@ -44,6 +44,9 @@ PARTIAL_POSITIONS = "positions.partial.f32"
 #: nothing else
 RUN_FILES = ("metrics.csv", "positions.npz", "params.yaml", "breaths.csv", "dome.png",
              STATUS_FILE, PARTIAL_POSITIONS)
+#: while a run steps, status.yaml's steps, frames and wall_s are brought up to date at
+#: most this often (s), so that a run killed outright (SIGKILL) says how far it got
+STATUS_EVERY_S = 2.0
 RUN_FOLDERS = {"frames": ("frame_*.png",),
                "report": ("report.md", "time_series.png", "displacement_map.png",
                           "ventilator.png"),
@@ -438,7 +441,7 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
                 renderer.close()
             raise
         bar = progress_bar(n_steps, progress)
-        t0 = time.perf_counter()
+        t0 = status_at = time.perf_counter()
         try:
             save_frame()
             done = 0
@@ -457,6 +460,14 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
                 bar.update(k)
                 if done % frame_every == 0 or done == n_steps:
                     save_frame()
+                now = time.perf_counter()
+                if now - status_at >= STATUS_EVERY_S and done < n_steps:
+                    # how far it got, for a run killed outright: one small atomic write
+                    status.update(steps=int(sim.step_count), frames=int(result.frames),
+                                  wall_s=round(now - t0, 3),
+                                  updated=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+                    write_status(out, status)
+                    status_at = now
             if signals.signum is not None and saved_at[0] != sim.step_count:
                 save_frame()   # where it stopped
         except KeyboardInterrupt:
@@ -537,6 +548,7 @@ def _finalise(outputs: _Outputs, result: RunResult, params: Params, sim,
 
     if errors:
         result.message, result.status = describe(), "failed"
+    status.pop("updated", None)   # the counts are final
     status.update(status=result.status, message=result.message, steps=int(result.steps),
                   frames=int(result.frames), wall_s=round(float(result.wall_s), 3),
                   finished=time.strftime("%Y-%m-%dT%H:%M:%S%z"))

@@ -269,6 +269,35 @@ def test_a_killed_run_leaves_its_positions_and_says_running(tmp_path, small_mesh
     assert "did not finish" in said and PARTIAL_POSITIONS in said, said
 
 
+def test_a_killed_run_says_how_far_it_got(tmp_path, small_mesh):
+    """status.yaml said 'steps: 0, frames: 0, wall_s: 0.0' after a SIGKILL, and compare
+    printed 'running, 0 steps, 0 frames': while it steps, the counts are brought up to
+    date every few seconds (runner.STATUS_EVERY_S), atomically."""
+    out = tmp_path / "killed"
+    proc = popen(*run_args(small_mesh, out, "--breaths", 50, "--frame-every", 5,
+                           "--no-frames"))
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        s = status_of(out) if (out / STATUS_FILE).is_file() else None
+        if s and s.get("frames", 0) > 1:
+            break
+        time.sleep(0.1)
+    proc.kill()
+    proc.communicate(timeout=60)
+    s = status_of(out)
+    assert s["status"] == "running" and s.get("updated"), s
+    rows = read_metrics(out / "metrics.csv")
+    assert 1 < s["frames"] <= len(rows["step"]) and 0 < s["steps"] <= rows["step"][-1]
+    assert s["wall_s"] > 0
+    other = tmp_path / "other"
+    assert cli(*run_args(small_mesh, other, "--steps", 20, "--no-frames")).returncode == 0
+    r = cli("compare", out, other, "--out", tmp_path / "cmp")
+    assert r.returncode == 0, r.stderr
+    md = (tmp_path / "cmp" / "compare.md").read_text()
+    assert f"running, {s['steps']} steps, {s['frames']} frames" in md
+    assert "at its last update" in md
+
+
 # ------------------------------------------------------------- 3: only checked states
 def test_a_diverging_run_writes_no_frame_past_its_last_good_state(tmp_path, small_mesh):
     """The health check runs every 10 steps; frames saved in between are checked first,
