@@ -21,7 +21,7 @@ import numpy as np
 from .atomic import atomic_write, check_output_dir
 from .breaths import last_breath, unmeasured
 from .config import flat_params
-from .report import ReportError, clinical_figures, read_run, run_status
+from .report import ReportError, check_one_run, clinical_figures, read_run, run_status
 
 #: the figures of a run's row, in order: (column, what it is, format)
 FIGURES = (("dome_excursion_right_mm", "right dome excursion (mm)", ".1f"),
@@ -77,8 +77,9 @@ def compare_runs(run_dirs, out: str | os.PathLike) -> Path:
     """Write compare.csv, .md and .png into ``out`` (created; files of an earlier
     comparison there are replaced, each written whole) for the runs ``run_dirs``, two
     or more; returns the path of compare.md. :class:`ReportError` for a run given twice
-    or a folder that is not a run, ``OutputError`` for an ``out`` that cannot be
-    written, all before anything is written."""
+    or a folder that is not a run or mixes two
+    (:func:`~taichi_diaphragm.report.check_one_run`), ``OutputError`` for an ``out``
+    that cannot be written, all before anything is written."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -98,6 +99,8 @@ def compare_runs(run_dirs, out: str | os.PathLike) -> Path:
     if len(set(names)) < len(names):
         names = [str(r) for r in runs]  # folders of one name in other places
     loaded = [read_run(r) for r in runs]
+    for run, (_, m, _) in zip(runs, loaded):
+        check_one_run(run, m)   # as report does: not two runs mixed in one folder
     flat = [flat_params(p) for p, _, _ in loaded]
     varied = [k for k in flat[0] if k != "description"
               and any(f.get(k) != flat[0][k] for f in flat[1:])]

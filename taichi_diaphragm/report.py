@@ -142,12 +142,42 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
 
+def _damaged(path: Path) -> str:
+    """The message for a positions.npz that cannot be read, with ``{}`` for why."""
+    return (f"{path}: damaged or not a run's positions ({{}}); rerun the run "
+            "('taichi-diaphragm run --overwrite --out DIR')")
+
+
+def check_one_run(run: Path, m: dict[str, np.ndarray], n_positions: int | None = None,
+                  steps: np.ndarray | None = None) -> None:
+    """:class:`ReportError` where the frames of metrics.csv (the series ``m``) and of
+    positions.npz differ: the folder mixes two runs. Given ``n_positions`` (and the
+    ``steps``, None in a file from before they were saved), those of positions.npz as
+    read already; otherwise its steps are read (its positions' length in an older
+    file), and a folder without the file yet (a run going, or killed: its positions
+    are in positions.partial.f32) passes."""
+    if n_positions is None:
+        path = run / "positions.npz"
+        if not path.is_file():
+            return
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                steps = z["steps"] if "steps" in z.files else None
+                n_positions = len(steps) if steps is not None else len(z["positions"])
+        except Exception as exc:  # noqa: BLE001 - as read_positions
+            raise ReportError(_damaged(path).format(f"{type(exc).__name__}: {exc}")) from None
+    t = m["time_s"]
+    if n_positions != len(t) or (steps is not None and not np.array_equal(steps, m["step"])):
+        raise ReportError(f"{run}: metrics.csv has {len(t)} frames and positions.npz "
+                          f"{n_positions}, of other steps: the folder mixes two runs. Rerun "
+                          "into a new folder, or with 'run --overwrite'")
+
+
 def read_positions(path: Path):
     """(positions, rest positions, faces, sheet, steps or None) from a run's
     positions.npz; :class:`ReportError` for a file that is cut short, damaged or not
     the shapes a run writes."""
-    damaged = (f"{path}: damaged or not a run's positions ({{}}); rerun the run "
-               "('taichi-diaphragm run --overwrite --out DIR')")
+    damaged = _damaged(path)
     try:
         with np.load(path, allow_pickle=False) as z:
             pos, rest, faces, sheet = (z["positions"], z["rest_positions"], z["faces"],
@@ -287,10 +317,7 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     breaths = _read_csv(run / "breaths.csv") if (run / "breaths.csv").is_file() else {}
     t = m["time_s"]
     pos, rest, faces, sheet, steps = read_positions(run / "positions.npz")
-    if len(pos) != len(t) or (steps is not None and not np.array_equal(steps, m["step"])):
-        raise ReportError(f"{run}: metrics.csv has {len(t)} frames and positions.npz "
-                          f"{len(pos)}, of other steps: the folder mixes two runs. Rerun "
-                          "into a new folder, or with 'run --overwrite'")
+    check_one_run(run, m, len(pos), steps)
     out = run / "report"
     out.mkdir(exist_ok=True)
     # the headline figures and the map: the last complete breath, as run's summary

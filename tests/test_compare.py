@@ -120,3 +120,19 @@ def test_a_run_given_twice_is_refused(sweep, tmp_path):
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert f"{sweep / 'f20'} is given twice" in r.stderr, r.stderr
     assert not (tmp_path / "c").exists()
+
+
+def test_a_folder_that_mixes_two_runs_is_refused_as_report_refuses_it(sweep, tmp_path):
+    """compare took a folder whose metrics.csv and positions.npz hold other frames
+    (metrics.csv cut short), which report refuses: it runs report's check."""
+    import shutil
+
+    mixed = tmp_path / "mixed"
+    shutil.copytree(sweep / "f20", mixed)
+    lines = (mixed / "metrics.csv").read_text().splitlines(keepends=True)
+    (mixed / "metrics.csv").write_text("".join(lines[:10]))
+    r = cli("compare", mixed, sweep / "f40", "--out", tmp_path / "cmp")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert "the folder mixes two runs" in r.stderr and str(mixed) in r.stderr
+    assert not (tmp_path / "cmp").exists()
+    assert "the folder mixes two runs" in cli("report", mixed).stderr
