@@ -242,11 +242,13 @@ def _effort(v: dict) -> str:
 def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
     """cmd_run's last lines: what the run did and where, and its exit code."""
     s = res.summary
-    sps = res.steps / res.physics_s if res.physics_s > 0 else float("nan")
+    # no rate where no step ran (stopped before its first, or a failure at the start)
+    rate = (f"{res.steps / res.physics_s:.0f} physics steps/s on {sim.backend}"
+            if res.steps and res.physics_s > 0 else f"no step ran, on {sim.backend}")
     print(f"taichi-diaphragm: {res.status}: {res.steps} steps, {res.frames} frames in "
-          f"{res.wall_s:.1f} s ({sps:.0f} physics steps/s on {sim.backend})")
+          f"{res.wall_s:.1f} s ({rate})")
     if s.get("unmeasured"):
-        print(f"taichi-diaphragm: no dome excursion: {s['unmeasured']}")
+        print(f"taichi-diaphragm: dome excursion n/a: {s['unmeasured']}")
     elif s:
         span = (f"breath {s['breath']}, the last complete one" if s["breath"] else
                 f"the whole {s['time_s']:.2f} s run, less than one breath")
@@ -267,6 +269,9 @@ def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
             print(f"taichi-diaphragm: patient effort: {_effort(v)}")
     for said in s.get("notes", []):
         print(f"taichi-diaphragm: note: {said}")
+    if res.frames < 2:
+        print(f"taichi-diaphragm: note: no dome.png: a plot needs 2 frames, and the run "
+              f"saved {res.frames}")
     if displacement and res.above_scale > 0.2:
         fit = 10.0 * math.ceil(res.displacement_p95_mm / 10.0)
         print(f"taichi-diaphragm: note: in one frame {100 * res.above_scale:.0f}% of the "

@@ -1,0 +1,47 @@
+"""The closing lines of `run` (cli._said_run) from a run's result, without Taichi: what
+they say for a run that stopped before its first step."""
+import types
+
+import numpy as np
+import pytest
+
+from taichi_diaphragm.breaths import summarise
+from taichi_diaphragm.cli import _said_run
+from taichi_diaphragm.config import load_preset
+from taichi_diaphragm.runner import RunResult
+
+
+def fake_sim(params):
+    model = types.SimpleNamespace(loaded_area_mm2=42700.0)
+    return types.SimpleNamespace(params=params, backend="x64", model=model,
+                                 equivalent_pressure_cmH2O=7.16)
+
+
+def said(tmp_path, capsys, **result):
+    params = load_preset("quiet_breathing")
+    sim = fake_sim(params)
+    res = RunResult(out_dir=tmp_path, **result)
+    rows = [{"step": 0, "time_s": 0.0, "dome_right_dz_mm": 0.0, "dome_left_dz_mm": 0.0,
+             "displaced_volume_mL": 0.0}][:res.frames]
+    res.summary = summarise(rows, params, sim)
+    args = types.SimpleNamespace(disp_max=20.0, no_frames=True)
+    code = _said_run(res, args, sim, tmp_path, False)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_a_run_stopped_before_its_first_step_prints_no_rate(tmp_path, capsys):
+    """It printed 'nan physics steps/s', an excursion of 0.0 mm over its one frame, and
+    nothing on why dome.png was missing."""
+    code, out, err = said(tmp_path, capsys, steps=0, frames=1, wall_s=0.1, physics_s=0.0,
+                          status="interrupted", message="stopped by SIGTERM", signum=15)
+    assert code == 143
+    assert "nan" not in out and "physics steps/s" not in out and "no step ran" in out
+    assert "0.0 mm" not in out
+    assert "the run saved only 1 frame (it stopped before its first step)" in out
+    assert "no dome.png: a plot needs 2 frames, and the run saved 1" in out
+
+
+def test_a_run_that_stepped_gives_its_rate(tmp_path, capsys):
+    _, out, _ = said(tmp_path, capsys, steps=100, frames=1, wall_s=1.0, physics_s=0.5)
+    assert "200 physics steps/s on x64" in out
