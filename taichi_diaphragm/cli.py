@@ -191,8 +191,11 @@ def cmd_run(args) -> int:
     from .signals import ignoring_signals
 
     # the run takes Ctrl-C and SIGTERM as a request to stop; once it has finalised its
-    # files, one more is only noted, not a traceback in the lines below
-    with ignoring_signals("finishing (please wait)"):
+    # files, one more is only noted, not a traceback in the lines below, and as the
+    # command line's own process, one in its shutdown after them is ignored: the
+    # outputs are final, and the exit status says how the run ended
+    with ignoring_signals("finishing (please wait)",
+                          until_exit=getattr(args, "ends_process", False)):
         try:
             res = run(sim, params, out, n_steps, frame_every, frames=not args.no_frames,
                       colour=args.colour, disp_max_mm=args.disp_max, view=args.view,
@@ -665,9 +668,11 @@ def main(argv=None) -> int:
     # script reads (`for p in $(taichi-diaphragm presets | cut -d' ' -f1)`); the
     # backend line names the version instead (backend.init_backend)
     os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
+    ends_process = argv is None   # the command line's own process (not a caller's)
     argv = sys.argv[1:] if argv is None else [str(a) for a in argv]
     args = build_parser().parse_args(argv)
     args.argv = argv  # as given, for the run's status.yaml
+    args.ends_process = ends_process
     try:
         return args.func(args)
     except KeyboardInterrupt:

@@ -78,11 +78,27 @@ class RunSignals(_SignalScope):
 
 class ignoring_signals(_SignalScope):
     """SIGINT and SIGTERM ignored, each with ``message`` on stderr, while the block writes
-    files that must not be cut."""
+    files that must not be cut.
 
-    def __init__(self, message: str = "finalising the outputs (please wait)"):
+    ``until_exit``: the process ends once the block has (the command line's own
+    process): at the end of the block the signals are ignored outright rather than
+    given back to their earlier handlers, so that one in the interpreter's shutdown
+    (Taichi's takes some tenths of a second after the last line is printed) cannot
+    turn a command whose outputs are final into exit 143 or 129. Python gives its own
+    handlers back to the default as it shuts down, but leaves an ignored signal so."""
+
+    def __init__(self, message: str = "finalising the outputs (please wait)",
+                 until_exit: bool = False):
         super().__init__()
         self.message = message
+        self.until_exit = until_exit
+
+    def __exit__(self, *exc) -> None:
+        if self.until_exit:
+            for s in self._previous:
+                signal.signal(s, signal.SIG_IGN)
+            self._previous.clear()
+        super().__exit__(*exc)
 
     def _handle(self, signum, frame) -> None:
         note(self.message)

@@ -217,6 +217,33 @@ def test_sigterm_finalises_like_ctrl_c(tmp_path, small_mesh, signum):
     assert s["frames"] == len(m["step"])
 
 
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP], ids=["TERM", "HUP"])
+def test_a_signal_once_the_outputs_are_final_leaves_exit_0(tmp_path, small_mesh, signum):
+    """In the half second after 'output in' (the interpreter and Taichi shutting
+    down) a SIGTERM or SIGHUP gave exit 143 or 129, with no word, for a complete run."""
+    out = tmp_path / "late"
+    proc = popen(*run_args(small_mesh, out, "--steps", 20, "--no-frames"))
+    said = []
+    for line in proc.stdout:
+        said.append(line)
+        if "output in" in line:
+            break
+    proc.send_signal(signum)
+    rest, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, (proc.returncode, "".join(said) + rest, err)
+    assert "Traceback" not in err and status_of(out)["status"] == "complete"
+
+
+def test_an_in_process_run_gives_the_signals_back(tmp_path, small_mesh):
+    """Only the command line's own process ignores the signals to its end: main(argv)
+    called in a caller's process gives them back."""
+    from taichi_diaphragm.cli import main
+
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    assert main(run_args(small_mesh, tmp_path / "r", "--steps", 10, "--no-frames")) == 0
+    assert {s: signal.getsignal(s) for s in before} == before
+
+
 def test_signals_while_finalising_are_ignored(tmp_path, small_mesh):
     """Ctrl-C again while the files are written at the end is noted, not obeyed: no
     traceback, and positions.npz holds every frame."""
