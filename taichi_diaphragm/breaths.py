@@ -13,6 +13,7 @@ from .config import Params
 from .drivers import CMH2O_PA
 from .lung import predicted_body_weight
 from .metrics import excursion
+from .text import plural
 
 #: series summarised per breath by their range (max - min), those a run has
 BREATH_COLUMNS = ("dome_right_dz_mm", "dome_left_dz_mm", "displaced_volume_mL",
@@ -66,7 +67,8 @@ def sampling_note(steps: np.ndarray, steps_per_breath: float) -> str | None:
     per_breath = steps_per_breath / float(np.median(np.diff(steps)))
     if per_breath >= MIN_FRAMES_PER_BREATH:
         return None
-    return (f"{per_breath:.0f} frames a breath: the excursion and volumes are ranges over "
+    return (f"{plural(round(per_breath), 'frame')} a breath: the excursion and volumes are "
+            "ranges over "
             "the frames and can miss the peaks between them; --frame-every "
             f"{max(1, round(steps_per_breath / 40))} samples 40 a breath (the default)")
 

@@ -244,17 +244,20 @@ def _effort(v: dict) -> str:
 
 def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
     """cmd_run's last lines: what the run did and where, and its exit code."""
+    from .runner import saved
+    from .text import plural, seconds
+
     s = res.summary
     # no rate where no step ran (stopped before its first, or a failure at the start)
     rate = (f"{res.steps / res.physics_s:.0f} physics steps/s on {sim.backend}"
             if res.steps and res.physics_s > 0 else f"no step ran, on {sim.backend}")
-    print(f"taichi-diaphragm: {res.status}: {res.steps} steps, {res.frames} frames in "
-          f"{res.wall_s:.1f} s ({rate})")
+    print(f"taichi-diaphragm: {res.status}: {plural(res.steps, 'step')}, "
+          f"{saved(res.frames, not args.no_frames)} in {seconds(res.wall_s)} s ({rate})")
     if s.get("unmeasured"):
         print(f"taichi-diaphragm: dome excursion n/a: {s['unmeasured']}")
     elif s:
         span = (f"breath {s['breath']}, the last complete one" if s["breath"] else
-                f"the whole {s['time_s']:.2f} s run, less than one breath")
+                f"the whole {seconds(s['time_s'])} s run, less than one breath")
         print(f"taichi-diaphragm: dome excursion over {span}: right "
               f"{s['dome_excursion_right_mm']:.1f} mm, left {s['dome_excursion_left_mm']:.1f} mm; "
               f"displaced volume {s['displaced_volume_mL']:.0f} mL")
@@ -286,8 +289,8 @@ def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
     if res.status == "diverged":
         return _fail(res.message, EXIT_DIVERGED)
     if res.status == "interrupted":
-        print(f"taichi-diaphragm: {res.message}; the {res.frames} frames written are complete",
-              file=sys.stderr)
+        print(f"taichi-diaphragm: {res.message}; the {saved(res.frames, not args.no_frames)} "
+              f"written {'is' if res.frames == 1 else 'are'} complete", file=sys.stderr)
         return 128 + res.signum if res.signum else EXIT_INTERRUPTED
     return 0
 
@@ -491,6 +494,7 @@ def cmd_validate(args) -> int:
     from .backend import BackendError, init_backend
     from .config import PresetError, list_presets
     from .mesh.io import load_mesh
+    from .text import plural
     from .validate import ValidationInterrupted, check_validation_dir, load_presets, validate
 
     try:
@@ -503,7 +507,7 @@ def cmd_validate(args) -> int:
         rows = validate(Path(args.out), args.presets, args.breaths, args.arch, mesh=mesh,
                         overwrite=args.overwrite, overrides=overrides)
     except ValidationInterrupted as exc:
-        where = (f"the tables of the {len(exc.done)} presets finished are in "
+        where = (f"the tables of the {plural(len(exc.done), 'preset')} finished are in "
                  f"{Path(args.out).resolve()}, marked partial" if exc.done else
                  "no preset had finished, nothing was written")
         print(f"taichi-diaphragm: validation interrupted after {len(exc.done)} of "

@@ -21,6 +21,7 @@ from .config import PresetError, differences, list_presets, load_preset
 from .metrics import REGIONAL
 from .plots import plot_ventilator
 from .runner import PARTIAL_POSITIONS, STATUS_FILE, read_status
+from .text import plural
 
 
 class ReportError(ValueError):
@@ -69,8 +70,12 @@ def run_status(status: dict | None) -> str:
     if not status:
         return f"unknown (no readable {STATUS_FILE})"
     wall = status.get("wall_s")
-    return (f"{status.get('status', 'unknown')}, {status.get('steps', '?')} steps, "
-            f"{status.get('frames', '?')} frames"
+    def count(key, noun):
+        n = status.get(key)
+        return plural(n, noun) if isinstance(n, int) else f"? {noun}s"
+
+    return (f"{status.get('status', 'unknown')}, {count('steps', 'step')}, "
+            f"{count('frames', 'frame')}"
             + (f", {float(wall):.1f} s wall time" if isinstance(wall, (int, float)) else "")
             # a run killed outright: how far it had got at its last update
             + (f" at its last update ({status['updated']})"

@@ -33,6 +33,7 @@ from .config import Params, dump_preset, save_preset
 from .mesh.bundle import DiaphragmMesh
 from .metrics import metric_names
 from .signals import STOPPED_BY, RunSignals, note
+from .text import plural
 
 DEFAULT_MESH = Path(__file__).resolve().parent.parent / "meshes" / "default_6k.npz"
 STATUS_FILE = "status.yaml"
@@ -361,6 +362,12 @@ def frame_caption(params: Params, m: dict, colour: str) -> str:
             f"colour: {shown}")
 
 
+def saved(n: int, frames: bool = True) -> str:
+    """What ``n`` saved frames are, in words: '1 frame', '3 frames', or with
+    ``run --no-frames`` (no PNGs) '3 metrics rows' (with their positions)."""
+    return plural(n, "frame") if frames else plural(n, "metrics row")
+
+
 def _version() -> str:
     from . import __version__
     return __version__
@@ -488,7 +495,7 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
                 result.status, result.signum = "interrupted", signals.signum
                 result.message = STOPPED_BY.get(signals.signum, "stopped")
             if result.status != "complete":
-                note(f"finalising {result.frames} frames in {out} (please wait)")
+                note(f"finalising {saved(result.frames, frames)} in {out} (please wait)")
             result.steps = sim.step_count
             result.wall_s = time.perf_counter() - t0
             if renderer is not None:

@@ -45,3 +45,25 @@ def test_a_run_stopped_before_its_first_step_prints_no_rate(tmp_path, capsys):
 def test_a_run_that_stepped_gives_its_rate(tmp_path, capsys):
     _, out, _ = said(tmp_path, capsys, steps=100, frames=1, wall_s=1.0, physics_s=0.5)
     assert "200 physics steps/s on x64" in out
+
+
+def test_counts_agree_with_their_nouns_and_short_times_keep_their_digits(tmp_path, capsys):
+    """'1 frames', '1 steps', metrics rows called frames with --no-frames, and a
+    0.025 s run printed as 0.03 s."""
+    from taichi_diaphragm.text import plural, seconds
+
+    assert (plural(1, "frame"), plural(0, "frame"), plural(2, "preset")) == (
+        "1 frame", "0 frames", "2 presets")
+    assert (seconds(0.025), seconds(1.0), seconds(12.345), seconds(250.4)) == (
+        "0.025", "1", "12.3", "250")
+    _, out, err = said(tmp_path, capsys, steps=1, frames=1, wall_s=0.025, physics_s=0.01,
+                       status="interrupted", message="stopped by SIGTERM", signum=15)
+    assert "interrupted: 1 step, 1 metrics row in 0.025 s" in out, out
+    assert "the 1 metrics row written is complete" in err, err
+
+
+def test_a_note_on_sparse_frames_counts_them_in_words():
+    from taichi_diaphragm.breaths import sampling_note
+
+    said = sampling_note(np.array([0, 600, 1200]), 800)
+    assert said.startswith("1 frame a breath:"), said
