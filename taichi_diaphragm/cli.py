@@ -173,6 +173,9 @@ def cmd_run(args) -> int:
         params, mesh, context = _inputs(args)
     except (PresetError, MeshError) as exc:
         return _fail(str(exc))
+    refused = _frame_every_refusal(args, params)
+    if refused:
+        return _fail(refused)
     for said in _ignored_options(args, params):
         print(f"taichi-diaphragm: warning: {said}", file=sys.stderr)
     try:
@@ -195,7 +198,7 @@ def cmd_run(args) -> int:
     except (UnstableTimeStep, MeshError) as exc:
         return _fail(str(exc))
     spb = params.steps_per_breath
-    n_steps = args.steps if args.steps is not None else max(1, round(args.breaths * spb))
+    n_steps = _run_steps(args, spb)
     frame_every = args.frame_every or max(1, round(spb / 40))  # None: 40 a breath
     out = Path(args.out)
     linked = mesh.linked_fraction()  # what the links give, not what the meta says
@@ -219,8 +222,11 @@ def cmd_run(args) -> int:
     from .signals import ignoring_signals
 
     # the run takes Ctrl-C and SIGTERM as a request to stop; once it has finalised its
-    # files, one more is only noted, not a traceback in the lines below
-    with ignoring_signals("finishing (please wait)"):
+    # files, one more is only noted, not a traceback in the lines below, and as the
+    # command line's own process, one in its shutdown after them is ignored: the
+    # outputs are final, and the exit status says how the run ended
+    with ignoring_signals("finishing (please wait)",
+                          until_exit=getattr(args, "ends_process", False)):
         try:
             res = run(sim, params, out, n_steps, frame_every, frames=not args.no_frames,
                       colour=args.colour, disp_max_mm=args.disp_max, view=args.view,
@@ -232,6 +238,28 @@ def cmd_run(args) -> int:
         except WriteError as exc:  # params.yaml, metrics.csv or status.yaml at the start
             return _fail(f"{exc}; nothing was simulated", EXIT_WRITE_FAILED)
         return _said_run(res, args, sim, out, displacement)
+
+
+def _run_steps(args, steps_per_breath: float) -> int:
+    """The steps ``run`` takes: --steps, or --breaths breaths."""
+    return (args.steps if args.steps is not None
+            else max(1, round(args.breaths * steps_per_breath)))
+
+
+def _frame_every_refusal(args, params) -> str | None:
+    """Why --frame-every is refused, with what to give instead: for a run of a whole
+    breath or more, a spacing over half a breath leaves some breath with fewer than the
+    2 frames its excursion is measured over (over a whole breath, with none), which
+    breaths.csv would leave out and the summary could not give. None where it is fine
+    (or not given: the default saves 40 frames a breath)."""
+    spb = params.steps_per_breath
+    if args.frame_every is None or _run_steps(args, spb) < spb or 2 * args.frame_every <= spb:
+        return None
+    return (f"--frame-every {args.frame_every} is more than half a breath "
+            f"({spb:g} steps: T = {params.breathing.period:g} s at dt = "
+            f"{params.solver.dt:g} s), so a breath would get fewer than the 2 frames its "
+            f"excursion is measured over; give --frame-every {max(1, int(spb // 2))} or "
+            f"less (the default, {max(1, round(spb / 40))}, saves 40 frames a breath)")
 
 
 def _effort(v: dict, mode: str) -> str:
@@ -250,13 +278,20 @@ def _effort(v: dict, mode: str) -> str:
 
 def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
     """cmd_run's last lines: what the run did and where, and its exit code."""
+    from .runner import saved
+    from .text import plural, seconds
+
     s = res.summary
-    sps = res.steps / res.physics_s if res.physics_s > 0 else float("nan")
-    print(f"taichi-diaphragm: {res.status}: {res.steps} steps, {res.frames} frames in "
-          f"{res.wall_s:.1f} s ({sps:.0f} physics steps/s on {sim.backend})")
-    if s:
+    # no rate where no step ran (stopped before its first, or a failure at the start)
+    rate = (f"{res.steps / res.physics_s:.0f} physics steps/s on {sim.backend}"
+            if res.steps and res.physics_s > 0 else f"no step ran, on {sim.backend}")
+    print(f"taichi-diaphragm: {res.status}: {plural(res.steps, 'step')}, "
+          f"{saved(res.frames, not args.no_frames)} in {seconds(res.wall_s)} s ({rate})")
+    if s.get("unmeasured"):
+        print(f"taichi-diaphragm: dome excursion n/a: {s['unmeasured']}")
+    elif s:
         span = (f"breath {s['breath']}, the last complete one" if s["breath"] else
-                f"the whole {s['time_s']:.2f} s run, less than one breath")
+                f"the whole {seconds(s['time_s'])} s run, less than one breath")
         print(f"taichi-diaphragm: dome excursion over {span}: right "
               f"{s['dome_excursion_right_mm']:.1f} mm, left {s['dome_excursion_left_mm']:.1f} mm; "
               f"displaced volume {s['displaced_volume_mL']:.0f} mL")
@@ -276,6 +311,9 @@ def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
             print(f"taichi-diaphragm: patient effort: {_effort(v, mode)}")
     for said in s.get("notes", []):
         print(f"taichi-diaphragm: note: {said}")
+    if res.frames < 2:
+        print(f"taichi-diaphragm: note: no dome.png: a plot needs 2 frames, and the run "
+              f"saved {res.frames}")
     if displacement and res.above_scale > 0.2:
         fit = 10.0 * math.ceil(res.displacement_p95_mm / 10.0)
         print(f"taichi-diaphragm: note: in one frame {100 * res.above_scale:.0f}% of the "
@@ -287,8 +325,8 @@ def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
     if res.status == "diverged":
         return _fail(res.message, EXIT_DIVERGED)
     if res.status == "interrupted":
-        print(f"taichi-diaphragm: {res.message}; the {res.frames} frames written are complete",
-              file=sys.stderr)
+        print(f"taichi-diaphragm: {res.message}; the {saved(res.frames, not args.no_frames)} "
+              f"written {'is' if res.frames == 1 else 'are'} complete", file=sys.stderr)
         return 128 + res.signum if res.signum else EXIT_INTERRUPTED
     return 0
 
@@ -492,6 +530,7 @@ def cmd_validate(args) -> int:
     from .backend import BackendError, init_backend
     from .config import PresetError, list_presets
     from .mesh.io import load_mesh
+    from .text import plural
     from .validate import (ValidationInterrupted, check_validation_dir, load_presets, tally,
                            validate)
 
@@ -505,7 +544,7 @@ def cmd_validate(args) -> int:
         rows = validate(Path(args.out), args.presets, args.breaths, args.arch, mesh=mesh,
                         overwrite=args.overwrite, overrides=overrides)
     except ValidationInterrupted as exc:
-        where = (f"the tables of the {len(exc.done)} presets finished are in "
+        where = (f"the tables of the {plural(len(exc.done), 'preset')} finished are in "
                  f"{Path(args.out).resolve()}, marked partial" if exc.done else
                  "no preset had finished, nothing was written")
         print(f"taichi-diaphragm: validation interrupted after {len(exc.done)} of "
@@ -665,9 +704,11 @@ def main(argv=None) -> int:
     # script reads (`for p in $(taichi-diaphragm presets | cut -d' ' -f1)`); the
     # backend line names the version instead (backend.init_backend)
     os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
+    ends_process = argv is None   # the command line's own process (not a caller's)
     argv = sys.argv[1:] if argv is None else [str(a) for a in argv]
     args = build_parser().parse_args(argv)
     args.argv = argv  # as given, for the run's status.yaml
+    args.ends_process = ends_process
     try:
         return args.func(args)
     except KeyboardInterrupt:

@@ -15,11 +15,13 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_write, check_output_dir
-from .breaths import VENTILATOR_MODES, breath_notes, last_breath, ventilation_figures
+from .breaths import (VENTILATOR_MODES, breath_notes, last_breath, unmeasured,
+                      ventilation_figures)
 from .config import PresetError, differences, list_presets, load_preset
 from .metrics import REGIONAL
 from .plots import plot_ventilator
 from .runner import PARTIAL_POSITIONS, STATUS_FILE, read_status
+from .text import plural
 
 
 class ReportError(ValueError):
@@ -77,9 +79,16 @@ def run_status(status: dict | None) -> str:
     if not status:
         return f"unknown (no readable {STATUS_FILE})"
     wall = status.get("wall_s")
-    return (f"{status.get('status', 'unknown')}, {status.get('steps', '?')} steps, "
-            f"{status.get('frames', '?')} frames"
-            + (f", {float(wall):.1f} s wall time" if isinstance(wall, (int, float)) else ""))
+    def count(key, noun):
+        n = status.get(key)
+        return plural(n, noun) if isinstance(n, int) else f"? {noun}s"
+
+    return (f"{status.get('status', 'unknown')}, {count('steps', 'step')}, "
+            f"{count('frames', 'frame')}"
+            + (f", {float(wall):.1f} s wall time" if isinstance(wall, (int, float)) else "")
+            # a run killed outright: how far it had got at its last update
+            + (f" at its last update ({status['updated']})"
+               if status.get("status") == "running" and status.get("updated") else ""))
 
 
 def clinical_figures(params, m: dict[str, np.ndarray], sel: np.ndarray) -> dict | None:
@@ -162,12 +171,42 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
 
+def _damaged(path: Path) -> str:
+    """The message for a positions.npz that cannot be read, with ``{}`` for why."""
+    return (f"{path}: damaged or not a run's positions ({{}}); rerun the run "
+            "('taichi-diaphragm run --overwrite --out DIR')")
+
+
+def check_one_run(run: Path, m: dict[str, np.ndarray], n_positions: int | None = None,
+                  steps: np.ndarray | None = None) -> None:
+    """:class:`ReportError` where the frames of metrics.csv (the series ``m``) and of
+    positions.npz differ: the folder mixes two runs. Given ``n_positions`` (and the
+    ``steps``, None in a file from before they were saved), those of positions.npz as
+    read already; otherwise its steps are read (its positions' length in an older
+    file), and a folder without the file yet (a run going, or killed: its positions
+    are in positions.partial.f32) passes."""
+    if n_positions is None:
+        path = run / "positions.npz"
+        if not path.is_file():
+            return
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                steps = z["steps"] if "steps" in z.files else None
+                n_positions = len(steps) if steps is not None else len(z["positions"])
+        except Exception as exc:  # noqa: BLE001 - as read_positions
+            raise ReportError(_damaged(path).format(f"{type(exc).__name__}: {exc}")) from None
+    t = m["time_s"]
+    if n_positions != len(t) or (steps is not None and not np.array_equal(steps, m["step"])):
+        raise ReportError(f"{run}: metrics.csv has {len(t)} frames and positions.npz "
+                          f"{n_positions}, of other steps: the folder mixes two runs. Rerun "
+                          "into a new folder, or with 'run --overwrite'")
+
+
 def read_positions(path: Path):
     """(positions, rest positions, faces, sheet, steps or None) from a run's
     positions.npz; :class:`ReportError` for a file that is cut short, damaged or not
     the shapes a run writes."""
-    damaged = (f"{path}: damaged or not a run's positions ({{}}); rerun the run "
-               "('taichi-diaphragm run --overwrite --out DIR')")
+    damaged = _damaged(path)
     try:
         with np.load(path, allow_pickle=False) as z:
             pos, rest, faces, sheet = (z["positions"], z["rest_positions"], z["faces"],
@@ -307,10 +346,7 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     breaths = _read_csv(run / "breaths.csv") if (run / "breaths.csv").is_file() else {}
     t = m["time_s"]
     pos, rest, faces, sheet, steps = read_positions(run / "positions.npz")
-    if len(pos) != len(t) or (steps is not None and not np.array_equal(steps, m["step"])):
-        raise ReportError(f"{run}: metrics.csv has {len(t)} frames and positions.npz "
-                          f"{len(pos)}, of other steps: the folder mixes two runs. Rerun "
-                          "into a new folder, or with 'run --overwrite'")
+    check_one_run(run, m, len(pos), steps)
     out = run / "report"
     out.mkdir(exist_ok=True)
     # the headline figures and the map: the last complete breath, as run's summary
@@ -318,6 +354,8 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     n_breath, sel = last_breath(t, params.breathing.period)
     over = (f"breath {n_breath}, the last complete one" if n_breath
             else "the whole run (shorter than a breath)")
+    # a breath of under 2 frames has no ranges (breaths.csv leaves it out): n/a, not 0
+    why = unmeasured(m["step"], n_breath, sel, params.steps_per_breath)
 
     # --- time series
     fig, ax = plt.subplots(4, 1, figsize=(10, 10), dpi=100, sharex=True)
@@ -361,14 +399,22 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     plt.close(fig)
 
     # --- displacement map at peak inspiration (top sheet, seen from above)
-    peak = int(np.flatnonzero(sel)[np.argmin(m["dome_right_dz_mm"][sel])])
-    dmap = plot_displacement_map(rest, pos[peak], faces, sheet, t[peak],
-                                 out / "displacement_map.png")
-    screen = ventilator_screen(params, m, sel, n_breath, out / "ventilator.png")
+    peak = dmap = screen = None
+    if not why:
+        peak = int(np.flatnonzero(sel)[np.argmin(m["dome_right_dz_mm"][sel])])
+        dmap = plot_displacement_map(rest, pos[peak], faces, sheet, t[peak],
+                                     out / "displacement_map.png")
+        screen = ventilator_screen(params, m, sel, n_breath, out / "ventilator.png")
+    else:   # not one of an earlier report, of another breath
+        for stale in ("displacement_map.png", "ventilator.png"):
+            (out / stale).unlink(missing_ok=True)
 
     # --- markdown
-    def rng(k):
-        return float(np.ptp(m[k][sel]))
+    def rng(k, fmt=".1f", unit="mm"):
+        return f"{np.ptp(m[k][sel]):{fmt}} {unit}" if not why else "n/a"
+
+    def top(k):
+        return f"{m[k][sel].max():.2f}" if not why else "n/a"
 
     note = status_note(status)
     lines = [f"# Report: {params.name}", ""]
@@ -388,18 +434,20 @@ def make_report(run_dir: str | os.PathLike) -> Path:
               f"{params.tissues.tendon.relaxations} tendon",
               f"- frames: {len(t)}, simulated {t[-1]:.2f} s", "",
               f"| quantity | {over} |", "| --- | --- |",
-              f"| right dome excursion | {rng('dome_right_dz_mm'):.1f} mm |",
-              f"| left dome excursion | {rng('dome_left_dz_mm'):.1f} mm |",
-              f"| displaced volume (peak to trough) | {rng('displaced_volume_mL'):.0f} mL |"]
-    figures = clinical_figures(params, m, sel)
+              f"| right dome excursion | {rng('dome_right_dz_mm')} |",
+              f"| left dome excursion | {rng('dome_left_dz_mm')} |",
+              f"| displaced volume (peak to trough) | {rng('displaced_volume_mL', '.0f', 'mL')} |"]
+    figures = clinical_figures(params, m, sel) if not why else None
     lines += [f"| {label} | {value} |" for label, value in clinical_rows(params, figures)]
     lines += [f"| costal margin, lateral diameter change (range) | "
-              f"{rng('costal_lateral_diameter_change_mm'):.1f} mm |",
+              f"{rng('costal_lateral_diameter_change_mm')} |",
               f"| costal margin, antero-posterior diameter change (range) | "
-              f"{rng('costal_ap_diameter_change_mm'):.1f} mm |",
-              f"| largest muscle strain | {m['max_strain_muscle'][sel].max():.2f} |",
-              f"| largest tendon strain | {m['max_strain_tendon'][sel].max():.2f} |", ""]
-    for said in breath_notes(m["step"], n_breath, params) + (figures or {}).get("notes", []):
+              f"{rng('costal_ap_diameter_change_mm')} |",
+              f"| largest muscle strain | {top('max_strain_muscle')} |",
+              f"| largest tendon strain | {top('max_strain_tendon')} |", ""]
+    said_why = ([why] if why else
+                breath_notes(m["step"], n_breath, params) + (figures or {}).get("notes", []))
+    for said in said_why:
         lines += [f"> **Note:** {said}.", ""]
     if breaths:
         cols = [("right (mm)", "dome_right_dz_mm_range", ".1f"),
@@ -424,12 +472,16 @@ def make_report(run_dir: str | os.PathLike) -> Path:
             lines.append(f"| {int(breaths['breath'][i])} | "
                          + " | ".join(format(breaths[k][i], f) for _, k, f in cols) + " |")
         lines.append("")
-    lines += ["## Plots", "", f"![time series]({series.name})", "",
-              f"![displacement map]({dmap.name})", ""]
+    lines += ["## Plots", "", f"![time series]({series.name})", ""]
+    if dmap:
+        lines += [f"![displacement map]({dmap.name})", ""]
+    else:
+        lines += [f"No displacement map{' or ventilator loops' if params.ventilation.mode != 'none' else ''}"
+                  f" at the peak of {over}: it has no excursion to measure.", ""]
     if screen:
         lines += [f"![ventilator waveforms and loops]({screen.name})", ""]
-    frame = run / "frames" / f"frame_{peak:05d}.png"   # one frame a metrics row
-    if frame.is_file():
+    frame = run / "frames" / f"frame_{peak:05d}.png" if peak is not None else None
+    if frame is not None and frame.is_file():   # one frame a metrics row
         lines += [f"The rendered frame at that peak (t = {t[peak]:.2f} s):", "",
                   f"![frame at peak inspiration](../frames/{frame.name})", ""]
     md = out / "report.md"

@@ -33,18 +33,26 @@ from .config import Params, dump_preset, save_preset
 from .mesh.bundle import DiaphragmMesh
 from .metrics import metric_names
 from .signals import STOPPED_BY, RunSignals, note
+from .text import plural
 
 DEFAULT_MESH = Path(__file__).resolve().parent.parent / "meshes" / "default_6k.npz"
 STATUS_FILE = "status.yaml"
 #: the positions of the frames so far, float32 (frames x vertices x 3), one frame per
 #: row of metrics.csv; removed once positions.npz holds them
 PARTIAL_POSITIONS = "positions.partial.f32"
-#: the files a run writes into its folder (``report`` adds report/): ``--overwrite``
-#: removes these, the frames and the report, and nothing else
+#: the files a run writes into its folder (``report`` adds report/, ``export``
+#: export/): ``--overwrite`` removes these, the frames, the report and the export, and
+#: nothing else
 RUN_FILES = ("metrics.csv", "positions.npz", "params.yaml", "breaths.csv", "dome.png",
              STATUS_FILE, PARTIAL_POSITIONS)
+#: while a run steps, status.yaml's steps, frames and wall_s are brought up to date at
+#: most this often (s), so that a run killed outright (SIGKILL) says how far it got
+STATUS_EVERY_S = 2.0
 RUN_FOLDERS = {"frames": ("frame_*.png",),
-               "report": ("report.md", "time_series.png", "displacement_map.png")}
+               "report": ("report.md", "time_series.png", "displacement_map.png",
+                          "ventilator.png"),
+               # export.EXPORT_DIR and its files (export imports this module)
+               "export": ("frame_*.vtu", "diaphragm.pvd")}
 
 
 def default_mesh() -> DiaphragmMesh:
@@ -134,9 +142,9 @@ def _previous_outputs(folder: Path, patterns) -> list[Path]:
 
 
 def remove_previous_run(out: Path) -> None:
-    """Remove what an earlier run and its report wrote in ``out``: :data:`RUN_FILES`,
-    the frames and the report (:data:`RUN_FOLDERS`, each folder too once empty) and
-    their temporary files; nothing else."""
+    """Remove what an earlier run, its report and its export wrote in ``out``:
+    :data:`RUN_FILES`, the frames, the report and the export (:data:`RUN_FOLDERS`, each
+    folder too once empty) and their temporary files; nothing else."""
     if not out.is_dir():
         return
     try:
@@ -354,6 +362,12 @@ def frame_caption(params: Params, m: dict, colour: str) -> str:
             f"colour: {shown}")
 
 
+def saved(n: int, frames: bool = True) -> str:
+    """What ``n`` saved frames are, in words: '1 frame', '3 frames', or with
+    ``run --no-frames`` (no PNGs) '3 metrics rows' (with their positions)."""
+    return plural(n, "frame") if frames else plural(n, "metrics row")
+
+
 def _version() -> str:
     from . import __version__
     return __version__
@@ -434,7 +448,7 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
                 renderer.close()
             raise
         bar = progress_bar(n_steps, progress)
-        t0 = time.perf_counter()
+        t0 = status_at = time.perf_counter()
         try:
             save_frame()
             done = 0
@@ -453,6 +467,14 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
                 bar.update(k)
                 if done % frame_every == 0 or done == n_steps:
                     save_frame()
+                now = time.perf_counter()
+                if now - status_at >= STATUS_EVERY_S and done < n_steps:
+                    # how far it got, for a run killed outright: one small atomic write
+                    status.update(steps=int(sim.step_count), frames=int(result.frames),
+                                  wall_s=round(now - t0, 3),
+                                  updated=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+                    write_status(out, status)
+                    status_at = now
             if signals.signum is not None and saved_at[0] != sim.step_count:
                 save_frame()   # where it stopped
         except KeyboardInterrupt:
@@ -473,7 +495,7 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
                 result.status, result.signum = "interrupted", signals.signum
                 result.message = STOPPED_BY.get(signals.signum, "stopped")
             if result.status != "complete":
-                note(f"finalising {result.frames} frames in {out} (please wait)")
+                note(f"finalising {saved(result.frames, frames)} in {out} (please wait)")
             result.steps = sim.step_count
             result.wall_s = time.perf_counter() - t0
             if renderer is not None:
@@ -533,6 +555,7 @@ def _finalise(outputs: _Outputs, result: RunResult, params: Params, sim,
 
     if errors:
         result.message, result.status = describe(), "failed"
+    status.pop("updated", None)   # the counts are final
     status.update(status=result.status, message=result.message, steps=int(result.steps),
                   frames=int(result.frames), wall_s=round(float(result.wall_s), 3),
                   finished=time.strftime("%Y-%m-%dT%H:%M:%S%z"))

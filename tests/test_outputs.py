@@ -140,6 +140,20 @@ def test_overwrite_removes_the_known_outputs_and_nothing_else(tmp_path):
                     "metrics.csv.bak", "notes.txt"], left
 
 
+def test_overwrite_removes_the_export_and_the_ventilator_screen(tmp_path):
+    """export/ (the VTK series of the run replaced) and report/ventilator.png were
+    kept beside the new run."""
+    (tmp_path / STATUS_FILE).write_text("status: complete\n")
+    for sub, names in (("export", ["frame_00000.vtu", "frame_00004.vtu", "diaphragm.pvd",
+                                   ".diaphragm.pvd.x1.tmp"]),
+                       ("report", ["report.md", "ventilator.png"])):
+        (tmp_path / sub).mkdir()
+        for name in names:
+            (tmp_path / sub / name).write_text("x")
+    remove_previous_run(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
 def test_run_folder_checks(tmp_path):
     assert check_run_dir(tmp_path / "new") == tmp_path / "new"
     assert not (tmp_path / "new").exists(), "a check must create nothing"
@@ -203,6 +217,33 @@ def test_sigterm_finalises_like_ctrl_c(tmp_path, small_mesh, signum):
     assert s["frames"] == len(m["step"])
 
 
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP], ids=["TERM", "HUP"])
+def test_a_signal_once_the_outputs_are_final_leaves_exit_0(tmp_path, small_mesh, signum):
+    """In the half second after 'output in' (the interpreter and Taichi shutting
+    down) a SIGTERM or SIGHUP gave exit 143 or 129, with no word, for a complete run."""
+    out = tmp_path / "late"
+    proc = popen(*run_args(small_mesh, out, "--steps", 20, "--no-frames"))
+    said = []
+    for line in proc.stdout:
+        said.append(line)
+        if "output in" in line:
+            break
+    proc.send_signal(signum)
+    rest, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, (proc.returncode, "".join(said) + rest, err)
+    assert "Traceback" not in err and status_of(out)["status"] == "complete"
+
+
+def test_an_in_process_run_gives_the_signals_back(tmp_path, small_mesh):
+    """Only the command line's own process ignores the signals to its end: main(argv)
+    called in a caller's process gives them back."""
+    from taichi_diaphragm.cli import main
+
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    assert main(run_args(small_mesh, tmp_path / "r", "--steps", 10, "--no-frames")) == 0
+    assert {s: signal.getsignal(s) for s in before} == before
+
+
 def test_signals_while_finalising_are_ignored(tmp_path, small_mesh):
     """Ctrl-C again while the files are written at the end is noted, not obeyed: no
     traceback, and positions.npz holds every frame."""
@@ -253,6 +294,35 @@ def test_a_killed_run_leaves_its_positions_and_says_running(tmp_path, small_mesh
     r = cli("report", out)
     said = one_line_error(r)
     assert "did not finish" in said and PARTIAL_POSITIONS in said, said
+
+
+def test_a_killed_run_says_how_far_it_got(tmp_path, small_mesh):
+    """status.yaml said 'steps: 0, frames: 0, wall_s: 0.0' after a SIGKILL, and compare
+    printed 'running, 0 steps, 0 frames': while it steps, the counts are brought up to
+    date every few seconds (runner.STATUS_EVERY_S), atomically."""
+    out = tmp_path / "killed"
+    proc = popen(*run_args(small_mesh, out, "--breaths", 50, "--frame-every", 5,
+                           "--no-frames"))
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        s = status_of(out) if (out / STATUS_FILE).is_file() else None
+        if s and s.get("frames", 0) > 1:
+            break
+        time.sleep(0.1)
+    proc.kill()
+    proc.communicate(timeout=60)
+    s = status_of(out)
+    assert s["status"] == "running" and s.get("updated"), s
+    rows = read_metrics(out / "metrics.csv")
+    assert 1 < s["frames"] <= len(rows["step"]) and 0 < s["steps"] <= rows["step"][-1]
+    assert s["wall_s"] > 0
+    other = tmp_path / "other"
+    assert cli(*run_args(small_mesh, other, "--steps", 20, "--no-frames")).returncode == 0
+    r = cli("compare", out, other, "--out", tmp_path / "cmp")
+    assert r.returncode == 0, r.stderr
+    md = (tmp_path / "cmp" / "compare.md").read_text()
+    assert f"running, {s['steps']} steps, {s['frames']} frames" in md
+    assert "at its last update" in md
 
 
 # ------------------------------------------------------------- 3: only checked states
