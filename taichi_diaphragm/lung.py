@@ -121,7 +121,10 @@ class LungModel:
         if new_breath:
             s.peak_flow, s.support_on, s.triggered = 0.0, False, False
         ti = peak_phase(b.waveform, b.ie_ratio)
-        inspiring = phase < ti
+        # phase is where the step ends: the step that ends a breath wraps to 0 (the last of
+        # its expiration, not inspiration), and the one ending at ti is the last of
+        # inspiration, both up to rounding in the running phase (advance_phase's 1e-9)
+        inspiring = 1e-9 < phase < ti + 1e-9
         p_mus = v.muscle_pressure * drive(phase, b.waveform, b.ie_ratio)
         t_insp = ti * b.period
         p_vent = 0.0

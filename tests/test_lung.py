@@ -60,6 +60,21 @@ def test_volume_control_delivers_the_tidal_volume(waveform):
     assert r[i, 3] == pytest.approx(r[i, 1] / v.compliance + v.resistance * r[i, 2], rel=1e-2)
 
 
+@pytest.mark.parametrize("period", [1.8, 3.75, 4.5])
+def test_volume_control_imposes_its_flow_for_the_inspiratory_steps_alone(period):
+    """Ti = T / 3 is a whole number of steps here, so the square flow VT / Ti over those
+    steps delivers VT exactly. The step that ends a breath (its phase wraps to 0) was
+    counted as inspiring too: 121 steps of flow instead of 120 at T 1.8 s, 0.8% over."""
+    v = VentilationParams(mode="volume_control", compliance=0.05, resistance=5.0)
+    b = BreathingParams(period=period, ie_ratio=2.0)
+    r = run(v, b, breaths=3.0)
+    n = int(round(b.period / DT))
+    for k in range(3):
+        q = r[k * n:(k + 1) * n, 2]
+        assert np.count_nonzero(q > 0) == round(n / 3)
+        assert q[q > 0].sum() * DT == pytest.approx(tidal_volume_l(v), rel=1e-9)
+
+
 def test_pressure_support_cycles_off_on_flow():
     v = VentilationParams(mode="pressure_support", support_pressure=8.0, muscle_pressure=2.0,
                           compliance=0.06, resistance=6.0, cycle_off_fraction=0.25)
@@ -297,8 +312,8 @@ def test_volume_control_reports_its_set_tidal_volume_whatever_the_frame_interval
         volume = np.array([r["lung_volume_mL"] for r in frames])
         sel = breath_frames(np.array([r["time_s"] for r in frames]), 1,
                                p.breathing.period)
-        if every == 20:   # the default's frames miss the peak by 2%
-            assert np.ptp(volume[sel]) < 0.98 * set_ml
+        if every == 7:   # frames that miss the end of inspiration miss the peak (2%)
+            assert np.ptp(volume[sel]) < 0.99 * set_ml
         f = figures(p, frames, 2)
         for key in ("tidal_volume_mL", "peak_airway_cmH2O", "plateau_cmH2O",
                     "driving_pressure_cmH2O"):
