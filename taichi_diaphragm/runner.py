@@ -325,12 +325,21 @@ class _LogProgress:
 
 def progress_bar(total: int, progress: bool, desc: str = "simulating", unit: str = "step"):
     """A tqdm bar of ``total`` ``unit``s on a terminal, :class:`_LogProgress` lines
-    elsewhere, nothing without ``progress``."""
+    elsewhere, nothing without ``progress``. A terminal that reports no width (a pty
+    with no size, as ``script`` opens) gets the lines too: tqdm draws nothing there."""
     from tqdm import tqdm
 
-    if progress and not sys.stderr.isatty():
+    if progress and not (sys.stderr.isatty() and _terminal_columns() > 0):
         return _LogProgress(total, desc, unit=unit)
     return tqdm(total=total, unit=unit, disable=not progress, dynamic_ncols=True, desc=desc)
+
+
+def _terminal_columns() -> int:
+    """stderr's terminal width in columns, 0 where it reports none."""
+    try:
+        return os.get_terminal_size(sys.stderr.fileno()).columns
+    except (OSError, ValueError):
+        return 0
 
 
 def record(sim, breaths: float, frames_per_breath: int = 40) -> list[dict]:

@@ -39,3 +39,30 @@ def quiet_stderr_run(tmp_path_factory, small_mesh):
             "--out", out)
     assert r.returncode == 0, r.stderr
     return r.stderr
+
+
+def test_a_terminal_without_a_width_gets_the_lines(monkeypatch):
+    """Under a pty that reports 0 columns (``script -c`` with no size) tqdm's bar drew
+    nothing at all: a 15 s run showed an empty line. Such a terminal gets the lines; one
+    with a width, the bar."""
+    import fcntl
+    import os
+    import pty
+    import struct
+    import termios
+
+    from taichi_diaphragm import runner
+
+    master, slave = pty.openpty()   # a new pty has no size: 0 rows, 0 columns
+    try:
+        with open(slave, "w", closefd=False) as tty:
+            monkeypatch.setattr(runner.sys, "stderr", tty)
+            assert tty.isatty() and os.get_terminal_size(slave).columns == 0
+            assert isinstance(runner.progress_bar(10, True), runner._LogProgress)
+            fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 80, 0, 0))
+            bar = runner.progress_bar(10, True)
+            assert not isinstance(bar, runner._LogProgress)
+            bar.close()
+    finally:
+        os.close(master)
+        os.close(slave)
