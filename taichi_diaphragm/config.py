@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import numbers
 import os
 import typing
 from dataclasses import dataclass, field
@@ -357,8 +358,8 @@ def _type_name(tp) -> str:
 def _float_hint(value) -> str:
     """For text that Python reads as a number but YAML does not (PyYAML, YAML 1.1, needs
     a dot and a signed exponent: 1e-3 is text, 1.0e-3 a number): how to write it."""
-    if not isinstance(value, str):
-        return ""
+    if not isinstance(value, str) or "e" not in value.lower():
+        return ""  # only an exponent is what YAML 1.1 leaves as text ("40" is a number)
     try:
         number = float(value)
     except ValueError:
@@ -380,6 +381,10 @@ def convert_value(path: str, tp, value, meta):
         if not isinstance(value, bool):
             raise PresetError(f"{path}: expected true or false, got {value!r}")
         return value
+    if not isinstance(value, bool) and isinstance(value, numbers.Real) and not isinstance(
+            value, (int, float)):
+        # a NumPy scalar (np.float32, np.int64), as a script holds them: its Python value
+        value = int(value) if isinstance(value, numbers.Integral) else float(value)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             if isinstance(value, float) and value.is_integer():
@@ -432,14 +437,15 @@ def from_dict(cls, data, path: str = ""):
     return cls(**kwargs)
 
 
-def check(obj, path: str = "") -> None:
+def check(obj, path: str = ""):
     """Validate an already built dataclass (one changed by the GUI or a script) as a
     preset file is (:func:`from_dict`), and first what a round trip through a dict
     would not see: an attribute set on it that is no parameter, which would otherwise
     be ignored (``params.solver.dtt = 1e-3``), or a section replaced by something else
-    than its dataclass (``params.solver = {...}``)."""
+    than its dataclass (``params.solver = {...}``). Returns the checked copy, whose
+    values have their fields' Python types (a script's np.float32(40.0) is 40.0)."""
     _check_names(obj, path)
-    from_dict(type(obj), to_dict(obj), path)
+    return from_dict(type(obj), to_dict(obj), path)
 
 
 def _check_names(obj, path: str) -> None:

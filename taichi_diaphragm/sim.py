@@ -98,15 +98,16 @@ class BreathRecord:
             self.ptp += p_mus * dt
 
 
-def check_params(params) -> None:
+def check_params(params) -> Params:
     """Refuse what :class:`Simulation` cannot run: ``params`` not a :class:`Params`
     (TypeError), an attribute set on it that is no parameter, which would otherwise be
     ignored (``params.solver.dtt = 1e-3``), or a value of the wrong type or out of
-    range (:class:`~taichi_diaphragm.config.PresetError`, as for a preset file)."""
+    range (:class:`~taichi_diaphragm.config.PresetError`, as for a preset file).
+    Returns the checked copy (:func:`~taichi_diaphragm.config.check`)."""
     if not isinstance(params, Params):
         raise TypeError(f"params must be a Params (load_preset(name or path), or Params()), "
                         f"not {type(params).__name__}")
-    config.check(params)
+    return config.check(params)
 
 
 class Simulation:
@@ -140,7 +141,7 @@ class Simulation:
             raise TypeError(f"mesh must be a DiaphragmMesh (load_mesh(path), "
                             f"generate_diaphragm(n_vertices) or default_mesh()) or a Model, "
                             f"not {type(mesh).__name__}")
-        check_params(params)
+        params = check_params(params)
         self.backend = init_backend(arch, precision, quiet=quiet)
         self.precision = precision
         self._start = backend.starts()
@@ -177,11 +178,10 @@ class Simulation:
         ``solver.pressures`` rebuilds the model's loads, of ``solver.schedule`` the
         solver (a compilation, the state kept).
         """
-        check_params(params)
+        params = check_params(params)  # a copy, its values of their fields' types
         self._check_pressures(params)
         self._check_schedule(params)
         self._check_time_step(params)
-        params = copy.deepcopy(params)
         if params.breathing.instant_change:
             self._apply(params)
             return True

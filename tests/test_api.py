@@ -136,6 +136,28 @@ def test_a_restart_of_taichi_makes_an_earlier_simulation_say_so(mesh, params):
         first.positions()
 
 
+def test_numpy_scalars_are_taken_as_their_python_values(sim, params):
+    """A script holds NumPy scalars: np.float32(40.0) and np.int64(3) were refused as
+    'expected a number'. They are taken, and stored as Python numbers (params.yaml
+    could not write an np.float32)."""
+    import yaml
+
+    from taichi_diaphragm.config import to_dict
+
+    params.breathing.breath_force = np.float32(40.0)
+    params.tissues.muscle.relaxations = np.int64(3)
+    params.breathing.instant_change = True
+    assert sim.set_params(params)
+    assert type(sim.params.breathing.breath_force) is float
+    assert sim.params.breathing.breath_force == 40.0
+    assert type(sim.params.tissues.muscle.relaxations) is int
+    yaml.safe_dump(to_dict(sim.params))
+    sim.step(2)
+    params.breathing.breath_force = "40"   # not a YAML 1.1 exponent: no YAML hint
+    with pytest.raises(PresetError, match=r"expected a number, got '40'$"):
+        sim.set_params(params)
+
+
 def test_a_backend_that_fell_back_counts_as_a_restart(mesh, params):
     """Asking for CUDA where there is none runs ti.init (Taichi falls back to the CPU)
     before the refusal: the Simulations made before it must say so, not fail deep in
