@@ -175,3 +175,16 @@ def test_shipped_default_bundle_matches(mesh6k):
     assert np.array_equal(shipped.faces, mesh6k.faces)
     assert np.array_equal(shipped.loaded, mesh6k.loaded)
     assert (ROOT / "meshes" / "default_6k.npz").stat().st_size < 2_000_000
+
+
+def test_sizes_out_of_range_or_of_the_wrong_type_are_refused():
+    """generate_diaphragm(10**12) ran until killed, "3000" failed comparing a str with
+    an int, and NaN deep in int(); each is refused at once, saying what to give."""
+    for bad, error, said in (("3000", TypeError, "whole number of vertices"),
+                             (float("nan"), TypeError, "whole number of vertices"),
+                             (True, TypeError, "whole number of vertices"),
+                             (10 ** 12, ValueError, "out of range; use 500 to 4,000,000"),
+                             (100, ValueError, "out of range; use 500")):
+        with pytest.raises(error, match=said):
+            generate_diaphragm(bad)
+    assert generate_diaphragm(np.int64(2000), link=False).n_vertices > 1900

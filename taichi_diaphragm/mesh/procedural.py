@@ -53,6 +53,7 @@ Regions (both sheets carry the labels of their (theta, s) position)
 """
 from __future__ import annotations
 
+import numbers
 import time
 
 import numpy as np
@@ -139,6 +140,9 @@ TENDON_HALF_SPAN = np.radians(95.0)
 TENDON_HALF_WIDTH = (56.0, 40.0)
 TENDON_MAX_S = 0.85       #: the tendon stays on the upper dome (s below this)
 SMOOTH_ITERATIONS = 12
+#: the sizes generate_diaphragm makes: 1M vertices take about 30 s and 1 GB to generate,
+#: 4M about four times that
+MIN_VERTICES, MAX_VERTICES = 500, 4_000_000
 #: Vertices obtained per vertex asked of the lattice estimate (rings round down; measured
 #: 0.91-0.95 over 2k-200k); dividing by it brings the count within a few percent.
 COUNT_CALIBRATION = 0.93
@@ -508,8 +512,12 @@ def generate_diaphragm(n_vertices: int = 6000, thickness_mm: float = 3.0,
         thickness_mm: distance between the top and bottom sheets.
         link: compute the sheet links (thesis Algorithm 3, :func:`linking.link_sheets`).
     """
-    if n_vertices < 500:
-        raise ValueError(f"n_vertices={n_vertices} is too small; use at least 500")
+    if isinstance(n_vertices, bool) or not isinstance(n_vertices, numbers.Integral):
+        raise TypeError(f"n_vertices must be a whole number of vertices, not {n_vertices!r}")
+    if not MIN_VERTICES <= n_vertices <= MAX_VERTICES:
+        raise ValueError(f"n_vertices={n_vertices} is out of range; use {MIN_VERTICES:,} to "
+                         f"{MAX_VERTICES:,} (below about 2,000 the rings leave sliver "
+                         "edges that diverge at the presets' dt)")
     if not thickness_mm > 0:
         raise ValueError("thickness_mm must be positive")
     t0 = time.perf_counter()
