@@ -188,3 +188,9 @@ def test_sizes_out_of_range_or_of_the_wrong_type_are_refused():
         with pytest.raises(error, match=said):
             generate_diaphragm(bad)
     assert generate_diaphragm(np.int64(2000), link=False).n_vertices > 1900
+
+
+def test_a_mesh_shows_its_size_not_its_arrays():
+    m = generate_diaphragm(2000, link=False)
+    assert repr(m) == (f"DiaphragmMesh({m.name!r}: {m.n_vertices:,} vertices, "
+                       f"{len(m.faces):,} faces, 0 links)")

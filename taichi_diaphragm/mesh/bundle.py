@@ -63,6 +63,11 @@ class DiaphragmMesh:
     def n_vertices(self) -> int:
         return len(self.vertices)
 
+    def __repr__(self) -> str:
+        """Its size, not its arrays (the dataclass's own repr printed every vertex)."""
+        return (f"DiaphragmMesh({self.name!r}: {self.n_vertices:,} vertices, "
+                f"{len(self.faces):,} faces, {len(self.links):,} links)")
+
     def validate(self) -> None:
         """Raise :class:`MeshError` if the arrays are inconsistent or unusable."""
         n = len(self.vertices)
