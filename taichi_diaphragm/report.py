@@ -112,8 +112,11 @@ def clinical_rows(params, f: dict | None) -> list[tuple[str, str]]:
                              f"mL/kg PBW, {f['pbw_kg']:.1f} kg)"),
             ("diaphragm share of VT", f"{f['diaphragm_share']:.0%}")]
     pressures = (("PEEP" if params.ventilation.mode != "cpap" else "CPAP", "peep_cmH2O", "g"),
-                 ("plateau pressure (PEEP + VT/C)", "plateau_cmH2O", ".1f"),
-                 ("driving pressure (plateau - PEEP)", "driving_pressure_cmH2O", ".1f"),
+                 ("intrinsic PEEP (end-expiratory volume / C)", "intrinsic_peep_cmH2O", ".1f"),
+                 ("total PEEP", "total_peep_cmH2O", ".1f"),
+                 ("plateau pressure (PEEP + end-inspiratory volume / C)", "plateau_cmH2O",
+                  ".1f"),
+                 ("driving pressure (plateau - total PEEP)", "driving_pressure_cmH2O", ".1f"),
                  ("peak airway pressure", "peak_airway_cmH2O", ".1f"))
     rows += [(label, f"{f[key]:{fmt}} cmH2O") for label, key, fmt in pressures if key in f]
     return rows + effort_rows(f, params.ventilation.mode)

@@ -74,8 +74,12 @@ def test_a_lung_model_run_brings_its_figures_and_the_others_leave_them_empty(
     v = load_preset("lung_protective_vc").ventilation
     assert float(rows["vc"]["plateau_cmH2O"]) == pytest.approx(
         v.peep + float(rows["vc"]["tidal_volume_mL"]) / 1000.0 / v.compliance)
+    # driving pressure is over the total PEEP, the set one and what the expiration left
+    assert float(rows["vc"]["total_peep_cmH2O"]) == pytest.approx(
+        v.peep + float(rows["vc"]["intrinsic_peep_cmH2O"]))
+    assert 0.0 <= float(rows["vc"]["intrinsic_peep_cmH2O"]) < 0.01
     assert float(rows["vc"]["driving_pressure_cmH2O"]) == pytest.approx(
-        float(rows["vc"]["plateau_cmH2O"]) - v.peep)
+        float(rows["vc"]["plateau_cmH2O"]) - float(rows["vc"]["total_peep_cmH2O"]))
     # a passive patient: no muscle pressure, no work of breathing
     assert float(rows["vc"]["peak_muscle_pressure"]) == 0.0
     assert float(rows["vc"]["muscle_work_J_per_L"]) == 0.0

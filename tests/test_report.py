@@ -71,7 +71,7 @@ def test_a_ventilation_report_gives_vt_per_kg_and_the_pressures(vc_run):
     assert float(found[2]) == pytest.approx(vt / pbw, abs=0.051)
     assert 5.0 < float(found[2]) < 7.0, "volume control at 6 mL/kg PBW"
     assert cell(md, "PEEP") == f"{v.peep:g} cmH2O"
-    plateau = float(cell(md, "plateau pressure (PEEP + VT/C)").split()[0])
+    plateau = float(cell(md, "plateau pressure (PEEP + end-inspiratory volume / C)").split()[0])
     assert plateau == pytest.approx(v.peep + vt / 1000.0 / v.compliance, abs=0.051)
     peak = float(cell(md, "peak airway pressure").split()[0])
     m = read_metrics(out / "metrics.csv")
@@ -99,16 +99,18 @@ def test_run_prints_the_ventilator_figures_that_report_gives(vc_run):
     assert "breath force" not in r.stdout, "the lung model, not the force, drives it"
     assert "ventilation volume_control (VT 6 mL/kg PBW" in r.stdout, r.stdout
     said = re.search(r"lung model, the same breath, every step: tidal volume (\d+) mL \(([\d.]+) mL/kg PBW\), "
-                     r"diaphragm (\d+)% of it; PEEP ([\d.]+), intrinsic PEEP [\d.]+, "
-                     r"total PEEP [\d.]+, plateau ([\d.]+), driving "
+                     r"diaphragm (\d+)% of it; PEEP ([\d.]+), intrinsic PEEP ([\d.]+), "
+                     r"total PEEP ([\d.]+), plateau ([\d.]+), driving "
                      r"([\d.]+), peak airway ([\d.]+) cmH2O", r.stdout)
     assert said, r.stdout
     assert cell(md, "tidal volume").startswith(f"{said[1]} mL ({said[2]} mL/kg PBW")
     assert cell(md, "diaphragm share of VT") == f"{said[3]}%"
     assert cell(md, "PEEP") == f"{said[4]} cmH2O"
-    assert cell(md, "plateau pressure (PEEP + VT/C)") == f"{said[5]} cmH2O"
-    assert cell(md, "driving pressure (plateau - PEEP)") == f"{said[6]} cmH2O"
-    assert cell(md, "peak airway pressure") == f"{said[7]} cmH2O"
+    assert cell(md, "intrinsic PEEP (end-expiratory volume / C)") == f"{said[5]} cmH2O"
+    assert cell(md, "total PEEP") == f"{said[6]} cmH2O"
+    assert cell(md, "plateau pressure (PEEP + end-inspiratory volume / C)") == f"{said[7]} cmH2O"
+    assert cell(md, "driving pressure (plateau - total PEEP)") == f"{said[8]} cmH2O"
+    assert cell(md, "peak airway pressure") == f"{said[9]} cmH2O"
     assert "patient effort: none (no muscle pressure" in r.stdout, r.stdout
     assert cell(md, "patient effort").startswith("none: no muscle pressure")
 
