@@ -3,7 +3,6 @@ they say for a run that stopped before its first step."""
 import types
 
 import numpy as np
-import pytest
 
 from taichi_diaphragm.breaths import summarise
 from taichi_diaphragm.cli import _said_run
