@@ -36,6 +36,9 @@ def main() -> int:
     ap.add_argument("--block-s", type=float, default=0.4,
                     help="seconds of stepping per call size and round")
     args = ap.parse_args()
+    from bench import machine, provenance
+
+    print(provenance(machine(), "scripts/bench_block.py", " ".join(sys.argv[1:])), flush=True)
     from taichi_diaphragm.config import load_preset
     from taichi_diaphragm.mesh.procedural import generate_diaphragm
     from taichi_diaphragm.model import build_model

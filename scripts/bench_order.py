@@ -41,6 +41,9 @@ def main() -> int:
     ap.add_argument("--schedule", choices=["serial", "parallel"], default="parallel")
     ap.add_argument("--rounds", type=int, default=4)
     args = ap.parse_args()
+    from bench import machine, provenance
+
+    print(provenance(machine(), "scripts/bench_order.py", " ".join(sys.argv[1:])), flush=True)
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import reverse_cuthill_mckee
 

@@ -54,6 +54,9 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=200, help="steps per timed block")
     ap.add_argument("--markdown", action="store_true", help="print a markdown table")
     args = ap.parse_args()
+    from bench import machine, provenance
+
+    print(provenance(machine(), "scripts/bench_parts.py", " ".join(sys.argv[1:])), flush=True)
     import taichi as ti
 
     from taichi_diaphragm.backend import init_backend

@@ -31,6 +31,9 @@ def main() -> int:
     ap.add_argument("--precision", choices=["f32", "f64"], default="f32")
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
+    from bench import machine, provenance
+
+    print(provenance(machine(), "scripts/bench_sweep.py", " ".join(sys.argv[1:])), flush=True)
     import taichi_diaphragm.sim as simmod
     from taichi_diaphragm.backend import BackendError, init_backend
     try:  # before the mesh, which takes a while
