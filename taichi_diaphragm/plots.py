@@ -58,14 +58,17 @@ def plot_dome_series(rows: list[dict], path: Path, title: str = "") -> Path:
 
 
 def plot_ventilator(m: dict[str, np.ndarray], sel: np.ndarray, ventilator: bool,
-                    peep: float | None, title: str, path: Path) -> Path:
+                    peep: float | None, title: str, path: Path,
+                    span: tuple[float, float] | None = None) -> Path:
     """A ventilator screen of a lung-model run (the series ``m`` of ``metrics.csv``):
     airway and muscle pressure, flow and lung volume against time, the frames ``sel``
     (the breath summarised) shaded; and that breath's loops: volume against the muscle
     pressure (left out for a passive patient) and, where a ``ventilator`` sets it, the
     airway pressure; flow against volume; and the volume the diaphragm
     displaced against the lung volume, whose slope is the diaphragm's share of it.
-    ``peep``: the level drawn dashed on the pressure panel (PEEP or CPAP), or None."""
+    ``peep``: the level drawn dashed on the pressure panel (PEEP or CPAP), or None.
+    ``span``: the breath's start and end (s), shaded; the frames' first and last time
+    where None (a run shorter than a breath)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -88,11 +91,11 @@ def plot_ventilator(m: dict[str, np.ndarray], sel: np.ndarray, ventilator: bool,
     ax_v.plot(t, vol, color="#1f618d", label="lung volume")
     ax_v.set_ylabel("volume above the\nend-expiratory\nvolume at PEEP (mL)")
     ax_v.set_xlabel("time (s)")
-    shaded = t[sel]
+    shaded = span if span is not None else (t[sel][0], t[sel][-1])
     for ax in (ax_p, ax_q, ax_v):
         ax.axhline(0.0, color="0.7", lw=0.7)
         ax.grid(alpha=0.3)
-        ax.axvspan(shaded[0], shaded[-1], color="0.93", zorder=0)
+        ax.axvspan(*shaded, color="0.93", zorder=0)
         ax.legend(loc="upper right", fontsize=8)
 
     ax_pv, ax_fv, ax_dv = (fig.add_subplot(grid[k, 1]) for k in range(3))

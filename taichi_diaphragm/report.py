@@ -237,9 +237,11 @@ def ventilator_screen(params, m: dict[str, np.ndarray], sel: np.ndarray, n_breat
         return None
     ventilator = v.mode in VENTILATOR_MODES
     over = f"breath {n_breath}" if n_breath else "the whole run"
+    period = params.breathing.period
+    span = ((n_breath - 1) * period, n_breath * period) if n_breath else None
     return plot_ventilator(m, sel, ventilator, v.peep if ventilator or v.mode == "cpap"
                            else None, f"{params.name}: {drive_line(params)}\n"
-                           f"loops over {over} (shaded on the left)", path)
+                           f"loops over {over} (shaded on the left)", path, span=span)
 
 
 def _save(fig, path: Path) -> Path:

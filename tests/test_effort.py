@@ -181,3 +181,30 @@ def test_a_breathing_patients_pressure_time_is_the_cosine_rise_over_ti():
     for every in (1, 20, 37):
         f = test_lung.figures(p, rows[::every], 1)
         assert f["pressure_time_product_per_min"] == pytest.approx(expected, rel=0.01), every
+
+
+def test_the_ventilator_screen_shades_the_whole_breath_not_its_first_to_last_frame(tmp_path):
+    """The summarised breath was shaded from its first frame (3.8 s) rather than its
+    start (3.75 s). Frames every 0.5 s from 0.3 s: breath 2 of a 4 s period is 4-8 s,
+    where its frames span only 4.3-7.8 s; the shade over the breath is 4 / 3.5 times as
+    wide as the one over its frames, the traces being the same."""
+    from taichi_diaphragm.config import load_preset
+    from taichi_diaphragm.report import ventilator_screen
+
+    params = load_preset("spontaneous")
+    assert params.breathing.period == 4.0
+
+    t = np.arange(0.3, 8.31, 0.5)
+    wave = np.sin(2 * np.pi * t / 4.0).clip(0)
+    m = {"time_s": t, "airway_pressure_cmH2O": 5 + 5 * wave, "muscle_pressure_cmH2O": 0 * t,
+         "flow_L_per_s": np.cos(2 * np.pi * t / 4.0), "lung_volume_mL": 400 * wave,
+         "displaced_volume_mL": 100 * wave}
+    sel = (t >= 4.0) & (t <= 8.0)
+
+    def shaded_pixels(n_breath, name):   # 0: a run shorter than a breath, its frames
+        img = read_png(ventilator_screen(params, m, sel, n_breath, tmp_path / name))
+        left = img[:, : int(0.62 * img.shape[1]), :3]   # the time-series panels
+        return np.count_nonzero(np.all(left == 237, axis=-1))   # matplotlib's 0.93 grey
+
+    ratio = shaded_pixels(2, "breath.png") / shaded_pixels(0, "frames.png")
+    assert ratio == pytest.approx(4.0 / 3.5, rel=0.03)
