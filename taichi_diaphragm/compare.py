@@ -97,6 +97,12 @@ def compare_runs(run_dirs, out: str | os.PathLike) -> Path:
             also = f" (also as {run})" if str(run) != str(first) else ""
             raise ReportError(f"{first} is given twice{also}; give each run once")
     out = check_output_dir(out, "--out")
+    if (out / "status.yaml").is_file():
+        # a run's own files would be mixed with the comparison's, which its
+        # --overwrite keeps
+        raise ReportError(f"--out {out} is a run folder (it has status.yaml): give the "
+                          "comparison a folder of its own, e.g. --out compare_"
+                          f"{'_'.join(r.resolve().name for r in runs[:2])}")
     names = [r.resolve().name for r in runs]
     if len(set(names)) < len(names):
         names = [str(r) for r in runs]  # folders of one name in other places

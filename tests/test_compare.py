@@ -140,3 +140,13 @@ def test_a_folder_that_mixes_two_runs_is_refused_as_report_refuses_it(sweep, tmp
     assert "the folder mixes two runs" in r.stderr and str(mixed) in r.stderr
     assert not (tmp_path / "cmp").exists()
     assert "the folder mixes two runs" in cli("report", mixed).stderr
+
+
+def test_a_run_folder_is_refused_as_the_comparisons_out(sweep):
+    """compare --out RUN wrote compare.md/.csv/.png among a run's files, which a later
+    run --overwrite keeps."""
+    before = sorted(p.name for p in (sweep / "f40").iterdir())
+    r = cli("compare", sweep / "f20", sweep / "f40", "--out", sweep / "f40")
+    assert r.returncode == 2 and "is a run folder (it has status.yaml)" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+    assert sorted(p.name for p in (sweep / "f40").iterdir()) == before
