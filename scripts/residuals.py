@@ -428,7 +428,17 @@ def markdown(R: dict) -> str:
              f"{tm['gs_over_jacobi']:.2g}x Jacobi's (median "
              f"{tm['gs_over_jacobi_median']:.2g}x).")
     # the verdict, from the numbers above
-    ratios = [v["ratio"] for v in R["reduction_gs_vs_jacobi"].values() if v["ratio"]]
+    # a share of the residual removed only where both solvers removed some: a ratio of
+    # two increases (a run too short to settle) is no gain
+    ratios = [v["ratio"] for v in R["reduction_gs_vs_jacobi"].values()
+              if v["ratio"] and v["jacobi"] > 0 and v["gs"] > 0]
+    grew = [k for k, v in R["reduction_gs_vs_jacobi"].items()
+            if v["jacobi"] <= 0 or v["gs"] <= 0]
+    if grew:
+        L.append("")
+        L.append("In " + ", ".join(grew) + " a solver's iterations raised the RMS "
+                 "residual instead of lowering it, so those give no ratio of the residual "
+                 "removed (and no verdict where none is left).")
     runs = {(r["solver"], r["muscle"], r["tendon"], r["omega"]): r for r in R.get("whole_runs", [])
             if r["ok"] is True}
     w = R["omega"]
@@ -458,9 +468,12 @@ def markdown(R: dict) -> str:
             parts.append(f"With fewer sweeps Gauss-Seidel does not get there: the closest run, "
                          f"{best['muscle']} / {best['tendon']} at omega {best['omega']:g}, ends "
                          f"{rel:+.1%} from it{jtxt}.")
+        pays = tm["gs_over_jacobi"] <= min(ratios)
         parts.append(f"A Gauss-Seidel sweep costs {tm['gs_over_jacobi']:.2g}x a Jacobi one on "
                      f"these {R['threads']} threads ({nc} parallel loops instead of 1, each "
-                     "waking the threads), so it does not pay here. Where a loop is cheap next "
+                     "waking the threads), so it "
+                     + ("pays for its cost here, at the least gain measured. "
+                        if pays else "does not pay here. ") + "Where a loop is cheap next "
                      "to its work (much larger meshes, a GPU; not measured here) the cost gap "
                      "narrows, and the gain per iteration measured above "
                      f"({min(ratios):.2f}-{max(ratios):.2f}x) would be what is left.")
