@@ -297,6 +297,18 @@ def test_an_upside_down_surface_is_refused(tmp_path):
     assert load_mesh(tmp_path / "upside_down.ply", link=False, simulate=False).n_vertices > 0
 
 
+def test_a_surface_with_front_and_back_swapped_is_refused(tmp_path):
+    """The 6k surface turned 180 degrees about z ran with no sternal vertex and a central
+    tendon twice its size: the shape rules put the crura where the xiphoid belongs."""
+    t = trimesh.load(PLY_6K, process=False)
+    t.vertices[:, :2] *= -1.0
+    t.export(tmp_path / "turned.ply")
+    with pytest.raises(MeshError, match=r"turned.ply: no sternal attachment found .* front "
+                                        r"at -Y\?"):
+        load_mesh(tmp_path / "turned.ply")
+    assert load_mesh(tmp_path / "turned.ply", link=False, simulate=False).n_vertices > 0
+
+
 def test_an_inverted_sidecar_is_refused(tmp_path):
     """A sidecar True for the inferior faces was used as it was: the breath load acted on
     the abdominal side and the 'central tendon' shrank to 293 vertices."""

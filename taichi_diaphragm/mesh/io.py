@@ -160,6 +160,7 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True,
                 "faces: invert it, or delete it and the sheets are found from the shape")
         check_dome_up(vertices, rim_vertices(faces, sheet), path)
         check_attachments(region, path)
+        check_front_found(region, path)
 
     meta = {
         "source": str(path), "sheet_source": sheet_source,
@@ -373,6 +374,22 @@ def check_dome_up(vertices: np.ndarray, rim: np.ndarray, path: Path) -> None:
         "superior (cranial), +Y posterior, +X the patient's left. If the mesh is upside "
         "down, mirror it in z; if it is Y-up (as glTF exports are), turn (x, y, z) into "
         "(x, -z, y)")
+
+
+def check_front_found(region: np.ndarray, path: Path) -> None:
+    """:class:`MeshError` if the shape rules (:func:`label_regions`) found no sternal
+    attachment: its rim band at the anterior (-Y) midline is where the crura hang when
+    the mesh's front and back are swapped (turned 180 degrees about Z, or mirrored in
+    y), which then runs with no sternal part and a central tendon twice its size."""
+    if np.any(region == R.STERNAL):
+        return
+    raise MeshError(
+        f"{path}: no sternal attachment found at the anterior midline of the rim: is the "
+        "mesh's front at -Y? The frame must be BodyParts3D's (+Y posterior, +X the "
+        "patient's left, +Z cranial); if front and back are swapped, turn it 180 degrees "
+        "about z ((x, y) into (-x, -y)) or mirror it in y, whichever it was, or label it "
+        "from the bones: `taichi-diaphragm mesh prepare SURFACE --bones DIR --out "
+        "BUNDLE.npz`")
 
 
 def check_attachments(region: np.ndarray, path: Path) -> None:
