@@ -118,7 +118,11 @@ def plot_ventilator(m: dict[str, np.ndarray], sel: np.ndarray, ventilator: bool,
     ax_dv.set_title("the diaphragm's part (slope: its share)", fontsize=10)
     for ax in (ax_pv, ax_fv, ax_dv):
         ax.grid(alpha=0.3)
-    ax_pv.legend(loc="upper left", fontsize=8)
+    if ax_pv.lines:
+        ax_pv.legend(loc="upper left", fontsize=8)
+    else:   # no effort and no ventilator: apnoea, no breath to draw a loop of
+        ax_pv.text(0.5, 0.5, "no pressure drives this breath", ha="center",
+                   va="center", transform=ax_pv.transAxes, color="0.4")
     fig.suptitle(title, fontsize=11)
     path = Path(path)
     try:

@@ -196,7 +196,7 @@ def test_the_ventilator_screen_shades_the_whole_breath_not_its_first_to_last_fra
 
     t = np.arange(0.3, 8.31, 0.5)
     wave = np.sin(2 * np.pi * t / 4.0).clip(0)
-    m = {"time_s": t, "airway_pressure_cmH2O": 5 + 5 * wave, "muscle_pressure_cmH2O": 0 * t,
+    m = {"time_s": t, "airway_pressure_cmH2O": 0 * t, "muscle_pressure_cmH2O": 7 * wave,
          "flow_L_per_s": np.cos(2 * np.pi * t / 4.0), "lung_volume_mL": 400 * wave,
          "displaced_volume_mL": 100 * wave}
     sel = (t >= 4.0) & (t <= 8.0)
@@ -208,3 +208,21 @@ def test_the_ventilator_screen_shades_the_whole_breath_not_its_first_to_last_fra
 
     ratio = shaded_pixels(2, "breath.png") / shaded_pixels(0, "frames.png")
     assert ratio == pytest.approx(4.0 / 3.5, rel=0.03)
+
+
+def test_an_apnoeic_breath_gets_a_ventilator_screen_without_a_loop(tmp_path):
+    """Spontaneous breathing at Pmus 0 has no pressure to draw a pressure-volume loop of:
+    matplotlib warned of a legend with no entries; the panel says why it is empty."""
+    import warnings
+
+    from taichi_diaphragm.plots import plot_ventilator
+
+    t = np.linspace(0.0, 8.0, 81)
+    zero = 0 * t
+    m = {"time_s": t, "airway_pressure_cmH2O": zero, "muscle_pressure_cmH2O": zero,
+         "flow_L_per_s": zero, "lung_volume_mL": zero, "displaced_volume_mL": zero}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        path = plot_ventilator(m, t >= 4.0, False, None, "apnoea", tmp_path / "v.png",
+                               span=(4.0, 8.0))
+    assert read_png(path).shape[0] > 600
