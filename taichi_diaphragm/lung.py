@@ -99,6 +99,7 @@ class LungState:
     peak_flow: float = 0.0    # pressure support: since the trigger
     support_on: bool = False
     triggered: bool = False   # pressure support: this breath's effort triggered it
+    inspiring: bool = False   # the step was in the breath's inspiratory time
 
     @property
     def airway_pressure(self) -> float:
@@ -124,7 +125,7 @@ class LungModel:
         # phase is where the step ends: the step that ends a breath wraps to 0 (the last of
         # its expiration, not inspiration), and the one ending at ti is the last of
         # inspiration, both up to rounding in the running phase (advance_phase's 1e-9)
-        inspiring = 1e-9 < phase < ti + 1e-9
+        inspiring = s.inspiring = 1e-9 < phase < ti + 1e-9
         p_mus = v.muscle_pressure * drive(phase, b.waveform, b.ie_ratio)
         t_insp = ti * b.period
         p_vent = 0.0

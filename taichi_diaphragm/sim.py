@@ -21,7 +21,7 @@ from . import backend
 from .backend import BackendError, current_threads, init_backend, on_gpu_hardware
 from .config import Params
 from .drivers import (CMH2O_PA, AttachmentAxes, Control, ControlBlock, advance_phase,
-                      compute_control, peak_phase)
+                      compute_control)
 from .fields import points_from_numpy, points_to_numpy
 from .lung import LungModel
 from .mesh.bundle import DiaphragmMesh
@@ -69,8 +69,8 @@ class BreathRecord:
     """The lung model's per-breath figures, taken every step (so exact whatever the
     frame interval): for the breath under way its volume's max and min (L, from its
     start state, the previous breath's last step), its peak airway pressure (cmH2O,
-    PEEP included) and the integral of P_mus dt over its inspiratory steps (phase below
-    :func:`~taichi_diaphragm.drivers.peak_phase`, cmH2O s); held, for the last complete
+    PEEP included) and the integral of P_mus dt over its inspiratory steps (those the
+    lung model marks ``inspiring``, cmH2O s); held, for the last complete
     breath, the same four (``last``) and the volume and flow of its last step, the end of
     its expiration (``end_volume``, ``end_flow``). Before the first breath ends the
     held figures are those of the rest state (0)."""
@@ -383,8 +383,7 @@ class Simulation:
             rec.start(before.volume, before.flow, v.peep + before.p_vent,
                       self.step_count == 0)
         lung = self.lung.step(v, p.breathing, phase, p.solver.dt, new_breath)
-        rec.add(lung.volume, v.peep + lung.p_vent, lung.p_mus, p.solver.dt,
-                phase < peak_phase(p.breathing.waveform, p.breathing.ie_ratio))
+        rec.add(lung.volume, v.peep + lung.p_vent, lung.p_mus, p.solver.dt, lung.inspiring)
         return lung
 
     def _force_arguments(self) -> tuple:
