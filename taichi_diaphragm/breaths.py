@@ -415,7 +415,7 @@ def per_breath(rows: list[dict], period: float) -> list[dict]:
     out = []
     for k in range(complete_breaths(t, period)):
         sel = breath_frames(t, k, period)
-        if sel.sum() < 2:
+        if sel.sum() < MIN_FRAMES_TO_MEASURE:
             continue
         row = {"breath": k + 1, "start_s": k * period}
         for key in keys:
