@@ -23,6 +23,7 @@ from ..config import Params, PresetError, list_presets, load_preset, save_preset
 from ..fields import vector_field
 from ..metrics import dome_dz
 from ..stability import SimulationDiverged, UnstableTimeStep
+from ..text import plural
 from . import controls as C
 from .camera import OrbitCamera
 from .chart import VENTILATOR_TRACES, StripChart, ventilator_charts
@@ -155,7 +156,7 @@ def check_display() -> None:
     screens = x_screen_count(server) if listens and screen > 0 else None
     if screens is not None and screen >= screens:
         raise NoDisplay(f"DISPLAY={display} names screen {screen}, but the X server on "
-                        f"{server} has {screens} screen{'s' if screens > 1 else ''} "
+                        f"{server} has {plural(screens, 'screen')} "
                         f"(0{f'-{screens - 1}' if screens > 1 else ''}): set DISPLAY to "
                         f"{server}.0 or {server}")
 
