@@ -63,6 +63,8 @@ DEVELOPER_SLIDERS = (
     Slider("VT mL/kg PBW", "ventilation.tidal_volume_ml_per_kg", "float", 1.0, 15.0),
     Slider("Pinsp cmH2O", "ventilation.inspiratory_pressure", "float", 0.0, 50.0),
     Slider("support cmH2O", "ventilation.support_pressure", "float", 0.0, 40.0),
+    Slider("trigger L/min", "ventilation.trigger_flow", "float", 0.1, 20.0),
+    Slider("cycle-off/peak", "ventilation.cycle_off_fraction", "float", 0.05, 0.9),
     Slider("C L/cmH2O", "ventilation.compliance", "float", 0.005, 0.19),  # below C_cw 0.2
     Slider("R cmH2O s/L", "ventilation.resistance", "float", 0.5, 50.0),
 )
@@ -102,6 +104,8 @@ ACTS_IN = {
     "ventilation.flow_waveform": ("volume_control",),
     "ventilation.inspiratory_pressure": ("pressure_control",),
     "ventilation.support_pressure": ("pressure_support",),
+    "ventilation.trigger_flow": ("pressure_support",),
+    "ventilation.cycle_off_fraction": ("pressure_support",),
 }
 
 
