@@ -428,8 +428,8 @@ def cmd_mesh_show(args) -> int:
     from .mesh.bundle import MeshError
     from .mesh.io import load_context_meshes, load_mesh
     from .mesh.prepare import format_regions, region_table
-    from .render import (Renderer, VulkanUnavailable, check_vulkan, colour_by_region,
-                         context_colour, legend_for_regions, write_png)
+    from .render import (BlankFrame, Renderer, VulkanUnavailable, check_vulkan,
+                         colour_by_region, context_colour, legend_for_regions, write_png)
 
     given = args.out is not None
     out = Path(args.out) if given else Path(args.bundle).with_suffix(".png")
@@ -463,8 +463,8 @@ def cmd_mesh_show(args) -> int:
             for k, view in enumerate(MESH_SHOW_VIEWS):  # each captioned with its view
                 images.append(r.render(mesh.vertices, colours, view=view,
                                        caption="", legend=legend if k == 0 else ()))
-    except VulkanUnavailable as exc:
-        return _fail(str(exc))
+    except (VulkanUnavailable, BlankFrame) as exc:
+        return _fail(f"{out} not written: {exc}" if isinstance(exc, BlankFrame) else str(exc))
     try:
         write_png(out, np.concatenate(images, axis=1))
     except WriteError as exc:

@@ -33,6 +33,7 @@ from .atomic import atomic_write
 from .fields import field, vector_field
 
 __all__ = [
+    "BlankFrame",
     "VulkanUnavailable",
     "check_vulkan",
     "Renderer",
@@ -67,6 +68,15 @@ class VulkanUnavailable(RuntimeError):
         self.reason = reason
         super().__init__(f"Vulkan is not available: {reason}\n{_INSTALL_HINT}")
 
+
+class BlankFrame(RuntimeError):
+    """A rendered frame shows nothing but the background (and its caption): GGUI handed
+    back an empty image twice, or the locked camera no longer sees the mesh. Raised
+    rather than saving a picture of nothing; the message says which and what to do."""
+
+
+#: a pixel this many levels (of 255) from the background, in any channel, is drawn
+_DRAWN_LEVELS = 3
 
 _VULKAN_OK = False  # set once a probe window was created successfully
 
@@ -598,6 +608,7 @@ class Renderer:
         self._warm = False
         self._locked: tuple | None = None  # (position, target, up) in mm when locked
         self._transform: tuple[np.ndarray, float] | None = None  # (centre mm, scale mm)
+        self._caption_px: tuple[int, int] | None = None  # the caption box, (w, h) px
 
         check_vulkan()
         try:
@@ -755,20 +766,60 @@ class Renderer:
             self.draw(positions_mm, colours, view)
             with imgui_settings_aside():
                 self.window.get_image_buffer_as_numpy()
+        captioned = caption is not None or bool(legend)
+        if captioned and not self._gui_warm:
+            # imgui lays windows out on their first frame and draws them from the second
+            self._gui_warm = True
+            self._frame(positions_mm, colours, view, caption, legend)
+        img = self._frame(positions_mm, colours, view, caption, legend)
+        if not self._shows_scene(img):
+            # GGUI on lavapipe has been seen to hand back a frame of background only
+            # (once in seven test-suite runs): draw it once more before giving up
+            img = self._frame(positions_mm, colours, view, caption, legend)
+            if not self._shows_scene(img):
+                raise BlankFrame(self._blank_reason(positions_mm))
+        self.image = img
+        return self.image
+
+    def _frame(self, positions_mm, colours, view, caption, legend) -> np.ndarray:
+        """Draw one frame, its caption box too if there is one, and read it back."""
         self.draw(positions_mm, colours, view)
+        self._caption_px = None
         if caption is not None or legend:
             shown = self._locked[3] if self._locked is not None else view
             self._draw_caption("\n".join(filter(None, (view_caption(shown), caption))),
                                legend)
         with imgui_settings_aside():
-            buf = self.window.get_image_buffer_as_numpy()  # (W, H, 4), row 0 = bottom
-        if (caption is not None or legend) and not self._gui_warm:
-            # imgui lays windows out on their first frame and draws them from the second
-            self._gui_warm = True
-            return self.render(positions_mm, colours, view, caption, legend)
-        img = np.flipud(np.transpose(buf[:, :, :3], (1, 0, 2)))
-        self.image = np.ascontiguousarray(np.clip(img * 255.0 + 0.5, 0, 255).astype(np.uint8))
-        return self.image
+            return _to_rgb8(self.window.get_image_buffer_as_numpy())
+
+    def _shows_scene(self, img: np.ndarray) -> bool:
+        """Whether any pixel outside the caption box differs from the background."""
+        bg = np.round(np.array(self.background) * 255.0)
+        drawn = np.abs(img.astype(np.int16) - bg.astype(np.int16)).max(axis=2) >= _DRAWN_LEVELS
+        if self._caption_px is not None:
+            w, h = self._caption_px
+            drawn[:h, :w] = False
+        return bool(drawn.any())
+
+    def _blank_reason(self, positions_mm) -> str:
+        if self._locked is not None and not self._any_in_view(positions_mm):
+            return ("the frame shows none of the mesh: it has left the view of the "
+                    "locked camera; lock the camera (lock_camera) on positions that "
+                    "frame the motion, or unlock it")
+        return ("the frame shows none of the mesh, twice in a row: GGUI handed back an "
+                "empty image (check the renderer with `python -m taichi_diaphragm.render`)")
+
+    def _any_in_view(self, positions_mm) -> bool:
+        """Whether a vertex lies in the locked camera's view frustum (pinhole camera of
+        vertical field of view FOV_DEG: |y| <= z tan(fov/2), |x| <= aspect z tan(fov/2),
+        z the depth along the view direction)."""
+        pos, tgt, up, _ = self._locked
+        forward = _unit(tgt - pos)
+        right = _unit(np.cross(forward, up))
+        q = self.normalise(positions_mm) - pos
+        z, x, y = q @ forward, q @ right, q @ np.cross(right, forward)
+        t = np.tan(np.radians(FOV_DEG) / 2.0) * z
+        return bool(np.any((z > 0) & (np.abs(y) <= t) & (np.abs(x) <= t * self.res[0] / self.res[1])))
 
     def draw(self, positions_mm: np.ndarray, colours: np.ndarray | None = None,
              view: str | Sequence[float] = "anterior", camera=None) -> None:
@@ -862,6 +913,7 @@ class Renderer:
         width = max(len(s) for s, _ in lines) * _CHAR_PX + 2 * _PAD_PX + _SLACK_PX
         height = _TITLE_PX + len(lines) * _LINE_PX - _SPACING_PX + 2 * _PAD_PX + _SLACK_PX
         width, height = min(width, self.res[0]), min(height, self.res[1] + _TITLE_PX)
+        self._caption_px = (width, max(0, height - _TITLE_PX))  # in the image
         with gui.sub_window(f"###caption {width}x{height}", 0.0, -_TITLE_PX / self.res[1],
                             width / self.res[0], height / self.res[1]) as w:
             for line, colour in lines:
@@ -900,6 +952,12 @@ class Renderer:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _to_rgb8(buf: np.ndarray) -> np.ndarray:
+    """GGUI's (W, H, 4) float image, row 0 at the bottom, as (H, W, 3) uint8, row 0 on top."""
+    img = np.flipud(np.transpose(buf[:, :, :3], (1, 0, 2)))
+    return np.ascontiguousarray(np.clip(img * 255.0 + 0.5, 0, 255).astype(np.uint8))
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

@@ -397,6 +397,7 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
     cannot be written stops the run (status ``failed``) and is named in
     :attr:`RunResult.write_errors`; what was written stays."""
     from .sim import HEALTH_CHECK_EVERY
+    from .render import BlankFrame
     from .stability import SimulationDiverged
 
     out = check_run_dir(out, overwrite)
@@ -494,6 +495,10 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
         except WriteError as exc:
             failed.append(exc)
             result.status, result.message = "failed", f"stopped at step {sim.step_count}"
+        except BlankFrame as exc:
+            result.status = "failed"
+            result.message = (f"stopped at step {sim.step_count}: frame {result.frames} "
+                              f"not saved, {exc}")
         except BaseException as exc:   # a bug: status.yaml says so, the caller sees it
             result.status, result.message = "failed", f"{type(exc).__name__}: {exc}"
             raise

@@ -567,6 +567,39 @@ def test_a_file_that_cannot_be_written_is_named_and_the_rest_kept(tmp_path, smal
     assert s["status"] == "failed" and "positions.npz" in s["write_errors"][0], s
 
 
+def test_a_frame_that_renders_empty_stops_the_run_and_keeps_what_was_saved(
+        tmp_path, small_mesh, monkeypatch, capsys):
+    """A frame that comes back as background alone (GGUI did so once in seven suite
+    runs) is not saved as a blank PNG: the run stops there with exit 4 and one line
+    that says which frame, and the frames before it and the other files are whole."""
+    from taichi_diaphragm import render as RD
+    from taichi_diaphragm.cli import main
+
+    real_frame, calls = RD.Renderer._frame, [0]
+
+    def frame_then_nothing(self, *args):
+        calls[0] += 1
+        img = real_frame(self, *args)
+        if calls[0] > 4:   # a warm-up frame and 3 frames of its own, then nothing
+            img[:] = np.round(np.array(self.background) * 255)
+        return img
+
+    monkeypatch.setattr(RD.Renderer, "_frame", frame_then_nothing)
+    out = tmp_path / "blank"
+    code = main(run_args(small_mesh, out, "--steps", 40, "--frame-every", 10))
+    err = capsys.readouterr().err
+    assert code == 4, err
+    errors = [line for line in err.splitlines() if "error:" in line]
+    assert len(errors) == 1 and "frame 3 not saved" in errors[0], err
+    assert "GGUI handed back an empty image" in errors[0], err
+    pngs = sorted(p.name for p in (out / "frames").iterdir())
+    assert pngs == [f"frame_{k:05d}.png" for k in range(3)], pngs
+    assert len(read_metrics(out / "metrics.csv")["step"]) == 3
+    assert (out / "positions.npz").is_file() and not list(out.rglob("*.tmp"))
+    s = status_of(out)
+    assert s["status"] == "failed" and s["frames"] == 3 and "frame 3 not saved" in s["message"]
+
+
 def test_a_record_that_does_not_fit_is_cut_off_again(tmp_path):
     """metrics.csv and the partial positions grow whole records: one cut short by a full
     disk is removed, and the failure names the file."""

@@ -156,6 +156,62 @@ def test_render_rejects_bad_input(renderer):
         r.render(v, None, view="sideways")
 
 
+def test_a_mesh_out_of_the_locked_cameras_view_is_refused_not_saved_blank(renderer):
+    """A frame of background only is never handed back as a picture: a mesh that left
+    the locked camera's view raises BlankFrame saying so (a caption alone, in its box,
+    does not count as drawn)."""
+    r, v, f, reg = renderer
+    col = RD.colour_by_region(reg)
+    r.lock_camera(v, view="anterior")
+    try:
+        assert _mesh_mask(r.render(v, col, caption="in view")).mean() > 0.10
+        gone = v + np.array([0.0, 0.0, 5000.0])   # 5 m above: behind the frame's top
+        with pytest.raises(RD.BlankFrame, match="left the view of the locked camera"):
+            r.render(gone, col, caption="t = 1.00 s")
+        with pytest.raises(RD.BlankFrame, match="left the view"):
+            r.render(gone, col)
+        assert _mesh_mask(r.render(v, col)).mean() > 0.10   # the renderer still works
+    finally:
+        r.unlock_camera()
+
+
+class _BlankReads:
+    """The renderer's window, except that its first ``blank`` image reads come back as
+    the background alone: what GGUI on lavapipe handed back once in seven suite runs."""
+
+    def __init__(self, window, blank):
+        self._window, self.blank = window, blank
+
+    def get_image_buffer_as_numpy(self):
+        buf = self._window.get_image_buffer_as_numpy()
+        if self.blank > 0:
+            self.blank -= 1
+            buf[:, :, :3] = BG
+        return buf
+
+    def __getattr__(self, name):
+        return getattr(self._window, name)
+
+
+@pytest.mark.parametrize("blank", [1, 2])
+def test_an_empty_image_from_ggui_is_drawn_again_then_refused(renderer, blank):
+    """One empty read is drawn again and the frame comes back whole; two in a row raise
+    BlankFrame, which says that GGUI handed back an empty image."""
+    r, v, f, reg = renderer
+    col = RD.colour_by_region(reg)
+    want = r.render(v, col, view="oblique")
+    window = r.window
+    r.window = _BlankReads(window, blank)
+    try:
+        if blank == 1:
+            np.testing.assert_array_equal(r.render(v, col, view="oblique"), want)
+        else:
+            with pytest.raises(RD.BlankFrame, match="GGUI handed back an empty image"):
+                r.render(v, col, view="oblique")
+    finally:
+        r.window = window
+
+
 def test_colour_by_scalar():
     vals = np.linspace(-1.0, 3.0, 50)
     c = RD.colour_by_scalar(vals, 0.0, 2.0)
