@@ -38,6 +38,7 @@ def breath_columns(metric_keys) -> list[str]:
     the lung model's volume."""
     return ["breath", "start_s", *(f"{k}_range" for k in range_keys(metric_keys)),
             *(f"{k}_peak" for k in PEAK_COLUMNS if k in metric_keys),
+            *(["zoa_thickening_fraction"] if "zoa_thickness_mm" in metric_keys else []),
             *(["diaphragm_share_of_tidal_volume", "muscle_work_J"]
               if "lung_volume_mL" in metric_keys else [])]
 
@@ -122,6 +123,24 @@ def unmeasured(steps: np.ndarray, n: int, sel: np.ndarray,
             f"({every}{steps_per_breath:g} steps a breath), so there is no excursion to "
             "measure and breaths.csv has no row for it; --frame-every "
             f"{max(1, round(steps_per_breath / 40))} saves 40 frames a breath (the default)")
+
+
+#: the thickening fraction of a contracting diaphragm under assisted ventilation that
+#: went with a stable thickness over the first week, 15-30% (Goligher et al. 2018;
+#: physiology.md section 2, a figure not checked there) and the cut-off of
+#: dysfunction, 20% (the ICM Exp 2019 VIDD review, Table 1)
+THICKENING_FRACTION_BAND = (0.15, 0.30)
+THICKENING_FRACTION_CUTOFF = 0.20
+
+
+def thickening_fraction(thickness_mm, dome_right_mm) -> float:
+    """The breath's thickening fraction at the zone of apposition, as ultrasound takes
+    it: TF = (T_ei - T_ee) / T_ee, T_ee the thickness at the breath's first frame (the
+    end of the expiration before it) and T_ei at the frame where the right dome is
+    lowest (the end of inspiration). Negative where the wall thins as it descends."""
+    t = np.asarray(thickness_mm, float)
+    t_ei = t[int(np.argmin(np.asarray(dome_right_mm, float)))]
+    return float((t_ei - t[0]) / t[0])
 
 
 def diaphragm_share(displaced_ml: float, tidal_ml: float) -> float:
@@ -398,7 +417,8 @@ def ventilation_figures(ventilation, lung_volume_ml, displaced_ml, airway_cmh2o,
 def per_breath(rows: list[dict], period: float) -> list[dict]:
     """One row per complete breath: the range (max - min) of each BREATH_COLUMNS series
     and of each regional displacement over the frames of that breath, the peak of each
-    PEAK_COLUMNS series (strain per tissue, pressures), and with the lung model the
+    PEAK_COLUMNS series (strain per tissue, pressures), the zone of apposition's
+    :func:`thickening_fraction` where the frames have its thickness, and with the lung model the
     diaphragm's share of the tidal volume (displaced volume / lung volume range) and the
     muscles' work on the lung (:func:`muscle_work_j`): the columns of
     :func:`breath_columns`. With the simulation's every-step figures
@@ -424,6 +444,10 @@ def per_breath(rows: list[dict], period: float) -> list[dict]:
         for key in PEAK_COLUMNS:
             if key in rows[0]:
                 row[f"{key}_peak"] = float(max(r[key] for r, s in zip(rows, sel) if s))
+        if "zoa_thickness_mm" in rows[0]:
+            row["zoa_thickening_fraction"] = thickening_fraction(
+                *([r[key] for r, s in zip(rows, sel) if s]
+                  for key in ("zoa_thickness_mm", "dome_right_dz_mm")))
         if exact:
             lung = lung_breath(lung_frames, sel, period)
             row["lung_volume_mL_range"] = lung["volume_max_mL"] - lung["volume_min_mL"]
@@ -454,7 +478,9 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
     """Dome excursion per side, displaced volume and peak descents over the last
     complete breath, the frames that ``breaths.csv`` gives it (:func:`breath_frames`;
     ``breath`` = its number), or over the whole run when it is shorter than a breath
-    (``breath`` = 0); the breath force as a pressure, and the loaded area;
+    (``breath`` = 0); the breath force as a pressure, and the loaded area; where the
+    frames have it, the zone of apposition's end-expiratory thickness and
+    :func:`thickening_fraction`;
     ``notes``: :func:`breath_notes`; with the lung model, ``ventilation``:
     :func:`ventilation_figures` over the same frames, whose notes join ``notes``.
     Where that breath has too few frames to measure (:func:`unmeasured`, the breath
@@ -480,6 +506,10 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
            "equivalent_pressure_cmH2O": sim.equivalent_pressure_cmH2O,
            "loaded_area_cm2": sim.model.loaded_area_mm2 / 100.0,
            "notes": breath_notes(steps, n, params)}
+    if "zoa_thickness_mm" in rows[0]:
+        thickness = np.array([r["zoa_thickness_mm"] for r in rows])[sel]
+        out["zoa_thickness_mm"] = float(thickness[0])
+        out["zoa_thickening_fraction"] = thickening_fraction(thickness, right)
     if params.ventilation.mode != "none":
         def series(key):
             return np.array([r[key] for r in rows])[sel]

@@ -276,6 +276,17 @@ def _effort(v: dict, mode: str) -> str:
             "cmH2O s/min")
 
 
+def _passive_wall(s: dict) -> str:
+    """What a thickening fraction below the band of a contracting diaphragm means here."""
+    from .breaths import THICKENING_FRACTION_BAND
+
+    lo, hi = THICKENING_FRACTION_BAND
+    if s["zoa_thickening_fraction"] >= lo:
+        return ""
+    return (f" (a contracting diaphragm thickens by {100 * lo:.0f}-{hi:.0%}; the model's muscle "
+            "is passive and does not shorten: README, Known limits)")
+
+
 def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
     """cmd_run's last lines: what the run did and where, and its exit code."""
     from .runner import saved
@@ -295,6 +306,10 @@ def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
         print(f"taichi-diaphragm: dome excursion over {span}: right "
               f"{s['dome_excursion_right_mm']:.1f} mm, left {s['dome_excursion_left_mm']:.1f} mm; "
               f"displaced volume {s['displaced_volume_mL']:.0f} mL")
+        if "zoa_thickening_fraction" in s:
+            print(f"taichi-diaphragm: right zone of apposition: {s['zoa_thickness_mm']:.2f} mm "
+                  f"thick at end-expiration, thickening fraction "
+                  f"{s['zoa_thickening_fraction']:.1%}" + _passive_wall(s))
         if "ventilation" in s:
             v, mode = s["ventilation"], sim.params.ventilation.mode
             pressures = ", ".join(f"{label} {v[key]:{fmt}}" for label, key, fmt in (

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_write, check_output_dir
-from .breaths import last_breath, unmeasured
+from .breaths import last_breath, thickening_fraction, unmeasured
 from .config import flat_params
 from .report import ReportError, check_one_run, clinical_figures, read_run, run_status
 
@@ -39,7 +39,8 @@ FIGURES = (("dome_excursion_right_mm", "right dome excursion (mm)", ".1f"),
            ("peak_airway_cmH2O", "peak airway (cmH2O)", ".1f"),
            ("peak_muscle_pressure", "peak Pmus (cmH2O)", ".1f"),
            ("muscle_work_J_per_L", "work of breathing (J/L)", ".2f"),
-           ("pressure_time_product_per_min", "PTP of Pmus (cmH2O s/min)", ".0f"))
+           ("pressure_time_product_per_min", "PTP of Pmus (cmH2O s/min)", ".0f"),
+           ("zoa_thickening_fraction", "thickening fraction, right ZOA", ".1%"))
 
 
 #: a figure the run cannot give: its breath has too few frames (breaths.unmeasured)
@@ -55,13 +56,17 @@ def run_figures(params, m: dict) -> tuple[int, dict]:
     why = unmeasured(m["step"], n, sel, params.steps_per_breath)
     if why:
         lung = params.ventilation.mode != "none"
-        keys = [k for k, _, _ in FIGURES[:5]] + [k for k, _, _ in FIGURES[5:] if lung]
+        keys = [k for k, _, _ in FIGURES[:5]] + [k for k, _, _ in FIGURES[5:-1] if lung] \
+            + (["zoa_thickening_fraction"] if "zoa_thickness_mm" in m else [])
         return n, {**dict.fromkeys(keys, NOT_MEASURED), "unmeasured": why}
     f = {"dome_excursion_right_mm": float(np.ptp(m["dome_right_dz_mm"][sel])),
          "dome_excursion_left_mm": float(np.ptp(m["dome_left_dz_mm"][sel])),
          "displaced_volume_mL": float(np.ptp(m["displaced_volume_mL"][sel])),
          "max_strain_muscle": float(m["max_strain_muscle"][sel].max()),
          "max_strain_tendon": float(m["max_strain_tendon"][sel].max())}
+    if "zoa_thickness_mm" in m:
+        f["zoa_thickening_fraction"] = thickening_fraction(m["zoa_thickness_mm"][sel],
+                                                           m["dome_right_dz_mm"][sel])
     v = clinical_figures(params, m, sel)   # what report.md gives, with the lung model
     if v is not None:
         f.update({k: v[k] for k, _, _ in FIGURES if k in v})

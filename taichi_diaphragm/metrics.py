@@ -10,6 +10,11 @@ from .drivers import CMH2O_PA
 from .model import TOP, Model
 
 APEX_PATCH_MM = 15.0  #: dome apex displacement is the mean over top vertices this close
+#: the right zone of apposition, where ultrasound measures the diaphragm's thickness
+#: (the midaxillary line over ribs 8-10): the muscle columns of the through-thickness
+#: element whose bottom vertex lies this close to those ribs' costal attachment
+ZOA_MM = 20.0
+ZOA_RIBS = (8, 9, 10)
 
 
 REGIONAL = tuple(f"{ap}_{side}" for ap in ("anterior", "middle", "posterior")
@@ -26,7 +31,11 @@ class Probes:
     - ``costal`` / ``margin``: costal attachment vertices, and costal + sternal ones, for
       the lateral and antero-posterior diameters of the costal margin;
     - ``regional``: free top-sheet vertices by antero-posterior third (of the Y extent)
-      and side, for regional displacement.
+      and side, for regional displacement;
+    - ``zoa``: the right zone of apposition's columns (rows of ``model.columns``): muscle,
+      the bottom vertex free and within ZOA_MM of the costal attachment of
+      ribs ZOA_RIBS (of any right rib where those have none); empty without the
+      through-thickness links, or without a right costal attachment.
     """
 
     right: np.ndarray
@@ -35,6 +44,7 @@ class Probes:
     costal: np.ndarray
     margin: np.ndarray
     regional: dict
+    zoa: np.ndarray
 
     @classmethod
     def from_model(cls, model: Model) -> "Probes":
@@ -65,7 +75,38 @@ class Probes:
                 sel = third[ap] & ((x[idx, 0] < cx) if side == "right" else (x[idx, 0] >= cx))
                 regional[name] = idx[sel]
         return cls(right=apex[0], left=apex[1], top_faces=top_faces, costal=costal,
-                   margin=margin, regional=regional)
+                   margin=margin, regional=regional, zoa=zone_of_apposition(model))
+
+
+def zone_of_apposition(model: Model) -> np.ndarray:
+    """The columns of :attr:`Probes.zoa` (indices into ``model.columns``)."""
+    cols = model.columns
+    if not len(cols):
+        return np.zeros(0, np.int64)
+    x = model.rest_positions
+    right = [R.costal_region("R", rib) for rib in R.COSTAL_RIBS]
+    anchor = np.flatnonzero(np.isin(model.region, [R.costal_region("R", rib)
+                                                   for rib in ZOA_RIBS]))
+    if not len(anchor):
+        anchor = np.flatnonzero(np.isin(model.region, right))
+    if not len(anchor):
+        return np.zeros(0, np.int64)
+    from scipy.spatial import cKDTree
+
+    near, _ = cKDTree(x[anchor]).query(x[cols[:, 0]], distance_upper_bound=ZOA_MM)
+    sel = (model.column_tissue == R.TISSUE_MUSCLE) & model.free[cols[:, 0]] & \
+        np.isfinite(near)
+    return np.flatnonzero(sel)
+
+
+def column_heights(x: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """(C,) the wall's thickness at each column (mm): the distance from its bottom
+    vertex b to the plane of its top triangle (t1, t2, t3),
+    h = |(b - t1) . n|, n = (t2 - t1) x (t3 - t1) / |(t2 - t1) x (t3 - t1)|."""
+    b, t1, t2, t3 = (x[columns[:, k]] for k in range(4))
+    n = np.cross(t2 - t1, t3 - t1)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    return np.abs(np.einsum("ij,ij->i", b - t1, n))
 
 
 def displaced_volume_ml(rest: np.ndarray, x: np.ndarray, top_faces: np.ndarray) -> float:
@@ -114,10 +155,11 @@ LUNG_BREATH_METRICS = ("last_breath_lung_volume_max_mL", "last_breath_lung_volum
                        "end_expiratory_lung_volume_mL", "end_expiratory_flow_L_per_s")
 
 
-def metric_names(lung: bool = True) -> list[str]:
+def metric_names(lung: bool = True, zoa: bool = True) -> list[str]:
     """The columns of ``metrics.csv``, in order: those of :meth:`Simulation.metrics`;
     without the lung model (``lung`` False) the :data:`LUNG_METRICS` and
-    :data:`LUNG_BREATH_METRICS` are left out."""
+    :data:`LUNG_BREATH_METRICS` are left out, and without a zone of apposition
+    (``zoa`` False: :attr:`Probes.zoa` empty) its thickness."""
     names = ["step", "time_s", "phase", "drive", "load_active_cmH2O", "load_passive_cmH2O",
              *(LUNG_METRICS + LUNG_BREATH_METRICS if lung else ()),
              "abdominal_pressure_cmH2O",
@@ -126,7 +168,7 @@ def metric_names(lung: bool = True) -> list[str]:
     names += [f"max_strain_{t}" for t in R.TISSUE_NAMES]
     names += [f"mean_strain_{t}" for t in R.TISSUE_NAMES]
     names += ["displaced_volume_mL", "costal_lateral_diameter_change_mm",
-              "costal_ap_diameter_change_mm"]
+              "costal_ap_diameter_change_mm", *(("zoa_thickness_mm",) if zoa else ())]
     names += [f"regional_{r}_dz_mm" for r in REGIONAL]
     names += ["constraint_residual", "kinetic_energy_J"]
     return names
@@ -143,6 +185,9 @@ def measure(model: Model, probes: Probes, x: np.ndarray, v: np.ndarray,
     - displaced_volume_mL: see :func:`displaced_volume_ml`;
     - costal_*_diameter_change_mm: change of the costal margin's lateral (X) and
       antero-posterior (Y, costal and sternal attachments) extent from rest;
+    - zoa_thickness_mm: the mean :func:`column_heights` of the right zone of
+      apposition (:attr:`Probes.zoa`; left out where it has no column), the wall
+      thickness that ultrasound measures there;
     - regional_<third>_<side>_dz_mm: mean cranio-caudal displacement of the free top
       vertices in that antero-posterior third and side;
     - constraint_residual: RMS strain over the edges the CDM acts on (a free end);
@@ -170,6 +215,8 @@ def measure(model: Model, probes: Probes, x: np.ndarray, v: np.ndarray,
             out[key] = float(np.ptp(x[idx, axis]) - np.ptp(rest[idx, axis]))
         else:
             out[key] = 0.0
+    if len(probes.zoa):
+        out["zoa_thickness_mm"] = float(column_heights(x, model.columns[probes.zoa]).mean())
     dz = x[:, 2] - rest[:, 2]
     for name in REGIONAL:
         idx = probes.regional.get(name, np.zeros(0, int))

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_write, check_output_dir
-from .breaths import (VENTILATOR_MODES, breath_notes, last_breath, unmeasured,
-                      ventilation_figures)
+from .breaths import (VENTILATOR_MODES, breath_notes, last_breath, thickening_fraction,
+                      unmeasured, ventilation_figures)
 from .config import PresetError, differences, list_presets, load_preset
 from .metrics import REGIONAL
 from .plots import plot_ventilator
@@ -421,6 +421,12 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     def top(k):
         return f"{m[k][sel].max():.2f}" if not why else "n/a"
 
+    def zoa():
+        if why:
+            return "n/a"
+        t = m["zoa_thickness_mm"][sel]
+        return f"{thickening_fraction(t, m['dome_right_dz_mm'][sel]):.1%} ({t[0]:.2f} mm)"
+
     note = status_note(status)
     lines = [f"# Report: {params.name}", ""]
     if note:
@@ -448,6 +454,9 @@ def make_report(run_dir: str | os.PathLike) -> Path:
               f"{rng('costal_lateral_diameter_change_mm')} |",
               f"| costal margin, antero-posterior diameter change (range) | "
               f"{rng('costal_ap_diameter_change_mm')} |",
+              *([f"| right zone of apposition: thickening fraction (thickness at "
+                 f"end-expiration) | {zoa()} |"] if "zoa_thickness_mm" in m
+                else []),
               f"| largest muscle strain | {top('max_strain_muscle')} |",
               f"| largest tendon strain | {top('max_strain_tendon')} |", ""]
     said_why = ([why] if why else
@@ -461,6 +470,7 @@ def make_report(run_dir: str | os.PathLike) -> Path:
                 ("tidal volume (mL)", "lung_volume_mL_range", ".0f"),
                 ("diaphragm share of VT", "diaphragm_share_of_tidal_volume", ".0%"),
                 ("inspiratory work of breathing (J)", "muscle_work_J", ".3f"),
+                ("thickening fraction, right ZOA", "zoa_thickening_fraction", ".1%"),
                 ("peak mean muscle strain", "mean_strain_muscle_peak", ".4f"),
                 ("peak mean tendon strain", "mean_strain_tendon_peak", ".4f"),
                 ("peak abdominal pressure (cmH2O)", "abdominal_pressure_cmH2O_peak", ".2f"),

@@ -31,7 +31,6 @@ from .atomic import OutputError, WriteError, atomic_write, check_output_dir
 from .breaths import summarise, write_breaths
 from .config import Params, dump_preset, save_preset
 from .mesh.bundle import DiaphragmMesh
-from .metrics import metric_names
 from .signals import STOPPED_BY, RunSignals, note
 from .text import plural
 
@@ -233,7 +232,7 @@ class _Outputs:
         save_preset(params, out / "params.yaml")
         self.sim = sim
         self.params = params
-        self.names = metric_names(params.ventilation.mode != "none")
+        self.names = sim.metric_keys
         self.metrics = _AppendOnly(out / "metrics.csv")
         self.positions = _AppendOnly(out / PARTIAL_POSITIONS)
         self.frame_bytes = sim.model.n_vertices * 3 * 4

@@ -626,7 +626,13 @@ class Simulation:
         m["abdominal_pressure_cmH2O"] = mean_abdominal_pressure_cmh2o(self.model, x,
                                                                       self.params)
         m.update(measure(self.model, self.probes, x, self.velocities(), self.mass))
-        return {key: m[key] for key in metric_names(self.params.ventilation.mode != "none")}
+        return {key: m[key] for key in self.metric_keys}
+
+    @property
+    def metric_keys(self) -> list[str]:
+        """The keys of :meth:`metrics`, in order: :func:`~taichi_diaphragm.metrics.metric_names`
+        for this simulation's ventilation mode and mesh (a zone of apposition or not)."""
+        return metric_names(self.params.ventilation.mode != "none", len(self.probes.zoa) > 0)
 
     @property
     def equivalent_pressure_cmH2O(self) -> float:

@@ -438,6 +438,14 @@ def test_breaths_csv_and_report(quiet_run, tmp_path):
     assert float(said[1]) == pytest.approx(b["dome_right_dz_mm_range"][0], abs=0.051)
     assert float(said[2]) == pytest.approx(b["dome_left_dz_mm_range"][0], abs=0.051)
     assert float(said[3]) == pytest.approx(b["displaced_volume_mL_range"][0], abs=0.51)
+    # the zone of apposition's thickness: the frames' own, and its fraction the row's
+    said = re.search(r"right zone of apposition: ([\d.]+) mm thick at end-expiration, "
+                     r"thickening fraction (-?[\d.]+)%", r.stdout)
+    assert said, r.stdout
+    assert float(said[1]) == pytest.approx(m["zoa_thickness_mm"][0], abs=0.0051)
+    assert 2.0 < m["zoa_thickness_mm"][0] < 4.0, "the 2k mesh's sheets are 3 mm apart"
+    assert float(said[2]) == pytest.approx(100 * b["zoa_thickening_fraction"][0], abs=0.051)
+    assert -0.2 < b["zoa_thickening_fraction"][0] < 0.0, "the passive wall thins"
     # every file can be read as a plain open() would have made it, none private
     modes = {p.name: p.stat().st_mode & 0o777 for p in out.rglob("*") if p.is_file()}
     assert len(set(modes.values())) == 1, modes

@@ -13,6 +13,14 @@ def model():
     return build_model(small_dome())
 
 
+@pytest.fixture(scope="module")
+def linked():
+    """The 2k procedural mesh: each bottom vertex linked to a top triangle (columns)."""
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+
+    return build_model(generate_diaphragm(2000))
+
+
 def test_displaced_volume_of_a_translation_is_projected_area_times_distance(model):
     p = Probes.from_model(model)
     x = model.rest_positions
@@ -56,3 +64,69 @@ def test_margin_diameters_and_regions(model):
     m = measure(model, p, x, np.zeros_like(x), np.ones(len(x)))
     assert m["regional_posterior_left_dz_mm"] == pytest.approx(-5.0)
     assert m["regional_anterior_right_dz_mm"] == 0.0
+
+
+def test_zone_of_apposition_is_right_free_muscle_next_to_ribs_8_to_10(linked):
+    from scipy.spatial import cKDTree
+
+    from taichi_diaphragm import regions as R
+    from taichi_diaphragm.metrics import ZOA_MM
+
+    model = linked
+    p = Probes.from_model(model)
+    assert len(p.zoa) > 3
+    cols = model.columns[p.zoa]
+    x = model.rest_positions
+    assert np.all(model.column_tissue[p.zoa] == R.TISSUE_MUSCLE)
+    assert model.free[cols[:, 0]].all()
+    ribs = np.isin(model.region, [R.costal_region("R", k) for k in (8, 9, 10)])
+    near, _ = cKDTree(x[ribs]).query(x[cols[:, 0]])
+    assert near.max() < ZOA_MM
+    assert np.all(x[cols[:, 0], 0] < 0)     # the patient's right is -X
+
+
+def test_zone_of_apposition_thickness_is_the_distance_to_the_top_plane(linked):
+    """A column's thickness is the distance from its bottom vertex b to its top
+    triangle's plane: moving each b by 0.5 mm along that plane's normal, away from it,
+    thickens the wall by 0.5 mm, and moving it within a plane parallel to it changes
+    nothing; a rigid motion keeps the thickness, and scaling the mesh scales it."""
+    model = linked
+    p = Probes.from_model(model)
+    x = model.rest_positions
+    cols = model.columns[p.zoa]
+    b, t1, t2, t3 = (x[cols[:, k]] for k in range(4))
+    n = np.cross(t2 - t1, t3 - t1)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    side = np.sign(np.einsum("ij,ij->i", b - t1, n))[:, None]
+    expected = np.mean(np.abs(np.einsum("ij,ij->i", b - t1, n)))
+    assert 2.5 < expected < 3.5     # the procedural mesh's sheets are 3 mm apart
+
+    def thickness(y):
+        return measure(model, p, y, np.zeros_like(y), np.ones(len(y)))["zoa_thickness_mm"]
+
+    assert thickness(x) == pytest.approx(expected, rel=1e-12)
+    thicker = x.copy()
+    thicker[cols[:, 0]] += 0.5 * side * n
+    assert thickness(thicker) == pytest.approx(expected + 0.5, rel=1e-9)
+    slid = x.copy()
+    slid[cols[:, 0]] += 0.7 * np.cross(n, [0.0, 0.0, 1.0])   # in the plane's direction
+    assert thickness(slid) == pytest.approx(expected, rel=1e-9)
+    c, s = np.cos(0.7), np.sin(0.7)
+    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ \
+        np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    assert thickness(x @ turn.T + [40.0, -7.0, 900.0]) == pytest.approx(expected, rel=1e-9)
+    assert thickness(1.5 * x) == pytest.approx(1.5 * expected, rel=1e-12)
+
+
+def test_no_links_no_zone_of_apposition():
+    """Without the links between the sheets there are no columns to measure: no
+    zoa_thickness_mm, rather than a column of zeros that reads as measured."""
+    from taichi_diaphragm.metrics import zone_of_apposition
+
+    mesh = small_dome()
+    unlinked = build_model(type(mesh)(**{**mesh.__dict__, "links": np.zeros((0, 2), np.int32)}))
+    assert not len(zone_of_apposition(unlinked))
+    p = Probes.from_model(unlinked)
+    x = unlinked.rest_positions
+    assert "zoa_thickness_mm" not in measure(unlinked, p, x, np.zeros_like(x), np.ones(len(x)))
+    assert "zoa_thickness_mm" not in metric_names(zoa=False)

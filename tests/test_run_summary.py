@@ -3,6 +3,7 @@ they say for a run that stopped before its first step."""
 import types
 
 import numpy as np
+import pytest
 
 from taichi_diaphragm.breaths import summarise
 from taichi_diaphragm.cli import _said_run
@@ -66,3 +67,52 @@ def test_a_note_on_sparse_frames_counts_them_in_words():
 
     said = sampling_note(np.array([0, 600, 1200]), 800)
     assert said.startswith("1 frame a breath:"), said
+
+
+def breath_rows(thickness, dome, period=4.0):
+    """One breath of frames, evenly over ``period`` s, with the zone of apposition's
+    thickness and the right dome's displacement given."""
+    t = np.linspace(0.0, period, len(thickness))
+    return [{"step": k, "time_s": float(tk), "dome_right_dz_mm": float(d),
+             "dome_left_dz_mm": float(d), "displaced_volume_mL": 0.0,
+             "zoa_thickness_mm": float(h)} for k, (tk, d, h) in enumerate(zip(t, dome, thickness))]
+
+
+def test_the_thickening_fraction_is_taken_where_the_dome_is_lowest():
+    """TF = (T_ei - T_ee) / T_ee, T_ee at the breath's first frame and T_ei where the
+    right dome is lowest (not at the thickest frame): 2.0 mm thickening to 2.5 where
+    the dome is lowest is 25%, whatever the wall does after it; a wall that thins as
+    the dome descends gives a negative fraction."""
+    from taichi_diaphragm.breaths import per_breath, thickening_fraction
+
+    dome = [0.0, -6.0, -12.0, -6.0, 0.0]
+    assert thickening_fraction([2.0, 2.2, 2.5, 2.8, 2.0], dome) == pytest.approx(0.25)
+    assert thickening_fraction([3.0, 2.95, 2.91, 2.95, 3.0], dome) == pytest.approx(-0.03)
+    rows = breath_rows([2.0, 2.2, 2.5, 2.8, 2.0], dome)
+    (row,) = per_breath(rows, 4.0)
+    assert row["zoa_thickening_fraction"] == pytest.approx(0.25)
+    params = load_preset("quiet_breathing")
+    s = summarise(rows, params, fake_sim(params))
+    assert s["zoa_thickness_mm"] == 2.0 and s["zoa_thickening_fraction"] == pytest.approx(0.25)
+
+
+def test_run_gives_the_thickening_fraction_and_says_why_it_is_low(tmp_path, capsys):
+    """Below the 15-30% of a contracting diaphragm, `run` says that the model's muscle
+    is passive; within it, it says nothing more."""
+    import taichi_diaphragm.breaths as B
+
+    dome = [0.0, -6.0, -12.0, -6.0, 0.0]
+    for thickness, low in (([3.0, 2.95, 2.91, 2.95, 3.0], True),
+                           ([2.0, 2.2, 2.5, 2.2, 2.0], False)):
+        params = load_preset("quiet_breathing")
+        sim = fake_sim(params)
+        res = RunResult(out_dir=tmp_path, steps=800, frames=5, wall_s=1.0, physics_s=0.5)
+        res.summary = B.summarise(breath_rows(thickness, dome), params, sim)
+        _said_run(res, types.SimpleNamespace(disp_max=20.0, no_frames=True), sim, tmp_path,
+                  False)
+        out = capsys.readouterr().out
+        line = next(s for s in out.splitlines() if "zone of apposition" in s)
+        fraction = "-3.0%" if low else "25.0%"
+        assert f"{thickness[0]:.2f} mm thick at end-expiration, thickening fraction " \
+               f"{fraction}" in line, line
+        assert ("the model's muscle is passive" in line) == low, line

@@ -73,7 +73,8 @@ def test_compare_gives_n_a_for_a_breath_without_frames(sparse_run, small_mesh, t
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
     md = (tmp_path / "cmp" / "compare.md").read_text()
     row = next(line for line in md.splitlines() if line.startswith(f"| {out.name} |"))
-    assert row.count("n/a") == 5, row
+    # the five figures of a run without the lung model, and its thickening fraction
+    assert row.count("n/a") == 6, row
     assert "has no frame" in md
     rows = (tmp_path / "cmp" / "compare.csv").read_text().splitlines()
     assert rows[1].split(",")[2] == "n/a"
