@@ -329,7 +329,7 @@ def legible_on_panel(rgb, min_luminance: float = MIN_TEXT_LUMINANCE):
 
 #: the slate that context meshes' colours are mixed with, half and half: bone
 #: (0.92, 0.90, 0.80) is drawn a mid grey, unlike the off-white central tendon
-_CONTEXT_MIX = np.array([0.30, 0.33, 0.40])
+_CONTEXT_MIX = np.array([0.27, 0.30, 0.37])
 
 
 def context_colour(rgb) -> tuple[float, float, float]:
@@ -493,25 +493,73 @@ def view_caption(view) -> str:
     return f"{name}, {looks}\n{lies}"
 
 
-def _fit_camera(points: np.ndarray, view, aspect: float, fill: float):
-    """Camera (position, target, up, right) so that ``points`` fill ``fill`` of the frame."""
+#: at most this many points are tested against the caption box when framing
+_FRAMING_POINTS = 2000
+#: the shifts of the camera tried, a grid of this many a side, when framing round a box
+_SHIFT_GRID = 17
+
+
+def _fit_camera(points: np.ndarray, view, aspect: float, fill: float,
+                box: tuple[float, float] | None = None):
+    """Camera (position, target, up, right, distance) so that ``points`` fill ``fill``
+    of the image, as large as they can be, and none of them lies under ``box``, the
+    (width, height) fraction of the image that the caption covers in its top-left
+    corner (grown by half the margin the fill leaves round the image; None: no box).
+
+    A point q (from the points' centre c) of depth D = dist - q.d before a pinhole camera
+    at c + s + dist d (s = s_r right + s_u up) lies at x = (q.right - s_r) / (D t_x) in
+    the image's normalised coordinates (-1 to 1), t_x = tan(fov / 2) aspect, and in
+    [-f, f] (f the fill) if q.right - f t_x D <= s_r <= q.right + f t_x D; so too in y.
+    A shift for all the points exists once the largest lower bound is under the smallest
+    upper one. Of those shifts, a grid is tried, nearest the middle first, for one that
+    leaves no point under the box. A larger distance only makes both easier, so the
+    least distance is found by bisection."""
     d, right, up = _view_basis(view)
-    lo, hi = points.min(axis=0), points.max(axis=0)
-    c = 0.5 * (lo + hi)
-    q = points - c
-    x, y = q @ right, q @ up
-    # centre the projected extent (orthographic approximation), then fit in perspective
-    c = c + right * 0.5 * (x.max() + x.min()) + up * 0.5 * (y.max() + y.min())
+    c = 0.5 * (points.min(axis=0) + points.max(axis=0))
     q = points - c
     x, y, z = q @ right, q @ up, q @ d
-    ty = np.tan(np.radians(FOV_DEG) / 2.0) * fill
+    ty = np.tan(np.radians(FOV_DEG) / 2.0)
     tx = ty * aspect
-    dist = max(
-        float(np.max(z + np.abs(x) / tx)),
-        float(np.max(z + np.abs(y) / ty)),
-        float(np.max(z)) + 1e-3,
-    )
-    return c + d * dist, c, up, right, dist
+    sub = slice(None, None, max(1, len(q) // _FRAMING_POINTS))
+    xs, ys, zs = x[sub], y[sub], z[sub]
+    if box is not None:
+        margin = 0.5 * (1.0 - fill)    # half the image's margin: a quarter of it a side
+        box_x, box_y = -1.0 + 2.0 * box[0] + margin, 1.0 - 2.0 * box[1] - margin
+
+    def shift(dist):
+        """The shift (s_r, s_u) nearest the middle that frames the points at ``dist``,
+        or None."""
+        depth = dist - z
+        lo_r, hi_r = (x - fill * tx * depth).max(), (x + fill * tx * depth).min()
+        lo_u, hi_u = (y - fill * ty * depth).max(), (y + fill * ty * depth).min()
+        if lo_r > hi_r or lo_u > hi_u:
+            return None
+        mid = (0.5 * (lo_r + hi_r), 0.5 * (lo_u + hi_u))
+        if box is None:
+            return mid
+        g = np.linspace(0.0, 1.0, _SHIFT_GRID)
+        s_r, s_u = (a.ravel() for a in np.meshgrid(lo_r + g * (hi_r - lo_r),
+                                                   lo_u + g * (hi_u - lo_u)))
+        order = np.argsort(((s_r - mid[0]) / max(hi_r - lo_r, 1e-12)) ** 2
+                           + ((s_u - mid[1]) / max(hi_u - lo_u, 1e-12)) ** 2)
+        s_r, s_u = s_r[order], s_u[order]
+        depth = dist - zs
+        px = (xs[None, :] - s_r[:, None]) / (tx * depth[None, :])
+        py = (ys[None, :] - s_u[:, None]) / (ty * depth[None, :])
+        clear = ~np.any((px < box_x) & (py > box_y), axis=1)
+        k = np.flatnonzero(clear)
+        return (s_r[k[0]], s_u[k[0]]) if len(k) else None
+
+    near = float(z.max()) + 1e-3
+    lo, hi = near, max(2.0 * near, 1.0)
+    while shift(hi) is None:
+        lo, hi = hi, 2.0 * hi
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if shift(mid) is not None else (mid, hi)
+    s_r, s_u = shift(hi)
+    target = c + s_r * right + s_u * up
+    return target + d * hi, target, up, right, hi
 
 
 # --------------------------------------------------------------------------------------
@@ -609,6 +657,7 @@ class Renderer:
         self._locked: tuple | None = None  # (position, target, up) in mm when locked
         self._transform: tuple[np.ndarray, float] | None = None  # (centre mm, scale mm)
         self._caption_px: tuple[int, int] | None = None  # the caption box, (w, h) px
+        self._reserve_px: tuple[int, int] | None = None  # kept clear when auto-framing
 
         check_vulkan()
         try:
@@ -681,16 +730,26 @@ class Renderer:
         self._context = context
 
     # ---------------------------------------------------------------- camera helpers
-    def lock_camera(self, positions_mm: np.ndarray, view: str = "oblique") -> None:
-        """Fix the camera (and world transform) to frame ``positions_mm`` from ``view``."""
+    def lock_camera(self, positions_mm: np.ndarray, view: str = "oblique",
+                    reserve_px: tuple[int, int] | None = None) -> None:
+        """Fix the camera (and world transform) to frame ``positions_mm`` from ``view``,
+        clear of a ``reserve_px`` (width, height) box in the image's top-left corner
+        where the caption goes (:meth:`caption_size`; None: the whole image)."""
         p = self._check_positions(positions_mm)
         self._set_transform(p)
         pn = self._framing_points(self._normalise(p))
-        pos, tgt, up, _, _ = _fit_camera(pn, view, self.res[0] / self.res[1], self.fill)
+        pos, tgt, up, _, _ = _fit_camera(pn, view, self.res[0] / self.res[1], self.fill,
+                                         self._box_fraction(reserve_px))
         self._locked = (pos, tgt, up, view)
 
     def unlock_camera(self) -> None:
         self._locked = None
+
+    def _box_fraction(self, box_px) -> tuple[float, float] | None:
+        """A (width, height) box in pixels as fractions of the image (None: no box)."""
+        if not box_px or box_px[0] <= 0 or box_px[1] <= 0:
+            return None
+        return box_px[0] / self.res[0], box_px[1] / self.res[1]
 
     def _check_positions(self, positions_mm) -> np.ndarray:
         p = np.asarray(positions_mm, dtype=np.float64)
@@ -783,12 +842,13 @@ class Renderer:
 
     def _frame(self, positions_mm, colours, view, caption, legend) -> np.ndarray:
         """Draw one frame, its caption box too if there is one, and read it back."""
+        captioned = caption is not None or bool(legend)
+        # an auto-framed mesh is kept clear of the caption box
+        self._reserve_px = self.caption_size(caption, legend, view) if captioned else None
         self.draw(positions_mm, colours, view)
         self._caption_px = None
-        if caption is not None or legend:
-            shown = self._locked[3] if self._locked is not None else view
-            self._draw_caption("\n".join(filter(None, (view_caption(shown), caption))),
-                               legend)
+        if captioned:
+            self._draw_caption(self._caption_text(caption, view), legend)
         with imgui_settings_aside():
             return _to_rgb8(self.window.get_image_buffer_as_numpy())
 
@@ -857,7 +917,9 @@ class Renderer:
             right /= np.linalg.norm(right)
             dist = float(np.linalg.norm(pos - tgt))
         else:
-            pos, tgt, up, right, dist = _fit_camera(self._framing_points(pn), view, aspect, self.fill)
+            pos, tgt, up, right, dist = _fit_camera(self._framing_points(pn), view, aspect,
+                                                    self.fill,
+                                                    self._box_fraction(self._reserve_px))
             d = (pos - tgt) / dist
 
         self._x.from_numpy(pn.astype(np.float32))
@@ -898,6 +960,29 @@ class Renderer:
         self.canvas.set_background_color(self.background)
         self.canvas.scene(scene)
 
+    def _caption_text(self, caption: str | None, view) -> str:
+        """The caption box's text: the view's two lines (:func:`view_caption`), then
+        ``caption``'s."""
+        shown = self._locked[3] if self._locked is not None else view
+        return "\n".join(filter(None, (view_caption(shown), caption)))
+
+    def _box_px(self, lines) -> tuple[int, int]:
+        """(width, height) in pixels of the ImGui window that holds ``lines``, its title
+        bar (above the image) included."""
+        width = max(len(s) for s, _ in lines) * _CHAR_PX + 2 * _PAD_PX + _SLACK_PX
+        height = _TITLE_PX + len(lines) * _LINE_PX - _SPACING_PX + 2 * _PAD_PX + _SLACK_PX
+        return min(width, self.res[0]), min(height, self.res[1] + _TITLE_PX)
+
+    def caption_size(self, caption: str | None = "", legend=(), view="oblique",
+                     slack_chars: int = 0) -> tuple[int, int]:
+        """(width, height) in pixels of the part of the image that :meth:`render`'s
+        caption box covers for ``caption``, ``legend`` and ``view``, ``slack_chars``
+        characters wider (for numbers in it that grow from frame to frame): what to
+        keep clear of the mesh (:meth:`lock_camera`'s ``reserve_px``)."""
+        lines = _caption_lines(self._caption_text(caption, view), legend)
+        width, height = self._box_px(lines)
+        return min(width + slack_chars * _CHAR_PX, self.res[0]), max(0, height - _TITLE_PX)
+
     def _draw_caption(self, text: str, legend=()) -> None:
         """The caption box: ``text``'s lines, then the legend's, each in its colour, in a
         box that fits them in this frame, in the top-left corner.
@@ -908,11 +993,8 @@ class Renderer:
         another size another window, and the box is placed with its title bar just
         above the image's top edge, out of the frame."""
         gui = self.window.get_gui()
-        lines = [(line, None) for line in text.split("\n")] if text else []
-        lines += [(f"# {label}", legible_on_panel(colour)) for label, colour in legend]
-        width = max(len(s) for s, _ in lines) * _CHAR_PX + 2 * _PAD_PX + _SLACK_PX
-        height = _TITLE_PX + len(lines) * _LINE_PX - _SPACING_PX + 2 * _PAD_PX + _SLACK_PX
-        width, height = min(width, self.res[0]), min(height, self.res[1] + _TITLE_PX)
+        lines = _caption_lines(text, legend)
+        width, height = self._box_px(lines)
         self._caption_px = (width, max(0, height - _TITLE_PX))  # in the image
         with gui.sub_window(f"###caption {width}x{height}", 0.0, -_TITLE_PX / self.res[1],
                             width / self.res[0], height / self.res[1]) as w:
@@ -952,6 +1034,13 @@ class Renderer:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _caption_lines(text: str, legend=()) -> list[tuple[str, tuple | None]]:
+    """The caption box's lines, (text, colour or None): ``text``'s, then the legend's,
+    each after a swatch in its colour."""
+    lines = [(line, None) for line in text.split("\n")] if text else []
+    return lines + [(f"# {label}", legible_on_panel(colour)) for label, colour in legend]
 
 
 def _to_rgb8(buf: np.ndarray) -> np.ndarray:

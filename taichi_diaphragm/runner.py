@@ -445,10 +445,15 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
                 renderer = Renderer(sim.model.faces, sim.model.n_vertices, res=res,
                                     attachment_mask=sim.model.kinematic,
                                     context_meshes=context_meshes or None)
-                renderer.lock_camera(sim.model.rest_positions, view=view)
                 region_colours = colour_by_region(sim.model.region)
                 legend = (scale_legend(disp_max_mm, " mm") if colour == "displacement"
                           else legend_for_regions(sim.model.region, join_ribs=True))
+                # the mesh framed clear of the caption box, which is as wide as the
+                # first frame's caption and a few digits more (a later time, a deeper
+                # dome)
+                box = renderer.caption_size(frame_caption(params, sim.metrics(), colour),
+                                            legend, view, slack_chars=4)
+                renderer.lock_camera(sim.model.rest_positions, view=view, reserve_px=box)
             if overwrite:
                 remove_previous_run(out)
             outputs = _Outputs(out, sim, params, frames, status)

@@ -409,13 +409,11 @@ def test_each_view_caption_says_where_the_patients_right_lies_as_the_pixels_do(r
                 named = v[:, axis] < v[:, axis].mean()  # the patient's right is -X, front -Y
                 col = np.where(named[:, None], [[1.0, 0.2, 0.1]], [[0.1, 0.3, 1.0]])
                 img = r.render(v, col.astype(np.float32), view=view).astype(float)
-                n = img.shape[image_axis] // 2
-                half = img[:, :n] if image_axis == 1 else img[:n]
-                other = img[:, n:] if image_axis == 1 else img[n:]
-                if not first_half:
-                    half, other = other, half
-                assert half[..., 0].mean() > half[..., 2].mean(), (view, second)
-                assert other[..., 2].mean() > other[..., 0].mean(), (view, second)
+                # where the red (named) and the blue pixels lie along that image axis
+                red = img[..., 0] > img[..., 2] + 40
+                blue = img[..., 2] > img[..., 0] + 40
+                at = [np.nonzero(m)[0 if image_axis == 0 else 1].mean() for m in (red, blue)]
+                assert (at[0] < at[1]) == first_half, (view, second, at)
     finally:
         r.show_attachments = True
 
@@ -444,3 +442,31 @@ def test_bones_are_drawn_unlike_the_central_tendon(renderer):
     brightness = np.median(drawn_bone.sum(axis=1)) / np.median(drawn_tendon.sum(axis=1))
     assert brightness <= 0.7, brightness
     assert np.median(np.ptp(drawn_bone, axis=1)) < np.median(np.ptp(drawn_tendon, axis=1))
+
+
+@pytest.mark.parametrize("view", ["oblique", "superior", "anterior"])
+def test_a_camera_locked_round_the_caption_keeps_the_mesh_out_of_its_box(renderer, view):
+    """Framed over the whole image, the mesh lies partly under the caption box in the
+    top-left corner; locked with that box reserved (as run does for its frames), none
+    of it does, and it still fills most of the room beside or below the box."""
+    r, v, f, reg = renderer
+    col = RD.colour_by_region(reg)
+    legend = RD.legend_for_regions(reg)
+    w, h = r.caption_size("quiet_breathing   t = 0.05 s, phase 0.01 of 4 s\n"
+                          "domes up/down from rest: right -0.0 mm, left -0.0 mm\n"
+                          "colour: regions", legend, view)
+    assert 150 < w <= 320 and 100 < h < 240
+    try:
+        r.lock_camera(v, view=view)
+        whole = _mesh_mask(r.render(v, col))
+        r.lock_camera(v, view=view, reserve_px=(w, h))
+        clear = _mesh_mask(r.render(v, col))
+    finally:
+        r.unlock_camera()
+    assert whole[:h, :w].any(), "the test's box would not have covered the mesh anyway"
+    assert not clear[:h, :w].any(), "the mesh lies under the caption box"
+    rows, cols = np.flatnonzero(clear.any(axis=1)), np.flatnonzero(clear.any(axis=0))
+    room = max((320 - w) / 320, (240 - h) / 240)   # the larger part the box leaves
+    spans = max((cols[-1] - cols[0]) / 320, (rows[-1] - rows[0]) / 240)
+    assert spans > 0.75 * room, (spans, room)
+    assert not clear[:, [0, -1]].any() and not clear[[0, -1], :].any()
