@@ -137,10 +137,12 @@ def thickening_fraction(thickness_mm, dome_right_mm) -> float:
     """The breath's thickening fraction at the zone of apposition, as ultrasound takes
     it: TF = (T_ei - T_ee) / T_ee, T_ee the thickness at the breath's first frame (the
     end of the expiration before it) and T_ei at the frame where the right dome is
-    lowest (the end of inspiration). Negative where the wall thins as it descends."""
+    lowest (the end of inspiration). Negative where the wall thins as it descends; 0
+    for a wall of no thickness at the breath's start (which the volume floor of the
+    through-thickness element keeps a simulated one from)."""
     t = np.asarray(thickness_mm, float)
     t_ei = t[int(np.argmin(np.asarray(dome_right_mm, float)))]
-    return float((t_ei - t[0]) / t[0])
+    return float((t_ei - t[0]) / t[0]) if t[0] > 0.0 else 0.0
 
 
 def diaphragm_share(displaced_ml: float, tidal_ml: float) -> float:

@@ -88,6 +88,7 @@ def test_the_thickening_fraction_is_taken_where_the_dome_is_lowest():
     dome = [0.0, -6.0, -12.0, -6.0, 0.0]
     assert thickening_fraction([2.0, 2.2, 2.5, 2.8, 2.0], dome) == pytest.approx(0.25)
     assert thickening_fraction([3.0, 2.95, 2.91, 2.95, 3.0], dome) == pytest.approx(-0.03)
+    assert thickening_fraction([0.0, 0.0, 0.0, 0.0, 0.0], dome) == 0.0   # no NaN
     rows = breath_rows([2.0, 2.2, 2.5, 2.8, 2.0], dome)
     (row,) = per_breath(rows, 4.0)
     assert row["zoa_thickening_fraction"] == pytest.approx(0.25)
