@@ -68,8 +68,8 @@ def sampling_note(steps: np.ndarray, steps_per_breath: float) -> str | None:
     per_breath = steps_per_breath / float(np.median(np.diff(steps)))
     if per_breath >= MIN_FRAMES_PER_BREATH:
         return None
-    return (f"{plural(round(per_breath), 'frame')} a breath: the excursion and volumes are "
-            "ranges over "
+    return (f"{plural(round(per_breath), 'frame')} a breath: the excursion, volumes and "
+            "thickening fraction are taken over "
             "the frames and can miss the peaks between them; --frame-every "
             f"{max(1, round(steps_per_breath / 40))} samples 40 a breath (the default)")
 
@@ -125,24 +125,32 @@ def unmeasured(steps: np.ndarray, n: int, sel: np.ndarray,
             f"{max(1, round(steps_per_breath / 40))} saves 40 frames a breath (the default)")
 
 
-#: the thickening fraction of a contracting diaphragm under assisted ventilation that
-#: went with a stable thickness over the first week, 15-30% (Goligher et al. 2018;
-#: physiology.md section 2, a figure not checked there) and the cut-off of
-#: dysfunction, 20% (the ICM Exp 2019 VIDD review, Table 1)
+#: the thickening fraction in the zone of apposition that went with a stable diaphragm
+#: thickness over the first week of ventilation, 15-30% (Goligher et al. 2018;
+#: physiology.md section 2, a figure not checked there), and the cut-off below which it
+#: reads as dysfunction, 20% (the ICM Exp 2019 VIDD review, Table 1)
 THICKENING_FRACTION_BAND = (0.15, 0.30)
 THICKENING_FRACTION_CUTOFF = 0.20
 
 
 def thickening_fraction(thickness_mm, dome_right_mm) -> float:
     """The breath's thickening fraction at the zone of apposition, as ultrasound takes
-    it: TF = (T_ei - T_ee) / T_ee, T_ee the thickness at the breath's first frame (the
-    end of the expiration before it) and T_ei at the frame where the right dome is
-    lowest (the end of inspiration). Negative where the wall thins as it descends; 0
-    for a wall of no thickness at the breath's start (which the volume floor of the
-    through-thickness element keeps a simulated one from)."""
-    t = np.asarray(thickness_mm, float)
-    t_ei = t[int(np.argmin(np.asarray(dome_right_mm, float)))]
-    return float((t_ei - t[0]) / t[0]) if t[0] > 0.0 else 0.0
+    it: TF = (T_ei - T_ee) / T_ee, T_ee the thickness at end-expiration, the frame
+    where the right dome is highest, and T_ei at end-inspiration, where it is lowest.
+    Negative where the wall thins as it descends; 0 for a wall of no thickness (which
+    the volume floor of the through-thickness element keeps a simulated one from)."""
+    t, dome = np.asarray(thickness_mm, float), np.asarray(dome_right_mm, float)
+    t_ee, t_ei = t[int(np.argmax(dome))], t[int(np.argmin(dome))]
+    return float((t_ei - t_ee) / t_ee) if t_ee > 0.0 else 0.0
+
+
+def patient_breathes(params: Params) -> bool:
+    """Whether the patient's own muscle makes the breath (or part of it): breathing
+    without the lung model in any mode but ``cmv``, or with it under a muscle
+    pressure. A passive patient's diaphragm does not contract, so it neither shortens
+    nor thickens."""
+    v = params.ventilation
+    return params.breathing.mode != "cmv" if v.mode == "none" else v.muscle_pressure > 0.0
 
 
 def diaphragm_share(displaced_ml: float, tidal_ml: float) -> float:
@@ -481,8 +489,8 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
     complete breath, the frames that ``breaths.csv`` gives it (:func:`breath_frames`;
     ``breath`` = its number), or over the whole run when it is shorter than a breath
     (``breath`` = 0); the breath force as a pressure, and the loaded area; where the
-    frames have it, the zone of apposition's end-expiratory thickness and
-    :func:`thickening_fraction`;
+    frames have it and the run has a complete breath, the zone of apposition's
+    end-expiratory thickness and :func:`thickening_fraction`;
     ``notes``: :func:`breath_notes`; with the lung model, ``ventilation``:
     :func:`ventilation_figures` over the same frames, whose notes join ``notes``.
     Where that breath has too few frames to measure (:func:`unmeasured`, the breath
@@ -508,9 +516,9 @@ def summarise(rows: list[dict], params: Params, sim) -> dict:
            "equivalent_pressure_cmH2O": sim.equivalent_pressure_cmH2O,
            "loaded_area_cm2": sim.model.loaded_area_mm2 / 100.0,
            "notes": breath_notes(steps, n, params)}
-    if "zoa_thickness_mm" in rows[0]:
+    if "zoa_thickness_mm" in rows[0] and n:   # a fraction of a breath, not of a run
         thickness = np.array([r["zoa_thickness_mm"] for r in rows])[sel]
-        out["zoa_thickness_mm"] = float(thickness[0])
+        out["zoa_thickness_mm"] = float(thickness[int(np.argmax(right))])
         out["zoa_thickening_fraction"] = thickening_fraction(thickness, right)
     if params.ventilation.mode != "none":
         def series(key):

@@ -276,15 +276,27 @@ def _effort(v: dict, mode: str) -> str:
             "cmH2O s/min")
 
 
-def _passive_wall(s: dict) -> str:
-    """What a thickening fraction below the band of a contracting diaphragm means here."""
-    from .breaths import THICKENING_FRACTION_BAND
+def _thickening(s: dict, params) -> tuple[str, str | None]:
+    """run's line on the zone of apposition, its thickness (the mesh's) and thickening
+    fraction, and a note on what the fraction means where the patient's muscle makes
+    the breath (:func:`~taichi_diaphragm.breaths.patient_breathes`) and it is below the
+    cut-off of dysfunction; a passive patient's diaphragm does not contract, so there
+    it needs none."""
+    from .breaths import THICKENING_FRACTION_BAND, THICKENING_FRACTION_CUTOFF, \
+        patient_breathes
 
+    tf = s["zoa_thickening_fraction"]
+    line = (f"right zone of apposition (midaxillary): wall {s['zoa_thickness_mm']:.2f} mm "
+            "thick at end-expiration (the mesh's sheet spacing; tissues.muscle.thickness "
+            f"sets mass and stiffness), thickening fraction {tf:.1%}")
+    if not patient_breathes(params) or tf >= THICKENING_FRACTION_CUTOFF:
+        return line, None
     lo, hi = THICKENING_FRACTION_BAND
-    if s["zoa_thickening_fraction"] >= lo:
-        return ""
-    return (f" (a contracting diaphragm thickens by {100 * lo:.0f}-{hi:.0%}; the model's muscle "
-            "is passive and does not shorten: README, Known limits)")
+    return line, (f"a thickening fraction under {THICKENING_FRACTION_CUTOFF:.0%} reads as "
+                  f"diaphragm dysfunction on ultrasound, and {100 * lo:.0f}-{hi:.0%} went "
+                  "with a stable thickness under ventilation; this model's muscle is "
+                  "passive, so it thins as it is loaded instead of thickening as it "
+                  "contracts (README, Known limits)")
 
 
 def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
@@ -307,9 +319,10 @@ def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
               f"{s['dome_excursion_right_mm']:.1f} mm, left {s['dome_excursion_left_mm']:.1f} mm; "
               f"displaced volume {s['displaced_volume_mL']:.0f} mL")
         if "zoa_thickening_fraction" in s:
-            print(f"taichi-diaphragm: right zone of apposition: {s['zoa_thickness_mm']:.2f} mm "
-                  f"thick at end-expiration, thickening fraction "
-                  f"{s['zoa_thickening_fraction']:.1%}" + _passive_wall(s))
+            line, said = _thickening(s, sim.params)
+            print(f"taichi-diaphragm: {line}")
+            if said:
+                print(f"taichi-diaphragm: note: {said}")
         if "ventilation" in s:
             v, mode = s["ventilation"], sim.params.ventilation.mode
             pressures = ", ".join(f"{label} {v[key]:{fmt}}" for label, key, fmt in (
@@ -433,6 +446,11 @@ def cmd_mesh_prepare(args) -> int:
 #: mesh show's views, left to right; the renderer names each in its corner, with where
 #: the patient's sides are (render.view_caption), which a region map alone does not say
 MESH_SHOW_VIEWS = ("anterior", "superior", "left")
+#: a caption box (the legend, then the view's name) that would cover more than this
+#: share of a view is left out: the mesh cannot be framed clear of it, and it would
+#: hide the mesh
+CAPTION_AREA_MAX = 0.4
+VIEW_SIZE = 480   #: mesh show's default --size, which has room for every caption
 
 
 def cmd_mesh_show(args) -> int:
@@ -470,20 +488,39 @@ def cmd_mesh_show(args) -> int:
     legend = legend_for_regions(mesh.region, join_ribs=True)
     legend += [(what, context_colour(ctx[k][2]))
                for what, k in (("bones", 0), ("lungs", -1)) if getattr(args, what)]
-    images = []
+    images, left_out = [], []
     try:
         with Renderer(mesh.faces, mesh.n_vertices, res=(args.size, args.size),
                       context_meshes=ctx or None) as r:
             r.show_attachments = False
             for k, view in enumerate(MESH_SHOW_VIEWS):  # each captioned with its view
-                images.append(r.render(mesh.vertices, colours, view=view,
-                                       caption="", legend=legend if k == 0 else ()))
+
+                def covers(said):
+                    w, h = r.caption_size("", said, view)
+                    return w * h > CAPTION_AREA_MAX * args.size ** 2
+
+                said = legend if k == 0 else ()
+                if said and covers(said):         # the legend would hide the mesh
+                    left_out.append("the legend")
+                    said = ()
+                if covers(()):                    # so would the view's name
+                    left_out.append(f"the {view} view's caption")
+                    images.append(r.render(mesh.vertices, colours, view=view))
+                else:
+                    images.append(r.render(mesh.vertices, colours, view=view, caption="",
+                                           legend=said))
     except (VulkanUnavailable, BlankFrame) as exc:
         return _fail(f"{out} not written: {exc}" if isinstance(exc, BlankFrame) else str(exc))
     try:
         write_png(out, np.concatenate(images, axis=1))
     except WriteError as exc:
         return _fail(str(exc), EXIT_WRITE_FAILED)
+    if left_out:
+        print(f"taichi-diaphragm: note: at --size {args.size} "
+              f"{', '.join(left_out[:-1]) + ' and ' if len(left_out) > 1 else ''}"
+              f"{left_out[-1]} would cover most of the view, and "
+              f"{'is' if len(left_out) == 1 else 'are'} left out; the default --size, "
+              f"{VIEW_SIZE}, has room for all")
     print(f"taichi-diaphragm: anterior, superior and left views written to {out.resolve()}")
     return 0
 
@@ -708,7 +745,7 @@ def build_parser() -> argparse.ArgumentParser:
     s_.add_argument("--out", metavar="PNG", help="PNG to write (default: next to the bundle)")
     s_.add_argument("--bones", metavar="DIR", help="folder of bone meshes drawn as context")
     s_.add_argument("--lungs", metavar="FILE", help="lung surface drawn as context")
-    s_.add_argument("--size", type=_view_size, default=480, metavar="PX",
+    s_.add_argument("--size", type=_view_size, default=VIEW_SIZE, metavar="PX",
                     help="pixels per view, 64-4096 (default 480)")
     s_.set_defaults(func=cmd_mesh_show)
     return ap

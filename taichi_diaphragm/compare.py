@@ -64,9 +64,10 @@ def run_figures(params, m: dict) -> tuple[int, dict]:
          "displaced_volume_mL": float(np.ptp(m["displaced_volume_mL"][sel])),
          "max_strain_muscle": float(m["max_strain_muscle"][sel].max()),
          "max_strain_tendon": float(m["max_strain_tendon"][sel].max())}
-    if "zoa_thickness_mm" in m:
-        f["zoa_thickening_fraction"] = thickening_fraction(m["zoa_thickness_mm"][sel],
-                                                           m["dome_right_dz_mm"][sel])
+    if "zoa_thickness_mm" in m:   # a breath's: none for a run shorter than one
+        f["zoa_thickening_fraction"] = (thickening_fraction(m["zoa_thickness_mm"][sel],
+                                                            m["dome_right_dz_mm"][sel])
+                                        if n else NOT_MEASURED)
     v = clinical_figures(params, m, sel)   # what report.md gives, with the lung model
     if v is not None:
         f.update({k: v[k] for k, _, _ in FIGURES if k in v})

@@ -11,10 +11,12 @@ from .model import TOP, Model
 
 APEX_PATCH_MM = 15.0  #: dome apex displacement is the mean over top vertices this close
 #: the right zone of apposition, where ultrasound measures the diaphragm's thickness
-#: (the midaxillary line over ribs 8-10): the muscle columns of the through-thickness
-#: element whose bottom vertex lies this close to those ribs' costal attachment
+#: (at the midaxillary line, the costal margin's most lateral part): the muscle
+#: columns of the through-thickness element whose bottom vertex lies within ZOA_MM of
+#: the right costal attachment vertices within ZOA_LATERAL_MM (in X) of its most
+#: lateral one
 ZOA_MM = 20.0
-ZOA_RIBS = (8, 9, 10)
+ZOA_LATERAL_MM = 15.0
 
 
 REGIONAL = tuple(f"{ap}_{side}" for ap in ("anterior", "middle", "posterior")
@@ -32,10 +34,9 @@ class Probes:
       the lateral and antero-posterior diameters of the costal margin;
     - ``regional``: free top-sheet vertices by antero-posterior third (of the Y extent)
       and side, for regional displacement;
-    - ``zoa``: the right zone of apposition's columns (rows of ``model.columns``): muscle,
-      the bottom vertex free and within ZOA_MM of the costal attachment of
-      ribs ZOA_RIBS (of any right rib where those have none); empty without the
-      through-thickness links, or without a right costal attachment.
+    - ``zoa``: the right zone of apposition's columns (rows of ``model.columns``, see
+      :func:`zone_of_apposition`); empty without the through-thickness links, or
+      without a right costal attachment.
     """
 
     right: np.ndarray
@@ -79,18 +80,19 @@ class Probes:
 
 
 def zone_of_apposition(model: Model) -> np.ndarray:
-    """The columns of :attr:`Probes.zoa` (indices into ``model.columns``)."""
+    """The columns (indices into ``model.columns``) of the right zone of apposition at
+    the midaxillary line: muscle, their bottom vertex free and within ZOA_MM of a right
+    costal attachment vertex that lies within ZOA_LATERAL_MM of the most lateral one
+    (the patient's right is -X)."""
     cols = model.columns
     if not len(cols):
         return np.zeros(0, np.int64)
     x = model.rest_positions
-    right = [R.costal_region("R", rib) for rib in R.COSTAL_RIBS]
-    anchor = np.flatnonzero(np.isin(model.region, [R.costal_region("R", rib)
-                                                   for rib in ZOA_RIBS]))
-    if not len(anchor):
-        anchor = np.flatnonzero(np.isin(model.region, right))
-    if not len(anchor):
+    costal = np.flatnonzero(np.isin(model.region, [R.costal_region("R", rib)
+                                                   for rib in R.COSTAL_RIBS]))
+    if not len(costal):
         return np.zeros(0, np.int64)
+    anchor = costal[x[costal, 0] <= x[costal, 0].min() + ZOA_LATERAL_MM]
     from scipy.spatial import cKDTree
 
     near, _ = cKDTree(x[anchor]).query(x[cols[:, 0]], distance_upper_bound=ZOA_MM)
@@ -187,7 +189,8 @@ def measure(model: Model, probes: Probes, x: np.ndarray, v: np.ndarray,
       antero-posterior (Y, costal and sternal attachments) extent from rest;
     - zoa_thickness_mm: the mean :func:`column_heights` of the right zone of
       apposition (:attr:`Probes.zoa`; left out where it has no column), the wall
-      thickness that ultrasound measures there;
+      thickness that ultrasound measures there (the mesh's sheet spacing, not
+      ``tissues.muscle.thickness``);
     - regional_<third>_<side>_dz_mm: mean cranio-caudal displacement of the free top
       vertices in that antero-posterior third and side;
     - constraint_residual: RMS strain over the edges the CDM acts on (a free end);

@@ -493,10 +493,12 @@ def view_caption(view) -> str:
     return f"{name}, {looks}\n{lies}"
 
 
-#: at most this many points are tested against the caption box when framing
-_FRAMING_POINTS = 2000
-#: the shifts of the camera tried, a grid of this many a side, when framing round a box
-_SHIFT_GRID = 17
+#: a mesh kept clear of the caption box may be drawn down to this fraction of the size
+#: it has over the whole image; where the box leaves too little room for that (a small
+#: image, a long caption), it is framed over the whole image, under the box
+MIN_CLEAR_SCALE = 0.5
+#: the camera shifts tried across their feasible range, framing round a box
+_SHIFT_STEPS = 65
 
 
 def _fit_camera(points: np.ndarray, view, aspect: float, fill: float,
@@ -504,62 +506,83 @@ def _fit_camera(points: np.ndarray, view, aspect: float, fill: float,
     """Camera (position, target, up, right, distance) so that ``points`` fill ``fill``
     of the image, as large as they can be, and none of them lies under ``box``, the
     (width, height) fraction of the image that the caption covers in its top-left
-    corner (grown by half the margin the fill leaves round the image; None: no box).
+    corner, grown by half the margin the fill leaves (None: no box; see also
+    :data:`MIN_CLEAR_SCALE`).
 
-    A point q (from the points' centre c) of depth D = dist - q.d before a pinhole camera
-    at c + s + dist d (s = s_r right + s_u up) lies at x = (q.right - s_r) / (D t_x) in
-    the image's normalised coordinates (-1 to 1), t_x = tan(fov / 2) aspect, and in
-    [-f, f] (f the fill) if q.right - f t_x D <= s_r <= q.right + f t_x D; so too in y.
-    A shift for all the points exists once the largest lower bound is under the smallest
-    upper one. Of those shifts, a grid is tried, nearest the middle first, for one that
-    leaves no point under the box. A larger distance only makes both easier, so the
-    least distance is found by bisection."""
+    A point q (from the points' centre c) of depth D = dist - z, z = q.d, before a
+    pinhole camera at c + s + dist d (s = s_r right + s_u up) lies at
+    X = (x - s_r) / (t_x D), x = q.right, t_x = tan(fov / 2) aspect, in the image's
+    normalised coordinates (-1 to 1, y up; so too Y with t_y = tan(fov / 2)).
+
+    - In the image (|X| <= f, the fill): max(x + f t_x z) - f t_x dist <= s_r <=
+      min(x - f t_x z) + f t_x dist, so the least distance that leaves a shift is
+      (max(x + f t_x z) - min(x - f t_x z)) / (2 f t_x), and the larger of it in x and
+      y frames the points; the shift is the middle of the interval.
+    - Under the box (X < b_x and Y > b_y) iff s_r > a_i - b_x t_x dist and
+      s_u < e_i - b_y t_y dist, a_i = x_i + b_x t_x z_i, e_i = y_i + b_y t_y z_i: so a
+      shift clears every point iff s_u >= max{e_j : a_j < s_r + b_x t_x dist} -
+      b_y t_y dist, a maximum over the points sorted by a once, whatever the distance.
+      A larger distance only makes both easier, so the least distance is found by
+      bisection, and of the shifts that then clear the box, the one nearest the middle
+      of the image's interval is taken."""
     d, right, up = _view_basis(view)
     c = 0.5 * (points.min(axis=0) + points.max(axis=0))
     q = points - c
     x, y, z = q @ right, q @ up, q @ d
     ty = np.tan(np.radians(FOV_DEG) / 2.0)
     tx = ty * aspect
-    sub = slice(None, None, max(1, len(q) // _FRAMING_POINTS))
-    xs, ys, zs = x[sub], y[sub], z[sub]
-    if box is not None:
-        margin = 0.5 * (1.0 - fill)    # half the image's margin: a quarter of it a side
-        box_x, box_y = -1.0 + 2.0 * box[0] + margin, 1.0 - 2.0 * box[1] - margin
+    # the image's bounds on the shift: lo(dist) = hi_x - f t dist, hi(dist) = lo_x + f t dist
+    kx, ky = fill * tx, fill * ty
+    top_r, bot_r = float((x + kx * z).max()), float((x - kx * z).min())
+    top_u, bot_u = float((y + ky * z).max()), float((y - ky * z).min())
+    near = float(z.max()) + 1e-3
+    whole = max((top_r - bot_r) / (2.0 * kx), (top_u - bot_u) / (2.0 * ky), near)
 
-    def shift(dist):
-        """The shift (s_r, s_u) nearest the middle that frames the points at ``dist``,
-        or None."""
-        depth = dist - z
-        lo_r, hi_r = (x - fill * tx * depth).max(), (x + fill * tx * depth).min()
-        lo_u, hi_u = (y - fill * ty * depth).max(), (y + fill * ty * depth).min()
+    def interval(dist):
+        return top_r - kx * dist, bot_r + kx * dist, top_u - ky * dist, bot_u + ky * dist
+
+    def camera(dist, s_r, s_u):
+        target = c + s_r * right + s_u * up
+        return target + d * dist, target, up, right, dist
+
+    lo_r, hi_r, lo_u, hi_u = interval(whole)
+    framed = camera(whole, 0.5 * (lo_r + hi_r), 0.5 * (lo_u + hi_u))
+    if box is None:
+        return framed
+    margin = 0.5 * (1.0 - fill)
+    bx, by = -1.0 + 2.0 * box[0] + margin, 1.0 - 2.0 * box[1] - margin
+    a, e = x + bx * tx * z, y + by * ty * z
+    order = np.argsort(a)
+    a_sorted, e_max = a[order], np.maximum.accumulate(e[order])
+
+    def clear_shift(dist):
+        """The shift nearest the middle that frames the points clear of the box at
+        ``dist``, or None."""
+        lo_r, hi_r, lo_u, hi_u = interval(dist)
         if lo_r > hi_r or lo_u > hi_u:
             return None
-        mid = (0.5 * (lo_r + hi_r), 0.5 * (lo_u + hi_u))
-        if box is None:
-            return mid
-        g = np.linspace(0.0, 1.0, _SHIFT_GRID)
-        s_r, s_u = (a.ravel() for a in np.meshgrid(lo_r + g * (hi_r - lo_r),
-                                                   lo_u + g * (hi_u - lo_u)))
-        order = np.argsort(((s_r - mid[0]) / max(hi_r - lo_r, 1e-12)) ** 2
-                           + ((s_u - mid[1]) / max(hi_u - lo_u, 1e-12)) ** 2)
-        s_r, s_u = s_r[order], s_u[order]
-        depth = dist - zs
-        px = (xs[None, :] - s_r[:, None]) / (tx * depth[None, :])
-        py = (ys[None, :] - s_u[:, None]) / (ty * depth[None, :])
-        clear = ~np.any((px < box_x) & (py > box_y), axis=1)
-        k = np.flatnonzero(clear)
-        return (s_r[k[0]], s_u[k[0]]) if len(k) else None
+        s_r = np.linspace(lo_r, hi_r, _SHIFT_STEPS)
+        k = np.searchsorted(a_sorted, s_r + bx * tx * dist)   # points with a_j below it
+        need = np.where(k > 0, e_max[np.maximum(k - 1, 0)], -np.inf) - by * ty * dist
+        floor = np.maximum(need, lo_u)
+        ok = floor <= hi_u
+        if not ok.any():
+            return None
+        mid_r, mid_u = 0.5 * (lo_r + hi_r), 0.5 * (lo_u + hi_u)
+        s_u = np.clip(mid_u, floor, hi_u)
+        off = ((s_r - mid_r) / max(hi_r - lo_r, 1e-12)) ** 2 + \
+            ((s_u - mid_u) / max(hi_u - lo_u, 1e-12)) ** 2
+        best = np.flatnonzero(ok)[np.argmin(off[ok])]
+        return s_r[best], s_u[best]
 
-    near = float(z.max()) + 1e-3
-    lo, hi = near, max(2.0 * near, 1.0)
-    while shift(hi) is None:
-        lo, hi = hi, 2.0 * hi
-    for _ in range(40):
+    farthest = whole / MIN_CLEAR_SCALE
+    if clear_shift(farthest) is None:
+        return framed     # no room beside the box: framed over the whole image
+    lo, hi = whole, farthest
+    for _ in range(30):
         mid = 0.5 * (lo + hi)
-        lo, hi = (lo, mid) if shift(mid) is not None else (mid, hi)
-    s_r, s_u = shift(hi)
-    target = c + s_r * right + s_u * up
-    return target + d * hi, target, up, right, hi
+        lo, hi = (lo, mid) if clear_shift(mid) is not None else (mid, hi)
+    return camera(hi, *clear_shift(hi))
 
 
 # --------------------------------------------------------------------------------------
@@ -657,7 +680,7 @@ class Renderer:
         self._locked: tuple | None = None  # (position, target, up) in mm when locked
         self._transform: tuple[np.ndarray, float] | None = None  # (centre mm, scale mm)
         self._caption_px: tuple[int, int] | None = None  # the caption box, (w, h) px
-        self._reserve_px: tuple[int, int] | None = None  # kept clear when auto-framing
+        self._camera_used: tuple | None = None  # (position, target, up) drawn last
 
         check_vulkan()
         try:
@@ -830,6 +853,10 @@ class Renderer:
             # imgui lays windows out on their first frame and draws them from the second
             self._gui_warm = True
             self._frame(positions_mm, colours, view, caption, legend)
+        self.image = None   # until this frame is whole
+        if self._locked is not None and not self._in_view(positions_mm).any():
+            # whatever else is drawn (bones, lungs), the mesh itself is not in the frame
+            raise BlankFrame(self._blank_reason(positions_mm))
         img = self._frame(positions_mm, colours, view, caption, legend)
         if not self._shows_scene(img):
             # GGUI on lavapipe has been seen to hand back a frame of background only
@@ -841,11 +868,11 @@ class Renderer:
         return self.image
 
     def _frame(self, positions_mm, colours, view, caption, legend) -> np.ndarray:
-        """Draw one frame, its caption box too if there is one, and read it back."""
+        """Draw one frame, its caption box too if there is one (an auto-framed mesh
+        kept clear of it), and read it back."""
         captioned = caption is not None or bool(legend)
-        # an auto-framed mesh is kept clear of the caption box
-        self._reserve_px = self.caption_size(caption, legend, view) if captioned else None
-        self.draw(positions_mm, colours, view)
+        self.draw(positions_mm, colours, view,
+                  reserve_px=self.caption_size(caption, legend, view) if captioned else None)
         self._caption_px = None
         if captioned:
             self._draw_caption(self._caption_text(caption, view), legend)
@@ -862,32 +889,54 @@ class Renderer:
         return bool(drawn.any())
 
     def _blank_reason(self, positions_mm) -> str:
-        if self._locked is not None and not self._any_in_view(positions_mm):
+        seen = self._in_view(positions_mm)
+        if not seen.any():
             return ("the frame shows none of the mesh: it has left the view of the "
                     "locked camera; lock the camera (lock_camera) on positions that "
                     "frame the motion, or unlock it")
+        if self._caption_px is not None and self._in_view(positions_mm,
+                                                          self._caption_px)[seen].all():
+            return ("the frame shows none of the mesh: it lies under the caption box; "
+                    "lock the camera with reserve_px=caption_size(...) to frame it clear "
+                    "of the box")
         return ("the frame shows none of the mesh, twice in a row: GGUI handed back an "
                 "empty image (check the renderer with `python -m taichi_diaphragm.render`)")
 
-    def _any_in_view(self, positions_mm) -> bool:
-        """Whether a vertex lies in the locked camera's view frustum (pinhole camera of
-        vertical field of view FOV_DEG: |y| <= z tan(fov/2), |x| <= aspect z tan(fov/2),
-        z the depth along the view direction)."""
-        pos, tgt, up, _ = self._locked
+    def _in_view(self, positions_mm, box_px: tuple[int, int] | None = None) -> np.ndarray:
+        """(N,) bool: which vertices the camera last drawn (or locked) sees, a pinhole
+        camera of vertical field of view FOV_DEG: z > 0, |y| <= z tan(fov / 2) and
+        |x| <= aspect z tan(fov / 2), (x, y, z) a vertex in the camera's frame, z along
+        its view; with ``box_px`` (w, h), which of them lie under that box in the
+        image's top-left corner instead."""
+        if self._locked is not None:
+            pos, tgt, up, _ = self._locked
+        elif self._camera_used is not None:
+            pos, tgt, up = self._camera_used
+        else:
+            return np.ones(self.n_vertices, dtype=bool)   # nothing drawn: no camera yet
         forward = _unit(tgt - pos)
         right = _unit(np.cross(forward, up))
         q = self.normalise(positions_mm) - pos
         z, x, y = q @ forward, q @ right, q @ np.cross(right, forward)
         t = np.tan(np.radians(FOV_DEG) / 2.0) * z
-        return bool(np.any((z > 0) & (np.abs(y) <= t) & (np.abs(x) <= t * self.res[0] / self.res[1])))
+        aspect = self.res[0] / self.res[1]
+        seen = (z > 0) & (np.abs(y) <= t) & (np.abs(x) <= t * aspect)
+        if box_px is None:
+            return seen
+        w, h = self._box_fraction(box_px) or (0.0, 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return seen & (x / (t * aspect) < -1.0 + 2.0 * w) & (y / t > 1.0 - 2.0 * h)
 
     def draw(self, positions_mm: np.ndarray, colours: np.ndarray | None = None,
-             view: str | Sequence[float] = "anterior", camera=None) -> None:
+             view: str | Sequence[float] = "anterior", camera=None,
+             reserve_px: tuple[int, int] | None = None) -> None:
         """Draw the mesh into the window's canvas, without reading the image back.
 
         ``camera``: optional (position, target, up) in the renderer's normalised frame
         (see :meth:`normalise`), used instead of the fitted or locked camera; the
-        interactive window drives it with the mouse.
+        interactive window drives it with the mouse. ``reserve_px``: a (width, height)
+        box in the image's top-left corner that a fitted camera frames the mesh clear
+        of (:meth:`caption_size`).
         """
         if self.window is None:
             raise RuntimeError("this renderer was closed")
@@ -919,8 +968,9 @@ class Renderer:
         else:
             pos, tgt, up, right, dist = _fit_camera(self._framing_points(pn), view, aspect,
                                                     self.fill,
-                                                    self._box_fraction(self._reserve_px))
+                                                    self._box_fraction(reserve_px))
             d = (pos - tgt) / dist
+        self._camera_used = (pos, tgt, up)
 
         self._x.from_numpy(pn.astype(np.float32))
         self._n.from_numpy(_vertex_normals(pn, self.faces))

@@ -422,10 +422,10 @@ def make_report(run_dir: str | os.PathLike) -> Path:
         return f"{m[k][sel].max():.2f}" if not why else "n/a"
 
     def zoa():
-        if why:
-            return "n/a"
-        t = m["zoa_thickness_mm"][sel]
-        return f"{thickening_fraction(t, m['dome_right_dz_mm'][sel]):.1%} ({t[0]:.2f} mm)"
+        if why or not n_breath:   # a breath's fraction: none in a run shorter than one
+            return "n/a" if why else "n/a (the run is shorter than a breath)"
+        t, dome = m["zoa_thickness_mm"][sel], m["dome_right_dz_mm"][sel]
+        return f"{thickening_fraction(t, dome):.1%} ({t[int(np.argmax(dome))]:.2f} mm)"
 
     note = status_note(status)
     lines = [f"# Report: {params.name}", ""]
@@ -454,8 +454,9 @@ def make_report(run_dir: str | os.PathLike) -> Path:
               f"{rng('costal_lateral_diameter_change_mm')} |",
               f"| costal margin, antero-posterior diameter change (range) | "
               f"{rng('costal_ap_diameter_change_mm')} |",
-              *([f"| right zone of apposition: thickening fraction (thickness at "
-                 f"end-expiration) | {zoa()} |"] if "zoa_thickness_mm" in m
+              *([f"| right zone of apposition (midaxillary): thickening fraction (wall "
+                 f"thickness at end-expiration, the mesh's sheet spacing) | {zoa()} |"]
+                if "zoa_thickness_mm" in m
                 else []),
               f"| largest muscle strain | {top('max_strain_muscle')} |",
               f"| largest tendon strain | {top('max_strain_tendon')} |", ""]

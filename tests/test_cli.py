@@ -439,11 +439,12 @@ def test_breaths_csv_and_report(quiet_run, tmp_path):
     assert float(said[2]) == pytest.approx(b["dome_left_dz_mm_range"][0], abs=0.051)
     assert float(said[3]) == pytest.approx(b["displaced_volume_mL_range"][0], abs=0.51)
     # the zone of apposition's thickness: the frames' own, and its fraction the row's
-    said = re.search(r"right zone of apposition: ([\d.]+) mm thick at end-expiration, "
-                     r"thickening fraction (-?[\d.]+)%", r.stdout)
+    said = re.search(r"right zone of apposition \(midaxillary\): wall ([\d.]+) mm thick at "
+                     r"end-expiration \(.*\), thickening fraction (-?[\d.]+)%", r.stdout)
     assert said, r.stdout
-    assert float(said[1]) == pytest.approx(m["zoa_thickness_mm"][0], abs=0.0051)
-    assert 2.0 < m["zoa_thickness_mm"][0] < 4.0, "the 2k mesh's sheets are 3 mm apart"
+    ee = m["zoa_thickness_mm"][np.argmax(m["dome_right_dz_mm"])]   # the dome highest
+    assert float(said[1]) == pytest.approx(ee, abs=0.0051)
+    assert 2.0 < ee < 4.0, "the 2k mesh's sheets are 3 mm apart"
     assert float(said[2]) == pytest.approx(100 * b["zoa_thickening_fraction"][0], abs=0.051)
     assert -0.2 < b["zoa_thickening_fraction"][0] < 0.0, "the passive wall thins"
     # every file can be read as a plain open() would have made it, none private
@@ -585,3 +586,22 @@ def test_each_subcommands_help_names_its_options_as_the_readme_does():
             shown = (a.metavar if a.metavar else
                      "{" + ",".join(a.choices) + "}" if a.choices else "")
             assert metavar == shown, f"{name} {flag}: README {metavar!r}, --help {shown!r}"
+
+
+def test_mesh_show_leaves_out_a_caption_that_would_hide_the_mesh(tmp_path, small_mesh):
+    """At --size 128 the legend's box was larger than the view: the mesh could not be
+    framed clear of it and lay under it. It is left out, and said so; the views keep
+    their names, and the image is still written whole."""
+    png = tmp_path / "small.png"
+    r = cli("mesh", "show", small_mesh, "--out", png, "--size", 128)
+    assert r.returncode == 0, r.stderr
+    assert "at --size 128 the legend would cover most of the view, and is left out" in r.stdout
+    img = read_png(png)
+    assert img.shape == (128, 384, 3)
+    for k in range(3):
+        view = img[:, 128 * k:128 * (k + 1)].astype(int)
+        assert (view[:30, :60].max(axis=2) < 25).sum() > 300, f"view {k} has no caption"
+        assert (np.abs(view - [33, 36, 43]).max(axis=2) > 40)[60:].sum() > 500, \
+            f"view {k} shows no mesh below its caption"
+    r = cli("mesh", "show", small_mesh, "--out", tmp_path / "big.png")
+    assert r.returncode == 0 and "left out" not in r.stdout, r.stdout

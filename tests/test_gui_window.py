@@ -1103,7 +1103,7 @@ def test_every_readout_line_fits_the_panel(display, tmp_path):
     assert f"V {volume:.0f} mL" in text and f"Paw {paw:.1f}," in text, lines
     assert any(ln.rstrip().endswith("cmH2O") and "Pmus" in ln for ln in lines), lines
     thickness = dump["readouts"]["zoa_thickness_mm"]
-    assert f"right zone of apposition {thickness:.2f} mm thick" in lines, lines
+    assert f"right zone of apposition {thickness:.2f} mm (mesh sheets)" in lines, lines
 
 
 def test_a_saved_preset_of_a_shipped_name_reads_as_edited(display, tmp_path):

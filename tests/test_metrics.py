@@ -66,11 +66,15 @@ def test_margin_diameters_and_regions(model):
     assert m["regional_anterior_right_dz_mm"] == 0.0
 
 
-def test_zone_of_apposition_is_right_free_muscle_next_to_ribs_8_to_10(linked):
+def test_zone_of_apposition_is_free_muscle_at_the_right_midaxillary_line(linked):
+    """Ultrasound measures the zone of apposition at the midaxillary line: the columns
+    are muscle, with a free bottom vertex, next to the right costal margin's most
+    lateral part (it was the anterior margin next to ribs 8-9 before), and midway
+    from front to back."""
     from scipy.spatial import cKDTree
 
     from taichi_diaphragm import regions as R
-    from taichi_diaphragm.metrics import ZOA_MM
+    from taichi_diaphragm.metrics import ZOA_LATERAL_MM, ZOA_MM
 
     model = linked
     p = Probes.from_model(model)
@@ -79,10 +83,15 @@ def test_zone_of_apposition_is_right_free_muscle_next_to_ribs_8_to_10(linked):
     x = model.rest_positions
     assert np.all(model.column_tissue[p.zoa] == R.TISSUE_MUSCLE)
     assert model.free[cols[:, 0]].all()
-    ribs = np.isin(model.region, [R.costal_region("R", k) for k in (8, 9, 10)])
-    near, _ = cKDTree(x[ribs]).query(x[cols[:, 0]])
+    right = np.flatnonzero(np.isin(model.region, [R.costal_region("R", k)
+                                                  for k in R.COSTAL_RIBS]))
+    lateral = right[x[right, 0] <= x[right, 0].min() + ZOA_LATERAL_MM]
+    near, _ = cKDTree(x[lateral]).query(x[cols[:, 0]])
     assert near.max() < ZOA_MM
-    assert np.all(x[cols[:, 0], 0] < 0)     # the patient's right is -X
+    at = x[cols[:, 0]]
+    width, front, back = np.ptp(x[:, 0]), x[:, 1].min(), x[:, 1].max()
+    assert np.all(at[:, 0] < x[:, 0].min() + 0.2 * width)     # the patient's right is -X
+    assert front + 0.3 * (back - front) < at[:, 1].mean() < front + 0.7 * (back - front)
 
 
 def test_zone_of_apposition_thickness_is_the_distance_to_the_top_plane(linked):

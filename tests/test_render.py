@@ -170,7 +170,40 @@ def test_a_mesh_out_of_the_locked_cameras_view_is_refused_not_saved_blank(render
             r.render(gone, col, caption="t = 1.00 s")
         with pytest.raises(RD.BlankFrame, match="left the view"):
             r.render(gone, col)
+        assert r.image is None, "a refused frame left the one before it to be saved"
+        with pytest.raises(RuntimeError, match="nothing rendered yet"):
+            r.save("never.png")
+        # bones still in the frame do not hide that the mesh has left it
+        r.set_context_meshes([(v, f, (0.92, 0.90, 0.80))])
+        try:
+            with pytest.raises(RD.BlankFrame, match="left the view"):
+                r.render(gone, col)
+        finally:
+            r.set_context_meshes(None)
         assert _mesh_mask(r.render(v, col)).mean() > 0.10   # the renderer still works
+    finally:
+        r.unlock_camera()
+
+
+def test_a_mesh_wholly_under_the_caption_box_is_said_to_be_so(renderer):
+    """A mesh that the locked camera sees only under the caption box draws nothing
+    outside it: the refusal says it lies under the box, not that GGUI failed."""
+    r, v, f, reg = renderer
+    col = RD.colour_by_region(reg)
+    caption = "\n".join(["a line long enough to cover the corner of the image"] * 6)
+    r.lock_camera(v, view="anterior")
+    try:
+        w, h = r.caption_size(caption, (), "anterior")
+        small = (v - v.mean(axis=0)) * 0.15 + v.mean(axis=0)    # a small copy, moved
+        for shift in np.linspace(0.0, 150.0, 31):               # to the top-left corner
+            moved = small + [-shift, 0.0, 0.6 * shift]      # anterior: -X is image left
+            under = r._in_view(moved, (w, h))
+            if under.any() and under.sum() == r._in_view(moved).sum():
+                break
+        else:
+            pytest.fail("no place wholly under the caption box found")
+        with pytest.raises(RD.BlankFrame, match="lies under the caption box"):
+            r.render(moved, col, caption=caption)
     finally:
         r.unlock_camera()
 
@@ -448,19 +481,22 @@ def test_bones_are_drawn_unlike_the_central_tendon(renderer):
 def test_a_camera_locked_round_the_caption_keeps_the_mesh_out_of_its_box(renderer, view):
     """Framed over the whole image, the mesh lies partly under the caption box in the
     top-left corner; locked with that box reserved (as run does for its frames), none
-    of it does, and it still fills most of the room beside or below the box."""
+    of it does, and it still fills most of the room beside or below the box. A box
+    that leaves too little room (at most MIN_CLEAR_SCALE of the mesh's size) is
+    ignored: the mesh is framed over the whole image, as without it."""
     r, v, f, reg = renderer
     col = RD.colour_by_region(reg)
-    legend = RD.legend_for_regions(reg)
-    w, h = r.caption_size("quiet_breathing   t = 0.05 s, phase 0.01 of 4 s\n"
-                          "domes up/down from rest: right -0.0 mm, left -0.0 mm\n"
-                          "colour: regions", legend, view)
-    assert 150 < w <= 320 and 100 < h < 240
+    w, h = r.caption_size("quiet_breathing   t = 0.05 s\nright -0.0 mm\ncolour: regions",
+                          (), view)
+    assert 150 < w <= 320 and 80 < h < 120
     try:
         r.lock_camera(v, view=view)
-        whole = _mesh_mask(r.render(v, col))
+        whole_img = r.render(v, col)
+        whole = _mesh_mask(whole_img)
         r.lock_camera(v, view=view, reserve_px=(w, h))
         clear = _mesh_mask(r.render(v, col))
+        r.lock_camera(v, view=view, reserve_px=(320, 200))   # 17% of the image left
+        assert np.array_equal(r.render(v, col), whole_img)
     finally:
         r.unlock_camera()
     assert whole[:h, :w].any(), "the test's box would not have covered the mesh anyway"

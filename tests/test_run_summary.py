@@ -78,10 +78,11 @@ def breath_rows(thickness, dome, period=4.0):
              "zoa_thickness_mm": float(h)} for k, (tk, d, h) in enumerate(zip(t, dome, thickness))]
 
 
-def test_the_thickening_fraction_is_taken_where_the_dome_is_lowest():
-    """TF = (T_ei - T_ee) / T_ee, T_ee at the breath's first frame and T_ei where the
-    right dome is lowest (not at the thickest frame): 2.0 mm thickening to 2.5 where
-    the dome is lowest is 25%, whatever the wall does after it; a wall that thins as
+def test_the_thickening_fraction_is_taken_where_the_dome_is_highest_and_lowest():
+    """TF = (T_ei - T_ee) / T_ee, T_ee where the right dome is highest (end-expiration)
+    and T_ei where it is lowest (end-inspiration), not at the thickest frame nor at the
+    breath's first frame, which sparse frames can put in mid-inspiration: 2.0 mm
+    thickening to 2.5 is 25%, whatever the wall does after it; a wall that thins as
     the dome descends gives a negative fraction."""
     from taichi_diaphragm.breaths import per_breath, thickening_fraction
 
@@ -89,31 +90,45 @@ def test_the_thickening_fraction_is_taken_where_the_dome_is_lowest():
     assert thickening_fraction([2.0, 2.2, 2.5, 2.8, 2.0], dome) == pytest.approx(0.25)
     assert thickening_fraction([3.0, 2.95, 2.91, 2.95, 3.0], dome) == pytest.approx(-0.03)
     assert thickening_fraction([0.0, 0.0, 0.0, 0.0, 0.0], dome) == 0.0   # no NaN
+    # the first frame already in inspiration: T_ee is the highest dome's, 3.0
+    assert thickening_fraction([2.9, 3.0, 2.7, 2.9], [-5.0, 0.0, -12.0, -6.0]) == \
+        pytest.approx(-0.1)
     rows = breath_rows([2.0, 2.2, 2.5, 2.8, 2.0], dome)
     (row,) = per_breath(rows, 4.0)
     assert row["zoa_thickening_fraction"] == pytest.approx(0.25)
     params = load_preset("quiet_breathing")
     s = summarise(rows, params, fake_sim(params))
     assert s["zoa_thickness_mm"] == 2.0 and s["zoa_thickening_fraction"] == pytest.approx(0.25)
+    # a run shorter than a breath has no breath's fraction (it would read 0.0%)
+    half = breath_rows([3.0, 2.95, 2.91], [0.0, -3.0, -6.0], period=2.0)   # 2 s of 4
+    short = summarise(half, params, fake_sim(params))
+    assert short["breath"] == 0 and "zoa_thickening_fraction" not in short
 
 
-def test_run_gives_the_thickening_fraction_and_says_why_it_is_low(tmp_path, capsys):
-    """Below the 15-30% of a contracting diaphragm, `run` says that the model's muscle
-    is passive; within it, it says nothing more."""
+@pytest.mark.parametrize("preset, low, note", [
+    ("quiet_breathing", True, True),     # the patient breathes: the fraction is low
+    ("quiet_breathing", False, False),
+    ("cmv", True, False)])               # a passive patient's diaphragm does not thicken
+def test_run_gives_the_thickening_fraction_and_what_a_low_one_means(tmp_path, capsys,
+                                                                    preset, low, note):
+    """run prints the zone of apposition's wall thickness (the mesh's) and thickening
+    fraction; below the 20% cut-off of dysfunction, where the patient's own muscle
+    breathes, a note says that the model's muscle is passive; a passive patient's, or a
+    fraction within the band, needs none."""
     import taichi_diaphragm.breaths as B
 
     dome = [0.0, -6.0, -12.0, -6.0, 0.0]
-    for thickness, low in (([3.0, 2.95, 2.91, 2.95, 3.0], True),
-                           ([2.0, 2.2, 2.5, 2.2, 2.0], False)):
-        params = load_preset("quiet_breathing")
-        sim = fake_sim(params)
-        res = RunResult(out_dir=tmp_path, steps=800, frames=5, wall_s=1.0, physics_s=0.5)
-        res.summary = B.summarise(breath_rows(thickness, dome), params, sim)
-        _said_run(res, types.SimpleNamespace(disp_max=20.0, no_frames=True), sim, tmp_path,
-                  False)
-        out = capsys.readouterr().out
-        line = next(s for s in out.splitlines() if "zone of apposition" in s)
-        fraction = "-3.0%" if low else "25.0%"
-        assert f"{thickness[0]:.2f} mm thick at end-expiration, thickening fraction " \
-               f"{fraction}" in line, line
-        assert ("the model's muscle is passive" in line) == low, line
+    thickness = [3.0, 2.95, 2.91, 2.95, 3.0] if low else [2.0, 2.2, 2.5, 2.2, 2.0]
+    params = load_preset(preset)
+    sim = fake_sim(params)
+    res = RunResult(out_dir=tmp_path, steps=800, frames=5, wall_s=1.0, physics_s=0.5)
+    res.summary = B.summarise(breath_rows(thickness, dome, params.breathing.period),
+                              params, sim)
+    _said_run(res, types.SimpleNamespace(disp_max=20.0, no_frames=True), sim, tmp_path,
+              False)
+    out = capsys.readouterr().out
+    line = next(s for s in out.splitlines() if "zone of apposition" in s)
+    assert f"wall {thickness[0]:.2f} mm thick at end-expiration (the mesh's sheet " \
+           f"spacing" in line, line
+    assert line.endswith(f"thickening fraction {'-3.0%' if low else '25.0%'}"), line
+    assert ("this model's muscle is passive" in out) == note, out

@@ -708,9 +708,10 @@ class App:
                  None),
                 (f"right dome {m['dome_right_dz_mm']:+6.1f} mm", CHART_COLOURS[0]),
                 (f"left dome  {m['dome_left_dz_mm']:+6.1f} mm", CHART_COLOURS[1])]
-        if "zoa_thickness_mm" in m:   # where ultrasound measures the thickening fraction
-            said.append((f"right zone of apposition {m['zoa_thickness_mm']:.2f} mm thick",
-                         None))
+        if "zoa_thickness_mm" in m:   # where ultrasound measures the thickening fraction:
+            # the mesh's sheet spacing, not the "muscle t" slider's thickness
+            said.append((f"right zone of apposition {m['zoa_thickness_mm']:.2f} mm "
+                         "(mesh sheets)", None))
         if "lung_volume_mL" not in m:  # measured without the lung model
             said.append((f"pressure {sim.equivalent_pressure_cmH2O * m['drive']:.1f} of "
                          f"{sim.equivalent_pressure_cmH2O:.1f} cmH2O", None))
