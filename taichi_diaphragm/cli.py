@@ -124,7 +124,16 @@ def _inputs(args):
     for key, old, new in changes:
         print(f"taichi-diaphragm: --set {key} = {new} (the preset has {old})")
     mesh = load_mesh(args.mesh) if args.mesh else default_mesh()
+    _warn_of(mesh)
     return params, mesh, load_context_meshes(args.bones, args.lungs)
+
+
+def _warn_of(mesh) -> None:
+    """Print :func:`~taichi_diaphragm.mesh.io.mesh_warnings` of ``mesh`` on stderr."""
+    from .mesh.io import mesh_warnings
+
+    for said in mesh_warnings(mesh):
+        print(f"taichi-diaphragm: warning: {said}", file=sys.stderr)
 
 
 #: run's options that only change the PNG frames, by their argparse dest
@@ -434,6 +443,7 @@ def cmd_mesh_prepare(args) -> int:
     except MeshError as exc:
         return _fail(str(exc))
     print(format_report(report))
+    _warn_of(mesh)
     try:
         mesh.save(out)
     except OSError as exc:
@@ -473,6 +483,7 @@ def cmd_mesh_show(args) -> int:
         return _fail(str(exc))
     try:
         mesh = load_mesh(args.bundle, link=False, simulate=False)
+        _warn_of(mesh)
         ctx = load_context_meshes(args.bones, args.lungs)
     except MeshError as exc:
         return _fail(str(exc))
@@ -592,6 +603,8 @@ def cmd_validate(args) -> int:
         if args.presets or overrides:  # every name and --set, before anything runs
             load_presets(args.presets or list_presets(), overrides)
         mesh = load_mesh(args.mesh) if args.mesh else None
+        if mesh is not None:
+            _warn_of(mesh)
         init_backend(args.arch, "f32")
         rows = validate(Path(args.out), args.presets, args.breaths, args.arch, mesh=mesh,
                         overwrite=args.overwrite, overrides=overrides)

@@ -369,3 +369,29 @@ def test_the_labels_do_not_depend_on_where_the_origin_is(tmp_path, bp3d):
     moved = load_mesh(tmp_path / "centred.ply", link=False)
     assert np.array_equal(moved.region, bp3d.region)
     assert moved.loaded.sum() == bp3d.loaded.sum() and np.array_equal(moved.loaded, bp3d.loaded)
+
+
+def test_a_non_manifold_surface_is_warned_of(bp3d, tmp_path):
+    """A fin (a triangle on an edge that two faces already share) loaded and ran
+    without a word; now the edges of three or more faces are counted and `run` warns
+    of them. The shipped BodyParts3D surface has none."""
+    from taichi_diaphragm.mesh.io import mesh_warnings, non_manifold_edges
+
+    from test_cli import cli
+
+    assert non_manifold_edges(bp3d.faces) == 0 and mesh_warnings(bp3d) == []
+    tm = trimesh.load(PLY_6K, process=False)
+    v, f = np.asarray(tm.vertices), np.asarray(tm.faces)
+    a, b = f[100, 0], f[100, 1]
+    tip = 0.5 * (v[a] + v[b]) + 15.0 * np.cross(v[b] - v[a], [0.0, 0.0, 1.0]) / \
+        np.linalg.norm(v[b] - v[a])
+    finned = tmp_path / "finned.ply"
+    trimesh.Trimesh(np.vstack([v, tip]), np.vstack([f, [a, b, len(v)]]),
+                    process=False).export(finned)
+    assert non_manifold_edges(np.vstack([f, [a, b, len(v)]])) == 1
+    (said,) = mesh_warnings(load_mesh(finned, link=False))
+    assert said.startswith("finned: 1 edge is shared by three or more faces"), said
+    r = cli("run", "--mesh", finned, "--arch", "cpu", "--steps", 1, "--no-frames",
+            "--no-progress", "--out", tmp_path / "run")
+    assert r.returncode == 0, r.stderr
+    assert "warning: finned: 1 edge is shared by three or more faces" in r.stderr, r.stderr

@@ -577,6 +577,29 @@ _vertex_sheet = vertex_sheet  # old private name
 
 
 # ---------------------------------------------------------------------- regions
+def non_manifold_edges(faces: np.ndarray) -> int:
+    """How many edges three or more faces share (a fin, or two surfaces meeting at a
+    seam): there the sheets and the springs' rest areas are not those of one wall."""
+    f = np.asarray(faces, np.int64)
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(e, axis=0, return_counts=True)
+    return int(np.count_nonzero(counts > 2))
+
+
+def mesh_warnings(mesh: DiaphragmMesh) -> list[str]:
+    """What about a mesh that loads should still be looked at, one warning a line:
+    edges of three or more faces (:func:`non_manifold_edges`), which the loader keeps."""
+    said = []
+    bad = non_manifold_edges(mesh.faces)
+    if bad:
+        said.append(f"{mesh.name}: {bad} {'edge is' if bad == 1 else 'edges are'} shared by "
+                    "three or more faces (non-manifold: a fin, or surfaces meeting at a "
+                    "seam), where the two sheets and the springs are not those of one "
+                    "wall; repair the surface (e.g. MeshLab's Repair non Manifold Edges) "
+                    "and look at it with `taichi-diaphragm mesh show`")
+    return said
+
+
 def _edges(faces: np.ndarray) -> np.ndarray:
     f = np.asarray(faces, np.int64)
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
