@@ -145,12 +145,14 @@ def thickening_fraction(thickness_mm, dome_right_mm) -> float:
 
 
 def patient_breathes(params: Params) -> bool:
-    """Whether the patient's own muscle makes the breath (or part of it): breathing
-    without the lung model in any mode but ``cmv``, or with it under a muscle
-    pressure. A passive patient's diaphragm does not contract, so it neither shortens
-    nor thickens."""
-    v = params.ventilation
-    return params.breathing.mode != "cmv" if v.mode == "none" else v.muscle_pressure > 0.0
+    """Whether the patient's own muscle makes the breath (or part of it): without the
+    lung model in ``physiological`` breathing, or ``assisted`` with a patient fraction
+    above 0 (not in ``cmv``); with it under a muscle pressure. A passive patient's
+    diaphragm does not contract, so it neither shortens nor thickens."""
+    v, b = params.ventilation, params.breathing
+    if v.mode != "none":
+        return v.muscle_pressure > 0.0
+    return b.mode == "physiological" or (b.mode == "assisted" and b.patient_fraction > 0.0)
 
 
 def diaphragm_share(displaced_ml: float, tidal_ml: float) -> float:

@@ -529,7 +529,7 @@ def cmd_mesh_show(args) -> int:
     if left_out:
         print(f"taichi-diaphragm: note: at --size {args.size} "
               f"{', '.join(left_out[:-1]) + ' and ' if len(left_out) > 1 else ''}"
-              f"{left_out[-1]} would cover most of the view, and "
+              f"{left_out[-1]} would cover over {CAPTION_AREA_MAX:.0%} of the view, and "
               f"{'is' if len(left_out) == 1 else 'are'} left out; the default --size, "
               f"{VIEW_SIZE}, has room for all")
     print(f"taichi-diaphragm: anterior, superior and left views written to {out.resolve()}")

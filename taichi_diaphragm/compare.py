@@ -121,11 +121,13 @@ def compare_runs(run_dirs, out: str | os.PathLike) -> Path:
     meshes = [mesh_of(status) for _, _, status in loaded]
     # the mesh is a column where it differs (not a parameter: params.yaml lacks it)
     by_mesh = ["mesh"] if len(set(meshes)) > 1 else []
-    rows, shown, unmeasured_rows = [], set(), {}
+    rows, shown, unmeasured_rows, short_rows = [], set(), {}, []
     for name, (params, m, status), f, mesh in zip(names, loaded, flat, meshes):
         breath, figures = run_figures(params, m)
         shown |= set(figures)
         unmeasured_rows[name] = figures.pop("unmeasured", None)
+        if not unmeasured_rows[name] and figures.get("zoa_thickening_fraction") == NOT_MEASURED:
+            short_rows.append(name)
         rows.append({"run": name, **dict.fromkeys(by_mesh, mesh), **{k: f[k] for k in varied},
                      "breath": breath, **figures, "status": run_status(status)})
     columns = [c for c, _, _ in FIGURES if c in shown]
@@ -161,6 +163,9 @@ def compare_runs(run_dirs, out: str | os.PathLike) -> Path:
                   + "; ".join(f"{r['run']} ({r['status']})" for r in incomplete) + "."]
     lines += [f"\n{NOT_MEASURED} for {run}: {why}." for run, why in unmeasured_rows.items()
               if why]
+    lines += [f"\n{NOT_MEASURED} for {run}'s thickening fraction: the run is shorter than a "
+              "breath, and the fraction is a breath's (end-inspiration against "
+              "end-expiration)." for run in short_rows]
     lines += ["", "![dome displacement over the breath compared](compare.png)", ""]
     with atomic_write(out / "compare.md", "w") as fh:
         fh.write("\n".join(lines))

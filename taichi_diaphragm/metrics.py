@@ -11,12 +11,11 @@ from .model import TOP, Model
 
 APEX_PATCH_MM = 15.0  #: dome apex displacement is the mean over top vertices this close
 #: the right zone of apposition, where ultrasound measures the diaphragm's thickness
-#: (at the midaxillary line, the costal margin's most lateral part): the muscle
+#: (at the midaxillary line, where the costal margin is most lateral): the muscle
 #: columns of the through-thickness element whose bottom vertex lies within ZOA_MM of
-#: the right costal attachment vertices within ZOA_LATERAL_MM (in X) of its most
-#: lateral one
-ZOA_MM = 20.0
-ZOA_LATERAL_MM = 15.0
+#: the most lateral right costal attachment vertex, a probe's patch (9-49 columns, 50 mm
+#: front to back, on the procedural meshes of 2k-15k vertices; 40 on BodyParts3D's 6k)
+ZOA_MM = 30.0
 
 
 REGIONAL = tuple(f"{ap}_{side}" for ap in ("anterior", "middle", "posterior")
@@ -81,9 +80,8 @@ class Probes:
 
 def zone_of_apposition(model: Model) -> np.ndarray:
     """The columns (indices into ``model.columns``) of the right zone of apposition at
-    the midaxillary line: muscle, their bottom vertex free and within ZOA_MM of a right
-    costal attachment vertex that lies within ZOA_LATERAL_MM of the most lateral one
-    (the patient's right is -X)."""
+    the midaxillary line: muscle, their bottom vertex free and within ZOA_MM of the most
+    lateral right costal attachment vertex (the patient's right is -X)."""
     cols = model.columns
     if not len(cols):
         return np.zeros(0, np.int64)
@@ -92,12 +90,9 @@ def zone_of_apposition(model: Model) -> np.ndarray:
                                                    for rib in R.COSTAL_RIBS]))
     if not len(costal):
         return np.zeros(0, np.int64)
-    anchor = costal[x[costal, 0] <= x[costal, 0].min() + ZOA_LATERAL_MM]
-    from scipy.spatial import cKDTree
-
-    near, _ = cKDTree(x[anchor]).query(x[cols[:, 0]], distance_upper_bound=ZOA_MM)
-    sel = (model.column_tissue == R.TISSUE_MUSCLE) & model.free[cols[:, 0]] & \
-        np.isfinite(near)
+    lateral = x[costal[np.argmin(x[costal, 0])]]
+    near = np.linalg.norm(x[cols[:, 0]] - lateral, axis=1) < ZOA_MM
+    sel = (model.column_tissue == R.TISSUE_MUSCLE) & model.free[cols[:, 0]] & near
     return np.flatnonzero(sel)
 
 

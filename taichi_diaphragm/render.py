@@ -22,6 +22,7 @@ import shutil
 import struct
 import sys
 import tempfile
+import textwrap
 import zlib
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -854,9 +855,13 @@ class Renderer:
             self._gui_warm = True
             self._frame(positions_mm, colours, view, caption, legend)
         self.image = None   # until this frame is whole
-        if self._locked is not None and not self._in_view(positions_mm).any():
-            # whatever else is drawn (bones, lungs), the mesh itself is not in the frame
-            raise BlankFrame(self._blank_reason(positions_mm))
+        if self._locked is not None:
+            # whatever else is drawn (bones, lungs): is the mesh itself in the frame?
+            seen = self._in_view(positions_mm)
+            box = self.caption_size(caption, legend, view) if captioned else None
+            if not seen.any() or (box and self._in_view(positions_mm, box)[seen].all()):
+                self._caption_px = box
+                raise BlankFrame(self._blank_reason(positions_mm))
         img = self._frame(positions_mm, colours, view, caption, legend)
         if not self._shows_scene(img):
             # GGUI on lavapipe has been seen to hand back a frame of background only
@@ -1012,9 +1017,14 @@ class Renderer:
 
     def _caption_text(self, caption: str | None, view) -> str:
         """The caption box's text: the view's two lines (:func:`view_caption`), then
-        ``caption``'s."""
+        ``caption``'s, each wrapped (indented) at the image's width, which a line would
+        otherwise be cut at."""
         shown = self._locked[3] if self._locked is not None else view
-        return "\n".join(filter(None, (view_caption(shown), caption)))
+        chars = max(8, (self.res[0] - 2 * _PAD_PX - _SLACK_PX) // _CHAR_PX)
+        text = "\n".join(filter(None, (view_caption(shown), caption)))
+        return "\n".join(part for line in text.split("\n")
+                         for part in (textwrap.wrap(line, chars, subsequent_indent="  ")
+                                      or [line]))
 
     def _box_px(self, lines) -> tuple[int, int]:
         """(width, height) in pixels of the ImGui window that holds ``lines``, its title

@@ -590,18 +590,25 @@ def test_each_subcommands_help_names_its_options_as_the_readme_does():
 
 def test_mesh_show_leaves_out_a_caption_that_would_hide_the_mesh(tmp_path, small_mesh):
     """At --size 128 the legend's box was larger than the view: the mesh could not be
-    framed clear of it and lay under it. It is left out, and said so; the views keep
-    their names, and the image is still written whole."""
-    png = tmp_path / "small.png"
-    r = cli("mesh", "show", small_mesh, "--out", png, "--size", 128)
-    assert r.returncode == 0, r.stderr
-    assert "at --size 128 the legend would cover most of the view, and is left out" in r.stdout
-    img = read_png(png)
-    assert img.shape == (128, 384, 3)
-    for k in range(3):
-        view = img[:, 128 * k:128 * (k + 1)].astype(int)
-        assert (view[:30, :60].max(axis=2) < 25).sum() > 300, f"view {k} has no caption"
-        assert (np.abs(view - [33, 36, 43]).max(axis=2) > 40)[60:].sum() > 500, \
-            f"view {k} shows no mesh below its caption"
+    framed clear of it and lay under it. At 240 the legend is left out, and said so,
+    and the views keep their names; at 128 the names, wrapped at the view's width, would
+    cover most of it too, and go. The image is written whole either way."""
+    for size, said, named in ((240, "the legend would cover over 40% of the view, and is "
+                                    "left out", True),
+                              (128, "the legend, the anterior view's caption, the superior "
+                                    "view's caption and the left view's caption would "
+                                    "cover over 40% of the view, and are left out", False)):
+        png = tmp_path / f"show_{size}.png"
+        r = cli("mesh", "show", small_mesh, "--out", png, "--size", size)
+        assert r.returncode == 0, r.stderr
+        assert f"at --size {size} {said}" in r.stdout, r.stdout
+        img = read_png(png)
+        assert img.shape == (size, 3 * size, 3)
+        for k in range(3):
+            view = img[:, size * k:size * (k + 1)].astype(int)
+            caption = (view[:30, :60].max(axis=2) < 25).sum() > 300
+            assert caption == named, f"view {k}"
+            assert (np.abs(view - [33, 36, 43]).max(axis=2) > 40)[size // 2:].sum() > 500, \
+                f"view {k} shows no mesh"
     r = cli("mesh", "show", small_mesh, "--out", tmp_path / "big.png")
     assert r.returncode == 0 and "left out" not in r.stdout, r.stdout

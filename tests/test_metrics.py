@@ -69,12 +69,10 @@ def test_margin_diameters_and_regions(model):
 def test_zone_of_apposition_is_free_muscle_at_the_right_midaxillary_line(linked):
     """Ultrasound measures the zone of apposition at the midaxillary line: the columns
     are muscle, with a free bottom vertex, next to the right costal margin's most
-    lateral part (it was the anterior margin next to ribs 8-9 before), and midway
-    from front to back."""
-    from scipy.spatial import cKDTree
-
+    lateral point (it was the anterior margin next to ribs 8-9 before), a patch of a
+    probe's size midway from front to back."""
     from taichi_diaphragm import regions as R
-    from taichi_diaphragm.metrics import ZOA_LATERAL_MM, ZOA_MM
+    from taichi_diaphragm.metrics import ZOA_MM
 
     model = linked
     p = Probes.from_model(model)
@@ -85,13 +83,14 @@ def test_zone_of_apposition_is_free_muscle_at_the_right_midaxillary_line(linked)
     assert model.free[cols[:, 0]].all()
     right = np.flatnonzero(np.isin(model.region, [R.costal_region("R", k)
                                                   for k in R.COSTAL_RIBS]))
-    lateral = right[x[right, 0] <= x[right, 0].min() + ZOA_LATERAL_MM]
-    near, _ = cKDTree(x[lateral]).query(x[cols[:, 0]])
-    assert near.max() < ZOA_MM
+    lateral = x[right[np.argmin(x[right, 0])]]             # the patient's right is -X
+    assert np.linalg.norm(x[cols[:, 0]] - lateral, axis=1).max() < ZOA_MM
     at = x[cols[:, 0]]
     width, front, back = np.ptp(x[:, 0]), x[:, 1].min(), x[:, 1].max()
-    assert np.all(at[:, 0] < x[:, 0].min() + 0.2 * width)     # the patient's right is -X
-    assert front + 0.3 * (back - front) < at[:, 1].mean() < front + 0.7 * (back - front)
+    assert np.all(at[:, 0] < x[:, 0].min() + 0.2 * width)
+    # a probe's patch, midway from front to back
+    assert front + 0.3 * (back - front) < at[:, 1].min() and \
+        at[:, 1].max() < front + 0.7 * (back - front)
 
 
 def test_zone_of_apposition_thickness_is_the_distance_to_the_top_plane(linked):

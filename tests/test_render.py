@@ -204,8 +204,29 @@ def test_a_mesh_wholly_under_the_caption_box_is_said_to_be_so(renderer):
             pytest.fail("no place wholly under the caption box found")
         with pytest.raises(RD.BlankFrame, match="lies under the caption box"):
             r.render(moved, col, caption=caption)
+        # so too where bones drawn beside it fill the rest of the frame
+        r.set_context_meshes([(v, f, (0.92, 0.90, 0.80))])
+        try:
+            with pytest.raises(RD.BlankFrame, match="lies under the caption box"):
+                r.render(moved, col, caption=caption)
+        finally:
+            r.set_context_meshes(None)
     finally:
         r.unlock_camera()
+
+
+def test_a_caption_line_wider_than_the_image_is_wrapped_not_cut(renderer):
+    """mesh show at --size 120 cut the views' lines ("anterior view, f"), so they no
+    longer said which side is which. A line too wide for the image goes on in the next,
+    indented: the box is as wide as the image at most, and taller."""
+    r, v, f, reg = renderer
+    one = r.caption_size("short", (), "anterior")
+    long = r.caption_size("word " * 30, (), "anterior")   # 150 characters
+    assert long[0] <= 320 and long[1] >= one[1] + 3 * 17, (one, long)
+    text = r._caption_text("word " * 30, "anterior")
+    chars = (320 - 2 * 8 - 2) // 7
+    assert max(map(len, text.split("\n"))) <= chars
+    assert text.replace("\n  ", " ").split("\n")[-1].split() == ["word"] * 30
 
 
 class _BlankReads:
@@ -486,9 +507,8 @@ def test_a_camera_locked_round_the_caption_keeps_the_mesh_out_of_its_box(rendere
     ignored: the mesh is framed over the whole image, as without it."""
     r, v, f, reg = renderer
     col = RD.colour_by_region(reg)
-    w, h = r.caption_size("quiet_breathing   t = 0.05 s\nright -0.0 mm\ncolour: regions",
-                          (), view)
-    assert 150 < w <= 320 and 80 < h < 120
+    w, h = r.caption_size("quiet_breathing   t = 0.05 s\ncolour: regions", (), view)
+    assert 150 < w <= 320 and 60 < h < 120
     try:
         r.lock_camera(v, view=view)
         whole_img = r.render(v, col)

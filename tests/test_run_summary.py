@@ -132,3 +132,20 @@ def test_run_gives_the_thickening_fraction_and_what_a_low_one_means(tmp_path, ca
            f"spacing" in line, line
     assert line.endswith(f"thickening fraction {'-3.0%' if low else '25.0%'}"), line
     assert ("this model's muscle is passive" in out) == note, out
+
+
+def test_a_patient_breathes_where_the_muscle_makes_some_of_the_breath():
+    """assisted with a patient fraction of 0 is as passive as cmv, and got the note on
+    a low thickening fraction that a passive patient's diaphragm needs none of."""
+    from taichi_diaphragm.breaths import patient_breathes
+    from taichi_diaphragm.gui.controls import with_value
+
+    def given(preset, **changes):
+        p = load_preset(preset)
+        for path, value in changes.items():
+            p = with_value(p, path.replace("__", "."), value)
+        return patient_breathes(p)
+
+    assert given("quiet_breathing") and given("assisted") and given("spontaneous")
+    assert not given("cmv") and not given("assisted", breathing__patient_fraction=0.0)
+    assert not given("spontaneous", ventilation__muscle_pressure=0.0)

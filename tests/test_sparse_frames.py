@@ -76,6 +76,7 @@ def test_compare_gives_n_a_for_a_breath_without_frames(sparse_run, small_mesh, t
     # the five figures of a run without the lung model, and its thickening fraction
     assert row.count("n/a") == 6, row
     assert "has no frame" in md
+    assert ("n/a for other's thickening fraction: the run is shorter than a breath" in md), md
     rows = (tmp_path / "cmp" / "compare.csv").read_text().splitlines()
     assert rows[1].split(",")[2] == "n/a"
 
