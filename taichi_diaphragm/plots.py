@@ -119,7 +119,7 @@ def plot_ventilator(m: dict[str, np.ndarray], sel: np.ndarray, ventilator: bool,
     for ax in (ax_pv, ax_fv, ax_dv):
         ax.grid(alpha=0.3)
     if ax_pv.lines:
-        ax_pv.legend(loc="upper left", fontsize=8)
+        ax_pv.legend(loc="best", fontsize=8)   # where it covers the loops least
     else:   # no effort and no ventilator: apnoea, no breath to draw a loop of
         ax_pv.text(0.5, 0.5, "no pressure drives this breath", ha="center",
                    va="center", transform=ax_pv.transAxes, color="0.4")
