@@ -526,3 +526,25 @@ def test_a_camera_locked_round_the_caption_keeps_the_mesh_out_of_its_box(rendere
     spans = max((cols[-1] - cols[0]) / 320, (rows[-1] - rows[0]) / 240)
     assert spans > 0.75 * room, (spans, room)
     assert not clear[:, [0, -1]].any() and not clear[[0, -1], :].any()
+
+
+def test_the_blank_check_finds_a_single_drawn_pixel_and_ignores_the_caption_box(renderer):
+    """The check looks at a quarter of the rows and columns first (20 ms a frame at
+    960x720 was a third of a frame's render): a mesh drawn between those pixels, here
+    one pixel, is still found by the full look, and the caption box's pixels do not
+    count as drawn."""
+    r, v, f, reg = renderer
+    bg = np.round(np.array(BG) * 255).astype(np.uint8)
+    img = np.broadcast_to(bg, (240, 320, 3)).copy()
+    caption = r._caption_px
+    try:
+        r._caption_px = None
+        assert not r._shows_scene(img)
+        img[1, 1] = [200, 60, 50]                      # between the first look's pixels
+        assert r._shows_scene(img)
+        r._caption_px = (10, 10)                       # the pixel under the caption box
+        assert not r._shows_scene(img)
+        img[100, 201] = [200, 60, 50]
+        assert r._shows_scene(img)
+    finally:
+        r._caption_px = caption
