@@ -23,7 +23,9 @@ from .breaths import last_breath, thickening_fraction, unmeasured
 from .config import flat_params
 from .report import ReportError, check_one_run, clinical_figures, read_run, run_status
 
-#: the figures of a run's row, in order: (column, what it is, format)
+#: the figures of a run's row, in order: (column, what it is, format); the first five
+#: every run has, then the lung model's, then the zone of apposition's (where the mesh
+#: has one), which run_figures relies on
 FIGURES = (("dome_excursion_right_mm", "right dome excursion (mm)", ".1f"),
            ("dome_excursion_left_mm", "left dome excursion (mm)", ".1f"),
            ("displaced_volume_mL", "displaced volume (mL)", ".0f"),
