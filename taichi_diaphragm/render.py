@@ -851,37 +851,36 @@ class Renderer:
             self.draw(positions_mm, colours, view)
             with imgui_settings_aside():
                 self.window.get_image_buffer_as_numpy()
-        captioned = caption is not None or bool(legend)
-        if captioned and not self._gui_warm:
+        # the caption box's size, which an auto-framed mesh is kept clear of
+        box = self.caption_size(caption, legend, view) if (caption is not None or legend) \
+            else None
+        if box and not self._gui_warm:
             # imgui lays windows out on their first frame and draws them from the second
             self._gui_warm = True
-            self._frame(positions_mm, colours, view, caption, legend)
+            self._frame(positions_mm, colours, view, caption, legend, box)
         self.image = None   # until this frame is whole
         if self._locked is not None:
             # whatever else is drawn (bones, lungs): is the mesh itself in the frame?
             seen = self._in_view(positions_mm)
-            box = self.caption_size(caption, legend, view) if captioned else None
             if not seen.any() or (box and self._in_view(positions_mm, box)[seen].all()):
                 self._caption_px = box
                 raise BlankFrame(self._blank_reason(positions_mm))
-        img = self._frame(positions_mm, colours, view, caption, legend)
+        img = self._frame(positions_mm, colours, view, caption, legend, box)
         if not self._shows_scene(img):
             # GGUI on lavapipe has been seen to hand back a frame of background only
             # (once in seven test-suite runs): draw it once more before giving up
-            img = self._frame(positions_mm, colours, view, caption, legend)
+            img = self._frame(positions_mm, colours, view, caption, legend, box)
             if not self._shows_scene(img):
                 raise BlankFrame(self._blank_reason(positions_mm))
         self.image = img
         return self.image
 
-    def _frame(self, positions_mm, colours, view, caption, legend) -> np.ndarray:
-        """Draw one frame, its caption box too if there is one (an auto-framed mesh
-        kept clear of it), and read it back."""
-        captioned = caption is not None or bool(legend)
-        self.draw(positions_mm, colours, view,
-                  reserve_px=self.caption_size(caption, legend, view) if captioned else None)
+    def _frame(self, positions_mm, colours, view, caption, legend, box) -> np.ndarray:
+        """Draw one frame, its caption box of ``box`` (w, h) px too if there is one (an
+        auto-framed mesh kept clear of it), and read it back."""
+        self.draw(positions_mm, colours, view, reserve_px=box)
         self._caption_px = None
-        if captioned:
+        if box:
             self._draw_caption(self._caption_text(caption, view), legend)
         with imgui_settings_aside():
             return _to_rgb8(self.window.get_image_buffer_as_numpy())
