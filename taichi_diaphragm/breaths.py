@@ -184,6 +184,9 @@ VENTILATOR_MODES = ("volume_control", "pressure_control", "pressure_support")
 END_EXPIRATORY_FLOW_L_PER_S = 0.05
 #: intrinsic PEEP above this (cmH2O) is noted: auto-PEEP
 INTRINSIC_PEEP_CMH2O = 1.0
+#: half the 0.1 cmH2O that pressures are shown to: a plateau above the peak airway
+#: pressure by less reads as equal to it, and is not noted
+PRESSURE_SHOWN_CMH2O = 0.05
 #: the lung-protective limits: plateau 30 cmH2O (ARDSNet 2000, physiology.md section 4)
 #: and driving pressure 15 cmH2O (Amato et al. 2015 NEJM 372:747, mortality rose above
 #: it in ARDS; not in physiology.md)
@@ -279,7 +282,8 @@ def lung_breath(frames, sel, period_s: float, inspiratory_fraction: float | None
     the rows): ``volume_max_mL`` (the end-inspiratory volume) and ``volume_min_mL``
     (mL above the end-expiratory volume at PEEP), ``peak_airway_cmH2O``, and where
     known ``pressure_time_cmH2O_s`` (P_mus dt over its inspiratory time),
-    ``end_expiratory_volume_mL`` and ``end_expiratory_flow_L_per_s`` (its last step's);
+    ``start_volume_mL`` (the volume it starts from: the end of the expiration before it)
+    and its own end's ``end_expiratory_volume_mL`` and ``end_expiratory_flow_L_per_s``;
     ``exact``: whether they come from the figures the simulation took every step
     (:data:`~taichi_diaphragm.metrics.LUNG_BREATH_METRICS`, read from the first frame at
     or after the breath's end, which holds them), not from the frames alone.
@@ -287,8 +291,10 @@ def lung_breath(frames, sel, period_s: float, inspiratory_fraction: float | None
     Without those columns (a run written before them) or a frame at the end of the
     breath (a run shorter than a breath), the figures are the frames' extremes, which
     miss the peaks between frames; the pressure-time from the frames'
-    :func:`inspiratory_pressure_time` (given ``inspiratory_fraction``); the
-    end-expiratory state from the breath's last frame where it is at the breath's end."""
+    :func:`inspiratory_pressure_time` (given ``inspiratory_fraction``); the start and
+    the end-expiratory state from the breath's first and last frames where they are at
+    its start and end. A breath's start is where the one before it ended, which any of
+    its frames holds (the rest state's 0 for the first breath: a run starts at rest)."""
     keys = ("time_s", "phase", "lung_volume_mL", "flow_L_per_s", "airway_pressure_cmH2O",
             "muscle_pressure_cmH2O", *LUNG_BREATH_METRICS)
     m = _columns(frames, keys)
@@ -299,9 +305,11 @@ def lung_breath(frames, sel, period_s: float, inspiratory_fraction: float | None
     # the step that ends the breath wraps the phase within 1e-9 of it (advance_phase)
     tol = 2e-9 * period_s + 1e-9
     after = np.flatnonzero((t >= end - tol) & (t < end + period_s - tol))
-    if all(c in m for c in LUNG_BREATH_METRICS) and len(after):
+    within = idx[t[idx] < end - tol]
+    if all(c in m for c in LUNG_BREATH_METRICS) and len(after) and len(within):
         j = after[0]
-        return {"volume_max_mL": float(m["last_breath_lung_volume_max_mL"][j]),
+        return {"start_volume_mL": float(m["end_expiratory_lung_volume_mL"][within[0]]),
+                "volume_max_mL": float(m["last_breath_lung_volume_max_mL"][j]),
                 "volume_min_mL": float(m["last_breath_lung_volume_min_mL"][j]),
                 "peak_airway_cmH2O": float(m["last_breath_airway_pressure_max_cmH2O"][j]),
                 "pressure_time_cmH2O_s": float(
@@ -313,6 +321,8 @@ def lung_breath(frames, sel, period_s: float, inspiratory_fraction: float | None
     out = {"volume_max_mL": float(v.max()), "volume_min_mL": float(v.min()),
            "peak_airway_cmH2O": float(m["airway_pressure_cmH2O"][sel].max()),
            "exact": False}
+    if abs(t[idx[0]] - k * period_s) <= tol:
+        out["start_volume_mL"] = float(m["lung_volume_mL"][idx[0]])
     if inspiratory_fraction is not None and "phase" in m and "muscle_pressure_cmH2O" in m:
         out["pressure_time_cmH2O_s"] = inspiratory_pressure_time(
             m["muscle_pressure_cmH2O"][sel], t[sel], m["phase"][sel], inspiratory_fraction)
@@ -330,11 +340,12 @@ def ventilation_figures(ventilation, lung_volume_ml, displaced_ml, airway_cmh2o,
     the diaphragm's share of it; PEEP (``peep_cmH2O``: with a ventilator,
     :data:`VENTILATOR_MODES`, with CPAP its level, and in spontaneous breathing where it
     is set above 0); with a ventilator also the plateau (PEEP + end-inspiratory volume
-    / C: :func:`plateau_pressure`), the peak airway pressure and, where the breath's
-    end-expiratory volume is known, the intrinsic PEEP (that volume above the PEEP
-    volume / C: the alveolar pressure left at end-expiration, auto-PEEP), the total
-    PEEP (PEEP + intrinsic) and the driving pressure (plateau - total PEEP); where not
-    known, plateau - PEEP. Given the muscle pressure ``muscle_cmh2o``, the frames'
+    / C: :func:`plateau_pressure`), the peak airway pressure and, where the volume the
+    breath starts from is known, the intrinsic PEEP (that volume above the PEEP volume /
+    C: the alveolar pressure left at the end of the expiration before the breath,
+    auto-PEEP, what an end-expiratory hold reads just before it), the total PEEP (PEEP +
+    intrinsic) and the driving pressure (plateau - total PEEP, the breath's inspired
+    volume / C); where not known, plateau - PEEP. Given the muscle pressure ``muscle_cmh2o``, the frames'
     ``time_s`` and the breath's ``period_s``, also the patient's effort
     (:func:`muscle_effort`).
 
@@ -346,9 +357,10 @@ def ventilation_figures(ventilation, lung_volume_ml, displaced_ml, airway_cmh2o,
     pressure-time product is over all of them.
 
     ``notes``: what makes a figure read oddly or needs a clinician's eye: a plateau above
-    the peak (the patient's effort added volume); a breath that has not settled
-    (expiratory flow not back near zero, :data:`END_EXPIRATORY_FLOW_L_PER_S`, or
-    intrinsic PEEP above :data:`INTRINSIC_PEEP_CMH2O`); a diaphragm share above 100%; a
+    the peak (the patient's effort added volume; by more than :data:`PRESSURE_SHOWN_CMH2O`); a
+    breath that has not settled (at its own end the expiratory flow not back near zero,
+    :data:`END_EXPIRATORY_FLOW_L_PER_S`, or the volume left above
+    :data:`INTRINSIC_PEEP_CMH2O` x C: the next breath's intrinsic PEEP); a diaphragm share above 100%; a
     plateau or driving pressure above the lung-protective limits
     (:data:`PLATEAU_LIMIT_CMH2O`, :data:`DRIVING_LIMIT_CMH2O`)."""
     if frames is not None:
@@ -376,9 +388,12 @@ def ventilation_figures(ventilation, lung_volume_ml, displaced_ml, airway_cmh2o,
             "pressure support is triggered by the patient's effort, and with "
             "ventilation.muscle_pressure 0 there is none: no breath was given (apnoea). "
             "For a passive patient use volume_control or pressure_control")
+    def intrinsic_peep(volume_ml):
+        """The alveolar pressure above PEEP that ``volume_ml`` left in the lung holds."""
+        return None if volume_ml is None else max(0.0, volume_ml / 1e3 / ventilation.compliance)
+
+    intrinsic = intrinsic_peep(lung.get("start_volume_mL"))
     ee_volume = lung.get("end_expiratory_volume_mL")
-    intrinsic = (None if ee_volume is None else
-                 max(0.0, ee_volume / 1000.0 / ventilation.compliance))
     if ventilator:
         out["plateau_cmH2O"] = plateau_pressure(ventilation, lung["volume_max_mL"])
         total = ventilation.peep + (intrinsic or 0.0)
@@ -386,7 +401,7 @@ def ventilation_figures(ventilation, lung_volume_ml, displaced_ml, airway_cmh2o,
             out["intrinsic_peep_cmH2O"], out["total_peep_cmH2O"] = intrinsic, total
         out["driving_pressure_cmH2O"] = out["plateau_cmH2O"] - total
         out["peak_airway_cmH2O"] = lung["peak_airway_cmH2O"]
-        if out["plateau_cmH2O"] > out["peak_airway_cmH2O"]:
+        if out["plateau_cmH2O"] > out["peak_airway_cmH2O"] + PRESSURE_SHOWN_CMH2O:
             # Paw + Pmus = PEEP + V/C + R V': with the patient's muscles pulling, the
             # lung fills past what the airway pressure alone holds it at
             notes.append(
@@ -407,15 +422,18 @@ def ventilation_figures(ventilation, lung_volume_ml, displaced_ml, airway_cmh2o,
                 "al. 2015, NEJM 372:747; not in physiology.md): the tidal volume is large "
                 "for this compliance")
     flow = lung.get("end_expiratory_flow_L_per_s")
+    left = intrinsic_peep(ee_volume)
     if flow is not None and (abs(flow) > END_EXPIRATORY_FLOW_L_PER_S
-                             or intrinsic > INTRINSIC_PEEP_CMH2O):
+                             or left > INTRINSIC_PEEP_CMH2O):
         rc = ventilation.resistance * ventilation.compliance
         notes.append(
-            f"the breath has not settled: at the end of expiration the flow is still "
+            f"the breath has not settled: at the end of its expiration the flow is still "
             f"{flow:.2f} L/s and the lung holds {ee_volume:.0f} mL above its PEEP volume "
-            f"(intrinsic PEEP {intrinsic:.1f} cmH2O, auto-PEEP), so the next breath stacks "
-            f"on it; the lung's time constant RC is {rc:.2f} s. Lengthen the expiration "
-            "(a lower rate, or a shorter I:E) or lower the resistance")
+            f"(an intrinsic PEEP of {left:.1f} cmH2O, auto-PEEP, for the next breath), so "
+            f"the next breath stacks on it; the lung's time constant RC is {rc:.2f} s. "
+            "Give the expiration more time (a longer breathing.period, or a higher "
+            "breathing.ie_ratio, the expiration over the inspiration) or lower "
+            "ventilation.resistance")
     if out["diaphragm_share"] > 1.0:
         notes.append(
             f"the diaphragm displaced {displaced:.0f} mL, more than the lung took in "

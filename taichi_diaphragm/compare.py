@@ -41,6 +41,7 @@ FIGURES = (("dome_excursion_right_mm", "right dome excursion (mm)", ".1f"),
            ("peak_airway_cmH2O", "peak airway (cmH2O)", ".1f"),
            ("peak_muscle_pressure", "peak Pmus (cmH2O)", ".1f"),
            ("muscle_work_J_per_L", "work of breathing (J/L)", ".2f"),
+           ("muscle_work_J_per_min", "work of breathing (J/min)", ".1f"),
            ("pressure_time_product_per_min", "PTP of Pmus (cmH2O s/min)", ".0f"),
            ("zoa_thickening_fraction", "thickening fraction, right ZOA", ".1%"))
 

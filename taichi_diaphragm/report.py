@@ -2,8 +2,8 @@
 
 Reads what `run` wrote (metrics.csv, breaths.csv, positions.npz, params.yaml,
 status.yaml) and writes into RUN_DIR/report/: time series of dome excursion, displaced
-volume, pressure and regional displacement, a displacement map on the mesh at peak
-inspiration, and report.md, which opens with the run's status where the run did not
+volume, pressure and regional displacement, a map of the breath's displacement on the
+mesh (peak inspiration against end-expiration), and report.md, which opens with the run's status where the run did not
 complete. Needs matplotlib only (no Vulkan).
 """
 from __future__ import annotations
@@ -112,7 +112,8 @@ def clinical_rows(params, f: dict | None) -> list[tuple[str, str]]:
                              f"mL/kg PBW, {f['pbw_kg']:.1f} kg)"),
             ("diaphragm share of VT", f"{f['diaphragm_share']:.0%}")]
     pressures = (("PEEP" if params.ventilation.mode != "cpap" else "CPAP", "peep_cmH2O", "g"),
-                 ("intrinsic PEEP (end-expiratory volume / C)", "intrinsic_peep_cmH2O", ".1f"),
+                 ("intrinsic PEEP (before the breath: start volume / C)",
+                  "intrinsic_peep_cmH2O", ".1f"),
                  ("total PEEP", "total_peep_cmH2O", ".1f"),
                  ("plateau pressure (PEEP + end-inspiratory volume / C)", "plateau_cmH2O",
                   ".1f"),
@@ -250,43 +251,52 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def plot_displacement_map(rest: np.ndarray, x: np.ndarray, faces: np.ndarray,
-                          sheet: np.ndarray, t: float, path: Path) -> Path:
-    """The superior sheet (``sheet`` 0) at positions ``x`` (mm), drawn on its rest
-    shape seen from above, as the renderer's ``superior`` view shows it: anterior up,
-    the patient's right (-X) on the right. Two panels, the displacement magnitude and
-    the cranio-caudal displacement on a scale centred on 0; PNG at ``path``."""
+def plot_displacement_map(rest: np.ndarray, start: np.ndarray, x: np.ndarray,
+                          faces: np.ndarray, sheet: np.ndarray, t: float, t_start: float,
+                          path: Path) -> Path:
+    """The superior sheet (``sheet`` 0): its tidal displacement, from the positions
+    ``start`` at end-expiration (time ``t_start``) to ``x`` at peak inspiration (time
+    ``t``, mm), drawn on its rest shape seen from above, as the renderer's ``superior``
+    view shows it: anterior up, the patient's right (-X) on the right. Two panels, the
+    displacement magnitude and the cranio-caudal displacement on a scale centred on 0;
+    the title gives how far the sheet sat from ``rest`` at end-expiration (PEEP and the
+    abdomen's load hold it there), which the map leaves out; PNG at ``path``."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.tri import Triangulation
 
-    disp = np.linalg.norm(x - rest, axis=1)
+    disp = np.linalg.norm(x - start, axis=1)
     top_faces = faces[np.all(sheet[faces] == 0, axis=1)]
+    on_top = np.unique(top_faces)
+    held = float(np.linalg.norm(start - rest, axis=1)[on_top].max()) if len(on_top) else 0.0
     # seen from above: where the sheet overlaps itself in plan (the rim turning down),
     # the part on top is drawn last, over the part under it
     top_faces = top_faces[np.argsort(rest[top_faces, 2].mean(axis=1), kind="stable")]
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.6), dpi=100)
     tri = Triangulation(rest[:, 0], rest[:, 1], top_faces)
-    dz = x[:, 2] - rest[:, 2]
+    dz = x[:, 2] - start[:, 2]
     # the cranio-caudal scale is symmetric, so that white is no displacement
     dz_top = float(np.abs(dz[top_faces]).max()) if len(top_faces) else 0.0
     dz_top = dz_top or 1.0
     for a, values, cmap, limits, title, label in (
-            (ax[0], disp, "viridis", (0.0, None), "displacement magnitude", "mm"),
-            (ax[1], dz, "coolwarm_r", (-dz_top, dz_top), "cranio-caudal displacement",
+            (ax[0], disp, "viridis", (0.0, None), "tidal displacement magnitude", "mm"),
+            (ax[1], dz, "coolwarm_r", (-dz_top, dz_top), "tidal cranio-caudal displacement",
              "mm (negative = caudal)")):
         im = a.tripcolor(tri, values, shading="gouraud", cmap=cmap, vmin=limits[0],
                          vmax=limits[1])
-        a.set_title(f"{title}, t = {t:.2f} s", fontsize=10)
+        a.set_title(title, fontsize=10)
         a.set_xlabel("x (mm, + patient left): the patient's right on the right")
         a.set_ylabel("y (mm, anterior up)")
         a.set_aspect("equal")
         a.invert_xaxis()  # seen from above with anterior up, -X (right) is on the right
         a.invert_yaxis()
         fig.colorbar(im, ax=a, label=label)
-    fig.suptitle("Superior sheet at peak inspiration, seen from above")
+    fig.suptitle(f"Superior sheet seen from above: peak inspiration (t = {t:.2f} s) against "
+                 f"end-expiration (t = {t_start:.2f} s)\nat end-expiration it sat up to "
+                 f"{held:.1f} mm from the unloaded mesh (PEEP, the abdomen's load), which the "
+                 "map leaves out", fontsize=10)
     fig.tight_layout()
     path = _save(fig, path)
     plt.close(fig)
@@ -403,11 +413,13 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     series = _save(fig, out / "time_series.png")
     plt.close(fig)
 
-    # --- displacement map at peak inspiration (top sheet, seen from above)
+    # --- displacement map, peak inspiration against end-expiration (top sheet, from above)
     peak = dmap = screen = None
     if not why:
+        # the right dome at its lowest and highest, as the thickening fraction takes them
         peak = int(np.flatnonzero(sel)[np.argmin(m["dome_right_dz_mm"][sel])])
-        dmap = plot_displacement_map(rest, pos[peak], faces, sheet, t[peak],
+        ee = int(np.flatnonzero(sel)[np.argmax(m["dome_right_dz_mm"][sel])])
+        dmap = plot_displacement_map(rest, pos[ee], pos[peak], faces, sheet, t[peak], t[ee],
                                      out / "displacement_map.png")
         screen = ventilator_screen(params, m, sel, n_breath, out / "ventilator.png")
     else:   # not one of an earlier report, of another breath

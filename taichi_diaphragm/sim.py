@@ -68,7 +68,7 @@ def support_stiffening(p: Params) -> float:
 class BreathRecord:
     """The lung model's per-breath figures, taken every step (so exact whatever the
     frame interval): for the breath under way its volume's max and min (L, from its
-    start state, the previous breath's last step), its peak airway pressure (cmH2O,
+    start state, where the previous breath's last step ended), its peak airway pressure (cmH2O,
     PEEP included) and the integral of P_mus dt over its inspiratory steps (those the
     lung model marks ``inspiring``, cmH2O s); held, for the last complete
     breath, the same four (``last``) and the volume and flow of its last step, the end of
@@ -81,8 +81,9 @@ class BreathRecord:
         self.end_volume = self.end_flow = 0.0
 
     def start(self, volume: float, flow: float, airway: float, first: bool) -> None:
-        """A breath starts from the lung ``volume``, ``flow`` and ``airway`` pressure of
-        the step before it; the one before it (unless ``first``) is complete."""
+        """A breath starts from the lung ``volume``, ``flow`` and ``airway`` pressure at
+        the end of the step that ended the one before it, which (unless ``first``: the
+        rest state) is complete."""
         if not first:
             self.last = (self.v_max, self.v_min, self.paw_max, self.ptp)
             self.end_volume, self.end_flow = volume, flow
@@ -365,7 +366,7 @@ class Simulation:
             if c is None:
                 lung = None
                 if p.ventilation.mode != "none":
-                    lung = self._lung_step(p, phase, wrapped or self.step_count == 0)
+                    lung = self._lung_step(p, phase, wrapped)
                 c = compute_control(p.breathing, phase, self.axes, lung,
                                     self.model.loaded_area_mm2 * 1e-6)
             controls.append(c)
@@ -374,16 +375,20 @@ class Simulation:
             self.time += p.solver.dt
         return ControlBlock.stack(controls, self._float)
 
-    def _lung_step(self, p: Params, phase: float, new_breath: bool):
-        """The lung model's step to ``phase``, and its figures in
-        :attr:`breath_record`."""
+    def _lung_step(self, p: Params, phase: float, wrapped: bool):
+        """The lung model's step to ``phase`` (``wrapped``: the step that ends a breath,
+        its phase back to 0), and its figures in :attr:`breath_record`: the first step
+        starts the record from the rest state, and the step that ends a breath is its
+        last, after which the next breath's record starts."""
         v, rec = p.ventilation, self.breath_record
-        if new_breath:
-            before = self.lung.state
-            rec.start(before.volume, before.flow, v.peep + before.p_vent,
-                      self.step_count == 0)
-        lung = self.lung.step(v, p.breathing, phase, p.solver.dt, new_breath)
+        first = self.step_count == 0
+        if first:
+            rest = self.lung.state
+            rec.start(rest.volume, rest.flow, v.peep + rest.p_vent, first=True)
+        lung = self.lung.step(v, p.breathing, phase, p.solver.dt, wrapped or first)
         rec.add(lung.volume, v.peep + lung.p_vent, lung.p_mus, p.solver.dt, lung.inspiring)
+        if wrapped:
+            rec.start(lung.volume, lung.flow, v.peep + lung.p_vent, first=False)
         return lung
 
     def _force_arguments(self) -> tuple:

@@ -83,12 +83,15 @@ def test_a_lung_model_run_brings_its_figures_and_the_others_leave_them_empty(
     # a passive patient: no muscle pressure, no work of breathing
     assert float(rows["vc"]["peak_muscle_pressure"]) == 0.0
     assert float(rows["vc"]["muscle_work_J_per_L"]) == 0.0
+    assert float(rows["vc"]["muscle_work_J_per_min"]) == 0.0
     assert rows["f20"]["tidal_volume_mL"] == "" and rows["f20"]["plateau_cmH2O"] == ""
     assert rows["f20"]["muscle_work_J_per_L"] == ""
     assert rows["vc"]["ventilation.mode"] == "volume_control"
     md = (tmp_path / "cmp" / "compare.md").read_text()
     head = next(line for line in md.splitlines() if line.startswith("| run |"))
     assert " work of breathing (J/L) |" in head and " driving pressure (cmH2O) |" in head
+    # per litre the work falls as the support's breaths grow, a minute it need not
+    assert " work of breathing (J/min) |" in head
 
 
 def test_runs_on_other_meshes_are_told_apart(sweep, tmp_path):

@@ -1,5 +1,6 @@
 """The single-compartment lung: analytic cases, and the clinical presets' bands."""
 import math
+import re
 
 import numpy as np
 import pytest
@@ -323,17 +324,21 @@ def test_volume_control_reports_its_set_tidal_volume_whatever_the_frame_interval
         assert row["airway_pressure_cmH2O_peak"] == pytest.approx(paw.max(), abs=1e-9)
 
 
-def test_intrinsic_peep_is_what_the_rc_decay_leaves_at_end_expiration(vc_rows):
+def test_intrinsic_peep_is_what_the_rc_decay_leaves_before_the_breath(vc_rows):
     """A passive lung with RC = 2 s given 1.2 s to empty (33/min, R 20): each breath
     leaves a = exp(-Te / RC) of its end-inspiratory volume, so the end-expiratory volume
     climbs breath to breath, V_ee(n) = (V_ee(n-1) + VT) a. The summary said only
-    'plateau 10.5' (PEEP + VT/C, as if every breath started at the PEEP volume). It now
-    gives the intrinsic PEEP V_ee / C, the total PEEP, the plateau PEEP + V_end-insp / C,
-    and a note that the breath has not settled; a healthy lung gets neither."""
+    'plateau 10.5' (PEEP + VT/C, as if every breath started at the PEEP volume). It gives
+    the intrinsic PEEP V_ee(n-1) / C, which an end-expiratory hold reads just before
+    breath n, the total PEEP, the plateau PEEP + V_end-insp / C and the driving pressure
+    between the two, VT / C; and a note that the breath has not settled, with the volume
+    it leaves for the next one. A healthy lung gets neither. The driving pressure once
+    took the intrinsic PEEP at the breath's own end, 12% under VT / C at R 25."""
     p = load_preset("lung_protective_vc")
     p.breathing.period, p.ventilation.resistance = 1.8, 20.0
     p.ventilation.tidal_volume_ml_per_kg = 8.0
     v, rows = p.ventilation, every_step(p, 3)
+    t = np.array([r["time_s"] for r in rows])
     rc = v.resistance * v.compliance
     a = math.exp(-(1.0 - peak_phase(p.breathing.waveform, p.breathing.ie_ratio))
                  * p.breathing.period / rc)
@@ -343,17 +348,52 @@ def test_intrinsic_peep_is_what_the_rc_decay_leaves_at_end_expiration(vc_rows):
         vt = f["tidal_volume_mL"]       # from the breath's start, the volume it left
         assert vt == pytest.approx(tidal_volume_l(v) * 1000.0, rel=0.01)
         start, ee = ee, (ee + vt) * a
-        assert f["intrinsic_peep_cmH2O"] == pytest.approx(ee / 1000.0 / v.compliance,
-                                                          rel=5e-3), n
+        # the step that ends breath n (at t = n T) is its last: the record's end state is
+        # that frame's own (it was the step before, and breath n + 1 took its fall)
+        end = rows[int(np.argmin(np.abs(t - n * p.breathing.period)))]
+        assert end["end_expiratory_lung_volume_mL"] == end["lung_volume_mL"], n
+        assert end["end_expiratory_flow_L_per_s"] == end["flow_L_per_s"], n
+        assert f["intrinsic_peep_cmH2O"] == pytest.approx(start / 1000.0 / v.compliance,
+                                                          rel=5e-3, abs=1e-9), n
         assert f["total_peep_cmH2O"] == pytest.approx(v.peep + f["intrinsic_peep_cmH2O"])
         assert f["plateau_cmH2O"] == pytest.approx(
             v.peep + (start + vt) / 1000.0 / v.compliance, rel=5e-3), n
         assert f["driving_pressure_cmH2O"] == pytest.approx(
             f["plateau_cmH2O"] - f["total_peep_cmH2O"])
-        assert any(note.startswith("the breath has not settled") for note in f["notes"])
-    # breath 3: 5.8 cmH2O of auto-PEEP, and a plateau 4.8 above PEEP + VT/C
-    assert f["intrinsic_peep_cmH2O"] > 5.0
-    assert f["plateau_cmH2O"] > v.peep + vt / 1e3 / v.compliance + 4.5
+        assert f["driving_pressure_cmH2O"] == pytest.approx(vt / 1000.0 / v.compliance,
+                                                            rel=1e-6), n
+        note = [s for s in f["notes"] if s.startswith("the breath has not settled")]
+        assert len(note) == 1, n
+        said = re.search(r"holds (\d+) mL .*intrinsic PEEP of ([\d.]+) cmH2O", note[0])
+        assert float(said[1]) == pytest.approx(ee, abs=0.5 + 5e-3 * ee), n
+        assert float(said[2]) == pytest.approx(ee / 1000.0 / v.compliance, abs=0.06), n
+        assert "breathing.ie_ratio" in note[0] and "shorter I:E" not in note[0]
+    # breath 3: 4.3 cmH2O of auto-PEEP before it, and a plateau that much above PEEP + VT/C
+    assert f["intrinsic_peep_cmH2O"] > 4.0
+    assert f["plateau_cmH2O"] > v.peep + vt / 1e3 / v.compliance + 4.0
     healthy = figures(vc_rows[0], vc_rows[1], 2)
     assert healthy["intrinsic_peep_cmH2O"] < 0.01
     assert not any("not settled" in note for note in healthy["notes"])
+
+
+def test_a_plateau_above_the_peak_is_noted_only_where_it_shows():
+    """The note that the patient's effort put the plateau above the peak airway pressure
+    read 'the plateau (15.0 cmH2O) is above the peak airway pressure (15.0)' for
+    15.04 against 15.0: a plateau above the peak by less than half the 0.1 cmH2O shown
+    reads as equal, and gets no note."""
+    from taichi_diaphragm.breaths import PRESSURE_SHOWN_CMH2O, ventilation_figures
+
+    v = VentilationParams(mode="pressure_support", peep=5.0, support_pressure=10.0,
+                          compliance=0.1, muscle_pressure=5.0)
+
+    def notes(volume_ml):
+        f = ventilation_figures(v, np.array([0.0, volume_ml]), np.zeros(2),
+                                np.array([5.0, 15.0]))
+        assert f["plateau_cmH2O"] == pytest.approx(5.0 + volume_ml / 1e3 / v.compliance)
+        return [n for n in f["notes"] if "above the peak airway pressure" in n]
+
+    assert PRESSURE_SHOWN_CMH2O == 0.05
+    assert notes(1004.0) == []                     # 15.04 against 15.0
+    assert notes(1000.0) == []
+    said = notes(1020.0)                           # 15.2 against 15.0
+    assert len(said) == 1 and "(15.2 cmH2O" in said[0] and "(15.0)" in said[0]

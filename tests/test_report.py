@@ -106,7 +106,7 @@ def test_run_prints_the_ventilator_figures_that_report_gives(vc_run):
     assert cell(md, "tidal volume").startswith(f"{said[1]} mL ({said[2]} mL/kg PBW")
     assert cell(md, "diaphragm share of VT") == f"{said[3]}%"
     assert cell(md, "PEEP") == f"{said[4]} cmH2O"
-    assert cell(md, "intrinsic PEEP (end-expiratory volume / C)") == f"{said[5]} cmH2O"
+    assert cell(md, "intrinsic PEEP (before the breath: start volume / C)") == f"{said[5]} cmH2O"
     assert cell(md, "total PEEP") == f"{said[6]} cmH2O"
     assert cell(md, "plateau pressure (PEEP + end-inspiratory volume / C)") == f"{said[7]} cmH2O"
     assert cell(md, "driving pressure (plateau - total PEEP)") == f"{said[8]} cmH2O"
@@ -250,8 +250,8 @@ def test_the_displacement_map_is_seen_from_above_with_the_right_on_the_right(tmp
     faces = np.array([f for a, b, c, d in quads for f in ((a, b, d), (a, d, c))])
     x = rest.copy()
     x[rest[:, 0] < 0, 2] -= 10.0                      # the patient's right descends
-    img = mpimg.imread(plot_displacement_map(rest, x, faces, np.zeros(len(rest), int),
-                                             1.0, tmp_path / "map.png"))[..., :3]
+    img = mpimg.imread(plot_displacement_map(rest, rest, x, faces, np.zeros(len(rest), int),
+                                             1.0, 0.0, tmp_path / "map.png"))[..., :3]
     panel = img[:, : img.shape[1] // 2 - 60]           # the magnitude panel, no colourbar
     yellow = (panel[..., 0] > 0.8) & (panel[..., 1] > 0.8) & (panel[..., 2] < 0.4)
     cols = np.flatnonzero(yellow.any(axis=0))
@@ -259,6 +259,49 @@ def test_the_displacement_map_is_seen_from_above_with_the_right_on_the_right(tmp
     assert len(cols) and purple.any()
     assert cols.mean() > np.flatnonzero(purple.any(axis=0)).mean(), \
         "the patient's right is drawn on the left: the view from below"
+
+
+def test_the_displacement_map_is_the_breaths_not_the_static_shift(tmp_path, monkeypatch):
+    """The map measured from the unloaded mesh, so at PEEP 15 it ran to 28 mm for 7 mm
+    of tidal motion, the sheet held 21 mm down before the breath began. It now maps
+    peak inspiration against end-expiration: a sheet held 15 mm down at end-expiration
+    whose right half then descends 10 mm more shows its left half at 0 (the bottom of
+    the scale), and says in its title how far it sat from rest."""
+    import matplotlib.figure
+    import matplotlib.image as mpimg
+
+    from taichi_diaphragm import report
+
+    g = np.linspace(-100.0, 100.0, 21)
+    X, Y = np.meshgrid(g, g)
+    rest = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    n = len(g)
+    quads = [(i * n + j, i * n + j + 1, (i + 1) * n + j, (i + 1) * n + j + 1)
+             for i in range(n - 1) for j in range(n - 1)]
+    faces = np.array([f for a, b, c, d in quads for f in ((a, b, d), (a, d, c))])
+    start = rest - [0.0, 0.0, 15.0]
+    x = start.copy()
+    x[rest[:, 0] < 0, 2] -= 10.0
+    titles = []
+    real_suptitle = matplotlib.figure.Figure.suptitle
+
+    def keep(fig, text, **kw):
+        titles.append(text)
+        return real_suptitle(fig, text, **kw)
+    monkeypatch.setattr(matplotlib.figure.Figure, "suptitle", keep)
+    path = report.plot_displacement_map(rest, start, x, faces, np.zeros(len(rest), int),
+                                        2.0, 1.0, tmp_path / "map.png")
+    img = mpimg.imread(path)[..., :3]
+    panel = img[:, : img.shape[1] // 2 - 60]
+    purple = (panel[..., 0] > 0.2) & (panel[..., 1] < 0.1) & (panel[..., 2] > 0.3)
+    yellow = (panel[..., 0] > 0.8) & (panel[..., 1] > 0.8) & (panel[..., 2] < 0.4)
+    # the patient's left (the image's left) does not move in the breath: at 0, as
+    # large an area as the right at the top of the scale (from rest it was 15 of 25 mm)
+    assert purple.sum() > 0.8 * yellow.sum()
+    assert (np.flatnonzero(yellow.any(axis=0)).mean()
+            > np.flatnonzero(purple.any(axis=0)).mean())
+    assert "up to 15.0 mm from the unloaded mesh" in titles[0]
+    assert "(t = 2.00 s) against end-expiration (t = 1.00 s)" in titles[0]
 
 
 def test_dome_png_labels_the_drive_for_what_it_is(monkeypatch, tmp_path):
