@@ -207,7 +207,7 @@ def cmd_run(args) -> int:
     except (UnstableTimeStep, MeshError) as exc:
         return _fail(str(exc))
     spb = params.steps_per_breath
-    n_steps = _run_steps(args, spb)
+    n_steps = _run_steps(args, params)
     frame_every = args.frame_every or max(1, round(spb / 40))  # None: 40 a breath
     out = Path(args.out)
     linked = mesh.linked_fraction()  # what the links give, not what the meta says
@@ -249,10 +249,9 @@ def cmd_run(args) -> int:
         return _said_run(res, args, sim, out, displacement)
 
 
-def _run_steps(args, steps_per_breath: float) -> int:
-    """The steps ``run`` takes: --steps, or --breaths breaths."""
-    return (args.steps if args.steps is not None
-            else max(1, round(args.breaths * steps_per_breath)))
+def _run_steps(args, params) -> int:
+    """The steps ``run`` takes: --steps, or those that end --breaths breaths."""
+    return args.steps if args.steps is not None else params.steps_for_breaths(args.breaths)
 
 
 def _frame_every_refusal(args, params) -> str | None:
@@ -262,7 +261,7 @@ def _frame_every_refusal(args, params) -> str | None:
     breaths.csv would leave out and the summary could not give. None where it is fine
     (or not given: the default saves 40 frames a breath)."""
     spb = params.steps_per_breath
-    if args.frame_every is None or _run_steps(args, spb) < spb or 2 * args.frame_every <= spb:
+    if args.frame_every is None or _run_steps(args, params) < spb or 2 * args.frame_every <= spb:
         return None
     return (f"--frame-every {args.frame_every} is more than half a breath "
             f"({spb:g} steps: T = {params.breathing.period:g} s at dt = "

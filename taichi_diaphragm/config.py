@@ -332,6 +332,14 @@ class Params:
         """The thesis's 'ventilation period' in steps (Table 2): T / dt."""
         return self.breathing.period / self.solver.dt
 
+    def steps_for_breaths(self, breaths: float) -> int:
+        """The steps that end ``breaths`` breaths (at least 1). A breath ends on the
+        step that reaches its period, within 1e-9 of it
+        (:func:`~taichi_diaphragm.drivers.advance_phase`), so a period that is no whole
+        number of steps ends on the step after it: 858 steps for 857.14 a breath, where
+        rounding to 857 left the run a breath short."""
+        return max(1, math.ceil(breaths * self.steps_per_breath * (1.0 - 1e-9)))
+
 
 # ---------------------------------------------------------------------- loading
 #: keys of older presets, and what replaced them

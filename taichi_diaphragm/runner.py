@@ -347,7 +347,7 @@ def record(sim, breaths: float, frames_per_breath: int = 40) -> list[dict]:
     spb = sim.params.steps_per_breath
     every = max(1, round(spb / frames_per_breath))
     rows = [sim.metrics()]
-    remaining = int(round(breaths * spb))
+    remaining = sim.params.steps_for_breaths(breaths)
     while remaining > 0:
         k = min(every, remaining)
         sim.step(k)

@@ -258,16 +258,17 @@ def _run_preset(name: str, params, mesh, arch: str, breaths: int):
     from .sim import Simulation
     from .stability import SimulationDiverged, UnstableTimeStep
 
-    def failed(why: str, exc: Exception):
+    def failed(why: str, exc: Exception, source: str | None = None):
+        """The failed row, its source ``source`` (``why: exc`` where None)."""
         nan = float("nan")   # no value and no band: not a band of 0-0
         return [{"preset": name, "quantity": "run", "kind": "", "simulated": nan,
                  "lo": nan, "hi": nan, "unit": "", "pass": False,
-                 "source": f"{why}: {exc}"}], None, [f"validate: {name}: {why}"]
+                 "source": source or f"{why}: {exc}"}], None, [f"validate: {name}: {why}"]
 
     try:  # a preset whose dt is unstable on this mesh fails alone; the others still run
         sim = Simulation(mesh, params, arch=arch, warn=lambda *_: None)
-    except UnstableTimeStep as exc:
-        return failed("not run, unstable time step", exc)
+    except UnstableTimeStep as exc:   # its message opens with "unstable time step"
+        return failed("not run, unstable time step", exc, f"not run, {exc}")
     try:
         frames = record(sim, breaths)
     except SimulationDiverged as exc:
@@ -383,6 +384,12 @@ FIGURE_SCALE = (-2.0, 3.0)
 PASS_COLOUR, FAIL_COLOUR = "#1e8449", "#c0392b"
 
 
+def drawn_rows(rows: list[dict]) -> list[dict]:
+    """The rows validation.png draws: those with a band, and a preset's that did not
+    run through."""
+    return [r for r in rows if r["quantity"] == "run" or not np.isnan(r["lo"])]
+
+
 def band_figure(rows: list[dict], mesh_name: str):
     """validation.png: each banded value at its place in its band (0 = low end,
     1 = high end), labelled with the value and the band, first row on top. The axis
@@ -396,7 +403,7 @@ def band_figure(rows: list[dict], mesh_name: str):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    shown = [r for r in rows if r["quantity"] == "run" or not np.isnan(r["lo"])]
+    shown = drawn_rows(rows)
 
     def position(r):   # NaN for a row with no value
         span = r["hi"] - r["lo"]
@@ -506,8 +513,9 @@ def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
                   f"{len(done) + len(pending)} presets.** Not run: {', '.join(pending)}.", ""]
     t = tally(rows)
     model = len(t.within) + len(t.outside)
-    lines += [f"Model values: **{len(t.within)} of {model} within their band**"
-              + (f", {len(t.unbanded)} without a band" if t.unbanded else "")
+    lines += [(f"Model values: **{len(t.within)} of {model} within their band**"
+               + (f", {len(t.unbanded)} without a band" if t.unbanded else "") if model
+               else f"Model values: none with a band ({len(t.unbanded)} without one)")
               + (f"; {len(t.not_run)} preset{'s' * (len(t.not_run) > 1)} did not run "
                  "through" if t.not_run else "") + "."]
     checks = len(t.checks_hold) + len(t.checks_fail)
@@ -536,9 +544,15 @@ def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
                                 r["row_note"]) for r in rows if r.get("row_note")))
     if notes:
         lines += ["", "Notes:", ""] + [f"- {who}: {note}" for who, note in notes]
-    lines += ["", "![simulated against bands](validation.png)", ""]
+    drawn = drawn_rows(rows)
+    lines += ["", "![simulated against bands](validation.png)" if drawn else
+              "No validation.png: no preset here has a literature band (nor failed to "
+              "run through), so there is nothing to draw against one.", ""]
     with atomic_write(out / "validation.md", "w") as fh:
         fh.write("\n".join(lines))
+    if not drawn:   # nor one of an earlier validation, of other presets
+        (out / "validation.png").unlink(missing_ok=True)
+        return
     fig = band_figure(rows, mesh_name)
     try:
         with atomic_write(out / "validation.png") as fh:

@@ -9,8 +9,8 @@ import pytest
 
 from taichi_diaphragm import regions as R
 from taichi_diaphragm.config import BreathingParams, Params
-from taichi_diaphragm.drivers import (RIB_ANGLES, TABLE1, AttachmentAxes, compute_control,
-                                      drive, peak_phase, rib_scale)
+from taichi_diaphragm.drivers import (RIB_ANGLES, TABLE1, AttachmentAxes, advance_phase,
+                                      compute_control, drive, peak_phase, rib_scale)
 from taichi_diaphragm.model import model_from_springs
 from taichi_diaphragm.sim import Simulation
 
@@ -227,3 +227,27 @@ def test_step_takes_a_whole_number_of_steps():
             sim.step(bad)
     sim.step(np.int64(3))
     assert sim.step_count == 3
+
+
+@pytest.mark.parametrize("period, dt", [(3.75, 0.005), (4.2857, 0.005), (4.0, 3e-3),
+                                        (5.0, 0.004), (2.5, 1e-3), (3.0, 7e-4)])
+@pytest.mark.parametrize("breaths", [1, 2, 3, 1.5])
+def test_the_steps_for_n_breaths_end_the_nth_and_no_fewer_do(period, dt, breaths):
+    """``--breaths 1`` at 14/min (T = 4.2857 s, 857.14 steps of 5 ms) ran 857 steps, the
+    last breath's end one step away, so the run had no complete breath and validate
+    stopped its batch. The steps for n breaths now wrap the phase n times (for a whole
+    n), and one step fewer does not end the last one."""
+    p = Params()
+    p.breathing.period, p.solver.dt = period, dt
+    n = p.steps_for_breaths(breaths)
+    phase, wraps, at = 0.0, 0, []
+    for k in range(1, n + 1):
+        phase, wrapped = advance_phase(phase, dt, period)
+        if wrapped:
+            wraps += 1
+            at.append(k)
+    assert wraps == int(breaths)
+    if breaths == int(breaths):
+        assert at[-1] == n, "the run goes on past the end of its last breath"
+    else:
+        assert n == pytest.approx(breaths * period / dt, abs=1)

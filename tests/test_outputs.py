@@ -678,6 +678,7 @@ def test_a_preset_that_cannot_run_fails_alone_in_validate(tmp_path, small_mesh):
     failed = [row for row in rows if row["pass"] == "False"]
     assert len(failed) == 1 and failed[0]["quantity"] == "run", rows
     assert "not run, unstable time step" in failed[0]["source"]
+    assert failed[0]["source"].count("unstable time step") == 1, failed[0]["source"]
     assert "solver.dt <=" in failed[0]["source"]
     assert any(row["preset"] == "quiet_breathing" and row["pass"] == "True" for row in rows)
     assert "1 within their band, 0 outside, 1 preset did not run through" in r.stdout

@@ -64,3 +64,26 @@ def test_the_summary_counts_input_checks_apart_from_the_model_s_values(tmp_path)
     md = (out / "validation.md").read_text()
     assert "Model values: **1 of 1 within their band**." in md
     assert "Input checks: 3 of 3 hold." in md
+
+
+def test_a_breath_of_no_whole_number_of_steps_and_a_preset_without_a_band(tmp_path):
+    """At 14/min (T = 4.2857 s, 857.14 steps of 5 ms) '--breaths 1' ran 857 steps, a
+    step short of the breath's end, so validate stopped with 'the run has no complete
+    breath: run at least one' and wrote nothing. And cmv, which has no literature band,
+    left an empty validation.png ('0 of 0 model values within their band') and a
+    matplotlib warning on stderr. The run now ends its breath, and a validation with
+    nothing to draw says so instead of drawing it."""
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+
+    mesh = tmp_path / "mesh.npz"
+    generate_diaphragm(2000).save(mesh)
+    out = tmp_path / "v"
+    r = cli("validate", "--arch", "cpu", "--mesh", mesh, "--breaths", 1, "--presets", "cmv",
+            "--set", "breathing.period=4.2857", "--out", out)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, (r.returncode, r.stderr)
+    assert "Warning" not in r.stderr, r.stderr
+    assert "validate: cmv: excursion" in r.stdout, r.stdout
+    md = (out / "validation.md").read_text()
+    assert "Model values: none with a band (1 without one)" in md
+    assert "No validation.png: no preset here has a literature band" in md
+    assert "](validation.png)" not in md and not (out / "validation.png").exists()
