@@ -156,10 +156,11 @@ def patient_breathes(params: Params) -> bool:
 
 
 def diaphragm_share(displaced_ml: float, tidal_ml: float) -> float:
-    """The diaphragm's share of the tidal volume (displaced volume / tidal volume); 0
-    without one (no lung model, or under 1 mL). Above 1 where the dome displaced more
-    than the lung took in, which :func:`ventilation_figures` notes."""
-    return displaced_ml / tidal_ml if tidal_ml > 1.0 else 0.0
+    """The diaphragm's share of the tidal volume (displaced volume / tidal volume); NaN
+    without one (under 1 mL: apnoea), which the outputs give as n/a, not 0%. Above 1
+    where the dome displaced more than the lung took in, which
+    :func:`ventilation_figures` notes."""
+    return displaced_ml / tidal_ml if tidal_ml > 1.0 else float("nan")
 
 
 def plateau_pressure(ventilation, end_inspiratory_ml: float) -> float:
@@ -237,7 +238,8 @@ def inspiratory_pressure_time(muscle_cmh2o, time_s, phase, inspiratory_fraction:
 
 def muscle_effort(muscle_cmh2o, lung_volume_ml, time_s, period_s: float, *,
                   tidal_ml: float | None = None, pressure_time: float | None = None,
-                  phase=None, inspiratory_fraction: float | None = None) -> dict:
+                  peak: float | None = None, phase=None,
+                  inspiratory_fraction: float | None = None) -> dict:
     """The patient's inspiratory effort over one breath's frames, as the ICU literature
     measures it: the peak muscle pressure (cmH2O), the inspiratory work of breathing
     (:func:`muscle_work_j`, over the intervals where the lung fills) per breath (J),
@@ -247,6 +249,8 @@ def muscle_effort(muscle_cmh2o, lung_volume_ml, time_s, period_s: float, *,
     relaxation after inspiration does not count. All are 0 for a passive patient.
 
     ``tidal_ml``: the breath's tidal volume (mL; default the frames' volume range);
+    ``peak``: its peak muscle pressure (cmH2O), taken every step by the simulation;
+    default the frames' highest, which can fall between them;
     ``pressure_time``: the breath's inspiratory integral of P_mus dt (cmH2O s), taken
     every step by the simulation; else :func:`inspiratory_pressure_time` of the frames
     given their ``phase`` and ``inspiratory_fraction``, or without them the integral
@@ -259,7 +263,8 @@ def muscle_effort(muscle_cmh2o, lung_volume_ml, time_s, period_s: float, *,
                          if phase is not None else
                          float(np.sum(0.5 * (p[1:] + p[:-1]) * np.diff(t))))
     per_min = 60.0 / period_s
-    return {"peak_muscle_pressure": float(p.max()), "muscle_work_J": work,
+    return {"peak_muscle_pressure": float(p.max()) if peak is None else peak,
+            "muscle_work_J": work,
             "muscle_work_J_per_L": work / vt_l if vt_l > 1e-3 else 0.0,
             "muscle_work_J_per_min": work * per_min,
             "pressure_time_product_per_min": pressure_time * per_min}
@@ -281,7 +286,7 @@ def lung_breath(frames, sel, period_s: float, inspiratory_fraction: float | None
     frames ``frames``, every frame of the run: a mapping of metric name to series, or
     the rows): ``volume_max_mL`` (the end-inspiratory volume) and ``volume_min_mL``
     (mL above the end-expiratory volume at PEEP), ``peak_airway_cmH2O``, and where
-    known ``pressure_time_cmH2O_s`` (P_mus dt over its inspiratory time),
+    known ``peak_muscle_cmH2O``, ``pressure_time_cmH2O_s`` (P_mus dt over its inspiratory time),
     ``start_volume_mL`` (the volume it starts from: the end of the expiration before it)
     and its own end's ``end_expiratory_volume_mL`` and ``end_expiratory_flow_L_per_s``;
     ``exact``: whether they come from the figures the simulation took every step
@@ -312,6 +317,7 @@ def lung_breath(frames, sel, period_s: float, inspiratory_fraction: float | None
                 "volume_max_mL": float(m["last_breath_lung_volume_max_mL"][j]),
                 "volume_min_mL": float(m["last_breath_lung_volume_min_mL"][j]),
                 "peak_airway_cmH2O": float(m["last_breath_airway_pressure_max_cmH2O"][j]),
+                "peak_muscle_cmH2O": float(m["last_breath_muscle_pressure_max_cmH2O"][j]),
                 "pressure_time_cmH2O_s": float(
                     m["last_breath_inspiratory_pmus_time_cmH2O_s"][j]),
                 "end_expiratory_volume_mL": float(m["end_expiratory_lung_volume_mL"][j]),
@@ -353,8 +359,9 @@ def ventilation_figures(ventilation, lung_volume_ml, displaced_ml, airway_cmh2o,
     rows), ``sel`` (the mask of this breath's frames in it) and ``breathing`` (its
     :class:`~taichi_diaphragm.config.BreathingParams`) give the figures
     :func:`lung_breath` takes from the simulation's every step, exact whatever the frame
-    interval; without them they are the extremes of the frames given, and the
-    pressure-time product is over all of them.
+    interval; without them, or for a run shorter than a breath, they are the extremes
+    of the frames given, and the pressure-time product is over all of them;
+    ``every_step`` says which.
 
     ``notes``: what makes a figure read oddly or needs a clinician's eye: a plateau above
     the peak (the patient's effort added volume; by more than :data:`PRESSURE_SHOWN_CMH2O`); a
@@ -375,10 +382,12 @@ def ventilation_figures(ventilation, lung_volume_ml, displaced_ml, airway_cmh2o,
     pbw = predicted_body_weight(ventilation.height, ventilation.sex)
     displaced = float(np.ptp(displaced_ml))
     out = {"tidal_volume_mL": vt, "pbw_kg": pbw, "tidal_volume_mL_per_kg": vt / pbw,
-           "diaphragm_share": diaphragm_share(displaced, vt)}
+           "diaphragm_share": diaphragm_share(displaced, vt),
+           "every_step": bool(lung["exact"])}
     if muscle_cmh2o is not None:
         out.update(muscle_effort(muscle_cmh2o, lung_volume_ml, time_s, period_s,
-                                 tidal_ml=vt, pressure_time=lung.get("pressure_time_cmH2O_s")))
+                                 tidal_ml=vt, pressure_time=lung.get("pressure_time_cmH2O_s"),
+                                 peak=lung.get("peak_muscle_cmH2O")))
     ventilator = ventilation.mode in VENTILATOR_MODES
     if ventilator or ventilation.mode == "cpap" or ventilation.peep > 0.0:
         out["peep_cmH2O"] = ventilation.peep

@@ -340,9 +340,14 @@ def _said_run(res, args, sim, out: Path, displacement: bool) -> int:
                 ("plateau", "plateau_cmH2O", ".1f"),
                 ("driving", "driving_pressure_cmH2O", ".1f"),
                 ("peak airway", "peak_airway_cmH2O", ".1f")) if key in v)
-            print(f"taichi-diaphragm: lung model, the same breath, every step: tidal volume "
+            # a complete breath's figures come from every step, a shorter run's frames
+            over = ("the same breath, every step" if v.get("every_step") else
+                    f"the same {'breath' if s['breath'] else 'run'}, over its frames")
+            print(f"taichi-diaphragm: lung model, {over}: tidal volume "
                   f"{v['tidal_volume_mL']:.0f} mL ({v['tidal_volume_mL_per_kg']:.1f} mL/kg PBW), "
-                  f"diaphragm {v['diaphragm_share']:.0%} of it"
+                  + (f"diaphragm {v['diaphragm_share']:.0%} of it"
+                     if v["diaphragm_share"] == v["diaphragm_share"] else
+                     "no diaphragm share (no tidal volume)")
                   + (f"; {pressures} cmH2O" if pressures else ""))
             print(f"taichi-diaphragm: patient effort: {_effort(v, mode)}")
     for said in s.get("notes", []):

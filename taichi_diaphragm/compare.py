@@ -22,6 +22,7 @@ from .atomic import atomic_write, check_output_dir
 from .breaths import last_breath, thickening_fraction, unmeasured
 from .config import flat_params
 from .report import ReportError, check_one_run, clinical_figures, read_run, run_status
+from .text import figure
 
 #: the figures of a run's row, in order: (column, what it is, format); the first five
 #: every run has, then the lung model's, then the zone of apposition's (where the mesh
@@ -157,7 +158,7 @@ def compare_runs(run_dirs, out: str | os.PathLike) -> Path:
              "| " + " | ".join(head) + " |", "| --- " * len(head) + "|"]
     for r in rows:
         cells = [r["run"], *(str(r[k]) for k in [*by_mesh, *varied]), str(r["breath"]),
-                 *(format(r[c], formats[c]) if c in r and r[c] != NOT_MEASURED
+                 *(figure(r[c], formats[c]) if c in r and r[c] != NOT_MEASURED
                    else r.get(c, "-") for c in columns)]
         lines.append("| " + " | ".join(cells) + " |")
     incomplete = [r for r in rows if not r["status"].startswith("complete")]

@@ -141,13 +141,15 @@ LUNG_METRICS = ("airway_pressure_cmH2O", "muscle_pressure_cmH2O", "lung_volume_m
 #: the lung model's figures of the last complete breath, taken every step by
 #: :class:`~taichi_diaphragm.sim.BreathRecord` rather than over the saved frames (which
 #: miss the peaks between them): its lung volume's max (the end-inspiratory volume) and
-#: min, its peak airway pressure, the integral of P_mus dt over its inspiratory time,
+#: min, its peak airway and muscle pressures, the integral of P_mus dt over its
+#: inspiratory time,
 #: and the lung volume and flow of its last step (end-expiration). Each row holds those
 #: of the breath that ended last (the rest state's before the first does), so breath k
 #: is read from the first row at or after its end; the lung volume is above the
 #: end-expiratory volume at PEEP, as ``lung_volume_mL``
 LUNG_BREATH_METRICS = ("last_breath_lung_volume_max_mL", "last_breath_lung_volume_min_mL",
                        "last_breath_airway_pressure_max_cmH2O",
+                       "last_breath_muscle_pressure_max_cmH2O",
                        "last_breath_inspiratory_pmus_time_cmH2O_s",
                        "end_expiratory_lung_volume_mL", "end_expiratory_flow_L_per_s")
 

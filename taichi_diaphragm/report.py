@@ -21,7 +21,7 @@ from .config import PresetError, differences, list_presets, load_preset
 from .metrics import REGIONAL
 from .plots import plot_ventilator
 from .runner import PARTIAL_POSITIONS, STATUS_FILE, read_status
-from .text import plural
+from .text import figure, plural
 
 
 class ReportError(ValueError):
@@ -110,7 +110,7 @@ def clinical_rows(params, f: dict | None) -> list[tuple[str, str]]:
         return []
     rows = [("tidal volume", f"{f['tidal_volume_mL']:.0f} mL ({f['tidal_volume_mL_per_kg']:.1f} "
                              f"mL/kg PBW, {f['pbw_kg']:.1f} kg)"),
-            ("diaphragm share of VT", f"{f['diaphragm_share']:.0%}")]
+            ("diaphragm share of VT", figure(f["diaphragm_share"], ".0%"))]
     pressures = (("PEEP" if params.ventilation.mode != "cpap" else "CPAP", "peep_cmH2O", "g"),
                  ("intrinsic PEEP (before the breath: start volume / C)",
                   "intrinsic_peep_cmH2O", ".1f"),
@@ -498,7 +498,7 @@ def make_report(run_dir: str | os.PathLike) -> Path:
                   "| --- " * (len(cols) + 1) + "|"]
         for i in range(len(breaths["breath"])):
             lines.append(f"| {int(breaths['breath'][i])} | "
-                         + " | ".join(format(breaths[k][i], f) for _, k, f in cols) + " |")
+                         + " | ".join(figure(breaths[k][i], f) for _, k, f in cols) + " |")
         lines.append("")
     lines += ["## Plots", "", f"![time series]({series.name})", ""]
     if dmap:

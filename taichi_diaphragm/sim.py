@@ -69,15 +69,15 @@ class BreathRecord:
     """The lung model's per-breath figures, taken every step (so exact whatever the
     frame interval): for the breath under way its volume's max and min (L, from its
     start state, where the previous breath's last step ended), its peak airway pressure (cmH2O,
-    PEEP included) and the integral of P_mus dt over its inspiratory steps (those the
-    lung model marks ``inspiring``, cmH2O s); held, for the last complete
-    breath, the same four (``last``) and the volume and flow of its last step, the end of
+    PEEP included), its peak muscle pressure (cmH2O) and the integral of P_mus dt over
+    its inspiratory steps (those the lung model marks ``inspiring``, cmH2O s); held,
+    for the last complete breath, the same five (``last``) and the volume and flow of its last step, the end of
     its expiration (``end_volume``, ``end_flow``). Before the first breath ends the
     held figures are those of the rest state (0)."""
 
     def __init__(self):
-        self.v_max = self.v_min = self.paw_max = self.ptp = 0.0
-        self.last = (0.0, 0.0, 0.0, 0.0)
+        self.v_max = self.v_min = self.paw_max = self.pmus_max = self.ptp = 0.0
+        self.last = (0.0, 0.0, 0.0, 0.0, 0.0)
         self.end_volume = self.end_flow = 0.0
 
     def start(self, volume: float, flow: float, airway: float, first: bool) -> None:
@@ -85,16 +85,17 @@ class BreathRecord:
         the end of the step that ended the one before it, which (unless ``first``: the
         rest state) is complete."""
         if not first:
-            self.last = (self.v_max, self.v_min, self.paw_max, self.ptp)
+            self.last = (self.v_max, self.v_min, self.paw_max, self.pmus_max, self.ptp)
             self.end_volume, self.end_flow = volume, flow
         self.v_max = self.v_min = volume
-        self.paw_max, self.ptp = airway, 0.0
+        self.paw_max, self.pmus_max, self.ptp = airway, 0.0, 0.0   # P_mus >= 0
 
     def add(self, volume: float, airway: float, p_mus: float, dt: float,
             inspiring: bool) -> None:
         """One step of the breath: the lung state after it, and its muscle pressure."""
         self.v_max, self.v_min = max(self.v_max, volume), min(self.v_min, volume)
         self.paw_max = max(self.paw_max, airway)
+        self.pmus_max = max(self.pmus_max, p_mus)
         if inspiring:
             self.ptp += p_mus * dt
 
@@ -620,10 +621,11 @@ class Simulation:
                       "muscle_pressure_cmH2O": lung.p_mus,
                       "lung_volume_mL": 1000.0 * lung.volume, "flow_L_per_s": lung.flow})
             rec = self.breath_record
-            v_max, v_min, paw_max, ptp = rec.last
+            v_max, v_min, paw_max, pmus_max, ptp = rec.last
             m.update({"last_breath_lung_volume_max_mL": 1000.0 * v_max,
                       "last_breath_lung_volume_min_mL": 1000.0 * v_min,
                       "last_breath_airway_pressure_max_cmH2O": paw_max,
+                      "last_breath_muscle_pressure_max_cmH2O": pmus_max,
                       "last_breath_inspiratory_pmus_time_cmH2O_s": ptp,
                       "end_expiratory_lung_volume_mL": 1000.0 * rec.end_volume,
                       "end_expiratory_flow_L_per_s": rec.end_flow})

@@ -10,6 +10,12 @@ def plural(n: int, noun: str, many: str | None = None) -> str:
     return f"{n} {noun if n == 1 else (many or noun + 's')}"
 
 
+def figure(value: float, fmt: str) -> str:
+    """``format(value, fmt)``, or 'n/a' for a NaN, a figure the run has no value for
+    (the diaphragm's share of a breath without tidal volume), not 'nan%'."""
+    return "n/a" if value != value else format(value, fmt)
+
+
 def seconds(s: float) -> str:
     """A duration in seconds as text, three significant figures below 100 s (0.025,
     1.5, 12.3) and whole seconds above: ``:.2f`` printed 0.025 s as 0.03."""

@@ -1,6 +1,8 @@
 """The patient's effort and the ventilator screen: the inspiratory work of breathing and
 the pressure-time product against their closed forms, and what `run`, `breaths.csv`
 and `report` give of them for a patient breathing and for a passive one."""
+import csv
+import math
 import re
 
 import numpy as np
@@ -139,9 +141,32 @@ def test_a_spontaneous_run_without_effort_is_said_to_be_apnoea(tmp_path, small_m
     assert r.returncode == 0, r.stderr
     line = next(x for x in r.stdout.splitlines() if "patient effort" in x)
     assert "apnoea" in line and "ventilator does" not in line, line
+    # no tidal volume, no share of it: n/a, not the 0% it said
+    lung = next(x for x in r.stdout.splitlines() if "lung model" in x)
+    assert "tidal volume 0 mL" in lung and "no diaphragm share (no tidal volume)" in lung
+    assert "%" not in lung, lung
+    with open(out / "breaths.csv") as fh:
+        row, = csv.DictReader(fh)
+    assert math.isnan(float(row["diaphragm_share_of_tidal_volume"]))
     assert cli("report", out).returncode == 0
     md = (out / "report" / "report.md").read_text()
     assert test_report.cell(md, "patient effort").endswith("no breath at all (apnoea)")
+    assert test_report.cell(md, "diaphragm share of VT") == "n/a"
+    assert "nan" not in md
+
+
+def test_figures_over_the_frames_are_not_said_to_be_every_steps(tmp_path, small_mesh):
+    """A run shorter than a breath has its lung figures from the frames, not from the
+    simulation's every step (whose per-breath columns hold no breath yet), and the
+    summary said 'the same breath, every step' of them."""
+    out = tmp_path / "short"
+    r = cli("run", "--preset", "spontaneous", "--mesh", small_mesh, "--arch", "cpu",
+            "--steps", 300, "--frame-every", 30, "--no-frames", "--no-progress",
+            "--out", out)
+    assert r.returncode == 0, r.stderr
+    lung = next(x for x in r.stdout.splitlines() if "lung model" in x)
+    assert "lung model, the same run, over its frames: tidal volume" in lung, lung
+    assert "every step" not in lung
 
 
 def test_the_pressure_time_product_is_over_the_inspiratory_time_only():

@@ -397,3 +397,23 @@ def test_a_plateau_above_the_peak_is_noted_only_where_it_shows():
     assert notes(1000.0) == []
     said = notes(1020.0)                           # 15.2 against 15.0
     assert len(said) == 1 and "(15.2 cmH2O" in said[0] and "(15.0)" in said[0]
+
+
+def test_the_peak_muscle_pressure_is_every_steps_whatever_the_frame_interval():
+    """The peak Pmus was the frames' highest: 6.8 cmH2O for a set 7.0 at --frame-every
+    40, with no note (20 frames a breath is enough for the ranges). It is taken every
+    step, as the peak airway pressure is."""
+    from taichi_diaphragm.breaths import breath_frames
+
+    p = load_preset("spontaneous")
+    rows = every_step(p, 2)
+    exact = figures(p, rows, 2)["peak_muscle_pressure"]
+    assert exact == pytest.approx(p.ventilation.muscle_pressure, rel=1e-4)
+    assert exact == max(r["muscle_pressure_cmH2O"] for r in rows[1:])
+    for every in (7, 37, 40):
+        frames = rows[::every]
+        sel = breath_frames(np.array([r["time_s"] for r in frames]), 1, p.breathing.period)
+        said = figures(p, frames, 2)["peak_muscle_pressure"]
+        assert said == exact, every
+        if every == 40:   # the frames' own highest misses it
+            assert max(r["muscle_pressure_cmH2O"] for r, s in zip(frames, sel) if s) < exact
