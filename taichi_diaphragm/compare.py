@@ -85,6 +85,20 @@ def mesh_of(status: dict | None) -> str:
     return f"{status['mesh']} ({status.get('vertices', '?')} vertices)"
 
 
+def meshes_of(statuses: list) -> list[str]:
+    """:func:`mesh_of` each run, told apart by the fingerprint of its mesh's content
+    (status.yaml's ``mesh_fingerprint``) where meshes of one name and size differ in
+    it: 'name (N vertices, mesh 1a2b3c4d5e6f)'. A bundle prepared with and without the
+    lungs has one name and size but another loaded area."""
+    names = [mesh_of(s) for s in statuses]
+    prints = [(s or {}).get("mesh_fingerprint") for s in statuses]
+    told = []
+    for name, fp in zip(names, prints):
+        others = {q for n, q in zip(names, prints) if n == name}
+        told.append(f"{name[:-1]}, mesh {fp})" if len(others) > 1 and fp else name)
+    return told
+
+
 def compare_runs(run_dirs, out: str | os.PathLike) -> Path:
     """Write compare.csv, .md and .png into ``out`` (created; files of an earlier
     comparison there are replaced, each written whole) for the runs ``run_dirs``, two
@@ -122,7 +136,7 @@ def compare_runs(run_dirs, out: str | os.PathLike) -> Path:
     flat = [flat_params(p) for p, _, _ in loaded]
     varied = [k for k in flat[0] if k != "description"
               and any(f.get(k) != flat[0][k] for f in flat[1:])]
-    meshes = [mesh_of(status) for _, _, status in loaded]
+    meshes = meshes_of([status for _, _, status in loaded])
     # the mesh is a column where it differs (not a parameter: params.yaml lacks it)
     by_mesh = ["mesh"] if len(set(meshes)) > 1 else []
     rows, shown, unmeasured_rows, short_rows = [], set(), {}, []

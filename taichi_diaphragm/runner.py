@@ -407,6 +407,8 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
               "preset": params.name,
               "mesh": getattr(sim.mesh, "name", "unknown"),
               "vertices": int(sim.model.n_vertices),
+              **({"mesh_fingerprint": sim.mesh.fingerprint()}
+                 if hasattr(sim.mesh, "fingerprint") else {}),
               "positions_so_far": f"{PARTIAL_POSITIONS}: float32, frames x "
                                   f"{sim.model.n_vertices} x 3, one frame per row of "
                                   "metrics.csv (until positions.npz is written)"}

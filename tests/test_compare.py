@@ -2,6 +2,7 @@
 they differ in found from their params.yaml, the figures those of breaths.csv."""
 import csv
 
+import numpy as np
 import pytest
 
 from taichi_diaphragm.config import load_preset
@@ -153,3 +154,37 @@ def test_a_run_folder_is_refused_as_the_comparisons_out(sweep):
     assert r.returncode == 2 and "is a run folder (it has status.yaml)" in r.stderr, r.stderr
     assert "Traceback" not in r.stderr
     assert sorted(p.name for p in (sweep / "f40").iterdir()) == before
+
+
+def test_meshes_of_one_name_and_size_are_told_apart_by_their_content(sweep, tmp_path):
+    """A BodyParts3D bundle prepared with the lungs and one without have one name and
+    vertex count but other loaded areas (16.4 against 10.2 mm of excursion), and compare
+    said 'All on the mesh diaphragm_FJ3131_6k_prepared'. status.yaml has a fingerprint
+    of the mesh's content, and compare names it where the names agree."""
+    import yaml
+
+    from taichi_diaphragm.mesh.bundle import DiaphragmMesh
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+
+    mesh = generate_diaphragm(2000)
+    fewer = DiaphragmMesh(mesh.vertices, mesh.faces, mesh.sheet, mesh.region,
+                          mesh.loaded & (mesh.vertices[:, 1] < np.median(mesh.vertices[:, 1])),
+                          mesh.links, name=mesh.name, meta=mesh.meta)
+    assert fewer.fingerprint() != mesh.fingerprint()
+    assert mesh.fingerprint() == generate_diaphragm(2000).fingerprint()
+    runs = []
+    for name, m in (("all", mesh), ("fewer", fewer)):
+        path = m.save(tmp_path / f"{name}.npz")
+        runs.append(tmp_path / name)
+        r = cli("run", "--mesh", path, "--arch", "cpu", "--steps", 40, "--frame-every", 20,
+                "--no-frames", "--no-progress", "--out", runs[-1])
+        assert r.returncode == 0, r.stderr
+        status = yaml.safe_load((runs[-1] / "status.yaml").read_text())
+        assert status["mesh_fingerprint"] == m.fingerprint()
+    r = cli("compare", *runs, "--out", tmp_path / "cmp")
+    assert r.returncode == 0, r.stderr
+    rows = list(csv.DictReader(open(tmp_path / "cmp" / "compare.csv")))
+    assert [row["mesh"] for row in rows] == [
+        f"{mesh.name} ({mesh.n_vertices} vertices, mesh {m.fingerprint()})"
+        for m in (mesh, fewer)]
+    assert "the runs differ in the mesh." in (tmp_path / "cmp" / "compare.md").read_text()

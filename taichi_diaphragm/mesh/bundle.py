@@ -142,6 +142,18 @@ class DiaphragmMesh:
         e.sort(axis=1)
         return np.unique(e, axis=0).astype(np.int32)
 
+    def fingerprint(self) -> str:
+        """12 hex digits of a SHA-256 over what the simulation takes from the mesh (the
+        vertices, faces, sheets, regions, loaded vertices and links), not its name: two
+        bundles of one name prepared with and without the lungs (another loaded area)
+        differ in it, and so do the runs on them (status.yaml's ``mesh_fingerprint``)."""
+        import hashlib
+
+        h = hashlib.sha256()
+        for a in (self.vertices, self.faces, self.sheet, self.region, self.loaded, self.links):
+            h.update(np.ascontiguousarray(a).tobytes())
+        return h.hexdigest()[:12]
+
     def region_counts(self) -> dict[str, int]:
         counts = np.bincount(self.region, minlength=R.N_REGIONS)
         return {R.REGION_NAMES[i]: int(c) for i, c in enumerate(counts)}
