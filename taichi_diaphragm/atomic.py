@@ -96,17 +96,20 @@ def _check_folder(folder: Path, shown: str, fix: str) -> None:
 
 
 def check_output_dir(path: str | os.PathLike, what: str = "--out",
-                     fix: str = "choose a writable location") -> Path:
+                     fix: str = "choose a writable location",
+                     file_fix: str = "choose another path") -> Path:
     """Refuse, with an :class:`OutputError` that says what to change (``fix`` where the
-    place is not writable), a folder that cannot be written: an empty path, a path that
-    is a file, one under a file, one where no file can be created. Creates nothing;
-    returns the path. ``what``: how the message names it (the option)."""
+    place is not writable, ``file_fix`` where a file is in the way: a command whose
+    folder is fixed has no other path to choose), a folder that cannot be written: an
+    empty path, a path that is a file, one under a file, one where no file can be
+    created. Creates nothing; returns the path. ``what``: how the message names it (the
+    option)."""
     if not str(path).strip():
         raise OutputError(f"{what}: the path is empty; give a folder")
     path = Path(path)
     shown = f"{what} {path}"
     if os.path.lexists(path) and not path.is_dir():
-        raise OutputError(f"{shown}: is a file, not a folder; choose another path")
+        raise OutputError(f"{shown}: is a file, not a folder; {file_fix}")
     _check_folder(path, shown, fix)
     return path
 

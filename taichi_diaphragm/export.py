@@ -28,8 +28,8 @@ import numpy as np
 
 from . import regions as R
 from .atomic import WriteError, atomic_write, check_output_dir
-from .report import ReportError, not_a_run, read_positions
-from .runner import progress_bar
+from .report import ReportError, not_a_run, read_positions, unfinished_run
+from .runner import progress_bar, read_status
 
 EXPORT_DIR = "export"
 COLLECTION = "diaphragm.pvd"
@@ -72,10 +72,12 @@ def export_run(run_dir: str | os.PathLike, every: int = 1, progress: bool = True
     run = Path(run_dir)
     missing = [n for n in ("positions.npz",) if not (run / n).is_file()]
     if missing:
+        unfinished_run(run, read_status(run))
         raise ReportError(not_a_run(run, missing))
     out = run / EXPORT_DIR
     check_output_dir(out, "export", fix="copy the run folder somewhere writable and "
-                     "export the copy")
+                     "export the copy", file_fix="export writes into that folder of the "
+                     "run: move or remove the file")
     pos, rest, faces, sheet, _ = read_positions(run / "positions.npz")
     with np.load(run / "positions.npz", allow_pickle=False) as z:
         times = z["times"] if "times" in z.files else np.arange(len(pos), dtype=float)

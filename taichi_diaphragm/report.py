@@ -20,7 +20,7 @@ from .breaths import (VENTILATOR_MODES, breath_notes, last_breath, thickening_fr
 from .config import PresetError, differences, list_presets, load_preset
 from .metrics import REGIONAL
 from .plots import plot_ventilator
-from .runner import PARTIAL_POSITIONS, STATUS_FILE, read_status
+from .runner import PARTIAL_POSITIONS, STATUS_FILE, read_status, still_running
 from .text import figure, plural
 
 
@@ -35,9 +35,14 @@ def status_note(status: dict | None, detail: bool = True) -> str | None:
     if not status or status.get("status") == "complete":
         return None
     state = status.get("status", "unknown")
+    if state == "running" and still_running(status):
+        return (f"the run is still going (process {status.get('pid', '?')} on "
+                f"{status.get('host', '?')}, started {status.get('started', '?')}): "
+                "what it has written so far")
     if state == "running":
         return (f"the run did not finish: {STATUS_FILE} still says 'running' (started "
-                f"{status.get('started', '?')}), so it was killed or is still running")
+                f"{status.get('started', '?')}), and its process {status.get('pid', '?')} "
+                "is gone: it was killed")
     said = f": {status['message']}" if status.get("message") and detail else ""
     return (f"the run did not complete ({state}{said}); it stopped after "
             f"{status.get('steps', '?')} steps and {status.get('frames', '?')} frames")
@@ -319,6 +324,20 @@ def not_a_run(run: Path, missing: list[str]) -> str:
             "'taichi-diaphragm run --out DIR')")
 
 
+def unfinished_run(run: Path, status: dict | None) -> None:
+    """:class:`ReportError` for a run folder without positions.npz (written at the end)
+    whose status.yaml says 'running': one still going is to wait for, one killed to
+    run again."""
+    if not status or status.get("status") != "running":
+        return
+    then = ("wait for it to end, or stop it with Ctrl-C (kill -INT "
+            f"{status.get('pid', '?')}), which writes positions.npz too"
+            if still_running(status) else
+            "rerun it ('taichi-diaphragm run --overwrite --out DIR')")
+    raise ReportError(f"{run}: {status_note(status)}; positions.npz is written at the end, "
+                      f"the positions so far are in {PARTIAL_POSITIONS}: {then}")
+
+
 def read_run(run: Path, also: list[str] = ()) -> tuple:
     """(params, metrics series, status or None) of the run folder ``run``: its
     params.yaml, its metrics.csv (name -> array, two frames or more) and its
@@ -327,10 +346,8 @@ def read_run(run: Path, also: list[str] = ()) -> tuple:
     status = read_status(run)
     need = ["metrics.csv", "params.yaml", *also]
     missing = [n for n in need if not (run / n).is_file()]
-    if missing == ["positions.npz"] and status and status.get("status") == "running":
-        raise ReportError(f"{run}: {status_note(status)}; positions.npz is written at the "
-                          f"end, the positions so far are in {PARTIAL_POSITIONS}. Rerun it "
-                          "('taichi-diaphragm run --overwrite --out DIR')")
+    if missing == ["positions.npz"]:
+        unfinished_run(run, status)
     if missing:
         raise ReportError(not_a_run(run, missing))
     try:
@@ -357,7 +374,8 @@ def make_report(run_dir: str | os.PathLike) -> Path:
     run = Path(run_dir)
     params, m, status = read_run(run, ["positions.npz"])
     check_output_dir(run / "report", "report", fix="copy the run folder somewhere "
-                     "writable and report on the copy")
+                     "writable and report on the copy", file_fix="report writes into that "
+                     "folder of the run: move or remove the file")
     breaths = _read_csv(run / "breaths.csv") if (run / "breaths.csv").is_file() else {}
     t = m["time_s"]
     pos, rest, faces, sheet, steps = read_positions(run / "positions.npz")

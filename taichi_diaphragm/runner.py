@@ -105,7 +105,7 @@ def check_run_dir(out: str | os.PathLike, overwrite: bool = False) -> Path:
                           f"folder holds no readable {STATUS_FILE}, so what is in it was "
                           "not written by a run (or is damaged); give a new or empty "
                           "folder, or remove its files by hand")
-    if status.get("status") == "running" and _still_running(status):
+    if status.get("status") == "running" and still_running(status):
         raise OutputError(f"--out {out}: the run writing there is still going (process "
                           f"{status['pid']} on {status['host']}, started "
                           f"{status.get('started', '?')}); stop it first, or give another "
@@ -113,7 +113,7 @@ def check_run_dir(out: str | os.PathLike, overwrite: bool = False) -> Path:
     return out
 
 
-def _still_running(status: dict) -> bool:
+def still_running(status: dict) -> bool:
     """Whether the process that wrote a 'running' status is alive on this machine (on
     another one, assume it is)."""
     pid = status.get("pid")

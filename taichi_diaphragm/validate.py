@@ -22,7 +22,7 @@ from .config import (Params, PresetError, apply_overrides, list_presets, load_pr
                      resolve_preset)
 from .breaths import (breath_frames, breath_notes, complete_breaths, per_breath,
                       ventilation_figures)
-from .runner import default_mesh, record
+from .runner import STATUS_FILE, default_mesh, record
 from .signals import ignoring_signals, interrupting_signals
 
 
@@ -157,8 +157,13 @@ def check_validation_dir(out, overwrite: bool = False) -> Path:
     (:func:`~taichi_diaphragm.atomic.check_output_dir`) or, unless ``overwrite``, one
     that holds any of :data:`VALIDATION_FILES`: a new validation, perhaps of fewer
     presets or cut short by Ctrl-C, would replace it. Other files are left alone
-    either way. Creates nothing; returns the path."""
+    either way. A run folder (one with status.yaml) is refused, as compare refuses it:
+    the validation's files would sit among the run's. Creates nothing; returns the
+    path."""
     out = check_output_dir(out, "--out")
+    if (out / STATUS_FILE).is_file():
+        raise OutputError(f"--out {out} is a run folder (it has {STATUS_FILE}): give the "
+                          "validation a folder of its own, e.g. --out runs/validation")
     found = [name for name in VALIDATION_FILES if (out / name).exists()]
     if found and not overwrite:
         raise OutputError(f"--out {out}: it holds an earlier validation "

@@ -309,6 +309,21 @@ def test_a_surface_with_front_and_back_swapped_is_refused(tmp_path):
     assert load_mesh(tmp_path / "turned.ply", link=False, simulate=False).n_vertices > 0
 
 
+def test_a_flat_surface_is_refused_as_a_surface_not_as_a_bundle(tmp_path):
+    """A 3 mm slab of 200 x 150 mm loads with sheets, attachments and a front, but the
+    shape rules load none of it, and the model said 'The bundle's 'loaded' marks no
+    free vertex...' of a surface file. It is refused when the surface is read, saying
+    what the surface lacks."""
+    slab = trimesh.creation.box(extents=(200.0, 150.0, 3.0)).subdivide_to_size(max_edge=8.0)
+    slab.export(tmp_path / "slab.ply")
+    with pytest.raises(MeshError, match=r"slab.ply: no vertex of the superior sheet is where "
+                                        r"the breath load acts .* 3 mm tall, not dome-shaped"
+                       ) as err:
+        load_mesh(tmp_path / "slab.ply")
+    assert "bundle's 'loaded'" not in str(err.value)
+    assert load_mesh(tmp_path / "slab.ply", link=False, simulate=False).n_vertices > 0
+
+
 def test_an_inverted_sidecar_is_refused(tmp_path):
     """A sidecar True for the inferior faces was used as it was: the breath load acted on
     the abdominal side and the 'central tendon' shrank to 293 vertices."""

@@ -280,6 +280,11 @@ def test_a_killed_run_leaves_its_positions_and_says_running(tmp_path, small_mesh
                            "--no-frames"))
     wait_for_rows(out / "metrics.csv", 20, proc)
     assert status_of(out)["status"] == "running"
+    # while it runs: to wait for, not to rerun (run --overwrite refuses a live run)
+    for command in ("report", "export"):
+        said = one_line_error(cli(command, out))
+        assert "the run is still going (process" in said and "wait for it to end" in said
+        assert "rerun" not in said and "not a run folder" not in said, said
     proc.kill()
     proc.communicate(timeout=60)
     s = status_of(out)
@@ -291,9 +296,10 @@ def test_a_killed_run_leaves_its_positions_and_says_running(tmp_path, small_mesh
     # the positions of a frame are written just before its metrics row
     assert len(rows["step"]) <= len(raw) <= len(rows["step"]) + 1
     assert np.all(np.isfinite(raw))
-    r = cli("report", out)
-    said = one_line_error(r)
-    assert "did not finish" in said and PARTIAL_POSITIONS in said, said
+    for command in ("report", "export"):   # export said 'not a run folder'
+        said = one_line_error(cli(command, out))
+        assert "did not finish" in said and PARTIAL_POSITIONS in said, said
+        assert "is gone: it was killed" in said and "rerun it" in said, said
 
 
 def test_a_killed_run_says_how_far_it_got(tmp_path, small_mesh):
@@ -521,10 +527,12 @@ def test_report_on_a_folder_it_cannot_write_to(tmp_path, small_mesh):
     out = tmp_path / "run"
     r = cli(*run_args(small_mesh, out, "--steps", 20, "--frame-every", 10, "--no-frames"))
     assert r.returncode == 0, r.stderr
-    (out / "report").write_text("in the way")
-    said = one_line_error(cli("report", out))
-    assert "report" in said and "is a file, not a folder" in said, said
-    (out / "report").unlink()
+    for command in ("report", "export"):   # neither has a path to choose: the fix is
+        (out / command).write_text("in the way")
+        said = one_line_error(cli(command, out))
+        assert command in said and "is a file, not a folder" in said, said
+        assert "move or remove the file" in said and "choose another path" not in said
+        (out / command).unlink()
     if IS_ROOT:
         return   # root writes through chmod 0o500: the test above covers the check
     out.chmod(0o500)

@@ -87,3 +87,17 @@ def test_a_breath_of_no_whole_number_of_steps_and_a_preset_without_a_band(tmp_pa
     assert "Model values: none with a band (1 without one)" in md
     assert "No validation.png: no preset here has a literature band" in md
     assert "](validation.png)" not in md and not (out / "validation.png").exists()
+
+
+def test_a_run_folder_is_refused_as_the_validations_out(tmp_path):
+    """validate wrote validation.* among a run's files, where compare refuses a run
+    folder as its --out."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "status.yaml").write_text("status: complete\n")
+    r = cli("validate", "--arch", "cpu", "--breaths", 1, "--presets", "quiet_breathing",
+            "--out", run)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, (r.returncode, r.stderr)
+    assert f"--out {run} is a run folder (it has status.yaml)" in r.stderr, r.stderr
+    assert "validate: quiet_breathing" not in r.stdout, "a preset ran before the check"
+    assert sorted(p.name for p in run.iterdir()) == ["status.yaml"]

@@ -161,6 +161,7 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True,
         check_dome_up(vertices, rim_vertices(faces, sheet), path)
         check_attachments(region, path)
         check_front_found(region, path)
+        check_loaded_found(loaded, info, vertices, path)
 
     meta = {
         "source": str(path), "sheet_source": sheet_source,
@@ -390,6 +391,25 @@ def check_front_found(region: np.ndarray, path: Path) -> None:
         "about z ((x, y) into (-x, -y)) or mirror it in y, whichever it was, or label it "
         "from the bones: `taichi-diaphragm mesh prepare SURFACE --bones DIR --out "
         "BUNDLE.npz`")
+
+
+def check_loaded_found(loaded: np.ndarray, info: dict, vertices: np.ndarray,
+                       path: Path) -> None:
+    """:class:`MeshError` if the shape rules (:func:`label_regions`) loaded no vertex:
+    the breath load acts on the superior sheet's free vertices more than
+    ``rim_band_mm`` from the rim and ``lumbar_height_mm`` above the crura's tips, and a
+    surface that is not dome-shaped (a flat slab) has none. The model's own check
+    spoke of a bundle's 'loaded' array, which a surface file has none of."""
+    if loaded.any():
+        return
+    height = float(np.ptp(vertices[:, 2]))
+    raise MeshError(
+        f"{path}: no vertex of the superior sheet is where the breath load acts (more "
+        f"than {info['rim_band_mm']:g} mm from the rim and {info['lumbar_height_mm']:g} mm "
+        f"above the crura's tips, by the shape rules); this surface is {height:.0f} mm "
+        "tall, not dome-shaped like a diaphragm. Give a diaphragm surface, or prepare it "
+        "with `taichi-diaphragm mesh prepare SURFACE --lungs FILE --out BUNDLE.npz`, "
+        "which loads the area under the lungs")
 
 
 def check_attachments(region: np.ndarray, path: Path) -> None:
