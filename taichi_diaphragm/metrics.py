@@ -138,6 +138,11 @@ def dome_dz(model: Model, probes: Probes, x: np.ndarray) -> tuple[float, float]:
 #: without it has none of them, rather than a column of zeros that reads as measured
 LUNG_METRICS = ("airway_pressure_cmH2O", "muscle_pressure_cmH2O", "lung_volume_mL",
                 "flow_L_per_s")
+#: the columns of a run's ``lung.csv``, the lung model's state at every step
+#: (:meth:`~taichi_diaphragm.sim.Simulation.take_lung_trace`): as the frames' columns of
+#: the same names, without the frames' spacing, so the waveforms keep their peaks
+LUNG_TRACE_COLUMNS = ("step", "time_s", "phase", "airway_pressure_cmH2O",
+                      "muscle_pressure_cmH2O", "flow_L_per_s", "lung_volume_mL")
 #: the lung model's figures of the last complete breath, taken every step by
 #: :class:`~taichi_diaphragm.sim.BreathRecord` rather than over the saved frames (which
 #: miss the peaks between them): its lung volume's max (the end-inspiratory volume) and

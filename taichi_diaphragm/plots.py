@@ -45,13 +45,15 @@ def plot_dome_series(rows: list[dict], path: Path, title: str = "") -> Path:
     ax.set_zorder(ax2.get_zorder() + 1)
     ax.patch.set_visible(False)
     lines, _ = ax.get_legend_handles_labels()
-    ax.legend([*lines, shade], [h.get_label() for h in (*lines, shade)], loc="lower right")
+    # under the axes, where no curve runs (inside, it covered a breath's trough)
+    ax.legend([*lines, shade], [h.get_label() for h in (*lines, shade)], loc="upper center",
+              bbox_to_anchor=(0.5, -0.14), ncol=3, fontsize=8, frameon=False)
     ax.set_title(title or "Dome displacement (negative = caudal)")
     fig.tight_layout()
     path = Path(path)
     try:
         with atomic_write(path) as fh:
-            fig.savefig(fh, format="png")
+            fig.savefig(fh, format="png", bbox_inches="tight")
     finally:
         plt.close(fig)
     return path
@@ -59,7 +61,8 @@ def plot_dome_series(rows: list[dict], path: Path, title: str = "") -> Path:
 
 def plot_ventilator(m: dict[str, np.ndarray], sel: np.ndarray, ventilator: bool,
                     peep: float | None, title: str, path: Path,
-                    span: tuple[float, float] | None = None) -> Path:
+                    span: tuple[float, float] | None = None,
+                    trace: dict[str, np.ndarray] | None = None) -> Path:
     """A ventilator screen of a lung-model run (the series ``m`` of ``metrics.csv``):
     airway and muscle pressure, flow and lung volume against time, the frames ``sel``
     (the breath summarised) shaded; and that breath's loops: volume against the muscle
@@ -68,14 +71,21 @@ def plot_ventilator(m: dict[str, np.ndarray], sel: np.ndarray, ventilator: bool,
     displaced against the lung volume, whose slope is the diaphragm's share of it.
     ``peep``: the level drawn dashed on the pressure panel (PEEP or CPAP), or None.
     ``span``: the breath's start and end (s), shaded; the frames' first and last time
-    where None (a run shorter than a breath)."""
+    where None (a run shorter than a breath). ``trace``: the run's ``lung.csv``, the
+    lung's state at every step, which the waveforms and the first two loops then
+    follow, peaks and all (frames 0.1 s apart cut a 0.25 s expiratory flow's peak by a
+    quarter); the diaphragm's loop needs the frames' displaced volume either way."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    t, paw, pmus = m["time_s"], m["airway_pressure_cmH2O"], m["muscle_pressure_cmH2O"]
-    flow, vol = m["flow_L_per_s"], m["lung_volume_mL"]
+    shaded = span if span is not None else (m["time_s"][sel][0], m["time_s"][sel][-1])
+    lung = m if trace is None else trace
+    t, paw, pmus = lung["time_s"], lung["airway_pressure_cmH2O"], lung["muscle_pressure_cmH2O"]
+    flow, vol = lung["flow_L_per_s"], lung["lung_volume_mL"]
+    # the breath's samples: the frames ``sel``, or the steps within its span
+    in_breath = sel if trace is None else (t >= shaded[0] - 1e-9) & (t <= shaded[1] + 1e-9)
     fig = plt.figure(figsize=(13, 8.5), dpi=100)
     grid = fig.add_gridspec(3, 2, width_ratios=[2.3, 1], hspace=0.5, wspace=0.3)
     ax_p, ax_q, ax_v = (fig.add_subplot(grid[k, 0]) for k in range(3))
@@ -90,17 +100,19 @@ def plot_ventilator(m: dict[str, np.ndarray], sel: np.ndarray, ventilator: bool,
     ax_q.set_ylabel("flow (L/s,\n+ = into the lung)")
     ax_v.plot(t, vol, color="#1f618d", label="lung volume")
     ax_v.set_ylabel("volume above the\nend-expiratory\nvolume at PEEP (mL)")
-    ax_v.set_xlabel("time (s)")
-    shaded = span if span is not None else (t[sel][0], t[sel][-1])
+    ax_v.set_xlabel("time (s)" + ("" if trace is None else ", every step"))
     for ax in (ax_p, ax_q, ax_v):
         ax.axhline(0.0, color="0.7", lw=0.7)
         ax.grid(alpha=0.3)
         ax.axvspan(*shaded, color="0.93", zorder=0)
-        ax.legend(loc="upper right", fontsize=8)
+        ax.margins(y=0.1)   # a level held at the top (CPAP) clear of the frame
+        # above the panel, where no trace runs (inside, it covered CPAP's line)
+        ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), ncol=3, fontsize=8,
+                  frameon=False, borderaxespad=0.2)
 
     ax_pv, ax_fv, ax_dv = (fig.add_subplot(grid[k, 1]) for k in range(3))
-    loop = np.r_[np.flatnonzero(sel), np.flatnonzero(sel)[0]]   # closed over the breath
-    if pmus[sel].max() > 0.0:   # a passive patient's loop is a line at 0
+    loop = np.r_[np.flatnonzero(in_breath), np.flatnonzero(in_breath)[0]]  # closed
+    if pmus[in_breath].max() > 0.0:   # a passive patient's loop is a line at 0
         ax_pv.plot(pmus[loop], vol[loop], color="#117a65", label="muscle pressure")
     if ventilator:
         ax_pv.plot(paw[loop], vol[loop], color="#b7950b", label="airway pressure")
@@ -112,7 +124,8 @@ def plot_ventilator(m: dict[str, np.ndarray], sel: np.ndarray, ventilator: bool,
     ax_fv.set_xlabel("volume (mL)")
     ax_fv.set_ylabel("flow (L/s)")
     ax_fv.set_title("flow-volume loop", fontsize=10)
-    ax_dv.plot(vol[loop], m["displaced_volume_mL"][loop], color="#a04000")
+    frames = np.r_[np.flatnonzero(sel), np.flatnonzero(sel)[0]]
+    ax_dv.plot(m["lung_volume_mL"][frames], m["displaced_volume_mL"][frames], color="#a04000")
     ax_dv.set_xlabel("lung volume (mL)")
     ax_dv.set_ylabel("displaced by the\ndiaphragm (mL)")
     ax_dv.set_title("the diaphragm's part (slope: its share)", fontsize=10)

@@ -18,7 +18,7 @@ from .atomic import atomic_write, check_output_dir
 from .breaths import (VENTILATOR_MODES, breath_notes, last_breath, thickening_fraction,
                       unmeasured, ventilation_figures)
 from .config import PresetError, differences, list_presets, load_preset
-from .metrics import REGIONAL
+from .metrics import LUNG_TRACE_COLUMNS, REGIONAL
 from .plots import plot_ventilator
 from .runner import PARTIAL_POSITIONS, STATUS_FILE, read_status, still_running
 from .text import figure, plural
@@ -180,6 +180,29 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
 
+def read_lung_trace(run: Path, m: dict[str, np.ndarray]) -> dict[str, np.ndarray] | None:
+    """The run's ``lung.csv`` (the lung model's every step) up to its last frame, or
+    None: a run without the lung model, or written before the file; ReportError for
+    one cut short or not a run's."""
+    path = run / "lung.csv"
+    if not path.is_file():
+        return None
+    try:
+        trace = _read_csv(path)
+    except (KeyError, ValueError, TypeError):
+        raise ReportError(f"{path}: a row is cut short or not numbers; rerun the run "
+                          "('taichi-diaphragm run --overwrite --out DIR')") from None
+    if set(trace) != set(LUNG_TRACE_COLUMNS) or len(trace["step"]) < 2:
+        raise ReportError(f"{path}: not the lung model's steps of this run (columns "
+                          f"{', '.join(LUNG_TRACE_COLUMNS)}); rerun the run")
+    last = m["step"][-1]
+    if trace["step"][-1] < last:
+        raise ReportError(f"{path} ends at step {int(trace['step'][-1])}, before the last "
+                          f"frame's {int(last)}: the folder mixes two runs; rerun the run")
+    keep = trace["step"] <= last
+    return {k: v[keep] for k, v in trace.items()}
+
+
 def _damaged(path: Path) -> str:
     """The message for a positions.npz that cannot be read, with ``{}`` for why."""
     return (f"{path}: damaged or not a run's positions ({{}}); rerun the run "
@@ -234,10 +257,11 @@ def read_positions(path: Path):
 
 
 def ventilator_screen(params, m: dict[str, np.ndarray], sel: np.ndarray, n_breath: int,
-                      path: Path) -> Path | None:
+                      path: Path, trace: dict[str, np.ndarray] | None = None) -> Path | None:
     """The lung model's waveforms and loops (:func:`~taichi_diaphragm.plots.plot_ventilator`)
     into ``path``, the loops over the frames ``sel`` (breath ``n_breath``, 0: the whole
-    run); None without the lung model."""
+    run), or over its steps in ``trace`` (the run's ``lung.csv``) where it has one;
+    None without the lung model."""
     v = params.ventilation
     if v.mode == "none":
         return None
@@ -247,7 +271,8 @@ def ventilator_screen(params, m: dict[str, np.ndarray], sel: np.ndarray, n_breat
     span = ((n_breath - 1) * period, n_breath * period) if n_breath else None
     return plot_ventilator(m, sel, ventilator, v.peep if ventilator or v.mode == "cpap"
                            else None, f"{params.name}: {drive_line(params)}\n"
-                           f"loops over {over} (shaded on the left)", path, span=span)
+                           f"loops over {over} (shaded on the left)", path, span=span,
+                           trace=trace)
 
 
 def _save(fig, path: Path) -> Path:
@@ -439,7 +464,8 @@ def make_report(run_dir: str | os.PathLike) -> Path:
         ee = int(np.flatnonzero(sel)[np.argmax(m["dome_right_dz_mm"][sel])])
         dmap = plot_displacement_map(rest, pos[ee], pos[peak], faces, sheet, t[peak], t[ee],
                                      out / "displacement_map.png")
-        screen = ventilator_screen(params, m, sel, n_breath, out / "ventilator.png")
+        screen = ventilator_screen(params, m, sel, n_breath, out / "ventilator.png",
+                                   read_lung_trace(run, m))
     else:   # not one of an earlier report, of another breath
         for stale in ("displacement_map.png", "ventilator.png"):
             (out / stale).unlink(missing_ok=True)

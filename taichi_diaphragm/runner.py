@@ -30,6 +30,7 @@ from . import regions as R
 from .atomic import OutputError, WriteError, atomic_write, check_output_dir
 from .breaths import summarise, write_breaths
 from .config import Params, dump_preset, save_preset
+from .metrics import LUNG_TRACE_COLUMNS
 from .mesh.bundle import DiaphragmMesh
 from .signals import STOPPED_BY, RunSignals, note
 from .text import plural
@@ -42,8 +43,8 @@ PARTIAL_POSITIONS = "positions.partial.f32"
 #: the files a run writes into its folder (``report`` adds report/, ``export``
 #: export/): ``--overwrite`` removes these, the frames, the report and the export, and
 #: nothing else
-RUN_FILES = ("metrics.csv", "positions.npz", "params.yaml", "breaths.csv", "dome.png",
-             STATUS_FILE, PARTIAL_POSITIONS)
+RUN_FILES = ("metrics.csv", "lung.csv", "positions.npz", "params.yaml", "breaths.csv",
+             "dome.png", STATUS_FILE, PARTIAL_POSITIONS)
 #: while a run steps, status.yaml's steps, frames and wall_s are brought up to date at
 #: most this often (s), so that a run killed outright (SIGKILL) says how far it got
 STATUS_EVERY_S = 2.0
@@ -235,6 +236,12 @@ class _Outputs:
         self.names = sim.metric_keys
         self.metrics = _AppendOnly(out / "metrics.csv")
         self.positions = _AppendOnly(out / PARTIAL_POSITIONS)
+        # with the lung model, its state at every step (the frames' far apart)
+        self.lung = None
+        if params.ventilation.mode != "none":
+            sim.trace_lung(True)
+            self.lung = _AppendOnly(out / "lung.csv")
+            self.lung.append((",".join(LUNG_TRACE_COLUMNS) + "\n").encode())
         self.frame_bytes = sim.model.n_vertices * 3 * 4
         self.metrics.append(self._line(None))
         self.rows: list[dict] = []
@@ -248,19 +255,36 @@ class _Outputs:
             w.writerow({k: metrics[k] for k in self.names})
         return buf.getvalue().encode()
 
+    def _lung_lines(self, metrics: dict) -> bytes:
+        """lung.csv's rows of the steps up to this frame (the first frame's: its own
+        state, the rest state), each number as Python writes it back exactly."""
+        rows = self.sim.take_lung_trace()
+        if not self.rows:
+            rows = np.vstack([[[metrics[k] for k in LUNG_TRACE_COLUMNS]], rows])
+        if not np.all(np.isfinite(rows)):
+            raise FloatingPointError("refusing to write a non-finite lung state")
+        return "".join(f"{int(r[0])}," + ",".join(repr(float(v)) for v in r[1:]) + "\n"
+                       for r in rows).encode()
+
     def add(self, metrics: dict, x: np.ndarray) -> None:
-        """One frame: its positions, then its metrics row; where the row cannot be
-        written the positions are cut off again, so both hold the same frames."""
+        """One frame: the lung model's steps up to it (with the lung model), its
+        positions, then its metrics row; where one cannot be written those before it
+        are cut off again, so all hold the same frames."""
         if not np.all(np.isfinite(x)) or not all(
                 math.isfinite(float(metrics[k])) for k in self.names):
             raise FloatingPointError("refusing to write a non-finite frame")
         line = self._line(metrics)
-        size = self.positions.size
-        self.positions.append(np.ascontiguousarray(x, np.float32).tobytes())
+        lung = self._lung_lines(metrics) if self.lung is not None else b""
+        sizes = self.positions.size, self.lung.size if self.lung is not None else 0
+        if self.lung is not None:
+            self.lung.append(lung)
         try:
+            self.positions.append(np.ascontiguousarray(x, np.float32).tobytes())
             self.metrics.append(line)
         except WriteError:
-            self.positions.truncate(size)
+            self.positions.truncate(sizes[0])
+            if self.lung is not None:
+                self.lung.truncate(sizes[1])
             raise
         self.rows.append(metrics)
 
@@ -269,6 +293,8 @@ class _Outputs:
         once it is written, and kept where it could not be. Returns the failures."""
         self.metrics.close()
         self.positions.close()
+        if self.lung is not None:
+            self.lung.close()
         model = self.sim.model
         n = len(self.rows)
         raw = self.out / PARTIAL_POSITIONS

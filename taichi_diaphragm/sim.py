@@ -25,7 +25,8 @@ from .drivers import (CMH2O_PA, AttachmentAxes, Control, ControlBlock, advance_p
 from .fields import points_from_numpy, points_to_numpy
 from .lung import LungModel
 from .mesh.bundle import DiaphragmMesh
-from .metrics import Probes, mean_abdominal_pressure_cmh2o, measure, metric_names
+from .metrics import (LUNG_TRACE_COLUMNS, Probes, mean_abdominal_pressure_cmh2o, measure,
+                      metric_names)
 from .model import Model, build_model
 from .stability import SimulationDiverged, check_time_step, describe_divergence
 
@@ -166,6 +167,7 @@ class Simulation:
         self.probes = Probes.from_model(self.model)
         self.lung = LungModel()
         self.breath_record = BreathRecord()
+        self._lung_trace: list[tuple] | None = None   # off: trace_lung() turns it on
         self._restart_clock()
 
     # ------------------------------------------------------------------ parameters
@@ -363,9 +365,8 @@ class Simulation:
                     break
                 self._apply(self._pending)
                 p = self.params
-            c = control
+            c, lung = control, None
             if c is None:
-                lung = None
                 if p.ventilation.mode != "none":
                     lung = self._lung_step(p, phase, wrapped)
                 c = compute_control(p.breathing, phase, self.axes, lung,
@@ -374,7 +375,26 @@ class Simulation:
             self.phase, self.control = phase, c
             self.step_count += 1
             self.time += p.solver.dt
+            if self._lung_trace is not None and lung is not None:
+                self._lung_trace.append((self.step_count, round(self.time, 10), phase,
+                                         p.ventilation.peep + lung.p_vent, lung.p_mus,
+                                         lung.flow, 1000.0 * lung.volume))
         return ControlBlock.stack(controls, self._float)
+
+    def trace_lung(self, on: bool = True) -> None:
+        """Keep (``on``) or stop keeping the lung model's state of every step, for
+        :meth:`take_lung_trace`: a run's ``lung.csv``, whose waveforms have the peaks
+        that frames far apart miss. Off by default: it grows by a row a step until
+        taken."""
+        self._lung_trace = [] if on else None
+
+    def take_lung_trace(self) -> np.ndarray:
+        """The lung model's state at each step since the last call (or since
+        :meth:`trace_lung`), and forget them: (steps, 7) float64, the columns of
+        :data:`LUNG_TRACE_COLUMNS`; no rows where no lung model runs or none is kept."""
+        rows, self._lung_trace = (self._lung_trace or []), (
+            [] if self._lung_trace is not None else None)
+        return np.array(rows, np.float64).reshape(-1, len(LUNG_TRACE_COLUMNS))
 
     def _lung_step(self, p: Params, phase: float, wrapped: bool):
         """The lung model's step to ``phase`` (``wrapped``: the step that ends a breath,
@@ -532,6 +552,8 @@ class Simulation:
             self.control = self._good
         self.lung.state = copy.copy(lung)
         self.breath_record = copy.copy(record)
+        if self._lung_trace:   # the steps undone are not the lung's either
+            self._lung_trace = [r for r in self._lung_trace if r[0] <= self.step_count]
         self.solver.load_state(*state)
 
     def set_regions(self, region: np.ndarray) -> None:
@@ -578,6 +600,8 @@ class Simulation:
         self.solver.reset()
         self.lung.reset()
         self.breath_record = BreathRecord()
+        if self._lung_trace is not None:
+            self._lung_trace = []
         self._restart_clock()
 
     def _restart_clock(self) -> None:

@@ -417,3 +417,32 @@ def test_the_peak_muscle_pressure_is_every_steps_whatever_the_frame_interval():
         assert said == exact, every
         if every == 40:   # the frames' own highest misses it
             assert max(r["muscle_pressure_cmH2O"] for r, s in zip(frames, sel) if s) < exact
+
+
+def test_the_lung_trace_is_every_step_kept_only_when_asked_and_undone_with_the_steps():
+    """Simulation.take_lung_trace, lung.csv's source: off by default (a GUI session
+    would grow it without end), then a row a step with the lung model's state as
+    metrics() gives it; a rollback to the last good state drops the steps it undoes,
+    and reset forgets the rest."""
+    from conftest import small_dome
+    from taichi_diaphragm import Simulation
+    from taichi_diaphragm.metrics import LUNG_TRACE_COLUMNS
+
+    sim = Simulation(small_dome(), load_preset("lung_protective_vc"), arch="cpu")
+    sim.step(3)
+    assert sim.take_lung_trace().shape == (0, len(LUNG_TRACE_COLUMNS))
+    sim.trace_lung()
+    sim.step(12)
+    trace = sim.take_lung_trace()
+    assert list(trace[:, 0]) == list(range(4, 16))
+    m = sim.metrics()
+    assert list(trace[-1]) == [float(m[k]) for k in LUNG_TRACE_COLUMNS]
+    assert sim.take_lung_trace().shape[0] == 0, "taken rows are forgotten"
+    sim.step(8)                     # 16-20 (a health check at 20 saves it as good), 21-23
+    sim._restore_good()             # as a divergence found at step 30 would
+    assert list(sim.take_lung_trace()[:, 0]) == list(range(16, 21))
+    sim.step(4)
+    sim.reset()
+    assert sim.take_lung_trace().shape[0] == 0
+    sim.step(2)
+    assert list(sim.take_lung_trace()[:, 0]) == [1, 2]

@@ -575,6 +575,29 @@ def test_a_file_that_cannot_be_written_is_named_and_the_rest_kept(tmp_path, smal
     assert s["status"] == "failed" and "positions.npz" in s["write_errors"][0], s
 
 
+def test_lung_csv_ends_on_the_last_whole_frame_when_a_frame_cannot_be_written(
+        tmp_path, small_mesh):
+    """With the lung model a frame writes its steps into lung.csv first, then its
+    positions and its metrics row: where its positions do not fit (a full disk), its
+    steps are cut off again, so lung.csv ends where metrics.csv does."""
+    out = tmp_path / "full"
+    args = [sys.executable, "-m", "taichi_diaphragm.cli",
+            *map(str, run_args(small_mesh, out, "--preset", "lung_protective_vc",
+                               "--steps", 60, "--frame-every", 10, "--no-frames"))]
+    from taichi_diaphragm.mesh.bundle import DiaphragmMesh
+
+    n = DiaphragmMesh.load(small_mesh).n_vertices
+    # room for the positions of 2 frames and not 3 (lung.csv grows 10 steps a frame)
+    r = subprocess.run(args, capture_output=True, text=True, cwd=ROOT, timeout=300,
+                       preexec_fn=_file_size_limit(int(2.5 * n * 12)))
+    assert r.returncode == 4, (r.returncode, r.stderr)
+    assert f"could not write {PARTIAL_POSITIONS}" in r.stderr, r.stderr
+    m = read_metrics(out / "metrics.csv")
+    lung = read_metrics(out / "lung.csv")
+    assert list(m["step"]) == [0, 10]
+    assert list(lung["step"]) == list(range(11)), "the failed frame's steps were kept"
+
+
 def test_a_frame_that_renders_empty_stops_the_run_and_keeps_what_was_saved(
         tmp_path, small_mesh, monkeypatch, capsys):
     """A frame that comes back as background alone (GGUI did so once in seven suite

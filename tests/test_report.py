@@ -397,3 +397,58 @@ def test_figures_past_the_lung_protective_limits_or_impossible_are_noted():
     s.peep = 10.0
     f = ventilation_figures(s, volume, 0.5 * volume, np.full(3, 10.0))
     assert f["peep_cmH2O"] == 10.0 and "plateau_cmH2O" not in f
+
+
+def test_lung_csv_holds_every_step_and_the_ventilator_screen_draws_it(
+        vc_run, monkeypatch, tmp_path):
+    """ventilator.png drew the frames, 0.094 s apart against an RC of 0.25 s, so volume
+    control's expiratory flow peaked at -1.25 and -1.5 L/s in two identical breaths, not
+    -VT / RC = -1.69. lung.csv holds the lung model's state at every step, the same as
+    the frames' where there is one, and the screen's waveforms and loops follow it."""
+    import csv
+
+    import matplotlib.pyplot as plt
+
+    from taichi_diaphragm import report
+    from taichi_diaphragm.lung import tidal_volume_l
+    from taichi_diaphragm.metrics import LUNG_TRACE_COLUMNS
+
+    _, out, _ = vc_run
+    with open(out / "lung.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0]) == list(LUNG_TRACE_COLUMNS)
+    lung = {k: np.array([float(r[k]) for r in rows]) for k in LUNG_TRACE_COLUMNS}
+    m = read_metrics(out / "metrics.csv")
+    assert list(lung["step"]) == list(range(int(m["step"][-1]) + 1)), "a step left out"
+    at = np.searchsorted(lung["step"], m["step"])
+    for k in LUNG_TRACE_COLUMNS:   # bit for bit where a frame is
+        assert np.array_equal(lung[k][at], m[k]), k
+    p = load_preset("lung_protective_vc")
+    v = p.ventilation
+    # the exact exponential's peak, one step of 5 ms into the expiration
+    peak = -tidal_volume_l(v) / (v.resistance * v.compliance)
+    assert lung["flow_L_per_s"].min() == pytest.approx(peak, rel=0.03)
+    assert m["flow_L_per_s"].min() > 0.9 * peak, "the frames had the peak: no test"
+
+    drawn = []
+    monkeypatch.setattr(plt, "close", lambda fig: drawn.append(fig))
+    params, m, _ = report.read_run(out)
+    t = m["time_s"]
+    sel = (t >= p.breathing.period - 1e-9) & (t <= 2 * p.breathing.period + 1e-9)
+    report.ventilator_screen(params, m, sel, 2, tmp_path / "v.png",
+                             report.read_lung_trace(out, m))
+    flow_panel = next(a for a in drawn[-1].axes if a.get_ylabel().startswith("flow (L/s,"))
+    flow = flow_panel.get_lines()[0].get_ydata()
+    assert len(flow) == len(rows) and flow.min() == lung["flow_L_per_s"].min()
+    loop = next(a for a in drawn[-1].axes if a.get_title() == "flow-volume loop")
+    y = loop.get_lines()[0].get_ydata()
+    assert len(y) == int(round(p.steps_per_breath)) + 2   # the breath's steps, closed
+    assert y.min() == pytest.approx(lung["flow_L_per_s"].min())
+
+
+def test_a_run_without_the_lung_model_has_no_lung_csv(tmp_path, small_mesh):
+    out = tmp_path / "quiet"
+    r = cli("run", "--mesh", small_mesh, "--arch", "cpu", "--steps", 20, "--frame-every", 10,
+            "--no-frames", "--no-progress", "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert not (out / "lung.csv").exists()
