@@ -373,3 +373,47 @@ def test_ventilator_charts_stack_in_their_rectangle_each_on_its_own_scale():
         assert chart.range_text() == f"{lo:+.{trace.digits}f} to {hi:+.{trace.digits}f} " \
                                      f"{trace.unit}"
     assert [c.unit for c in charts] == ["cmH2O", "L/s", "mL"]
+
+
+@pytest.mark.parametrize("view", ["oblique", "anterior", "superior", "left", "posterior"])
+@pytest.mark.parametrize("aspect", [1.6, 1.0, 2.2])
+def test_a_preset_view_frames_the_rest_shape_in_the_room_the_panels_leave(view, aspect):
+    """At 1280x800 the top of the dome lay under the Readouts panel: a preset view
+    pointed the camera at a fixed place at a fixed distance. It now fits the rest shape
+    into MESH_RECT, which lies under the Readouts and over the strip chart, between the
+    left panels and the right column: every vertex inside it, as large as it goes (the
+    shape touches two opposite sides)."""
+    import math
+
+    from taichi_diaphragm.gui.app import (MESH_RECT, PANEL_W, READOUTS_PANEL, RIGHT_W,
+                                          VENTILATOR_CHARTS)
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+    from taichi_diaphragm.render import FOV_DEG
+
+    x0, y0, x1, y1 = MESH_RECT
+    assert x0 >= PANEL_W and x1 <= 1.0 - RIGHT_W and y0 >= READOUTS_PANEL[3]
+    assert y0 >= 1.0 - VENTILATOR_CHARTS[1]        # under the ventilator charts (y up)
+    chart = StripChart(2, window_s=10.0).rect       # canvas units, y up
+    assert y1 <= 1.0 - (chart[1] + chart[3])
+    p = generate_diaphragm(2000, link=False).vertices
+    p = (p - p.mean(axis=0)) / np.ptp(p, axis=0).max()
+    cam = OrbitCamera()
+    cam.reset(view)
+    cam.fit(p, MESH_RECT, aspect, FOV_DEG)
+    pos, target, up = cam.pose()
+    forward = (target - pos) / np.linalg.norm(target - pos)
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    true_up = np.cross(right, forward)
+    v = p - pos
+    depth = v @ forward
+    th = math.tan(math.radians(FOV_DEG) / 2.0)
+    u = 0.5 * (1.0 + (v @ right) / (depth * th * aspect))    # from the left
+    w = 0.5 * (1.0 - (v @ true_up) / (depth * th))           # from the top
+    assert depth.min() > 0.0
+    eps = 1e-9
+    assert u.min() >= x0 - eps and u.max() <= x1 + eps, (u.min(), u.max())
+    assert w.min() >= y0 - eps and w.max() <= y1 + eps, (w.min(), w.max())
+    tight_x = abs(u.min() - x0) < 1e-6 and abs(u.max() - x1) < 1e-6
+    tight_y = abs(w.min() - y0) < 1e-6 and abs(w.max() - y1) < 1e-6
+    assert tight_x or tight_y, "not as large as the room allows"

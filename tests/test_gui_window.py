@@ -755,14 +755,17 @@ def test_paint_mode_relabels_the_running_simulation(display, tmp_path):
     camera (ray pick on the displayed mesh), the regions go to the running simulation
     and back to the bundle, and the painted patch shows in the window."""
     from taichi_diaphragm import default_mesh, regions as R
+    from taichi_diaphragm.gui.app import MESH_RECT
     from taichi_diaphragm.mesh.bundle import DiaphragmMesh
 
     bundle = tmp_path / "mesh.npz"
     default_mesh().save(bundle)
     before = DiaphragmMesh.load(bundle).region
+    # the middle of the room the view frames the mesh in (a paint point has y up)
+    x, y = 0.5 * (MESH_RECT[0] + MESH_RECT[2]), 1.0 - 0.5 * (MESH_RECT[1] + MESH_RECT[3])
     script = write_script(tmp_path / "paint.yaml", [
         {"frame": 3, "screenshot": str(tmp_path / "before.png")},
-        {"frame": 5, "paint": {"x": 0.56, "y": 0.55, "region": "lumbar", "radius_mm": 25}},
+        {"frame": 5, "paint": {"x": x, "y": y, "region": "lumbar", "radius_mm": 25}},
         {"frame": 8, "save_regions": True},
         {"frame": 10, "screenshot": str(tmp_path / "after.png")},
         {"frame": 40, "quit": True}])

@@ -54,6 +54,10 @@ VENTILATOR_PANEL = (_GAP[0], 0.0, _GAP[1] - _GAP[0], 0.11)
 #: the gap less a margin, above the mesh's right side
 VENTILATOR_CHARTS = (_GAP[0] + 0.005, 0.585, _GAP[1] - _GAP[0] - 0.01,
                      1.0 - VENTILATOR_PANEL[3] - 0.015 - 0.585)
+#: where a preset view frames the rest shape, (x0, y0, x1, y1) from the window's top
+#: left: between the left panels and the right column, under the Readouts (and the
+#: ventilator charts) and over the strip chart, with a margin for the breath's descent
+MESH_RECT = (PANEL_W + 0.02, READOUTS_PANEL[3] + 0.03, 1.0 - RIGHT_W - 0.02, 0.78)
 READOUT_EVERY = 10        #: frames between full measurements for the readouts
 UNTIMED_FRAMES = 10       #: first frames --dump's timing leaves out (start-up, compilation)
 STEP_KEY = "s"            #: the single-step key (GGUI names a letter key by its letter)
@@ -502,10 +506,13 @@ class App:
             self.metrics = self.sim.metrics()
 
     def reset_view(self, view: str) -> None:
-        """A preset view, shifted so the mesh sits between the left and right panels."""
-        self.camera.reset(view, distance=4.6)
-        centre = 0.5 * (PANEL_W + 1.0 - RIGHT_W)
-        self.camera.pan(centre - 0.5, -0.04)
+        """A preset view, the rest shape framed in :data:`MESH_RECT`, clear of the
+        panels (it lay under the Readouts)."""
+        from ..render import FOV_DEG
+
+        self.camera.reset(view)
+        self.camera.fit(self.renderer.normalise(self.sim.model.rest_positions), MESH_RECT,
+                        self.res[0] / self.res[1], FOV_DEG)
 
     def set_running(self, running: bool) -> None:
         """Resume (True) or pause the simulation; once it runs again, the divergence

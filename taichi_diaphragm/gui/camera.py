@@ -64,3 +64,37 @@ class OrbitCamera:
         self.yaw, self.pitch = VIEW_ANGLES[view]
         self.target = np.zeros(3)
         self.distance = distance
+
+    def fit(self, points: np.ndarray, rect, aspect: float, fov_deg: float) -> None:
+        """Target and distance, for the present yaw and pitch, that put every one of
+        ``points`` into ``rect`` = (x0, y0, x1, y1), fractions of the window from its
+        top-left corner (the room the panels leave), as large as it can be.
+
+        A point q (from the points' box centre c) of depth D = dist - z, z = q.d, seen
+        by a pinhole camera at c + s + dist d (s = s_r right + s_u up) looking at
+        c + s, lies at X = (x - s_r) / (t_x D), x = q.right, t_x = tan(fov / 2) aspect,
+        in the image's coordinates (-1 to 1; Y likewise, y = q.up, t_y = tan(fov / 2)).
+        X0 <= X <= X1 for every point iff max(x + X1 t_x z) - X1 t_x dist <= s_r <=
+        min(x + X0 t_x z) - X0 t_x dist, which has room from
+        dist = (max(x + X1 t_x z) - min(x + X0 t_x z)) / ((X1 - X0) t_x); the larger of
+        that in x and y (and a depth in front of every point) is the distance, and the
+        shift is the middle of its interval."""
+        d, right, up = self.basis()
+        c = 0.5 * (points.min(axis=0) + points.max(axis=0))
+        q = np.asarray(points, np.float64) - c
+        x, y, z = q @ right, q @ up, q @ d
+        ty = math.tan(math.radians(fov_deg) / 2.0)
+        x0, y0, x1, y1 = rect
+        axes = ((x, ty * aspect, 2.0 * x0 - 1.0, 2.0 * x1 - 1.0),
+                (y, ty, 1.0 - 2.0 * y1, 1.0 - 2.0 * y0))   # Y up, the rect's y down
+
+        def bounds(u, t, lo, hi, dist):
+            return (float((u + hi * t * z).max()) - hi * t * dist,
+                    float((u + lo * t * z).min()) - lo * t * dist)
+
+        dist = max([float(z.max()) + 1e-3] + [
+            (float((u + hi * t * z).max()) - float((u + lo * t * z).min())) / ((hi - lo) * t)
+            for u, t, lo, hi in axes])
+        s_r, s_u = (0.5 * sum(bounds(u, t, lo, hi, dist)) for u, t, lo, hi in axes)
+        self.target = c + s_r * right + s_u * up
+        self.distance = dist
