@@ -12,7 +12,7 @@ from .atomic import atomic_write
 from .config import Params
 from .drivers import CMH2O_PA, peak_phase
 from .lung import predicted_body_weight
-from .metrics import LUNG_BREATH_METRICS, excursion
+from .metrics import LATER_LUNG_BREATH_METRICS, LUNG_BREATH_METRICS, excursion
 from .text import plural
 
 #: series summarised per breath by their range (max - min), those a run has
@@ -311,18 +311,21 @@ def lung_breath(frames, sel, period_s: float, inspiratory_fraction: float | None
     tol = 2e-9 * period_s + 1e-9
     after = np.flatnonzero((t >= end - tol) & (t < end + period_s - tol))
     within = idx[t[idx] < end - tol]
-    if all(c in m for c in LUNG_BREATH_METRICS) and len(after) and len(within):
+    needed = [c for c in LUNG_BREATH_METRICS if c not in LATER_LUNG_BREATH_METRICS]
+    if all(c in m for c in needed) and len(after) and len(within):
         j = after[0]
-        return {"start_volume_mL": float(m["end_expiratory_lung_volume_mL"][within[0]]),
-                "volume_max_mL": float(m["last_breath_lung_volume_max_mL"][j]),
-                "volume_min_mL": float(m["last_breath_lung_volume_min_mL"][j]),
-                "peak_airway_cmH2O": float(m["last_breath_airway_pressure_max_cmH2O"][j]),
-                "peak_muscle_cmH2O": float(m["last_breath_muscle_pressure_max_cmH2O"][j]),
-                "pressure_time_cmH2O_s": float(
-                    m["last_breath_inspiratory_pmus_time_cmH2O_s"][j]),
-                "end_expiratory_volume_mL": float(m["end_expiratory_lung_volume_mL"][j]),
-                "end_expiratory_flow_L_per_s": float(m["end_expiratory_flow_L_per_s"][j]),
-                "exact": True}
+        out = {"start_volume_mL": float(m["end_expiratory_lung_volume_mL"][within[0]]),
+               "volume_max_mL": float(m["last_breath_lung_volume_max_mL"][j]),
+               "volume_min_mL": float(m["last_breath_lung_volume_min_mL"][j]),
+               "peak_airway_cmH2O": float(m["last_breath_airway_pressure_max_cmH2O"][j]),
+               "pressure_time_cmH2O_s": float(
+                   m["last_breath_inspiratory_pmus_time_cmH2O_s"][j]),
+               "end_expiratory_volume_mL": float(m["end_expiratory_lung_volume_mL"][j]),
+               "end_expiratory_flow_L_per_s": float(m["end_expiratory_flow_L_per_s"][j]),
+               "exact": True}
+        if "last_breath_muscle_pressure_max_cmH2O" in m:   # else the frames' peak
+            out["peak_muscle_cmH2O"] = float(m["last_breath_muscle_pressure_max_cmH2O"][j])
+        return out
     v = m["lung_volume_mL"][sel]
     out = {"volume_max_mL": float(v.max()), "volume_min_mL": float(v.min()),
            "peak_airway_cmH2O": float(m["airway_pressure_cmH2O"][sel].max()),

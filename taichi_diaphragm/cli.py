@@ -597,7 +597,7 @@ def cmd_validate(args) -> int:
     from .backend import BackendError, init_backend
     from .config import PresetError, list_presets
     from .mesh.io import load_mesh
-    from .text import plural
+    from .text import figure, plural
     from .validate import (ValidationInterrupted, check_validation_dir, load_presets, tally,
                            validate)
 
@@ -628,8 +628,8 @@ def cmd_validate(args) -> int:
           f"{t.summary()}")
     for what, failed in (("outside", t.outside), ("input check fails", t.checks_fail)):
         for r in failed:
-            print(f"  {what}: {r['preset']} {r['quantity']} = {r['simulated']:.3g} "
-                  f"(band {r['lo']:g}-{r['hi']:g} {r['unit']})")
+            print(f"  {what}: {r['preset']} {r['quantity']} = "
+                  f"{figure(r['simulated'], '.3g')} (band {r['lo']:g}-{r['hi']:g} {r['unit']})")
     for r in t.not_run:
         print(f"  {r['preset']}: {r['source']}")
     return 1 if t.outside or t.checks_fail or t.not_run else 0

@@ -89,13 +89,15 @@ def meshes_of(statuses: list) -> list[str]:
     """:func:`mesh_of` each run, told apart by the fingerprint of its mesh's content
     (status.yaml's ``mesh_fingerprint``) where meshes of one name and size differ in
     it: 'name (N vertices, mesh 1a2b3c4d5e6f)'. A bundle prepared with and without the
-    lungs has one name and size but another loaded area."""
+    lungs has one name and size but another loaded area. Where a run of that name
+    has no fingerprint (written before them), none can be told apart, and none is."""
     names = [mesh_of(s) for s in statuses]
     prints = [(s or {}).get("mesh_fingerprint") for s in statuses]
     told = []
     for name, fp in zip(names, prints):
         others = {q for n, q in zip(names, prints) if n == name}
-        told.append(f"{name[:-1]}, mesh {fp})" if len(others) > 1 and fp else name)
+        told.append(f"{name[:-1]}, mesh {fp})" if len(others) > 1 and None not in others
+                    else name)
     return told
 
 

@@ -72,14 +72,27 @@ def drive(phase: float, waveform: str, ie_ratio: float = 2.0) -> float:
     raise ValueError(f"unknown waveform {waveform!r}")
 
 
+#: a phase within this of a breath's boundary is at it: rounding in the running phase
+PHASE_EPS = 1e-9
+
+
+def ends_breath(phase: float) -> bool:
+    """Whether a step that wrapped the phase (:func:`advance_phase`) to ``phase`` ended
+    at the breath's boundary, and so was the old breath's last step. One that wrapped
+    further (a period of no whole number of steps: 857.14 steps, and the wrap lands at
+    phase 0.001) spans the boundary, and is the new breath's first, inspiring."""
+    return phase <= PHASE_EPS
+
+
 def advance_phase(phase: float, dt: float, period: float) -> tuple[float, bool]:
     """The breath phase after a step of ``dt``, and whether a period boundary was crossed.
 
-    A phase within 1e-9 of 1 counts as the boundary, so that a period of exactly
-    ``period / dt`` steps wraps on its last step despite rounding in the running sum.
+    A phase within :data:`PHASE_EPS` of 1 counts as the boundary, so that a period of
+    exactly ``period / dt`` steps wraps on its last step despite rounding in the running
+    sum.
     """
     new = phase + dt / period
-    if new >= 1.0 - 1e-9:
+    if new >= 1.0 - PHASE_EPS:
         return max(0.0, new - 1.0), True
     return new, False
 

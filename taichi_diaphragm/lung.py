@@ -74,7 +74,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .config import BreathingParams, VentilationParams
-from .drivers import drive, peak_phase
+from .drivers import PHASE_EPS, drive, peak_phase
 
 
 def predicted_body_weight(height_cm: float, sex: str) -> float:
@@ -124,8 +124,8 @@ class LungModel:
         ti = peak_phase(b.waveform, b.ie_ratio)
         # phase is where the step ends: the step that ends a breath wraps to 0 (the last of
         # its expiration, not inspiration), and the one ending at ti is the last of
-        # inspiration, both up to rounding in the running phase (advance_phase's 1e-9)
-        inspiring = s.inspiring = 1e-9 < phase < ti + 1e-9
+        # inspiration, both up to rounding in the running phase (advance_phase's)
+        inspiring = s.inspiring = PHASE_EPS < phase < ti + PHASE_EPS
         p_mus = v.muscle_pressure * drive(phase, b.waveform, b.ie_ratio)
         t_insp = ti * b.period
         p_vent = 0.0

@@ -157,6 +157,9 @@ LUNG_BREATH_METRICS = ("last_breath_lung_volume_max_mL", "last_breath_lung_volum
                        "last_breath_muscle_pressure_max_cmH2O",
                        "last_breath_inspiratory_pmus_time_cmH2O_s",
                        "end_expiratory_lung_volume_mL", "end_expiratory_flow_L_per_s")
+#: those of :data:`LUNG_BREATH_METRICS` that runs written before them lack: a report of
+#: such a run takes the others every step and these from its frames
+LATER_LUNG_BREATH_METRICS = ("last_breath_muscle_pressure_max_cmH2O",)
 
 
 def metric_names(lung: bool = True, zoa: bool = True) -> list[str]:

@@ -21,7 +21,7 @@ from . import backend
 from .backend import BackendError, current_threads, init_backend, on_gpu_hardware
 from .config import Params
 from .drivers import (CMH2O_PA, AttachmentAxes, Control, ControlBlock, advance_phase,
-                      compute_control)
+                      compute_control, ends_breath)
 from .fields import points_from_numpy, points_to_numpy
 from .lung import LungModel
 from .mesh.bundle import DiaphragmMesh
@@ -397,18 +397,21 @@ class Simulation:
         return np.array(rows, np.float64).reshape(-1, len(LUNG_TRACE_COLUMNS))
 
     def _lung_step(self, p: Params, phase: float, wrapped: bool):
-        """The lung model's step to ``phase`` (``wrapped``: the step that ends a breath,
-        its phase back to 0), and its figures in :attr:`breath_record`: the first step
-        starts the record from the rest state, and the step that ends a breath is its
-        last, after which the next breath's record starts."""
+        """The lung model's step to ``phase`` (``wrapped``: it crossed a breath's
+        boundary, its phase back near 0), and its figures in :attr:`breath_record`. The
+        first step starts the record from the rest state. A step that ends at the
+        boundary (:func:`~taichi_diaphragm.drivers.ends_breath`) is the old breath's
+        last, and the next breath's record starts after it; one that spans it (a period
+        of no whole number of steps) is the new breath's first, its record starting
+        before it."""
         v, rec = p.ventilation, self.breath_record
-        first = self.step_count == 0
-        if first:
-            rest = self.lung.state
-            rec.start(rest.volume, rest.flow, v.peep + rest.p_vent, first=True)
+        first, last = self.step_count == 0, wrapped and ends_breath(phase)
+        if first or (wrapped and not last):
+            before = self.lung.state
+            rec.start(before.volume, before.flow, v.peep + before.p_vent, first=first)
         lung = self.lung.step(v, p.breathing, phase, p.solver.dt, wrapped or first)
         rec.add(lung.volume, v.peep + lung.p_vent, lung.p_mus, p.solver.dt, lung.inspiring)
-        if wrapped:
+        if last:
             rec.start(lung.volume, lung.flow, v.peep + lung.p_vent, first=False)
         return lung
 

@@ -24,6 +24,7 @@ from .breaths import (breath_frames, breath_notes, complete_breaths, per_breath,
                       ventilation_figures)
 from .runner import STATUS_FILE, default_mesh, record
 from .signals import ignoring_signals, interrupting_signals
+from .text import figure
 
 
 class ValidationInterrupted(Exception):
@@ -307,7 +308,7 @@ def _run_preset(name: str, params, mesh, arch: str, breaths: int):
     said = [f"validate: {name}: excursion {q['excursion_cm']:.2f} cm, displaced "
             f"{q['displaced_volume_mL']:.0f} mL" + (
                 f", VT {q['vt_mL']:.0f} mL ({q['vt_ml_per_kg']:.1f} mL/kg), share "
-                f"{q['diaphragm_share']:.0%}" if not np.isnan(q['vt_mL']) else "")]
+                f"{figure(q['diaphragm_share'], '.0%')}" if not np.isnan(q['vt_mL']) else "")]
     return rows, point, said + [f"validate: {name}: note: {n}" for n in notes]
 
 
@@ -474,8 +475,9 @@ def band_figure(rows: list[dict], mesh_name: str):
 
 
 def _simulated(row: dict) -> str:
-    """A row's simulated value for validation.md, an excursion's with each side's."""
-    value = f"{row['simulated']:.3g}"
+    """A row's simulated value for validation.md, an excursion's with each side's; n/a
+    where the run gave none (the diaphragm's share of no tidal volume)."""
+    value = figure(row["simulated"], ".3g")
     if all(k in row for k in SIDE_EXCURSIONS):
         right, left = (row[k] for k in SIDE_EXCURSIONS)
         value += f" (right {right:.3g}, left {left:.3g})"

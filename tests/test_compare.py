@@ -188,3 +188,19 @@ def test_meshes_of_one_name_and_size_are_told_apart_by_their_content(sweep, tmp_
         f"{mesh.name} ({mesh.n_vertices} vertices, mesh {m.fingerprint()})"
         for m in (mesh, fewer)]
     assert "the runs differ in the mesh." in (tmp_path / "cmp" / "compare.md").read_text()
+
+
+def test_a_run_without_a_mesh_fingerprint_is_not_told_apart_by_it():
+    """A run written before status.yaml held the fingerprint, beside one written after
+    on the same mesh, read as 'the runs differ in the mesh': only one had a fingerprint
+    to show. Where any run of a name has none, none of them is told apart by it."""
+    from taichi_diaphragm.compare import meshes_of
+
+    old = {"mesh": "m", "vertices": 5}
+    new = dict(old, mesh_fingerprint="1a2b3c4d5e6f")
+    other = dict(old, mesh_fingerprint="0f0f0f0f0f0f")
+    assert meshes_of([old, new]) == ["m (5 vertices)"] * 2
+    assert meshes_of([new, dict(new)]) == ["m (5 vertices)"] * 2
+    assert meshes_of([new, other]) == ["m (5 vertices, mesh 1a2b3c4d5e6f)",
+                                       "m (5 vertices, mesh 0f0f0f0f0f0f)"]
+    assert meshes_of([old, new, other])[0] == "m (5 vertices)"

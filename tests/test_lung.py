@@ -446,3 +446,47 @@ def test_the_lung_trace_is_every_step_kept_only_when_asked_and_undone_with_the_s
     assert sim.take_lung_trace().shape[0] == 0
     sim.step(2)
     assert list(sim.take_lung_trace()[:, 0]) == [1, 2]
+
+
+@pytest.mark.parametrize("preset", ["lung_protective_vc", "pressure_control"])
+def test_a_step_that_spans_the_breaths_boundary_is_the_new_breaths(preset):
+    """At 14/min (857.14 steps of 5 ms a breath) the step that wraps the phase ends at
+    phase 0.001, inspiring: filed as the old breath's last, it put the ventilator's
+    inflow into that breath's end-expiratory flow, and a healthy lung (RC 0.25 s) read
+    'has not settled: the flow is still 0.30 L/s'. Such a step starts the new breath;
+    one that ends at the boundary still ends the old one."""
+    p = load_preset(preset)
+    p.breathing.period = 4.2857
+    rows = every_step(p, 2, extra=5)
+    t = np.array([r["time_s"] for r in rows])
+    wrap = int(np.flatnonzero(t >= p.breathing.period)[0])   # the step past the boundary
+    assert rows[wrap]["phase"] > 1e-4 and rows[wrap]["flow_L_per_s"] > 0.1, "no span"
+    for n in (1, 2):
+        f = figures(p, rows, n)
+        assert not any("not settled" in note for note in f["notes"]), (n, f["notes"])
+        assert f["intrinsic_peep_cmH2O"] < 0.05, n
+        after = rows[int(np.flatnonzero(t >= n * p.breathing.period)[0])]
+        # the end of breath n is the step before the wrap: expiratory, nearly still
+        assert -0.05 < after["end_expiratory_flow_L_per_s"] <= 0.0, n
+        assert after["end_expiratory_lung_volume_mL"] == pytest.approx(
+            rows[int(np.flatnonzero(t >= n * p.breathing.period)[0]) - 1]["lung_volume_mL"])
+
+
+def test_a_run_written_before_the_peak_muscle_column_keeps_its_every_step_figures():
+    """Runs written before last_breath_muscle_pressure_max_cmH2O lack it, and report fell
+    back to the frames for every lung figure: VT 398 for 423 mL, no intrinsic PEEP, a
+    driving pressure of 5.7 for a VT/C of 4.2. The others still come from every step;
+    only the peak Pmus is the frames'."""
+    p = load_preset("spontaneous")
+    rows = every_step(p, 2)
+    new = figures(p, rows[::19], 2)
+    old_rows = [{k: v for k, v in r.items() if k != "last_breath_muscle_pressure_max_cmH2O"}
+                for r in rows[::19]]
+    old = figures(p, old_rows, 2)
+    assert old["every_step"] and new["every_step"]
+    for key in ("tidal_volume_mL", "intrinsic_peep_cmH2O", "pressure_time_product_per_min"):
+        if key in new:
+            assert old[key] == new[key], key
+    frames_peak = max(r["muscle_pressure_cmH2O"] for r in old_rows
+                      if p.breathing.period - 1e-9 <= r["time_s"] <= 2 * p.breathing.period)
+    assert old["peak_muscle_pressure"] == frames_peak < new["peak_muscle_pressure"]

@@ -401,7 +401,7 @@ def test_figures_past_the_lung_protective_limits_or_impossible_are_noted():
 
 def test_lung_csv_holds_every_step_and_the_ventilator_screen_draws_it(
         vc_run, monkeypatch, tmp_path):
-    """ventilator.png drew the frames, 0.094 s apart against an RC of 0.25 s, so volume
+    """ventilator.png drew the frames, 0.095 s apart against an RC of 0.25 s, so volume
     control's expiratory flow peaked at -1.25 and -1.5 L/s in two identical breaths, not
     -VT / RC = -1.69. lung.csv holds the lung model's state at every step, the same as
     the frames' where there is one, and the screen's waveforms and loops follow it."""

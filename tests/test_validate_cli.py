@@ -101,3 +101,27 @@ def test_a_run_folder_is_refused_as_the_validations_out(tmp_path):
     assert f"--out {run} is a run folder (it has status.yaml)" in r.stderr, r.stderr
     assert "validate: quiet_breathing" not in r.stdout, "a preset ran before the check"
     assert sorted(p.name for p in run.iterdir()) == ["status.yaml"]
+
+
+def test_a_share_of_no_tidal_volume_is_no_value_not_nan(tmp_path):
+    """Spontaneous breathing without effort (apnoea) has no tidal volume, so no
+    diaphragm share: validate printed 'share nan%' and 'diaphragm_share = nan', and
+    validation.md a value of nan. It is n/a, and its band fails for want of a value."""
+    import csv
+
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+
+    mesh = tmp_path / "mesh.npz"
+    generate_diaphragm(2000).save(mesh)
+    out = tmp_path / "v"
+    r = cli("validate", "--arch", "cpu", "--mesh", mesh, "--breaths", 1,
+            "--presets", "spontaneous", "--set", "ventilation.muscle_pressure=0",
+            "--out", out)
+    assert "Traceback" not in r.stderr, r.stderr
+    assert "nan" not in r.stdout.lower(), r.stdout
+    assert "share n/a" in r.stdout and "diaphragm_share = n/a" in r.stdout, r.stdout
+    md = (out / "validation.md").read_text()
+    assert "nan" not in md.lower()
+    row = next(x for x in csv.DictReader(open(out / "validation.csv"))
+               if x["quantity"] == "diaphragm_share")
+    assert row["simulated"] == "" and row["pass"] == "False"
