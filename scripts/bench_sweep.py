@@ -60,9 +60,12 @@ def main() -> int:
           f"{len(model.link_colour_ptr) - 1} of links, {len(model.column_colour_ptr) - 1} "
           f"of columns; by default the sweep is "
           f"{'coloured' if through.coloured else 'serial'} here", flush=True)
-    for coloured in ways.values():   # compile both
+    # compile both, and the health check (every 10 steps: a warm-up that stopped at step
+    # 4 compiled it inside the first timed block, the serial one's, which then read 251
+    # steps/s against 565-736 after)
+    for coloured in ways.values():
         through.coloured = coloured
-        sim.step(2)
+        sim.step(10)
     ti.sync()
     steps = 50 if model.n_vertices < 100_000 else 5
     times = {name: [] for name in ways}

@@ -34,13 +34,15 @@ def _has_gpu_device() -> bool:
 CRASH_PRONE_ARCHES = ("opengl",)
 
 
-def _probe_in_child(arch: str, timeout_s: float = 120.0) -> None:
-    """Start ``arch`` in a child Python; raise :class:`BackendError` if it dies there."""
+def _probe_in_child(arch: str, timeout_s: float = 120.0) -> str:
+    """Start ``arch`` in a child Python; raise :class:`BackendError` if it dies there.
+    Returns the arch Taichi ran on there ('Arch.x64' where it fell back to the CPU), or
+    '' where the start raised."""
     import signal
     import subprocess
 
     code = (f"import taichi as ti; ti.init(arch=ti.{arch}, log_level=ti.ERROR); "
-            "ti.lang.impl.current_cfg()")
+            "print(ti.lang.impl.current_cfg().arch)")
     try:
         r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                            timeout=timeout_s)
@@ -55,6 +57,8 @@ def _probe_in_child(arch: str, timeout_s: float = 120.0) -> None:
         raise BackendError(f"backend {arch!r} crashed on start on this machine ({how}; "
                            "OpenGL needs a display or EGL driver); use --arch cpu, vulkan "
                            "or auto")
+    lines = r.stdout.strip().splitlines()
+    return lines[-1] if r.returncode == 0 and lines else ""
 
 
 def _start(ti, **config) -> None:
@@ -112,8 +116,18 @@ def init_backend(arch: str = "auto", precision: str = "f32", quiet: bool = False
             chosen = ti.cpu
     else:
         want = getattr(ti, arch)
-        if arch in CRASH_PRONE_ARCHES:
-            _probe_in_child(arch)
+        running = _current is not None and arch != "cpu"   # the CPU always starts
+        if arch in CRASH_PRONE_ARCHES or running:
+            # with a backend running, a start that fails or falls back would still
+            # restart Taichi and free the simulations made on it: try it in a child
+            started = _probe_in_child(arch)
+            if running and started != str(want):
+                how = "Taichi fell back to the CPU" if started else "its start failed"
+                raise BackendError(f"backend {arch!r} is not available on this machine "
+                                   f"({how}, tried in a child process); use --arch cpu or "
+                                   f"--arch auto {_IN_PYTHON}. The backend running "
+                                   f"({_current['name']}, {_current['precision']}) is "
+                                   "kept, and the simulations on it")
         try:
             _start(ti, arch=want, default_fp=fp, **(cpu_kw if arch == "cpu" else {}))
         except Exception as exc:  # noqa: BLE001

@@ -340,6 +340,10 @@ class Simulation:
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
             raise ValueError(f"step(n): n is a number of steps, a whole number >= 0, "
                              f"not {n!r}")
+        if control is not None and not isinstance(control, Control):
+            raise TypeError(f"step(control=...): a taichi_diaphragm.drivers.Control (e.g. "
+                            f"compute_control(params.breathing, phase, sim.axes)) or None, "
+                            f"not {type(control).__name__}")
         self._check_params_unchanged()
         done = 0
         while done < n:

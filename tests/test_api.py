@@ -47,6 +47,17 @@ def test_step_refuses_what_is_no_number_of_steps(sim, n):
         sim.step(n)
 
 
+@pytest.mark.parametrize("control", ["x", 1.0, {"drive": 0.5}])
+def test_step_refuses_a_control_that_is_no_control(sim, control):
+    """step(control="x") failed six frames deep: 'str' object has no attribute
+    'transforms'."""
+    before = sim.step_count
+    with pytest.raises(TypeError, match=r"step\(control=...\): a taichi_diaphragm.drivers."
+                                        r"Control .* not (str|float|dict)"):
+        sim.step(1, control=control)
+    assert sim.step_count == before
+
+
 def test_wrong_kinds_of_mesh_and_params_are_named(mesh, params):
     with pytest.raises(TypeError, match=r"mesh must be a DiaphragmMesh \(load_mesh"):
         Simulation("my.ply", params)
@@ -158,25 +169,32 @@ def test_numpy_scalars_are_taken_as_their_python_values(sim, params):
         sim.set_params(params)
 
 
-def test_a_backend_that_fell_back_counts_as_a_restart(mesh, params):
-    """Asking for CUDA where there is none runs ti.init (Taichi falls back to the CPU)
-    before the refusal: the Simulations made before it must say so, not fail deep in
-    Taichi, and the next one must run at the precision it was asked for."""
+def test_a_backend_that_is_not_there_leaves_the_running_one_alone(mesh, params):
+    """Asking for CUDA where there is none ran ti.init (Taichi fell back to the CPU)
+    before the refusal, which freed every Simulation made before it: 'try CUDA, else
+    keep my CPU run' was impossible in one process. With a backend running, the start
+    is tried in a child process first, and the refusal leaves the running one and its
+    simulations as they were."""
+    from taichi_diaphragm import backend
+
     first = Simulation(mesh, params, arch="cpu", precision="f32")
+    first.step(2)
+    starts = backend.starts()
     try:
         Simulation(mesh, params, arch="cuda", precision="f64")
     except BackendError as exc:
-        assert "not available" in str(exc) or "failed to start" in str(exc)
+        assert "not available" in str(exc) and "is kept" in str(exc), str(exc)
     else:
         pytest.skip("CUDA starts on this machine")
-    with pytest.raises(BackendError, match="Taichi was restarted after it was made"):
-        first.step(1)
+    assert backend.starts() == starts, "Taichi was restarted"
+    first.step(2)
+    assert np.isfinite(first.positions()).all()
     import taichi as ti
 
-    second = Simulation(mesh, params, arch="cpu", precision="f32")
-    assert second.solver.x.dtype == ti.f32
-    second.step(2)
-    assert np.isfinite(second.positions()).all()
+    second = Simulation(mesh, params, arch="cpu", precision="f64")   # a real restart
+    assert second.solver.x.dtype == ti.f64
+    with pytest.raises(BackendError, match="Taichi was restarted after it was made"):
+        first.step(1)
 
 
 def test_exported_names_import():

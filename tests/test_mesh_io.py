@@ -410,3 +410,17 @@ def test_a_non_manifold_surface_is_warned_of(bp3d, tmp_path):
             "--no-progress", "--out", tmp_path / "run")
     assert r.returncode == 0, r.stderr
     assert "warning: finned: 1 edge is shared by three or more faces" in r.stderr, r.stderr
+
+
+def test_a_face_that_names_a_vertex_twice_is_refused_by_its_row(tmp_path):
+    """A bundle with one face [0, 0, 0] passed the bundle's checks; run then said
+    'mesh has 1 zero-length edges (duplicate vertices); merge duplicate vertices',
+    though no two vertices coincide."""
+    from taichi_diaphragm.mesh.bundle import DiaphragmMesh
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+
+    m = generate_diaphragm(2000, link=False)
+    with pytest.raises(MeshError, match=r"faces: 1 face\(s\) name a vertex twice, which is no "
+                                        r"triangle \(the first, row 7: \[5, 9, 5\]\)"):
+        DiaphragmMesh(m.vertices, np.insert(m.faces, 7, [5, 9, 5], axis=0), m.sheet,
+                      m.region, m.loaded, name="bad")

@@ -81,6 +81,15 @@ class DiaphragmMesh:
             raise MeshError(f"faces must be a non-empty (F, 3) array, got {self.faces.shape}")
         if self.faces.min() < 0 or self.faces.max() >= n:
             raise MeshError("faces index vertices that do not exist")
+        f = self.faces
+        repeated = np.flatnonzero((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2])
+                                  | (f[:, 0] == f[:, 2]))
+        if len(repeated):   # no triangle: an edge of length 0, read as duplicate vertices
+            row = int(repeated[0])
+            raise MeshError(
+                f"faces: {len(repeated)} face(s) name a vertex twice, which is no triangle "
+                f"(the first, row {row}: {f[row].tolist()}); remove them, or prepare the "
+                "mesh again with `taichi-diaphragm mesh prepare`")
         for name in ("sheet", "region", "loaded"):
             if getattr(self, name).shape != (n,):
                 raise MeshError(f"{name} must have one entry per vertex ({n})")

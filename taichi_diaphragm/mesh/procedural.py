@@ -508,7 +508,8 @@ def generate_diaphragm(n_vertices: int = 6000, thickness_mm: float = 3.0,
     """Generate the procedural two-sheet diaphragm with about ``n_vertices`` vertices.
 
     Args:
-        n_vertices: total vertex count (both sheets); the result is within a few percent.
+        n_vertices: total vertex count (both sheets); the result is within a few percent
+            from about 1,000 vertices up; 500 gives 550.
         thickness_mm: distance between the top and bottom sheets.
         link: compute the sheet links (thesis Algorithm 3, :func:`linking.link_sheets`).
     """
