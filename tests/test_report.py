@@ -233,6 +233,17 @@ def test_a_report_on_a_run_with_frames_shows_the_frame_at_the_peak(tmp_path, sma
     assert "frame at peak" not in vc_run[2], "a run without frames links none"
 
 
+def flat_sheet():
+    """(rest positions, faces): a flat 200 x 200 mm sheet of 21 x 21 vertices at z 0."""
+    g = np.linspace(-100.0, 100.0, 21)
+    X, Y = np.meshgrid(g, g)
+    rest = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    n = len(g)
+    quads = [(i * n + j, i * n + j + 1, (i + 1) * n + j, (i + 1) * n + j + 1)
+             for i in range(n - 1) for j in range(n - 1)]
+    return rest, np.array([f for a, b, c, d in quads for f in ((a, b, d), (a, d, c))])
+
+
 def test_the_displacement_map_is_seen_from_above_with_the_right_on_the_right(tmp_path):
     """Titled "seen from above" with anterior up, the map put +X (the patient's left)
     on the right: the view from below. A sheet whose right half (-X) alone moves must
@@ -241,13 +252,7 @@ def test_the_displacement_map_is_seen_from_above_with_the_right_on_the_right(tmp
 
     from taichi_diaphragm.report import plot_displacement_map
 
-    g = np.linspace(-100.0, 100.0, 21)
-    X, Y = np.meshgrid(g, g)
-    rest = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
-    n = len(g)
-    quads = [(i * n + j, i * n + j + 1, (i + 1) * n + j, (i + 1) * n + j + 1)
-             for i in range(n - 1) for j in range(n - 1)]
-    faces = np.array([f for a, b, c, d in quads for f in ((a, b, d), (a, d, c))])
+    rest, faces = flat_sheet()
     x = rest.copy()
     x[rest[:, 0] < 0, 2] -= 10.0                      # the patient's right descends
     img = mpimg.imread(plot_displacement_map(rest, rest, x, faces, np.zeros(len(rest), int),
@@ -272,13 +277,7 @@ def test_the_displacement_map_is_the_breaths_not_the_static_shift(tmp_path, monk
 
     from taichi_diaphragm import report
 
-    g = np.linspace(-100.0, 100.0, 21)
-    X, Y = np.meshgrid(g, g)
-    rest = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
-    n = len(g)
-    quads = [(i * n + j, i * n + j + 1, (i + 1) * n + j, (i + 1) * n + j + 1)
-             for i in range(n - 1) for j in range(n - 1)]
-    faces = np.array([f for a, b, c, d in quads for f in ((a, b, d), (a, d, c))])
+    rest, faces = flat_sheet()
     start = rest - [0.0, 0.0, 15.0]
     x = start.copy()
     x[rest[:, 0] < 0, 2] -= 10.0
