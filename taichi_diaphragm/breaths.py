@@ -354,9 +354,9 @@ def ventilation_figures(ventilation, lung_volume_ml, displaced_ml, airway_cmh2o,
     C: the alveolar pressure left at the end of the expiration before the breath,
     auto-PEEP, what an end-expiratory hold reads just before it), the total PEEP (PEEP +
     intrinsic) and the driving pressure (plateau - total PEEP, the breath's inspired
-    volume / C); where not known, plateau - PEEP. Given the muscle pressure ``muscle_cmh2o``, the frames'
-    ``time_s`` and the breath's ``period_s``, also the patient's effort
-    (:func:`muscle_effort`).
+    volume / C); where not known, plateau - PEEP. Given the muscle pressure
+    ``muscle_cmh2o``, the frames' ``time_s`` and the breath's ``period_s``, also the
+    patient's effort (:func:`muscle_effort`).
 
     ``frames`` (every frame of the run: a mapping of metric name to series, or the
     rows), ``sel`` (the mask of this breath's frames in it) and ``breathing`` (its
@@ -367,12 +367,12 @@ def ventilation_figures(ventilation, lung_volume_ml, displaced_ml, airway_cmh2o,
     ``every_step`` says which.
 
     ``notes``: what makes a figure read oddly or needs a clinician's eye: a plateau above
-    the peak (the patient's effort added volume; by more than :data:`PRESSURE_SHOWN_CMH2O`); a
-    breath that has not settled (at its own end the expiratory flow not back near zero,
-    :data:`END_EXPIRATORY_FLOW_L_PER_S`, or the volume left above
-    :data:`INTRINSIC_PEEP_CMH2O` x C: the next breath's intrinsic PEEP); a diaphragm share above 100%; a
-    plateau or driving pressure above the lung-protective limits
-    (:data:`PLATEAU_LIMIT_CMH2O`, :data:`DRIVING_LIMIT_CMH2O`)."""
+    the peak (the patient's effort added volume; by more than
+    :data:`PRESSURE_SHOWN_CMH2O`); a breath that has not settled (at its own end the
+    expiratory flow not back near zero, :data:`END_EXPIRATORY_FLOW_L_PER_S`, or the
+    volume left above :data:`INTRINSIC_PEEP_CMH2O` x C: the next breath's intrinsic
+    PEEP); a diaphragm share above 100%; a plateau or driving pressure above the
+    lung-protective limits (:data:`PLATEAU_LIMIT_CMH2O`, :data:`DRIVING_LIMIT_CMH2O`)."""
     if frames is not None:
         ti = (None if breathing is None else
               peak_phase(breathing.waveform, breathing.ie_ratio))

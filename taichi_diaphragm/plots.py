@@ -74,7 +74,8 @@ def plot_ventilator(m: dict[str, np.ndarray], sel: np.ndarray, ventilator: bool,
     where None (a run shorter than a breath). ``trace``: the run's ``lung.csv``, the
     lung's state at every step, which the waveforms and the first two loops then
     follow, peaks and all (frames 0.095 s apart cut the peak of an expiratory flow of
-    RC 0.25 s by up to a quarter); the diaphragm's loop needs the frames' displaced volume either way."""
+    RC 0.25 s by up to a quarter); the diaphragm's loop needs the frames' displaced
+    volume either way."""
     import matplotlib
 
     matplotlib.use("Agg")

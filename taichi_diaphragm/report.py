@@ -3,8 +3,8 @@
 Reads what `run` wrote (metrics.csv, breaths.csv, positions.npz, params.yaml,
 status.yaml) and writes into RUN_DIR/report/: time series of dome excursion, displaced
 volume, pressure and regional displacement, a map of the breath's displacement on the
-mesh (peak inspiration against end-expiration), and report.md, which opens with the run's status where the run did not
-complete. Needs matplotlib only (no Vulkan).
+mesh (peak inspiration against end-expiration), and report.md, which opens with the
+run's status where the run did not complete. Needs matplotlib only (no Vulkan).
 """
 from __future__ import annotations
 

@@ -69,12 +69,13 @@ def support_stiffening(p: Params) -> float:
 class BreathRecord:
     """The lung model's per-breath figures, taken every step (so exact whatever the
     frame interval): for the breath under way its volume's max and min (L, from its
-    start state, where the previous breath's last step ended), its peak airway pressure (cmH2O,
-    PEEP included), its peak muscle pressure (cmH2O) and the integral of P_mus dt over
-    its inspiratory steps (those the lung model marks ``inspiring``, cmH2O s); held,
-    for the last complete breath, the same five (``last``) and the volume and flow of its last step, the end of
-    its expiration (``end_volume``, ``end_flow``). Before the first breath ends the
-    held figures are those of the rest state (0)."""
+    start state, where the previous breath's last step ended), its peak airway
+    pressure (cmH2O, PEEP included), its peak muscle pressure (cmH2O) and the integral
+    of P_mus dt over its inspiratory steps (those the lung model marks ``inspiring``,
+    cmH2O s); held, for the last complete breath, the same five (``last``) and the
+    volume and flow of its last step, the end of its expiration (``end_volume``,
+    ``end_flow``). Before the first breath ends the held figures are those of the rest
+    state (0)."""
 
     def __init__(self):
         self.v_max = self.v_min = self.paw_max = self.pmus_max = self.ptp = 0.0
