@@ -178,11 +178,6 @@ def current_threads() -> int | None:
     return None if _current is None else _current["threads"]
 
 
-def current_backend() -> str | None:
-    """Name of the running backend ('x64', 'cuda', ...); None before a backend starts."""
-    return None if _current is None else _current["name"]
-
-
 def on_gpu_hardware(backend: str) -> bool:
     """Whether ``backend`` (a running backend's name) runs on a GPU: CUDA and Metal
     always; Vulkan and OpenGL when the machine shows a GPU (:func:`_has_gpu_device`),

@@ -147,8 +147,10 @@ class SolverParams:
                               "the stiffness of tissues.*.constraint_modulus")
     through_thickness: bool = _p(True, doc="solve the links between the sheets and a "
                                  "signed volume per link column, which keeps at least "
-                                 "0.2 of its rest value, in one serial Gauss-Seidel "
-                                 "sweep after each Jacobi pass, so that the wall does "
+                                 "0.2 of its rest value (model.COLUMN_VOLUME_FLOOR), in "
+                                 "one Gauss-Seidel sweep after each Jacobi pass (serial "
+                                 "on the CPU, colour by colour on a GPU), so that the "
+                                 "wall does "
                                  "not turn inside out (XPBD with Jacobi sweeps only; "
                                  "otherwise the links are relaxed with the rest). Off, "
                                  "1.7% of the columns of the 6k mesh turned inside out "
@@ -209,13 +211,22 @@ class AbdomenParams:
                                   "elastic support of the abdominal contents and wall "
                                   "under the domes: each loaded vertex (top, and bottom "
                                   "linked to it) is pulled back to rest with "
-                                  "k (A_i / 2) (x_i - x_i^rest), A_i its area faded in "
-                                  "from the attachments (all of it on the bottom sheet "
-                                  "with solver.pressures: faces)")
+                                  "k (A_i / 2) (1 + (d / d0)^2) d, d = x_i - x_i^rest, "
+                                  "A_i its area faded in from the attachments (all of it "
+                                  "on the bottom sheet with solver.pressures: faces, the "
+                                  "top sheet's whole A_i on a one-sheet mesh), d0 "
+                                  "abdomen.support_stiffening")
     support_stiffening: float = _p(120.0, 0.0, 1e4, "mm",
                                    "the support stiffens with displacement d as "
                                    "k (1 + (d / d0)^2), d0 this length (0: linear): the "
                                    "abdomen resists a deep descent more than a quiet one")
+
+    @property
+    def stiffening_coefficient(self) -> float:
+        """1 / d0^2 (1/mm^2) of the support's stiffening k (1 + |d|^2 / d0^2), d0 =
+        :attr:`support_stiffening`; 0 when linear (d0 = 0)."""
+        d0 = self.support_stiffening
+        return 1.0 / (d0 * d0) if d0 > 0 else 0.0
 
 
 @dataclass

@@ -19,7 +19,9 @@ each edge updates its one multiplier and moves both its ends, as in Macklin et a
 The same inputs give bit-identical positions on the same backend: the order of the
 colours is fixed and each vertex's sum runs over its adjacency in a fixed order.
 
-Use, on a Simulation's solver (positions in ``x``, prediction in ``x_pred``)::
+Use, on the solver of a Simulation on the parallel schedule (``solver.schedule:
+parallel``; the serial and split ones keep no ``x_pred``), positions in ``x``,
+prediction in ``x_pred``::
 
     from taichi_diaphragm.coloring import colour_model
     from taichi_diaphragm.gauss_seidel import ColouredGaussSeidel
@@ -135,27 +137,27 @@ class ColouredGaussSeidel:
                     x[j] -= wj * d_lam * n
 
     def sweep(self, x, muscle_on: bool = True, tendon_on: bool = True,
-              omega: float = 1.0, compliant=None, first: bool = False,
+              omega: float = 1.0, xpbd_tissues=None, first: bool = False,
               dt: float = 1.0) -> None:
         """One Gauss-Seidel iteration over every colour, in place on ``x``: the CDM by
-        vertex colour, or with ``compliant`` (the
+        vertex colour, or with ``xpbd_tissues`` (the
         :class:`~taichi_diaphragm.config.TissuesParams`) XPBD by edge colour at time step
         ``dt``, ``first`` starting the multipliers at 0."""
         on = (int(bool(muscle_on)), int(bool(tendon_on)))
-        if compliant is None:
+        if xpbd_tissues is None:
             self.relax_vertex_colours(x, *on, float(omega))
             return
         if self.edge_groups is None:
             self._colour_edges()
         self.relax_compliant_edge_colours(x, *on, float(omega), int(bool(first)),
-                                          *tissue_compliance_dt2(compliant, dt))
+                                          *tissue_compliance_dt2(xpbd_tissues, dt))
 
-    def relax(self, x, n_muscle: int, n_tendon: int, omega: float = 1.0, compliant=None,
+    def relax(self, x, n_muscle: int, n_tendon: int, omega: float = 1.0, xpbd_tissues=None,
               dt: float = 1.0) -> int:
         """max(n_muscle, n_tendon) sweeps in place on ``x``; sweep k relaxes the muscle
         edges while k < n_muscle and the tendon ones while k < n_tendon (the schedule of
         ``Simulation._relax``). Returns the number of sweeps."""
         iters = max(int(n_muscle), int(n_tendon), 0)
         for k in range(iters):
-            self.sweep(x, k < n_muscle, k < n_tendon, omega, compliant, k == 0, dt)
+            self.sweep(x, k < n_muscle, k < n_tendon, omega, xpbd_tissues, k == 0, dt)
         return iters

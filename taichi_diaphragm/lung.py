@@ -101,10 +101,6 @@ class LungState:
     triggered: bool = False   # pressure support: this breath's effort triggered it
     inspiring: bool = False   # the step was in the breath's inspiratory time
 
-    @property
-    def airway_pressure(self) -> float:
-        return self.p_vent   # above PEEP; the absolute airway pressure adds PEEP
-
 
 class LungModel:
     """Integrates the equation of motion with the simulation's time step."""

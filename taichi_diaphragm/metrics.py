@@ -246,9 +246,8 @@ def abdominal_pressure(model: Model, x: np.ndarray, params) -> np.ndarray:
     """
     ab = params.abdomen
     d = x - model.rest_positions
-    s = 1.0 / ab.support_stiffening ** 2 if ab.support_stiffening > 0 else 0.0
     d_n = np.sum(d * model.support_normal, axis=1)
-    p = ab.support_stiffness * (1.0 + s * np.sum(d * d, axis=1)) * d_n
+    p = ab.support_stiffness * (1.0 + ab.stiffening_coefficient * np.sum(d * d, axis=1)) * d_n
     return np.where(model.support_area_m2 > 0, p, 0.0)
 
 

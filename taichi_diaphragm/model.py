@@ -388,7 +388,6 @@ def build_model(mesh: DiaphragmMesh, pressures: str = "wall") -> Model:
         support_area = 0.5 * (a_top + a_bot)
     else:
         support_area = a_bot
-    a = a_top
     ptr, adj_e, adj_o = build_adjacency(n, all_edges)
     columns, column_volume, column_tissue, column_colour_ptr = link_columns(
         x, mesh.links, mesh.sheet, mesh.region)
@@ -402,7 +401,7 @@ def build_model(mesh: DiaphragmMesh, pressures: str = "wall") -> Model:
         support_normal=np.where((support_area > 0)[:, None], towards_abdomen, 0.0),
         adj_ptr=ptr, adj_edge=adj_e, adj_other=adj_o,
         load_caudal=load_caudal, load_normal=load_normal,
-        loaded_area_mm2=float(a.sum()), thickness_mm=thickness, pressures=pressures,
+        loaded_area_mm2=float(a_top.sum()), thickness_mm=thickness, pressures=pressures,
         n_membrane_edges=int((~is_link).sum()), columns=columns,
         column_volume=column_volume, column_tissue=column_tissue,
         link_colour_ptr=link_colour_ptr, column_colour_ptr=column_colour_ptr,

@@ -11,6 +11,7 @@ import numpy as np
 from .config import Params
 from .drivers import AttachmentAxes, advance_phase, compute_control
 from .model import ATTACHED_FLOOR_PASSES, COLUMN_VOLUME_FLOOR, Model
+from .regions import TISSUE_MUSCLE, TISSUE_TENDON
 
 
 class ReferenceSimulation:
@@ -50,10 +51,8 @@ class ReferenceSimulation:
         f = load_caudal * m.load_caudal + load_normal * m.load_normal
         f -= s.drag * self.mass[:, None] * self.v
         d = self.x - m.rest_positions
-        d0 = p.abdomen.support_stiffening
-        s = 1.0 / d0 ** 2 if d0 > 0 else 0.0
         f -= p.abdomen.support_stiffness * 1e3 * m.support_area_m2[:, None] * (
-            1.0 + s * np.sum(d * d, axis=1))[:, None] * d
+            1.0 + p.abdomen.stiffening_coefficient * np.sum(d * d, axis=1))[:, None] * d
         np.add.at(f, i, fe)
         np.add.at(f, j, -fe)
         return f
@@ -102,8 +101,7 @@ class ReferenceSimulation:
         i, j = m.edges[:, 0], m.edges[:, 1]
         wi, wj = self.w[i], self.w[j]
         for it in range(max(n_muscle, n_tendon)):
-            active = ((m.edge_tissue == 0) & (it < n_muscle)) | ((m.edge_tissue == 1) & (it < n_tendon))
-            active &= (wi + wj) > 0
+            active = self._active(it, n_muscle, n_tendon)
             xij = x[i] - x[j]
             length = np.linalg.norm(xij, axis=1)
             d = (length - m.rest_length) / length
@@ -139,8 +137,7 @@ class ReferenceSimulation:
         lam = np.zeros(m.n_edges)
         lam_column = np.zeros(len(m.columns))
         for it in range(max(n_muscle, n_tendon)):
-            active = ((m.edge_tissue == 0) & (it < n_muscle)) | ((m.edge_tissue == 1) & (it < n_tendon))
-            active &= ((wi + wj) > 0) & jacobi
+            active = self._active(it, n_muscle, n_tendon) & jacobi
             xij = x[i] - x[j]
             length = np.linalg.norm(xij, axis=1)
             d_lam = np.where(active, scale * (-(length - m.rest_length) - alpha_t * lam)
@@ -226,7 +223,8 @@ class ReferenceSimulation:
 
     def _active(self, it: int, n_muscle: int, n_tendon: int) -> np.ndarray:
         m = self.model
-        return (((m.edge_tissue == 0) & (it < n_muscle)) | ((m.edge_tissue == 1) & (it < n_tendon))) \
+        return (((m.edge_tissue == TISSUE_MUSCLE) & (it < n_muscle))
+                | ((m.edge_tissue == TISSUE_TENDON) & (it < n_tendon))) \
             & ((self.w[m.edges[:, 0]] + self.w[m.edges[:, 1]]) > 0)
 
     def relax_gauss_seidel(self, x: np.ndarray, n_muscle: int, n_tendon: int,

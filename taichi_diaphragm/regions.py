@@ -50,7 +50,7 @@ def costal_side_rib(region_id: int) -> tuple[str, int]:
 def is_attachment(region: np.ndarray) -> np.ndarray:
     """True where a vertex is moved kinematically (sternal, lumbar, costal)."""
     region = np.asarray(region)
-    return (region == STERNAL) | (region == LUMBAR) | (region >= 4)
+    return (region == STERNAL) | (region == LUMBAR) | (region >= min(COSTAL_IDS))
 
 
 #: Tissue of an edge, for stiffness and relaxation counts.

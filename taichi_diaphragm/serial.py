@@ -55,7 +55,7 @@ def tissue_order(m: Model) -> np.ndarray:
 def packed_degrees(m: Model) -> np.ndarray:
     """(N,) int32: n_muscle + 2^16 n_tendon incident edges of each vertex (links
     included); the CDM averages over the active ones, XPBD scales by the total."""
-    tendon = np.repeat(m.edge_tissue == 1, 2)
+    tendon = np.repeat(m.edge_tissue == TISSUE_TENDON, 2)
     ends = m.edges.ravel()
     n_muscle = np.bincount(ends[~tendon], minlength=m.n_vertices)
     n_tendon = np.bincount(ends[tendon], minlength=m.n_vertices)

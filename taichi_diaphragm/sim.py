@@ -28,13 +28,18 @@ from .mesh.bundle import DiaphragmMesh
 from .metrics import (LUNG_TRACE_COLUMNS, Probes, mean_abdominal_pressure_cmh2o, measure,
                       metric_names)
 from .model import Model, build_model
+from .solver import tissue_compliance_dt2
 from .stability import SimulationDiverged, check_time_step, describe_divergence
+from .through_thickness import volume_compliance_dt2
 
 #: steps between NaN / runaway-strain checks (and backups); also the longest block of
 #: steps that ``step`` hands the solver at once (one launch on the serial and split
 #: schedules)
 HEALTH_CHECK_EVERY = 10
-INTEGRATORS = {"verlet": 0, "symplectic_euler": 1, "explicit_euler": 2}
+# The kernels' integer codes (solver.SolverBase.integrate_vertex, solver.edge_force):
+# the index of the name in config's list.
+INTEGRATOR_CODES = {name: code for code, name in enumerate(config.INTEGRATORS)}
+SPRING_MODEL_CODES = {name: code for code, name in enumerate(config.SPRING_MODELS)}
 #: ``solver.schedule: auto`` runs the serial schedule on the CPU up to this many vertices,
 #: and the split one above, given two CPU threads or more. On 2 cores serial was the
 #: faster on the 2k mesh (2,086 against 1,410 steps/s, f32), the two tied at 3.5k, serial
@@ -58,12 +63,6 @@ def pick_schedule(solver: config.SolverParams, n_vertices: int, backend: str,
     if n_vertices <= SERIAL_MAX_VERTICES or (threads or os.cpu_count() or 1) < 2:
         return "serial"
     return "split"
-
-
-def support_stiffening(p: Params) -> float:
-    """1 / d0^2 (1/mm^2) of the abdominal support's stiffening; 0 when linear."""
-    d0 = p.abdomen.support_stiffening
-    return 1.0 / (d0 * d0) if d0 > 0 else 0.0
 
 
 class BreathRecord:
@@ -424,12 +423,12 @@ class Simulation:
         """The step kernels' integrator and force parameters, from :attr:`params`."""
         p = self.params
         sp, t = p.solver, p.tissues
-        return (INTEGRATORS[sp.integrator], sp.dt, t.muscle.membrane_stiffness,
+        return (INTEGRATOR_CODES[sp.integrator], sp.dt, t.muscle.membrane_stiffness,
                 t.tendon.membrane_stiffness, sp.viscosity, sp.spring_damping, sp.drag,
-                0 if sp.spring_model == "hooke" else 1, sp.basafa_k2_ratio,
+                SPRING_MODEL_CODES[sp.spring_model], sp.basafa_k2_ratio,
                 sp.basafa_limit_strain,
                 p.abdomen.support_stiffness * 1e3,  # Pa/mm x m^2 = N/mm -> mN/mm
-                support_stiffening(p))
+                p.abdomen.stiffening_coefficient)
 
     def _advance(self, block: ControlBlock) -> None:
         """The state through the steps of ``block``: on the serial and split schedules
@@ -439,20 +438,18 @@ class Simulation:
         sp, t = p.solver, p.tissues
         self._match_time_step()
         counts = (t.muscle.relaxations, t.tendon.relaxations)
-        compliant = t if sp.constraints == "xpbd" else None
+        xpbd_tissues = t if sp.constraints == "xpbd" else None
         if self.schedule in ("serial", "split"):
-            from .solver import tissue_compliance_dt2
-            from .through_thickness import volume_compliance_dt2
             alpha, beta = ((tissue_compliance_dt2(t, sp.dt), volume_compliance_dt2(t, sp.dt))
-                           if compliant else ((0.0, 0.0), (0.0, 0.0)))
+                           if xpbd_tissues else ((0.0, 0.0), (0.0, 0.0)))
             s.advance_steps(self.through_thickness_element(), block.transforms, block.loads,
-                            len(block), *self._force_arguments(), int(compliant is not None),
+                            len(block), *self._force_arguments(), int(xpbd_tissues is not None),
                             *counts, sp.relaxation_factor, *alpha, *beta)
             return
         forces = self._force_arguments()
         for k in range(len(block)):
             s.integrate_vertices(block.transforms, block.loads, k, *forces)
-            self._relax(*counts, sp.relaxation_factor, sp.dt, compliant,
+            self._relax(*counts, sp.relaxation_factor, sp.dt, xpbd_tissues,
                         sp.sweep == "gauss_seidel")
 
     def _match_time_step(self) -> None:
@@ -465,9 +462,9 @@ class Simulation:
             self._state_dt = dt
 
     def _relax(self, n_muscle: int, n_tendon: int, omega: float, dt: float,
-               compliant=None, gauss_seidel: bool = False, finalize: bool = True) -> None:
+               xpbd_tissues=None, gauss_seidel: bool = False, finalize: bool = True) -> None:
         """The constraint iterations from the prediction (the solver's ``relax``): the
-        CDM, or with ``compliant`` (the :class:`TissuesParams`) XPBD constraints of
+        CDM, or with ``xpbd_tissues`` (the :class:`TissuesParams`) XPBD constraints of
         stiffness E_c t g_e (Macklin et al. 2016), with the through-thickness element
         when it is on. ``gauss_seidel`` (parallel schedule): coloured sweeps in place on
         ``x`` (:class:`~taichi_diaphragm.gauss_seidel.ColouredGaussSeidel`), then the
@@ -476,17 +473,16 @@ class Simulation:
         s = self.solver
         if gauss_seidel and max(n_muscle, n_tendon):
             s.x.copy_from(s.x_pred)
-            self._coloured_gauss_seidel().relax(s.x, n_muscle, n_tendon, omega, compliant, dt)
+            self._coloured_gauss_seidel().relax(s.x, n_muscle, n_tendon, omega, xpbd_tissues,
+                                                dt)
             if finalize:
                 s.update_velocities(dt)
             return
-        if compliant is None:
+        if xpbd_tissues is None:
             s.relax(n_muscle, n_tendon, omega, dt, finalize=finalize)
             return
-        from .solver import tissue_compliance_dt2
-        from .through_thickness import volume_compliance_dt2
-        s.relax(n_muscle, n_tendon, omega, dt, tissue_compliance_dt2(compliant, dt),
-                self.through_thickness_element(), volume_compliance_dt2(compliant, dt),
+        s.relax(n_muscle, n_tendon, omega, dt, tissue_compliance_dt2(xpbd_tissues, dt),
+                self.through_thickness_element(), volume_compliance_dt2(xpbd_tissues, dt),
                 finalize)
 
     def _coloured_gauss_seidel(self):
@@ -512,14 +508,11 @@ class Simulation:
 
     def forces(self) -> np.ndarray:
         """(N, 3) forces (mN) of eq. 22 at the current state, for inspection."""
-        p, s = self.params, self.solver
-        sp, t = p.solver, p.tissues
+        s = self.solver
+        _, _, *materials, support, stiffening = self._force_arguments()
         out = s.forces_field()
-        s.accumulate_spring_forces(
-            out, t.muscle.membrane_stiffness, t.tendon.membrane_stiffness, sp.viscosity, sp.spring_damping, sp.drag,
-            0 if sp.spring_model == "hooke" else 1, sp.basafa_k2_ratio, sp.basafa_limit_strain,
-            self.control.load_caudal, self.control.load_normal,
-            p.abdomen.support_stiffness * 1e3, support_stiffening(p), self._state_dt)
+        s.accumulate_forces(out, *materials, self.control.load_caudal,
+                            self.control.load_normal, support, stiffening, self._state_dt)
         return points_to_numpy(out).astype(np.float64)
 
     def check_health(self) -> None:

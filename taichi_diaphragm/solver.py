@@ -50,6 +50,7 @@ import taichi as ti
 
 from .fields import field, point, point_field, points_from_numpy, vector_field, zero_point
 from .model import Model
+from .regions import TISSUE_TENDON
 
 
 @ti.func
@@ -145,11 +146,11 @@ def compliant_multiplier_step(c, w_sum, lam, alpha_tilde):
 
 @ti.data_oriented
 class SolverBase:
-    """The fields both schedules share (the model's per-vertex and per-edge values and
+    """The fields every schedule shares (the model's per-vertex and per-edge values and
     the state) and the per-vertex and per-edge maths on them.
 
     A schedule adds its topology (:meth:`upload_topology`), the ``@ti.func``s
-    ``forces_into`` and ``predict_vertices`` that :meth:`accumulate_spring_forces` and
+    ``forces_into`` and ``predict_vertices`` that :meth:`accumulate_forces` and
     :meth:`integrate_vertices` call, the kernels of its passes
     (:class:`ParallelSolver`: one launch a pass, after ``integrate_vertices``, per step;
     :class:`~taichi_diaphragm.serial.SerialSolver` and
@@ -197,7 +198,7 @@ class SolverBase:
         self.load_normal.from_numpy(m.load_normal)
         self.support_area.from_numpy(m.support_area_m2)
         order = self.edge_order(m)
-        rest = np.where(m.edge_tissue == 1, -m.rest_length, m.rest_length)
+        rest = np.where(m.edge_tissue == TISSUE_TENDON, -m.rest_length, m.rest_length)
         self.edge_rest.from_numpy(rest[order])
         self.edge_inv_geom.from_numpy(1.0 / np.maximum(m.edge_geometry[order], 1e-9))
         self.upload_topology(m, order)
@@ -242,7 +243,7 @@ class SolverBase:
             self.x_prev[i] = self.x[i] - ratio * (self.x[i] - self.x_prev[i])
 
     def forces_field(self):
-        """The (N,) point field that ``accumulate_spring_forces`` fills, made on first
+        """The (N,) point field that ``accumulate_forces`` fills, made on first
         use."""
         if self.force is None:
             self.force = point_field(float, shape=self.n)
@@ -265,15 +266,15 @@ class SolverBase:
                 out[2, i, c] = v[c]
 
     @ti.kernel
-    def accumulate_spring_forces(self, out: ti.template(), et_muscle: float, et_tendon: float,
-                                 viscosity: float,
-                                 spring_damping: float, drag: float, spring_model: ti.i32,
-                                 k2_ratio: float, limit: float, load_caudal: float,
-                                 load_normal: float, support: float, stiffening: float,
-                                 dt: float):
-        """The forces of the current state into ``out`` (:meth:`forces_field`), for
-        inspection only: the step computes them while it predicts the positions. The
-        schedule's ``forces_into`` lays out the work; ``dt`` gives the velocities
+    def accumulate_forces(self, out: ti.template(), et_muscle: float, et_tendon: float,
+                          viscosity: float, spring_damping: float, drag: float,
+                          spring_model: ti.i32, k2_ratio: float, limit: float,
+                          load_caudal: float, load_normal: float, support: float,
+                          stiffening: float, dt: float):
+        """The forces of eq. 22 (loads, drag, the abdominal support and every edge) at
+        the current state into ``out`` (:meth:`forces_field`), for inspection only: the
+        step computes them while it predicts the positions. The schedule's
+        ``forces_into`` lays out the work; ``dt`` gives the velocities
         (:meth:`velocity`)."""
         self.forces_into(out, et_muscle, et_tendon, viscosity, spring_damping, drag,
                          spring_model, k2_ratio, limit, load_caudal, load_normal, support,

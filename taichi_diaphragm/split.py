@@ -114,7 +114,7 @@ class SplitSolver(SerialSolver):
     @ti.func
     def scatter_half(self, h, end, edge_term: ti.template(), args: ti.template()):
         """``edge_term(e, out, *args)`` for the edges of half h of the first ``end``,
-        into half h's accumulator ``out``."""
+        ``out`` being half h's accumulator (``dx`` for half 0, ``dx2`` for half 1)."""
         lo, hi = self.half_range(h, 0, end)
         if h == 0:
             for e in range(lo, hi):

@@ -14,13 +14,14 @@ import taichi as ti
 
 from .fields import cross_points, field, vector_field
 from .model import ATTACHED_FLOOR_PASSES, COLUMN_VOLUME_FLOOR, Model
+from .regions import TISSUE_TENDON
 from .solver import SolverBase, compliant_multiplier_step
 
 
 def volume_compliance_dt2(tissues, dt: float) -> tuple[float, float]:
     """1 / (E_c dt^2) of the muscle and of the tendon, E_c in kPa = kg/(mm s^2): times a
     column's rest volume V0 it is the alpha~ of its volume constraint (energy
-    E_c (V - V0)^2 / (2 V0), :meth:`ThroughThickness.relax_through_thickness`)."""
+    E_c (V - V0)^2 / (2 V0), :meth:`ThroughThickness.project_column`)."""
     return tuple(1.0 / (t.constraint_modulus * dt * dt) for t in (tissues.muscle,
                                                                   tissues.tendon))
 
@@ -152,7 +153,7 @@ class ThroughThickness:
         if self.owns_links:
             self.link_ends.from_numpy(model.edges[model.link_edges].astype(np.int32))
         self.column.from_numpy(model.columns.astype(np.int32))
-        self.column_volume.from_numpy(np.where(model.column_tissue == 1, -1.0, 1.0)
+        self.column_volume.from_numpy(np.where(model.column_tissue == TISSUE_TENDON, -1.0, 1.0)
                                       * model.column_volume)
         ids, ptr = model.attached_columns()
         self.attached.from_numpy(np.pad(ids, (0, self.n_columns - len(ids))))

@@ -342,7 +342,7 @@ def spring_force(sim: Simulation, strain: float, model: int, k2_ratio: float,
     x = np.array([[0.0, 0.0, 0.0], [L0 * (1 + strain), 0.0, 0.0]], np.float32)
     sim.solver.load_state(x, x, np.zeros_like(x))
     out = sim.solver.forces_field()
-    sim.solver.accumulate_spring_forces(out, K, K, 0.0, 0.0, 0.0, model, k2_ratio, limit,
+    sim.solver.accumulate_forces(out, K, K, 0.0, 0.0, 0.0, model, k2_ratio, limit,
                                         0.0, 0.0, 0.0, 0.0, sim.params.solver.dt)
     return float(out.to_numpy()[1, 0])
 

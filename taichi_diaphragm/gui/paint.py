@@ -73,10 +73,6 @@ class PaintSession:
         self.region[idx] = old
         return True
 
-    @property
-    def can_undo(self) -> bool:
-        return bool(self._undo)
-
     def save(self, mesh: DiaphragmMesh, path: str | os.PathLike):
         """Write ``mesh`` with the painted labels to the bundle ``path`` (atomically)."""
         out = DiaphragmMesh(vertices=mesh.vertices, faces=mesh.faces, sheet=mesh.sheet,

@@ -593,9 +593,6 @@ def vertex_sheet(nv: int, faces: np.ndarray, face_sup: np.ndarray) -> np.ndarray
     return np.where(sup * 2 >= tot, TOP, BOTTOM).astype(np.int8)
 
 
-_vertex_sheet = vertex_sheet  # old private name
-
-
 # ---------------------------------------------------------------------- regions
 def non_manifold_edges(faces: np.ndarray) -> int:
     """How many edges three or more faces share (a fin, or two surfaces meeting at a

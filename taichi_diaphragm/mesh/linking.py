@@ -21,7 +21,7 @@ def _vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
 
 
 def link_sheets(vertices: np.ndarray, faces: np.ndarray, sheet: np.ndarray,
-                max_distance: float = 12.0, chunk: int = 20000) -> tuple[np.ndarray, float]:
+                max_distance: float = 12.0) -> tuple[np.ndarray, float]:
     """Link each bottom vertex to the three vertices of the top face its normal ray hits.
 
     Exactly what is done: the vertex normal of a bottom vertex is the normalised mean of
@@ -44,7 +44,6 @@ def link_sheets(vertices: np.ndarray, faces: np.ndarray, sheet: np.ndarray,
         faces: (F, 3) triangles of both sheets.
         sheet: (N,) ``TOP`` / ``BOTTOM`` labels.
         max_distance: longest accepted ray length (use a few sheet thicknesses).
-        chunk: rays per trimesh query (bounds memory).
 
     Returns:
         links: (M, 2) int32 rows (bottom vertex, top vertex), three per linked vertex.

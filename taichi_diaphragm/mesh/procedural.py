@@ -425,7 +425,7 @@ def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
 
 
-def _rim_arclength(V, rim_ids, rim_th):
+def _rim_arclength(V, rim_ids):
     p = V[rim_ids]
     seg = np.linalg.norm(p - np.roll(p, 1, axis=0), axis=1)
     seg[0] = 0.0
@@ -465,7 +465,7 @@ def _regions(V: np.ndarray, info: dict) -> tuple[np.ndarray, np.ndarray]:
     # every band vertex takes the label of the nearest rim vertex in theta
     order = np.argsort(rim_th)
     rim_th_s = rim_th[order]
-    cum = _rim_arclength(V, rim_ids, rim_th)[order]
+    cum = _rim_arclength(V, rim_ids)[order]
     total = cum[-1] + np.linalg.norm(V[rim_ids[order[0]]] - V[rim_ids[order[-1]]])
     th_b = info["theta"][in_band]
     pos = np.interp(np.mod(th_b + np.pi, 2 * np.pi) - np.pi, rim_th_s, cum, period=None)
