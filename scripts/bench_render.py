@@ -60,8 +60,9 @@ def main() -> int:
     from taichi_diaphragm import Simulation, load_preset
     from taichi_diaphragm.backend import init_backend
     from taichi_diaphragm.mesh.procedural import generate_diaphragm
-    from taichi_diaphragm.render import (Renderer, VulkanUnavailable, colour_by_region,
-                                         legend_for_regions)
+    from taichi_diaphragm.colours import colour_by_region, legend_for_regions
+    from taichi_diaphragm.ggui import VulkanUnavailable
+    from taichi_diaphragm.render import Renderer
     from taichi_diaphragm.runner import frame_caption
 
     init_backend("cpu", "f32", quiet=True)

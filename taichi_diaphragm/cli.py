@@ -192,7 +192,7 @@ def cmd_run(args) -> int:
     except BackendError as exc:
         return _fail(str(exc))
     if not args.no_frames:
-        from .render import VulkanUnavailable, check_vulkan
+        from .ggui import VulkanUnavailable, check_vulkan
 
         try:
             check_vulkan()
@@ -379,7 +379,7 @@ def cmd_gui(args) -> int:
     from .gui.app import App, NoDisplay, check_display
     from .gui.script import load_script
     from .mesh.bundle import MeshError
-    from .render import VulkanUnavailable, check_vulkan
+    from .ggui import VulkanUnavailable, check_vulkan
     from .signals import STOPPED_BY, interrupting_signals
 
     try:
@@ -458,7 +458,7 @@ def cmd_mesh_prepare(args) -> int:
 
 
 #: mesh show's views, left to right; the renderer names each in its corner, with where
-#: the patient's sides are (render.view_caption), which a region map alone does not say
+#: the patient's sides are (views.view_caption), which a region map alone does not say
 MESH_SHOW_VIEWS = ("anterior", "superior", "left")
 #: a caption box (the legend, then the view's name) that would cover more than this
 #: share of a view is left out: the mesh cannot be framed clear of it, and it would
@@ -475,8 +475,10 @@ def cmd_mesh_show(args) -> int:
     from .mesh.bundle import MeshError
     from .mesh.io import load_context_meshes, load_mesh
     from .mesh.prepare import format_regions, region_table
-    from .render import (BlankFrame, Renderer, VulkanUnavailable, check_vulkan,
-                         colour_by_region, context_colour, legend_for_regions, write_png)
+    from .colours import colour_by_region, context_colour, legend_for_regions
+    from .ggui import VulkanUnavailable, check_vulkan
+    from .png import write_png
+    from .render import BlankFrame, Renderer
 
     given = args.out is not None
     out = Path(args.out) if given else Path(args.bundle).with_suffix(".png")

@@ -14,6 +14,7 @@ from . import regions as R
 from .coloring import colour_bound, colour_constraints
 from .config import PRESSURES
 from .mesh.bundle import BOTTOM, TOP, DiaphragmMesh, MeshError
+from .mesh.geometry import vertex_areas, vertex_normals
 
 
 @dataclass(frozen=True)
@@ -160,22 +161,6 @@ def membrane_edge_geometry(vertices: np.ndarray, faces: np.ndarray, edges: np.nd
         pos = order[np.searchsorted(key, fk, sorter=order)]
         np.add.at(total, pos, face_area)
     return total / rest ** 2
-
-
-def vertex_areas_and_normals(vertices: np.ndarray, faces: np.ndarray):
-    """Per-vertex area (a third of each adjacent face, mm^2) and area-weighted unit normal."""
-    tri = vertices[faces]
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    face_area = 0.5 * np.linalg.norm(cross, axis=1)
-    n = len(vertices)
-    area = np.zeros(n)
-    normal = np.zeros((n, 3))
-    for k in range(3):
-        np.add.at(area, faces[:, k], face_area / 3.0)
-        np.add.at(normal, faces[:, k], cross)
-    length = np.linalg.norm(normal, axis=1, keepdims=True)
-    normal = np.divide(normal, length, out=np.zeros_like(normal), where=length > 0)
-    return area, normal
 
 
 def build_adjacency(n: int, edges: np.ndarray):
@@ -328,7 +313,8 @@ def build_model(mesh: DiaphragmMesh, pressures: str = "wall") -> Model:
         raise MeshError(f"mesh has {bad} zero-length edges (duplicate vertices); "
                         "merge duplicate vertices before simulating")
 
-    area, normal = vertex_areas_and_normals(x, mesh.faces)
+    faces = np.asarray(mesh.faces, np.int64)
+    area, normal = vertex_areas(x, faces), vertex_normals(x, faces)
     if np.any(area <= 0):
         raise MeshError(f"{int(np.sum(area <= 0))} vertices belong to no face; "
                         "remove unreferenced vertices")
@@ -408,7 +394,7 @@ def build_model(mesh: DiaphragmMesh, pressures: str = "wall") -> Model:
     )
 
 
-__all__ = ["Model", "build_model", "link_columns", "order_by_colour", "PRESSURES", "model_from_springs", "build_adjacency", "vertex_areas_and_normals", "TOP", "BOTTOM"]
+__all__ = ["Model", "build_model", "link_columns", "order_by_colour", "PRESSURES", "model_from_springs", "build_adjacency", "TOP", "BOTTOM"]
 
 
 def model_from_springs(x: np.ndarray, edges: np.ndarray, mass: np.ndarray,

@@ -467,8 +467,9 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
         renderer = None
         try:
             if frames:
-                from .render import (Renderer, colour_by_region, colour_by_scalar,
-                                     legend_for_regions, scale_legend)
+                from .colours import (colour_by_region, colour_by_scalar, legend_for_regions,
+                                      scale_legend)
+                from .render import Renderer
 
                 renderer = Renderer(sim.model.faces, sim.model.n_vertices, res=res,
                                     attachment_mask=sim.model.kinematic,

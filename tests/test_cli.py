@@ -526,7 +526,7 @@ def test_mesh_show_gives_the_region_legend_once(tmp_path, small_mesh):
     """The views said their names only: the region colours (and the bones', given
     --bones) were not told in the picture. The first view's caption box holds the
     legend under its two lines, the others only their two lines."""
-    from taichi_diaphragm.render import legend_for_regions
+    from taichi_diaphragm.colours import legend_for_regions
     from taichi_diaphragm.mesh.io import load_mesh
 
     png, size = tmp_path / "show.png", 480

@@ -9,6 +9,7 @@ from taichi_diaphragm.gui import controls as C
 from taichi_diaphragm.gui.app import (NoDisplay, changed, check_display, strain_per_vertex,
                                       x_server_listens)
 from taichi_diaphragm.gui.camera import OrbitCamera
+from taichi_diaphragm.views import VIEWS, view_basis
 from taichi_diaphragm.gui.chart import StripChart
 from taichi_diaphragm.gui.script import load_script
 from taichi_diaphragm.model import model_from_springs
@@ -181,6 +182,18 @@ def test_orbit_camera():
     assert np.dot(cam.target - t0, right) < 0 and np.linalg.norm(cam.target - t0) > 0
 
 
+@pytest.mark.parametrize("view", sorted(VIEWS))
+def test_a_gui_view_looks_as_the_frames_of_that_view_do(view):
+    """The window's view buttons and the run's frames share one table of views: the
+    orbit camera reset to a view sees it as the renderer's camera does (within the
+    pitch limit, 1 degree short of straight above or below), the image's top and
+    right included (the GUI's superior view had the front at the bottom)."""
+    cam = OrbitCamera()
+    cam.reset(view)
+    for got, want in zip(cam.basis(), view_basis(view)):
+        assert np.dot(got, want) > np.cos(np.radians(1.01)), (view, got, want)
+
+
 def test_strip_chart_segments_stay_in_rect_and_follow_data():
     ch = StripChart(2, capacity=50, window_s=2.0, rect=(0.5, 0.1, 0.4, 0.2))
     for k in range(100):
@@ -299,10 +312,12 @@ def test_script_parsing(tmp_path):
 
 
 def test_strain_per_vertex():
-    m = model_from_springs([[0, 0, 0], [10, 0, 0], [20, 0, 0]], [[0, 1], [1, 2]], [1, 1, 1],
-                           [True, False, False])
-    x = np.array([[0, 0, 0], [12, 0, 0], [21, 0, 0.0]])
-    np.testing.assert_allclose(strain_per_vertex(m, x), [0.2, 0.2, 0.1])
+    """Each vertex's largest edge strain, as the health check counts them: the edge
+    between the two attachments (3 and 0), stretched by their transforms, counts 0."""
+    m = model_from_springs([[0, 0, 0], [10, 0, 0], [20, 0, 0], [0, 10, 0]],
+                           [[0, 1], [1, 2], [3, 0]], [1, 1, 1, 1], [True, False, False, True])
+    x = np.array([[0, 0, 0], [12, 0, 0], [21, 0, 0.0], [0, 15, 0]])
+    np.testing.assert_allclose(strain_per_vertex(m, x), [0.2, 0.2, 0.1, 0.0])
 
 
 def test_no_display_message(monkeypatch):
@@ -388,7 +403,7 @@ def test_a_preset_view_frames_the_rest_shape_in_the_room_the_panels_leave(view, 
     from taichi_diaphragm.gui.app import (MESH_RECT, PANEL_W, READOUTS_PANEL, RIGHT_W,
                                           VENTILATOR_CHARTS)
     from taichi_diaphragm.mesh.procedural import generate_diaphragm
-    from taichi_diaphragm.render import FOV_DEG
+    from taichi_diaphragm.views import FOV_DEG
 
     x0, y0, x1, y1 = MESH_RECT
     assert x0 >= PANEL_W and x1 <= 1.0 - RIGHT_W and y0 >= READOUTS_PANEL[3]

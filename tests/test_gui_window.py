@@ -1131,10 +1131,10 @@ def test_a_saved_preset_of_a_shipped_name_reads_as_edited(display, tmp_path):
 def test_the_paint_region_is_named_in_a_legible_colour(display, tmp_path):
     """The Run panel names the region the brush paints in the region's colour: in
     muscle's red, (0.78, 0.30, 0.28), under the least contrast legend text is given
-    (render.legible_on_panel); it is in the Legend's lighter red, as "# muscle" is."""
+    (colours.legible_on_panel); it is in the Legend's lighter red, as "# muscle" is."""
     from taichi_diaphragm.gui.app import RUN_PANEL
     from taichi_diaphragm.regions import REGION_COLOURS
-    from taichi_diaphragm.render import legible_on_panel
+    from taichi_diaphragm.colours import legible_on_panel
 
     script = write_script(tmp_path / "paint.yaml", [
         {"frame": 3, "paint": {"x": 0.56, "y": 0.55, "region": "muscle", "radius_mm": 5}},

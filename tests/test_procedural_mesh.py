@@ -121,9 +121,10 @@ def test_regions(mesh6k):
     assert not np.any(m.loaded & R.is_attachment(m.region))
     # the domes facing the lungs: a large share of the top sheet, none of it steep
     assert m.loaded.sum() > 0.3 * (m.sheet == TOP).sum()
-    from taichi_diaphragm.mesh.procedural import LOAD_MIN_NORMAL_Z, vertex_normals
+    from taichi_diaphragm.mesh.geometry import vertex_normals
+    from taichi_diaphragm.mesh.procedural import LOAD_MIN_NORMAL_Z
     faces_top = m.faces[np.all(m.sheet[m.faces] == TOP, axis=1)]
-    nz = vertex_normals(m.vertices, faces_top)[:, 2]
+    nz = vertex_normals(m.vertices, faces_top, weighted=False)[:, 2]
     assert np.all(nz[m.loaded] >= LOAD_MIN_NORMAL_Z - 1e-9), "a steep vertex is loaded"
 
 

@@ -9,7 +9,10 @@ import numpy as np
 import pytest
 
 from taichi_diaphragm import regions as R
+from taichi_diaphragm import colours as CL
+from taichi_diaphragm import ggui as GG
 from taichi_diaphragm import render as RD
+from taichi_diaphragm import views as VW
 from taichi_diaphragm.backend import init_backend
 
 CENTRE = np.array([0.0, -106.0, 1108.0])
@@ -52,7 +55,7 @@ def dome_surface(n_rings: int = 14, n_seg: int = 48):
 
 @pytest.fixture(scope="module")
 def renderer():
-    RD.check_vulkan()  # CI installs lavapipe: a missing driver fails here, never skips
+    GG.check_vulkan()  # CI installs lavapipe: a missing driver fails here, never skips
     init_backend("cpu", "f32", quiet=True)
     v, f, reg = dome_surface()
     r = RD.Renderer(f, len(v), res=(320, 240), attachment_mask=R.is_attachment(reg), background=BG)
@@ -108,7 +111,7 @@ def test_views_differ_and_orientation(renderer):
 
 def test_region_colours_and_attachments(renderer):
     r, v, f, reg = renderer
-    col = RD.colour_by_region(reg)
+    col = CL.colour_by_region(reg)
     with_att = r.render(v, col, view="oblique").astype(float)
     r.show_attachments = False
     try:
@@ -120,7 +123,7 @@ def test_region_colours_and_attachments(renderer):
 
 def test_save_png_roundtrip(renderer, tmp_path):
     r, v, f, reg = renderer
-    img = r.render(v, RD.colour_by_region(reg), view="oblique", caption="t = 0.00 s")
+    img = r.render(v, CL.colour_by_region(reg), view="oblique", caption="t = 0.00 s")
     path = r.save(tmp_path / "sub" / "frame.png")
     data = path.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
@@ -138,7 +141,7 @@ def test_repeated_renders_reuse_fields(renderer):
     import time
 
     r, v, f, reg = renderer
-    col = RD.colour_by_region(reg)
+    col = CL.colour_by_region(reg)
     r.render(v, col)
     t0 = time.perf_counter()
     for k in range(10):
@@ -161,7 +164,7 @@ def test_a_mesh_out_of_the_locked_cameras_view_is_refused_not_saved_blank(render
     the locked camera's view raises BlankFrame saying so (a caption alone, in its box,
     does not count as drawn)."""
     r, v, f, reg = renderer
-    col = RD.colour_by_region(reg)
+    col = CL.colour_by_region(reg)
     r.lock_camera(v, view="anterior")
     try:
         assert _mesh_mask(r.render(v, col, caption="in view")).mean() > 0.10
@@ -189,7 +192,7 @@ def test_a_mesh_wholly_under_the_caption_box_is_said_to_be_so(renderer):
     """A mesh that the locked camera sees only under the caption box draws nothing
     outside it: the refusal says it lies under the box, not that GGUI failed."""
     r, v, f, reg = renderer
-    col = RD.colour_by_region(reg)
+    col = CL.colour_by_region(reg)
     caption = "\n".join(["a line long enough to cover the corner of the image"] * 6)
     r.lock_camera(v, view="anterior")
     try:
@@ -252,7 +255,7 @@ def test_an_empty_image_from_ggui_is_drawn_again_then_refused(renderer, blank):
     """One empty read is drawn again and the frame comes back whole; two in a row raise
     BlankFrame, which says that GGUI handed back an empty image."""
     r, v, f, reg = renderer
-    col = RD.colour_by_region(reg)
+    col = CL.colour_by_region(reg)
     want = r.render(v, col, view="oblique")
     window = r.window
     r.window = _BlankReads(window, blank)
@@ -268,29 +271,29 @@ def test_an_empty_image_from_ggui_is_drawn_again_then_refused(renderer, blank):
 
 def test_colour_by_scalar():
     vals = np.linspace(-1.0, 3.0, 50)
-    c = RD.colour_by_scalar(vals, 0.0, 2.0)
+    c = CL.colour_by_scalar(vals, 0.0, 2.0)
     assert c.shape == (50, 3) and c.dtype == np.float32
     assert np.all((c >= 0) & (c <= 1))
-    np.testing.assert_allclose(c[0], RD.colour_by_scalar([0.0], 0.0, 2.0)[0])  # clipped low
-    np.testing.assert_allclose(c[-1], RD.colour_by_scalar([2.0], 0.0, 2.0)[0])  # clipped high
-    lo, hi = RD.colour_by_scalar([0.0, 2.0], 0.0, 2.0)
+    np.testing.assert_allclose(c[0], CL.colour_by_scalar([0.0], 0.0, 2.0)[0])  # clipped low
+    np.testing.assert_allclose(c[-1], CL.colour_by_scalar([2.0], 0.0, 2.0)[0])  # clipped high
+    lo, hi = CL.colour_by_scalar([0.0, 2.0], 0.0, 2.0)
     np.testing.assert_allclose(lo, [0.267, 0.005, 0.329], atol=0.01)  # viridis purple
     np.testing.assert_allclose(hi, [0.993, 0.906, 0.144], atol=0.01)  # viridis yellow
     lum = c @ np.array([0.299, 0.587, 0.114])
     assert np.all(np.diff(lum) >= -1e-6), "viridis luminance must increase"
-    assert RD.colour_by_scalar([np.nan])[0].tolist() == [0.5, 0.5, 0.5]
+    assert CL.colour_by_scalar([np.nan])[0].tolist() == [0.5, 0.5, 0.5]
     with pytest.raises(ValueError):
-        RD.colour_by_scalar(vals, cmap="jet")
+        CL.colour_by_scalar(vals, cmap="jet")
 
 
 def test_colour_by_region_and_legend():
     ids = np.array([R.MUSCLE, R.CENTRAL_TENDON, R.costal_region("L", 9), 999])
-    c = RD.colour_by_region(ids)
+    c = CL.colour_by_region(ids)
     np.testing.assert_allclose(c[:3], R.REGION_COLOURS[ids[:3]])
     assert c[3].tolist() == [0.5, 0.5, 0.5]
-    legend = RD.legend_for_regions()  # the names in words: a space for each "_"
+    legend = CL.legend_for_regions()  # the names in words: a space for each "_"
     assert [n for n, _ in legend] == [n.replace("_", " ") for n in R.REGION_NAMES]
-    assert [n for n, _ in RD.legend_for_regions(ids[:2])] == ["muscle", "central tendon"]
+    assert [n for n, _ in CL.legend_for_regions(ids[:2])] == ["muscle", "central tendon"]
     assert legend[R.costal_region("R", 7)][0] == "costal R7"
 
 
@@ -300,15 +303,15 @@ def test_short_legends_for_frames():
     in the colours colour_by_scalar draws."""
     ids = np.array([R.MUSCLE, R.STERNAL] + [R.costal_region("R", r) for r in (7, 8, 9)]
                    + [R.costal_region("L", 11)])
-    joined = RD.legend_for_regions(ids, join_ribs=True)
+    joined = CL.legend_for_regions(ids, join_ribs=True)
     assert [n for n, _ in joined] == ["muscle", "sternal", "costal R7-R9, light to dark",
                                       "costal L11"]
     np.testing.assert_allclose(joined[2][1], R.REGION_COLOURS[R.costal_region("R", 8)])
-    assert len(RD.legend_for_regions(ids)) == len(ids)
-    scale = RD.scale_legend(20.0, " mm", steps=5)
+    assert len(CL.legend_for_regions(ids)) == len(ids)
+    scale = CL.scale_legend(20.0, " mm", steps=5)
     assert [n for n, _ in scale] == [">= 20 mm", "15 mm", "10 mm", "5 mm", "0 mm"]
     for (label, colour), v in zip(scale, (20.0, 15.0, 10.0, 5.0, 0.0)):
-        np.testing.assert_allclose(colour, RD.colour_by_scalar([v], 0.0, 20.0)[0])
+        np.testing.assert_allclose(colour, CL.colour_by_scalar([v], 0.0, 20.0)[0])
 
 
 def test_legend_text_reads_on_the_caption_panel():
@@ -316,16 +319,16 @@ def test_legend_text_reads_on_the_caption_panel():
     contrast of 1.3 : 1; every legend line now gets at least WCAG's 4.5 : 1, and keeps
     its hue, and a colour already light enough is not touched."""
     def contrast(rgb):
-        return (RD.relative_luminance(rgb) + 0.05) / (RD.PANEL_LUMINANCE + 0.05)
+        return (CL.relative_luminance(rgb) + 0.05) / (CL.PANEL_LUMINANCE + 0.05)
 
-    zero = RD.scale_legend(20.0, " mm")[-1][1]
+    zero = CL.scale_legend(20.0, " mm")[-1][1]
     assert contrast(zero) < 1.5, "the case that needs lifting"
-    lifted = RD.legible_on_panel(zero)
-    assert RD.relative_luminance(lifted) == pytest.approx(RD.MIN_TEXT_LUMINANCE, abs=1e-6)
+    lifted = CL.legible_on_panel(zero)
+    assert CL.relative_luminance(lifted) == pytest.approx(CL.MIN_TEXT_LUMINANCE, abs=1e-6)
     assert contrast(lifted) >= 4.5
     assert np.argmax(lifted) == np.argmax(zero) and np.argmin(lifted) == np.argmin(zero)
-    for _, colour in RD.legend_for_regions() + RD.scale_legend(20.0, " mm"):
-        shown = RD.legible_on_panel(colour)
+    for _, colour in CL.legend_for_regions() + CL.scale_legend(20.0, " mm"):
+        shown = CL.legible_on_panel(colour)
         assert contrast(shown) >= 4.5 - 1e-6
         if contrast(colour) >= 4.5:
             assert shown == tuple(colour)
@@ -346,13 +349,13 @@ def test_frame_caption_says_time_domes_and_colour():
 
 
 def test_check_vulkan_passes_here():
-    RD.check_vulkan()
+    GG.check_vulkan()
 
 
 def _run_check(env_update):
     env = dict(os.environ, **env_update)
     return subprocess.run(
-        [sys.executable, "-m", "taichi_diaphragm.render"],
+        [sys.executable, "-m", "taichi_diaphragm.ggui"],
         env=env, capture_output=True, text=True, timeout=120,
     )
 
@@ -375,7 +378,7 @@ def test_missing_vulkan_gives_clean_error(tmp_path, how):
 
 
 def test_vulkan_unavailable_message():
-    exc = RD.VulkanUnavailable("testing")
+    exc = GG.VulkanUnavailable("testing")
     assert isinstance(exc, RuntimeError)
     assert "testing" in str(exc) and "apt-get install mesa-vulkan-drivers libvulkan1" in str(exc)
 
@@ -421,7 +424,7 @@ def test_caption_box_fits_its_lines_every_frame_and_has_no_title_bar(renderer):
     the box's title bar (a blue bar with a collapse triangle) was in every frame. Now
     the box grows and shrinks with its lines, from the image's top edge."""
     r, v, f, reg = renderer
-    col = RD.colour_by_region(reg)
+    col = CL.colour_by_region(reg)
     short = "\n".join(f"line {k}" for k in range(2))
     long = "\n".join(f"line {k} of the longer caption" for k in range(8))
     boxes = [_caption_box(r.render(v, col, view="anterior", caption=c))
@@ -445,13 +448,13 @@ def test_each_view_caption_says_where_the_patients_right_lies_as_the_pixels_do(r
     import re
 
     r, v, f, reg = renderer
-    assert RD.view_caption("oblique").splitlines() == [
+    assert VW.view_caption("oblique").splitlines() == [
         "oblique view, from the patient's front-left and above",  # VIEWS: (+X, -Y, +Z)
         "patient's right on the left of the image"]
     r.show_attachments = False
     try:
-        for view in RD.VIEWS:
-            first, second = RD.view_caption(view).splitlines()
+        for view in VW.VIEWS:
+            first, second = VW.view_caption(view).splitlines()
             assert first.startswith(f"{view} view, from "), first
             said = re.fullmatch(r"(patient's right|front) on the (left|right) of the image"
                                 r"(?:, (front) at the top)?", second)
@@ -506,7 +509,7 @@ def test_a_camera_locked_round_the_caption_keeps_the_mesh_out_of_its_box(rendere
     that leaves too little room (at most MIN_CLEAR_SCALE of the mesh's size) is
     ignored: the mesh is framed over the whole image, as without it."""
     r, v, f, reg = renderer
-    col = RD.colour_by_region(reg)
+    col = CL.colour_by_region(reg)
     w, h = r.caption_size("quiet_breathing   t = 0.05 s\ncolour: regions", (), view)
     assert 150 < w <= 320 and 60 < h < 120
     try:

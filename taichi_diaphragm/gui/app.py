@@ -22,7 +22,7 @@ from ..atomic import atomic_write
 from ..config import Params, PresetError, list_presets, load_preset, save_preset
 from ..fields import vector_field
 from ..metrics import dome_dz
-from ..stability import SimulationDiverged, UnstableTimeStep
+from ..stability import SimulationDiverged, UnstableTimeStep, edge_strains
 from ..text import plural
 from . import controls as C
 from .camera import OrbitCamera
@@ -199,10 +199,10 @@ def shipped_preset(name: str) -> Params | None:
 
 
 def strain_per_vertex(model, x: np.ndarray) -> np.ndarray:
-    """Largest |strain| of the edges at each vertex."""
+    """Largest |strain| of the edges at each vertex (:func:`edge_strains`: 0 for an edge
+    between two attachments, whose length their transforms set)."""
     e = model.edges
-    length = np.linalg.norm(x[e[:, 0]] - x[e[:, 1]], axis=1)
-    s = np.abs(length - model.rest_length) / model.rest_length
+    s = edge_strains(model, x)
     out = np.zeros(model.n_vertices)
     np.maximum.at(out, e[:, 0], s)
     np.maximum.at(out, e[:, 1], s)
@@ -390,7 +390,7 @@ class App:
 
     def paint_at(self, x: float, y: float) -> int:
         """Paint the brush at window point (x, y); returns how many labels changed."""
-        from ..render import FOV_DEG
+        from ..views import FOV_DEG
 
         centre, scale = self.renderer.transform
         o, d = camera_ray((x, y), self.camera.pose(), FOV_DEG, self.res[0] / self.res[1])
@@ -429,7 +429,7 @@ class App:
         """Paint controls, at the end of the Run panel (it scrolls); the region's name in
         its colour, made legible on the panel as the Legend's are (muscle's red was
         under the contrast the Legend keeps)."""
-        from ..render import legible_on_panel
+        from ..colours import legible_on_panel
 
         w.text("paint regions:")
         self.painting = w.checkbox("paint mode (left-drag)", self.painting)
@@ -508,7 +508,7 @@ class App:
     def reset_view(self, view: str) -> None:
         """A preset view, the rest shape framed in :data:`MESH_RECT`, clear of the
         panels (it lay under the Readouts)."""
-        from ..render import FOV_DEG
+        from ..views import FOV_DEG
 
         self.camera.reset(view)
         self.camera.fit(self.renderer.normalise(self.sim.model.rest_positions), MESH_RECT,
@@ -533,7 +533,7 @@ class App:
 
     # ---------------------------------------------------------------- drawing
     def colours(self, x: np.ndarray) -> np.ndarray:
-        from ..render import colour_by_region, colour_by_scalar
+        from ..colours import colour_by_region, colour_by_scalar
 
         if self.colour_mode == "displacement":
             return colour_by_scalar(np.linalg.norm(x - self.sim.model.rest_positions, axis=1),
@@ -668,7 +668,7 @@ class App:
     def panel_ventilator(self, gui) -> None:
         """With the lung model, the ventilator charts' scales in words, each in its
         trace's colour: the charts have no axes."""
-        from ..render import legible_on_panel
+        from ..colours import legible_on_panel
 
         if not self.lung_model_runs:
             return
@@ -704,7 +704,7 @@ class App:
 
     def state_lines(self) -> list[tuple[str, tuple | None]]:
         """The Readouts' lines of the state measured last, as (text, colour), unwrapped."""
-        from ..render import orientation_lines
+        from ..views import orientation_lines
 
         m, sim = self.metrics, self.sim
         said = [(f"{self._fps:6.1f} frames/s   " + (f"{self._sps:7.0f} physics steps/s"
@@ -739,7 +739,7 @@ class App:
         """The colours' legend, then what the 3-D view draws: the colour mode, the
         springs, the bones and lungs (here, not under the Readouts, where a message of a
         line or two pushed them out of sight)."""
-        from ..render import legend_for_regions, legible_on_panel, scale_legend
+        from ..colours import legend_for_regions, legible_on_panel, scale_legend
 
         with gui.sub_window("Legend", *LEGEND_PANEL) as w:
             w.text(f"colour by {self.colour_mode}")
@@ -825,7 +825,7 @@ class App:
 
     def _loop(self, gui, max_frames: int | None) -> None:
         """Frames until the window closes, a script quits or ``max_frames``."""
-        from ..render import imgui_settings_aside
+        from ..ggui import imgui_settings_aside
 
         while self.window.running and not self._quit:
             self._pending_screenshot = None
@@ -870,7 +870,7 @@ class App:
     def dump_state(self, path: str | os.PathLike) -> None:
         """Write what a test or a script wants to check: parameters and last metrics."""
         from ..config import to_dict
-        from ..render import orientation_lines
+        from ..views import orientation_lines
 
         shown = {k: float(v) for k, v in self.metrics.items()}
         self.metrics = self.sim.metrics()

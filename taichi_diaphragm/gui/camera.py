@@ -6,16 +6,30 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-#: preset views: (yaw, pitch) in degrees; yaw 0 looks from anterior (-Y) towards +Y
-VIEW_ANGLES = {
-    "anterior": (0.0, 0.0),
-    "posterior": (180.0, 0.0),
-    "left": (90.0, 0.0),     # from the patient's left (+X)
-    "right": (-90.0, 0.0),
-    "superior": (0.0, 89.0),
-    "oblique": (36.0, 27.0),
-}
+from ..views import VIEWS, camera_basis
+
 PITCH_LIMIT = 89.0
+
+
+def view_angles(d, up) -> tuple[float, float]:
+    """(yaw, pitch) in degrees of the orbit camera (:meth:`OrbitCamera.direction`) that
+    looks from ``d`` with ``up`` at the image's top, a view of :data:`VIEWS`: pitch =
+    asin(d_z), within the pitch limit, and yaw = atan2(d_x, -d_y); seen from straight
+    above or below, the yaw that turns the image's top to ``up`` instead (the image's
+    up is then about (-sin yaw, cos yaw, 0) from above, its opposite from below)."""
+    d = np.asarray(d, float) / np.linalg.norm(d)
+    pitch = float(np.clip(math.degrees(math.asin(d[2])), -PITCH_LIMIT, PITCH_LIMIT))
+    if abs(d[2]) < 0.99:
+        yaw = math.degrees(math.atan2(d[0], -d[1]))
+    else:
+        sign = 1.0 if d[2] > 0 else -1.0
+        yaw = math.degrees(math.atan2(-sign * up[0] + 0.0, sign * up[1]))   # no -0.0
+    return round(yaw, 1), round(pitch, 1)
+
+
+#: preset views: (yaw, pitch) in degrees of the renderer's :data:`VIEWS`; yaw 0 looks
+#: from anterior (-Y) towards +Y, yaw 90 from the patient's left (+X)
+VIEW_ANGLES = {name: view_angles(*VIEWS[name]) for name in VIEWS}
 
 
 @dataclass
@@ -33,12 +47,8 @@ class OrbitCamera:
         return np.array([math.cos(p) * math.sin(y), -math.cos(p) * math.cos(y), math.sin(p)])
 
     def basis(self):
-        d = self.direction()
-        forward = -d
-        right = np.cross(forward, [0.0, 0.0, 1.0])
-        right /= np.linalg.norm(right)
-        up = np.cross(right, forward)
-        return d, right, up
+        """(d, right, up) unit vectors of the camera (:func:`~taichi_diaphragm.views.camera_basis`)."""
+        return camera_basis(self.direction())
 
     def pose(self):
         """(position, target, up) for the renderer."""

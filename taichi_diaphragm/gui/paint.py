@@ -14,6 +14,7 @@ import os
 import numpy as np
 
 from ..mesh.bundle import DiaphragmMesh
+from ..views import camera_basis
 
 
 def camera_ray(cursor, pose, fov_deg: float, aspect: float):
@@ -23,11 +24,8 @@ def camera_ray(cursor, pose, fov_deg: float, aspect: float):
     view ``fov_deg``; ``aspect`` = width / height.
     """
     pos, tgt, up = (np.asarray(v, dtype=np.float64) for v in pose)
-    forward = tgt - pos
-    forward /= np.linalg.norm(forward)
-    right = np.cross(forward, up)
-    right /= np.linalg.norm(right)
-    true_up = np.cross(right, forward)
+    back, right, true_up = camera_basis(pos - tgt, up)
+    forward = -back
     th = math.tan(math.radians(fov_deg) / 2.0)
     u, v = 2.0 * cursor[0] - 1.0, 2.0 * cursor[1] - 1.0
     d = forward + u * th * aspect * right + v * th * true_up

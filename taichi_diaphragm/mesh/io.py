@@ -73,6 +73,7 @@ from scipy.spatial import cKDTree
 
 from .. import regions as R
 from .bundle import BOTTOM, TOP, DiaphragmMesh, MeshError
+from .geometry import face_normals
 
 #: Fewest vertices a surface must have to be a usable diaphragm.
 MIN_VERTICES = 200
@@ -339,7 +340,7 @@ def check_sheets_not_swapped(vertices: np.ndarray, faces: np.ndarray, sheet: np.
     ``fix`` says how to swap them back for this kind of input."""
     f = np.asarray(faces, np.int64)
     on_top = (np.asarray(sheet)[f] == TOP).sum(axis=1) >= 2
-    n, area = _face_normals(np.asarray(vertices, np.float64), f)
+    n, area = face_normals(np.asarray(vertices, np.float64), f)
     if on_top.all() or not on_top.any():
         return
     up_top, up_bottom = (float(np.average(n[s, 2], weights=area[s])) for s in (on_top, ~on_top))
@@ -511,12 +512,6 @@ def _face_adjacency(faces: np.ndarray) -> np.ndarray:
     return np.stack([fid[same], fid[same + 1]], axis=1)
 
 
-def _face_normals(v, f):
-    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    area2 = np.linalg.norm(n, axis=1)
-    return n / np.maximum(area2, 1e-300)[:, None], 0.5 * area2
-
-
 def pair_faces(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pairs (i, j) of faces facing each other across a thin shell: for each face i the
     nearest centroid j behind it (within 6 % of the largest extent, 15 mm for a 250 mm
@@ -525,7 +520,7 @@ def pair_faces(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)
     nF = len(f)
-    n, _ = _face_normals(v, f)
+    n, _ = face_normals(v, f)
     c = v[f].mean(axis=1)
     k = min(24, nF)
     ext = np.ptp(v, axis=0)
@@ -551,7 +546,7 @@ def split_sheets(vertices: np.ndarray, faces: np.ndarray, *, smoothing_passes: i
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)
     nF = len(f)
-    n, area = _face_normals(v, f)
+    n, area = face_normals(v, f)
     c = v[f].mean(axis=1)
     ext = np.ptp(v, axis=0)
 

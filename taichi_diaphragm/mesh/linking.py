@@ -9,15 +9,7 @@ import numpy as np
 import trimesh
 
 from .bundle import BOTTOM, TOP
-
-
-def _vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
-    vn = np.zeros_like(V)
-    for c in range(3):
-        np.add.at(vn, F[:, c], fn)
-    return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
+from .geometry import vertex_normals
 
 
 def link_sheets(vertices: np.ndarray, faces: np.ndarray, sheet: np.ndarray,
@@ -58,7 +50,7 @@ def link_sheets(vertices: np.ndarray, faces: np.ndarray, sheet: np.ndarray,
     bottom = np.nonzero(sheet == BOTTOM)[0]
     if len(bottom) == 0 or len(top_faces) == 0:
         return np.zeros((0, 2), np.int32), 0.0
-    normals = _vertex_normals(V, bot_faces)[bottom]
+    normals = vertex_normals(V, bot_faces, weighted=False)[bottom]
     # Spatial tiles keep each trimesh query small (without embree, trimesh tests every
     # ray against the faces its line's bounding box touches): the rays of the bottom
     # vertices in one cube are cast against the top faces within ``max_distance`` of it.

@@ -77,6 +77,7 @@ from scipy.spatial import cKDTree
 from .. import regions as R
 from . import io as mio
 from .bundle import TOP, DiaphragmMesh, MeshError
+from .geometry import face_normals, vertex_areas
 from .linking import link_sheets
 
 #: Fewest vertices a prepared mesh may have (after remeshing).
@@ -166,7 +167,7 @@ def _orient_sheets(tm, comp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
         sub = trimesh.Trimesh(v, np.asarray(tm.faces)[comp == s], process=False)
         trimesh.repair.fix_winding(sub)
         f = np.asarray(sub.faces, np.int64)
-        n, area = mio._face_normals(v, f)
+        n, area = face_normals(v, f)
         nz = float((n[:, 2] * area).sum())
         if (s == 0 and nz < 0) or (s == 1 and nz > 0):
             f = f[:, ::-1]
@@ -467,13 +468,6 @@ def label_prepared_regions(
 
 
 # ---------------------------------------------------------------------- main entry
-def _areas(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Per-vertex area (a third of each adjacent face), mm^2."""
-    t = v[f]
-    fa = 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
-    return np.bincount(f.ravel(), weights=np.repeat(fa / 3.0, 3), minlength=len(v))
-
-
 def prepare_mesh(
     input: str | os.PathLike,
     bones_dir: str | os.PathLike | None = None,
@@ -615,7 +609,7 @@ def prepare_mesh(
     if not (~R.is_attachment(region)).any() or not R.is_attachment(region).any():
         raise MeshError(f"{path}: found no attachment vertices; check the bones folder frame")
 
-    area = _areas(v, np.asarray(f, np.int64))
+    area = vertex_areas(v, np.asarray(f, np.int64))
     regions = {}
     for i, nm in enumerate(R.REGION_NAMES):
         sel = region == i
@@ -670,7 +664,7 @@ def _check_face_budget(v: np.ndarray, f: np.ndarray, path: Path, target: float) 
     """The faces remeshing to ``target`` (mm) aims at: area / (sqrt(3)/4 target^2),
     equilateral faces; :class:`MeshError` before remeshing if that is more than
     :data:`MAX_PREPARED_FACES`."""
-    area = float(mio._face_normals(np.asarray(v, np.float64), np.asarray(f, np.int64))[1].sum())
+    area = float(face_normals(np.asarray(v, np.float64), np.asarray(f, np.int64))[1].sum())
     per_face = np.sqrt(3.0) / 4.0
     estimate = area / (per_face * target ** 2)
     if estimate > MAX_PREPARED_FACES:
@@ -744,7 +738,7 @@ def format_regions(regions: dict) -> str:
 
 def region_table(mesh: DiaphragmMesh) -> dict:
     """{name: {'vertices', 'area_cm2'}} of a bundle."""
-    area = _areas(mesh.vertices, np.asarray(mesh.faces, np.int64))
+    area = vertex_areas(mesh.vertices, np.asarray(mesh.faces, np.int64))
     return {nm: {"vertices": int((mesh.region == i).sum()),
                  "area_cm2": float(area[mesh.region == i].sum() / 100.0)}
             for i, nm in enumerate(R.REGION_NAMES)}

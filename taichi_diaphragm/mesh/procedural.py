@@ -60,6 +60,7 @@ import numpy as np
 
 from .. import regions as R
 from .bundle import BOTTOM, TOP, DiaphragmMesh
+from .geometry import vertex_normals
 
 #: the breath load acts where the top sheet faces the lungs: normal z >= this
 LOAD_MIN_NORMAL_Z = 0.35
@@ -415,16 +416,6 @@ def _relax_dome(V, F, th, s, movable, iterations):
     return V, th, s
 
 
-def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """Unit vertex normals: normalised mean of the adjacent faces' unit normals."""
-    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
-    vn = np.zeros_like(V)
-    for c in range(3):
-        vn += np.stack([np.bincount(F[:, c], fn[:, k], len(V)) for k in range(3)], 1)
-    return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
-
-
 def _rim_arclength(V, rim_ids):
     p = V[rim_ids]
     seg = np.linalg.norm(p - np.roll(p, 1, axis=0), axis=1)
@@ -524,7 +515,7 @@ def generate_diaphragm(n_vertices: int = 6000, thickness_mm: float = 3.0,
     t0 = time.perf_counter()
     Vt, Ft, info = _build_top(int(round(0.5 * n_vertices / COUNT_CALIBRATION)))
     nt = len(Vt)
-    vn = vertex_normals(Vt, Ft)
+    vn = vertex_normals(Vt, Ft, weighted=False)
     Vb = Vt - thickness_mm * vn
     V = np.concatenate([Vt, Vb])
     F = np.concatenate([Ft, Ft[:, ::-1] + nt]).astype(np.int32)
