@@ -21,6 +21,7 @@ import numpy as np
 from .atomic import atomic_write, check_output_dir
 from .breaths import last_breath, thickening_fraction, unmeasured
 from .config import flat_params
+from .plots import save_figure
 from .report import ReportError, check_one_run, clinical_figures, read_run, run_status
 from .text import figure
 
@@ -214,9 +215,5 @@ def compare_runs(run_dirs, out: str | os.PathLike) -> Path:
                frameon=False)
     fig.suptitle("Dome displacement over each run's last complete breath")
     fig.tight_layout(rect=(0.0, 0.05 + 0.05 * rows_of_legend, 1.0, 1.0))
-    try:
-        with atomic_write(out / "compare.png") as fh:
-            fig.savefig(fh, format="png")
-    finally:
-        plt.close(fig)
+    save_figure(fig, out / "compare.png")
     return out / "compare.md"

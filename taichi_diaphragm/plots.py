@@ -8,6 +8,20 @@ import numpy as np
 from .atomic import atomic_write
 
 
+def save_figure(fig, path, **savefig_options) -> Path:
+    """Write ``fig`` to ``path`` as a PNG, whole or not at all (:func:`atomic_write`),
+    and close it however the write ends; ``savefig_options`` go to ``fig.savefig``."""
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    try:
+        with atomic_write(path) as fh:
+            fig.savefig(fh, format="png", **savefig_options)
+    finally:
+        plt.close(fig)
+    return path
+
+
 def drive_label(metric_keys) -> str:
     """What the ``drive`` column is, for a run with the metrics ``metric_keys``: the
     breathing drive d (0-1) of the breath force, or under the lung model (which adds
@@ -50,13 +64,7 @@ def plot_dome_series(rows: list[dict], path: Path, title: str = "") -> Path:
               bbox_to_anchor=(0.5, -0.14), ncol=3, fontsize=8, frameon=False)
     ax.set_title(title or "Dome displacement (negative = caudal)")
     fig.tight_layout()
-    path = Path(path)
-    try:
-        with atomic_write(path) as fh:
-            fig.savefig(fh, format="png", bbox_inches="tight")
-    finally:
-        plt.close(fig)
-    return path
+    return save_figure(fig, path, bbox_inches="tight")
 
 
 def plot_ventilator(m: dict[str, np.ndarray], sel: np.ndarray, ventilator: bool,
@@ -138,10 +146,4 @@ def plot_ventilator(m: dict[str, np.ndarray], sel: np.ndarray, ventilator: bool,
         ax_pv.text(0.5, 0.5, "no pressure drives this breath", ha="center",
                    va="center", transform=ax_pv.transAxes, color="0.4")
     fig.suptitle(title, fontsize=11)
-    path = Path(path)
-    try:
-        with atomic_write(path) as fh:
-            fig.savefig(fh, format="png", bbox_inches="tight")
-    finally:
-        plt.close(fig)
-    return path
+    return save_figure(fig, path, bbox_inches="tight")

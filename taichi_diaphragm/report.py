@@ -19,7 +19,7 @@ from .breaths import (VENTILATOR_MODES, breath_notes, last_breath, thickening_fr
                       unmeasured, ventilation_figures)
 from .config import PresetError, differences, list_presets, load_preset
 from .metrics import LUNG_TRACE_COLUMNS, REGIONAL
-from .plots import plot_ventilator
+from .plots import plot_ventilator, save_figure
 from .runner import PARTIAL_POSITIONS, STATUS_FILE, read_status, still_running
 from .text import figure, plural
 
@@ -275,12 +275,6 @@ def ventilator_screen(params, m: dict[str, np.ndarray], sel: np.ndarray, n_breat
                            trace=trace)
 
 
-def _save(fig, path: Path) -> Path:
-    with atomic_write(path) as fh:
-        fig.savefig(fh, format="png")
-    return path
-
-
 def plot_displacement_map(rest: np.ndarray, start: np.ndarray, x: np.ndarray,
                           faces: np.ndarray, sheet: np.ndarray, t: float, t_start: float,
                           path: Path) -> Path:
@@ -328,9 +322,7 @@ def plot_displacement_map(rest: np.ndarray, start: np.ndarray, x: np.ndarray,
                  f"{held:.1f} mm from the unloaded mesh (PEEP, the abdomen's load), which the "
                  "map leaves out", fontsize=10)
     fig.tight_layout()
-    path = _save(fig, path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def not_a_run(run: Path, missing: list[str]) -> str:
@@ -453,8 +445,7 @@ def make_report(run_dir: str | os.PathLike) -> Path:
                  + ("" if state == "complete" else f"\nthe run did not complete: {state}"),
                  fontsize=11)
     fig.tight_layout()
-    series = _save(fig, out / "time_series.png")
-    plt.close(fig)
+    series = save_figure(fig, out / "time_series.png")
 
     # --- displacement map, peak inspiration against end-expiration (top sheet, from above)
     peak = dmap = screen = None

@@ -22,6 +22,7 @@ from .config import (Params, PresetError, apply_overrides, list_presets, load_pr
                      resolve_preset)
 from .breaths import (breath_frames, breath_notes, complete_breaths, per_breath,
                       ventilation_figures)
+from .plots import save_figure
 from .runner import STATUS_FILE, default_mesh, record
 from .signals import ignoring_signals, interrupting_signals
 from .text import figure
@@ -502,8 +503,6 @@ def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
     interrupted validation, said at the top of validation.md."""
     import io
 
-    import matplotlib.pyplot as plt
-
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=CSV_COLUMNS, restval="")  # a key of no column: raises
     w.writeheader()
@@ -560,9 +559,4 @@ def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
     if not drawn:   # nor one of an earlier validation, of other presets
         (out / "validation.png").unlink(missing_ok=True)
         return
-    fig = band_figure(rows, mesh_name)
-    try:
-        with atomic_write(out / "validation.png") as fh:
-            fig.savefig(fh, format="png")
-    finally:
-        plt.close(fig)
+    save_figure(band_figure(rows, mesh_name), out / "validation.png")
