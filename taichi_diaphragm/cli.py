@@ -222,30 +222,33 @@ def cmd_run(args) -> int:
           f"{mesh.name}: {mesh.n_vertices} vertices, {sim.model.n_edges} springs{linked_s}; "
           f"T = {params.breathing.period:g} s = {spb:g} steps of dt = {params.solver.dt:g} s; "
           f"{drive}")
-    print(f"taichi-diaphragm: writing to {out.resolve()}", flush=True)
-    displacement = args.colour == "displacement" and not args.no_frames
-    if displacement:
-        print(f"taichi-diaphragm: frames coloured by displacement from rest, viridis from "
-              f"0 to {args.disp_max:g} mm (--disp-max), clipped above")
     from .runner import run
-    from .signals import ignoring_signals
+    from .signals import RunSignals, ignoring_signals
 
-    # the run takes Ctrl-C and SIGTERM as a request to stop; once it has finalised its
-    # files, one more is only noted, not a traceback in the lines below, and as the
-    # command line's own process, one in its shutdown after them is ignored: the
-    # outputs are final, and the exit status says how the run ended
+    displacement = args.colour == "displacement" and not args.no_frames
+    # From the line that says where the run writes, Ctrl-C and SIGTERM are a request to
+    # stop (RunSignals, handed to the run). Once the run has finalised its files, one
+    # more is only noted, not a traceback in the lines below, and as the command line's
+    # own process, one in its shutdown after them is ignored: the outputs are final,
+    # and the exit status says how the run ended.
     with ignoring_signals("finishing (please wait)",
                           until_exit=getattr(args, "ends_process", False)):
-        try:
-            res = run(sim, params, out, n_steps, frame_every, frames=not args.no_frames,
-                      colour=args.colour, disp_max_mm=args.disp_max, view=args.view,
-                      progress=not args.no_progress, context_meshes=context,
-                      overwrite=args.overwrite,
-                      command=shlex.join(["taichi-diaphragm", *args.argv]))
-        except OutputError as exc:
-            return _fail(str(exc))
-        except WriteError as exc:  # params.yaml, metrics.csv or status.yaml at the start
-            return _fail(f"{exc}; nothing was simulated", EXIT_WRITE_FAILED)
+        with RunSignals() as signals:
+            print(f"taichi-diaphragm: writing to {out.resolve()}", flush=True)
+            if displacement:
+                print(f"taichi-diaphragm: frames coloured by displacement from rest, "
+                      f"viridis from 0 to {args.disp_max:g} mm (--disp-max), clipped above")
+            try:
+                res = run(sim, params, out, n_steps, frame_every, frames=not args.no_frames,
+                          colour=args.colour, disp_max_mm=args.disp_max, view=args.view,
+                          progress=not args.no_progress, context_meshes=context,
+                          overwrite=args.overwrite,
+                          command=shlex.join(["taichi-diaphragm", *args.argv]),
+                          signals=signals)
+            except OutputError as exc:
+                return _fail(str(exc))
+            except WriteError as exc:  # params.yaml, metrics.csv or status.yaml at the start
+                return _fail(f"{exc}; nothing was simulated", EXIT_WRITE_FAILED)
         return _said_run(res, args, sim, out, displacement)
 
 

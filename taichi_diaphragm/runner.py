@@ -11,6 +11,7 @@ has; one killed outright leaves ``status.yaml`` saying ``running`` and its posit
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import math
@@ -410,8 +411,8 @@ def _version() -> str:
 def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
         frames: bool = True, colour: str = "region", disp_max_mm: float = 20.0,
         view: str = "oblique", res=(960, 720), progress: bool = True,
-        context_meshes=None, overwrite: bool = False, command: str | None = None
-        ) -> RunResult:
+        context_meshes=None, overwrite: bool = False, command: str | None = None,
+        signals: RunSignals | None = None) -> RunResult:
     """Step ``sim`` ``n_steps`` times, saving a frame every ``frame_every`` steps (and
     the last one), each from a state that passed the health check.
 
@@ -420,7 +421,10 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
     an :class:`~taichi_diaphragm.atomic.OutputError` otherwise). ``command``: the
     command line recorded in ``status.yaml`` (default: this process's). A file that
     cannot be written stops the run (status ``failed``) and is named in
-    :attr:`RunResult.write_errors`; what was written stays."""
+    :attr:`RunResult.write_errors`; what was written stays. ``signals``: the caller's
+    :class:`~taichi_diaphragm.signals.RunSignals`, already entered, so that a signal
+    before this call stops the run too (the command line enters it as it says where the
+    run writes); None: the run takes the signals once it has checked ``out``."""
     from .sim import HEALTH_CHECK_EVERY
     from .render import BlankFrame
     from .stability import SimulationDiverged
@@ -463,7 +467,7 @@ def run(sim, params: Params, out: Path, n_steps: int, frame_every: int,
         saved_at[0] = sim.step_count
 
     # from here on a signal is a request to stop (a first one during the set-up too)
-    with RunSignals() as signals:
+    with RunSignals() if signals is None else contextlib.nullcontext(signals) as signals:
         renderer = None
         try:
             if frames:

@@ -217,6 +217,27 @@ def test_sigterm_finalises_like_ctrl_c(tmp_path, small_mesh, signum):
     assert s["frames"] == len(m["step"])
 
 
+def test_a_signal_as_the_run_starts_stops_it(tmp_path, small_mesh):
+    """A SIGTERM just after 'writing to' (before the run had taken the signals) was
+    noted as 'finishing (please wait)' and dropped: the run then went to its end and
+    exited 0. It is a request to stop, as later in the run."""
+    out = tmp_path / "early"
+    proc = popen(*run_args(small_mesh, out, "--breaths", 5, "--no-frames"))
+    said = []
+    for line in proc.stdout:
+        said.append(line)
+        if "writing to" in line:
+            break
+    proc.send_signal(signal.SIGTERM)
+    rest, err = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + signal.SIGTERM, (proc.returncode, "".join(said) + rest,
+                                                     err)
+    assert "Traceback" not in err and "stopped by SIGTERM" in err, err
+    s = status_of(out)
+    assert s["status"] == "interrupted" and s["signal"] == "SIGTERM", s
+    assert s["steps"] < 5 * 800, s
+
+
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP], ids=["TERM", "HUP"])
 def test_a_signal_once_the_outputs_are_final_leaves_exit_0(tmp_path, small_mesh, signum):
     """In the half second after 'output in' (the interpreter and Taichi shutting
