@@ -463,11 +463,11 @@ def check(obj, path: str = ""):
     be ignored (``params.solver.dtt = 1e-3``), or a section replaced by something else
     than its dataclass (``params.solver = {...}``). Returns the checked copy, whose
     values have their fields' Python types (a script's np.float32(40.0) is 40.0)."""
-    _check_names(obj, path)
+    check_names(obj, path)
     return from_dict(type(obj), to_dict(obj), path)
 
 
-def _check_names(obj, path: str) -> None:
+def check_names(obj, path: str = "") -> None:
     """:class:`PresetError` for an attribute of the dataclass ``obj`` (at dotted
     ``path``) that is none of its fields, or a section that is not its dataclass."""
     hints = typing.get_type_hints(type(obj))
@@ -484,7 +484,7 @@ def _check_names(obj, path: str) -> None:
             if not isinstance(value, tp):
                 raise PresetError(f"{sub}: expected a {tp.__name__}, got "
                                   f"{type(value).__name__}; set its fields instead")
-            _check_names(value, sub)
+            check_names(value, sub)
 
 
 def to_dict(obj) -> dict:

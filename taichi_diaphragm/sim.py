@@ -231,7 +231,10 @@ class Simulation:
     def _check_params_unchanged(self) -> None:
         """ValueError when :attr:`params` was changed in place since it was applied:
         such a change is neither checked nor applied in full (the masses would not
-        follow a density), so it goes through :meth:`set_params`."""
+        follow a density), so it goes through :meth:`set_params`. An attribute set in
+        place that is no parameter (``sim.params.solver.dtt = 1``), which the comparison
+        cannot see, is a :class:`~taichi_diaphragm.config.PresetError` naming it."""
+        config.check_names(self.params)
         if self.params != self._applied:
             changed = ", ".join(f"{key}: {ref!r} -> {value!r}" for key, value, ref in
                                 config.differences(self.params, self._applied))

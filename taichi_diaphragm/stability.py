@@ -191,8 +191,15 @@ def time_step_report(model: Model, params: Params) -> StabilityReport:
                            stiffest_k=float(k[worst]), stiffest_mass=float(m[worst]))
 
 
+#: the lung model (:mod:`taichi_diaphragm.lung`) steps V' = (P - V / C) / R explicitly:
+#: a dt of R C / n makes its flow decay with a time constant about 1 / (2 n) short
+#: (5% at 10), and from dt = R C on the flow flips sign every step
+LUNG_STEPS_PER_TIME_CONSTANT = 10
+
+
 def check_time_step(model: Model, params: Params, warn=print) -> StabilityReport:
-    """Refuse a dt above the single-spring bound; warn above the network bound."""
+    """Refuse a dt above the single-spring bound, or too large for the lung model's
+    time constant; warn above the network bound."""
     rep = time_step_report(model, params)
     s = params.solver
     if s.drag * s.dt >= 2.0:
@@ -221,6 +228,18 @@ def check_time_step(model: Model, params: Params, warn=print) -> StabilityReport
             "5 ms a pressure on one face outruns the through-thickness element in a step "
             "and the 2k mesh diverged in the first breath. Fix: set solver.dt <= "
             f"{FACES_DT} s, or use solver.pressures: wall")
+    v = params.ventilation
+    rc = v.resistance * v.compliance
+    if v.mode != "none" and s.dt > rc / LUNG_STEPS_PER_TIME_CONSTANT * (1 + 1e-9):
+        bound = rc / LUNG_STEPS_PER_TIME_CONSTANT
+        raise UnstableTimeStep(
+            f"the lung model's time constant R C = ventilation.resistance x "
+            f"ventilation.compliance = {v.resistance:g} x {v.compliance:g} = {rc:.3g} s "
+            f"needs solver.dt <= R C / {LUNG_STEPS_PER_TIME_CONSTANT} = {bound:.3g} s "
+            f"(got {s.dt:g} s): its equation of motion is stepped explicitly, and above "
+            f"that the flow decays with a time constant over 5% short; from dt = R C on it "
+            f"flips sign every step. Fix: set solver.dt <= {bound:.3g} s, or raise "
+            f"ventilation.resistance or ventilation.compliance")
     if s.integrator == "explicit_euler":
         warn("warning: explicit Euler is unstable for undamped springs at any dt "
              "(thesis appendix B); it is here for comparison only")

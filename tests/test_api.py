@@ -93,13 +93,24 @@ def test_params_changed_in_place_are_refused_until_given_to_set_params(sim):
     assert (sim.mass > mass).any(), "the masses did not follow the density"
 
 
+def test_a_misspelt_parameter_set_in_place_is_named_at_the_next_step(sim):
+    """The comparison with the applied parameters cannot see an attribute that is no
+    parameter: the step took it silently and ran on the old dt."""
+    sim.params.solver.dtt = 1e-3
+    with pytest.raises(PresetError, match=r"solver\.dtt: no such parameter \(did you mean "
+                                          r"dt\?\)"):
+        sim.step(1)
+
+
 def test_params_held_for_the_period_boundary_are_a_copy(sim, params):
     params.breathing.instant_change = False
     params.breathing.breath_force = 45.0
     assert not sim.set_params(params)
+    params.breathing.breath_force = 99.0          # the caller's object, after the call
     sim.pending_params.breathing.breath_force = 600.0
     assert sim.pending_params.breathing.breath_force == 45.0
     sim.step(1)  # the running parameters were not changed in place
+    assert sim.params.breathing.breath_force != 99.0
 
 
 def test_same_inputs_give_the_same_positions_bit_for_bit(mesh, params):

@@ -490,3 +490,26 @@ def test_a_run_written_before_the_peak_muscle_column_keeps_its_every_step_figure
     frames_peak = max(r["muscle_pressure_cmH2O"] for r in old_rows
                       if p.breathing.period - 1e-9 <= r["time_s"] <= 2 * p.breathing.period)
     assert old["peak_muscle_pressure"] == frames_peak < new["peak_muscle_pressure"]
+
+
+def test_a_time_step_too_long_for_the_lungs_time_constant_is_refused():
+    """R C = 0.5 x 0.005 = 2.5 ms against dt = 5 ms: the explicit lung step made the
+    flow flip sign every step (+-24 L/s in lung.csv) and the run said 'complete', a
+    passive patient 'inflated by its own effort'. The bound is R C / 10."""
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+    from taichi_diaphragm.model import build_model
+    from taichi_diaphragm.stability import UnstableTimeStep, check_time_step
+
+    model = build_model(generate_diaphragm(2000))
+    p = load_preset("pressure_control")
+    p.ventilation.compliance, p.ventilation.resistance = 0.005, 0.5
+    p.ventilation.chest_wall_compliance = 0.01
+    with pytest.raises(UnstableTimeStep, match=r"R C = .* = 0\.0025 s needs solver\.dt "
+                                               r"<= R C / 10 = 0\.00025 s \(got 0\.005 s\)"):
+        check_time_step(model, p, warn=lambda *_: None)
+    p.solver.dt = 0.00025
+    check_time_step(model, p, warn=lambda *_: None)      # at the bound: runs
+    p.ventilation.mode = "none"          # the breath force: no lung model to step
+    p.solver.dt = 0.005
+    check_time_step(model, p, warn=lambda *_: None)
+
