@@ -309,6 +309,31 @@ def test_a_surface_with_front_and_back_swapped_is_refused(tmp_path):
     assert load_mesh(tmp_path / "turned.ply", link=False, simulate=False).n_vertices > 0
 
 
+@pytest.mark.parametrize("how", ["turned_90", "one_side"])
+def test_a_surface_turned_about_z_or_half_of_one_is_refused(tmp_path, how):
+    """Turned 90 degrees about z, the 6k surface ran with its 'sternal' part on the side
+    and no vertex of costal_R10; its x > 0 half ran as two domes, 'right 24.9 mm, left
+    25.0'. The shape rules need a surface wider than deep; mesh prepare too."""
+    from taichi_diaphragm.mesh.prepare import prepare_mesh
+
+    t = trimesh.load(PLY_6K, process=False)
+    if how == "turned_90":
+        t.vertices[:, :2] = np.stack([-t.vertices[:, 1], t.vertices[:, 0]], axis=1)
+        said = r"turned about z\?"
+    else:
+        centre = 0.5 * (t.vertices[:, 0].min() + t.vertices[:, 0].max())
+        t.update_faces(np.all(t.vertices[t.faces][:, :, 0] > centre, axis=1))
+        t.remove_unreferenced_vertices()
+        said = r"One hemidiaphragm alone"
+    t.export(tmp_path / f"{how}.ply")
+    with pytest.raises(MeshError, match=rf"{how}.ply: the surface is \d+ mm wide \(x\) and "
+                                        rf"\d+ mm deep \(y\), 0\.\d\d times .*{said}"):
+        load_mesh(tmp_path / f"{how}.ply")
+    with pytest.raises(MeshError, match=r"times as wide as deep"):
+        prepare_mesh(tmp_path / f"{how}.ply")
+    assert load_mesh(tmp_path / f"{how}.ply", link=False, simulate=False).n_vertices > 0
+
+
 def test_a_flat_surface_is_refused_as_a_surface_not_as_a_bundle(tmp_path):
     """A 3 mm slab of 200 x 150 mm loads with sheets, attachments and a front, but the
     shape rules load none of it, and the model said 'The bundle's 'loaded' marks no

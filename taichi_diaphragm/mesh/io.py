@@ -92,7 +92,7 @@ __all__ = [
     "read_surface", "pair_faces", "vertex_sheet", "rim_vertices", "erode_attachments",
     "MIN_VERTICES", "load_context_meshes", "check_millimetres", "check_attachments",
     "scale_hint", "check_file", "check_folder", "context_vertices", "check_context_scale",
-    "check_dome_up", "check_sheets_not_swapped",
+    "check_dome_up", "check_proportions", "check_sheets_not_swapped",
 ]
 
 
@@ -160,6 +160,7 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True,
                 f"the sidecar {sidecar.name} must be True for the superior (thoracic) "
                 "faces: invert it, or delete it and the sheets are found from the shape")
         check_dome_up(vertices, rim_vertices(faces, sheet), path)
+        check_proportions(vertices, path)
         check_attachments(region, path)
         check_front_found(region, path)
         check_loaded_found(loaded, info, vertices, path)
@@ -376,6 +377,31 @@ def check_dome_up(vertices: np.ndarray, rim: np.ndarray, path: Path) -> None:
         "superior (cranial), +Y posterior, +X the patient's left. If the mesh is upside "
         "down, mirror it in z; if it is Y-up (as glTF exports are), turn (x, y, z) into "
         "(x, -z, y)")
+
+
+#: Least width (x) over depth (y) of a surface the shape rules label: a diaphragm is
+#: about 1.36 times as wide as it is deep (BodyParts3D 243 x 179 mm, the procedural mesh
+#: 257 x 187); turned 90 degrees about z it is 0.74, one hemidiaphragm 0.68
+MIN_WIDTH_OVER_DEPTH = 1.1
+
+
+def check_proportions(vertices: np.ndarray, path: Path) -> None:
+    """:class:`MeshError` unless the surface is wider (x, side to side) than deep (y,
+    front to back) by :data:`MIN_WIDTH_OVER_DEPTH`, as the shape rules
+    (:func:`label_regions`) take it: turned about z, or one hemidiaphragm, it was
+    accepted with its sternal part on the side and a 'right dome' where none is."""
+    width, depth = np.ptp(np.asarray(vertices, np.float64)[:, :2], axis=0)
+    if width >= MIN_WIDTH_OVER_DEPTH * depth:
+        return
+    raise MeshError(
+        f"{path}: the surface is {width:.0f} mm wide (x) and {depth:.0f} mm deep (y), "
+        f"{width / max(depth, 1e-9):.2f} times as wide as deep, where a diaphragm is about "
+        f"1.36 times (243 x 179 mm in BodyParts3D), so the shape rules would put its "
+        "regions in the wrong places. Is it turned about z? The frame must be "
+        "BodyParts3D's (+X the patient's left, +Y posterior, +Z cranial): turn (x, y) into "
+        "(y, -x) or (-y, x). One hemidiaphragm alone cannot be labelled by the shape "
+        "rules; give the whole diaphragm, or label it from the bones: `taichi-diaphragm "
+        "mesh prepare SURFACE --bones DIR --out BUNDLE.npz`")
 
 
 def check_front_found(region: np.ndarray, path: Path) -> None:

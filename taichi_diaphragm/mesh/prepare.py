@@ -594,6 +594,8 @@ def prepare_mesh(
                         "to the superior one: the sheets do not face each other")
 
     say("labelling the regions" + (" from the bones" if bones is not None else ""))
+    if bones is None:
+        mio.check_proportions(v, path)
     region, loaded, rinfo = label_prepared_regions(
         v, f, sheet, rim=rim, bones=bones, lung_points=lung_points,
         attach_distance_mm=attach_distance_mm, rim_band_mm=rim_band_mm,
