@@ -21,7 +21,7 @@ import numpy as np
 from .atomic import atomic_write, check_output_dir
 from .breaths import last_breath, thickening_fraction, unmeasured
 from .config import flat_params
-from .plots import save_figure
+from .plots import pyplot, save_figure
 from .report import ReportError, check_one_run, clinical_figures, read_run, run_status
 from .text import figure
 
@@ -109,10 +109,7 @@ def compare_runs(run_dirs, out: str | os.PathLike) -> Path:
     or a folder that is not a run or mixes two
     (:func:`~taichi_diaphragm.report.check_one_run`), ``OutputError`` for an ``out``
     that cannot be written, all before anything is written."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     runs = [Path(r) for r in run_dirs]
     if len(runs) < 2:

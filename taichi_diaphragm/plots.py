@@ -8,10 +8,24 @@ import numpy as np
 from .atomic import atomic_write
 
 
+def pyplot():
+    """``matplotlib.pyplot`` on the Agg back end (files, no window), with mathtext off:
+    a preset's or a run folder's name in a title is text, so ``$\\foo$`` in it is drawn
+    as written instead of failing the plot, and with it the end of a run (status.yaml
+    was left 'running' and dome.png unwritten)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    matplotlib.rcParams["text.parse_math"] = False
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def save_figure(fig, path, **savefig_options) -> Path:
     """Write ``fig`` to ``path`` as a PNG, whole or not at all (:func:`atomic_write`),
     and close it however the write ends; ``savefig_options`` go to ``fig.savefig``."""
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     path = Path(path)
     try:
@@ -37,10 +51,7 @@ def drive_label(metric_keys) -> str:
 def plot_dome_series(rows: list[dict], path: Path, title: str = "") -> Path:
     """Dome apex displacement (right, left) and the drive (:func:`drive_label`) against
     time."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     t = np.array([r["time_s"] for r in rows])
     fig, ax = plt.subplots(figsize=(8, 4.2), dpi=110)
@@ -84,10 +95,7 @@ def plot_ventilator(m: dict[str, np.ndarray], sel: np.ndarray, ventilator: bool,
     follow, peaks and all (frames 0.095 s apart cut the peak of an expiratory flow of
     RC 0.25 s by up to a quarter); the diaphragm's loop needs the frames' displaced
     volume either way."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     shaded = span if span is not None else (m["time_s"][sel][0], m["time_s"][sel][-1])
     lung = m if trace is None else trace

@@ -19,7 +19,7 @@ from .breaths import (VENTILATOR_MODES, breath_notes, last_breath, thickening_fr
                       unmeasured, ventilation_figures)
 from .config import PresetError, differences, list_presets, load_preset
 from .metrics import LUNG_TRACE_COLUMNS, REGIONAL
-from .plots import plot_ventilator, save_figure
+from .plots import plot_ventilator, pyplot, save_figure
 from .runner import PARTIAL_POSITIONS, STATUS_FILE, read_status, still_running
 from .text import figure, plural
 
@@ -285,10 +285,7 @@ def plot_displacement_map(rest: np.ndarray, start: np.ndarray, x: np.ndarray,
     displacement magnitude and the cranio-caudal displacement on a scale centred on 0;
     the title gives how far the sheet sat from ``rest`` at end-expiration (PEEP and the
     abdomen's load hold it there), which the map leaves out; PNG at ``path``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     from matplotlib.tri import Triangulation
 
     disp = np.linalg.norm(x - start, axis=1)
@@ -383,10 +380,7 @@ def read_run(run: Path, also: list[str] = ()) -> tuple:
 
 def make_report(run_dir: str | os.PathLike) -> Path:
     """Write RUN_DIR/report/ and return the path of report.md."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     run = Path(run_dir)
     params, m, status = read_run(run, ["positions.npz"])

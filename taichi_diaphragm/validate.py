@@ -22,7 +22,7 @@ from .config import (Params, PresetError, apply_overrides, list_presets, load_pr
                      resolve_preset)
 from .breaths import (breath_frames, breath_notes, complete_breaths, per_breath,
                       ventilation_figures)
-from .plots import save_figure
+from .plots import pyplot, save_figure
 from .runner import STATUS_FILE, default_mesh, record
 from .signals import ignoring_signals, interrupting_signals
 from .text import figure
@@ -405,10 +405,7 @@ def band_figure(rows: list[dict], mesh_name: str):
     says FAIL and its row's name is red. An input check (:data:`INPUT_CHECK`) is a
     hollow point on a grey band, its row's name saying so. A preset that did not run
     through is a row saying so, with no point."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     shown = drawn_rows(rows)
 

@@ -754,3 +754,24 @@ def test_ctrl_c_during_validate_writes_the_presets_finished(tmp_path, small_mesh
     assert "| quiet_breathing | dome excursion, mean of both sides |" in md
     rows = list(csv.DictReader(open(out / "validation.csv")))
     assert {row["preset"] for row in rows} == {"quiet_breathing"}
+
+
+def test_a_name_with_dollar_signs_is_plotted_as_written(tmp_path, small_mesh):
+    """A preset named '$\\foo$' failed the run's end in matplotlib's mathtext (status
+    left 'running', no dome.png), then report; a run folder of that name failed compare
+    after it had written compare.md, beside the plot of an earlier comparison."""
+    out = tmp_path / "r$_$"
+    r = test_cli.cli(*run_args(small_mesh, out, "--steps", 20, "--no-frames",
+                               "--set", "name=$\\foo$"))
+    assert r.returncode == 0, r.stderr
+    no_traceback(r)
+    assert status_of(out)["status"] == "complete" and (out / "dome.png").is_file()
+    r = test_cli.cli("report", out)
+    assert r.returncode == 0, r.stderr
+    assert (out / "report" / "time_series.png").is_file()
+    other = tmp_path / "plain"
+    assert test_cli.cli(*run_args(small_mesh, other, "--steps", 20, "--no-frames")
+                        ).returncode == 0
+    r = test_cli.cli("compare", out, other, "--out", tmp_path / "cmp")
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "cmp" / "compare.png").is_file()
