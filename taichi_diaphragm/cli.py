@@ -143,8 +143,11 @@ FRAME_OPTIONS = ("colour", "disp_max", "view", "bones", "lungs")
 def _ignored_options(args, params) -> list[str]:
     """Warnings, one a line, for what ``run`` was given that would do nothing: the frame
     options with --no-frames, --disp-max with the frames coloured by region, and a
-    ``--set ventilation.*`` (but ventilation.mode) with ventilation.mode none. An option
-    at its default value is taken as not given."""
+    ``ventilation.*`` key set by the preset or ``--set`` with ventilation.mode none
+    (:func:`~taichi_diaphragm.config.ignored_ventilation`). An option at its default
+    value is taken as not given."""
+    from .config import ignored_ventilation
+
     defaults = vars(build_parser().parse_args(["run", "--out", "."]))
     given = [f"--{d.replace('_', '-')}" for d in FRAME_OPTIONS
              if getattr(args, d) != defaults[d]]
@@ -155,13 +158,12 @@ def _ignored_options(args, params) -> list[str]:
     elif args.colour != "displacement" and args.disp_max != defaults["disp_max"]:
         said.append(f"--disp-max {args.disp_max:g} has no effect without --colour "
                     f"displacement (the frames are coloured by {args.colour}): ignored")
-    unused = [key for key in (item.partition("=")[0].strip() for item in args.overrides or ())
-              if key.startswith("ventilation.") and key != "ventilation.mode"]
-    if unused and params.ventilation.mode == "none":
-        said.append(f"--set {', '.join(unused)}: ignored: with ventilation.mode none the "
-                    "lung model is off and the breath force drives the run, so no "
-                    "ventilation.* key but the mode does anything; add --set "
-                    "ventilation.mode=... to use it")
+    unused = ignored_ventilation(params)
+    if unused:
+        said.append(f"{', '.join(unused)} (set by the preset or --set): ignored: with "
+                    "ventilation.mode none the lung model is off and the breath force "
+                    "drives the run, so no ventilation.* key but the mode does anything; "
+                    "set ventilation.mode to use them")
     return said
 
 

@@ -692,6 +692,16 @@ def differences(params: Params, reference: Params) -> list[tuple[str, object, ob
             if k not in ("name", "description") and v != theirs[k]]
 
 
+def ignored_ventilation(params: Params) -> list[str]:
+    """The ``ventilation.*`` keys of ``params`` away from their defaults that do nothing
+    because ``ventilation.mode`` is none (the breath force drives the run, and the lung
+    model is off), in the order of a preset file; [] under a lung mode."""
+    if params.ventilation.mode != "none":
+        return []
+    return [key for key, _, _ in differences(params, Params())
+            if key.startswith("ventilation.")]
+
+
 def parameter_rows(params: Params) -> list[tuple[str, str, str, str]]:
     """(dotted key, value with its unit, what is allowed, what it is) of every
     parameter of ``params``, in the order of a preset file: the keys ``--set`` and a

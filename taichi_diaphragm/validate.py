@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import OutputError, atomic_write, check_output_dir
-from .config import (Params, PresetError, apply_overrides, list_presets, load_preset,
-                     resolve_preset)
+from .config import (Params, PresetError, apply_overrides, ignored_ventilation, list_presets,
+                     load_preset, resolve_preset)
 from .breaths import (breath_frames, breath_notes, complete_breaths, per_breath,
                       ventilation_figures)
 from .plots import pyplot, save_figure
@@ -186,6 +186,9 @@ def validate(out: Path, presets: list[str] | None = None, breaths: int = 2,
     out = check_validation_dir(out, overwrite)
     names = list(presets or list_presets())
     loaded = load_presets(names, overrides)
+    ignored = _ignored_overrides(names, loaded, overrides)
+    if ignored:
+        progress(f"validate: warning: {ignored}")
     mesh = mesh or default_mesh()
     out.mkdir(parents=True, exist_ok=True)
     finished = []   # (name, rows, (VT L, excursion cm) or None), one append a preset
@@ -213,10 +216,10 @@ def validate(out: Path, presets: list[str] | None = None, breaths: int = 2,
             if done:
                 _slope(rows, spontaneous, progress)
                 _write(out, rows, f"{mesh.name} ({mesh.n_vertices} vertices)",
-                       partial=(done, pending))
+                       partial=(done, pending), ignored=ignored)
             raise ValidationInterrupted(rows, done, pending, signals.signum)
         _slope(rows, spontaneous, progress)
-        _write(out, rows, f"{mesh.name} ({mesh.n_vertices} vertices)")
+        _write(out, rows, f"{mesh.name} ({mesh.n_vertices} vertices)", ignored=ignored)
     return rows
 
 
@@ -495,9 +498,26 @@ def _csv_row(mesh_name: str, row: dict) -> dict:
     return out
 
 
-def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
+def _ignored_overrides(names, loaded, overrides) -> str:
+    """What of the ``--set`` ``overrides`` some presets ignore: the ``ventilation.*``
+    keys, for the presets whose ventilation.mode is none
+    (:func:`~taichi_diaphragm.config.ignored_ventilation`); '' where none is."""
+    keys = {item.partition("=")[0].strip() for item in overrides}
+    unused = {name: [k for k in ignored_ventilation(params) if k in keys]
+              for name, params in zip(names, loaded)}
+    unused = {name: k for name, k in unused.items() if k}
+    if not unused:
+        return ""
+    said = sorted({k for ks in unused.values() for k in ks})
+    return (f"{', '.join(said)} ignored by {', '.join(unused)}: their ventilation.mode is "
+            "none, so the breath force drives them and the lung model is off")
+
+
+def _write(out: Path, rows: list[dict], mesh_name: str, partial=None,
+           ignored: str = "") -> None:
     """validation.csv, .md and .png; ``partial``: (presets done, presets not run) of an
-    interrupted validation, said at the top of validation.md."""
+    interrupted validation, said at the top of validation.md; ``ignored``: what of the
+    overrides some presets ignore (:func:`_ignored_overrides`), said with them."""
     import io
 
     buf = io.StringIO()
@@ -509,7 +529,8 @@ def _write(out: Path, rows: list[dict], mesh_name: str, partial=None) -> None:
     lines = ["# Validation against published measurements", "", f"Mesh: {mesh_name}.", ""]
     changed = {r["set"] for r in rows if r.get("set")}
     if changed:
-        lines += [f"Every preset run with `{' '.join(sorted(changed))}`, not as shipped.", ""]
+        lines += [f"Every preset run with `{' '.join(sorted(changed))}`, not as shipped"
+                  + (f" ({ignored})." if ignored else "."), ""]
     if partial:
         done, pending = partial
         lines += [f"> **Partial: interrupted after {len(done)} of "

@@ -142,8 +142,14 @@ def test_options_that_do_nothing_are_warned_of(tmp_path, small_mesh):
     said = warnings("--no-frames", "--set", "ventilation.peep=3", "--set",
                     "ventilation.compliance=0.05")
     assert len(said) == 1, said
-    assert ("--set ventilation.peep, ventilation.compliance: ignored: with "
-            "ventilation.mode none") in said[0]
+    assert ("ventilation.compliance, ventilation.peep (set by the preset or --set): "
+            "ignored: with ventilation.mode none") in said[0]
+    # the same keys in a preset file, without a mode, were taken silently
+    preset = tmp_path / "peep_without_a_mode.yaml"
+    preset.write_text("ventilation:\n  peep: 8.0\n  compliance: 0.05\n")
+    said = warnings("--no-frames", "--preset", preset)
+    assert len(said) == 1 and "ventilation.compliance, ventilation.peep (set by" in said[0], \
+        said
     assert warnings("--colour", "displacement", "--disp-max", 30, "--frame-every", 5,
                     "--set", "ventilation.mode=cpap", "--set", "ventilation.peep=3") == []
 

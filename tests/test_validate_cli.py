@@ -125,3 +125,23 @@ def test_a_share_of_no_tidal_volume_is_no_value_not_nan(tmp_path):
     row = next(x for x in csv.DictReader(open(out / "validation.csv"))
                if x["quantity"] == "diaphragm_share")
     assert row["simulated"] == "" and row["pass"] == "False"
+
+
+def test_a_ventilation_setting_that_presets_ignore_is_said(tmp_path):
+    """validate --set ventilation.peep=5 over quiet_breathing (ventilation.mode none)
+    said nothing, and validation.md read 'Every preset run with ventilation.peep=5', a
+    setting that changed nothing. The presets that ignore it are named in both."""
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+
+    mesh = tmp_path / "mesh.npz"
+    generate_diaphragm(2000).save(mesh)
+    out = tmp_path / "v"
+    r = cli("validate", "--arch", "cpu", "--mesh", mesh, "--breaths", 1,
+            "--presets", "quiet_breathing", "cpap", "--set", "ventilation.peep=6",
+            "--out", out)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, (r.returncode, r.stderr)
+    said = ("ventilation.peep ignored by quiet_breathing: their ventilation.mode is none")
+    assert f"validate: warning: {said}" in r.stdout, r.stdout
+    assert "cpap" not in said
+    md = (out / "validation.md").read_text()
+    assert f"Every preset run with `ventilation.peep=6`, not as shipped ({said}" in md, md
