@@ -206,7 +206,7 @@ def cmd_run(args) -> int:
     try:
         sim = Simulation(mesh, params, arch=args.arch, precision=args.precision,
                          warn=lambda m: print(f"taichi-diaphragm: {m}", file=sys.stderr))
-    except (UnstableTimeStep, MeshError) as exc:
+    except (UnstableTimeStep, MeshError, PresetError) as exc:
         return _fail(str(exc))
     spb = params.steps_per_breath
     n_steps = _run_steps(args, params)
@@ -410,7 +410,7 @@ def cmd_gui(args) -> int:
     try:
         sim = Simulation(mesh, params, arch=args.arch,
                          warn=lambda m: print(f"taichi-diaphragm: {m}", file=sys.stderr))
-    except (UnstableTimeStep, MeshError) as exc:
+    except (UnstableTimeStep, MeshError, PresetError) as exc:
         return _fail(str(exc))
     app = App(sim, params, res=args.res, save_dir=Path(args.save_dir),
               steps_per_frame=args.steps_per_frame, script=script, mesh_path=args.mesh,

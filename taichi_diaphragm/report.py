@@ -18,7 +18,7 @@ from .atomic import atomic_write, check_output_dir
 from .breaths import (VENTILATOR_MODES, breath_notes, last_breath, thickening_fraction,
                       unmeasured, ventilation_figures)
 from .config import PresetError, differences, list_presets, load_preset
-from .metrics import LUNG_TRACE_COLUMNS, REGIONAL
+from .metrics import LUNG_TRACE_COLUMNS, REGIONAL, metric_names
 from .plots import plot_ventilator, pyplot, save_figure
 from .runner import PARTIAL_POSITIONS, STATUS_FILE, read_status, still_running
 from .text import figure, plural
@@ -172,12 +172,33 @@ def changed_from_preset(params) -> list[str]:
             + ", ".join(f"{key} {new} (preset {old})" for key, new, old in changed)]
 
 
-def _read_csv(path: Path) -> dict[str, np.ndarray]:
-    with open(path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    if not rows:
-        return {}
-    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+#: what rerunning a run whose file is damaged takes
+RERUN = "rerun the run ('taichi-diaphragm run --overwrite --out DIR')"
+
+
+def _read_csv(path: Path, required=()) -> dict[str, np.ndarray]:
+    """The numbers of the table at ``path``, column name -> array ({} for a header
+    alone); :class:`ReportError`, saying what to do, where it cannot be read, is not
+    text, has a row cut short or not numbers, or lacks a column of ``required``."""
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+    except UnicodeDecodeError:
+        raise ReportError(f"{path}: not a table of text (damaged); {RERUN}") from None
+    except OSError as exc:
+        raise ReportError(f"{path}: cannot be read ({exc.strerror or exc}): give this "
+                          "user read access to the run's files, or report on a copy "
+                          "that can be read") from None
+    try:
+        table = {k: np.array([float(r[k]) for r in rows]) for k in rows[0]} if rows else {}
+    except (KeyError, ValueError, TypeError):
+        raise ReportError(f"{path}: a row is cut short or not numbers; {RERUN}") from None
+    missing = [c for c in required if c not in table]
+    if table and missing:
+        raise ReportError(f"{path}: not a run's table: it has no column "
+                          f"{', '.join(missing[:3])}{' ...' if len(missing) > 3 else ''}; "
+                          f"{RERUN}")
+    return table
 
 
 def read_lung_trace(run: Path, m: dict[str, np.ndarray]) -> dict[str, np.ndarray] | None:
@@ -187,11 +208,7 @@ def read_lung_trace(run: Path, m: dict[str, np.ndarray]) -> dict[str, np.ndarray
     path = run / "lung.csv"
     if not path.is_file():
         return None
-    try:
-        trace = _read_csv(path)
-    except (KeyError, ValueError, TypeError):
-        raise ReportError(f"{path}: a row is cut short or not numbers; rerun the run "
-                          "('taichi-diaphragm run --overwrite --out DIR')") from None
+    trace = _read_csv(path)
     if set(trace) != set(LUNG_TRACE_COLUMNS) or len(trace["step"]) < 2:
         raise ReportError(f"{path}: not the lung model's steps of this run (columns "
                           f"{', '.join(LUNG_TRACE_COLUMNS)}); rerun the run")
@@ -368,11 +385,7 @@ def read_run(run: Path, also: list[str] = ()) -> tuple:
         params = load_preset(run / "params.yaml")
     except PresetError as exc:
         raise ReportError(str(exc)) from None
-    try:
-        m = _read_csv(run / "metrics.csv")
-    except (KeyError, ValueError, TypeError):
-        raise ReportError(f"{run}/metrics.csv: a row is cut short or not numbers; "
-                          "rerun the run ('taichi-diaphragm run --overwrite --out DIR')") from None
+    m = _read_csv(run / "metrics.csv", required=metric_names(lung=False, zoa=False))
     if len(m.get("step", [])) < 2:
         raise ReportError(f"{run}/metrics.csv has fewer than two frames: nothing to plot")
     return params, m, status

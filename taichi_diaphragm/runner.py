@@ -168,8 +168,8 @@ def read_status(run_dir: str | os.PathLike) -> dict | None:
     """The run's ``status.yaml`` as a dict, or None where there is none (or it cannot
     be read: a run from before the file existed)."""
     try:
-        data = yaml.safe_load((Path(run_dir) / STATUS_FILE).read_text())
-    except (OSError, yaml.YAMLError):
+        data = yaml.safe_load((Path(run_dir) / STATUS_FILE).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
         return None
     return data if isinstance(data, dict) else None
 

@@ -215,6 +215,16 @@ def test_quiet_breathing_excursion_in_physiological_band(tmp_path):
         assert 1.0 <= exc_cm <= 2.9, f"{side} dome excursion {exc_cm:.2f} cm outside 1.0-2.9"
 
 
+def test_the_split_schedule_off_the_cpu_is_refused_in_one_line(tmp_path, small_mesh):
+    """solver.schedule: split on Vulkan was the right message as a traceback (exit 1):
+    the command caught the simulation's mesh and time-step refusals only."""
+    r = cli("run", "--mesh", small_mesh, "--arch", "vulkan", "--set", "solver.schedule=split",
+            "--steps", 5, "--no-frames", "--no-progress", "--out", tmp_path / "r")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, (r.returncode, r.stderr)
+    assert "solver.schedule: split runs on the CPU only" in r.stderr, r.stderr
+    assert not (tmp_path / "r").exists()
+
+
 def test_no_vulkan_says_how_to_install_and_no_frames_still_works(tmp_path, small_mesh):
     env = {"VK_ICD_FILENAMES": "/nonexistent/icd.json", "VK_DRIVER_FILES": "/nonexistent/icd.json"}
     r = cli("run", "--mesh", small_mesh, "--arch", "cpu", "--steps", 20,

@@ -141,6 +141,40 @@ def test_report_on_what_is_not_a_run_says_what_it_is(tmp_path):
     assert "holds 2 runs (deep, quiet)" in text and "for d in" in text, text
 
 
+@pytest.mark.parametrize("damage", ["status_not_utf8", "metrics_column_renamed",
+                                    "breaths_not_numbers"])
+def test_report_and_compare_on_a_damaged_run_say_which_file(tmp_path, vc_run, damage):
+    """A status.yaml of bytes that are not UTF-8 gave UnicodeDecodeError, a renamed
+    metrics.csv column KeyError: 'dome_right_dz_mm', a breaths.csv cell that is no
+    number ValueError, each as a traceback from report (and compare)."""
+    import shutil
+
+    run = tmp_path / damage
+    shutil.copytree(vc_run[1], run, ignore=shutil.ignore_patterns("report"))
+    if damage == "status_not_utf8":
+        (run / "status.yaml").write_bytes(b"\xff\xfe status: complete\n")
+    elif damage == "metrics_column_renamed":
+        text = (run / "metrics.csv").read_text()
+        (run / "metrics.csv").write_text(text.replace("dome_right_dz_mm", "dome_r", 1))
+    else:
+        lines = (run / "breaths.csv").read_text().splitlines()
+        lines[1] = ",".join(["x"] * len(lines[1].split(",")))
+        (run / "breaths.csv").write_text("\n".join(lines) + "\n")
+    r = cli("report", run)
+    assert "Traceback" not in r.stderr, r.stderr
+    if damage == "status_not_utf8":      # no status to go by: reported as it stands
+        assert r.returncode == 0, r.stderr
+        return
+    file = "metrics.csv" if damage == "metrics_column_renamed" else "breaths.csv"
+    assert r.returncode == 2 and f"{run}/{file}: " in r.stderr, r.stderr
+    assert ("no column dome_right_dz_mm" if file == "metrics.csv"
+            else "not numbers; rerun the run") in r.stderr, r.stderr
+    if file == "metrics.csv":
+        c = cli("compare", run, vc_run[1], "--out", tmp_path / "cmp")
+        assert c.returncode == 2 and "Traceback" not in c.stderr, c.stderr
+        assert "no column dome_right_dz_mm" in c.stderr
+
+
 @pytest.mark.parametrize("preset, pressures", [
     ("spontaneous", set()), ("cpap", {"peep_cmH2O"}),
     ("lung_protective_vc", {"peep_cmH2O", "plateau_cmH2O", "driving_pressure_cmH2O",
