@@ -569,6 +569,7 @@ def cmd_export(args) -> int:
     from .atomic import OutputError, WriteError
     from .export import export_run
     from .report import ReportError
+    from .text import plural
 
     try:
         pvd = export_run(args.run_dir, every=args.every, progress=not args.no_progress)
@@ -577,8 +578,8 @@ def cmd_export(args) -> int:
     except WriteError as exc:
         return _fail(f"{exc}; an earlier export there is kept as it was", EXIT_WRITE_FAILED)
     n = pvd.read_text().count("<DataSet ")
-    print(f"taichi-diaphragm: {n} frames exported to {pvd.parent}; open {pvd.name} in "
-          "ParaView, a time series of the wall at each frame's positions, to colour by "
+    print(f"taichi-diaphragm: {plural(n, 'frame')} exported to {pvd.parent}; open {pvd.name} "
+          "in ParaView, a time series of the wall at each frame's positions, to colour by "
           "displacement_magnitude_mm, cranio_caudal_mm or region")
     return 0
 
