@@ -200,3 +200,16 @@ def test_sternal_translation_follows_drive(breath):
     pk = peak_frame(breath)
     np.testing.assert_allclose((x[pk, st] - rest[st]).mean(0), full, atol=1e-3,
                                err_msg="sternal translation at the peak")
+
+
+def test_the_breath_load_fades_in_from_the_attachments_by_smoothstep():
+    """model.load_taper: 0 on an attachment, 3t^2 - 2t^3 of t = distance / width
+    between (0.5 halfway, 0.15625 at a quarter), 1 from the width on; 1 everywhere
+    where nothing is attached."""
+    from taichi_diaphragm.model import load_taper
+
+    x = np.array([[0.0, 0, 0], [5.0, 0, 0], [10.0, 0, 0], [20.0, 0, 0], [35.0, 0, 0]])
+    kinematic = np.array([True, False, False, False, False])
+    np.testing.assert_allclose(load_taper(x, kinematic, width_mm=20.0),
+                               [0.0, 0.15625, 0.5, 1.0, 1.0])
+    np.testing.assert_array_equal(load_taper(x, np.zeros(5, bool), width_mm=20.0), 1.0)

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
+from taichi_diaphragm import regions as R
 from taichi_diaphragm.config import load_preset
 from taichi_diaphragm.mesh.procedural import generate_diaphragm
 from taichi_diaphragm.metrics import LUNG_METRICS
@@ -80,7 +81,8 @@ def test_run_writes_everything(quiet_run):
     z = np.load(out / "positions.npz")
     assert z["positions"].shape == (11, len(z["rest_positions"]), 3)
     assert z["positions"].dtype == np.float32 and np.all(np.isfinite(z["positions"]))
-    assert len(z["region_names"]) == z["regions"].max() + 1 or z["regions"].max() < len(z["region_names"])
+    assert list(z["region_names"]) == list(R.REGION_NAMES)
+    assert z["regions"].max() < len(z["region_names"])
     np.testing.assert_allclose(z["times"], m["time_s"])
     # the times are the steps times dt, not a running sum's last-digit drift
     dt = load_preset("quiet_breathing").solver.dt

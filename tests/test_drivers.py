@@ -124,6 +124,38 @@ def test_modes_split_load_and_cap_ribs(axes, phase):
         assert c.rib_angles[rid] == pytest.approx(want), "assisted rib angles"
 
 
+def test_the_lung_models_pressures_load_the_diaphragm_in_millinewtons(axes):
+    """Under the lung model the load is its pressures over the loaded area: active 3 and
+    passive 2 cmH2O over 0.05 m^2 pull 3 x 98.0665 x 0.05 = 14.7 N caudally and push
+    9.8 N along the normals (in mN); the ribs follow the volume, at 1 L twice the angles
+    of RIB_REFERENCE_VOLUME_L (0.5 L), with the active share 3/5 as the patient fraction
+    (the rest capped as in CMV)."""
+    from taichi_diaphragm.drivers import CMH2O_PA, RIB_REFERENCE_VOLUME_L
+    from taichi_diaphragm.lung import LungState
+
+    b = breathing(waveform="physiological", ie_ratio=2.0)
+    lung = LungState(volume=1.0, active=3.0, passive=2.0)
+    c = compute_control(b, 0.3, axes, lung=lung, loaded_area_m2=0.05)
+    assert c.load_caudal == pytest.approx(3.0 * 98.0665 * 0.05 * 1e3)
+    assert c.load_normal == pytest.approx(2.0 * CMH2O_PA * 0.05 * 1e3)
+    d = 1.0 / RIB_REFERENCE_VOLUME_L
+    assert c.drive == pytest.approx(2.0)
+    cap, f = b.cmv_max_rib_angle, 0.6
+    for rid in axes.pump_dir:
+        fb, fa = (b.bucket * rib_scale(R.costal_side_rib(rid)[1])[0],
+                  b.pump * rib_scale(R.costal_side_rib(rid)[1])[1])
+        want = (d * (f * fb + (1 - f) * min(fb, cap)), d * (f * fa + (1 - f) * min(fa, cap)))
+        assert c.rib_angles[rid] == pytest.approx(want)
+    np.testing.assert_allclose(c.transforms[R.STERNAL, :, 3],
+                               d * np.array([0.0, -b.sternal_forward, b.sternal_up]))
+    # beyond 3 x the reference volume the ribs stop; an empty lung leaves them at rest
+    assert compute_control(b, 0.3, axes, lung=LungState(volume=5.0, active=1.0),
+                           loaded_area_m2=0.05).drive == 3.0
+    rest = compute_control(b, 0.3, axes, lung=LungState(volume=-0.1), loaded_area_m2=0.05)
+    assert rest.drive == 0.0 and rest.load_caudal == rest.load_normal == 0.0
+    np.testing.assert_array_equal(rest.transforms, np.tile(np.eye(4)[:3], (R.N_REGIONS, 1, 1)))
+
+
 def test_cmv_rib_angle_at_peak_equals_cap(axes):
     b = breathing(mode="cmv", waveform="sine")
     c = compute_control(b, 0.5, axes)

@@ -205,8 +205,9 @@ def test_validate_command_asserts_the_bands(tmp_path):
     assert len(per_preset) == 6
     assert all(row["pass"] == "True" for row in per_preset), per_preset
     slope = [row for row in rows if row["preset"] == "spontaneous presets"]
-    assert len(slope) == 1 and 0.5 < float(slope[0]["simulated"]) < 5.0
-    assert r.returncode == (0 if slope[0]["pass"] == "True" else 1), r.stdout
+    assert len(slope) == 1 and slope[0]["pass"] == "True", slope   # 1.18-2.14 cm/L
+    assert sum(row["kind"] == "model" for row in per_preset) == 3   # the rest inputs
+    assert r.returncode == 0, r.stdout
     md = (tmp_path / "validation.md").read_text()
     assert md.count("| pass |") >= 6
     # both tables name the mesh they ran on, once

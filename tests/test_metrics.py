@@ -138,3 +138,54 @@ def test_no_links_no_zone_of_apposition():
     x = unlinked.rest_positions
     assert "zoa_thickness_mm" not in measure(unlinked, p, x, np.zeros_like(x), np.ones(len(x)))
     assert "zoa_thickness_mm" not in metric_names(zoa=False)
+
+
+def test_the_abdominal_pressure_of_a_push_along_the_normals_in_cmh2o(model):
+    """Every supported vertex moved 5 mm along its normal towards the abdomen: the
+    support reads k 5 (1 + 25 / d0^2) Pa, k = 40 Pa/mm, d0 = 120 mm, 203.5 Pa = 2.075
+    cmH2O; moved 5 mm the other way, its negative; moved along the wall (normal to n),
+    nothing. A units slip (Pa for cmH2O) or a lost stiffening term would show here."""
+    from taichi_diaphragm.config import Params
+    from taichi_diaphragm.metrics import abdominal_pressure, mean_abdominal_pressure_cmh2o
+
+    p = Params()
+    p.abdomen.support_stiffness, p.abdomen.support_stiffening = 40.0, 120.0
+    rest, n = model.rest_positions, model.support_normal
+    on = model.support_area_m2 > 0
+    assert on.any()
+    want = 40.0 * 5.0 * (1.0 + 25.0 / 120.0 ** 2)
+    np.testing.assert_allclose(abdominal_pressure(model, rest + 5.0 * n, p)[on], want)
+    assert mean_abdominal_pressure_cmh2o(model, rest + 5.0 * n, p) == pytest.approx(
+        want / 98.0665)
+    assert mean_abdominal_pressure_cmh2o(model, rest - 5.0 * n, p) == pytest.approx(
+        -want / 98.0665)
+    along = np.cross(n, [0.0, 0.0, 1.0])
+    along[on] /= np.maximum(np.linalg.norm(along[on], axis=1, keepdims=True), 1e-12)
+    flat = abdominal_pressure(model, rest + 5.0 * along, p)
+    np.testing.assert_allclose(flat, 0.0, atol=1e-9)
+    assert np.all(abdominal_pressure(model, rest + 5.0 * n, p)[~on] == 0.0)
+
+
+def test_the_added_mass_is_shared_equally_by_the_free_vertices(model):
+    """abdomen.added_mass (3 kg by default, which dominates the inertia) goes to the free
+    vertices in equal shares and none to the attachments; every other test sets it to
+    0, and the NumPy reference takes its masses from the same Model.masses."""
+    from taichi_diaphragm.config import TissuesParams
+
+    t = TissuesParams()
+    m0, _, _ = model.masses(t, 0.0)
+    m3, inv3, _ = model.masses(t, 3.0)
+    extra = m3 - m0
+    free = model.free
+    np.testing.assert_allclose(extra[free], 3.0 / free.sum())
+    assert np.all(extra[~free] == 0.0) and np.all(inv3[~free] == 0.0)
+    assert extra.sum() == pytest.approx(3.0)
+    # the wall's own mass, with one tissue: rho t times the mean of the sheets' areas
+    # (each sheet carries half the wall)
+    from taichi_diaphragm.mesh.geometry import face_normals
+
+    t.tendon = t.muscle
+    m0, _, _ = model.masses(t, 0.0)
+    area_m2 = face_normals(model.rest_positions, model.faces)[1].sum() * 1e-6
+    assert m0.sum() == pytest.approx(t.muscle.density * t.muscle.thickness * 1e-3
+                                     * area_m2 / 2.0)

@@ -172,9 +172,10 @@ def test_run_folder_checks(tmp_path):
     (tmp_path / STATUS_FILE).write_text(yaml.safe_dump(alive))
     with pytest.raises(OutputError, match="still going"):
         check_run_dir(tmp_path, overwrite=True)
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
-                          capture_output=True, text=True).stdout.strip()
-    (tmp_path / STATUS_FILE).write_text(yaml.safe_dump({**alive, "pid": int(dead)}))
+    # a pid above the kernel's largest is no process's (a finished child's pid could
+    # be given to another process meanwhile)
+    dead = int(Path("/proc/sys/kernel/pid_max").read_text()) + 1
+    (tmp_path / STATUS_FILE).write_text(yaml.safe_dump({**alive, "pid": dead}))
     check_run_dir(tmp_path, overwrite=True)   # a killed run's folder can be replaced
 
 
@@ -249,6 +250,7 @@ def test_a_signal_once_the_outputs_are_final_leaves_exit_0(tmp_path, small_mesh,
         said.append(line)
         if "output in" in line:
             break
+    assert proc.poll() is None, "the process had ended: the signal would test nothing"
     proc.send_signal(signum)
     rest, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, (proc.returncode, "".join(said) + rest, err)
@@ -554,8 +556,9 @@ def test_report_on_a_folder_it_cannot_write_to(tmp_path, small_mesh):
         assert command in said and "is a file, not a folder" in said, said
         assert "move or remove the file" in said and "choose another path" not in said
         (out / command).unlink()
-    if IS_ROOT:
-        return   # root writes through chmod 0o500: the test above covers the check
+    if IS_ROOT:   # the file-in-the-way checks above ran; the permission one cannot
+        pytest.skip("running as root: chmod 0o500 does not stop root from writing, so "
+                    "report's 'Permission denied ... copy the run folder' is not reached")
     out.chmod(0o500)
     try:
         said = one_line_error(cli("report", out))

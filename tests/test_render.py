@@ -138,17 +138,17 @@ def test_save_png_roundtrip(renderer, tmp_path):
 
 
 def test_repeated_renders_reuse_fields(renderer):
-    import time
-
+    """The fields are allocated once, in the constructor: ten renders of a moving mesh
+    draw into the same ones (the test timed them before, which a renderer allocating
+    its fields every frame passed as well)."""
     r, v, f, reg = renderer
     col = CL.colour_by_region(reg)
     r.render(v, col)
-    t0 = time.perf_counter()
+    fields = [r._x, r._n, r._c, r._idx]
     for k in range(10):
         img = r.render(v + [0.0, 0.0, 2.0 * k], col, view="oblique")
-    dt = (time.perf_counter() - t0) / 10
+    assert all(a is b for a, b in zip([r._x, r._n, r._c, r._idx], fields))
     assert img.shape == (240, 320, 3)
-    assert dt < 2.0
 
 
 def test_render_rejects_bad_input(renderer):
