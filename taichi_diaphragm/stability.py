@@ -55,6 +55,11 @@ class StabilityReport:
     stiffest_tissue: str
     stiffest_k: float
     stiffest_mass: float
+    #: 2 / omega of the stiffest abdominal support on a free vertex, omega^2 =
+    #: k A_i / m_i (``abdomen.support_stiffness``; inf without one): the bound of that
+    #: vertex alone on its support. The constraints hold it somewhat beyond (quiet
+    #: breathing ran at 2,000 Pa/mm, 4.6 ms, at dt 5 ms and diverged at 3,000, 3.8 ms)
+    dt_support: float = math.inf
 
     def describe(self) -> str:
         return (f"dt = {self.dt:.3g} s; stiffest spring ({self.stiffest_tissue}, "
@@ -186,9 +191,12 @@ def time_step_report(model: Model, params: Params) -> StabilityReport:
     # the positive root of dt^2 lam + 2 dt lam_c = 4 (explicit drag alone: dt drag < 2)
     dt_net = 4.0 / (lam_c + math.sqrt(lam_c ** 2 + 4.0 * lam)) if lam > 0 or lam_c > 0 \
         else math.inf
+    support = params.abdomen.support_stiffness * 1e3 * model.support_area_m2   # N/m
+    omega2 = float(np.max(np.where(model.free, support / mass, 0.0), initial=0.0))
     return StabilityReport(dt=s.dt, dt_spring=float(bound[worst]), dt_network=dt_net,
                            stiffest_tissue=TISSUE_NAMES[int(model.edge_tissue[worst])],
-                           stiffest_k=float(k[worst]), stiffest_mass=float(m[worst]))
+                           stiffest_k=float(k[worst]), stiffest_mass=float(m[worst]),
+                           dt_support=2.0 / math.sqrt(omega2) if omega2 > 0 else math.inf)
 
 
 #: the lung model (:mod:`taichi_diaphragm.lung`) steps V' = (P - V / C) / R explicitly:
@@ -222,6 +230,9 @@ def check_time_step(model: Model, params: Params, warn=print) -> StabilityReport
     if rep.dt > rep.dt_network:
         warn(f"warning: dt may be unstable for the assembled springs: {rep.describe()}; "
              f"consider solver.dt <= {0.9 * rep.dt_network:.3g} s")
+    if rep.dt > rep.dt_support:
+        warn(f"warning: dt may be unstable for the abdominal support: "
+             f"{support_text(params, rep)}; consider {support_fix(params, rep)}")
     if s.pressures == "faces" and s.dt > FACES_DT + 1e-12:
         raise UnstableTimeStep(
             f"solver.pressures: faces needs solver.dt <= {FACES_DT} s (got {s.dt:g} s): at "
@@ -262,6 +273,21 @@ def edge_strains(model: Model, x: np.ndarray) -> np.ndarray:
 SHORT_EDGE_FRACTION = 0.1
 
 
+def support_text(params: Params, report: StabilityReport) -> str:
+    """What the abdominal support's bound (:attr:`StabilityReport.dt_support`) says."""
+    return (f"at abdomen.support_stiffness = {params.abdomen.support_stiffness:g} Pa/mm a "
+            f"vertex on the abdominal support alone allows dt <= {report.dt_support:.3g} s, "
+            f"under dt = {report.dt:.3g} s")
+
+
+def support_fix(params: Params, report: StabilityReport) -> str:
+    """The two ways under :attr:`StabilityReport.dt_support`: a smaller dt, or a softer
+    support (the bound goes as 1 / sqrt(k))."""
+    k = params.abdomen.support_stiffness * (0.9 * report.dt_support / report.dt) ** 2
+    return (f"solver.dt <= {0.9 * report.dt_support:.2g} s, or "
+            f"abdomen.support_stiffness <= {k:.0f} Pa/mm")
+
+
 def describe_divergence(model: Model, params: Params, report: StabilityReport,
                         x: np.ndarray, strain: float) -> tuple[str, str]:
     """(what, fix) for :class:`SimulationDiverged`, from the positions ``x`` that failed
@@ -277,6 +303,9 @@ def describe_divergence(model: Model, params: Params, report: StabilityReport,
     s = params.solver
     generic = ("Fix: lower solver.dt, raise the relaxation counts or damping, or lower "
                "the breath force or stiffness.")
+    if s.dt > report.dt_support:   # the likeliest cause, which the generic fix missed
+        generic = (f"The abdominal support is the likeliest cause: "
+                   f"{support_text(params, report)}. Fix: {support_fix(params, report)}.")
     if not math.isfinite(strain):
         return "non-finite positions (NaN or Inf)", generic
     strains = edge_strains(model, x)
@@ -292,7 +321,7 @@ def describe_divergence(model: Model, params: Params, report: StabilityReport,
     what = (f"runaway strain {strains[e]:.3g} > solver.max_strain {s.max_strain}, on the "
             f"{kind} from {end(i)} to {end(j)}")
     attached = [REGION_NAMES[int(model.region[v])] for v in (i, j) if not model.free[v]]
-    stable = s.dt <= min(report.dt_spring, report.dt_network) \
+    stable = s.dt <= min(report.dt_spring, report.dt_network, report.dt_support) \
         and s.integrator != "explicit_euler"
     rest, typical = float(model.rest_length[e]), float(np.median(model.rest_length))
     if stable and rest < SHORT_EDGE_FRACTION * typical:

@@ -217,6 +217,24 @@ def test_quiet_breathing_excursion_in_physiological_band(tmp_path):
         assert 1.0 <= exc_cm <= 2.9, f"{side} dome excursion {exc_cm:.2f} cm outside 1.0-2.9"
 
 
+def test_a_support_too_stiff_for_dt_is_named_before_and_when_it_diverges(tmp_path, small_mesh):
+    """abdomen.support_stiffness 6,000 Pa/mm (in range, up to 1e4) diverged in the first
+    steps at dt 5 ms, with no warning and a fix naming dt, the relaxations and the
+    breath force, not the support: a vertex on it alone allows dt <= 2.6 ms."""
+    r = cli("run", "--mesh", small_mesh, "--arch", "cpu", "--set",
+            "abdomen.support_stiffness=6000", "--steps", 50, "--no-frames", "--no-progress",
+            "--out", tmp_path / "r")
+    assert r.returncode == 3 and "Traceback" not in r.stderr, (r.returncode, r.stderr)
+    warning = next(x for x in r.stderr.splitlines() if "warning:" in x)
+    assert re.search(r"unstable for the abdominal support: at abdomen.support_stiffness = "
+                     r"6000 Pa/mm a vertex on the abdominal support alone allows "
+                     r"dt <= 0\.002\d+ s, under dt = 0\.005 s; consider solver\.dt <= "
+                     r"0\.002\d* s, or abdomen\.support_stiffness <= \d+ Pa/mm", warning), warning
+    error = next(x for x in r.stderr.splitlines() if "error:" in x)
+    assert "diverged" in error and "The abdominal support is the likeliest cause" in error
+    assert "lower the breath force" not in error, error
+
+
 def test_the_split_schedule_off_the_cpu_is_refused_in_one_line(tmp_path, small_mesh):
     """solver.schedule: split on Vulkan was the right message as a traceback (exit 1):
     the command caught the simulation's mesh and time-step refusals only."""
