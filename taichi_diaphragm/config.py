@@ -517,7 +517,19 @@ def resolve_preset(name_or_file: str | os.PathLike) -> Path:
 
 def _read_text(path: Path) -> str:
     """The preset file as text: UTF-8 (a UTF-8 byte-order mark is allowed), else a
-    :class:`PresetError` that says to save it as UTF-8."""
+    :class:`PresetError` that says to save it as UTF-8; one for a mesh file or a run's
+    status.yaml, which are no presets, that says what to give instead."""
+    suffix = path.suffix.lower()
+    if suffix not in (".yaml", ".yml"):
+        from .mesh.io import SURFACE_FORMATS
+
+        if suffix in (".npz", *SURFACE_FORMATS):
+            raise PresetError(f"{path}: a mesh file, not a preset: give it to --mesh, and "
+                              "a preset (a name, or a .yaml file) to --preset")
+    if path.name != "params.yaml" and (path.parent / "params.yaml").is_file() \
+            and (path.parent / "metrics.csv").is_file():
+        raise PresetError(f"{path}: a file of a run folder, not a preset: give the run's "
+                          f"parameters, {path.parent / 'params.yaml'}")
     try:
         raw = path.read_bytes()
     except OSError as exc:

@@ -262,6 +262,13 @@ def test_refuses_unusable_meshes(tmp_path):
     disc.export(tmp_path / "flat_disc.ply")
     said = _refused(tmp_path, tmp_path / "flat_disc.ply")
     assert "lungs file" not in said and "is the surface a dome" in said
+    assert "label_regions':" not in said, said      # the rule's words read as a sentence
+    # a bundle is what mesh prepare makes: it said 'unknown surface format .npz'
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+
+    generate_diaphragm(2000).save(tmp_path / "bundle.npz")
+    said = _refused(tmp_path, tmp_path / "bundle.npz")
+    assert "already a bundle" in said and "run --mesh" in said, said
 
 
 def test_too_few_vertices_after_remeshing():

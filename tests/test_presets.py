@@ -68,6 +68,29 @@ def test_unknown_preset_name_lists_available():
     assert "quiet_breathing" in str(info.value) and "available" in str(info.value)
 
 
+def test_a_mesh_or_a_runs_status_given_as_the_preset_says_what_to_give(tmp_path):
+    """--preset mesh.npz said 'not UTF-8 text ... save it as UTF-8', and a run's
+    status.yaml listed its 15 keys as unknown parameters."""
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+
+    generate_diaphragm(2000).save(tmp_path / "mesh.npz")
+    with pytest.raises(PresetError, match=r"mesh.npz: a mesh file, not a preset: give it to "
+                                          r"--mesh"):
+        load_preset(tmp_path / "mesh.npz")
+    (tmp_path / "surface.ply").write_text("ply\nformat ascii 1.0\n")
+    with pytest.raises(PresetError, match=r"surface.ply: a mesh file, not a preset"):
+        load_preset(tmp_path / "surface.ply")
+    run = tmp_path / "run"
+    run.mkdir()
+    save_preset(Params(), run / "params.yaml")
+    (run / "metrics.csv").write_text("step\n")
+    (run / "status.yaml").write_text("status: complete\nsteps: 10\n")
+    with pytest.raises(PresetError, match=rf"status.yaml: a file of a run folder, not a "
+                                          rf"preset: give the run's parameters, .*params.yaml"):
+        load_preset(run / "status.yaml")
+    assert load_preset(run / "params.yaml") == Params()
+
+
 def test_missing_file():
     with pytest.raises(PresetError, match="does not exist"):
         load_preset("/nonexistent/preset.yaml")

@@ -160,10 +160,10 @@ def load_mesh(path: str | os.PathLike, *, link: bool = True,
                 f"the sidecar {sidecar.name} must be True for the superior (thoracic) "
                 "faces: invert it, or delete it and the sheets are found from the shape")
         check_dome_up(vertices, rim_vertices(faces, sheet), path)
-        check_proportions(vertices, path)
         check_attachments(region, path)
         check_front_found(region, path)
         check_loaded_found(loaded, info, vertices, path)
+        check_proportions(vertices, path)   # after: a flat disc is no dome first
 
     meta = {
         "source": str(path), "sheet_source": sheet_source,

@@ -462,8 +462,8 @@ def label_prepared_regions(
                                f"above (vertical ray of radius {lung_ray_radius_mm:g} mm)")
     else:
         loaded = geo_loaded & ~attach
-        info["loaded_rule"] = ("without lungs, io.label_regions': top sheet away from the "
-                               "rim and crura")
+        info["loaded_rule"] = ("without lungs, the shape rules' (io.label_regions): the "
+                               "top sheet away from the rim and the crura")
     return region, loaded, info
 
 
@@ -499,6 +499,11 @@ def prepare_mesh(
     path = Path(input)
     mio.check_file(path, f"a surface file: pass one of {', '.join(mio.SURFACE_FORMATS)}")
     ext = path.suffix.lower()
+    if ext == ".npz":
+        raise MeshError(f"{path}: already a bundle (.npz), which mesh prepare makes from a "
+                        "surface file: simulate it with `taichi-diaphragm run --mesh "
+                        f"{path}`, or prepare its source surface "
+                        f"({', '.join(mio.SURFACE_FORMATS)})")
     if ext not in mio.SURFACE_FORMATS:
         raise MeshError(f"{path}: unknown surface format {ext or '(no extension)'!r}; "
                         f"use one of {', '.join(mio.SURFACE_FORMATS)}")
@@ -594,8 +599,6 @@ def prepare_mesh(
                         "to the superior one: the sheets do not face each other")
 
     say("labelling the regions" + (" from the bones" if bones is not None else ""))
-    if bones is None:
-        mio.check_proportions(v, path)
     region, loaded, rinfo = label_prepared_regions(
         v, f, sheet, rim=rim, bones=bones, lung_points=lung_points,
         attach_distance_mm=attach_distance_mm, rim_band_mm=rim_band_mm,
@@ -608,6 +611,8 @@ def prepare_mesh(
             "in the same frame as the diaphragm" if lung_points is not None else
             f"{path}: no superior-sheet vertex away from the rim and above the crura to "
             f"load ({rinfo['loaded_rule']}): is the surface a dome, with +Z cranial?")
+    if bones is None:   # the shape rules placed the regions (a flat disc is no dome first)
+        mio.check_proportions(v, path)
     if not (~R.is_attachment(region)).any() or not R.is_attachment(region).any():
         raise MeshError(f"{path}: found no attachment vertices; check the bones folder frame")
 
