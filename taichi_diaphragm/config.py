@@ -549,9 +549,29 @@ def _read_text(path: Path) -> str:
     return text
 
 
+_NUMBER_TAGS = ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float")
+
+
+def _yaml11_number_form(text: str, value) -> str:
+    """Why the plain scalar ``text``, which YAML 1.1 (PyYAML) read as the number
+    ``value``, is not the number it looks like, and what to write; '' where it is: 010
+    is octal 8 and 1:00 base-60 60 (a hexadecimal 0x10 or a grouped 1_000 is written so
+    on purpose, and reads as meant)."""
+    digits = text.strip().lstrip("+-")
+    if ":" in digits:
+        return (f"YAML reads {text} as a base-60 number (h:m:s), {value!r}: write "
+                f"{value!r} if that is meant")
+    if len(digits) > 1 and digits[0] == "0" and digits[1].isdigit() and "." not in digits:
+        return (f"YAML reads {text} as an octal number (a leading 0), {value!r}: to mean "
+                f"{int(digits)}, write it without the leading 0")
+    return ""
+
+
 def _check_duplicate_keys(node, path: str = "", seen: set | None = None) -> None:
     """:class:`PresetError` for a key given twice in one mapping of the composed YAML
-    (PyYAML keeps the last one, silently)."""
+    (PyYAML keeps the last one, silently), or a number in a YAML 1.1 form that reads as
+    another one (:func:`_yaml11_number_form`: ``relaxations: 010`` was 8, ``period:
+    1:00`` 60)."""
     seen = set() if seen is None else seen
     if id(node) in seen:  # an alias to a node already walked
         return
@@ -572,6 +592,10 @@ def _check_duplicate_keys(node, path: str = "", seen: set | None = None) -> None
     elif isinstance(node, yaml.SequenceNode):
         for item in node.value:
             _check_duplicate_keys(item, path, seen)
+    elif isinstance(node, yaml.ScalarNode) and node.style is None and node.tag in _NUMBER_TAGS:
+        said = _yaml11_number_form(node.value, yaml.safe_load(node.value))
+        if said:
+            raise PresetError(f"{path}: {said} (line {node.start_mark.line + 1})")
 
 
 def load_preset(name_or_file: str | os.PathLike) -> Params:
@@ -666,7 +690,12 @@ def apply_overrides(params: Params, overrides) -> tuple[Params, list[tuple[str, 
             raise PresetError(f"--set {item}: {key} is a section; set one of its keys: "
                               + ", ".join(f"{key}.{k}" for k in node[parts[-1]]))
         old = node[parts[-1]]
-        node[parts[-1]] = _override_value(text)
+        value = _override_value(text)
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            said = _yaml11_number_form(text, value)
+            if said:
+                raise PresetError(f"--set {item}: {said}")
+        node[parts[-1]] = value
         changes.append((key, old, node[parts[-1]]))
     try:
         new = from_dict(Params, data)

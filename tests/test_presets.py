@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from taichi_diaphragm.config import (PRESET_DIR, Params, PresetError, list_presets,
+from taichi_diaphragm.config import (PRESET_DIR, Params, PresetError, apply_overrides, list_presets,
                                      load_preset, save_preset)
 
 REQUIRED = {"quiet_breathing", "deep_breathing", "cmv", "assisted"}
@@ -247,3 +247,28 @@ def test_check_sees_a_misspelt_attribute_and_a_replaced_section():
     p.tissues = {"muscle": {}}
     with pytest.raises(PresetError, match="^tissues: expected a TissuesParams, got dict"):
         check(p)
+
+
+@pytest.mark.parametrize("key, value, said", [
+    ("tissues.muscle.relaxations", "010",
+     r"tissues.muscle.relaxations: YAML reads 010 as an octal number \(a leading 0\), 8: "
+     r"to mean 10, write it without the leading 0"),
+    ("breathing.period", "1:00",
+     r"breathing.period: YAML reads 1:00 as a base-60 number \(h:m:s\), 60"),
+])
+def test_a_number_yaml_reads_as_another_is_refused(tmp_path, key, value, said):
+    """YAML 1.1 read relaxations: 010 as 8 and period: 1:00 as 60 s, silently; --set
+    did the same. A hexadecimal or grouped number (0x10, 1_000) is written so on
+    purpose and is kept."""
+    section, *rest = key.split(".")
+    written = f"{section}:\n" + "".join(f"{'  ' * (k + 1)}{part}:" + ("\n" if k < len(rest) - 1
+                                      else f" {value}\n") for k, part in enumerate(rest))
+    f = tmp_path / "p.yaml"
+    f.write_text(written)
+    with pytest.raises(PresetError, match=said + r".*\(line \d\)"):
+        load_preset(f)
+    with pytest.raises(PresetError, match=rf"--set {key}={value}: .*YAML reads"):
+        apply_overrides(Params(), [f"{key}={value}"])
+    f.write_text("breathing:\n  breath_force: 4_0\n  period: 0x4\n")
+    p = load_preset(f)
+    assert (p.breathing.breath_force, p.breathing.period) == (40.0, 4.0)
