@@ -42,7 +42,8 @@ def status_note(status: dict | None, detail: bool = True) -> str | None:
     if state == "running":
         return (f"the run did not finish: {STATUS_FILE} still says 'running' (started "
                 f"{status.get('started', '?')}), and its process {status.get('pid', '?')} "
-                "is gone: it was killed")
+                "is gone: it was killed, or its disk filled up, which leaves the file "
+                "unwritten too (run then said so)")
     said = f": {status['message']}" if status.get("message") and detail else ""
     return (f"the run did not complete ({state}{said}); it stopped after "
             f"{status.get('steps', '?')} steps and {status.get('frames', '?')} frames")
@@ -386,8 +387,10 @@ def read_run(run: Path, also: list[str] = ()) -> tuple:
     except PresetError as exc:
         raise ReportError(str(exc)) from None
     m = _read_csv(run / "metrics.csv", required=metric_names(lung=False, zoa=False))
-    if len(m.get("step", [])) < 2:
-        raise ReportError(f"{run}/metrics.csv has fewer than two frames: nothing to plot")
+    if len(m.get("step", [])) < 2:   # say why, where the run says (a first-step divergence)
+        note = status_note(status)
+        raise ReportError(f"{run}/metrics.csv has fewer than two frames: nothing to plot"
+                          + (f"; {note}" if note else ""))
     return params, m, status
 
 

@@ -233,6 +233,10 @@ def test_a_support_too_stiff_for_dt_is_named_before_and_when_it_diverges(tmp_pat
     error = next(x for x in r.stderr.splitlines() if "error:" in x)
     assert "diverged" in error and "The abdominal support is the likeliest cause" in error
     assert "lower the breath force" not in error, error
+    # its one frame is nothing to plot, and report said only that, not why
+    rep = cli("report", tmp_path / "r")
+    assert rep.returncode == 2 and "fewer than two frames" in rep.stderr, rep.stderr
+    assert "the run did not complete (diverged: simulation diverged at step" in rep.stderr
 
 
 def test_the_split_schedule_off_the_cpu_is_refused_in_one_line(tmp_path, small_mesh):
