@@ -80,6 +80,9 @@ def _check_folder(folder: Path, shown: str, fix: str) -> None:
     file, not under one, and a temporary file can be created and removed in it or in
     its nearest existing ancestor (the test that counts: permission bits do not tell
     root, ACLs or a read-only mount apart). Creates nothing that stays."""
+    if os.path.islink(folder) and not os.path.exists(folder):
+        raise OutputError(f"{shown}: {folder} is a symbolic link to nothing (its target is "
+                          "missing, or the links loop); remove it or choose another path")
     if os.path.lexists(folder) and not folder.is_dir():
         raise OutputError(f"{shown}: {folder} is a file, not a folder; choose another path")
     base = folder if folder.is_dir() else _nearest_existing(folder)
@@ -108,7 +111,7 @@ def check_output_dir(path: str | os.PathLike, what: str = "--out",
         raise OutputError(f"{what}: the path is empty; give a folder")
     path = Path(path)
     shown = f"{what} {path}"
-    if os.path.lexists(path) and not path.is_dir():
+    if os.path.exists(path) and not path.is_dir():   # a broken link: _check_folder says
         raise OutputError(f"{shown}: is a file, not a folder; {file_fix}")
     _check_folder(path, shown, fix)
     return path

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import math
 import os
 import sys
@@ -793,6 +794,12 @@ def main(argv=None) -> int:
         # the mesh, compiling), when nothing has been written yet
         print("taichi-diaphragm: interrupted by the user (Ctrl-C)", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except OSError as exc:
+        if exc.errno != errno.ENAMETOOLONG:
+            raise
+        # a path checked before anything is written (--out, a run folder, a mesh)
+        return _fail(f"{exc.filename}: a name in the path is too long for the file system "
+                     "(most allow 255 bytes a name); choose a shorter one")
     except BrokenPipeError:
         # what reads the output has gone (`taichi-diaphragm presets | head -3`): stop
         # quietly, as a tool killed by SIGPIPE would; the interpreter's last flush of

@@ -778,3 +778,22 @@ def test_a_name_with_dollar_signs_is_plotted_as_written(tmp_path, small_mesh):
     r = test_cli.cli("compare", out, other, "--out", tmp_path / "cmp")
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "cmp" / "compare.png").is_file()
+
+
+def test_a_broken_link_or_a_name_too_long_as_out_is_refused_for_what_it_is(tmp_path):
+    """A symbolic link to nothing (or a loop of them) as --out was 'a file, not a
+    folder'; a 300-character name gave OSError: [Errno 36] File name too long, as a
+    traceback, from run, report and --mesh alike."""
+    (tmp_path / "dangling").symlink_to(tmp_path / "missing")
+    (tmp_path / "loop1").symlink_to(tmp_path / "loop2")
+    (tmp_path / "loop2").symlink_to(tmp_path / "loop1")
+    for name in ("dangling", "loop1"):
+        said = one_line_error(test_cli.cli("run", "--steps", 5, "--no-frames",
+                                           "--out", tmp_path / name))
+        assert "is a symbolic link to nothing" in said, said
+    long = tmp_path / ("a" * 300)
+    for args in (("run", "--steps", 5, "--no-frames", "--out", long), ("report", long),
+                 ("run", "--steps", 5, "--no-frames", "--mesh", f"{long}.npz",
+                  "--out", tmp_path / "r")):
+        said = one_line_error(test_cli.cli(*args))
+        assert "a name in the path is too long for the file system" in said, said
