@@ -418,7 +418,11 @@ def convert_value(path: str, tp, value, meta):
             raise PresetError(f"{path}: expected a finite number, got {value!r}")
     elif tp is str:
         if not isinstance(value, str):
-            raise PresetError(f"{path}: expected a string, got {value!r}")
+            key = path.rpartition(".")[2]
+            quote = (f" (YAML reads yes, no, on, off, true, false and numbers as such: put "
+                     f"the text in quotes, {key}: \"yes\" in a file, --set "
+                     f"'{path}=\"yes\"')" if isinstance(value, (bool, int, float)) else "")
+            raise PresetError(f"{path}: expected a string, got {value!r}{quote}")
     choices = meta.get("choices")
     if choices and value not in choices:
         raise PresetError(f"{path}: {value!r}{_meant(value, choices)} is not one of "

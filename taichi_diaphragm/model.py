@@ -309,9 +309,13 @@ def build_model(mesh: DiaphragmMesh, pressures: str = "wall") -> Model:
     all_edges[is_link] = all_edges[is_link][link_order]
     rest = np.linalg.norm(x[all_edges[:, 0]] - x[all_edges[:, 1]], axis=1)
     if np.any(rest <= 1e-9):
-        bad = int(np.sum(rest <= 1e-9))
-        raise MeshError(f"mesh has {bad} zero-length edges (duplicate vertices); "
-                        "merge duplicate vertices before simulating")
+        bad = np.flatnonzero(rest <= 1e-9)
+        pairs = ", ".join(f"{a}-{b}" for a, b in all_edges[bad[:3]])
+        raise MeshError(f"mesh {getattr(mesh, 'name', '')!r} has {len(bad)} zero-length "
+                        f"edges (duplicate vertices: {pairs}{' ...' if len(bad) > 3 else ''}"
+                        f" at {x[all_edges[bad[0], 0]].round(3).tolist()} mm); merge "
+                        "duplicate vertices before simulating (taichi-diaphragm mesh prepare "
+                        "merges them)")
 
     faces = np.asarray(mesh.faces, np.int64)
     area, normal = vertex_areas(x, faces), vertex_normals(x, faces)

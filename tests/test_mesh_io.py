@@ -449,3 +449,21 @@ def test_a_face_that_names_a_vertex_twice_is_refused_by_its_row(tmp_path):
                                         r"triangle \(the first, row 7: \[5, 9, 5\]\)"):
         DiaphragmMesh(m.vertices, np.insert(m.faces, 7, [5, 9, 5], axis=0), m.sheet,
                       m.region, m.loaded, name="bad")
+
+
+def test_duplicate_vertices_are_named_by_their_ids_and_place():
+    """'mesh has 1 zero-length edges (duplicate vertices)' named neither the mesh nor
+    the vertices to merge."""
+    from taichi_diaphragm.mesh.bundle import DiaphragmMesh
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+    from taichi_diaphragm.model import build_model
+
+    m = generate_diaphragm(2000, link=False)
+    a, b = (int(i) for i in m.faces[40, :2])
+    v = m.vertices.copy()
+    v[b] = v[a]
+    bad = DiaphragmMesh(v, m.faces, m.sheet, m.region, m.loaded, name="dup")
+    with pytest.raises(MeshError, match=r"mesh 'dup' has 1 zero-length edges \(duplicate "
+                                        r"vertices: \d+-\d+ at \[") as err:
+        build_model(bad)
+    assert f"{a}-{b}" in str(err.value) or f"{b}-{a}" in str(err.value), err.value

@@ -272,3 +272,11 @@ def test_a_number_yaml_reads_as_another_is_refused(tmp_path, key, value, said):
     f.write_text("breathing:\n  breath_force: 4_0\n  period: 0x4\n")
     p = load_preset(f)
     assert (p.breathing.breath_force, p.breathing.period) == (40.0, 4.0)
+
+
+def test_a_name_yaml_reads_as_true_or_a_number_says_to_quote_it():
+    """--set name=yes said 'expected a string, got True', with no way out named."""
+    with pytest.raises(PresetError, match=r"name: expected a string, got True \(YAML reads "
+                                          r"yes, no, .* --set 'name=\"yes\"'\)"):
+        apply_overrides(Params(), ["name=yes"])
+    assert apply_overrides(Params(), ['name="yes"'])[0].name == "yes"
