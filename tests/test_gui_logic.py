@@ -326,6 +326,16 @@ def test_no_display_message(monkeypatch):
     with pytest.raises(NoDisplay) as info:
         check_display()
     assert "taichi-diaphragm run" in str(info.value) and "xvfb-run" in str(info.value)
+    # Wayland alone: Taichi's window needs X11, and GLFW only said "cannot initialize"
+    monkeypatch.setenv("WAYLAND_DISPLAY", "wayland-0")
+    with pytest.raises(NoDisplay, match=r"WAYLAND_DISPLAY is set, but Taichi's window needs "
+                                        r"X11: .* XWayland, which sets DISPLAY"):
+        check_display()
+    # with DISPLAY set too, its server is checked as without Wayland (it was skipped)
+    monkeypatch.setenv("DISPLAY", ":4093")
+    with pytest.raises(NoDisplay, match="DISPLAY=:4093 is set, but no X server listens"):
+        check_display()
+    monkeypatch.delenv("WAYLAND_DISPLAY")
     # a DISPLAY that nothing listens on (a stopped Xvfb) is said as such, not as GLFW's
     # "cannot initialize"
     monkeypatch.setenv("DISPLAY", ":4093")

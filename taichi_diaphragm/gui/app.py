@@ -141,11 +141,12 @@ def check_display() -> None:
     if not sys.platform.startswith("linux"):
         return
     display = os.environ.get("DISPLAY", "")
-    if not display and not os.environ.get("WAYLAND_DISPLAY"):
-        raise NoDisplay(f"no display (DISPLAY is not set): the GUI needs a screen. "
-                        f"{HEADLESS_HINT}")
-    if not display or os.environ.get("WAYLAND_DISPLAY"):
-        return
+    if not display:   # Taichi's GLFW opens X11 windows only ('cannot initialize GLFW')
+        why = ("WAYLAND_DISPLAY is set, but Taichi's window needs X11: a Wayland desktop "
+               "runs X programs through XWayland, which sets DISPLAY; start the GUI from "
+               "a terminal of that desktop, or set DISPLAY"
+               if os.environ.get("WAYLAND_DISPLAY") else "DISPLAY is not set")
+        raise NoDisplay(f"no display ({why}): the GUI needs a screen. {HEADLESS_HINT}")
     name = re.fullmatch(r"(.*:\d+)(?:\.(\d+))?", display)
     if name is None:
         raise NoDisplay(f"DISPLAY={display} is not an X display name: it is HOST:NUMBER "
