@@ -467,3 +467,21 @@ def test_duplicate_vertices_are_named_by_their_ids_and_place():
                                         r"vertices: \d+-\d+ at \[") as err:
         build_model(bad)
     assert f"{a}-{b}" in str(err.value) or f"{b}-{a}" in str(err.value), err.value
+
+
+@pytest.mark.parametrize("stray", [1e30, 900.0])
+def test_a_stray_vertex_is_named_rather_than_a_scale(tmp_path, stray):
+    """One vertex at 1e30 mm (or 900 mm off) made the 6k surface 'not millimetre-scale:
+    scale it by 1e-28' (or 'by 0.1'); the other vertices span 243 mm."""
+    t = trimesh.load(PLY_6K, process=False)
+    t.vertices[17, 2] += stray
+    t.export(tmp_path / "stray.ply")
+    with pytest.raises(MeshError, match=r"stray.ply: largest extent is .* mm, but 98% of the "
+                                        r"vertices span 2\d\d mm: 1 vertices lie far from the "
+                                        r"rest \(vertex 17 at .*remove the stray vertices"):
+        load_mesh(tmp_path / "stray.ply")
+    t.vertices *= 0.001                                  # a mesh in metres is still one
+    t.vertices[17, 2] = t.vertices[16, 2]
+    t.export(tmp_path / "metres.ply")
+    with pytest.raises(MeshError, match="scale it by 1000 if it is in metres"):
+        load_mesh(tmp_path / "metres.ply")

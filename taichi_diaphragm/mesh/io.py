@@ -311,14 +311,28 @@ def scale_hint(extent: float) -> str:
 def check_millimetres(vertices: np.ndarray, path: Path,
                       what: str = "a diaphragm spans about 250 mm") -> None:
     """:class:`MeshError` unless the largest extent of ``vertices`` is millimetre-scale
-    (:data:`MIN_EXTENT_MM` .. :data:`MAX_EXTENT_MM`), saying what to scale it by."""
-    extent = float(np.ptp(np.asarray(vertices, np.float64), axis=0).max())
-    if not MIN_EXTENT_MM <= extent <= MAX_EXTENT_MM:
-        raise MeshError(
-            f"{path}: largest extent is {extent:.4g}, not millimetre-scale "
-            f"({MIN_EXTENT_MM:g}..{MAX_EXTENT_MM:g}); the BodyParts3D frame is in mm "
-            f"({what}): {scale_hint(extent)}"
-        )
+    (:data:`MIN_EXTENT_MM` .. :data:`MAX_EXTENT_MM`), saying what to scale it by, or,
+    where all but a few stray vertices are (one at 1e30 asked to 'scale it by 1e-28'),
+    which vertex to remove."""
+    v = np.asarray(vertices, np.float64)
+    extent = float(np.ptp(v, axis=0).max())
+    if MIN_EXTENT_MM <= extent <= MAX_EXTENT_MM:
+        return
+    if len(v) >= 100 and np.isfinite(v).all():
+        # a stray vertex or two: the rest are millimetre-scale, and no factor would do
+        lo, hi = np.percentile(v, [1.0, 99.0], axis=0)
+        core = float((hi - lo).max())
+        far = np.flatnonzero(np.abs(v - np.median(v, axis=0)).max(axis=1) > 1.5 * core)
+        if MIN_EXTENT_MM <= core <= MAX_EXTENT_MM and 0 < len(far) <= 0.01 * len(v):
+            raise MeshError(
+                f"{path}: largest extent is {extent:.4g} mm, but 98% of the vertices span "
+                f"{core:.0f} mm: {len(far)} vertices lie far from the rest (vertex "
+                f"{far[0]} at {np.round(v[far[0]], 1).tolist()}); remove the stray "
+                "vertices, or export the mesh again")
+    raise MeshError(
+        f"{path}: largest extent is {extent:.4g}, not millimetre-scale "
+        f"({MIN_EXTENT_MM:g}..{MAX_EXTENT_MM:g}); the BodyParts3D frame is in mm "
+        f"({what}): {scale_hint(extent)}")
 
 
 def check_two_sheets(sheet: np.ndarray, path: Path) -> None:
