@@ -415,7 +415,7 @@ def cmd_gui(args) -> int:
         return _fail(str(exc))
     app = App(sim, params, res=args.res, save_dir=Path(args.save_dir),
               steps_per_frame=args.steps_per_frame, script=script, mesh_path=args.mesh,
-              context_meshes=context)
+              context_meshes=context, max_fps=args.max_fps)
     with interrupting_signals() as signals:
         try:
             frames = app.run(max_frames=args.frames, dump=args.dump)
@@ -744,6 +744,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="YAML list of timed parameter changes and screenshots")
     g.add_argument("--frames", type=_positive_count, metavar="N",
                    help="close after this many frames")
+    g.add_argument("--max-fps", type=_positive_count, metavar="N",
+                   help="draw at most N frames a second, and so step the physics at most "
+                        "N x --steps-per-frame times a second (default: as fast as it "
+                        "goes); spares a shared machine, and paces scripted sessions")
     g.add_argument("--dump", metavar="FILE",
                    help="write the final parameters and metrics to this YAML file")
     g.add_argument("--bones", metavar="DIR", help="folder of bone meshes shown as context")

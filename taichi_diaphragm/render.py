@@ -75,6 +75,8 @@ class Renderer:
             frame the rendered mesh only).
         edges: optional (E, 2) vertex pairs (the springs), drawn as lines when
             ``show_edges`` is set.
+        max_fps: at most this many frames a second in a shown window (GGUI's
+            ``fps_limit``; None: GGUI's own limit, 1000).
 
     Taichi must be initialised by the caller first.  The camera frames the mesh from
     its current positions on every :meth:`render` unless :meth:`lock_camera` was called
@@ -102,6 +104,7 @@ class Renderer:
         fill: float = 0.9,
         frame_context: bool = False,
         edges: np.ndarray | None = None,
+        max_fps: int | None = None,
     ):
         import taichi as ti
 
@@ -135,7 +138,8 @@ class Renderer:
         try:
             with imgui_settings_aside():
                 self.window = ti.ui.Window("taichi_diaphragm", self.res,
-                                           show_window=show_window)
+                                           show_window=show_window,
+                                           **({"fps_limit": int(max_fps)} if max_fps else {}))
         except Exception as exc:  # noqa: BLE001
             raise VulkanUnavailable(f"GGUI could not create a window ({type(exc).__name__}: {exc})") from None
         global _WINDOWS_COEXISTED

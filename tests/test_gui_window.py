@@ -49,6 +49,7 @@ import yaml
 from taichi_diaphragm.config import load_preset
 from taichi_diaphragm.gui import controls as C
 from taichi_diaphragm.gui.app import PANEL_W, RIGHT_W
+from taichi_diaphragm.mesh.procedural import generate_diaphragm
 from taichi_diaphragm.regions import CENTRAL_TENDON, MUSCLE, REGION_COLOURS
 
 W, H = 1280, 800
@@ -169,11 +170,17 @@ def gui_env(display: str) -> dict:
     return env
 
 
+#: the frame rate the sessions are held to: about this machine's (2 vCPUs, lavapipe,
+#: 15-20 frames/s), so that on a faster one the clicks and drags, which take seconds,
+#: still land within FRAMES frames
+MAX_FPS = 20
+
+
 def gui_cmd(tmp: Path, *extra) -> list[str]:
     return [sys.executable, "-m", "taichi_diaphragm.cli", "gui", "--preset", PRESET,
             "--arch", "cpu", "--res", f"{W}x{H}", "--steps-per-frame", str(STEPS_PER_FRAME),
             "--save-dir", str(tmp), "--frames", str(FRAMES), "--dump", str(tmp / "dump.yaml"),
-            *map(str, extra)]
+            "--max-fps", str(MAX_FPS), *map(str, extra)]
 
 
 def write_script(path: Path, steps: list[dict]) -> Path:
@@ -479,6 +486,21 @@ def test_opened_a_window_tells_a_session_that_ran(display, tmp_path):
                        env=gui_env(display), capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and opened_a_window(r), (r.stdout[-500:], r.stderr[-1500:])
     assert not list(tmp_path.glob("imgui.ini")), "ImGui's layout left in the working folder"
+
+
+def test_max_fps_holds_the_frame_rate(display, tmp_path):
+    """--max-fps 5 draws no more than 5 frames a second (GGUI's fps_limit): the rate the
+    window measures, over 25 frames, stays at it, where without it this 2k session runs
+    at 20 or more. (A bound from below on the time taken: a slow machine only meets it
+    more easily.)"""
+    mesh = tmp_path / "m.npz"
+    generate_diaphragm(2000).save(mesh)
+    r = subprocess.run([*gui_cmd(tmp_path, "--mesh", mesh, "--max-fps", "5"), "--frames", "25"],
+                       cwd=tmp_path, env=gui_env(display), capture_output=True, text=True,
+                       timeout=180)
+    assert r.returncode == 0 and opened_a_window(r), (r.stdout[-500:], r.stderr[-1500:])
+    dump = yaml.safe_load((tmp_path / "dump.yaml").read_text())
+    assert 0 < dump["fps"] <= 5.5, dump["fps"]
 
 
 def test_unusable_save_dir_or_dump_is_refused_before_the_window_opens(display, tmp_path):

@@ -216,7 +216,7 @@ class App:
     def __init__(self, sim, params: Params, res=(1280, 800), save_dir: Path = Path("."),
                  steps_per_frame: int = 8, script: list[ScriptStep] | None = None,
                  show_window: bool = True, mesh_path: str | os.PathLike | None = None,
-                 context_meshes=None):
+                 context_meshes=None, max_fps: int | None = None):
         import taichi as ti
 
         from ..render import Renderer
@@ -234,7 +234,7 @@ class App:
         self.res = res
         self.renderer = Renderer(sim.model.faces, sim.model.n_vertices, res=res,
                                  show_window=show_window, attachment_mask=sim.model.kinematic,
-                                 edges=sim.model.edges, fill=0.8)
+                                 edges=sim.model.edges, fill=0.8, max_fps=max_fps)
         if context_meshes:
             self.renderer.set_context_meshes(context_meshes)
         self.window = self.renderer.window
