@@ -132,9 +132,7 @@ class ColouredGaussSeidel:
                     d_lam = omega * s.distance_multiplier_step(e, length, wi + wj, lam,
                                                                alpha_muscle, alpha_tendon)
                     self.edge_lam[e] = lam + d_lam
-                    n = xij / ti.max(length, 1e-12)
-                    x[i] += wi * d_lam * n
-                    x[j] -= wj * d_lam * n
+                    s.move_distance_ends(x, i, j, wi, wj, d_lam, xij, length)
 
     def sweep(self, x, muscle_on: bool = True, tendon_on: bool = True,
               omega: float = 1.0, xpbd_tissues=None, first: bool = False,

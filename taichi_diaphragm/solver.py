@@ -421,6 +421,16 @@ class SolverBase:
                                          self.compliance_dt2(e, alpha_muscle, alpha_tendon))
 
     @ti.func
+    def move_distance_ends(self, x: ti.template(), i, j, wi, wj, d_lam, xij, length):
+        """The position update of an XPBD distance constraint on ``x`` (Macklin et al.
+        2016): x_i += w_i d_lambda n, x_j -= w_j d_lambda n, n = x_ij / |x_ij|. Plain
+        stores, no atomics: the colour-by-colour and serial loops that call it give a
+        vertex to one constraint at a time."""
+        n = xij / ti.max(length, 1e-12)
+        x[i] = x[i] + wi * d_lam * n
+        x[j] = x[j] - wj * d_lam * n
+
+    @ti.func
     def strain(self, e, i, j):
         """|L - L0| / L0 of edge e = ij; 0 between two attachments, whose transforms
         alone set its length (:func:`~taichi_diaphragm.stability.edge_strains`)."""

@@ -253,9 +253,7 @@ class ThroughThickness:
             length = xij.norm()
             d_lam = s.distance_multiplier_step(e, length, wi + wj, lam, alpha_muscle,
                                                alpha_tendon)
-            n = xij / ti.max(length, 1e-12)
-            x[i] = x[i] + wi * d_lam * n  # plain stores: no atomics in a parallel loop
-            x[j] = x[j] - wj * d_lam * n
+            s.move_distance_ends(x, i, j, wi, wj, d_lam, xij, length)
             lam += d_lam
         self.link_lam[k] = lam
 
