@@ -95,8 +95,8 @@ class ColouredGaussSeidel:
         return len(self.groups)
 
     @ti.kernel
-    def relax_vertex_colours(self, x: ti.template(), muscle_on: ti.i32, tendon_on: ti.i32,
-                             omega: float):
+    def relax_distance_constraints_coloured(self, x: ti.template(), muscle_on: ti.i32,
+                                            tendon_on: ti.i32, omega: float):
         """One CDM sweep in place on ``x``, one parallel loop per vertex colour
         (:attr:`groups`, fixed for this instance) in colour order, in one launch: each
         vertex of a colour relaxed at once by :meth:`ParallelSolver.cdm_position` (no
@@ -108,9 +108,9 @@ class ColouredGaussSeidel:
                 x[i] = s.cdm_position(i, x, muscle_on, tendon_on, omega)
 
     @ti.kernel
-    def relax_compliant_edge_colours(self, x: ti.template(), muscle_on: ti.i32,
-                                     tendon_on: ti.i32, omega: float, first: ti.i32,
-                                     alpha_muscle: float, alpha_tendon: float):
+    def relax_compliant_constraints_coloured(self, x: ti.template(), muscle_on: ti.i32,
+                                             tendon_on: ti.i32, omega: float, first: ti.i32,
+                                             alpha_muscle: float, alpha_tendon: float):
         """One XPBD sweep in place on ``x``, one parallel loop per edge colour
         (:attr:`edge_groups`: no two edges of a colour share a vertex) in colour order,
         in one launch. Each active edge: d_lambda = omega (-C - alpha~ lambda) /
@@ -143,12 +143,12 @@ class ColouredGaussSeidel:
         ``dt``, ``first`` starting the multipliers at 0."""
         on = (int(bool(muscle_on)), int(bool(tendon_on)))
         if xpbd_tissues is None:
-            self.relax_vertex_colours(x, *on, float(omega))
+            self.relax_distance_constraints_coloured(x, *on, float(omega))
             return
         if self.edge_groups is None:
             self._colour_edges()
-        self.relax_compliant_edge_colours(x, *on, float(omega), int(bool(first)),
-                                          *tissue_compliance_dt2(xpbd_tissues, dt))
+        self.relax_compliant_constraints_coloured(x, *on, float(omega), int(bool(first)),
+                                                  *tissue_compliance_dt2(xpbd_tissues, dt))
 
     def relax(self, x, n_muscle: int, n_tendon: int, omega: float = 1.0, xpbd_tissues=None,
               dt: float = 1.0) -> int:

@@ -86,8 +86,9 @@ class ThroughThickness:
     The links and the columns are listed colour by colour
     (:func:`~taichi_diaphragm.model.order_by_colour`): no two of a colour share a
     vertex. A sweep is either one serial loop over them (:meth:`relax_through_thickness`,
-    for the CPU) or one parallel loop per colour (:meth:`relax_colour_by_colour`, for a
-    GPU, which would run a serial loop on one of its threads), each one launch; both do
+    for the CPU) or one parallel loop per colour
+    (:meth:`relax_through_thickness_coloured`, for a GPU, which would run a serial loop
+    on one of its threads), each one launch; both do
     the same arithmetic for every constraint, so they agree to
     rounding (5e-12 mm after 40 steps in f64, ``tests/test_serial.py``). :attr:`coloured`
     picks one and may change at any time.
@@ -164,13 +165,13 @@ class ThroughThickness:
 
     def relax(self, x, first: bool, alpha, beta) -> None:
         """One Gauss-Seidel sweep in place on ``x`` (:meth:`sweep`): serially, or colour
-        by colour when :attr:`coloured` (:meth:`relax_colour_by_colour`); ``alpha`` and
-        ``beta`` as in :meth:`sweep`."""
+        by colour when :attr:`coloured` (:meth:`relax_through_thickness_coloured`);
+        ``alpha`` and ``beta`` as in :meth:`sweep`."""
         if not self.coloured:
             self.relax_through_thickness(x, int(first), *alpha, *beta)
             return
-        self.relax_colour_by_colour(x, int(first), *alpha, *beta,
-                                    len(self.attached_colours) - 1)
+        self.relax_through_thickness_coloured(x, int(first), *alpha, *beta,
+                                              len(self.attached_colours) - 1)
 
     @ti.kernel
     def relax_through_thickness(self, x: ti.template(), first: ti.i32, alpha_muscle: float,
@@ -179,9 +180,10 @@ class ThroughThickness:
         self.sweep(x, first, alpha_muscle, alpha_tendon, beta_muscle, beta_tendon)
 
     @ti.kernel
-    def relax_colour_by_colour(self, x: ti.template(), first: ti.i32, alpha_muscle: float,
-                               alpha_tendon: float, beta_muscle: float, beta_tendon: float,
-                               n_attached_colours: ti.template()):
+    def relax_through_thickness_coloured(self, x: ti.template(), first: ti.i32,
+                                         alpha_muscle: float, alpha_tendon: float,
+                                         beta_muscle: float, beta_tendon: float,
+                                         n_attached_colours: ti.template()):
         """One Gauss-Seidel sweep in place on ``x`` in one launch of one parallel loop
         per colour, for a GPU: the links colour by colour (:meth:`project_link`), the
         columns (:meth:`project_column`), then the attached columns at the floor
