@@ -177,6 +177,13 @@ def changed_from_preset(params) -> list[str]:
 RERUN = "rerun the run ('taichi-diaphragm run --overwrite --out DIR')"
 
 
+def _unreadable(path: Path, exc: OSError) -> ReportError:
+    """The refusal of a run's file that is there but cannot be read (its permissions)."""
+    return ReportError(f"{path}: cannot be read ({exc.strerror or exc}): give this user "
+                       "read access to the run's files, or report on a copy that can be "
+                       "read")
+
+
 def _read_csv(path: Path, required=()) -> dict[str, np.ndarray]:
     """The numbers of the table at ``path``, column name -> array ({} for a header
     alone); :class:`ReportError`, saying what to do, where it cannot be read, is not
@@ -187,9 +194,7 @@ def _read_csv(path: Path, required=()) -> dict[str, np.ndarray]:
     except UnicodeDecodeError:
         raise ReportError(f"{path}: not a table of text (damaged); {RERUN}") from None
     except OSError as exc:
-        raise ReportError(f"{path}: cannot be read ({exc.strerror or exc}): give this "
-                          "user read access to the run's files, or report on a copy "
-                          "that can be read") from None
+        raise _unreadable(path, exc) from None
     try:
         table = {k: np.array([float(r[k]) for r in rows]) for k in rows[0]} if rows else {}
     except (KeyError, ValueError, TypeError):
@@ -262,6 +267,8 @@ def read_positions(path: Path):
             pos, rest, faces, sheet = (z["positions"], z["rest_positions"], z["faces"],
                                        z["sheet"])
             steps = z["steps"] if "steps" in z.files else None
+    except PermissionError as exc:   # the file is fine: the fix is the access
+        raise _unreadable(path, exc) from None
     except Exception as exc:  # noqa: BLE001 - zip, EOF, pickle, missing key: all one fix
         raise ReportError(damaged.format(f"{type(exc).__name__}: {exc}")) from None
     n = len(rest)
