@@ -429,8 +429,9 @@ def test_a_non_manifold_surface_is_warned_of(bp3d, tmp_path):
     trimesh.Trimesh(np.vstack([v, tip]), np.vstack([f, [a, b, len(v)]]),
                     process=False).export(finned)
     assert non_manifold_edges(np.vstack([f, [a, b, len(v)]])) == 1
-    (said,) = mesh_warnings(load_mesh(finned, link=False))
+    (said, unlinked) = mesh_warnings(load_mesh(finned, link=False))
     assert said.startswith("finned: 1 edge is shared by three or more faces"), said
+    assert "the two sheets have no links between them" in unlinked, unlinked
     r = cli("run", "--mesh", finned, "--arch", "cpu", "--steps", 1, "--no-frames",
             "--no-progress", "--out", tmp_path / "run")
     assert r.returncode == 0, r.stderr
