@@ -1,6 +1,8 @@
 """solver.pressures: faces -- the pleural pressure on the superior sheet, the abdominal
 one on the inferior sheet, carried through the wall by the links and a volume per link
 column (taichi_diaphragm.through_thickness.ThroughThickness)."""
+import functools
+
 import numpy as np
 import pytest
 
@@ -67,6 +69,30 @@ def test_faces_refuses_a_large_dt(mesh_2k):
         Simulation(mesh_2k, p, arch="cpu", warn=lambda *_: None)
 
 
+FACES_STEPS = 40
+
+
+def _faces_case(modulus, size, force):
+    """The mesh and parameters of a fast breath with the pressures on the faces."""
+    mesh = generate_diaphragm(size)
+    p = Params()
+    p.solver.pressures, p.solver.dt = "faces", 0.0025
+    p.breathing.breath_force, p.breathing.period, p.breathing.waveform = force, 0.2, "sine"
+    p.tissues.muscle.constraint_modulus = p.tissues.tendon.constraint_modulus = modulus
+    return mesh, p
+
+
+@functools.lru_cache(maxsize=None)
+def _faces_reference(modulus, size, force) -> np.ndarray:
+    """NumPy's positions after FACES_STEPS steps of :func:`_faces_case`, once for the
+    three schedules (3-7 s each)."""
+    mesh, p = _faces_case(modulus, size, force)
+    ref = ReferenceSimulation(build_model(mesh, "faces"), p)
+    for _ in range(FACES_STEPS):
+        ref.step()
+    return ref.x
+
+
 @pytest.mark.parametrize("schedule", ["serial", "split", "parallel"])
 @pytest.mark.parametrize("modulus, size, force", [(60.0, 500, 40.0), (5.0, 2000, 10.0)],
                          ids=["stiff", "soft"])
@@ -76,23 +102,19 @@ def test_taichi_matches_numpy_faces_f64(schedule, modulus, size, force):
     reaches the volume floor. With soft ones (5 kPa, 2k mesh, 10 N) some are squeezed
     down to it (COLUMN_VOLUME_FLOOR V0) and none much further, and the sweeps hold the
     2k mesh's 41 attached columns at the floor again (116 times in these 40 steps)."""
-    mesh = generate_diaphragm(size)
-    p = Params()
-    p.solver.pressures, p.solver.dt, p.solver.schedule = "faces", 0.0025, schedule
-    p.breathing.breath_force, p.breathing.period, p.breathing.waveform = force, 0.2, "sine"
-    p.tissues.muscle.constraint_modulus = p.tissues.tendon.constraint_modulus = modulus
+    mesh, p = _faces_case(modulus, size, force)
+    p.solver.schedule = schedule
     sim = Simulation(mesh, p, arch="cpu", precision="f64", warn=lambda *_: None)
-    ref = ReferenceSimulation(build_model(mesh, "faces"), p)
     floored, lowest = 0, np.inf
-    for _ in range(40):
+    for _ in range(FACES_STEPS):
         sim.step(1)
-        ref.step()
         v = signed_column_volumes(sim.model, sim.positions()) / sim.model.column_volume
         floored, lowest = max(floored, int(np.sum(v < COLUMN_VOLUME_FLOOR + 1e-3))), \
             min(lowest, float(v.min()))
-    moved = np.abs(ref.x - sim.model.rest_positions).max()
+    ref_x = _faces_reference(modulus, size, force)
+    moved = np.abs(ref_x - sim.model.rest_positions).max()
     assert moved > 0.2, f"the reference barely moved ({moved} mm): the comparison is void"
-    err = np.abs(sim.positions() - ref.x).max()
+    err = np.abs(sim.positions() - ref_x).max()
     assert err < 1e-9, f"faces, {schedule}: Taichi f64 differs from NumPy by {err} mm"
     if modulus < 10.0:
         assert floored >= 3, f"only {floored} columns reached the floor: the test is void"
