@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import Params
+from .config import Params, SolverParams
 from .model import Model
 from .regions import REGION_NAMES, TISSUE_NAMES
 
@@ -324,6 +324,14 @@ def describe_divergence(model: Model, params: Params, report: StabilityReport,
     stable = s.dt <= min(report.dt_spring, report.dt_network, report.dt_support) \
         and s.integrator != "explicit_euler"
     rest, typical = float(model.rest_length[e]), float(np.median(model.rest_length))
+    default = SolverParams().max_strain
+    if stable and s.max_strain < default and strains[e] < default:
+        return what, (
+            f"solver.max_strain is {s.max_strain:g}, below its default of {default:g}, and "
+            f"dt is within the stability bound: a strain of {strains[e]:.3g} is most likely "
+            "the breath's own stretch, not a runaway (quiet breathing strains the default "
+            "mesh's muscle edges by up to 0.8 and its tendon's by 0.3). Fix: raise "
+            f"solver.max_strain (default {default:g}).")
     if stable and rest < SHORT_EDGE_FRACTION * typical:
         return what, (
             f"That edge is {rest:.2g} mm long at rest, {typical / rest:.0f} times shorter "

@@ -494,3 +494,20 @@ def test_a_runaway_sliver_within_the_dt_bound_points_to_remeshing():
     assert "mesh prepare" in fix and "lower solver.dt" not in fix
     _, fix = describe_divergence(m, p, rep, x, 4.0)
     assert fix.startswith("Fix: lower solver.dt")
+
+
+def test_a_max_strain_below_breathings_own_is_named_when_it_stops_the_run():
+    """solver.max_strain 0.05 stopped quiet breathing at step 40 on a muscle edge at
+    0.064, with 'lower solver.dt, raise the relaxation counts ...': the threshold, not
+    the step, was at fault."""
+    from taichi_diaphragm.config import load_preset
+    from taichi_diaphragm.mesh.procedural import generate_diaphragm
+
+    p = load_preset("quiet_breathing")
+    p.solver.max_strain = 0.05
+    sim = Simulation(generate_diaphragm(2000), p, arch="cpu", warn=lambda *_: None)
+    with pytest.raises(SimulationDiverged, match=r"solver.max_strain is 0.05, below its "
+                                                 r"default of 4.*Fix: raise solver.max_strain"
+                       ) as err:
+        sim.step(400)
+    assert "lower solver.dt" not in str(err.value)
