@@ -798,18 +798,19 @@ def main(argv=None) -> int:
         # the mesh, compiling), when nothing has been written yet
         print("taichi-diaphragm: interrupted by the user (Ctrl-C)", file=sys.stderr)
         return EXIT_INTERRUPTED
-    except OSError as exc:
-        if exc.errno != errno.ENAMETOOLONG:
-            raise
-        # a path checked before anything is written (--out, a run folder, a mesh)
-        return _fail(f"{exc.filename}: a name in the path is too long for the file system "
-                     "(most allow 255 bytes a name); choose a shorter one")
-    except BrokenPipeError:
+    except BrokenPipeError:   # an OSError too: before the clause below
         # what reads the output has gone (`taichi-diaphragm presets | head -3`): stop
         # quietly, as a tool killed by SIGPIPE would; the interpreter's last flush of
         # stdout must not fail again
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_BROKEN_PIPE
+    except OSError as exc:
+        if exc.errno != errno.ENAMETOOLONG:
+            raise
+        # a path checked before anything is written (--out, a run folder, a mesh)
+        where = f"{exc.filename}: " if exc.filename else ""
+        return _fail(f"{where}a name in the path is too long for the file system (most "
+                     "allow 255 bytes a name); choose a shorter one")
 
 
 if __name__ == "__main__":
