@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import math
 import numbers
 import os
@@ -440,7 +441,7 @@ def from_dict(cls, data, path: str = ""):
     """Build dataclass ``cls`` from a nested mapping, strictly (see module docstring)."""
     if not isinstance(data, dict):
         raise PresetError(f"{path or 'preset'}: expected a mapping of keys, got {data!r}")
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields))
     if unknown:
@@ -471,10 +472,17 @@ def check(obj, path: str = ""):
     return from_dict(type(obj), to_dict(obj), path)
 
 
+@functools.lru_cache(maxsize=None)
+def _type_hints(cls) -> dict:
+    """``typing.get_type_hints`` of a parameters dataclass, once per class: it costs
+    about 0.1 ms a class, and :func:`check_names` runs before every step."""
+    return typing.get_type_hints(cls)
+
+
 def check_names(obj, path: str = "") -> None:
     """:class:`PresetError` for an attribute of the dataclass ``obj`` (at dotted
     ``path``) that is none of its fields, or a section that is not its dataclass."""
-    hints = typing.get_type_hints(type(obj))
+    hints = _type_hints(type(obj))
     names = [f.name for f in dataclasses.fields(obj)]
     for key in vars(obj):
         if key not in hints:
@@ -752,7 +760,7 @@ def parameter_rows(params: Params) -> list[tuple[str, str, str, str]]:
     parameter of ``params``, in the order of a preset file: the keys ``--set`` and a
     preset file take, from the fields' metadata."""
     def rows(obj, prefix):
-        hints = typing.get_type_hints(type(obj))
+        hints = _type_hints(type(obj))
         for f in dataclasses.fields(obj):
             value, meta, key = getattr(obj, f.name), f.metadata, f"{prefix}{f.name}"
             if dataclasses.is_dataclass(value):
