@@ -22,15 +22,22 @@ VIEWS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] 
 FOV_DEG = 35.0  #: vertical field of view of every camera here
 
 
+#: ``up`` this close to the view direction (degrees) is taken as parallel to it: under
+#: the orbit camera's 1 degree from the pole, so that the view does not turn over as it
+#: pitches towards the pole (at 8 degrees it flipped past a pitch of 82)
+PARALLEL_DEG = 0.5
+
+
 def camera_basis(d, up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(d, right, up) unit vectors of a camera that looks along -``d`` (``d`` from the
     target towards the camera) with ``up`` towards the image's top: right = -d x up,
-    normalised, and the image's up = right x -d. Where ``up`` is within about 8 degrees
-    of ``d``, anterior (-Y) is the image's top instead."""
+    normalised, and the image's up = right x -d. Where ``up`` is within
+    :data:`PARALLEL_DEG` of ``d`` (no right to speak of), anterior (-Y) is the image's
+    top instead."""
     d = np.asarray(d, dtype=np.float64)
     d = d / np.linalg.norm(d)
     up = np.asarray(up, dtype=np.float64)
-    if abs(np.dot(d, up)) > 0.99 * np.linalg.norm(up):
+    if abs(np.dot(d, up)) > np.cos(np.radians(PARALLEL_DEG)) * np.linalg.norm(up):
         up = np.array([0.0, -1.0, 0.0])
     right = np.cross(-d, up)
     right /= np.linalg.norm(right)

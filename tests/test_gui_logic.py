@@ -442,3 +442,19 @@ def test_a_preset_view_frames_the_rest_shape_in_the_room_the_panels_leave(view, 
     tight_x = abs(u.min() - x0) < 1e-6 and abs(u.max() - x1) < 1e-6
     tight_y = abs(w.min() - y0) < 1e-6 and abs(w.max() - y1) < 1e-6
     assert tight_x or tight_y, "not as large as the room allows"
+
+
+def test_the_orbit_camera_pitches_to_the_pole_without_turning_over():
+    """The shared camera basis swapped its up to -Y within 8 degrees of the pole, so the
+    orbit camera's image turned over between a pitch of 81.8 and 82 degrees (and a
+    sideways drag no longer turned it): right and up change smoothly up to the limit."""
+    from taichi_diaphragm.gui.camera import PITCH_LIMIT
+
+    for yaw in (0.0, 90.0, -135.0):
+        cam = OrbitCamera(yaw=yaw, pitch=70.0)
+        _, right0, up0 = cam.basis()
+        for pitch in np.linspace(70.0, PITCH_LIMIT, 77)[1:]:
+            cam.pitch = float(pitch)
+            _, right, up = cam.basis()
+            assert right @ right0 > 0.999 and up @ up0 > 0.99, (yaw, pitch, right, up)
+            right0, up0 = right, up
