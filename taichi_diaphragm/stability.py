@@ -201,13 +201,14 @@ def time_step_report(model: Model, params: Params) -> StabilityReport:
 
 #: the lung model (:mod:`taichi_diaphragm.lung`) steps V' = (P - V / C) / R explicitly:
 #: a dt of R C / n makes its flow decay with a time constant about 1 / (2 n) short
-#: (5% at 10), and from dt = R C on the flow flips sign every step
+#: (5% at 10: warned of above it), and from dt = R C on the flow flips sign every step
+#: (refused)
 LUNG_STEPS_PER_TIME_CONSTANT = 10
 
 
 def check_time_step(model: Model, params: Params, warn=print) -> StabilityReport:
-    """Refuse a dt above the single-spring bound, or too large for the lung model's
-    time constant; warn above the network bound."""
+    """Refuse a dt above the single-spring bound, or at the lung model's time constant
+    or above; warn above the network bound, or above a tenth of that time constant."""
     rep = time_step_report(model, params)
     s = params.solver
     if s.drag * s.dt >= 2.0:
@@ -242,15 +243,20 @@ def check_time_step(model: Model, params: Params, warn=print) -> StabilityReport
     v = params.ventilation
     rc = v.resistance * v.compliance
     if v.mode != "none" and s.dt > rc / LUNG_STEPS_PER_TIME_CONSTANT * (1 + 1e-9):
-        bound = rc / LUNG_STEPS_PER_TIME_CONSTANT
-        raise UnstableTimeStep(
-            f"the lung model's time constant R C = ventilation.resistance x "
-            f"ventilation.compliance = {v.resistance:g} x {v.compliance:g} = {rc:.3g} s "
-            f"needs solver.dt <= R C / {LUNG_STEPS_PER_TIME_CONSTANT} = {bound:.3g} s "
-            f"(got {s.dt:g} s): its equation of motion is stepped explicitly, and above "
-            f"that the flow decays with a time constant over 5% short; from dt = R C on it "
-            f"flips sign every step. Fix: set solver.dt <= {bound:.3g} s, or raise "
-            f"ventilation.resistance or ventilation.compliance")
+        accurate = rc / LUNG_STEPS_PER_TIME_CONSTANT
+        said = (f"the lung model's time constant R C = ventilation.resistance x "
+                f"ventilation.compliance = {v.resistance:g} x {v.compliance:g} = {rc:.3g} s "
+                f"against solver.dt = {s.dt:g} s: its equation of motion is stepped "
+                "explicitly")
+        fix = (f"set solver.dt <= {accurate:.3g} s (R C / {LUNG_STEPS_PER_TIME_CONSTANT}), or "
+               "raise ventilation.resistance or ventilation.compliance")
+        if s.dt >= rc:
+            raise UnstableTimeStep(f"{said}, and from dt = R C on its flow flips sign every "
+                                   f"step (a passive lung read as inflated by its own "
+                                   f"effort). Fix: {fix}")
+        warn(f"warning: {said}, and above R C / {LUNG_STEPS_PER_TIME_CONSTANT} its flow "
+             f"decays with a time constant about {50.0 * s.dt / rc:.0f}% short; to keep it "
+             f"within 5%, {fix}")
     if s.integrator == "explicit_euler":
         warn("warning: explicit Euler is unstable for undamped springs at any dt "
              "(thesis appendix B); it is here for comparison only")

@@ -493,10 +493,11 @@ def test_a_run_written_before_the_peak_muscle_column_keeps_its_every_step_figure
     assert old["peak_muscle_pressure"] == frames_peak < new["peak_muscle_pressure"]
 
 
-def test_a_time_step_too_long_for_the_lungs_time_constant_is_refused():
+def test_a_time_step_too_long_for_the_lungs_time_constant_is_refused_or_warned_of():
     """R C = 0.5 x 0.005 = 2.5 ms against dt = 5 ms: the explicit lung step made the
     flow flip sign every step (+-24 L/s in lung.csv) and the run said 'complete', a
-    passive patient 'inflated by its own effort'. The bound is R C / 10."""
+    passive patient 'inflated by its own effort'. From dt = R C on it is refused;
+    between R C / 10 and R C it runs, with a warning of how far off the flow is."""
     from taichi_diaphragm.mesh.procedural import generate_diaphragm
     from taichi_diaphragm.model import build_model
     from taichi_diaphragm.stability import UnstableTimeStep, check_time_step
@@ -505,12 +506,21 @@ def test_a_time_step_too_long_for_the_lungs_time_constant_is_refused():
     p = load_preset("pressure_control")
     p.ventilation.compliance, p.ventilation.resistance = 0.005, 0.5
     p.ventilation.chest_wall_compliance = 0.01
-    with pytest.raises(UnstableTimeStep, match=r"R C = .* = 0\.0025 s needs solver\.dt "
-                                               r"<= R C / 10 = 0\.00025 s \(got 0\.005 s\)"):
-        check_time_step(model, p, warn=lambda *_: None)
-    p.solver.dt = 0.00025
-    check_time_step(model, p, warn=lambda *_: None)      # at the bound: runs
+    said = []
+    with pytest.raises(UnstableTimeStep, match=r"R C = .* = 0\.0025 s against solver\.dt = "
+                                               r"0\.005 s: .* flips sign every step.*Fix: set "
+                                               r"solver\.dt <= 0\.00025 s"):
+        check_time_step(model, p, warn=said.append)
+    p.solver.dt = 0.001                     # R C / 2.5: runs, with how far off it is
+    check_time_step(model, p, warn=said.append)
+    assert len(said) == 1 and re.search(r"R C = .* time constant about 20% short; to keep "
+                                        r"it within 5%, set solver\.dt <= 0\.00025 s",
+                                        said[0]), said
+    p.solver.dt = 0.00025                   # at R C / 10: nothing to say
+    said.clear()
+    check_time_step(model, p, warn=said.append)
+    assert not [x for x in said if "lung model" in x], said
     p.ventilation.mode = "none"          # the breath force: no lung model to step
     p.solver.dt = 0.005
-    check_time_step(model, p, warn=lambda *_: None)
-
+    check_time_step(model, p, warn=said.append)
+    assert not [x for x in said if "lung model" in x], said
