@@ -420,9 +420,10 @@ def convert_value(path: str, tp, value, meta):
     elif tp is str:
         if not isinstance(value, str):
             key = path.rpartition(".")[2]
+            text = "yes" if isinstance(value, bool) else value   # yes/on/true: one bool
             quote = (f" (YAML reads yes, no, on, off, true, false and numbers as such: put "
-                     f"the text in quotes, {key}: \"yes\" in a file, --set "
-                     f"'{path}=\"yes\"')" if isinstance(value, (bool, int, float)) else "")
+                     f"the text in quotes, {key}: \"{text}\" in a file, --set "
+                     f"'{path}=\"{text}\"')" if isinstance(value, (bool, int, float)) else "")
             raise PresetError(f"{path}: expected a string, got {value!r}{quote}")
     choices = meta.get("choices")
     if choices and value not in choices:
@@ -566,17 +567,24 @@ _NUMBER_TAGS = ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float")
 
 def _yaml11_number_form(text: str, value) -> str:
     """Why the plain scalar ``text``, which YAML 1.1 (PyYAML) read as the number
-    ``value``, is not the number it looks like, and what to write; '' where it is: 010
-    is octal 8 and 1:00 base-60 60 (a hexadecimal 0x10 or a grouped 1_000 is written so
-    on purpose, and reads as meant)."""
+    ``value``, is not the number it looks like, and what to write; '' where it reads
+    as it looks: 010 is octal 8 and 1:00 base-60 60, where 05 is 5 either way (and a
+    hexadecimal 0x10 or a grouped 1_000 is written so on purpose)."""
     digits = text.strip().lstrip("+-")
+    if digits[:2].lower() in ("0x", "0b"):
+        return ""
+    try:
+        decimal = float(text.strip().replace("_", ""))
+    except ValueError:
+        decimal = None
+    if decimal is not None and decimal == value:
+        return ""
+    quoted = "; or, for text, put it in quotes"
     if ":" in digits:
         return (f"YAML reads {text} as a base-60 number (h:m:s), {value!r}: write "
-                f"{value!r} if that is meant")
-    if len(digits) > 1 and digits[0] == "0" and digits[1].isdigit() and "." not in digits:
-        return (f"YAML reads {text} as an octal number (a leading 0), {value!r}: to mean "
-                f"{int(digits)}, write it without the leading 0")
-    return ""
+                f"{value!r} if that is meant{quoted}")
+    return (f"YAML reads {text} as an octal number (a leading 0), {value!r}: to mean "
+            f"{decimal:g}, write it without the leading 0{quoted}")
 
 
 def _check_duplicate_keys(node, path: str = "", seen: set | None = None) -> None:
@@ -651,6 +659,15 @@ def list_presets() -> list[str]:
     return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))
 
 
+def _read_as_number_by_yaml(text: str) -> bool:
+    """Whether YAML itself reads ``text`` as a number (not a bool)."""
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return False
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def _override_value(text: str):
     """The value of a ``--set KEY=VALUE`` as a preset file would give it (a YAML
     scalar: 40, 0.5, true, verlet), except that a number YAML 1.1 reads as text (1e-3,
@@ -703,7 +720,7 @@ def apply_overrides(params: Params, overrides) -> tuple[Params, list[tuple[str, 
                               + ", ".join(f"{key}.{k}" for k in node[parts[-1]]))
         old = node[parts[-1]]
         value = _override_value(text)
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
+        if _read_as_number_by_yaml(text):   # not _override_value's own reading
             said = _yaml11_number_form(text, value)
             if said:
                 raise PresetError(f"--set {item}: {said}")

@@ -272,6 +272,12 @@ def test_a_number_yaml_reads_as_another_is_refused(tmp_path, key, value, said):
     f.write_text("breathing:\n  breath_force: 4_0\n  period: 0x4\n")
     p = load_preset(f)
     assert (p.breathing.breath_force, p.breathing.period) == (40.0, 4.0)
+    # a leading 0 that reads as it looks is kept: 05 is 5 in octal too, and 08 (no
+    # octal) or 01e-3 (text to YAML) are --set's numbers as written
+    f.write_text("tissues:\n  muscle:\n    relaxations: 05\n")
+    assert load_preset(f).tissues.muscle.relaxations == 5
+    new, _ = apply_overrides(Params(), ["tissues.muscle.relaxations=08", "solver.dt=01e-3"])
+    assert (new.tissues.muscle.relaxations, new.solver.dt) == (8, 0.001)
 
 
 def test_a_name_yaml_reads_as_true_or_a_number_says_to_quote_it():
@@ -279,4 +285,6 @@ def test_a_name_yaml_reads_as_true_or_a_number_says_to_quote_it():
     with pytest.raises(PresetError, match=r"name: expected a string, got True \(YAML reads "
                                           r"yes, no, .* --set 'name=\"yes\"'\)"):
         apply_overrides(Params(), ["name=yes"])
+    with pytest.raises(PresetError, match=r"got 1\.5 .* name: \"1\.5\" in a file"):
+        apply_overrides(Params(), ["name=1.5"])
     assert apply_overrides(Params(), ['name="yes"'])[0].name == "yes"
