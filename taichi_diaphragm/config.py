@@ -539,9 +539,8 @@ def _read_text(path: Path) -> str:
         if suffix in (".npz", *SURFACE_FORMATS):
             raise PresetError(f"{path}: a mesh file, not a preset: give it to --mesh, and "
                               "a preset (a name, or a .yaml file) to --preset")
-    if path.name != "params.yaml" and (path.parent / "params.yaml").is_file() \
-            and (path.parent / "metrics.csv").is_file():
-        raise PresetError(f"{path}: a file of a run folder, not a preset: give the run's "
+    if path.name == "status.yaml" and (path.parent / "params.yaml").is_file():
+        raise PresetError(f"{path}: a run's status, not a preset: give the run's "
                           f"parameters, {path.parent / 'params.yaml'}")
     try:
         raw = path.read_bytes()

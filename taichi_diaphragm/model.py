@@ -15,6 +15,7 @@ from .coloring import colour_bound, colour_constraints
 from .config import PRESSURES
 from .mesh.bundle import BOTTOM, TOP, DiaphragmMesh, MeshError
 from .mesh.geometry import vertex_areas, vertex_normals
+from .text import plural
 
 
 @dataclass(frozen=True)
@@ -311,8 +312,8 @@ def build_model(mesh: DiaphragmMesh, pressures: str = "wall") -> Model:
     if np.any(rest <= 1e-9):
         bad = np.flatnonzero(rest <= 1e-9)
         pairs = ", ".join(f"{a}-{b}" for a, b in all_edges[bad[:3]])
-        raise MeshError(f"mesh {getattr(mesh, 'name', '')!r} has {len(bad)} zero-length "
-                        f"edges (duplicate vertices: {pairs}{' ...' if len(bad) > 3 else ''}"
+        raise MeshError(f"mesh {getattr(mesh, 'name', '')!r} has "
+                        f"{plural(len(bad), 'zero-length edge')} (duplicate vertices: {pairs}{' ...' if len(bad) > 3 else ''}"
                         f" at {x[all_edges[bad[0], 0]].round(3).tolist()} mm); merge "
                         "duplicate vertices before simulating (taichi-diaphragm mesh prepare "
                         "merges them)")

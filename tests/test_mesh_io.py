@@ -464,7 +464,7 @@ def test_duplicate_vertices_are_named_by_their_ids_and_place():
     v = m.vertices.copy()
     v[b] = v[a]
     bad = DiaphragmMesh(v, m.faces, m.sheet, m.region, m.loaded, name="dup")
-    with pytest.raises(MeshError, match=r"mesh 'dup' has 1 zero-length edges \(duplicate "
+    with pytest.raises(MeshError, match=r"mesh 'dup' has 1 zero-length edge \(duplicate "
                                         r"vertices: \d+-\d+ at \[") as err:
         build_model(bad)
     assert f"{a}-{b}" in str(err.value) or f"{b}-{a}" in str(err.value), err.value
@@ -478,7 +478,7 @@ def test_a_stray_vertex_is_named_rather_than_a_scale(tmp_path, stray):
     t.vertices[17, 2] += stray
     t.export(tmp_path / "stray.ply")
     with pytest.raises(MeshError, match=r"stray.ply: largest extent is .* mm, but 98% of the "
-                                        r"vertices span 2\d\d mm: 1 vertices lie far from the "
+                                        r"vertices span 2\d\d mm, with 1 vertex far from the "
                                         r"rest \(vertex 17 at .*remove the stray vertices"):
         load_mesh(tmp_path / "stray.ply")
     t.vertices *= 0.001                                  # a mesh in metres is still one

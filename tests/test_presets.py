@@ -85,10 +85,12 @@ def test_a_mesh_or_a_runs_status_given_as_the_preset_says_what_to_give(tmp_path)
     save_preset(Params(), run / "params.yaml")
     (run / "metrics.csv").write_text("step\n")
     (run / "status.yaml").write_text("status: complete\nsteps: 10\n")
-    with pytest.raises(PresetError, match=rf"status.yaml: a file of a run folder, not a "
-                                          rf"preset: give the run's parameters, .*params.yaml"):
+    with pytest.raises(PresetError, match=rf"status.yaml: a run's status, not a preset: "
+                                          rf"give the run's parameters, .*params.yaml"):
         load_preset(run / "status.yaml")
     assert load_preset(run / "params.yaml") == Params()
+    save_preset(Params(), run / "gui_preset_0001.yaml")   # a preset saved into a run
+    assert load_preset(run / "gui_preset_0001.yaml") == Params()
 
 
 def test_missing_file():

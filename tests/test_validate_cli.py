@@ -141,7 +141,7 @@ def test_a_ventilation_setting_that_presets_ignore_is_said(tmp_path):
             "--out", out)
     assert r.returncode == 0 and "Traceback" not in r.stderr, (r.returncode, r.stderr)
     said = ("ventilation.peep ignored by quiet_breathing: their ventilation.mode is none")
-    assert f"validate: warning: {said}" in r.stdout, r.stdout
-    assert "cpap" not in said
+    warning = next(x for x in r.stdout.splitlines() if "validate: warning:" in x)
+    assert said in warning and "cpap" not in warning, warning
     md = (out / "validation.md").read_text()
     assert f"Every preset run with `ventilation.peep=6`, not as shipped ({said}" in md, md

@@ -72,6 +72,7 @@ from scipy.sparse.linalg import spsolve
 from scipy.spatial import cKDTree
 
 from .. import regions as R
+from ..text import plural
 from .bundle import BOTTOM, TOP, DiaphragmMesh, MeshError
 from .geometry import face_normals
 
@@ -326,7 +327,8 @@ def check_millimetres(vertices: np.ndarray, path: Path,
         if MIN_EXTENT_MM <= core <= MAX_EXTENT_MM and 0 < len(far) <= 0.01 * len(v):
             raise MeshError(
                 f"{path}: largest extent is {extent:.4g} mm, but 98% of the vertices span "
-                f"{core:.0f} mm: {len(far)} vertices lie far from the rest (vertex "
+                f"{core:.0f} mm, with {plural(len(far), 'vertex', 'vertices')} far from "
+                f"the rest (vertex "
                 f"{far[0]} at {np.round(v[far[0]], 1).tolist()}); remove the stray "
                 "vertices, or export the mesh again")
     raise MeshError(
