@@ -21,7 +21,7 @@ import numpy as np
 from .atomic import atomic_write, check_output_dir
 from .breaths import last_breath, thickening_fraction, unmeasured
 from .config import flat_params
-from .plots import pyplot, save_figure
+from .plots import names_as_text, pyplot, save_figure
 from .report import ReportError, check_one_run, clinical_figures, read_run, run_status
 from .text import figure
 
@@ -102,6 +102,7 @@ def meshes_of(statuses: list) -> list[str]:
     return told
 
 
+@names_as_text
 def compare_runs(run_dirs, out: str | os.PathLike) -> Path:
     """Write compare.csv, .md and .png into ``out`` (created; files of an earlier
     comparison there are replaced, each written whole) for the runs ``run_dirs``, two

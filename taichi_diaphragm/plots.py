@@ -1,6 +1,7 @@
 """Plots of a run's time series (matplotlib, headless)."""
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -9,17 +10,28 @@ from .atomic import atomic_write
 
 
 def pyplot():
-    """``matplotlib.pyplot`` on the Agg back end (files, no window), with mathtext off:
-    a preset's or a run folder's name in a title is text, so ``$\\foo$`` in it is drawn
-    as written instead of failing the plot, and with it the end of a run (status.yaml
-    was left 'running' and dome.png unwritten)."""
+    """``matplotlib.pyplot`` on the Agg back end (files, no window)."""
     import matplotlib
 
     matplotlib.use("Agg")
-    matplotlib.rcParams["text.parse_math"] = False
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def names_as_text(plot):
+    """``plot`` (a function that makes figures) with matplotlib's mathtext off while it
+    runs, and only then: a preset's or a run folder's name in a title is text, so
+    ``$\\foo$`` in it is drawn as written instead of failing the plot, and with it the
+    end of a run (status.yaml was left 'running' and dome.png unwritten). No plot here
+    uses mathtext; a caller's own figures keep it."""
+    @functools.wraps(plot)
+    def plain(*args, **kwargs):
+        import matplotlib
+
+        with matplotlib.rc_context({"text.parse_math": False}):
+            return plot(*args, **kwargs)
+    return plain
 
 
 def save_figure(fig, path, **savefig_options) -> Path:
@@ -48,6 +60,7 @@ def drive_label(metric_keys) -> str:
     return f"rib and sternum drive:\nlung volume / {RIB_REFERENCE_VOLUME_L:g} L (0-3)"
 
 
+@names_as_text
 def plot_dome_series(rows: list[dict], path: Path, title: str = "") -> Path:
     """Dome apex displacement (right, left) and the drive (:func:`drive_label`) against
     time."""
@@ -78,6 +91,7 @@ def plot_dome_series(rows: list[dict], path: Path, title: str = "") -> Path:
     return save_figure(fig, path, bbox_inches="tight")
 
 
+@names_as_text
 def plot_ventilator(m: dict[str, np.ndarray], sel: np.ndarray, ventilator: bool,
                     peep: float | None, title: str, path: Path,
                     span: tuple[float, float] | None = None,

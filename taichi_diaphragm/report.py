@@ -19,7 +19,7 @@ from .breaths import (VENTILATOR_MODES, breath_notes, last_breath, thickening_fr
                       unmeasured, ventilation_figures)
 from .config import PresetError, differences, list_presets, load_preset
 from .metrics import LUNG_TRACE_COLUMNS, REGIONAL, metric_names
-from .plots import plot_ventilator, pyplot, save_figure
+from .plots import names_as_text, plot_ventilator, pyplot, save_figure
 from .runner import PARTIAL_POSITIONS, STATUS_FILE, read_status, still_running
 from .text import figure, plural
 
@@ -300,6 +300,7 @@ def ventilator_screen(params, m: dict[str, np.ndarray], sel: np.ndarray, n_breat
                            trace=trace)
 
 
+@names_as_text
 def plot_displacement_map(rest: np.ndarray, start: np.ndarray, x: np.ndarray,
                           faces: np.ndarray, sheet: np.ndarray, t: float, t_start: float,
                           path: Path) -> Path:
@@ -401,6 +402,7 @@ def read_run(run: Path, also: list[str] = ()) -> tuple:
     return params, m, status
 
 
+@names_as_text
 def make_report(run_dir: str | os.PathLike) -> Path:
     """Write RUN_DIR/report/ and return the path of report.md."""
     plt = pyplot()

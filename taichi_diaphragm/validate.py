@@ -22,7 +22,7 @@ from .config import (Params, PresetError, apply_overrides, ignored_ventilation, 
                      load_preset, resolve_preset)
 from .breaths import (breath_frames, breath_notes, complete_breaths, per_breath,
                       ventilation_figures)
-from .plots import pyplot, save_figure
+from .plots import names_as_text, pyplot, save_figure
 from .runner import STATUS_FILE, default_mesh, record
 from .signals import ignoring_signals, interrupting_signals
 from .text import figure
@@ -400,6 +400,7 @@ def drawn_rows(rows: list[dict]) -> list[dict]:
     return [r for r in rows if r["quantity"] == "run" or not np.isnan(r["lo"])]
 
 
+@names_as_text
 def band_figure(rows: list[dict], mesh_name: str):
     """validation.png: each banded value at its place in its band (0 = low end,
     1 = high end), labelled with the value and the band, first row on top. The axis

@@ -797,3 +797,20 @@ def test_a_broken_link_or_a_name_too_long_as_out_is_refused_for_what_it_is(tmp_p
                   "--out", tmp_path / "r")):
         said = one_line_error(test_cli.cli(*args))
         assert "a name in the path is too long for the file system" in said, said
+
+
+def test_mathtext_is_off_only_while_the_projects_plots_are_drawn():
+    """A Python caller's own figures keep mathtext: only the project's plotting
+    functions turn it off, while they run (it was set for the whole process)."""
+    import matplotlib
+
+    from taichi_diaphragm.plots import names_as_text, pyplot
+
+    pyplot()
+
+    @names_as_text
+    def inside():
+        return matplotlib.rcParams["text.parse_math"]
+
+    assert inside() is False
+    assert matplotlib.rcParams["text.parse_math"] is True
