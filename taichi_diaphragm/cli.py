@@ -129,11 +129,12 @@ def _inputs(args):
     return params, mesh, load_context_meshes(args.bones, args.lungs)
 
 
-def _warn_of(mesh) -> None:
-    """Print :func:`~taichi_diaphragm.mesh.io.mesh_warnings` of ``mesh`` on stderr."""
+def _warn_of(mesh, links: bool = True) -> None:
+    """Print :func:`~taichi_diaphragm.mesh.io.mesh_warnings` of ``mesh`` on stderr
+    (``links``: as the function's, False for a mesh loaded unlinked to be drawn)."""
     from .mesh.io import mesh_warnings
 
-    for said in mesh_warnings(mesh):
+    for said in mesh_warnings(mesh, links):
         print(f"taichi-diaphragm: warning: {said}", file=sys.stderr)
 
 
@@ -495,7 +496,7 @@ def cmd_mesh_show(args) -> int:
         return _fail(str(exc))
     try:
         mesh = load_mesh(args.bundle, link=False, simulate=False)
-        _warn_of(mesh)
+        _warn_of(mesh, links=False)   # drawn, not simulated: a surface is not linked
         ctx = load_context_meshes(args.bones, args.lungs)
     except MeshError as exc:
         return _fail(str(exc))

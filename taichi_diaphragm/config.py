@@ -420,7 +420,7 @@ def convert_value(path: str, tp, value, meta):
     elif tp is str:
         if not isinstance(value, str):
             key = path.rpartition(".")[2]
-            text = "yes" if isinstance(value, bool) else value   # yes/on/true: one bool
+            text = ("yes" if value else "no") if isinstance(value, bool) else value
             quote = (f" (YAML reads yes, no, on, off, true, false and numbers as such: put "
                      f"the text in quotes, {key}: \"{text}\" in a file, --set "
                      f"'{path}=\"{text}\"')" if isinstance(value, (bool, int, float)) else "")
@@ -441,7 +441,9 @@ def convert_value(path: str, tp, value, meta):
 def from_dict(cls, data, path: str = ""):
     """Build dataclass ``cls`` from a nested mapping, strictly (see module docstring)."""
     if not isinstance(data, dict):
-        raise PresetError(f"{path or 'preset'}: expected a mapping of keys, got {data!r}")
+        shown = repr(data)
+        shown = shown if len(shown) <= 80 else f"{shown[:77]}..."
+        raise PresetError(f"{path or 'preset'}: expected a mapping of keys, got {shown}")
     hints = _type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields))
@@ -528,6 +530,11 @@ def resolve_preset(name_or_file: str | os.PathLike) -> Path:
                       f"{', '.join(names) or '(none)'}; or pass a path to a .yaml file")
 
 
+#: a run folder's files that are not its parameters (runner.RUN_FILES), refused by name
+#: beside a params.yaml when given as a preset
+RUN_FILES_NOT_PRESETS = ("status.yaml", "metrics.csv", "breaths.csv", "lung.csv")
+
+
 def _read_text(path: Path) -> str:
     """The preset file as text: UTF-8 (a UTF-8 byte-order mark is allowed), else a
     :class:`PresetError` that says to save it as UTF-8; one for a mesh file or a run's
@@ -539,8 +546,8 @@ def _read_text(path: Path) -> str:
         if suffix in (".npz", *SURFACE_FORMATS):
             raise PresetError(f"{path}: a mesh file, not a preset: give it to --mesh, and "
                               "a preset (a name, or a .yaml file) to --preset")
-    if path.name == "status.yaml" and (path.parent / "params.yaml").is_file():
-        raise PresetError(f"{path}: a run's status, not a preset: give the run's "
+    if path.name in RUN_FILES_NOT_PRESETS and (path.parent / "params.yaml").is_file():
+        raise PresetError(f"{path}: a file of a run folder, not a preset: give the run's "
                           f"parameters, {path.parent / 'params.yaml'}")
     try:
         raw = path.read_bytes()
@@ -568,22 +575,18 @@ def _yaml11_number_form(text: str, value) -> str:
     """Why the plain scalar ``text``, which YAML 1.1 (PyYAML) read as the number
     ``value``, is not the number it looks like, and what to write; '' where it reads
     as it looks: 010 is octal 8 and 1:00 base-60 60, where 05 is 5 either way (and a
-    hexadecimal 0x10 or a grouped 1_000 is written so on purpose)."""
-    digits = text.strip().lstrip("+-")
-    if digits[:2].lower() in ("0x", "0b"):
-        return ""
-    try:
-        decimal = float(text.strip().replace("_", ""))
-    except ValueError:
-        decimal = None
-    if decimal is not None and decimal == value:
-        return ""
+    hexadecimal 0x10, a grouped 1_000, .inf or a long integer is what it looks like)."""
+    digits = text.strip().lstrip("+-").replace("_", "")
     quoted = "; or, for text, put it in quotes"
     if ":" in digits:
         return (f"YAML reads {text} as a base-60 number (h:m:s), {value!r}: write "
                 f"{value!r} if that is meant{quoted}")
-    return (f"YAML reads {text} as an octal number (a leading 0), {value!r}: to mean "
-            f"{decimal:g}, write it without the leading 0{quoted}")
+    if len(digits) > 1 and digits[0] == "0" and digits.isdigit():
+        decimal = int(text.strip().replace("_", ""), 10)
+        if decimal != value:
+            return (f"YAML reads {text} as an octal number (a leading 0), {value!r}: to "
+                    f"mean {decimal}, write it without the leading 0{quoted}")
+    return ""
 
 
 def _check_duplicate_keys(node, path: str = "", seen: set | None = None) -> None:

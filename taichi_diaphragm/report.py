@@ -248,6 +248,8 @@ def check_one_run(run: Path, m: dict[str, np.ndarray], n_positions: int | None =
             with np.load(path, allow_pickle=False) as z:
                 steps = z["steps"] if "steps" in z.files else None
                 n_positions = len(steps) if steps is not None else len(z["positions"])
+        except PermissionError as exc:   # as read_positions
+            raise _unreadable(path, exc) from None
         except Exception as exc:  # noqa: BLE001 - as read_positions
             raise ReportError(_damaged(path).format(f"{type(exc).__name__}: {exc}")) from None
     t = m["time_s"]

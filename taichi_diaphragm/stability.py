@@ -200,9 +200,9 @@ def time_step_report(model: Model, params: Params) -> StabilityReport:
 
 
 #: the lung model (:mod:`taichi_diaphragm.lung`) steps V' = (P - V / C) / R explicitly:
-#: a dt of R C / n makes its flow decay with a time constant about 1 / (2 n) short
-#: (5% at 10: warned of above it), and from dt = R C on the flow flips sign every step
-#: (refused)
+#: a dt of h R C makes its flow decay by 1 - h a step, with the time constant
+#: -dt / ln(1 - h), 1 - h / -ln(1 - h) short (about h / 2: 5% at h = 1/10, warned of
+#: above it); from dt = R C on the flow flips sign every step (refused)
 LUNG_STEPS_PER_TIME_CONSTANT = 10
 
 
@@ -255,7 +255,8 @@ def check_time_step(model: Model, params: Params, warn=print) -> StabilityReport
                                    f"step (a passive lung read as inflated by its own "
                                    f"effort). Fix: {fix}")
         warn(f"warning: {said}, and above R C / {LUNG_STEPS_PER_TIME_CONSTANT} its flow "
-             f"decays with a time constant about {50.0 * s.dt / rc:.0f}% short; to keep it "
+             f"decays with a time constant "
+             f"{100.0 * (1.0 + (s.dt / rc) / math.log1p(-s.dt / rc)):.0f}% short; to keep it "
              f"within 5%, {fix}")
     if s.integrator == "explicit_euler":
         warn("warning: explicit Euler is unstable for undamped springs at any dt "
@@ -274,6 +275,10 @@ def edge_strains(model: Model, x: np.ndarray) -> np.ndarray:
     return np.where(model.free[a] | model.free[b], strain, 0.0)
 
 
+#: a strain up to this is taken for the breath's own (quiet breathing strains the default
+#: mesh's muscle edges by up to 0.8, its tendon's by 0.3), where a solver.max_strain
+#: below the default stopped a stable run (:func:`describe_divergence`)
+BREATH_STRAIN = 1.0
 #: a runaway edge shorter than this fraction of the median edge is a sliver
 #: (:func:`describe_divergence`)
 SHORT_EDGE_FRACTION = 0.1
@@ -331,7 +336,7 @@ def describe_divergence(model: Model, params: Params, report: StabilityReport,
         and s.integrator != "explicit_euler"
     rest, typical = float(model.rest_length[e]), float(np.median(model.rest_length))
     default = SolverParams().max_strain
-    if stable and s.max_strain < default and strains[e] < default:
+    if stable and s.max_strain < default and strains[e] <= BREATH_STRAIN:
         return what, (
             f"solver.max_strain is {s.max_strain:g}, below its default of {default:g}, and "
             f"dt is within the stability bound: a strain of {strains[e]:.3g} is most likely "

@@ -555,6 +555,11 @@ def test_mesh_show_names_each_view(tmp_path, small_mesh):
     png = tmp_path / "show.png"
     r = cli("mesh", "show", small_mesh, "--out", png, "--size", 200)
     assert r.returncode == 0, r.stderr
+    # a surface is drawn without linking its sheets: that is not warned of (it was,
+    # with the advice to load the surface file, which the user had done)
+    ply = cli("mesh", "show", SHARED_MESHES / "diaphragm_FJ3131_6k.ply", "--out",
+              tmp_path / "ply.png", "--size", 64)
+    assert ply.returncode == 0 and "no links between them" not in ply.stderr, ply.stderr
     img = read_png(png)
     for k in range(3):
         corner = img[:40, 200 * k:200 * k + 120]

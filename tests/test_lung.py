@@ -513,7 +513,7 @@ def test_a_time_step_too_long_for_the_lungs_time_constant_is_refused_or_warned_o
         check_time_step(model, p, warn=said.append)
     p.solver.dt = 0.001                     # R C / 2.5: runs, with how far off it is
     check_time_step(model, p, warn=said.append)
-    assert len(said) == 1 and re.search(r"R C = .* time constant about 20% short; to keep "
+    assert len(said) == 1 and re.search(r"R C = .* time constant 22% short; to keep "
                                         r"it within 5%, set solver\.dt <= 0\.00025 s",
                                         said[0]), said
     p.solver.dt = 0.00025                   # at R C / 10: nothing to say

@@ -85,9 +85,11 @@ def test_a_mesh_or_a_runs_status_given_as_the_preset_says_what_to_give(tmp_path)
     save_preset(Params(), run / "params.yaml")
     (run / "metrics.csv").write_text("step\n")
     (run / "status.yaml").write_text("status: complete\nsteps: 10\n")
-    with pytest.raises(PresetError, match=rf"status.yaml: a run's status, not a preset: "
-                                          rf"give the run's parameters, .*params.yaml"):
-        load_preset(run / "status.yaml")
+    for name in ("status.yaml", "metrics.csv"):   # the table was dumped whole, 62 kB
+        with pytest.raises(PresetError, match=rf"{name}: a file of a run folder, not a "
+                                              rf"preset: give the run's parameters, "
+                                              rf".*params.yaml$"):
+            load_preset(run / name)
     assert load_preset(run / "params.yaml") == Params()
     save_preset(Params(), run / "gui_preset_0001.yaml")   # a preset saved into a run
     assert load_preset(run / "gui_preset_0001.yaml") == Params()
@@ -290,3 +292,14 @@ def test_a_name_yaml_reads_as_true_or_a_number_says_to_quote_it():
     with pytest.raises(PresetError, match=r"got 1\.5 .* name: \"1\.5\" in a file"):
         apply_overrides(Params(), ["name=1.5"])
     assert apply_overrides(Params(), ['name="yes"'])[0].name == "yes"
+
+
+def test_numbers_that_read_as_they_look_pass_the_yaml_check():
+    """.inf and .nan crashed the check (TypeError), and an integer above 2^53 was taken
+    for an octal; both read as written (the range check then speaks)."""
+    for value in (".inf", ".nan", "-.inf", "12345678901234567891"):
+        with pytest.raises(PresetError) as err:
+            apply_overrides(Params(), [f"solver.max_strain={value}"])
+        assert "octal" not in str(err.value) and "base-60" not in str(err.value), err.value
+    with pytest.raises(PresetError, match=r'got False .* name: "no" in a file'):
+        apply_overrides(Params(), ["name=off"])

@@ -640,10 +640,11 @@ def non_manifold_edges(faces: np.ndarray) -> int:
     return int(np.count_nonzero(counts > 2))
 
 
-def mesh_warnings(mesh: DiaphragmMesh) -> list[str]:
+def mesh_warnings(mesh: DiaphragmMesh, links: bool = True) -> list[str]:
     """What about a mesh that loads should still be looked at, one warning a line:
     edges of three or more faces (:func:`non_manifold_edges`), which the loader keeps;
-    two sheets with no link between them, which leaves the wall without its
+    with ``links`` (a mesh to simulate, not one loaded unlinked to be drawn), two
+    sheets with no link between them, which leaves the wall without its
     through-thickness element and zone-of-apposition thickness."""
     said = []
     bad = non_manifold_edges(mesh.faces)
@@ -653,7 +654,8 @@ def mesh_warnings(mesh: DiaphragmMesh) -> list[str]:
                     "seam), where the two sheets and the springs are not those of one "
                     "wall; repair the surface (e.g. MeshLab's Repair non Manifold Edges) "
                     "and look at it with `taichi-diaphragm mesh show`")
-    if len(mesh.links) == 0 and (mesh.sheet == TOP).any() and (mesh.sheet == BOTTOM).any():
+    if links and len(mesh.links) == 0 and (mesh.sheet == TOP).any() \
+            and (mesh.sheet == BOTTOM).any():
         said.append(f"{mesh.name}: the two sheets have no links between them, so the wall "
                     "has no through-thickness element (solver.through_thickness does "
                     "nothing) and metrics.csv no zoa_thickness_mm; link them with "
