@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import os
 import textwrap
+import time
+import zlib
 from pathlib import Path
 from typing import Sequence
 
@@ -37,6 +39,8 @@ class BlankFrame(RuntimeError):
 _DRAWN_LEVELS = 3
 #: the blank-frame check looks at every this-many-th pixel and row first
 _SCENE_STRIDE = 4
+#: a frame of background only is drawn again this many times before it is refused
+BLANK_RETRIES = 4
 
 # GGUI windows are kept referenced here: destroying (or garbage-collecting) a GGUI
 # window after two windows have coexisted in the process segfaults in Taichi 1.7.4,
@@ -133,6 +137,7 @@ class Renderer:
         self._transform: tuple[np.ndarray, float] | None = None  # (centre mm, scale mm)
         self._caption_px: tuple[int, int] | None = None  # the caption box, (w, h) px
         self._camera_used: tuple | None = None  # (position, target, up) drawn last
+        self._last_read: tuple | None = None  # (scene key, image) of the last render
 
         check_vulkan()
         try:
@@ -316,12 +321,31 @@ class Renderer:
                 self._caption_px = box
                 raise BlankFrame(self._blank_reason(positions_mm))
         img = self._frame(positions_mm, colours, view, caption, legend, box)
-        if not self._shows_scene(img):
-            # GGUI on lavapipe has been seen to hand back a frame of background only
-            # (once in seven test-suite runs): draw it once more before giving up
+        for _ in range(BLANK_RETRIES):
+            if self._shows_scene(img):
+                break
+            # GGUI on lavapipe has been seen to hand back frames of background only, in
+            # runs of several (seven renders of one test module in one suite run of
+            # about ten): draw it again, a moment later, before giving up
+            time.sleep(0.05)
             img = self._frame(positions_mm, colours, view, caption, legend, box)
+        else:
             if not self._shows_scene(img):
                 raise BlankFrame(self._blank_reason(positions_mm))
+        key = _scene_key(positions_mm, colours, view, caption, legend, self._locked,
+                         (self.show_attachments, self.show_edges, self.show_context))
+        last = self._last_read
+        if last is not None and last[0] != key and np.array_equal(last[1], img):
+            # the last frame's pixels for another scene: a stale read (a CI run saw two
+            # views come back alike), unless the scenes look alike; drawn again, and
+            # kept as it is where it stays so
+            for _ in range(BLANK_RETRIES):
+                time.sleep(0.05)
+                again = self._frame(positions_mm, colours, view, caption, legend, box)
+                if self._shows_scene(again) and not np.array_equal(again, img):
+                    img = again
+                    break
+        self._last_read = (key, img)
         self.image = img
         return self.image
 
@@ -361,8 +385,9 @@ class Renderer:
             return ("the frame shows none of the mesh: it lies under the caption box; "
                     "lock the camera with reserve_px=caption_size(...) to frame it clear "
                     "of the box")
-        return ("the frame shows none of the mesh, twice in a row: GGUI handed back an "
-                "empty image (check the renderer with `python -m taichi_diaphragm.ggui`)")
+        return (f"the frame shows none of the mesh, {BLANK_RETRIES + 1} times in a row: GGUI "
+                "handed back an empty image (check the renderer with `python -m "
+                "taichi_diaphragm.ggui`)")
 
     def _in_view(self, positions_mm, box_px: tuple[int, int] | None = None) -> np.ndarray:
         """(N,) bool: which vertices the camera last drawn (or locked) sees, a pinhole
@@ -546,6 +571,20 @@ class Renderer:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _scene_key(positions_mm, colours, view, caption, legend, locked, shown) -> int:
+    """A checksum of what :meth:`Renderer.render` is asked to draw: two renders of one
+    key may give the same pixels; two of different keys seldom do."""
+    parts = [np.ascontiguousarray(positions_mm).tobytes(),
+             b"" if colours is None else np.ascontiguousarray(colours).tobytes(),
+             repr((view if isinstance(view, str) else tuple(np.asarray(view).ravel()),
+                   caption, tuple(legend), shown,
+                   None if locked is None else tuple(np.asarray(locked[0]).ravel()))).encode()]
+    key = 0
+    for part in parts:
+        key = zlib.crc32(part, key)
+    return key
 
 
 def _caption_lines(text: str, legend=()) -> list[tuple[str, tuple | None]]:

@@ -624,7 +624,7 @@ def test_lung_csv_ends_on_the_last_whole_frame_when_a_frame_cannot_be_written(
 
 def test_a_frame_that_renders_empty_stops_the_run_and_keeps_what_was_saved(
         tmp_path, small_mesh, monkeypatch, capsys):
-    """A frame that comes back as background alone (GGUI did so once in seven suite
+    """A frame that comes back as background alone (GGUI has done so in some suite
     runs) is not saved as a blank PNG: the run stops there with exit 4 and one line
     that says which frame, and the frames before it and the other files are whole."""
     from taichi_diaphragm import render as RD

@@ -234,7 +234,7 @@ def test_a_caption_line_wider_than_the_image_is_wrapped_not_cut(renderer):
 
 class _BlankReads:
     """The renderer's window, except that its first ``blank`` image reads come back as
-    the background alone: what GGUI on lavapipe handed back once in seven suite runs."""
+    the background alone: what GGUI on lavapipe has handed back in some suite runs."""
 
     def __init__(self, window, blank):
         self._window, self.blank = window, blank
@@ -250,21 +250,62 @@ class _BlankReads:
         return getattr(self._window, name)
 
 
-@pytest.mark.parametrize("blank", [1, 2])
+@pytest.mark.parametrize("blank", [1, RD.BLANK_RETRIES, RD.BLANK_RETRIES + 1])
 def test_an_empty_image_from_ggui_is_drawn_again_then_refused(renderer, blank):
-    """One empty read is drawn again and the frame comes back whole; two in a row raise
-    BlankFrame, which says that GGUI handed back an empty image."""
+    """Empty reads are drawn again, up to BLANK_RETRIES times, and the frame comes back
+    whole; one more in a row raises BlankFrame, which says that GGUI handed back an
+    empty image. (A CI run once saw seven renders of this module fail with two tries.)"""
     r, v, f, reg = renderer
     col = CL.colour_by_region(reg)
     want = r.render(v, col, view="oblique")
     window = r.window
     r.window = _BlankReads(window, blank)
     try:
-        if blank == 1:
+        if blank <= RD.BLANK_RETRIES:
             np.testing.assert_array_equal(r.render(v, col, view="oblique"), want)
         else:
             with pytest.raises(RD.BlankFrame, match="GGUI handed back an empty image"):
                 r.render(v, col, view="oblique")
+    finally:
+        r.window = window
+
+
+class _StaleReads:
+    """The renderer's window, except that its next ``stale`` image reads hand back the
+    image read before them, as GGUI did in a CI run (two views came back alike)."""
+
+    def __init__(self, window, stale):
+        self._window, self.stale, self._last = window, stale, None
+
+    def get_image_buffer_as_numpy(self):
+        buf = self._window.get_image_buffer_as_numpy()
+        if self.stale > 0 and self._last is not None:
+            self.stale -= 1
+            return self._last.copy()
+        self._last = buf.copy()
+        return buf
+
+    def __getattr__(self, name):
+        return getattr(self._window, name)
+
+
+def test_a_stale_image_from_ggui_is_drawn_again(renderer):
+    """A read that hands back the last frame's pixels for another scene (another view)
+    is drawn again until it changes; two scenes that do look alike are kept as they
+    are, after the retries."""
+    r, v, f, reg = renderer
+    col = CL.colour_by_region(reg)
+    want = r.render(v, col, view="left")
+    window = r.window
+    reads = _StaleReads(window, 0)
+    r.window = reads
+    try:
+        before = r.render(v, col, view="oblique")
+        reads.stale = 2
+        np.testing.assert_array_equal(r.render(v, col, view="left"), want)
+        assert np.abs(before.astype(int) - want).mean() > 3
+        same = r.render(v + 1e-9, col, view="left")   # another key, the same pixels
+        np.testing.assert_array_equal(same, want)
     finally:
         r.window = window
 
