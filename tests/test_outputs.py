@@ -70,6 +70,16 @@ def popen(*args, env=None):
                             cwd=ROOT, env=e)
 
 
+def read_until(proc, text: str) -> list[str]:
+    """The lines of ``proc``'s stdout up to the first that holds ``text``."""
+    said = []
+    for line in proc.stdout:
+        said.append(line)
+        if text in line:
+            break
+    return said
+
+
 def wait_for_rows(path: Path, n: int, proc, timeout=120.0) -> None:
     deadline = time.time() + timeout
     while time.time() < deadline and proc.poll() is None:
@@ -224,11 +234,7 @@ def test_a_signal_as_the_run_starts_stops_it(tmp_path, small_mesh):
     exited 0. It is a request to stop, as later in the run."""
     out = tmp_path / "early"
     proc = popen(*run_args(small_mesh, out, "--breaths", 5, "--no-frames"))
-    said = []
-    for line in proc.stdout:
-        said.append(line)
-        if "writing to" in line:
-            break
+    said = read_until(proc, "writing to")
     proc.send_signal(signal.SIGTERM)
     rest, err = proc.communicate(timeout=120)
     assert proc.returncode == 128 + signal.SIGTERM, (proc.returncode, "".join(said) + rest,
@@ -245,11 +251,7 @@ def test_a_signal_once_the_outputs_are_final_leaves_exit_0(tmp_path, small_mesh,
     down) a SIGTERM or SIGHUP gave exit 143 or 129, with no word, for a complete run."""
     out = tmp_path / "late"
     proc = popen(*run_args(small_mesh, out, "--steps", 20, "--no-frames"))
-    said = []
-    for line in proc.stdout:
-        said.append(line)
-        if "output in" in line:
-            break
+    said = read_until(proc, "output in")
     assert proc.poll() is None, "the process had ended: the signal would test nothing"
     proc.send_signal(signum)
     rest, err = proc.communicate(timeout=60)
